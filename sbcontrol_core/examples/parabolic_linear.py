@@ -1,0 +1,43 @@
+"""Linear cascade w' = F w + b y behind the reaction-diffusion PDE.
+
+F = [[0, 1], [2, -1]] (eigenvalues 1, -2: unstable), b = [0, 1];
+κ = kᵀ w places the eigenvalues of F + b kᵀ at -2, -3 (k = [-8, -4]).
+Here the solution-based controller must coincide with the explicit
+backstepping controller (thesis (3.24)-(3.26); CSL (25)-(26)).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ._parabolic import parabolic_example
+
+__all__ = ["F", "b", "place_gains", "f", "make_kappa", "EXAMPLES"]
+
+F = np.array([[0.0, 1.0], [2.0, -1.0]])
+b = np.array([0.0, 1.0])
+
+
+def place_gains(p1, p2):
+    """kᵀ with det(sI - F - b kᵀ) = s² + p1 s + p2 for this (F, b)."""
+    # F + b k^T = [[0, 1], [2 + k1, -1 + k2]] -> s^2 + (1 - k2) s - (2 + k1)
+    return np.array([-(2.0 + p2), 1.0 - p1])
+
+
+def f(w, y):
+    return F @ w + b * y
+
+
+def make_kappa(p):
+    k = place_gains(p["k1"], p["k0"])
+
+    def kappa(w):
+        return k[0] * w[0] + k[1] * w[1]
+    return kappa
+
+
+EXAMPLES = {
+    name: parabolic_example(
+        name, f"linear ODE, eigenvalues -2, -3 placed; {bc} boundary at z=0, r=20",
+        f, make_kappa, boundary0=bc, w0=(1.0, -1.0))
+    for name, bc in (("parabolic-linear", "dirichlet"), ("parabolic-linear-neumann", "neumann"))
+}

@@ -1,0 +1,177 @@
+"""Solution-based controller for the parabolic PDE-ODE cascade (CSL (3), thesis (3.47)).
+
+    u(t) = χ(1, t) + ∫_0^1 k(1, ζ) x(ζ, t) dζ                      (3)
+
+with χ the solution of the Cauchy problem (5) (Dirichlet at z = 0) or (3.35)
+(Neumann) driven by the ODE controller κ(w):
+
+    χ(z, t) = Σ_k z^{2k+1}/(2k+1)! d^k/dt^k κ(w(t))      (15)   Dirichlet
+    χ(z, t) = Σ_k z^{2k}/(2k)!     d^k/dt^k κ(w(t))      (3.39) Neumann
+
+The time derivatives are those along the intermediate system (7)/(3.33), i.e.
+along w' = f(w, y_0(t)) with the flat output y_0 of x̄ = x - ∫k x, whose
+derivatives are the flat coordinates y_k (16)/(3.43).  Per sample:
+
+1. one matrix-vector product maps the M + 1 samples to the flat coordinates
+   (preliminary transformation (6) composed with the least-squares fit) and
+   to the backstepping integral ∫_0^1 k(1, ζ) x dζ;
+2. Taylor arithmetic (``sbcontrol_core.taylor``) gives the Taylor coefficients
+   c_k of κ(w(t + s)) exactly, so d^k/dt^k κ = k! c_k (18);
+3. χ(1, t) = Σ_k c_k k!/(2k+1)! (odd) or Σ_k c_k k!/(2k)! (even) up to
+   k = n_series (33).
+
+With Neumann actuation x_z(1) = u (thesis Remark 3.2) the target boundary
+condition is x̌_z(1) + γ x̌(1) = 0:
+
+    u = k(1,1) x(1) + ∫_0^1 k_z(1, ζ) x dζ + χ_z(1) - γ (x̄(1) - χ(1))   (cf. (3.15))
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..base import Controller, SbcontrolError, as_finite_vector, check_finite
+from ..taylor import TaylorODE
+from .flat import FlatCoordinateFit, SampleQuadrature, sample_grid
+from .kernel import Kernel
+from .system import ParabolicSystem
+
+__all__ = ["SolutionBasedController", "SampledTransformation", "series_weights"]
+
+
+def series_weights(n_series, odd, derivative=False):
+    """Weights ω_k with χ(1) = Σ ω_k c_k (or χ_z(1) if ``derivative``).
+
+    c_k are Taylor coefficients (d^k/dt^k κ = k! c_k); (33) gives
+    ω_k = k!/(2k+1)! (odd), k!/(2k)! (even); derivatives lower the factorial.
+    """
+    w = np.zeros(n_series + 1)
+    for k in range(n_series + 1):
+        power = 2 * k + (1 if odd else 0)
+        if derivative:
+            if power == 0:
+                continue
+            power -= 1
+        w[k] = math.exp(math.lgamma(k + 1) - math.lgamma(power + 1))
+    return w
+
+
+class SampledTransformation:
+    """The preliminary backstepping transformation (6)/(3.12) on M + 1 samples.
+
+    Attributes
+    ----------
+    T : (M+1, M+1)   x̄(z_j) ≈ (T x)_j
+    integral : (M+1,) ∫_0^1 k(1, ζ) x(ζ) dζ ≈ integral @ x
+    integral_dz : (M+1,) ∫_0^1 k_z(1, ζ) x(ζ) dζ ≈ integral_dz @ x
+    k11 : float  k(1, 1) = -r/2
+    """
+
+    def __init__(self, r, boundary0, M, quadrature=None):
+        self.M = int(M)
+        self.kernel = Kernel(r, boundary0)
+        self.quadrature = quadrature or SampleQuadrature(self.M)
+        self.T = np.eye(self.M + 1) - self.quadrature.volterra_matrix(self.kernel)
+        self.integral = self.quadrature.weights(lambda zeta: self.kernel(1.0, zeta))
+        self.integral_dz = self.quadrature.weights(lambda zeta: self.kernel.dz(1.0, zeta))
+        self.k11 = float(self.kernel(1.0, 1.0))
+
+
+class SolutionBasedController(Controller):
+    """u = χ(1, t) + ∫_0^1 k(1, ζ) x(ζ, t) dζ from samples of x at z_j = j / M.
+
+    Parameters
+    ----------
+    system : ParabolicSystem
+    kappa : callable
+        ODE controller κ(w) -> scalar (Assumption 1), analytic, numpy functions.
+    M : int
+        The controller sees x(z_j), z_j = j / M, j = 0..M.
+    n_fit : int
+        Number of fitted flat coordinates (default 10).
+    n_series : int
+        Highest time derivative of κ(w(t)) in the series (33) (default 40).
+        Keep n_series >= 4 n_fit (see README: shorter series diverge).
+    gamma : float
+        Robin gain γ > 0 of the target system for Neumann actuation (3.15).
+    """
+
+    def __init__(self, system, kappa, M=30, n_fit=10, n_series=40, gamma=1.0):
+        if not isinstance(system, ParabolicSystem):
+            raise SbcontrolError("system must be a ParabolicSystem")
+        if not callable(kappa):
+            raise SbcontrolError("kappa must be callable kappa(w)")
+        if int(n_series) != n_series or n_series < 1:
+            raise SbcontrolError(f"n_series must be a positive integer, got {n_series!r}")
+        gamma = float(gamma)
+        if system.actuation == "neumann" and not (np.isfinite(gamma) and gamma > 0):
+            raise SbcontrolError(f"gamma must be finite and > 0, got {gamma!r}")
+        self.system, self.kappa, self.gamma = system, kappa, gamma
+        self.M, self.n_u = int(M), 1
+        self.z = sample_grid(self.M)
+        self.n_fit, self.n_series = int(n_fit), int(n_series)
+        self.transformation = SampledTransformation(system.r, system.boundary0, self.M)
+        self.fit = FlatCoordinateFit(self.M, self.n_fit, odd=system.odd)
+        self.taylor = TaylorODE(system.f, kappa, system.n_w, self.n_series)
+        tr = self.transformation
+        rows = [self.fit.matrix @ tr.T, tr.integral[None, :]]
+        if system.actuation == "neumann":
+            rows += [tr.T[-1:], (tr.integral_dz + tr.k11 * np.eye(self.M + 1)[-1])[None, :]]
+        self._L = np.vstack(rows)                           # all linear work in one matrix
+        self._omega = series_weights(self.n_series, system.odd)
+        self._omega_dz = series_weights(self.n_series, system.odd, derivative=True)
+        self._state_attrs = ()
+        self._check_kappa()
+
+    def _check_kappa(self):
+        w = np.zeros(self.system.n_w)
+        try:
+            val = np.asarray(self.kappa(w), dtype=float)
+        except Exception as exc:  # noqa: BLE001
+            raise SbcontrolError(f"kappa(w) raised {type(exc).__name__}: {exc}") from exc
+        if val.size != 1:
+            raise SbcontrolError(f"kappa(w) must return a scalar, got shape {val.shape}")
+
+    # ------------------------------------------------------------------
+    def _inputs(self, w, x):
+        w = as_finite_vector("w", w, self.system.n_w)
+        x = check_finite("x", x).reshape(-1)
+        if x.size != self.M + 1:
+            raise SbcontrolError(f"x must hold the M+1={self.M + 1} samples, got {x.size}")
+        return w, x
+
+    def kappa_taylor(self, w, x):
+        """Taylor coefficients c_0..c_N of κ(w(t+s)) and the linear terms L x."""
+        w, x = self._inputs(w, x)
+        lin = self._L @ x
+        return self.taylor.coefficients(w, lin[: self.n_fit]), lin
+
+    def lie_derivatives(self, w, x):
+        """φ_k = d^k/dt^k κ(w(t)), k = 0..n_series (18)/(3.44)."""
+        c, _ = self.kappa_taylor(w, x)
+        return c * np.array([math.factorial(k) for k in range(c.size)], dtype=float)
+
+    def chi(self, w, x, z):
+        """χ(z, t) of the Cauchy problem (5)/(3.35) by the truncated series (33)."""
+        c, _ = self.kappa_taylor(w, x)
+        z = np.asarray(z, dtype=float)
+        k = np.arange(c.size)
+        power = 2 * k + (1 if self.system.odd else 0)
+        logf = np.array([math.lgamma(kk + 1) - math.lgamma(p + 1) for kk, p in zip(k, power)])
+        return np.sum(c[:, None] * np.exp(logf)[:, None] * z.reshape(1, -1) ** power[:, None],
+                      axis=0).reshape(z.shape)
+
+    def control(self, t, w, x):
+        c, lin = self.kappa_taylor(w, x)
+        chi1 = float(self._omega @ c)
+        if self.system.actuation == "dirichlet":
+            u = chi1 + lin[self.n_fit]                                  # (3), (3.47)
+        else:
+            xbar1, boundary = lin[self.n_fit + 1], lin[self.n_fit + 2]
+            u = boundary + float(self._omega_dz @ c) - self.gamma * (xbar1 - chi1)
+        if not math.isfinite(u):
+            raise SbcontrolError(
+                f"controller output is not finite at t={t} (series diverged: increase "
+                f"n_series relative to n_fit={self.n_fit})")
+        return np.array([u])

@@ -1,0 +1,190 @@
+"""Simulator of the parabolic PDE-ODE cascade (thesis (3.31), CSL (1)).
+
+Space: Chebyshev collocation on N + 1 Gauss–Lobatto points of [0, 1]
+(spectral, i.e. exponentially convergent for the analytic solutions of this
+class).  The boundary values are eliminated algebraically, leaving the linear
+time-invariant system  v' = A v + B u  for the interior nodal values.
+
+Time: the input is held over each step (zero-order hold), so the PDE part is
+integrated *exactly* by the matrix exponential of the augmented system
+[[A, B], [0, 0]] dt — no CFL restriction, any step is stable.  The cascade
+structure (the PDE does not see w) lets the ODE w' = f(w, y(t)) be integrated
+afterwards by classical RK4 on sub-steps h <= h_max, with the boundary signal
+y(t) evaluated exactly at every stage time (4th order in h).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.interpolate import BarycentricInterpolator
+from scipy.linalg import expm
+
+from ..base import Plant, SbcontrolError, as_finite_vector, check_finite, check_positive
+from .system import ParabolicSystem
+
+__all__ = ["ParabolicPlant", "chebyshev_grid"]
+
+
+def chebyshev_grid(N):
+    """Gauss–Lobatto points z_i = (1 - cos(iπ/N))/2 on [0, 1] and d/dz matrix."""
+    i = np.arange(N + 1)
+    xi = np.cos(np.pi * i / N)                     # 1 .. -1
+    c = np.where((i == 0) | (i == N), 2.0, 1.0) * (-1.0) ** i
+    X = xi[:, None] - xi[None, :]
+    D = np.outer(c, 1.0 / c) / (X + np.eye(N + 1))
+    D -= np.diag(D.sum(axis=1))
+    # reorder to increasing z and scale d/dxi -> d/dz (z = (1 - xi)/2 reversed)
+    z = (1.0 - xi) / 2.0
+    # z increasing with i already: z_0 = 0, z_N = 1;  dz = -dxi/2 -> d/dz = -2 d/dxi
+    return z, -2.0 * D
+
+
+class ParabolicPlant(Plant):
+    """Stateful simulator: ``step(u, dt)``, ``outputs(M)``, snapshots.
+
+    Parameters
+    ----------
+    system : ParabolicSystem
+    w0 : (n_w,) array_like
+        Initial ODE state.
+    x0 : callable or (N+1,) array_like
+        Initial PDE profile x0(z) (vectorised callable) or nodal values on the
+        Chebyshev grid.  Should satisfy the z = 0 boundary condition.
+    N : int
+        Chebyshev degree (spatial resolution); 32–48 resolves the examples to
+        ~1e-10.
+    h_max : float
+        Largest RK4 sub-step (s) of the ODE integration.
+    u0 : float, optional
+        Boundary value assumed before the first step (only used for the outputs
+        at t = 0); defaults to the boundary value of x0 (compatible data).
+    """
+
+    def __init__(self, system, w0, x0, N=40, h_max=1e-3, u0=None):
+        if not isinstance(system, ParabolicSystem):
+            raise SbcontrolError("system must be a ParabolicSystem")
+        if int(N) != N or N < 4:
+            raise SbcontrolError(f"Chebyshev degree N must be an integer >= 4, got {N!r}")
+        self.system = system
+        self.N = int(N)
+        self.h_max = check_positive("h_max", h_max)
+        self.n_u, self.n_w, self.n_x, self.n_y = 1, system.n_w, 1, 1
+        z, D = chebyshev_grid(self.N)
+        self.z_nodes, self.D = z, D
+        D2 = D @ D
+        n = self.N + 1
+        # boundary rows: value (Dirichlet) or derivative (Neumann)
+        e0, e1 = np.eye(n)[0], np.eye(n)[-1]
+        row0 = e0 if system.boundary0 == "dirichlet" else D[0]
+        row1 = e1 if system.actuation == "dirichlet" else D[-1]
+        # solve [row0; row1] v = [0; u] for the boundary values v_0, v_N
+        Bb = np.stack([row0[[0, n - 1]], row1[[0, n - 1]]])           # (2, 2)
+        Bi = np.stack([row0[1:-1], row1[1:-1]])                         # (2, n-2)
+        Binv = np.linalg.inv(Bb)
+        E = -Binv @ Bi                                                  # vb = E vi + e u
+        e = Binv @ np.array([0.0, 1.0])
+        # full nodal vector v = P vi + q u
+        P = np.zeros((n, n - 2))
+        P[1:-1] = np.eye(n - 2)
+        P[[0, n - 1]] = E
+        q = np.zeros(n)
+        q[[0, n - 1]] = e
+        self._P, self._q = P, q
+        self.A = (D2 @ P)[1:-1] + system.r * np.eye(n - 2)
+        self.B = (D2 @ q)[1:-1]
+        # the boundary signal the ODE sees: y = x_z(0) (Dirichlet) or x(0) (Neumann)
+        cy = D[0] if system.boundary0 == "dirichlet" else e0
+        self._cy_i, self._cy_u = cy @ P, cy @ q
+        self._dense = BarycentricInterpolator(z, np.eye(n))(np.linspace(0.0, 1.0, 401))
+        self._sample_cache = {}
+        self._step_cache = {}
+        w0 = as_finite_vector("w0", w0, self.n_w)
+        if callable(x0):
+            v0 = check_finite("x0(z)", np.asarray(x0(z), dtype=float).reshape(-1))
+            if v0.size != n:
+                raise SbcontrolError(f"x0(z) must return {n} values for {n} nodes")
+        else:
+            v0 = as_finite_vector("x0", x0, n)
+        self._initial = (w0.copy(), v0[1:-1].copy(),
+                         float(v0[-1] if system.actuation == "dirichlet" else (D[-1] @ v0))
+                         if u0 is None else float(u0))
+        self._state_attrs = ("t", "w", "v", "u_last")
+        self.reset()
+        system.rhs(self.w, self.y())   # validate f on the initial data
+
+    # state ---------------------------------------------------------------
+    def reset(self):
+        self.t = 0.0
+        self.w = self._initial[0].copy()
+        self.v = self._initial[1].copy()           # interior nodal values
+        self.u_last = self._initial[2]
+
+    def nodal_values(self):
+        """x at the Chebyshev nodes ``z_nodes`` (boundaries from the held input)."""
+        return self._P @ self.v + self._q * self.u_last
+
+    def y(self):
+        """Boundary signal driving the ODE: x_z(0, t) (Dirichlet) or x(0, t)."""
+        return float(self._cy_i @ self.v + self._cy_u * self.u_last)
+
+    def evaluate(self, z):
+        """x(z, t) at arbitrary points z in [0, 1] (spectral interpolation)."""
+        return BarycentricInterpolator(self.z_nodes, self.nodal_values())(np.asarray(z, float))
+
+    def outputs(self, M):
+        S = self._sample_cache.get(M)
+        if S is None:
+            zj = np.arange(M + 1) / M
+            S = BarycentricInterpolator(self.z_nodes, np.eye(self.N + 1))(zj)
+            self._sample_cache[M] = S
+        v = self.nodal_values()
+        return {"w": self.w.copy(), "x": (S @ v)[None, :], "y": np.array([self.y()]),
+                "x_inf": float(np.max(np.abs(self._dense @ v)))}
+
+    # time stepping ---------------------------------------------------------
+    def _step_data(self, dt):
+        key = float(dt)
+        data = self._step_cache.get(key)
+        if data is None:
+            n_sub = max(1, math.ceil(dt / self.h_max - 1e-12))
+            h = dt / n_sub
+            m = self.A.shape[0]
+            aug = np.zeros((m + 1, m + 1))
+            aug[:m, :m], aug[:m, m] = self.A, self.B
+            half = expm(aug * (h / 2))
+            # exact state at every RK stage time s = i h / 2, i = 0..2 n_sub
+            Ys = np.empty((2 * n_sub + 1, m + 1))
+            powv = np.eye(m + 1)
+            for i in range(2 * n_sub + 1):
+                Ys[i] = np.append(self._cy_i, 0.0) @ powv
+                Ys[i, m] += self._cy_u
+                powv = half @ powv
+            full = np.linalg.matrix_power(half, 2 * n_sub)
+            data = (n_sub, h, full[:m, :m], full[:m, m], Ys[:, :m], Ys[:, m])
+            if len(self._step_cache) > 16:
+                self._step_cache.clear()
+            self._step_cache[key] = data
+        return data
+
+    def step(self, u, dt):
+        """Advance by ``dt`` with x(1, t) = u (or x_z(1, t) = u) held constant."""
+        u = float(as_finite_vector("u", u, 1)[0])
+        dt = check_positive("dt", dt)
+        n_sub, h, Phi, Gam, Yv, Yu = self._step_data(dt)
+        ys = Yv @ self.v + Yu * u                     # y at all stage times, exact
+        w = self.w
+        rhs = self.system.rhs
+        for i in range(n_sub):                        # classical RK4
+            y0, y1, y2 = ys[2 * i], ys[2 * i + 1], ys[2 * i + 2]
+            k1 = rhs(w, y0)
+            k2 = rhs(w + 0.5 * h * k1, y1)
+            k3 = rhs(w + 0.5 * h * k2, y1)
+            k4 = rhs(w + h * k3, y2)
+            w = w + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        v = Phi @ self.v + Gam * u
+        if not (np.all(np.isfinite(w)) and np.all(np.isfinite(v))):
+            raise SbcontrolError(f"state became non-finite in the step from t={self.t}; "
+                                 "state left unchanged")
+        self.w, self.v, self.u_last = w, v, u
+        self.t += dt

@@ -1,0 +1,80 @@
+"""Definition of the parabolic PDE-ODE cascade (thesis (3.31), CSL paper (1)).
+
+    w'(t)      = f(w(t), y(t))                      ODE at the unactuated boundary
+    x_t(z, t)  = x_zz(z, t) + r x(z, t),  z in (0, 1)
+    z = 0:  'dirichlet'  x(0, t) = 0,    y(t) = x_z(0, t)   (CSL paper)
+            'neumann'    x_z(0, t) = 0,  y(t) = x(0, t)     (thesis 3.3)
+    z = 1:  'dirichlet'  x(1, t) = u(t)                     (actuation)
+            'neumann'    x_z(1, t) = u(t)                   (thesis Remark 3.2)
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from ..base import SbcontrolError, as_finite_vector
+
+__all__ = ["ParabolicSystem", "BOUNDARY_TYPES"]
+
+BOUNDARY_TYPES = ("dirichlet", "neumann")
+
+
+@dataclass(frozen=True)
+class ParabolicSystem:
+    """Reaction-diffusion equation with a nonlinear ODE at z = 0.
+
+    Parameters
+    ----------
+    r : float
+        Reaction coefficient (1/s); any real value.
+    f : callable
+        ODE right-hand side ``f(w, y) -> (n_w,)``, w of shape (n_w,), y scalar.
+        Must be analytic and written with numpy functions (it is traced by the
+        Taylor engine of the controller).
+    n_w : int
+        ODE order n.
+    boundary0 : {'dirichlet', 'neumann'}
+        Unactuated boundary condition at z = 0.
+    actuation : {'dirichlet', 'neumann'}
+        Type of the actuated boundary condition at z = 1.
+    """
+
+    r: float
+    f: Callable
+    n_w: int
+    boundary0: str = "dirichlet"
+    actuation: str = "dirichlet"
+
+    def __post_init__(self):
+        try:
+            r = float(self.r)
+        except (TypeError, ValueError) as exc:
+            raise SbcontrolError(f"reaction coefficient r must be a number, got {self.r!r}") from exc
+        if not np.isfinite(r):
+            raise SbcontrolError(f"reaction coefficient r must be finite, got {self.r!r}")
+        object.__setattr__(self, "r", r)
+        if int(self.n_w) != self.n_w or self.n_w < 1:
+            raise SbcontrolError(f"n_w must be a positive integer, got {self.n_w!r}")
+        object.__setattr__(self, "n_w", int(self.n_w))
+        for name in ("boundary0", "actuation"):
+            value = str(getattr(self, name)).lower()
+            if value not in BOUNDARY_TYPES:
+                raise SbcontrolError(f"{name} must be one of {BOUNDARY_TYPES}, got {value!r}")
+            object.__setattr__(self, name, value)
+        if not callable(self.f):
+            raise SbcontrolError("f must be callable f(w, y)")
+
+    def rhs(self, w, y):
+        """Evaluate f(w, y) and check shape and finiteness."""
+        try:
+            value = self.f(w, y)
+        except Exception as exc:  # noqa: BLE001 - report the user's error with context
+            raise SbcontrolError(f"f(w, y) raised {type(exc).__name__}: {exc}") from exc
+        return as_finite_vector("f(w, y)", value, self.n_w)
+
+    @property
+    def odd(self):
+        """True if the flat parameterisation uses odd powers (Dirichlet at z = 0)."""
+        return self.boundary0 == "dirichlet"

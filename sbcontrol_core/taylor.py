@@ -1,0 +1,428 @@
+"""Truncated power-series (Taylor-mode) arithmetic over user-supplied ODEs.
+
+The solution-based controllers need the time derivatives of κ(w(t)) along the
+ODE w' = f(w, y(t)) up to a high order N (thesis (3.44), CSL paper (18)), where
+the boundary signal y(t) has known Taylor coefficients (the flat coordinates).
+Symbolic Lie derivatives are far too slow (~45 s for order 6 on the CSL
+example), so the derivatives are computed *exactly* (to round-off) by Taylor
+arithmetic:
+
+1. ``trace`` evaluates the user's plain Python functions f(w, y) and κ(w) once
+   on symbolic placeholders and records a tape of elementary operations
+   (+, -, *, /, powers, exp, log, log1p, sin, cos, tan, sinh, cosh, tanh,
+   arctan, sqrt).  Users write ordinary code with numpy functions
+   (``np.sin(w[0])``); no derivative is ever hand-written.
+2. ``taylor_kernel`` (numba) runs the classical Taylor method on that tape:
+   at order j it computes the j-th coefficient of every tape entry from the
+   lower ones (Cauchy products and the standard recurrences for elementary
+   functions) and gets w_{j+1} = [f]_j / (j + 1).  Cost O(N^2 * tape length).
+
+The result is the Taylor coefficients c_j of κ(w(t0 + s)) = Σ c_j s^j, so the
+j-th time derivative is j! c_j.
+"""
+from __future__ import annotations
+
+import math
+import numbers
+
+import numpy as np
+from numba import njit
+
+from .base import SbcontrolError
+
+__all__ = ["Tape", "trace", "taylor_coefficients"]
+
+# opcodes ------------------------------------------------------------------
+OP_ADD, OP_SUB, OP_MUL, OP_DIV = 0, 1, 2, 3
+OP_ADDC, OP_MULC, OP_RSUBC, OP_RDIVC = 4, 5, 6, 7       # a + c, a * c, c - a, c / a
+OP_EXP, OP_LOG, OP_LOG1P, OP_POWC = 8, 9, 10, 11
+OP_SIN, OP_COS, OP_SINH, OP_COSH = 12, 13, 14, 15        # write (out, aux) pair
+OP_TANH, OP_ARCTAN, OP_TAN, OP_NEG = 16, 17, 18, 19
+OP_COPY = 20
+
+
+class _Node:
+    """Placeholder recorded while tracing a user function."""
+
+    __slots__ = ("tape", "slot")
+    __array_priority__ = 1000
+
+    def __init__(self, tape, slot):
+        self.tape = tape
+        self.slot = slot
+
+    # arithmetic -----------------------------------------------------------
+    def _bin(self, other, op, opc, reverse_opc=None):
+        if isinstance(other, _Node):
+            return self.tape.emit(op, self, other)
+        if isinstance(other, numbers.Real) or (isinstance(other, np.ndarray) and other.ndim == 0):
+            return self.tape.emit(opc, self, None, float(other))
+        return NotImplemented
+
+    def __add__(self, o):
+        return self._bin(o, OP_ADD, OP_ADDC)
+
+    __radd__ = __add__
+
+    def __sub__(self, o):
+        if isinstance(o, numbers.Real):
+            return self.tape.emit(OP_ADDC, self, None, -float(o))
+        return self._bin(o, OP_SUB, None)
+
+    def __rsub__(self, o):
+        if isinstance(o, numbers.Real):
+            return self.tape.emit(OP_RSUBC, self, None, float(o))
+        return NotImplemented
+
+    def __mul__(self, o):
+        return self._bin(o, OP_MUL, OP_MULC)
+
+    __rmul__ = __mul__
+
+    def __truediv__(self, o):
+        if isinstance(o, numbers.Real):
+            return self.tape.emit(OP_MULC, self, None, 1.0 / float(o))
+        return self._bin(o, OP_DIV, None)
+
+    def __rtruediv__(self, o):
+        if isinstance(o, numbers.Real):
+            return self.tape.emit(OP_RDIVC, self, None, float(o))
+        return NotImplemented
+
+    def __neg__(self):
+        return self.tape.emit(OP_NEG, self)
+
+    def __pos__(self):
+        return self
+
+    def __pow__(self, p):
+        if isinstance(p, _Node):
+            return np.exp(p * np.log(self))
+        p = float(p)
+        if p == round(p) and 0 <= p <= 64:
+            return _int_power(self, int(p))
+        return self.tape.emit(OP_POWC, self, None, p)
+
+    def __rpow__(self, base):
+        return np.exp(self * math.log(float(base)))
+
+    # things an analytic f must not do ---------------------------------------
+    def _no_branch(self, *args):
+        raise SbcontrolError(
+            "f and kappa must be analytic expressions of their arguments: comparisons, "
+            "branches, abs/min/max or float() on the state cannot be differentiated by "
+            "Taylor arithmetic")
+
+    __lt__ = __le__ = __gt__ = __ge__ = __bool__ = __float__ = __abs__ = _no_branch
+
+    # numpy ufuncs ---------------------------------------------------------
+    def __array_ufunc__(self, ufunc, method, *inputs, **kwargs):
+        if method != "__call__" or kwargs:
+            return NotImplemented
+        if ufunc in _BINARY:
+            a, b = inputs
+            return _BINARY[ufunc](a, b)
+        handler = _UNARY.get(ufunc)
+        if handler is None or len(inputs) != 1:
+            raise SbcontrolError(f"numpy function {ufunc.__name__} is not supported in f or kappa")
+        return handler(inputs[0])
+
+
+def _int_power(node, p):
+    if p == 0:
+        return 1.0
+    result, base = None, node
+    while p:
+        if p & 1:
+            result = base if result is None else result * base
+        p >>= 1
+        if p:
+            base = base * base
+    return result
+
+
+def _unary(op):
+    def apply(a):
+        if isinstance(a, _Node):
+            return a.tape.emit(op, a)
+        raise TypeError
+    return apply
+
+
+_UNARY = {
+    np.exp: _unary(OP_EXP), np.log: _unary(OP_LOG), np.log1p: _unary(OP_LOG1P),
+    np.sin: _unary(OP_SIN), np.cos: _unary(OP_COS), np.sinh: _unary(OP_SINH),
+    np.cosh: _unary(OP_COSH), np.tanh: _unary(OP_TANH), np.arctan: _unary(OP_ARCTAN),
+    np.tan: _unary(OP_TAN), np.negative: _unary(OP_NEG), np.positive: lambda a: a,
+    np.sqrt: lambda a: a ** 0.5, np.square: lambda a: a * a,
+    np.expm1: lambda a: np.exp(a) - 1.0, np.reciprocal: lambda a: 1.0 / a,
+    np.cbrt: lambda a: a ** (1.0 / 3.0),
+}
+_BINARY = {
+    np.add: lambda a, b: a + b, np.subtract: lambda a, b: a - b,
+    np.multiply: lambda a, b: a * b, np.divide: lambda a, b: a / b,
+    np.true_divide: lambda a, b: a / b, np.power: lambda a, b: a ** b,
+}
+
+
+class Tape:
+    """A recorded sequence of elementary operations over numbered slots.
+
+    Slots 0..n_w-1 hold w, slot n_w holds y; every operation writes one slot
+    (sin/cos-like pairs also an auxiliary slot).  ``outputs`` are the slots of
+    f_1..f_n and of κ.
+    """
+
+    def __init__(self, n_w):
+        self.n_w = n_w
+        self.n_slots = n_w + 1
+        self.ops = []          # (op, a, b, out, aux, const)
+        self.const_slots = {}  # value -> slot (constants appearing as outputs)
+
+    def emit(self, op, a, b=None, const=0.0):
+        out = self.n_slots
+        aux = -1
+        self.n_slots += 1
+        if op in (OP_SIN, OP_COS, OP_SINH, OP_COSH, OP_TANH, OP_ARCTAN, OP_TAN):
+            aux = self.n_slots
+            self.n_slots += 1
+        self.ops.append((op, a.slot, -1 if b is None else b.slot, out, aux, const))
+        return _Node(self, out)
+
+    def slot_of(self, value, name):
+        """Slot of a traced output; constants get a slot of their own."""
+        if isinstance(value, _Node):
+            return value.slot
+        try:
+            c = float(value)
+        except (TypeError, ValueError) as exc:
+            raise SbcontrolError(f"{name} returned a non-numeric entry {value!r}") from exc
+        if not math.isfinite(c):
+            raise SbcontrolError(f"{name} returned a non-finite constant {c}")
+        base = _Node(self, self.n_w)  # any node: OP_MULC by 0 then ADDC c
+        zero = self.emit(OP_MULC, base, None, 0.0)
+        return self.emit(OP_ADDC, zero, None, c).slot
+
+    def arrays(self):
+        ops = np.array([o[0] for o in self.ops], dtype=np.int64)
+        ia = np.array([o[1] for o in self.ops], dtype=np.int64)
+        ib = np.array([o[2] for o in self.ops], dtype=np.int64)
+        io = np.array([o[3] for o in self.ops], dtype=np.int64)
+        ix = np.array([o[4] for o in self.ops], dtype=np.int64)
+        cs = np.array([o[5] for o in self.ops], dtype=float)
+        return ops, ia, ib, io, ix, cs
+
+
+def trace(f, kappa, n_w):
+    """Record ``f(w, y)`` (R^n x R -> R^n) and ``kappa(w)`` (R^n -> R) on a tape.
+
+    Returns
+    -------
+    tape : Tape
+    f_slots : (n_w,) int array, slots of the components of f
+    kappa_slot : int
+    """
+    tape = Tape(n_w)
+    w = np.empty(n_w, dtype=object)
+    for i in range(n_w):
+        w[i] = _Node(tape, i)
+    y = _Node(tape, n_w)
+    try:
+        fw = f(w, y)
+    except SbcontrolError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - report the user's own error clearly
+        raise SbcontrolError(f"tracing f(w, y) failed: {type(exc).__name__}: {exc}") from exc
+    fw = np.asarray(fw, dtype=object).ravel()
+    if fw.shape != (n_w,):
+        raise SbcontrolError(f"f(w, y) must return {n_w} values, got shape {fw.shape}")
+    f_slots = np.array([tape.slot_of(v, "f") for v in fw], dtype=np.int64)
+    try:
+        kw = kappa(w)
+    except SbcontrolError:
+        raise
+    except Exception as exc:  # noqa: BLE001
+        raise SbcontrolError(f"tracing kappa(w) failed: {type(exc).__name__}: {exc}") from exc
+    kw = np.asarray(kw, dtype=object).ravel()
+    if kw.shape != (1,):
+        raise SbcontrolError(f"kappa(w) must return one value, got shape {kw.shape}")
+    kappa_slot = tape.slot_of(kw[0], "kappa")
+    return tape, f_slots, int(kappa_slot)
+
+
+@njit(cache=True)
+def _conv(a, b, j):
+    s = 0.0
+    for i in range(j + 1):
+        s += a[i] * b[j - i]
+    return s
+
+
+@njit(cache=True)
+def _dconv(a, b, j):
+    """(1/j) * sum_{i=1..j} i a_i b_{j-i}: coefficient j of the integral of a' b."""
+    s = 0.0
+    for i in range(1, j + 1):
+        s += i * a[i] * b[j - i]
+    return s / j
+
+
+@njit(cache=True)
+def taylor_kernel(ops, ia, ib, io, ix, cs, n_w, w0, ycoef, N, f_slots, kappa_slot, S):
+    """Taylor coefficients of κ(w(s)) for w' = f(w, y(s)), w(0) = w0.
+
+    ycoef[j] is the j-th Taylor coefficient of y (zero beyond its length);
+    S (n_slots, N + 1) is workspace.  Returns c[0..N].
+    """
+    ny = ycoef.shape[0]
+    for i in range(n_w):
+        S[i, 0] = w0[i]
+    n_ops = ops.shape[0]
+    c = np.zeros(N + 1)
+    for j in range(N + 1):
+        S[n_w, j] = ycoef[j] if j < ny else 0.0
+        for k in range(n_ops):
+            op = ops[k]
+            a = S[ia[k]]
+            o = S[io[k]]
+            if op == 0:
+                o[j] = a[j] + S[ib[k], j]
+            elif op == 1:
+                o[j] = a[j] - S[ib[k], j]
+            elif op == 2:
+                o[j] = _conv(a, S[ib[k]], j)
+            elif op == 3:
+                b = S[ib[k]]
+                s = a[j]
+                for i in range(1, j + 1):
+                    s -= b[i] * o[j - i]
+                o[j] = s / b[0]
+            elif op == 4:
+                o[j] = a[j] + cs[k] if j == 0 else a[j]
+            elif op == 5:
+                o[j] = a[j] * cs[k]
+            elif op == 6:
+                o[j] = cs[k] - a[j] if j == 0 else -a[j]
+            elif op == 7:  # c / a
+                if j == 0:
+                    o[0] = cs[k] / a[0]
+                else:
+                    s = 0.0
+                    for i in range(1, j + 1):
+                        s -= a[i] * o[j - i]
+                    o[j] = s / a[0]
+            elif op == 8:  # exp
+                o[j] = math.exp(a[0]) if j == 0 else _dconv(a, o, j)
+            elif op == 9 or op == 10:  # log, log1p: o' = a'/a
+                if j == 0:
+                    o[0] = math.log(a[0]) if op == 9 else math.log1p(a[0])
+                else:
+                    a0 = a[0] + (1.0 if op == 10 else 0.0)
+                    s = j * a[j]
+                    for i in range(1, j):
+                        s -= i * o[i] * a[j - i]
+                    o[j] = s / (j * a0)
+            elif op == 11:  # a ** p
+                p = cs[k]
+                if j == 0:
+                    o[0] = a[0] ** p
+                else:
+                    s = 0.0
+                    for i in range(1, j + 1):
+                        s += ((p + 1.0) * i - j) * a[i] * o[j - i]
+                    o[j] = s / (j * a[0])
+            elif op == 12 or op == 13:  # sin / cos with aux = the partner
+                x = S[ix[k]]
+                if op == 12:  # o = sin, x = cos
+                    if j == 0:
+                        o[0] = math.sin(a[0])
+                        x[0] = math.cos(a[0])
+                    else:
+                        o[j] = _dconv(a, x, j)
+                        x[j] = -_dconv(a, o, j)
+                else:  # o = cos, x = sin
+                    if j == 0:
+                        o[0] = math.cos(a[0])
+                        x[0] = math.sin(a[0])
+                    else:
+                        x[j] = _dconv(a, o, j)
+                        o[j] = -_dconv(a, x, j)
+            elif op == 14 or op == 15:  # sinh / cosh pair
+                x = S[ix[k]]
+                if j == 0:
+                    if op == 14:
+                        o[0] = math.sinh(a[0])
+                        x[0] = math.cosh(a[0])
+                    else:
+                        o[0] = math.cosh(a[0])
+                        x[0] = math.sinh(a[0])
+                else:
+                    if op == 14:
+                        o[j] = _dconv(a, x, j)
+                        x[j] = _dconv(a, o, j)
+                    else:
+                        x[j] = _dconv(a, o, j)
+                        o[j] = _dconv(a, x, j)
+            elif op == 16 or op == 18:  # tanh (x = 1 - o^2), tan (x = 1 + o^2)
+                x = S[ix[k]]
+                sg = -1.0 if op == 16 else 1.0
+                if j == 0:
+                    o[0] = math.tanh(a[0]) if op == 16 else math.tan(a[0])
+                    x[0] = 1.0 + sg * o[0] * o[0]
+                else:
+                    o[j] = _dconv(a, x, j)
+                    x[j] = sg * _conv(o, o, j)
+            elif op == 17:  # arctan: o' = a' / x, x = 1 + a^2
+                x = S[ix[k]]
+                x[j] = (1.0 if j == 0 else 0.0) + _conv(a, a, j)
+                if j == 0:
+                    o[0] = math.atan(a[0])
+                else:
+                    s = j * a[j]
+                    for i in range(1, j):
+                        s -= i * o[i] * x[j - i]
+                    o[j] = s / (j * x[0])
+            elif op == 19:
+                o[j] = -a[j]
+            else:
+                o[j] = a[j]
+        c[j] = S[kappa_slot, j]
+        if j < N:
+            for i in range(n_w):
+                S[i, j + 1] = S[f_slots[i], j] / (j + 1)
+    return c
+
+
+class TaylorODE:
+    """Taylor coefficients of κ(w(t0 + s)) along w' = f(w, y) for given y-series.
+
+    Parameters
+    ----------
+    f : callable f(w, y) -> (n_w,)
+    kappa : callable kappa(w) -> scalar
+    n_w : int
+    order : int
+        Highest coefficient N computed.
+    """
+
+    def __init__(self, f, kappa, n_w, order):
+        if int(order) != order or order < 0:
+            raise SbcontrolError(f"order must be a non-negative integer, got {order!r}")
+        self.order = int(order)
+        self.n_w = int(n_w)
+        self.tape, self.f_slots, self.kappa_slot = trace(f, kappa, self.n_w)
+        self._arrays = self.tape.arrays()
+        self._work = np.zeros((self.tape.n_slots, self.order + 1))
+
+    def coefficients(self, w, ycoef):
+        """c[0..N] with κ(w(s)) = Σ c_j s^j; ``ycoef`` Taylor coefficients of y."""
+        self._work[:] = 0.0
+        return taylor_kernel(*self._arrays, self.n_w, np.asarray(w, dtype=float),
+                             np.asarray(ycoef, dtype=float), self.order, self.f_slots,
+                             self.kappa_slot, self._work)
+
+
+def taylor_coefficients(f, kappa, w, ycoef, order):
+    """One-shot convenience wrapper around :class:`TaylorODE`."""
+    w = np.asarray(w, dtype=float)
+    return TaylorODE(f, kappa, w.size, order).coefficients(w, ycoef)
