@@ -1,0 +1,222 @@
+"""Plant simulator for class (2.1): method of characteristics on characteristic grids.
+
+Every PDE component k lives on its own grid in the travel time r to its outflow
+boundary (r = phi_k^-(z) for x_-, r = Delta_k^+ - phi_k^+(z) for x_+, see (2.4)),
+with nodes r_m = m h, m = 0..K_k (r_K < Delta_k) plus the inflow boundary node
+r = Delta_k.  Over one sub-step h the transport is therefore an *exact* shift by one
+node; only the source A(z) x (2.1c) is integrated along the characteristic, by Heun's
+method (trapezoid in time, predictor-corrector), with the other components linearly
+interpolated onto the grid of component k.  The node next to the inflow boundary
+receives the boundary value (2.1b)/(2.1d) at the entry time, linearly interpolated in
+time.  The ODE (2.1a) is integrated by Heun's method on the same sub-steps.  The scheme
+is second order for smooth solutions (measured order in the tests); the jumps that an
+incompatible input creates are transported exactly, smeared only by the interpolation
+of the coupling term.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..base import Plant, SbcontrolError, as_finite_vector, check_finite, check_positive
+
+__all__ = ["HyperbolicPlant"]
+
+
+class HyperbolicPlant(Plant):
+    """Simulator of the PDE-ODE system (2.1) with zero-order-hold input.
+
+    Parameters
+    ----------
+    system : HyperbolicSystem
+    x0 : callable
+        ``x0(z)`` for z of shape (m,) returns the initial PDE state, shape (n, m).
+    w0 : array_like (n_w,)
+        Initial ODE state.
+    h : float
+        Simulation sub-step (s); it fixes the characteristic grids (about
+        Delta_k / h nodes per component).  ``step(u, dt)`` needs dt = integer * h.
+    d : callable, optional
+        Disturbance ``d(t)`` -> (n_d,) (default zero).
+    """
+
+    _state_attrs = ("t", "X", "w")
+
+    def __init__(self, system, x0, w0, h, d=None):
+        self.sys = system
+        self.h = check_positive("h", h)
+        self.n_u = system.n_minus
+        self.n_w = system.n_w
+        self.n_x = system.n
+        self.n_y = system.n_minus
+        self._d = d
+        self._w0 = as_finite_vector("w0", w0, system.n_w)
+        if not callable(x0):
+            raise SbcontrolError("x0 must be a callable x0(z) -> (n, m)")
+        self._build_grids()
+        X0 = np.empty(self.L)
+        for k in range(system.n):
+            vals = check_finite("x0(z)", np.asarray(x0(self.z_nodes[k]), dtype=float))
+            if vals.shape != (system.n, self.z_nodes[k].size):
+                raise SbcontrolError(f"x0(z) must return shape (n, m), got {vals.shape}")
+            X0[self.off[k]:self.off[k + 1]] = vals[k]
+        self._X0 = X0
+        self.reset()
+
+    # ------------------------------------------------------------------ grids
+    def _build_grids(self):
+        sys_, h = self.sys, self.h
+        n, nm = sys_.n, sys_.n_minus
+        D = np.abs(sys_.phi1)
+        if np.any(D < 2.0 * h):
+            raise SbcontrolError(f"sub-step h={h} too large: need h <= min travel time / 2 = {D.min() / 2:.4g}")
+        self.z_nodes, self.theta, self.sigma = [], np.empty(n), np.empty(n)
+        off = [0]
+        for k in range(n):
+            K = int(np.ceil(D[k] / h - 1e-9)) - 1
+            r = np.concatenate([h * np.arange(K + 1), [D[k]]])
+            phis = r if k < nm else r - D[k]
+            z = np.clip(sys_.psi(k, phis), 0.0, 1.0)
+            z[0] = 0.0 if k < nm else 1.0
+            z[-1] = 1.0 if k < nm else 0.0
+            self.z_nodes.append(z)
+            self.sigma[k] = D[k] - r[K]              # path length in the inflow cell
+            self.theta[k] = h - self.sigma[k]         # entry time within the sub-step
+            off.append(off[-1] + K + 2)
+        self.off = np.array(off)
+        self.L = off[-1]
+        o = self.off
+        self.i_out = o[:-1].copy()                    # outflow nodes (r = 0)
+        self.i_bnd = o[1:] - 1                        # inflow boundary nodes
+        self.i_K = o[1:] - 2                          # node next to the inflow boundary
+        tgt, src = [], []
+        for k in range(n):
+            tgt.append(np.arange(o[k], o[k + 1] - 2))
+            src.append(np.arange(o[k], o[k + 1] - 2) + 1)
+        self.i_tgt = np.concatenate(tgt)
+        self.i_src = np.concatenate(src)
+        # coupling S_k(z) = sum_j a_kj(z) x_j(z) at the nodes of k: linear interpolation
+        T, C, I0, I1, W = [], [], [], [], []
+        for k in range(n):
+            zk = self.z_nodes[k]
+            Ak = sys_.coupling(zk)
+            for j in range(n):
+                if j == k or not np.any(Ak[k, j]):
+                    continue
+                zj = self.z_nodes[j]
+                order = np.argsort(zj, kind="stable")
+                zs = zj[order]
+                pos = np.clip(np.searchsorted(zs, zk, side="right") - 1, 0, zs.size - 2)
+                wt = np.clip((zk - zs[pos]) / (zs[pos + 1] - zs[pos]), 0.0, 1.0)
+                T.append(o[k] + np.arange(zk.size))
+                C.append(Ak[k, j])
+                I0.append(o[j] + order[pos])
+                I1.append(o[j] + order[pos + 1])
+                W.append(wt)
+        if T:
+            self._cT, self._cC = np.concatenate(T), np.concatenate(C)
+            self._cI0, self._cI1, self._cW = np.concatenate(I0), np.concatenate(I1), np.concatenate(W)
+        else:
+            self._cT = None
+
+    def _source(self, X):
+        if self._cT is None:
+            return np.zeros(self.L)
+        vals = self._cC * ((1.0 - self._cW) * X[self._cI0] + self._cW * X[self._cI1])
+        return np.bincount(self._cT, weights=vals, minlength=self.L)
+
+    def _dist(self, t):
+        if self.sys.n_d == 0:
+            return np.zeros(0)
+        return as_finite_vector("d(t)", self._d(t) if self._d is not None else np.zeros(self.sys.n_d),
+                                self.sys.n_d)
+
+    def _set_boundary(self, X, w, u, t):
+        """Inflow boundary nodes from (2.1b) and (2.1d) with the current outflow values."""
+        sys_, nm = self.sys, self.sys.n_minus
+        xm0 = X[self.i_out[:nm]]
+        xp1 = X[self.i_out[nm:]]
+        X[self.i_bnd[nm:]] = sys_.Q0 @ xm0 + np.asarray(sys_.c(w, xm0, self._dist(t)), float)
+        X[self.i_bnd[:nm]] = sys_.Q1 @ xp1 + u
+
+    # ------------------------------------------------------------------ Plant API
+    def reset(self):
+        self.t = 0.0
+        self.w = self._w0.copy()
+        self.X = self._X0.copy()
+
+    def set_state(self, state):
+        super().set_state(state)
+
+    def _substep(self, u):
+        sys_, h, nm = self.sys, self.h, self.sys.n_minus
+        X, w, t = self.X, self.w, self.t
+        S0 = self._source(X)
+        d0 = self._dist(t)
+        f0 = np.asarray(sys_.f(w, X[self.i_out[:nm]], d0), float)
+        # predictor (explicit Euler along the characteristics)
+        Xp = np.empty_like(X)
+        Xp[self.i_tgt] = X[self.i_src] + h * S0[self.i_src]
+        wp = w + h * f0
+        self._set_boundary(Xp, wp, u, t + h)
+        a = self.theta / h
+        Xb = (1.0 - a) * X[self.i_bnd] + a * Xp[self.i_bnd]
+        Xp[self.i_K] = Xb + self.sigma * S0[self.i_bnd]
+        # corrector (trapezoid along the characteristics, Heun for the ODE)
+        S1 = self._source(Xp)
+        Xn = np.empty_like(X)
+        Xn[self.i_tgt] = X[self.i_src] + 0.5 * h * (S0[self.i_src] + S1[self.i_tgt])
+        f1 = np.asarray(sys_.f(wp, Xp[self.i_out[:nm]], self._dist(t + h)), float)
+        wn = w + 0.5 * h * (f0 + f1)
+        self._set_boundary(Xn, wn, u, t + h)
+        Xb = (1.0 - a) * X[self.i_bnd] + a * Xn[self.i_bnd]
+        Sb = (1.0 - a) * S0[self.i_bnd] + a * S1[self.i_bnd]
+        Xn[self.i_K] = Xb + 0.5 * self.sigma * (Sb + S1[self.i_K])
+        self.X, self.w, self.t = Xn, wn, t + h
+
+    def step(self, u, dt):
+        """Advance by ``dt`` (an integer multiple of ``h``) with ``u`` (n_-,) held constant."""
+        dt = check_positive("dt", dt)
+        u = as_finite_vector("u", u, self.n_u)
+        nsub = int(round(dt / self.h))
+        if nsub < 1 or abs(nsub * self.h - dt) > 1e-9 * max(dt, 1e-300) + 1e-13:
+            raise SbcontrolError(f"dt={dt} must be a positive integer multiple of the plant sub-step h={self.h}")
+        t_end = self.t + dt
+        # right limit of the actuated boundary value (2.1d) at the sample instant: the
+        # time interpolation at the inflow cell then sees the new input only
+        nm = self.sys.n_minus
+        self.X[self.i_bnd[:nm]] = self.sys.Q1 @ self.X[self.i_out[nm:]] + u
+        for _ in range(nsub):
+            self._substep(u)
+        self.t = t_end
+        if not (np.all(np.isfinite(self.X)) and np.all(np.isfinite(self.w))):
+            raise SbcontrolError(f"plant state became non-finite at t={self.t}")
+
+    def component(self, k):
+        """(z, x_k) on the characteristic grid of component k (z ascending)."""
+        z = self.z_nodes[k]
+        v = self.X[self.off[k]:self.off[k + 1]]
+        if z[0] > z[-1]:
+            return z[::-1], v[::-1]
+        return z, v
+
+    def evaluate(self, z):
+        """PDE state at arbitrary z (linear interpolation), shape (n, m)."""
+        z = np.atleast_1d(np.asarray(z, dtype=float))
+        out = np.empty((self.n_x, z.size))
+        for k in range(self.n_x):
+            zk, vk = self.component(k)
+            out[k] = np.interp(z, zk, vk)
+        return out
+
+    def outputs(self, M):
+        M = int(M)
+        if M < 1:
+            raise SbcontrolError(f"M must be a positive integer, got {M}")
+        nm = self.sys.n_minus
+        return {
+            "w": self.w.copy(),
+            "x": self.evaluate(np.arange(M + 1) / M),
+            "y": self.X[self.i_out[:nm]].copy(),
+            "eta": self.X[self.i_out[nm:]].copy(),
+            "x_inf": float(np.max(np.abs(self.X))),
+        }
