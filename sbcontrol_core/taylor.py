@@ -119,13 +119,59 @@ class _Node:
     def __array_ufunc__(self, ufunc, method, *inputs, **kwargs):
         if method != "__call__" or kwargs:
             return NotImplemented
-        if ufunc in _BINARY:
-            a, b = inputs
-            return _BINARY[ufunc](a, b)
+        if any(isinstance(v, np.ndarray) and v.ndim > 0 for v in inputs):
+            # arrays of numbers/nodes: object loops call the Python operators and
+            # the same-named methods below element by element
+            return ufunc(*[_as_object_array(v) for v in inputs])
+        args = [float(v) if isinstance(v, (np.generic, np.ndarray)) else v for v in inputs]
+        if ufunc in _BINARY and len(args) == 2:
+            return _BINARY[ufunc](*args)
         handler = _UNARY.get(ufunc)
-        if handler is None or len(inputs) != 1:
+        if handler is None or len(args) != 1:
             raise SbcontrolError(f"numpy function {ufunc.__name__} is not supported in f or kappa")
-        return handler(inputs[0])
+        return handler(args[0])
+
+    # method forms used by numpy's object-dtype loops (np.sin(array_of_nodes))
+    def exp(self):
+        return self.tape.emit(OP_EXP, self)
+
+    def log(self):
+        return self.tape.emit(OP_LOG, self)
+
+    def log1p(self):
+        return self.tape.emit(OP_LOG1P, self)
+
+    def sin(self):
+        return self.tape.emit(OP_SIN, self)
+
+    def cos(self):
+        return self.tape.emit(OP_COS, self)
+
+    def tan(self):
+        return self.tape.emit(OP_TAN, self)
+
+    def sinh(self):
+        return self.tape.emit(OP_SINH, self)
+
+    def cosh(self):
+        return self.tape.emit(OP_COSH, self)
+
+    def tanh(self):
+        return self.tape.emit(OP_TANH, self)
+
+    def arctan(self):
+        return self.tape.emit(OP_ARCTAN, self)
+
+    def sqrt(self):
+        return self ** 0.5
+
+
+def _as_object_array(v):
+    if isinstance(v, np.ndarray):
+        return v.astype(object)
+    arr = np.empty((), dtype=object)    # wrap a node: no __array_ufunc__ recursion
+    arr[()] = v
+    return arr
 
 
 def _int_power(node, p):
@@ -177,9 +223,15 @@ class Tape:
         self.n_w = n_w
         self.n_slots = n_w + 1
         self.ops = []          # (op, a, b, out, aux, const)
-        self.const_slots = {}  # value -> slot (constants appearing as outputs)
+        self._seen = {}        # (op, a, b, const) -> node: common subexpressions once
 
     def emit(self, op, a, b=None, const=0.0):
+        key = (op, a.slot, -1 if b is None else b.slot, const)
+        if op in (OP_ADD, OP_MUL) and key[2] < key[1]:
+            key = (op, key[2], key[1], const)       # commutative: one canonical order
+        node = self._seen.get(key)
+        if node is not None:
+            return node
         out = self.n_slots
         aux = -1
         self.n_slots += 1
@@ -187,7 +239,8 @@ class Tape:
             aux = self.n_slots
             self.n_slots += 1
         self.ops.append((op, a.slot, -1 if b is None else b.slot, out, aux, const))
-        return _Node(self, out)
+        node = self._seen[key] = _Node(self, out)
+        return node
 
     def slot_of(self, value, name):
         """Slot of a traced output; constants get a slot of their own."""
