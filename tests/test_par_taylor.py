@@ -1,0 +1,122 @@
+"""Taylor arithmetic: exact time derivatives of kappa(w(t)) along the ODE."""
+import math
+from fractions import Fraction
+
+import numpy as np
+import pytest
+import sympy as sp
+
+from sbcontrol_core.base import SbcontrolError
+from sbcontrol_core.examples.csl2024 import f as csl_f, make_kappa
+from sbcontrol_core.taylor import taylor_coefficients
+
+
+def _sympy_series(f_sym, kappa_sym, w0, ycoef, order):
+    """Taylor coefficients φ_k/k! from symbolic Lie derivatives (thesis (3.44)).
+
+    φ_0 = κ(w), φ_{k+1} = ∂φ_k/∂w · f(w, y_0) + Σ_j ∂φ_k/∂y_j y_{j+1}.
+    """
+    n = len(w0)
+    w = sp.symbols(f"w0:{n}")
+    ys = sp.symbols(f"y0:{order + 1}")
+    rhs = f_sym(list(w), ys[0])
+    phi = kappa_sym(list(w))
+    values = {w[i]: w0[i] for i in range(n)}
+    values.update({ys[j]: (math.factorial(j) * ycoef[j] if j < len(ycoef) else 0.0)
+                   for j in range(order + 1)})
+    out = []
+    for k in range(order + 1):
+        out.append(float(phi.evalf(30, subs=values)) / math.factorial(k))
+        if k < order:
+            phi = (sum(sp.diff(phi, w[i]) * rhs[i] for i in range(n))
+                   + sum(sp.diff(phi, ys[j]) * ys[j + 1] for j in range(order)))
+    return np.array(out)
+
+
+def test_csl_lie_derivatives_match_sympy():
+    k0, k1 = 6.0, 5.0
+
+    def f_sym(w, y):
+        return [w[0] * sp.sin(2 * w[0]) + w[1], y - sp.log(1 + w[0] ** 2) + 2 * sp.sin(3 * w[1])]
+
+    def kappa_sym(w):
+        return (sp.log(1 + w[0] ** 2) - 2 * sp.sin(3 * w[1]) - k0 * w[0]
+                - (sp.sin(2 * w[0]) + 2 * w[0] * sp.cos(2 * w[0]) + k1)
+                * (w[0] * sp.sin(2 * w[0]) + w[1]))
+
+    w0, ycoef, order = [0.7, -0.3], [0.5, -0.2, 0.1, 0.05], 4
+    ref = _sympy_series(f_sym, kappa_sym, w0, ycoef, order)
+    got = taylor_coefficients(csl_f, make_kappa({"k0": k0, "k1": k1}), w0, ycoef, order)
+    np.testing.assert_allclose(got, ref, rtol=1e-11, atol=1e-11 * np.abs(ref).max())
+
+
+def test_elementary_functions_match_sympy():
+    """Every supported elementary function, through a scalar ODE, against sympy."""
+    def f(w, y):
+        return np.array([np.tanh(w[0]) + np.arctan(w[1]) * y,
+                         np.exp(-w[0]) / (2 + np.cos(w[1])) + np.sqrt(3 + w[0]) - np.log1p(w[1] ** 2)
+                         + np.sinh(0.5 * w[0]) * np.cosh(w[1]) + np.tan(0.3 * w[1]) + (2 + w[0]) ** 1.5])
+
+    def kappa(w):
+        return np.log(2 + w[0]) * np.sin(w[1]) + 1.0 / (1 + w[0] ** 2)
+
+    def f_sym(w, y):
+        return [sp.tanh(w[0]) + sp.atan(w[1]) * y,
+                sp.exp(-w[0]) / (2 + sp.cos(w[1])) + sp.sqrt(3 + w[0]) - sp.log(1 + w[1] ** 2)
+                + sp.sinh(sp.Rational(1, 2) * w[0]) * sp.cosh(w[1]) + sp.tan(sp.Rational(3, 10) * w[1])
+                + (2 + w[0]) ** sp.Rational(3, 2)]
+
+    def kappa_sym(w):
+        return sp.log(2 + w[0]) * sp.sin(w[1]) + 1 / (1 + w[0] ** 2)
+
+    w0, ycoef, order = [0.4, 0.25], [0.3, 0.2, -0.1], 3
+    ref = _sympy_series(f_sym, kappa_sym, w0, ycoef, order)
+    got = taylor_coefficients(f, kappa, w0, ycoef, order)
+    np.testing.assert_allclose(got, ref, rtol=1e-10, atol=1e-12)
+
+
+def test_linear_case_matches_closed_form_high_order():
+    """Thesis (3.23)/CSL (24): d^k kᵀw = kᵀF^k w + Σ kᵀF^{k-1-l} b y^(l), to order 30."""
+    F = np.array([[0.0, 1.0], [2.0, -1.0]])
+    b = np.array([0.0, 1.0])
+    k = np.array([-8.0, -4.0])
+    w0 = np.array([0.3, -0.2])
+    ycoef = np.array([0.5, 0.1, -0.3, 0.2])
+    order = 30
+    got = taylor_coefficients(lambda w, y: F @ w + b * y, lambda w: k @ w, w0, ycoef, order)
+    Fq = [[Fraction(int(v)) for v in row] for row in F]
+
+    def matvec(A, x):
+        return [sum(a * xi for a, xi in zip(row, x)) for row in A]
+
+    wq = [Fraction(v) for v in w0]
+    for kk in range(order + 1):
+        terms = []
+        x = wq
+        for _ in range(kk):
+            x = matvec(Fq, x)
+        terms.append(sum(Fraction(int(ki)) * xi for ki, xi in zip(k, x)))
+        for l in range(min(kk, ycoef.size)):
+            x = [Fraction(int(v)) for v in b]
+            for _ in range(kk - 1 - l):
+                x = matvec(Fq, x)
+            terms.append(sum(Fraction(int(ki)) * xi for ki, xi in zip(k, x))
+                         * math.factorial(l) * Fraction(ycoef[l]))
+        exact = sum(terms) / math.factorial(kk)
+        scale = sum(abs(t) for t in terms) / math.factorial(kk)
+        assert abs(got[kk] - float(exact)) <= 1e-12 * float(scale)
+
+
+def test_branching_f_is_rejected_with_clear_error():
+    def f(w, y):
+        return np.array([w[0] if w[0] > 0 else -w[0]])
+
+    with pytest.raises(SbcontrolError, match="analytic"):
+        taylor_coefficients(f, lambda w: w[0], [1.0], [0.0], 3)
+
+
+def test_wrong_shapes_are_rejected():
+    with pytest.raises(SbcontrolError, match="must return 2 values"):
+        taylor_coefficients(lambda w, y: np.array([w[0]]), lambda w: w[0], [1.0, 2.0], [0.0], 3)
+    with pytest.raises(SbcontrolError, match="one value"):
+        taylor_coefficients(lambda w, y: w * y, lambda w: w, [1.0, 2.0], [0.0], 3)
