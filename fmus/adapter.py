@@ -317,6 +317,16 @@ class _Adapter(Fmi2Slave):
     def to_xml(self, model_options=dict()):
         root = super().to_xml(model_options)
         root.attrib.pop("generationDateAndTime", None)  # reproducible builds
+        # start values of inputs/outputs come from the core at t = 0 (informative:
+        # the values after exitInitializationMode are exact).  8 significant digits
+        # and |v| < 1e-9 -> 0 make the modelDescription reproducible although two
+        # constructions of a core object may differ by ~1e-10 (LS fits, BLAS).
+        for sv in root.iter("ScalarVariable"):
+            if sv.get("causality") in ("input", "output"):
+                real = sv.find("Real")
+                if real is not None and real.get("start") is not None:
+                    v = float(real.get("start"))
+                    real.set("start", "0" if abs(v) < 1e-9 else f"{v:.8g}")
         units = sorted({v.unit for v in self.vars.values()
                         if isinstance(v, _UnitReal) and v.unit})
         if units:

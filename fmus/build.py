@@ -54,6 +54,15 @@ def _graft(roots=("sbcontrol_core", "fmus")):
 
 
 _graft()
+
+if locals() is not globals():
+    # pythonfmu 0.7.0's findClass() re-executes this file with separate locals on
+    # every fmi2Instantiate and then Py_DECREFs the module dict it only borrowed
+    # (PyModule_GetDict); without this compensation the dict is freed after a few
+    # instantiations (AttributeError "module has no attribute ''", then a segfault).
+    import ctypes as _ctypes
+    _ctypes.pythonapi.Py_IncRef(_ctypes.py_object(globals()))
+
 from fmus.adapter import {base} as Fmi2Slave  # noqa: E402
 
 

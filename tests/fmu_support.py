@@ -1,0 +1,107 @@
+"""Shared helpers of the FMU tests: FMUs built once per test session.
+
+``built(name, M)`` builds (memoized, into one temporary folder removed at exit)
+the plant and controller FMUs of a registered example or of the dummy test
+example ``fmu-dummy`` (tests/fmu_dummy_example.py).
+"""
+from __future__ import annotations
+
+import atexit
+import functools
+import importlib.util
+import shutil
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+TESTS = Path(__file__).resolve().parent
+ROOT = TESTS.parent
+DUMMY_FILE = TESTS / "fmu_dummy_example.py"
+_TMP = Path(tempfile.mkdtemp(prefix="sbcontrol_fmu_tests_"))
+atexit.register(shutil.rmtree, _TMP, True)
+
+REAL = "csl2024"
+
+
+def has_example(name):
+    from sbcontrol_core.examples import _REGISTRY
+    try:
+        return importlib.util.find_spec(_REGISTRY[name]) is not None
+    except ModuleNotFoundError:
+        return False
+
+
+def example(name):
+    if name == "fmu-dummy":
+        import fmu_dummy_example
+        return fmu_dummy_example.EXAMPLE
+    from sbcontrol_core.examples import get_example
+    return get_example(name)
+
+
+def build_kwargs(name):
+    if name == "fmu-dummy":
+        return {"module": "fmu_dummy_example", "extra_files": (str(DUMMY_FILE),)}
+    return {}
+
+
+def fmu_dir(name, M):
+    return _TMP / f"{name}_M{M}"
+
+
+@functools.lru_cache(maxsize=None)
+def built(name, M):
+    """{role: path} of the FMUs of ``name`` at ``M`` (built once per session)."""
+    from fmus.build import build_example
+    return build_example(name, M, fmu_dir(name, M), **build_kwargs(name))
+
+
+def tmpdir():
+    return Path(tempfile.mkdtemp(dir=_TMP))
+
+
+class Instance:
+    """Minimal fmpy wrapper: name-based get/set, captured log, status codes."""
+
+    def __init__(self, path, name="inst", start=True, params=None):
+        from sbcontrol_core.cosim import FmuInstance
+        self.inst = FmuInstance(path, name, unzip_root=str(_TMP))
+        self.fmu = self.inst.fmu
+        self.vr = self.inst.vr
+        self.md = self.inst.md
+        if start:
+            self.start(params)
+
+    def start(self, params=None):
+        self.fmu.setupExperiment(startTime=0.0)
+        for n, v in (params or {}).items():
+            if self.md_var(n).type == "Integer":
+                self.fmu.setInteger([self.vr[n]], [int(v)])
+            else:
+                self.fmu.setReal([self.vr[n]], [float(v)])
+        self.fmu.enterInitializationMode()
+        self.fmu.exitInitializationMode()
+
+    def md_var(self, name):
+        return self.inst.variables[name]
+
+    def get(self, names):
+        return np.array(self.fmu.getReal([self.vr[n] for n in names]))
+
+    def set(self, names, values):
+        self.fmu.setReal([self.vr[n] for n in names], list(map(float, values)))
+
+    def step(self, t, h):
+        """doStep status code (0 ok, 2 discard, ...), never raising."""
+        return self.inst.raw("fmi2DoStep")(self.fmu.component, t, h, 1)
+
+    def names(self, causality):
+        return [v.name for v in self.md.modelVariables if v.causality == causality]
+
+    @property
+    def messages(self):
+        return self.inst.messages
+
+    def close(self):
+        self.inst.close()

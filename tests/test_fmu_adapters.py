@@ -1,0 +1,376 @@
+"""FMI 2 plant/controller FMUs: interface, validation, state, reset, instances, errors."""
+from __future__ import annotations
+
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
+import zipfile
+
+import numpy as np
+import pytest
+
+from fmu_support import REAL, ROOT, Instance, built, example, has_example, tmpdir
+
+CASES = [("fmu-dummy", 10)] + ([(REAL, 30)] if has_example(REAL) else [])
+IDS = [c[0] for c in CASES]
+
+
+@pytest.fixture(params=CASES, ids=IDS, scope="module")
+def case(request):
+    name, M = request.param
+    return name, M, example(name), built(name, M)
+
+
+def _close(a, b):
+    """FMU vs a separately constructed core object.  Not bit for bit: two
+    constructions of the csl2024 controller already differ by ~1e-13 (BLAS
+    rounding depends on buffer alignment); same-instance checks are exact."""
+    np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-11)
+
+
+def _tight(a, b):
+    """Another instance (fresh construction) of the same FMU: equal up to the
+    core's construction rounding (~1e-16)."""
+    np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-13)
+
+
+def _md_root(path):
+    with zipfile.ZipFile(path) as z:
+        return ET.fromstring(z.read("modelDescription.xml"))
+
+
+def _core(ex, M):
+    from sbcontrol_core.examples import resolve_parameters
+    values = resolve_parameters(ex)
+    return ex.make_plant(values), ex.make_controller(values, M)
+
+
+def test_real_example_is_tested():
+    assert has_example(REAL), "csl2024 must exist: the FMU tests run on it"
+
+
+def test_fmpy_validate_no_problems(case):
+    from fmpy.validation import validate_fmu
+    for role, path in case[3].items():
+        problems = validate_fmu(str(path))
+        assert problems == [], f"{role}: {problems}"
+    # and the command line tool says so too
+    out = subprocess.run([sys.executable, "-m", "fmpy", "validate", str(case[3]["plant"])],
+                         capture_output=True, text=True)
+    assert "No problems found" in out.stdout, out.stdout + out.stderr
+
+
+def test_variable_interface(case):
+    name, M, ex, paths = case
+    plant, ctrl = _core(ex, M)
+    root = _md_root(paths["plant"])
+    assert root.get("variableNamingConvention") == "structured"
+    assert root.get("generationDateAndTime") is None
+    cs = root.find("CoSimulation")
+    assert cs.get("canGetAndSetFMUstate") == "true" and cs.get("canSerializeFMUstate") == "true"
+    de = root.find("DefaultExperiment")
+    assert float(de.get("stopTime")) == ex.t_end and float(de.get("stepSize")) == ex.dt
+    svs = {sv.get("name"): sv for sv in root.iter("ScalarVariable")}
+    inputs = [n for n, sv in svs.items() if sv.get("causality") == "input"]
+    outputs = [n for n, sv in svs.items() if sv.get("causality") == "output"]
+    assert inputs == (["u"] if plant.n_u == 1 else [f"u[{i + 1}]" for i in range(plant.n_u)])
+    out = plant.outputs(M)
+    n_w = len(out["w"])
+    xs = [f"x[{j}]" for j in range(M + 1)] if plant.n_x == 1 else \
+        [f"x[{i + 1},{j}]" for i in range(plant.n_x) for j in range(M + 1)]
+    ys = ["y"] if len(out["y"]) == 1 else [f"y[{i + 1}]" for i in range(len(out["y"]))]
+    assert outputs[:n_w + len(xs) + len(ys) + 1] == \
+        [f"w[{i + 1}]" for i in range(n_w)] + xs + ys + ["x_inf"]
+    for n in outputs:
+        assert svs[n].get("initial") == "exact"
+        assert svs[n].find("Real").get("start") is not None
+    # descriptions state the z of every sample; start values are the t = 0 outputs
+    assert f"z = {M}/{M} = 1" in svs[xs[-1]].get("description")
+    assert f"z = 0/{M} = 0" in svs[xs[0]].get("description")
+    starts = np.array([float(svs[n].find("Real").get("start")) for n in xs])
+    np.testing.assert_allclose(starts, np.asarray(out["x"]).ravel(), rtol=1e-7, atol=1e-9)
+    # parameters of the plant side, vector parameters as name[1..s]
+    params = [n for n, sv in svs.items() if sv.get("causality") == "parameter"]
+    expect = []
+    for p in ex.parameters:
+        if p.target in ("plant", "both"):
+            expect += [f"{p.name}[{i + 1}]" for i in range(p.size)] if p.size else [p.name]
+    assert params == expect
+    # no direct feedthrough in the plant, units are declared
+    for unk in root.find("ModelStructure").find("Outputs"):
+        assert unk.get("dependencies") == ""
+    declared = {u.get("name") for u in root.iter("Unit")}
+    used = {r.get("unit") for r in root.iter("Real") if r.get("unit")}
+    assert used <= declared
+    croot = _md_root(paths["controller"])
+    csv = {sv.get("name"): sv for sv in croot.iter("ScalarVariable")}
+    assert [n for n, sv in csv.items() if sv.get("causality") == "input"] == \
+        [f"w[{i + 1}]" for i in range(n_w)] + xs
+    assert [n for n, sv in csv.items() if sv.get("causality") == "output"] == inputs
+    u_start = float(csv[inputs[0]].find("Real").get("start"))
+    assert u_start == pytest.approx(float(ctrl.control(0.0, out["w"], out["x"])[0]), rel=1e-7)
+
+
+def test_build_is_reproducible(case):
+    from fmus.build import build_example
+    from fmu_support import build_kwargs
+    name, M, _, paths = case
+    again = build_example(name, M, tmpdir(), **build_kwargs(name))
+    for role in paths:
+        with zipfile.ZipFile(paths[role]) as a, zipfile.ZipFile(again[role]) as b:
+            assert a.read("modelDescription.xml") == b.read("modelDescription.xml")
+
+
+def _run(inst, u_seq, t0, dt, outs):
+    rows = []
+    for k, u in enumerate(u_seq):
+        inst.set(["u"], [u])
+        assert inst.step(t0 + k * dt, dt) == 0
+        rows.append(inst.get(outs))
+    return np.array(rows)
+
+
+def test_plant_matches_core_and_state_roundtrip(case):
+    name, M, ex, paths = case
+    plant_core, _ = _core(ex, M)
+    p = Instance(paths["plant"], "p")
+    try:
+        outs = p.names("output")
+        dt = ex.dt
+        u_seq = [0.3, -0.2, 0.1, 0.05]
+        ref = []
+        for u in u_seq:
+            plant_core.step(np.array([u]), dt)
+            o = plant_core.outputs(M)
+            ref.append(np.concatenate([o["w"], np.ravel(o["x"]), o["y"], [o["x_inf"]]]))
+        got = _run(p, u_seq, 0.0, dt, outs)
+        _close(got[:, :len(ref[0])], np.array(ref))
+        # snapshot -> step -> restore -> step: bit for bit
+        state = p.fmu.getFMUstate()
+        blob = p.fmu.serializeFMUstate(state)
+        first = _run(p, [0.4, -0.3, 0.2], 4 * dt, dt, outs)
+        p.fmu.setFMUstate(state)
+        second = _run(p, [0.4, -0.3, 0.2], 4 * dt, dt, outs)
+        np.testing.assert_array_equal(first, second)
+        # the serialized state restores the whole core into a fresh instance
+        q = Instance(paths["plant"], "q")
+        try:
+            q.fmu.setFMUstate(q.fmu.deSerializeFMUstate(blob))
+            _tight(_run(q, [0.4, -0.3, 0.2], 4 * dt, dt, outs), first)
+        finally:
+            q.close()
+        p.fmu.freeFMUstate(state)
+    finally:
+        p.close()
+
+
+def test_reset_restores_initial_state_and_parameters(case):
+    name, M, ex, paths = case
+    p = Instance(paths["plant"], "p")
+    try:
+        outs = p.names("output")
+        y0 = p.get(outs)
+        _run(p, [0.5, 0.5, 0.5], 0.0, ex.dt, outs)
+        assert not np.array_equal(p.get(outs), y0)
+        p.fmu.reset()
+        p.start()
+        _tight(p.get(outs), y0)
+        _tight(_run(p, [0.5], 0.0, ex.dt, outs)[0], _run_fresh(paths["plant"], ex.dt, outs))
+    finally:
+        p.close()
+
+
+def _run_fresh(path, dt, outs):
+    q = Instance(path, "fresh")
+    try:
+        return _run(q, [0.5], 0.0, dt, outs)[0]
+    finally:
+        q.close()
+
+
+def test_two_instances_are_independent(case):
+    name, M, ex, paths = case
+    a, b = Instance(paths["plant"], "a"), Instance(paths["plant"], "b")
+    try:
+        outs = a.names("output")
+        ra = _run(a, [0.3, 0.3], 0.0, ex.dt, outs)
+        rb = _run(b, [-0.3, -0.3], 0.0, ex.dt, outs)
+        ra2 = _run(a, [0.3], 2 * ex.dt, ex.dt, outs)
+        c = Instance(paths["plant"], "c")
+        try:
+            rc = _run(c, [0.3, 0.3, 0.3], 0.0, ex.dt, outs)
+        finally:
+            c.close()
+        _close(np.vstack([ra, ra2]), rc)
+        assert not np.array_equal(ra, rb)
+    finally:
+        a.close()
+        b.close()
+
+
+def test_controller_semantics(case):
+    name, M, ex, paths = case
+    plant_core, ctrl_core = _core(ex, M)
+    c = Instance(paths["controller"], "c")
+    try:
+        ins, u_name = c.names("input"), c.names("output")
+        o = plant_core.outputs(M)
+        meas = np.concatenate([o["w"], np.ravel(o["x"])])
+        c.set(ins, meas)
+        u0 = c.get(u_name)
+        _close(u0, ctrl_core.control(0.0, o["w"], o["x"]))
+        # held over the step (any step size), recomputed when inputs change
+        assert c.step(0.0, 0.0123) == 0
+        np.testing.assert_array_equal(c.get(u_name), u0)
+        c.set(ins, 0.5 * meas)
+        u1 = c.get(u_name)
+        ref = ctrl_core.control(0.0123, 0.5 * o["w"], 0.5 * np.asarray(o["x"]))
+        _close(u1, ref)
+        # controller state roundtrip
+        st = c.fmu.getFMUstate()
+        c.set(ins, 0.25 * meas)
+        u2 = c.get(u_name)
+        c.fmu.setFMUstate(st)
+        c.set(ins, 0.25 * meas)
+        np.testing.assert_array_equal(c.get(u_name), u2)
+    finally:
+        c.close()
+
+
+def test_nan_input_is_discarded_with_log_and_instance_survives(case):
+    name, M, ex, paths = case
+    p = Instance(paths["plant"], "p")
+    try:
+        outs = p.names("output")
+        before = p.get(outs)
+        for bad in (float("nan"), float("inf")):
+            p.set(["u"], [bad])
+            status = p.step(0.0, ex.dt)
+            assert status in (2, 3), status          # fmi2Discard / fmi2Error, no crash
+            assert any(s >= 3 and "not finite" in m for s, _, m in p.messages)
+            np.testing.assert_array_equal(p.get(outs), before)   # state unchanged
+        p.set(["u"], [0.1])
+        assert p.step(0.0, ex.dt) == 0                # still usable
+        assert np.all(np.isfinite(p.get(outs)))
+    finally:
+        p.close()
+    c = Instance(paths["controller"], "c")
+    try:
+        ins = c.names("input")
+        c.set(ins[:1], [float("nan")])
+        assert np.isnan(c.get(c.names("output"))).all()
+        assert c.step(0.0, ex.dt) in (2, 3)
+        assert any(s >= 3 for s, _, _ in c.messages)
+    finally:
+        c.close()
+
+
+def test_bad_calls_are_logged_not_fatal(case):
+    name, M, ex, paths = case
+    p = Instance(paths["plant"], "p")
+    try:
+        n_before = len(p.messages)
+        p.fmu.setReal([p.vr["x_inf"]], [3.0])                 # outputs cannot be set
+        p.fmu.getReal([10 ** 6])                             # unknown value reference
+        assert sum(s >= 3 for s, _, _ in p.messages[n_before:]) >= 2
+        p.set(["u"], [0.0])
+        assert p.step(0.0, ex.dt) == 0
+    finally:
+        p.close()
+
+
+def _invalid_parameter(ex):
+    for prm in ex.parameters:
+        if prm.target in ("plant", "both") and np.isfinite(prm.upper):
+            return prm.name if not prm.size else f"{prm.name}[1]", prm.upper + 1
+    for prm in ex.parameters:
+        if prm.target in ("plant", "both") and not prm.size:
+            return prm.name, float("nan")
+    return None
+
+
+def test_invalid_parameter_gives_logged_discard(case):
+    name, M, ex, paths = case
+    bad = _invalid_parameter(ex)
+    assert bad is not None
+    p = Instance(paths["plant"], "p", start=False)
+    try:
+        p.start({bad[0]: bad[1]})
+        assert any(s >= 3 and bad[0].split("[")[0] in m for s, _, m in p.messages), p.messages
+        p.set(["u"], [0.0])
+        assert p.step(0.0, ex.dt) in (2, 3)
+    finally:
+        p.close()
+
+
+def test_parameters_reach_the_core(case):
+    name, M, ex, paths = case
+    from sbcontrol_core.examples import resolve_parameters
+    prm = next(q for q in ex.parameters if q.target in ("plant", "both") and q.size)
+    new = tuple(0.5 * v for v in prm.default)
+    p = Instance(paths["plant"], "p", start=False)
+    try:
+        p.start({f"{prm.name}[{i + 1}]": v for i, v in enumerate(new)})
+        core = ex.make_plant(resolve_parameters(ex, {prm.name: new}))
+        w_ref = np.asarray(core.outputs(M)["w"])
+        w = p.get([f"w[{i + 1}]" for i in range(w_ref.size)])
+        np.testing.assert_array_equal(w, w_ref)
+        _close(p.get(p.names("output")), _outputs_vector(core, M))
+    finally:
+        p.close()
+
+
+def _outputs_vector(core, M):
+    o = core.outputs(M)
+    parts = [o["w"], np.ravel(o["x"]), o["y"], [o["x_inf"]]]
+    if "eta" in o:
+        parts.append(np.ravel(o["eta"]))
+    return np.concatenate([np.asarray(v, dtype=float).ravel() for v in parts])
+
+
+def test_plant_and_controller_fmus_share_a_process():
+    """Different FMUs (examples, roles, M) in one interpreter do not clash,
+    also after the first FMU's unzip folder is gone."""
+    cases = list(CASES)
+    insts = []
+    try:
+        for name, M in cases:
+            paths = built(name, M)
+            insts.append((name, M, Instance(paths["plant"], f"{name}-p"),
+                          Instance(paths["controller"], f"{name}-c")))
+        for name, M, p, c in insts:
+            ex = example(name)
+            plant_core, ctrl_core = _core(ex, M)
+            o = plant_core.outputs(M)
+            _close(p.get(p.names("output"))[:len(o["w"])], o["w"])
+            c.set(c.names("input"), np.concatenate([o["w"], np.ravel(o["x"])]))
+            _close(c.get(c.names("output")), ctrl_core.control(0.0, o["w"], o["x"]))
+            assert len(c.names("input")) == len(o["w"]) + np.size(o["x"])
+    finally:
+        for _, _, p, c in insts:
+            p.close()
+            c.close()
+
+
+def test_fmu_runs_its_bundled_code_in_a_fresh_process():
+    """In a process without sbcontrol imported, the FMU imports its own bundled
+    copy of the core (resources/), runs, and removing the first FMU's folder does
+    not break a second FMU loaded afterwards."""
+    name, M = CASES[-1]
+    paths = built(name, M)
+    dummy = built("fmu-dummy", 10)
+    script = f"""
+import shutil, sys
+from fmpy import simulate_fmu, extract
+d1 = extract({str(paths['plant'])!r})
+r = simulate_fmu(d1, stop_time=0.01, output_interval=0.005, fmi_type='CoSimulation')
+mod = sys.modules['sbcontrol_core']
+assert mod.__file__.startswith(str(d1)), mod.__file__
+shutil.rmtree(d1)
+r2 = simulate_fmu({str(paths['controller'])!r}, stop_time=0.01, output_interval=0.005)
+r3 = simulate_fmu({str(dummy['plant'])!r}, stop_time=0.02, output_interval=0.01)
+print('OK', len(r), len(r2), len(r3))
+"""
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                         cwd=str(tmpdir()), timeout=300)
+    assert out.returncode == 0 and "OK" in out.stdout, out.stdout[-2000:] + out.stderr[-2000:]
