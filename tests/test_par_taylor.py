@@ -103,8 +103,12 @@ def test_linear_case_matches_closed_form_high_order():
             terms.append(sum(Fraction(int(ki)) * xi for ki, xi in zip(k, x))
                          * math.factorial(l) * Fraction(ycoef[l]))
         exact = sum(terms) / math.factorial(kk)
-        scale = sum(abs(t) for t in terms) / math.factorial(kk)
-        assert abs(got[kk] - float(exact)) <= 1e-10 * float(scale)
+        # rounding bound: the same sums with |F|, |b|, |k|, |w|, |y|
+        Fa = np.abs(F)
+        scale = np.abs(k) @ np.linalg.matrix_power(Fa, kk) @ np.abs(w0) + sum(
+            np.abs(k) @ np.linalg.matrix_power(Fa, kk - 1 - l) @ np.abs(b)
+            * math.factorial(l) * abs(ycoef[l]) for l in range(min(kk, ycoef.size)))
+        assert abs(got[kk] - float(exact)) <= 1e-13 * scale / math.factorial(kk)
 
 
 def test_branching_f_is_rejected_with_clear_error():
