@@ -1,0 +1,61 @@
+#!/usr/bin/env python
+"""Build the sbcontrol plant and controller FMUs (FMI 2.0 co-simulation, pythonfmu).
+
+    python build_fmu.py                      # every available example, M = 30
+    python build_fmu.py csl2024 --M 30 60    # selected examples and sample counts
+    python build_fmu.py --fmi3               # also the FMI 3.0 variants (pythonfmu3)
+    python build_fmu.py --out DIR            # DIR/M<M>/ instead of fmus/build/M<M>/
+
+Output (default ``fmus/build/M<M>/``):
+    <example>_plant.fmu, <example>_controller.fmu   FMI 2.0 CS
+    fmi3/<example>_plant_me.fmu, fmi3/<example>_plant_cs.fmu,
+    fmi3/<example>_controller_cs.fmu                 FMI 3.0 (with --fmi3)
+    build_info.json                                  source hash per example
+The modelDescription.xml files are reproducible (no date, content-derived GUID).
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+
+def main(argv=None):
+    from fmus import build
+
+    available = build.available_examples()
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("examples", nargs="*", help=f"examples (default: all of {available})")
+    parser.add_argument("--M", type=int, nargs="+", default=[30],
+                        help="PDE samples z_j = j/M exposed by the FMUs (default 30)")
+    parser.add_argument("--out", default=None, help="output root (default fmus/build)")
+    parser.add_argument("--fmi3", action="store_true", help="also build the FMI 3.0 FMUs")
+    parser.add_argument("--validate", action="store_true", help="run fmpy validate on each FMU")
+    args = parser.parse_args(argv)
+    names = args.examples or available
+    unknown = [n for n in names if n not in available]
+    if unknown:
+        parser.error(f"unknown or unavailable examples {unknown}; available: {available}")
+    problems = 0
+    for M in args.M:
+        out_dir = Path(args.out) / f"M{M}" if args.out else build.default_build_dir(M)
+        for name in names:
+            paths = dict(build.build_example(name, M, out_dir))
+            if args.fmi3:
+                from fmus import build3
+                paths.update(build3.build_example3(name, M, out_dir / "fmi3"))
+            for role, path in paths.items():
+                line = f"{name:18s} M={M:<4d} {role:14s} {path}"
+                if args.validate:
+                    from fmpy.validation import validate_fmu
+                    found = validate_fmu(str(path))
+                    problems += len(found)
+                    line += "  valid" if not found else f"  PROBLEMS: {found}"
+                print(line)
+    return 1 if problems else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,109 @@
+"""Closed loop through the FMUs (fmpy) vs in-process, CLI --fmu, SSP with fmpy.ssp."""
+from __future__ import annotations
+
+import json
+import zipfile
+
+import numpy as np
+import pytest
+
+from fmu_support import REAL, built, build_kwargs, example, fmu_dir, has_example, tmpdir
+
+pytestmark = pytest.mark.skipif(not has_example(REAL), reason="csl2024 not written yet")
+
+
+def _max_diff(a, b):
+    ca, cb = a.columns(), b.columns()
+    assert list(ca) == list(cb)
+    diffs = {k: float(np.max(np.abs(ca[k] - cb[k]))) for k in ca}
+    diffs["x"] = float(np.max(np.abs(a.x - b.x)))
+    return diffs
+
+
+def _fmu_run(name, M, **kw):
+    from sbcontrol_core.cosim import run_fmu_closed_loop
+    built(name, M)
+    return run_fmu_closed_loop(example(name), M=M, fmu_dir=fmu_dir(name, M),
+                               **build_kwargs(name), **kw)
+
+
+def test_fmu_loop_agrees_with_in_process_loop():
+    """Default csl2024 settings (t_end = 5 s, dt = 1 ms, M = 30): every column
+    of result.csv (and the PDE samples) within 1e-9."""
+    from sbcontrol_core.loop import run_closed_loop
+    ex = example(REAL)
+    ref = run_closed_loop(ex, M=30)
+    res = _fmu_run(REAL, 30)
+    assert res.settings["mode"] == "fmu"
+    assert res.time.shape == ref.time.shape
+    diffs = _max_diff(ref, res)
+    assert max(diffs.values()) <= 1e-9, diffs
+
+
+def test_fmpy_marshalling_and_fast_path_agree():
+    a = _fmu_run(REAL, 30, t_end=0.05, fast=True)
+    b = _fmu_run(REAL, 30, t_end=0.05, fast=False)
+    assert max(_max_diff(a, b).values()) <= 1e-9
+
+
+@pytest.mark.parametrize("name", ["fmu-dummy", "thesis-neumann", "parabolic-linear",
+                                  "automatica2023"])
+def test_other_examples_agree(name):
+    if name != "fmu-dummy" and not has_example(name):
+        pytest.skip(f"{name} not written yet")
+    from sbcontrol_core.loop import run_closed_loop
+    ex = example(name)
+    M = 10 if name == "fmu-dummy" else 30
+    t_end = min(ex.t_end, 100 * ex.dt)
+    ref = run_closed_loop(ex, t_end=t_end, M=M)
+    res = _fmu_run(name, M, t_end=t_end)
+    diffs = _max_diff(ref, res)
+    assert max(diffs.values()) <= 1e-9, diffs
+
+
+def test_cli_run_fmu_writes_the_result_files(monkeypatch, capsys):
+    from sbcontrol_core.cli import main
+    from sbcontrol_core.results import read_csv
+    built(REAL, 30)
+    monkeypatch.setenv("SBCONTROL_FMU_DIR", str(fmu_dir(REAL, 30).parent / "cli"))
+    # the CLI builds into SBCONTROL_FMU_DIR/M30 when the FMUs are missing there
+    out = tmpdir()
+    assert main(["run", REAL, "--fmu", "--t-end", "0.1", "--out", str(out)]) == 0
+    for f in ("result.csv", "summary.json", "closed_loop.png"):
+        assert (out / f).stat().st_size > 0
+    info = json.loads((out / "summary.json").read_text())
+    assert info["settings"]["mode"] == "fmu"
+    cols = read_csv(out / "result.csv")
+    assert cols["time"][-1] == pytest.approx(0.1)
+    assert "varpi" in cols and np.all(np.isfinite(cols["u"]))
+    assert REAL in capsys.readouterr().out
+
+
+def test_ssp_file_runs_with_fmpy_ssp():
+    from fmpy.ssp.simulation import simulate_ssp
+
+    from sbcontrol_core.cosim import ssp_parameter_set, write_ssp
+    from sbcontrol_core.examples import resolve_parameters
+    from sbcontrol_core.loop import run_closed_loop
+    ex = example(REAL)
+    built(REAL, 30)
+    path = write_ssp(ex, tmpdir() / "closed_loop.ssp", M=30, fmu_dir=fmu_dir(REAL, 30))
+    with zipfile.ZipFile(path) as z:
+        names = set(z.namelist())
+        ssd = z.read("SystemStructure.ssd").decode()
+    assert {"SystemStructure.ssd", "resources/plant.fmu", "resources/controller.fmu",
+            "resources/plant.ssv", "resources/controller.ssv"} <= names
+    assert "ParameterBinding" in ssd and 'startConnector="x[30]"' in ssd
+    # fmpy.ssp ignores ParameterBindings: pass the parameters explicitly
+    values = resolve_parameters(ex)
+    t_end = 0.5
+    res = simulate_ssp(str(path), stop_time=t_end, step_size=ex.dt,
+                       parameter_set=ssp_parameter_set(ex, values))
+    ref = run_closed_loop(ex, t_end=t_end)
+    assert len(res) == len(ref.time) - 1
+    # fmpy.ssp is a Jacobi master starting from zero connector values: u lags one
+    # step, so the trajectories agree to O(dt), not to rounding
+    assert np.all(np.isfinite(res["plant.w[1]"]))
+    np.testing.assert_allclose(res["plant.w[1]"], ref.w[1:, 0], atol=5e-3)
+    np.testing.assert_allclose(res["plant.w[2]"], ref.w[1:, 1], atol=5e-3)
+    np.testing.assert_allclose(res["controller.u"][50:], ref.u[50:-1, 0], atol=0.05)
