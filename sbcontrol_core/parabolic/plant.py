@@ -173,6 +173,11 @@ class ParabolicPlant(Plant):
         dt = check_positive("dt", dt)
         n_sub, h, Phi, Gam, Yv, Yu = self._step_data(dt)
         ys = Yv @ self.v + Yu * u                     # y at all stage times, exact
+        # At s = 0 the input jump u_last -> u has not yet reached z = 0 (the heat kernel
+        # is ~exp(-1/4s)); the collocation polynomial would feel it at once through its
+        # global stencil (an O(|u - u_last|) artefact lasting ~1/N^4), which costs RK4 an
+        # O(h) error.  Use the pre-jump boundary signal there.
+        ys[0] += self._cy_u * (self.u_last - u)
         w = self.w
         rhs = self.system.rhs
         for i in range(n_sub):                        # classical RK4
