@@ -1,0 +1,191 @@
+"""The FMUs in hosts we did not write: a native C master, libcosim, an FMU container."""
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+import sysconfig
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fmu_support import REAL, TESTS, built, example, fmu_dir, has_example, tmpdir
+
+pytestmark = pytest.mark.skipif(not has_example(REAL), reason="csl2024 not written yet")
+K_STEPS = 50
+
+
+def _reference(t_end):
+    from sbcontrol_core.loop import run_closed_loop
+    return run_closed_loop(example(REAL), t_end=t_end)
+
+
+def _libpython():
+    name = sysconfig.get_config_var("LDLIBRARY") or ""
+    for d in (sysconfig.get_config_var("LIBDIR"), sysconfig.get_config_var("LIBPL")):
+        if d and name and (Path(d) / name).exists():
+            return str(Path(d) / name)
+    return None
+
+
+def _host_env():
+    """What an embedding host needs: PYTHONHOME (stdlib) and PYTHONPATH (site-packages)."""
+    import site
+    env = dict(os.environ)
+    env["PYTHONHOME"] = sys.base_prefix
+    paths = [p for p in site.getsitepackages() + [site.getusersitepackages()] if os.path.isdir(p)]
+    env["PYTHONPATH"] = os.pathsep.join(paths)
+    return env
+
+
+def test_native_c_host_closes_the_loop():
+    cc = shutil.which("cc") or shutil.which("gcc")
+    libpy = _libpython()
+    if cc is None or libpy is None:
+        pytest.skip("needs a C compiler and a shared libpython")
+    from fmpy import extract, read_model_description
+    work = tmpdir()
+    exe = work / "fmu_host"
+    subprocess.run([cc, "-O2", "-o", str(exe), str(TESTS / "c_host" / "fmu_host.c"), "-ldl"],
+                   check=True)
+    paths = built(REAL, 30)
+    md = {r: read_model_description(str(p)) for r, p in paths.items()}
+    dirs = {r: extract(str(p), unzipdir=str(work / r)) for r, p in paths.items()}
+    vr = {r: {v.name: v.valueReference for v in m.modelVariables} for r, m in md.items()}
+    c_in = [v.name for v in md["controller"].modelVariables if v.causality == "input"]
+    u = [v.name for v in md["controller"].modelVariables if v.causality == "output"]
+    dt = example(REAL).dt
+    cfg = [libpy]
+    for r in ("plant", "controller"):
+        cfg += [str(dirs[r]), md[r].coSimulation.modelIdentifier, md[r].guid]
+    cfg += [repr(dt), str(K_STEPS)]
+    cfg += [str(len(c_in))] + [str(vr["plant"][n]) for n in c_in]
+    cfg += [str(len(c_in))] + [str(vr["controller"][n]) for n in c_in]
+    cfg += [str(len(u))] + [str(vr["controller"][n]) for n in u]
+    cfg += [str(len(u))] + [str(vr["plant"][n]) for n in u]
+    (work / "host.cfg").write_text("\n".join(cfg) + "\n")
+    out = subprocess.run([str(exe), str(work / "host.cfg")], capture_output=True, text=True,
+                         env=_host_env(), cwd=str(work), timeout=300)
+    assert out.returncode == 0, out.stderr[-3000:]
+    data = np.loadtxt(out.stdout.splitlines())
+    ref = _reference(K_STEPS * dt)
+    assert data.shape == (K_STEPS + 1, 1 + len(u) + len(c_in))
+    np.testing.assert_allclose(data[:, 0], ref.time, atol=1e-12)
+    np.testing.assert_allclose(data[:, 1], ref.u[:, 0], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(data[:, 2:4], ref.w, rtol=0, atol=1e-9)
+
+
+# ---------------------------------------------------------------------------- libcosim
+def _libcosim():
+    try:
+        import libcosimpy.CosimExecution  # noqa: F401
+    except Exception as exc:   # pragma: no cover - CI installs it (extra "hosts")
+        pytest.skip(f"libcosimpy not installable here: {exc}")
+
+
+def _cosim_run(execution, slaves, names, t_end, dt):
+    from libcosimpy.CosimObserver import CosimObserver
+    obs = CosimObserver.create_last_value()
+    assert execution.add_observer(observer=obs)
+    n = int(round(t_end / dt))
+    rows = []
+    for _ in range(n):
+        assert execution.step()
+        rows.append([obs.last_real_values(slave_index=slaves[r], variable_references=[vr])[0]
+                     for r, vr in names])
+    return np.array(rows)
+
+
+def test_libcosim_runs_the_closed_loop_from_explicit_connections():
+    _libcosim()
+    from fmpy import read_model_description
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimSlave import CosimLocalSlave
+    paths = built(REAL, 30)
+    dt = example(REAL).dt
+    md = {r: read_model_description(str(p)) for r, p in paths.items()}
+    vr = {r: {v.name: v.valueReference for v in m.modelVariables} for r, m in md.items()}
+    execution = CosimExecution.from_step_size(step_size=int(round(dt * 1e9)))
+    slaves = {}
+    for role in ("plant", "controller"):
+        slave = CosimLocalSlave(fmu_path=str(paths[role]), instance_name=role)
+        slaves[role] = execution.add_local_slave(local_slave=slave)
+        assert slaves[role] >= 0
+    for name in [v.name for v in md["controller"].modelVariables if v.causality == "input"]:
+        assert execution.connect_variables(slaves["plant"], vr["plant"][name],
+                                           slaves["controller"], vr["controller"][name])
+    assert execution.connect_variables(slaves["controller"], vr["controller"]["u"],
+                                       slaves["plant"], vr["plant"]["u"])
+    t_end = 0.2
+    got = _cosim_run(execution, slaves, [("plant", vr["plant"]["w[1]"]),
+                                         ("plant", vr["plant"]["w[2]"]),
+                                         ("controller", vr["controller"]["u"])], t_end, dt)
+    ref = _reference(t_end)
+    # libcosim's fixed-step algorithm is a Jacobi master (u lags one step)
+    assert np.all(np.isfinite(got))
+    np.testing.assert_allclose(got[:, 0], ref.w[1:, 0], atol=5e-3)
+    np.testing.assert_allclose(got[:, 1], ref.w[1:, 1], atol=5e-3)
+    _compare_with_fmpy_ssp(got, t_end, dt)
+
+
+def _compare_with_fmpy_ssp(got, t_end, dt):
+    """Same Jacobi scheme as fmpy.ssp -> the two third-party runs agree closely."""
+    from fmpy.ssp.simulation import simulate_ssp
+
+    from sbcontrol_core.cosim import ssp_parameter_set, write_ssp
+    from sbcontrol_core.examples import resolve_parameters
+    ex = example(REAL)
+    path = write_ssp(ex, tmpdir() / "cl.ssp", M=30, fmu_dir=fmu_dir(REAL, 30))
+    res = simulate_ssp(str(path), stop_time=t_end, step_size=dt,
+                       parameter_set=ssp_parameter_set(ex, resolve_parameters(ex)))
+    np.testing.assert_allclose(got[:, 0], res["plant.w[1]"][:len(got)], atol=2e-3)
+
+
+def test_libcosim_runs_our_ssp_file():
+    _libcosim()
+    from libcosimpy.CosimExecution import CosimExecution
+
+    from sbcontrol_core.cosim import write_ssp
+    ex = example(REAL)
+    built(REAL, 30)
+    work = tmpdir()
+    path = write_ssp(ex, work / "closed_loop.ssp", M=30, fmu_dir=fmu_dir(REAL, 30))
+    unpacked = work / "ssp"
+    with zipfile.ZipFile(path) as z:
+        z.extractall(unpacked)
+    execution = CosimExecution.from_ssp_file(ssp_path=str(unpacked),
+                                             step_size=int(round(ex.dt * 1e9)))
+    infos = {s.name.decode(): s.index for s in execution.slave_infos()}
+    assert set(infos) == {"plant", "controller"}
+    from fmpy import read_model_description
+    vr = {v.name: v.valueReference
+          for v in read_model_description(str(fmu_dir(REAL, 30) / "csl2024_plant.fmu")).modelVariables}
+    t_end = 0.2
+    got = _cosim_run(execution, infos, [("plant", vr["w[1]"]), ("plant", vr["w[2]"])], t_end, ex.dt)
+    ref = _reference(t_end)
+    np.testing.assert_allclose(got[:, 0], ref.w[1:, 0], atol=5e-3)
+    np.testing.assert_allclose(got[:, 1], ref.w[1:, 1], atol=5e-3)
+
+
+# ------------------------------------------------------------------- FMU container
+def test_fmu_container_of_plant_and_controller_runs_in_fmpy():
+    try:
+        from fmu_manipulation_toolbox.assembly import Assembly  # noqa: F401
+    except Exception as exc:   # pragma: no cover - CI installs it (extra "hosts")
+        pytest.skip(f"fmu-manipulation-toolbox not installable here: {exc}")
+    from fmus.hosts import build_container
+    paths = built(REAL, 30)
+    ex = example(REAL)
+    container = build_container(paths, tmpdir() / "csl2024_closed_loop.fmu", step_size=ex.dt)
+    from fmpy import simulate_fmu
+    from fmpy.validation import validate_fmu
+    assert validate_fmu(str(container)) == []
+    t_end = 0.2
+    res = simulate_fmu(str(container), stop_time=t_end, step_size=ex.dt, output_interval=ex.dt,
+                       output=["w[1]", "w[2]", "u"])
+    ref = _reference(t_end)
+    assert np.all(np.isfinite(res["w[1]"]))
+    np.testing.assert_allclose(res["w[1]"], ref.w[:len(res), 0], atol=5e-3)
