@@ -257,13 +257,12 @@ class Tape:
         return self.emit(OP_ADDC, zero, None, c).slot
 
     def arrays(self):
-        ops = np.array([o[0] for o in self.ops], dtype=np.int64)
-        ia = np.array([o[1] for o in self.ops], dtype=np.int64)
-        ib = np.array([o[2] for o in self.ops], dtype=np.int64)
-        io = np.array([o[3] for o in self.ops], dtype=np.int64)
-        ix = np.array([o[4] for o in self.ops], dtype=np.int64)
+        """(code (n_ops, 5) int64: opcode, a, b, out, aux; constants (n_ops,))."""
+        code = np.array([o[:5] for o in self.ops], dtype=np.int64).reshape(-1, 5)
+        # a missing second operand points at slot 0 (never read)
+        code[code < 0] = 0
         cs = np.array([o[5] for o in self.ops], dtype=float)
-        return ops, ia, ib, io, ix, cs
+        return code, cs
 
 
 def trace(f, kappa, n_w):
@@ -303,142 +302,139 @@ def trace(f, kappa, n_w):
     return tape, f_slots, int(kappa_slot)
 
 
-@njit(cache=True)
-def _conv(a, b, j):
+@njit(cache=True, inline="always", error_model="numpy")
+def _conv(S, a, b, j):
+    """Coefficient j of the product of rows a and b."""
     s = 0.0
     for i in range(j + 1):
-        s += a[i] * b[j - i]
+        s += S[a, i] * S[b, j - i]
     return s
 
 
-@njit(cache=True)
-def _dconv(a, b, j):
-    """(1/j) * sum_{i=1..j} i a_i b_{j-i}: coefficient j of the integral of a' b."""
+@njit(cache=True, inline="always", error_model="numpy")
+def _dconv(S, a, b, j):
+    """(1/j) Σ_{i=1..j} i a_i b_{j-i}: coefficient j of the antiderivative of a' b."""
     s = 0.0
     for i in range(1, j + 1):
-        s += i * a[i] * b[j - i]
+        s += i * S[a, i] * S[b, j - i]
     return s / j
 
 
-@njit(cache=True)
-def taylor_kernel(ops, ia, ib, io, ix, cs, n_w, w0, ycoef, N, f_slots, kappa_slot, S):
+@njit(cache=True, error_model="numpy")
+def taylor_kernel(code, cs, n_w, w0, ycoef, N, f_slots, kappa_slot, S):
     """Taylor coefficients of κ(w(s)) for w' = f(w, y(s)), w(0) = w0.
 
-    ycoef[j] is the j-th Taylor coefficient of y (zero beyond its length);
-    S (n_slots, N + 1) is workspace.  Returns c[0..N].
+    ``code`` (n_ops, 5) holds (opcode, a, b, out, aux) per tape entry, ``cs`` the
+    constants; ycoef[j] is the j-th Taylor coefficient of y (zero beyond its
+    length); S (n_slots, N + 1) is workspace.  Returns c[0..N].
     """
     ny = ycoef.shape[0]
     for i in range(n_w):
         S[i, 0] = w0[i]
-    n_ops = ops.shape[0]
-    c = np.zeros(N + 1)
+    n_ops = code.shape[0]
+    c = np.empty(N + 1)
     for j in range(N + 1):
         S[n_w, j] = ycoef[j] if j < ny else 0.0
         for k in range(n_ops):
-            op = ops[k]
-            a = S[ia[k]]
-            o = S[io[k]]
+            op = code[k, 0]
+            a = code[k, 1]
+            b = code[k, 2]
+            o = code[k, 3]
+            x = code[k, 4]
             if op == 0:
-                o[j] = a[j] + S[ib[k], j]
+                S[o, j] = S[a, j] + S[b, j]
             elif op == 1:
-                o[j] = a[j] - S[ib[k], j]
+                S[o, j] = S[a, j] - S[b, j]
             elif op == 2:
-                o[j] = _conv(a, S[ib[k]], j)
-            elif op == 3:
-                b = S[ib[k]]
-                s = a[j]
+                S[o, j] = _conv(S, a, b, j)
+            elif op == 3:  # a / b
+                s = S[a, j]
                 for i in range(1, j + 1):
-                    s -= b[i] * o[j - i]
-                o[j] = s / b[0]
+                    s -= S[b, i] * S[o, j - i]
+                S[o, j] = s / S[b, 0]
             elif op == 4:
-                o[j] = a[j] + cs[k] if j == 0 else a[j]
+                S[o, j] = S[a, j] + cs[k] if j == 0 else S[a, j]
             elif op == 5:
-                o[j] = a[j] * cs[k]
+                S[o, j] = S[a, j] * cs[k]
             elif op == 6:
-                o[j] = cs[k] - a[j] if j == 0 else -a[j]
+                S[o, j] = cs[k] - S[a, j] if j == 0 else -S[a, j]
             elif op == 7:  # c / a
                 if j == 0:
-                    o[0] = cs[k] / a[0]
+                    S[o, 0] = cs[k] / S[a, 0]
                 else:
                     s = 0.0
                     for i in range(1, j + 1):
-                        s -= a[i] * o[j - i]
-                    o[j] = s / a[0]
+                        s -= S[a, i] * S[o, j - i]
+                    S[o, j] = s / S[a, 0]
             elif op == 8:  # exp
-                o[j] = math.exp(a[0]) if j == 0 else _dconv(a, o, j)
-            elif op == 9 or op == 10:  # log, log1p: o' = a'/a
+                S[o, j] = math.exp(S[a, 0]) if j == 0 else _dconv(S, a, o, j)
+            elif op == 9 or op == 10:  # log, log1p: o' = a' / a
                 if j == 0:
-                    o[0] = math.log(a[0]) if op == 9 else math.log1p(a[0])
+                    S[o, 0] = math.log(S[a, 0]) if op == 9 else math.log1p(S[a, 0])
                 else:
-                    a0 = a[0] + (1.0 if op == 10 else 0.0)
-                    s = j * a[j]
+                    a0 = S[a, 0] + (1.0 if op == 10 else 0.0)
+                    s = j * S[a, j]
                     for i in range(1, j):
-                        s -= i * o[i] * a[j - i]
-                    o[j] = s / (j * a0)
+                        s -= i * S[o, i] * S[a, j - i]
+                    S[o, j] = s / (j * a0)
             elif op == 11:  # a ** p
                 p = cs[k]
                 if j == 0:
-                    o[0] = a[0] ** p
+                    S[o, 0] = S[a, 0] ** p
                 else:
                     s = 0.0
                     for i in range(1, j + 1):
-                        s += ((p + 1.0) * i - j) * a[i] * o[j - i]
-                    o[j] = s / (j * a[0])
-            elif op == 12 or op == 13:  # sin / cos with aux = the partner
-                x = S[ix[k]]
-                if op == 12:  # o = sin, x = cos
-                    if j == 0:
-                        o[0] = math.sin(a[0])
-                        x[0] = math.cos(a[0])
-                    else:
-                        o[j] = _dconv(a, x, j)
-                        x[j] = -_dconv(a, o, j)
-                else:  # o = cos, x = sin
-                    if j == 0:
-                        o[0] = math.cos(a[0])
-                        x[0] = math.sin(a[0])
-                    else:
-                        x[j] = _dconv(a, o, j)
-                        o[j] = -_dconv(a, x, j)
-            elif op == 14 or op == 15:  # sinh / cosh pair
-                x = S[ix[k]]
+                        s += ((p + 1.0) * i - j) * S[a, i] * S[o, j - i]
+                    S[o, j] = s / (j * S[a, 0])
+            elif op == 12:  # o = sin, x = cos
                 if j == 0:
-                    if op == 14:
-                        o[0] = math.sinh(a[0])
-                        x[0] = math.cosh(a[0])
-                    else:
-                        o[0] = math.cosh(a[0])
-                        x[0] = math.sinh(a[0])
+                    S[o, 0] = math.sin(S[a, 0])
+                    S[x, 0] = math.cos(S[a, 0])
                 else:
-                    if op == 14:
-                        o[j] = _dconv(a, x, j)
-                        x[j] = _dconv(a, o, j)
-                    else:
-                        x[j] = _dconv(a, o, j)
-                        o[j] = _dconv(a, x, j)
+                    S[o, j] = _dconv(S, a, x, j)
+                    S[x, j] = -_dconv(S, a, o, j)
+            elif op == 13:  # o = cos, x = sin
+                if j == 0:
+                    S[o, 0] = math.cos(S[a, 0])
+                    S[x, 0] = math.sin(S[a, 0])
+                else:
+                    S[x, j] = _dconv(S, a, o, j)
+                    S[o, j] = -_dconv(S, a, x, j)
+            elif op == 14:  # o = sinh, x = cosh
+                if j == 0:
+                    S[o, 0] = math.sinh(S[a, 0])
+                    S[x, 0] = math.cosh(S[a, 0])
+                else:
+                    S[o, j] = _dconv(S, a, x, j)
+                    S[x, j] = _dconv(S, a, o, j)
+            elif op == 15:  # o = cosh, x = sinh
+                if j == 0:
+                    S[o, 0] = math.cosh(S[a, 0])
+                    S[x, 0] = math.sinh(S[a, 0])
+                else:
+                    S[x, j] = _dconv(S, a, o, j)
+                    S[o, j] = _dconv(S, a, x, j)
             elif op == 16 or op == 18:  # tanh (x = 1 - o^2), tan (x = 1 + o^2)
-                x = S[ix[k]]
                 sg = -1.0 if op == 16 else 1.0
                 if j == 0:
-                    o[0] = math.tanh(a[0]) if op == 16 else math.tan(a[0])
-                    x[0] = 1.0 + sg * o[0] * o[0]
+                    S[o, 0] = math.tanh(S[a, 0]) if op == 16 else math.tan(S[a, 0])
+                    S[x, 0] = 1.0 + sg * S[o, 0] * S[o, 0]
                 else:
-                    o[j] = _dconv(a, x, j)
-                    x[j] = sg * _conv(o, o, j)
+                    S[o, j] = _dconv(S, a, x, j)
+                    S[x, j] = sg * _conv(S, o, o, j)
             elif op == 17:  # arctan: o' = a' / x, x = 1 + a^2
-                x = S[ix[k]]
-                x[j] = (1.0 if j == 0 else 0.0) + _conv(a, a, j)
+                S[x, j] = (1.0 if j == 0 else 0.0) + _conv(S, a, a, j)
                 if j == 0:
-                    o[0] = math.atan(a[0])
+                    S[o, 0] = math.atan(S[a, 0])
                 else:
-                    s = j * a[j]
+                    s = j * S[a, j]
                     for i in range(1, j):
-                        s -= i * o[i] * x[j - i]
-                    o[j] = s / (j * x[0])
+                        s -= i * S[o, i] * S[x, j - i]
+                    S[o, j] = s / (j * S[x, 0])
             elif op == 19:
-                o[j] = -a[j]
+                S[o, j] = -S[a, j]
             else:
-                o[j] = a[j]
+                S[o, j] = S[a, j]
         c[j] = S[kappa_slot, j]
         if j < N:
             for i in range(n_w):
@@ -466,16 +462,21 @@ class TaylorODE:
         self.tape, self.f_slots, self.kappa_slot = trace(f, kappa, self.n_w)
         self._arrays = self.tape.arrays()
         self._work = np.zeros((self.tape.n_slots, self.order + 1))
+        # compile / load the numba kernel now, not inside the first control step
+        self.coefficients(np.zeros(self.n_w), np.zeros(1))
 
     def coefficients(self, w, ycoef):
-        """c[0..N] with κ(w(s)) = Σ c_j s^j; ``ycoef`` Taylor coefficients of y."""
-        self._work[:] = 0.0
-        return taylor_kernel(*self._arrays, self.n_w, np.asarray(w, dtype=float),
-                             np.asarray(ycoef, dtype=float), self.order, self.f_slots,
+        """c[0..N] with κ(w(s)) = Σ c_j s^j; ``ycoef`` Taylor coefficients of y.
+
+        ``w`` and ``ycoef`` must be float64 arrays (every entry of the workspace
+        read at order j is written before, so it is not cleared).
+        """
+        code, cs = self._arrays
+        return taylor_kernel(code, cs, self.n_w, w, ycoef, self.order, self.f_slots,
                              self.kappa_slot, self._work)
 
 
 def taylor_coefficients(f, kappa, w, ycoef, order):
     """One-shot convenience wrapper around :class:`TaylorODE`."""
     w = np.asarray(w, dtype=float)
-    return TaylorODE(f, kappa, w.size, order).coefficients(w, ycoef)
+    return TaylorODE(f, kappa, w.size, order).coefficients(w, np.asarray(ycoef, dtype=float))
