@@ -60,15 +60,59 @@ def parameter_assignments(example, values, role):
     return out
 
 
+import itertools
+
+_COUNTER = itertools.count(1)
+_LOG_SINKS = {}      # instance name -> message list of the live FmuInstance
+_CALLBACKS = []
+
+
+def _callbacks():
+    """One process-wide fmi2CallbackFunctions with fmpy's formatting proxy.
+
+    fmpy's native logger proxy keeps a single global pointer to the Python
+    logger; per-instance callbacks would leave it dangling once an instance is
+    gone (a later FMU's log message then crashes the process).  So one logger,
+    kept alive forever, dispatches by instance name (others are printed as
+    fmpy does).
+    """
+    if _CALLBACKS:
+        return _CALLBACKS[0]
+    from fmpy.fmi1 import calloc, free
+    from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                           fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+
+    def _log(env, name, status, category, message):
+        name = (name or b"").decode(errors="replace")
+        entry = (int(status), (category or b"").decode(errors="replace"),
+                 (message or b"").decode(errors="replace"))
+        sink = _LOG_SINKS.get(name)
+        if sink is not None:
+            sink.append(entry)
+        else:
+            label = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"][min(entry[0], 5)]
+            print(f"[{label}] {entry[2]}")
+
+    cb = fmi2CallbackFunctions()
+    cb.logger = fmi2CallbackLoggerTYPE(_log)
+    cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+    cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+    try:
+        from fmpy.logging import addLoggerProxy
+        addLoggerProxy(ctypes.byref(cb))
+    except Exception:       # pragma: no cover - the proxy only formats varargs
+        pass
+    _CALLBACKS.append(cb)
+    return cb
+
+
 class FmuInstance:
     """One FMI 2 co-simulation instance through fmpy, with collected log messages."""
 
     def __init__(self, path, instance_name, unzip_root=None, logging_on=True):
+        instance_name = f"{instance_name}#{next(_COUNTER)}"   # unique: routes the log
         from fmpy import extract, read_model_description
-        from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE,
-                               fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions,
-                               fmi2CallbackLoggerTYPE)
-        from fmpy.fmi1 import calloc, free
+        from fmpy.fmi2 import FMU2Slave
         self.path = Path(path)
         self.md = read_model_description(str(path))
         self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
@@ -76,20 +120,10 @@ class FmuInstance:
         self.messages = []
         self._unzip = extract(str(path), unzipdir=tempfile.mkdtemp(prefix="sbc_fmu_", dir=unzip_root))
 
-        def _log(env, name, status, category, message):
-            self.messages.append((int(status), (category or b"").decode(errors="replace"),
-                                  (message or b"").decode(errors="replace")))
-
-        cb = fmi2CallbackFunctions()
-        cb.logger = fmi2CallbackLoggerTYPE(_log)
-        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        try:
-            from fmpy.logging import addLoggerProxy
-            addLoggerProxy(ctypes.byref(cb))
-        except Exception:       # pragma: no cover - proxy only formats varargs
-            pass
-        self._callbacks = cb
+        _LOG_SINKS[instance_name] = self.messages
+        self._instance_name = instance_name
+        self._callbacks = _callbacks()
+        cb = self._callbacks
         self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self._unzip,
                              modelIdentifier=self.md.coSimulation.modelIdentifier,
                              instanceName=instance_name)
@@ -172,6 +206,7 @@ class FmuInstance:
         except Exception:
             pass
         shutil.rmtree(self._unzip, ignore_errors=True)
+        _LOG_SINKS.pop(self._instance_name, None)
 
 
 def run_fmu_closed_loop(example, t_end=None, dt=None, M=30, params=None, progress=False,

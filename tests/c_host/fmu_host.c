@@ -19,6 +19,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <unistd.h>
 
 typedef void *fmi2Component;
 typedef void *fmi2ComponentEnvironment;
@@ -190,5 +191,10 @@ int main(int argc, char **argv) {
     ctrl.free_instance(ctrl.c);
     free(y);
     free(u);
-    return 0;
+    /* Exit without running the FMU libraries' destructors: each pythonfmu 0.7.0
+     * binary finalizes "its" interpreter when unloaded, and with two of them in one
+     * process the second one touches a finalized interpreter (segfault at exit). */
+    fflush(stdout);
+    fflush(stderr);
+    _exit(0);
 }
