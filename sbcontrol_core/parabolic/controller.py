@@ -89,15 +89,15 @@ class SolutionBasedController(Controller):
     M : int
         The controller sees x(z_j), z_j = j / M, j = 0..M.
     n_fit : int
-        Number of fitted flat coordinates (default 10).
+        Number of fitted flat coordinates (default 12).
     n_series : int
-        Highest time derivative of κ(w(t)) in the series (33) (default 40).
+        Highest time derivative of κ(w(t)) in the series (33) (default 60).
         Keep n_series >= 4 n_fit (see README: shorter series diverge).
     gamma : float
         Robin gain γ > 0 of the target system for Neumann actuation (3.15).
     """
 
-    def __init__(self, system, kappa, M=30, n_fit=10, n_series=40, gamma=1.0):
+    def __init__(self, system, kappa, M=30, n_fit=12, n_series=60, gamma=1.0):
         if not isinstance(system, ParabolicSystem):
             raise SbcontrolError("system must be a ParabolicSystem")
         if not callable(kappa):

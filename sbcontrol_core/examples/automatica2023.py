@@ -1,0 +1,184 @@
+"""Example ``automatica2023``: Irscheid, Deutscher, Gehring, Rudolph, Automatica 148 (2023),
+Section 6, without disturbance (d = 0) and without signal model, controlled by the thesis'
+minimum-time solution-based state feedback (Ch. 2) or the paper's cascaded variant.
+
+    Lambda(z) = diag(3 + z/2, 5/2 + z/4, -5/2 - z/4, -3 - z/2)
+    A(z)      = (62),   Q0 = Q1 = -I_2,
+    c(w)      = (e^{w1} - 1, 2 w2 + w3)                                  (63)
+    f(w, x-)  = (2 x-2 - w1, (1 + w1^2) x-1 - w2, (1 + w1^2) x-1 - 2 w3)  (64)
+    k(w)      = diag((1 + w1^2)^-1, 1) [[0, -6, 2], [-7, 0, 0]] w         (66)
+    x_{-,i}(z, 0) = 2/5 sin^2(2 pi i z), x_{+,i}(z, 0) = -2/5 sin^2(2 pi i z),
+    w(0) = (0, 1/10, -1/5)                                               (68)
+
+Delta_1^- = 2 ln(7/6) = 0.3083, Delta_2^- = 4 ln(11/10) = 0.3812.
+
+The kernel (grid ``kernel_N``) is read from a shipped file (:func:`kernel_file`, e.g.
+bundled in the controller FMU; write it with :func:`write_kernel_file` or
+``python -m sbcontrol_core.examples.automatica2023 --write-kernel PATH``), else from the
+user cache, else solved (~10 s at N = 200) and cached.
+"""
+from __future__ import annotations
+
+import os
+
+import numpy as np
+from numba import njit
+
+from ..hyperbolic.controller import SolutionBasedController
+from ..hyperbolic.kernel import load_or_solve_kernel
+from ..hyperbolic.plant import HyperbolicPlant
+from ..hyperbolic.system import HyperbolicSystem
+from . import Example, Parameter
+
+__all__ = ["EXAMPLE", "system", "kappa", "f", "c", "kernel_file", "write_kernel_file", "make_kernel",
+           "make_plant", "make_controller", "diagnostics"]
+
+DELTA_MINUS_PAPER = (0.3083, 0.3812)      # paper / issue figures, for the tests
+
+
+def lam(z):
+    """Transport speeds (1/s), shape (4, m)."""
+    z = np.asarray(z, dtype=float)
+    return np.array([3.0 + z / 2, 2.5 + z / 4, -2.5 - z / 4, -3.0 - z / 2])
+
+
+def A(z):
+    """In-domain coupling (62), shape (4, 4, m)."""
+    z = np.atleast_1d(np.asarray(z, dtype=float))
+    a = np.zeros((4, 4, z.size))
+    e1, e2 = 0.3 * np.exp(z / 3), 1.0 / 6 + z / 5
+    e3, e4 = 0.25 + z / 2, 0.2 * np.exp(-z / 2)
+    a[0, 1], a[0, 3] = e1, -e2
+    a[1, 0], a[1, 2] = -e1, -e3
+    a[2, 1], a[2, 3] = e3, e4
+    a[3, 0], a[3, 2] = e2, -e4
+    return a
+
+
+@njit(cache=True)
+def f(w, xm0, d):
+    """ODE (64) with d = 0 (the disturbance argument is unused)."""
+    out = np.empty(3)
+    out[0] = 2.0 * xm0[1] - w[0]
+    out[1] = (1.0 + w[0] ** 2) * xm0[0] - w[1]
+    out[2] = (1.0 + w[0] ** 2) * xm0[0] - 2.0 * w[2]
+    return out
+
+
+@njit(cache=True)
+def c(w, xm0, d):
+    """Boundary nonlinearity (63)."""
+    out = np.empty(2)
+    out[0] = np.expm1(w[0])
+    out[1] = 2.0 * w[1] + w[2]
+    return out
+
+
+@njit(cache=True)
+def kappa(t, w):
+    """Stabilising feedback k(w) (66) (time invariant: stabilise w_r = 0)."""
+    out = np.empty(2)
+    out[0] = (-6.0 * w[1] + 2.0 * w[2]) / (1.0 + w[0] ** 2)
+    out[1] = -7.0 * w[0]
+    return out
+
+
+_SYSTEM = None
+
+
+def system():
+    """The :class:`HyperbolicSystem` of paper Section 6 (built once)."""
+    global _SYSTEM
+    if _SYSTEM is None:
+        _SYSTEM = HyperbolicSystem(2, 2, lam, A, -np.eye(2), -np.eye(2), f, c, n_w=3, n_d=0,
+                                   G=np.eye(2), c_depends_on_xm0=False, name="automatica2023")
+    return _SYSTEM
+
+
+def x0_profile(amplitude=0.4):
+    """Initial profile (68a) as a callable z -> (4, m)."""
+    def x0(z):
+        z = np.asarray(z, dtype=float)
+        s1 = amplitude * np.sin(2 * np.pi * z) ** 2
+        s2 = amplitude * np.sin(4 * np.pi * z) ** 2
+        return np.array([s1, s2, -s1, -s2])
+    return x0
+
+
+def kernel_file(N=200):
+    """Path of the shipped kernel ``.npz`` for grid N (``$SBCONTROL_KERNEL_DIR`` or the package
+    ``examples/data`` folder); it may not exist, then the cache or a solve is used."""
+    folder = os.environ.get("SBCONTROL_KERNEL_DIR") or os.path.join(os.path.dirname(__file__), "data")
+    return os.path.join(folder, f"automatica2023_kernel_N{int(N)}.npz")
+
+
+def make_kernel(N=200):
+    """The backstepping kernel (2.10) of the example on grid N (shipped/cached/solved)."""
+    return load_or_solve_kernel(system(), int(N), shipped=kernel_file(N))
+
+
+def write_kernel_file(path=None, N=200):
+    """Solve (or load) the kernel and write it to ``path`` (default :func:`kernel_file`)."""
+    path = path or kernel_file(N)
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    make_kernel(N).save(path)
+    return path
+
+
+def make_plant(params):
+    """MOC plant with initial data (68) and sub-step ``plant_h``."""
+    amp = params.get("x0_amplitude", 0.4)
+    return HyperbolicPlant(system(), x0_profile(amp), params.get("w0", (0.0, 0.1, -0.2)),
+                           h=params.get("plant_h", 1e-3))
+
+
+def make_controller(params, M):
+    """Solution-based controller on M+1 samples per component."""
+    ker = make_kernel(params.get("kernel_N", 200))
+    return SolutionBasedController(system(), ker, kappa, M, dtau=params.get("dtau", 2e-3),
+                                   cascaded=bool(params.get("cascaded", 0)),
+                                   average=bool(params.get("average", 1)), tag="automatica2023")
+
+
+def diagnostics(t, outputs, u, params):
+    """inv = x_-(0, t) - kappa(t, w(t)) from the plant outputs; zero for t > Delta_2^-."""
+    k = kappa(float(t), np.asarray(outputs["w"], dtype=float))
+    y = np.asarray(outputs["y"], dtype=float)
+    return {"inv[1]": float(y[0] - k[0]), "inv[2]": float(y[1] - k[1])}
+
+
+EXAMPLE = Example(
+    name="automatica2023",
+    description="4x4 heterodirectional hyperbolic PDE + nonlinear 3-state ODE (Automatica 2023, Sec. 6, d=0)",
+    parameters=(
+        Parameter("w0", (0.0, 0.1, -0.2), "initial ODE state w(0) (68b)", target="plant"),
+        Parameter("x0_amplitude", 0.4, "amplitude of the initial profile (68a)", target="plant"),
+        Parameter("plant_h", 1e-3, "plant sub-step (s); the sample time must be a multiple",
+                  unit="s", target="plant", lower=1e-5, upper=0.1),
+        Parameter("kernel_N", 200, "backstepping kernel grid N", target="controller",
+                  lower=8, upper=2000, integer=True),
+        Parameter("dtau", 2e-3, "predictor step (s)", unit="s", target="controller",
+                  lower=1e-5, upper=0.05),
+        Parameter("cascaded", 0, "1: paper's cascaded variant (15), 0: thesis minimum-time variant",
+                  target="controller", lower=0, upper=1, integer=True),
+        Parameter("average", 1, "1: average the state over the predictor cells (anti-aliasing)",
+                  target="controller", lower=0, upper=1, integer=True),
+    ),
+    make_plant=make_plant,
+    make_controller=make_controller,
+    diagnostics=diagnostics,
+    diagnostic_names=("inv[1]", "inv[2]"),
+    t_end=3.0,
+    dt=2e-3,
+    metadata={"M": 400, "Delta_minus": DELTA_MINUS_PAPER,
+              "reference_w_norm": {0.5: 0.129, 1.0: 0.0715, 2.0: 5.8e-3, 3.0: 3.3e-4}},
+)
+
+
+if __name__ == "__main__":   # pragma: no cover
+    import argparse
+    ap = argparse.ArgumentParser(description="write the shipped kernel file of automatica2023")
+    ap.add_argument("--write-kernel", metavar="PATH", default=None)
+    ap.add_argument("--N", type=int, default=200)
+    a = ap.parse_args()
+    print(write_kernel_file(a.write_kernel, a.N))

@@ -1,0 +1,233 @@
+"""Solution-based (tracking) state feedback for class (2.1), thesis Sec. 2.2-2.3.
+
+    u(t) = chi~_-(1, t) - Q1 x_+(1, t) + int_0^1 E_-^T K(1, z) x(z, t) dz        (2.21)
+
+with chi~_-(1, t) from (2.25), obtained by solving the prediction problem (2.33) online
+(:mod:`.predictor`).  Everything that is linear in the sampled PDE state -- the backstepping
+transformation (2.9) evaluated at the predictor's tau nodes z = psi_i(tau_k), the kernel
+integral of (2.21) and Q1 x_+(1) -- is one dense matrix precomputed at construction.
+
+Anti-aliasing: the predictor does not point-sample x~_-,i at psi_i(tau_k); it averages
+x~_-,i(psi_i(.), t) over the tau-cell around tau_k (Gauss-Legendre).  Point sampling a state
+that is resolved more finely than the tau grid lets an oscillation of period dtau (in
+travel time) alias to a constant and destabilises the loop; the average removes it while
+keeping second order (the cell average differs from the point value by O(dtau^2)).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..base import Controller, SbcontrolError, as_finite_vector, check_finite, check_positive
+from .predictor import make_predictor, tau_grid
+
+__all__ = ["SolutionBasedController", "pl_hat_weights"]
+
+
+def pl_hat_weights(b, v, M):
+    """Weights w_m = int K(zeta) l_m(zeta) dzeta for a piecewise-linear K and hats l_m.
+
+    Parameters
+    ----------
+    b : (L,) ascending breakpoints of K (a repeated breakpoint is a jump)
+    v : (L,) values of K at the breakpoints (one-sided at a jump)
+    M : int
+        Hats l_m on the sample grid z_m = m/M, m = 0..M.
+
+    Returns
+    -------
+    (M+1,) array; the integral runs over [b[0], b[-1]] (exact: Simpson on every
+    sub-interval where both factors are linear).
+    """
+    b = np.asarray(b, float)
+    v = np.asarray(v, float)
+    w = np.zeros(M + 1)
+    if b.size < 2 or b[-1] <= b[0]:
+        return w
+    grid = np.arange(M + 1) / M
+    inner = grid[(grid > b[0]) & (grid < b[-1])]
+    pts = np.unique(np.concatenate([b, inner]))
+    a, e = pts[:-1], pts[1:]
+    keep = e > a
+    a, e = a[keep], e[keep]
+    mid = 0.5 * (a + e)
+    s = np.clip(np.searchsorted(b, mid, side="right") - 1, 0, b.size - 2)
+    bl, br, vl, vr = b[s], b[s + 1], v[s], v[s + 1]
+    slope = (vr - vl) / (br - bl)
+    Ka, Km, Ke = vl + slope * (a - bl), vl + slope * (mid - bl), vl + slope * (e - bl)
+    m0 = np.clip(np.floor(mid * M).astype(int), 0, M - 1)
+    la = a * M - m0
+    lm = mid * M - m0
+    le = e * M - m0
+    L = (e - a) / 6.0
+    np.add.at(w, m0, L * (Ka * (1 - la) + 4 * Km * (1 - lm) + Ke * (1 - le)))
+    np.add.at(w, m0 + 1, L * (Ka * la + 4 * Km * lm + Ke * le))
+    return w
+
+
+def _hat_matrix(z, M):
+    """Linear interpolation matrix from samples at m/M to the points z, shape (len(z), M+1)."""
+    z = np.clip(np.asarray(z, float), 0.0, 1.0)
+    m0 = np.clip(np.floor(z * M).astype(int), 0, M - 1)
+    t = z * M - m0
+    H = np.zeros((z.size, M + 1))
+    H[np.arange(z.size), m0] = 1 - t
+    H[np.arange(z.size), m0 + 1] += t
+    return H
+
+
+class SolutionBasedController(Controller):
+    """Minimum-time (thesis) or cascaded (paper) solution-based controller.
+
+    Parameters
+    ----------
+    system : HyperbolicSystem
+    kernel : BacksteppingKernel
+        Rows 1..n_- of the kernel (2.10) of ``system``.
+    kappa : callable
+        ``kappa(t, w)`` -> (n_-,), the (tracking) feedback of Assumption 2.2.
+    M : int
+        The controller receives x at z_j = j/M, j = 0..M (shape (n, M+1)).
+    dtau : float
+        Nominal predictor step (s); the tau grid has a node at every Delta_i^-.
+    cascaded : bool
+        Paper variant (Automatica 2023 (15), convergence after sum_i Delta_i^-) instead of
+        the thesis' minimum-time variant (Remark 2.3, convergence after Delta_{n-}^-).
+    average : bool
+        Cell-average the state over the tau cells (anti-aliasing, default) or point-sample.
+    tag : str, optional
+        Unique name enabling numba's disk cache of the compiled predictor.
+    d : array_like (n_d,), optional
+        Constant disturbance used in the prediction (default zero).
+    """
+
+    _state_attrs = ()
+
+    def __init__(self, system, kernel, kappa, M, dtau, cascaded=False, average=True, tag=None,
+                 d=None, n_gauss=6):
+        self.sys = system
+        self.kernel = kernel
+        self.M = int(M)
+        if self.M < 2:
+            raise SbcontrolError(f"M must be >= 2, got {M}")
+        self.n_u = system.n_minus
+        self.dtau = check_positive("dtau", dtau)
+        self.cascaded = bool(cascaded)
+        if self.cascaded and system.c_depends_on_xm0:
+            raise SbcontrolError("the cascaded variant needs c independent of x_-(0) (paper class); "
+                                 "construct the system with c_depends_on_xm0=False")
+        if kernel.n != system.n or kernel.n_minus != system.n_minus:
+            raise SbcontrolError("kernel does not match the system dimensions")
+        self.average = bool(average)
+        self.kappa = kappa
+        self.d = np.zeros(system.n_d) if d is None else as_finite_vector("d", d, system.n_d)
+        self.taus, self.kI = tau_grid(system.Delta_minus, self.dtau)
+        self._predict = make_predictor(system.f, system.c, kappa, tag)
+        self._build_linear_maps(n_gauss)
+        self._build_coupling()
+
+    # ------------------------------------------------------------------ precomputation
+    def _build_linear_maps(self, n_gauss):
+        s, ker, M = self.sys, self.kernel, self.M
+        n, nm, N = s.n, s.n_minus, ker.N
+        nc = n * (M + 1)
+        # integral part of (2.9) on the kernel grid: I[i, p] . X = int_0^{z_p} K_i.(z_p, .) x
+        I = np.zeros((nm, N + 1, nc))
+        for i in range(nm):
+            for p in range(1, N + 1):
+                for j in range(n):
+                    b, v = ker.column_pieces(s, p, i, j)
+                    I[i, p, j * (M + 1):(j + 1) * (M + 1)] = pl_hat_weights(b, v, M)
+        self._I_grid = I
+        zg = np.arange(N + 1) / N
+        T = self.taus.size - 1
+        Sin = np.zeros((nm, T + 1, nc))
+        xg, wg = np.polynomial.legendre.leggauss(n_gauss)
+        for i in range(nm):
+            kk = self.kI[i]
+            for k in range(kk + 1):
+                tk = self.taus[k]
+                if self.average and 0 < k < kk:
+                    hw = 0.5 * min(tk - self.taus[k - 1], self.taus[k + 1] - tk)
+                    tq = tk + hw * xg
+                    wq = 0.5 * wg
+                else:
+                    tq = np.array([tk])
+                    wq = np.ones(1)
+                zq = np.clip(s.psi(i, tq), 0.0, 1.0)
+                if k == 0:
+                    zq[:] = 0.0
+                if k == kk:
+                    zq[:] = 1.0
+                # x~_i(z) = x_i(z) - int_0^z K_i. x  (2.9), averaged with weights wq
+                row = np.zeros(nc)
+                row[i * (M + 1):(i + 1) * (M + 1)] = wq @ _hat_matrix(zq, M)
+                Pz = np.zeros((zq.size, N + 1))
+                pos = np.clip(np.floor(zq * N).astype(int), 0, N - 1)
+                tt = zq * N - pos
+                Pz[np.arange(zq.size), pos] = 1 - tt
+                Pz[np.arange(zq.size), pos + 1] += tt
+                row -= (wq @ Pz) @ I[i]
+                Sin[i, k] = row
+        self._Sin = Sin.reshape(nm * (T + 1), nc)
+        # (2.21): -Q1 x_+(1) + int_0^1 E_-^T K(1, z) x(z) dz
+        R = I[:, N, :].copy()
+        for i in range(nm):
+            for l in range(s.n_plus):
+                R[i, (nm + l) * (M + 1) + M] -= s.Q1[i, l]
+        self._R = R
+
+    def _build_coupling(self):
+        s, ker = self.sys, self.kernel
+        nm, npl, N = s.n_minus, s.n_plus, ker.N
+        T = self.taus.size - 1
+        zg = np.arange(N + 1) / N
+        A0P = np.zeros((nm, T + 1, T + 1, nm))
+        HP = np.zeros((nm, T + 1, T + 1, npl))
+        diff = self.taus[:, None] - self.taus[None, :]          # tau_k - tau_m
+        for i in range(nm):
+            arg = np.clip(diff, 0.0, s.Delta_minus[i])
+            z = np.clip(s.psi(i, arg), 0.0, 1.0)
+            z[diff < 0] = 0.0
+            for j in range(nm):
+                A0P[i, :, :, j] = np.interp(z, zg, ker.A0[:, i, j])
+            for j in range(npl):
+                HP[i, :, :, j] = np.interp(z, zg, ker.H[:, i, j])
+            lower = np.tril(np.ones((T + 1, T + 1), bool))
+            A0P[i][~lower] = 0.0
+            HP[i][~lower] = 0.0
+        self._A0P = A0P
+        self._HP = HP
+
+    # ------------------------------------------------------------------ evaluation
+    def control(self, t, w, x):
+        s = self.sys
+        t = float(t)
+        if not np.isfinite(t):
+            raise SbcontrolError(f"t must be finite, got {t}")
+        w = as_finite_vector("w", w, s.n_w)
+        x = check_finite("x", x)
+        if x.shape != (s.n, self.M + 1):
+            raise SbcontrolError(f"x must have shape (n, M+1) = {(s.n, self.M + 1)}, got {x.shape}")
+        X = x.ravel()
+        xin = (self._Sin @ X).reshape(s.n_minus, -1)
+        chi1, _, _ = self._predict(t, w, xin, self.taus, self.kI, self._A0P, self._HP, self.d,
+                                   self.cascaded)
+        return chi1 + self._R @ X
+
+    def prediction(self, t, w, x):
+        """Predicted (w_p(tau_k; t), x~_-(0, t + tau_k)) on the tau nodes (for diagnostics)."""
+        X = check_finite("x", x).ravel()
+        xin = (self._Sin @ X).reshape(self.sys.n_minus, -1)
+        _, W, XL = self._predict(float(t), as_finite_vector("w", w, self.sys.n_w), xin, self.taus,
+                                 self.kI, self._A0P, self._HP, self.d, self.cascaded)
+        return self.taus.copy(), W, XL
+
+    def transform(self, x):
+        """x~_- = T_b[x]_- (2.9) on the kernel grid z_p = p/N from samples x (n, M+1)."""
+        X = check_finite("x", x).ravel()
+        s, N, M = self.sys, self.kernel.N, self.M
+        zg = np.arange(N + 1) / N
+        out = np.empty((s.n_minus, N + 1))
+        for i in range(s.n_minus):
+            out[i] = _hat_matrix(zg, M) @ x[i] - self._I_grid[i] @ X
+        return out

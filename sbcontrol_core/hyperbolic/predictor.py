@@ -1,0 +1,250 @@
+"""Online predictor: the GNVIDE (2.32)-(2.33) solved on a tau grid every sample.
+
+Unknowns on the nodes tau_0 = 0 < .. < tau_T = Delta_{n-}^- (nodes placed exactly at every
+Delta_i^-, where component i switches branch in (2.32)):
+
+    w_p(tau)                       predicted ODE state (2.26), (2.33a)
+    xi(tau) = x~_-(0, t + tau)     predicted boundary value (2.33b), with a left and a right
+                                   limit at the branch switches tau = Delta_i^-.
+
+Time stepping is Heun's method for (2.33a) and the trapezoidal rule for the Volterra
+integrals of (2.33b), both second order; the implicit end-point terms are resolved by two
+fixed-point sweeps.  The control uses (2.25) at z = 1:
+
+    chi~_i(1, t) = kappa_i(t + Delta_i, w_p(Delta_i)) - int_0^{Delta_i} c~_i(psi_i(Delta_i - s), w_p(s), xi(s)) ds
+
+(minimum-time variant, thesis Sec. 2.2), or the paper's cascaded decoupling (Automatica 2023,
+(15), (26a), (30)) with mu_-(1, t) instead of chi~_-(1, t).
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+__all__ = ["tau_grid", "make_predictor"]
+
+
+def tau_grid(Delta, dtau):
+    """Tau nodes on [0, Delta[-1]] with a node at every Delta_i; steps <= dtau.
+
+    Returns
+    -------
+    taus : (T+1,) array
+    kI : (n_-,) int array, index of Delta_i in ``taus``
+    """
+    nodes = [np.zeros(1)]
+    kI = []
+    prev = 0.0
+    count = 0
+    for D in Delta:
+        L = D - prev
+        if L <= 1e-14:
+            kI.append(count)
+            continue
+        m = max(1, int(np.ceil(L / dtau - 1e-9)))
+        nodes.append(prev + L * np.arange(1, m + 1) / m)
+        count += m
+        kI.append(count)
+        prev = D
+    taus = np.concatenate(nodes)
+    taus[np.array(kI)] = np.asarray(Delta)
+    return taus, np.array(kI, dtype=np.int64)
+
+
+def _core(t, w0, xin, taus, kI, A0P, HP, d, cascaded):
+    """Solve the prediction problem (2.33) and return the control part chi~_-(1, t).
+
+    ``_F, _C, _KAP`` (globals bound by :func:`make_predictor`) are f(w, xm0, d),
+    c(w, xm0, d) and kappa(t, w).
+
+    Parameters
+    ----------
+    t : float
+        Current time (s).
+    w0 : (n_w,) ODE state w(t).
+    xin : (n_-, T+1) x~_-,i(psi_i(tau_k), t) (cell averaged), used for tau_k <= Delta_i.
+    taus : (T+1,) tau nodes; kI : (n_-,) indices of Delta_i.
+    A0P, HP : (n_-, T+1, T+1, n_-), (n_-, T+1, T+1, n_+)
+        a0_i(psi_i(tau_k - tau_m)) and h_i(psi_i(tau_k - tau_m)) for m <= k (2.31).
+    d : (n_d,) disturbance (held).
+    cascaded : bool
+        Paper variant (15)/(30) instead of the minimum-time variant (2.14)/(2.32).
+
+    Returns
+    -------
+    chi1 : (n_-,) chi~_-(1, t) (or mu_-(1, t) for the cascaded variant)
+    W : (T+1, n_w) predicted w_p(tau_k; t)
+    XL : (T+1, n_-) predicted x~_-(0, t + tau_k) (left limits)
+    """
+    T = taus.shape[0] - 1
+    nm = xin.shape[0]
+    nw = w0.shape[0]
+    c0 = _C(w0, xin[:, 0], d)
+    npl = c0.shape[0]
+    W = np.zeros((T + 1, nw))
+    XL = np.zeros((T + 1, nm))
+    XR = np.zeros((T + 1, nm))
+    CL = np.zeros((T + 1, npl))
+    CR = np.zeros((T + 1, npl))
+    KP = np.zeros((T + 1, nm))       # kappa(t + tau_k, w_p(tau_k))
+    W[0] = w0
+    for i in range(nm):
+        XL[0, i] = xin[i, 0]
+        XR[0, i] = xin[i, 0]
+    c0 = _C(w0, XL[0], d)
+    CL[0] = c0
+    CR[0] = c0
+    KP[0] = _KAP(t, w0)
+    # right limits at tau = 0 for components with Delta_i = 0 cannot occur (Delta_i > 0)
+    hist = np.zeros(nm)              # known part of the Volterra sums at the new node
+    xi_new = np.zeros(nm)
+    for k in range(T):
+        k1 = k + 1
+        dtk = taus[k1] - taus[k]
+        fk = _F(W[k], XR[k], d)
+        # known part of the trapezoid sums at node k1 (m = 0..k), for branch-I components
+        for i in range(nm):
+            s = 0.0
+            if k1 <= kI[i]:
+                for m in range(k1):
+                    dr = 0.5 * (taus[m + 1] - taus[m])
+                    dl = 0.5 * (taus[m] - taus[m - 1]) if m > 0 else 0.0
+                    fr = 0.0
+                    fl = 0.0
+                    for j in range(nm):
+                        fr += A0P[i, k1, m, j] * XR[m, j]
+                        fl += A0P[i, k1, m, j] * XL[m, j]
+                    for j in range(npl):
+                        fr += HP[i, k1, m, j] * CR[m, j]
+                        fl += HP[i, k1, m, j] * CL[m, j]
+                    s += dr * fr + dl * fl
+            hist[i] = s
+        wst = W[k] + dtk * fk
+        for stage in range(2):
+            wq = wst if stage == 0 else W[k1]
+            kq = _KAP(t + taus[k1], wq)
+            # fixed-point sweeps for the implicit end-point term (tau_m = tau_k1)
+            for i in range(nm):
+                xi_new[i] = XR[k, i]
+            for sweep in range(2):
+                cq = _C(wq, xi_new, d)
+                for i in range(nm):
+                    if k1 <= kI[i]:
+                        e = 0.0
+                        for j in range(nm):
+                            e += A0P[i, k1, k1, j] * xi_new[j]
+                        for j in range(npl):
+                            e += HP[i, k1, k1, j] * cq[j]
+                        xi_new[i] = xin[i, k1] + hist[i] + 0.5 * dtk * e
+                    elif cascaded:
+                        xi_new[i] = kq[i] + _eps_cascade(i, k1, taus, kI, A0P, XR, KP, xi_new, kq)
+                    else:
+                        xi_new[i] = kq[i]          # branch (2.30)
+            if stage == 0:
+                fst = _F(wst, xi_new, d)
+                W[k1] = W[k] + 0.5 * dtk * (fk + fst)
+        KP[k1] = kq
+        for i in range(nm):
+            XL[k1, i] = xi_new[i]
+            XR[k1, i] = xi_new[i]
+            if k1 == kI[i]:
+                # right limit: branch (2.30) (or the cascaded (30b)) starts after Delta_i
+                if cascaded:
+                    XR[k1, i] = kq[i] + _eps_cascade(i, k1, taus, kI, A0P, XR, KP, xi_new, kq)
+                else:
+                    XR[k1, i] = kq[i]
+        CL[k1] = _C(W[k1], XL[k1], d)
+        CR[k1] = _C(W[k1], XR[k1], d)
+    chi1 = np.zeros(nm)
+    for i in range(nm):
+        kk = kI[i]
+        integral = XL[kk, i] - xin[i, kk]         # int_0^{Delta_i} c~_i ds from (2.32)
+        if cascaded:
+            # (26a) at tau = Delta_i: mu_-,i(1) = k_i - int a0_i^T k(w) - int h_i^T c
+            s = 0.0
+            for m in range(kk + 1):
+                dr = 0.5 * (taus[m + 1] - taus[m]) if m < kk else 0.0
+                dl = 0.5 * (taus[m] - taus[m - 1]) if m > 0 else 0.0
+                fm = 0.0
+                for j in range(nm):
+                    fm += A0P[i, kk, m, j] * KP[m, j]
+                fr = fm
+                fl = fm
+                for j in range(npl):
+                    fr += HP[i, kk, m, j] * CR[m, j]
+                    fl += HP[i, kk, m, j] * CL[m, j]
+                s += dr * fr + dl * fl
+            integral = s
+        chi1[i] = KP[kk, i] - integral
+    return chi1, W, XL
+
+
+@njit(cache=True)
+def _eps_cascade(i, k1, taus, kI, A0P, XR, KP, xi_new, kq):
+    """Paper (30b): eps_i(0, t + tau) = int_0^{Delta_i} sum_{j<i} a0_ij(psi_i(s)) eps_j(t + tau - s) ds.
+
+    Trapezoid on the tau nodes in [tau - Delta_i, tau] (the partial first cell by linear
+    interpolation); zero once tau >= sum_{l<=i} Delta_l (30c) or for i = 1.
+    """
+    if i == 0:
+        return 0.0
+    Di = taus[kI[i]]
+    tau = taus[k1]
+    lo = tau - Di
+    acc = 0.0
+    # nodes m with lo <= tau_m <= tau; a0 argument psi_i(tau - tau_m) = A0P[i, k1, m]
+    m = k1
+    prev_val = 0.0
+    for j in range(i):
+        e = (xi_new[j] - kq[j])
+        prev_val += A0P[i, k1, k1, j] * e
+    while m > 0 and taus[m - 1] >= lo - 1e-15:
+        mm = m - 1
+        val = 0.0
+        for j in range(i):
+            val += A0P[i, k1, mm, j] * (XR[mm, j] - KP[mm, j])
+        acc += 0.5 * (taus[m] - taus[mm]) * (val + prev_val)
+        prev_val = val
+        m = mm
+    if m > 0 and taus[m] > lo:
+        # partial cell [lo, tau_m]: linear interpolation of the integrand to lo
+        mm = m - 1
+        val = 0.0
+        for j in range(i):
+            val += A0P[i, k1, mm, j] * (XR[mm, j] - KP[mm, j])
+        th = (taus[m] - lo) / (taus[m] - taus[mm])
+        vlo = prev_val + th * (val - prev_val)
+        acc += 0.5 * (taus[m] - lo) * (prev_val + vlo)
+    return acc
+
+
+def _is_jitted(fn):
+    from numba.core.registry import CPUDispatcher
+    return isinstance(fn, CPUDispatcher)
+
+
+def make_predictor(f, c, kappa, tag=None):
+    """Bind f, c, kappa into the predictor; compile it with numba when they are jitted.
+
+    Parameters
+    ----------
+    f, c : callables f(w, xm0, d), c(w, xm0, d) -> arrays
+    kappa : callable kappa(t, w) -> (n_-,)
+    tag : str, optional
+        Unique name (e.g. the example name) enabling numba's on-disk cache for this
+        specialisation; as with any numba cache, edits of f, c, kappa are not detected
+        unless the example module changes name or the cache is cleared.
+
+    Returns
+    -------
+    callable ``predict(t, w0, xin, taus, kI, A0P, HP, d, cascaded) -> (chi1, W, XL)``
+    """
+    import types
+    g = dict(_core.__globals__)
+    g.update(_F=f, _C=c, _KAP=kappa)
+    name = "predict_" + ("".join(ch if ch.isalnum() else "_" for ch in tag) if tag else "anon")
+    code = _core.__code__.replace(co_name=name, co_qualname=name)
+    fn = types.FunctionType(code, g, name)
+    if _is_jitted(f) and _is_jitted(c) and _is_jitted(kappa):
+        return njit(cache=tag is not None)(fn)
+    return fn
