@@ -2,16 +2,18 @@
 
 Every PDE component k lives on its own grid in the travel time r to its outflow
 boundary (r = phi_k^-(z) for x_-, r = Delta_k^+ - phi_k^+(z) for x_+, see (2.4)),
-with nodes r_m = m h, m = 0..K_k (r_K < Delta_k) plus the inflow boundary node
-r = Delta_k.  Over one sub-step h the transport is therefore an *exact* shift by one
-node; only the source A(z) x (2.1c) is integrated along the characteristic, by Heun's
-method (trapezoid in time, predictor-corrector), with the other components linearly
-interpolated onto the grid of component k.  The node next to the inflow boundary
-receives the boundary value (2.1b)/(2.1d) at the entry time, linearly interpolated in
-time.  The ODE (2.1a) is integrated by Heun's method on the same sub-steps.  The scheme
-is second order for smooth solutions (measured order in the tests); the jumps that an
-incompatible input creates are transported exactly, smeared only by the interpolation
-of the coupling term.
+with nodes r_m = Delta_k - m h, m = 0..K_k (the inflow boundary is node 0, r_K in (0, h])
+plus the outflow node r = 0.  Over one sub-step h the transport is an *exact* shift by
+one node and the boundary values (2.1b)/(2.1d) enter exactly at the sub-step instants;
+only the outflow node is interpolated (linearly, between the two last nodes).  The source
+A(z) x (2.1c) is integrated along the characteristic by Heun's method (trapezoid in time,
+predictor-corrector) with the other components linearly interpolated onto the grid of
+component k; the ODE (2.1a) by Heun's method on the same sub-steps.  Second order for
+smooth solutions (measured in the tests).  Jumps (from an incompatible input) are
+transported exactly between nodes.  With a sub-step equal to the sample time the
+actuated boundary value is exactly Q1 x_+(1, t_k) + u_k at every sample, as the
+controller assumes; with finer sub-steps a jump of x_+ that reaches z = 1 between two
+samples produces, as in the continuous plant, a pulse shorter than one sample in x_-.
 """
 from __future__ import annotations
 
@@ -67,31 +69,34 @@ class HyperbolicPlant(Plant):
         sys_, h = self.sys, self.h
         n, nm = sys_.n, sys_.n_minus
         D = np.abs(sys_.phi1)
-        if np.any(D < 2.0 * h):
-            raise SbcontrolError(f"sub-step h={h} too large: need h <= min travel time / 2 = {D.min() / 2:.4g}")
-        self.z_nodes, self.theta, self.sigma = [], np.empty(n), np.empty(n)
+        if np.any(D < 3.0 * h):
+            raise SbcontrolError(f"sub-step h={h} too large: need h <= min travel time / 3 = {D.min() / 3:.4g}")
+        self.z_nodes = []
+        self.alpha = np.empty(n)
         off = [0]
         for k in range(n):
             K = int(np.ceil(D[k] / h - 1e-9)) - 1
-            r = np.concatenate([h * np.arange(K + 1), [D[k]]])
+            r = np.concatenate([D[k] - h * np.arange(K + 1), [0.0]])   # inflow .. outflow
             phis = r if k < nm else r - D[k]
             z = np.clip(sys_.psi(k, phis), 0.0, 1.0)
-            z[0] = 0.0 if k < nm else 1.0
-            z[-1] = 1.0 if k < nm else 0.0
+            z[0] = 1.0 if k < nm else 0.0
+            z[-1] = 0.0 if k < nm else 1.0
             self.z_nodes.append(z)
-            self.sigma[k] = D[k] - r[K]              # path length in the inflow cell
-            self.theta[k] = h - self.sigma[k]         # entry time within the sub-step
+            # the characteristic reaching the outflow at t + h starts at r = h at time t,
+            # between node K (r_K in (0, h]) and node K - 1
+            self.alpha[k] = (h - r[K]) / h
             off.append(off[-1] + K + 2)
         self.off = np.array(off)
         self.L = off[-1]
         o = self.off
-        self.i_out = o[:-1].copy()                    # outflow nodes (r = 0)
-        self.i_bnd = o[1:] - 1                        # inflow boundary nodes
-        self.i_K = o[1:] - 2                          # node next to the inflow boundary
+        self.i_bnd = o[:-1].copy()                    # inflow boundary nodes (r = Delta)
+        self.i_out = o[1:] - 1                        # outflow nodes (r = 0)
+        self.i_K = o[1:] - 2                          # last regular node, r_K in (0, h]
+        self.i_Km1 = o[1:] - 3
         tgt, src = [], []
         for k in range(n):
-            tgt.append(np.arange(o[k], o[k + 1] - 2))
-            src.append(np.arange(o[k], o[k + 1] - 2) + 1)
+            tgt.append(np.arange(o[k] + 1, o[k + 1] - 1))
+            src.append(np.arange(o[k] + 1, o[k + 1] - 1) - 1)
         self.i_tgt = np.concatenate(tgt)
         self.i_src = np.concatenate(src)
         # coupling S_k(z) = sum_j a_kj(z) x_j(z) at the nodes of k: linear interpolation
@@ -153,24 +158,23 @@ class HyperbolicPlant(Plant):
         S0 = self._source(X)
         d0 = self._dist(t)
         f0 = np.asarray(sys_.f(w, X[self.i_out[:nm]], d0), float)
+        a = self.alpha
+        Xo = X[self.i_K] + a * (X[self.i_Km1] - X[self.i_K])    # foot of the outflow characteristic
+        So = S0[self.i_K] + a * (S0[self.i_Km1] - S0[self.i_K])
         # predictor (explicit Euler along the characteristics)
         Xp = np.empty_like(X)
         Xp[self.i_tgt] = X[self.i_src] + h * S0[self.i_src]
+        Xp[self.i_out] = Xo + h * So
         wp = w + h * f0
         self._set_boundary(Xp, wp, u, t + h)
-        a = self.theta / h
-        Xb = (1.0 - a) * X[self.i_bnd] + a * Xp[self.i_bnd]
-        Xp[self.i_K] = Xb + self.sigma * S0[self.i_bnd]
         # corrector (trapezoid along the characteristics, Heun for the ODE)
         S1 = self._source(Xp)
         Xn = np.empty_like(X)
         Xn[self.i_tgt] = X[self.i_src] + 0.5 * h * (S0[self.i_src] + S1[self.i_tgt])
+        Xn[self.i_out] = Xo + 0.5 * h * (So + S1[self.i_out])
         f1 = np.asarray(sys_.f(wp, Xp[self.i_out[:nm]], self._dist(t + h)), float)
         wn = w + 0.5 * h * (f0 + f1)
         self._set_boundary(Xn, wn, u, t + h)
-        Xb = (1.0 - a) * X[self.i_bnd] + a * Xn[self.i_bnd]
-        Sb = (1.0 - a) * S0[self.i_bnd] + a * S1[self.i_bnd]
-        Xn[self.i_K] = Xb + 0.5 * self.sigma * (Sb + S1[self.i_K])
         self.X, self.w, self.t = Xn, wn, t + h
 
     def step(self, u, dt):
