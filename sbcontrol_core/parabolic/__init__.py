@@ -1,0 +1,10 @@
+"""Parabolic PDE-ODE systems (thesis Ch. 3, CSL 2024): plant, kernels, controllers."""
+from .controller import SampledTransformation, SolutionBasedController
+from .kernel import Kernel
+from .linear import LinearBacksteppingController, LinearTransformation, gain_profiles
+from .plant import ParabolicPlant
+from .system import ParabolicSystem
+
+__all__ = ["ParabolicSystem", "ParabolicPlant", "Kernel", "SolutionBasedController",
+           "SampledTransformation", "LinearBacksteppingController", "LinearTransformation",
+           "gain_profiles"]
