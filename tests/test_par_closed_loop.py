@@ -153,3 +153,30 @@ def test_controller_rejects_bad_input():
         SolutionBasedController(system, lambda w: w, M=30)
     with pytest.raises(SbcontrolError, match="n_fit"):
         SolutionBasedController(system, ex.metadata["make_kappa"](p), M=10, n_fit=12)
+
+
+@pytest.mark.parametrize("bc0,root", [
+    ("dirichlet", lambda m: m * np.cos(m) + np.sin(m)),    # sin(μz): μ cos μ + γ sin μ = 0
+    ("neumann", lambda m: m * np.tan(m) - 1.0),             # cos(μz): μ tan μ = γ
+])
+def test_neumann_actuation_varpi_decays_at_robin_target_rate(bc0, root):
+    """Neumann actuation (Remark 3.2, (3.15)), γ = 1: target x̌_z(1) + γ x̌(1) = 0,
+    so ϖ decays at μ², μ the first root of the Robin eigenvalue equation."""
+    from scipy.optimize import brentq
+    ex = get_example("csl2024")
+    p = resolve_parameters(ex)
+    system = ParabolicSystem(20.0, ex.metadata["f"], 2, bc0, "neumann")
+    kappa = ex.metadata["make_kappa"](p)
+    ctrl = SolutionBasedController(system, kappa, M=30, gamma=1.0)
+    plant = ParabolicPlant(system, p["w0"], ex.metadata["x0"], N=40)
+    dt, ts, vs = 5e-4, [], []
+    for k in range(int(1.5 / dt) + 1):
+        out = plant.outputs(30)
+        ts.append(k * dt)
+        vs.append(out["y"][0] - kappa(out["w"]))
+        plant.step(ctrl.control(k * dt, out["w"], out["x"]), dt)
+    ts, vs = np.array(ts), np.array(vs)
+    m = ts >= 0.5
+    rate = -np.polyfit(ts[m], np.log(np.abs(vs[m])), 1)[0]
+    mu = brentq(root, 0.1, 1.5) if bc0 == "neumann" else brentq(root, 1.6, 3.1)
+    assert rate == pytest.approx(mu ** 2, rel=0.01)
