@@ -45,9 +45,14 @@ def parabolic_example(name, description, f, make_kappa, boundary0, actuation="di
         return SolutionBasedController(system(p), make_kappa(p), M=M, n_fit=p["n_fit"],
                                        n_series=p["n_series"], gamma=p.get("gamma", 1.0))
 
+    kappas = {}
+
     def diagnostics(t, out, u, p):
         # varpi = y - kappa(w): the term disturbing the target ODE (22a)/(3.38a)
-        kappa = make_kappa(p)
+        key = tuple(sorted(p.items()))
+        kappa = kappas.get(key)
+        if kappa is None:
+            kappa = kappas[key] = make_kappa(p)
         return {"varpi": float(out["y"][0] - float(kappa(out["w"])))}
 
     return Example(name=name, description=description, parameters=params,
