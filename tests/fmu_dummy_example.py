@@ -63,6 +63,23 @@ class DummyPlant(Plant):
         self.t += dt
         self.n_steps += 1
 
+    # continuous view for the FMI 3 model-exchange FMU (fmus/me_bridge.py)
+    def me_state(self):
+        return np.concatenate([self.w, self.xs[:-1]])
+
+    def me_set_state(self, s, u):
+        s = np.asarray(s, dtype=float)
+        self.w = s[:2].copy()
+        self.xs = np.append(s[2:], float(np.ravel(u)[0]))
+
+    def me_derivatives(self, u):
+        h = 1.0 / (self.N - 1)
+        x = np.append(self.xs[:-1], float(np.ravel(u)[0]))
+        dx = np.empty(self.N - 1)
+        dx[0] = 2.0 * (x[1] - x[0]) / h ** 2
+        dx[1:] = (x[:-2] - 2.0 * x[1:-1] + x[2:]) / h ** 2
+        return np.concatenate([A @ self.w + B * x[0], dx])
+
     def outputs(self, M):
         z = np.arange(M + 1) / M
         x = np.interp(z, self.zgrid, self.xs)[None, :]

@@ -105,3 +105,47 @@ class Instance:
 
     def close(self):
         self.inst.close()
+
+
+@functools.lru_cache(maxsize=None)
+def built3(name, M):
+    """{kind: path} of the FMI 3.0 FMUs of ``name`` at ``M`` (once per session)."""
+    from fmus.build3 import build_example3
+    return build_example3(name, M, fmu_dir(name, M) / "fmi3", **build_kwargs(name))
+
+
+class Instance3:
+    """fmpy FMI 3 co-simulation instance with array-aware get/set by name."""
+
+    def __init__(self, path, name="inst3", params=None):
+        from fmpy import extract, read_model_description
+        from fmpy.fmi3 import FMU3Slave
+        self.md = read_model_description(str(path))
+        self.var = {v.name: v for v in self.md.modelVariables}
+        self.dir = extract(str(path), unzipdir=tempfile.mkdtemp(dir=_TMP))
+        self.fmu = FMU3Slave(guid=self.md.guid, unzipDirectory=self.dir,
+                             modelIdentifier=self.md.coSimulation.modelIdentifier,
+                             instanceName=name)
+        self.fmu.instantiate()
+        self.fmu.enterInitializationMode(startTime=0.0)
+        for n, v in (params or {}).items():
+            self.set(n, v)
+        self.fmu.exitInitializationMode()
+
+    def size(self, name):
+        v = self.var[name]
+        return int(np.prod([int(d.start) for d in v.dimensions])) if v.dimensions else 1
+
+    def get(self, name):
+        return np.array(self.fmu.getFloat64([self.var[name].valueReference], self.size(name)))
+
+    def set(self, name, values):
+        self.fmu.setFloat64([self.var[name].valueReference],
+                            [float(v) for v in np.ravel(values)])
+
+    def close(self):
+        try:
+            self.fmu.terminate()
+            self.fmu.freeInstance()
+        finally:
+            shutil.rmtree(self.dir, ignore_errors=True)
