@@ -131,39 +131,15 @@ class _Node:
             raise SbcontrolError(f"numpy function {ufunc.__name__} is not supported in f or kappa")
         return handler(args[0])
 
-    # method forms used by numpy's object-dtype loops (np.sin(array_of_nodes))
-    def exp(self):
-        return self.tape.emit(OP_EXP, self)
-
-    def log(self):
-        return self.tape.emit(OP_LOG, self)
-
-    def log1p(self):
-        return self.tape.emit(OP_LOG1P, self)
-
-    def sin(self):
-        return self.tape.emit(OP_SIN, self)
-
-    def cos(self):
-        return self.tape.emit(OP_COS, self)
-
-    def tan(self):
-        return self.tape.emit(OP_TAN, self)
-
-    def sinh(self):
-        return self.tape.emit(OP_SINH, self)
-
-    def cosh(self):
-        return self.tape.emit(OP_COSH, self)
-
-    def tanh(self):
-        return self.tape.emit(OP_TANH, self)
-
-    def arctan(self):
-        return self.tape.emit(OP_ARCTAN, self)
-
     def sqrt(self):
         return self ** 0.5
+
+
+# method forms used by numpy's object-dtype loops (np.sin(array_of_nodes) calls .sin())
+for _name, _op in (("exp", OP_EXP), ("log", OP_LOG), ("log1p", OP_LOG1P), ("sin", OP_SIN),
+                   ("cos", OP_COS), ("sinh", OP_SINH), ("cosh", OP_COSH), ("tanh", OP_TANH),
+                   ("arctan", OP_ARCTAN), ("tan", OP_TAN)):
+    setattr(_Node, _name, lambda self, _op=_op: self.tape.emit(_op, self))
 
 
 def _as_object_array(v):
