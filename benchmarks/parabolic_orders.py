@@ -40,7 +40,30 @@ def linear_errors(n_fit, n_series):
     return d[0] / scale, d[20:].max() / scale
 
 
+def paper_recipe_u0(N=30):
+    """|u(0)| with the paper's (35)-(36): invert the N x N odd Vandermonde matrix."""
+    import math
+    from sbcontrol_core.parabolic.controller import SampledTransformation, series_weights
+    from sbcontrol_core.taylor import TaylorODE
+    ex = get_example("csl2024")
+    p = resolve_parameters(ex)
+    plant = ex.make_plant(p)
+    out = plant.outputs(N)
+    tr = SampledTransformation(p["r"], "dirichlet", N)
+    xbar = tr.T @ out["x"][0]
+    z = np.arange(N + 1) / N
+    V = np.stack([z[1:] ** (2 * k + 1) for k in range(N)], axis=1)          # (36)
+    a = np.linalg.solve(V, xbar[1:])                                          # (35)
+    Y = a * np.array([math.factorial(2 * k + 1) / math.factorial(k) for k in range(N)])
+    taylor = TaylorODE(ex.metadata["f"], ex.metadata["make_kappa"](p), 2, N)
+    c = taylor.coefficients(out["w"], Y)
+    u0 = series_weights(N, True) @ c + tr.integral @ out["x"][0]
+    return np.linalg.cond(V), u0
+
+
 def main():
+    cond, u0 = paper_recipe_u0()
+    print(f"paper recipe (35)-(36), N = M = 30: cond(V_N) = {cond:.1e}, u(0) = {u0:.3e}")
     ex = get_example("csl2024")
     t0 = time.perf_counter()
     reference = run_closed_loop(ex, params=dict(n_fit=12, n_series=96))
