@@ -67,7 +67,9 @@ def plot_closed_loop(result, path):
     t = result.time
     for i in range(n_x):
         ax = axes[i]
-        mesh = ax.pcolormesh(t, z, result.x[:, i, :].T, shading="auto", cmap="viridis")
+        data = result.x[:, i, :].T
+        vmax = max(float(np.percentile(np.abs(data), 99.5)), 1e-12)   # the t=0 input jump
+        mesh = ax.pcolormesh(t, z, data, shading="auto", cmap="RdBu_r", vmin=-vmax, vmax=vmax)
         fig.colorbar(mesh, ax=ax, label="x" if n_x == 1 else f"x{i + 1}")
         ax.set_ylabel("z")
     cols = result.columns()
