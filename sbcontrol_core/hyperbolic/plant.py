@@ -5,7 +5,7 @@ boundary (r = phi_k^-(z) for x_-, r = Delta_k^+ - phi_k^+(z) for x_+, see (2.4))
 with nodes r_m = Delta_k - m h, m = 0..K_k (the inflow boundary is node 0, r_K in (0, h])
 plus the outflow node r = 0.  Over one sub-step h the transport is an *exact* shift by
 one node and the boundary values (2.1b)/(2.1d) enter exactly at the sub-step instants;
-only the outflow node is interpolated (linearly, between the two last nodes).  The source
+only the outflow node is interpolated (cubic Lagrange).  The source
 A(z) x (2.1c) is integrated along the characteristic by Heun's method (trapezoid in time,
 predictor-corrector) with the other components linearly interpolated onto the grid of
 component k; the ODE (2.1a) by Heun's method on the same sub-steps.  Second order for
@@ -18,10 +18,28 @@ samples produces, as in the continuous plant, a pulse shorter than one sample in
 from __future__ import annotations
 
 import numpy as np
+from scipy.interpolate import CubicSpline
 
 from ..base import Plant, SbcontrolError, as_finite_vector, check_finite, check_positive
 
 __all__ = ["HyperbolicPlant"]
+
+
+def _lagrange4(zs, x):
+    """4-point Lagrange stencils on the ascending nodes ``zs`` for the points ``x``.
+
+    Returns indices (m, 4) into ``zs`` and weights (m, 4) (one-sided at the ends).
+    """
+    L = zs.size
+    pos = np.clip(np.searchsorted(zs, x, side="right") - 2, 0, L - 4)
+    idx = pos[:, None] + np.arange(4)[None, :]
+    zz = zs[idx]
+    w = np.ones((x.size, 4))
+    for a in range(4):
+        for b in range(4):
+            if a != b:
+                w[:, a] *= (x - zz[:, b]) / (zz[:, a] - zz[:, b])
+    return idx, w
 
 
 class HyperbolicPlant(Plant):
@@ -39,12 +57,16 @@ class HyperbolicPlant(Plant):
         Delta_k / h nodes per component).  ``step(u, dt)`` needs dt = integer * h.
     d : callable, optional
         Disturbance ``d(t)`` -> (n_d,) (default zero).
+    cubic_outputs : bool
+        Sample ``outputs(M)["x"]`` by cubic splines through the grid nodes (default) or
+        linearly.
     """
 
     _state_attrs = ("t", "X", "w")
 
-    def __init__(self, system, x0, w0, h, d=None):
+    def __init__(self, system, x0, w0, h, d=None, cubic_outputs=True):
         self.sys = system
+        self.cubic_outputs = bool(cubic_outputs)
         self.h = check_positive("h", h)
         self.n_u = system.n_minus
         self.n_w = system.n_w
@@ -109,25 +131,30 @@ class HyperbolicPlant(Plant):
                     continue
                 zj = self.z_nodes[j]
                 order = np.argsort(zj, kind="stable")
-                zs = zj[order]
-                pos = np.clip(np.searchsorted(zs, zk, side="right") - 1, 0, zs.size - 2)
-                wt = np.clip((zk - zs[pos]) / (zs[pos + 1] - zs[pos]), 0.0, 1.0)
-                T.append(o[k] + np.arange(zk.size))
-                C.append(Ak[k, j])
-                I0.append(o[j] + order[pos])
-                I1.append(o[j] + order[pos + 1])
-                W.append(wt)
+                idx, wts = _lagrange4(zj[order], zk)
+                for col in range(4):
+                    T.append(o[k] + np.arange(zk.size))
+                    C.append(Ak[k, j] * wts[:, col])
+                    I0.append(o[j] + order[idx[:, col]])
         if T:
-            self._cT, self._cC = np.concatenate(T), np.concatenate(C)
-            self._cI0, self._cI1, self._cW = np.concatenate(I0), np.concatenate(I1), np.concatenate(W)
+            self._cT, self._cC, self._cI0 = np.concatenate(T), np.concatenate(C), np.concatenate(I0)
         else:
             self._cT = None
+        # outflow foot point r = h: cubic Lagrange on (r_out = 0, r_K, r_K + h, r_K + 2 h)
+        self.i_foot = np.stack([o[1:] - 1, o[1:] - 2, o[1:] - 3, o[1:] - 4], axis=1)
+        self.w_foot = np.empty((n, 4))
+        for k in range(n):
+            rK = h * (1.0 - self.alpha[k])
+            nodes = np.array([0.0, rK, rK + h, rK + 2 * h])
+            for a_ in range(4):
+                others = np.delete(nodes, a_)
+                self.w_foot[k, a_] = np.prod((h - others) / (nodes[a_] - others))
 
     def _source(self, X):
+        """S_k = sum_j a_kj x_j at the nodes of every k (cubic Lagrange interpolation)."""
         if self._cT is None:
             return np.zeros(self.L)
-        vals = self._cC * ((1.0 - self._cW) * X[self._cI0] + self._cW * X[self._cI1])
-        return np.bincount(self._cT, weights=vals, minlength=self.L)
+        return np.bincount(self._cT, weights=self._cC * X[self._cI0], minlength=self.L)
 
     def _dist(self, t):
         if self.sys.n_d == 0:
@@ -158,9 +185,8 @@ class HyperbolicPlant(Plant):
         S0 = self._source(X)
         d0 = self._dist(t)
         f0 = np.asarray(sys_.f(w, X[self.i_out[:nm]], d0), float)
-        a = self.alpha
-        Xo = X[self.i_K] + a * (X[self.i_Km1] - X[self.i_K])    # foot of the outflow characteristic
-        So = S0[self.i_K] + a * (S0[self.i_Km1] - S0[self.i_K])
+        Xo = np.sum(self.w_foot * X[self.i_foot], axis=1)       # foot of the outflow characteristic
+        So = np.sum(self.w_foot * S0[self.i_foot], axis=1)
         # predictor (explicit Euler along the characteristics)
         Xp = np.empty_like(X)
         Xp[self.i_tgt] = X[self.i_src] + h * S0[self.i_src]
@@ -203,13 +229,22 @@ class HyperbolicPlant(Plant):
             return z[::-1], v[::-1]
         return z, v
 
-    def evaluate(self, z):
-        """PDE state at arbitrary z (linear interpolation), shape (n, m)."""
+    def evaluate(self, z, cubic=None):
+        """PDE state at arbitrary z, shape (n, m).
+
+        ``cubic`` (default: the plant's ``cubic_outputs``) selects a cubic spline through
+        the characteristic-grid nodes (fourth order where the state is smooth) instead of
+        linear interpolation (second order, no overshoot at jumps).
+        """
         z = np.atleast_1d(np.asarray(z, dtype=float))
+        cubic = self.cubic_outputs if cubic is None else cubic
         out = np.empty((self.n_x, z.size))
         for k in range(self.n_x):
             zk, vk = self.component(k)
-            out[k] = np.interp(z, zk, vk)
+            if cubic:
+                out[k] = CubicSpline(zk, vk)(np.clip(z, 0.0, 1.0))
+            else:
+                out[k] = np.interp(z, zk, vk)
         return out
 
     def outputs(self, M):
