@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import hashlib
 import importlib
+import math
 import pickle
 import traceback
 import uuid
@@ -119,6 +120,8 @@ class _Adapter(Fmi2Slave):
         self._kinds = np.array([k == "real" for _, k, _ in self._specs])
         self._is_input = np.array([c == "input" for _, _, c in self._specs])
         self._is_param = np.array([c == "parameter" for _, _, c in self._specs])
+        self._u_flag = getattr(self, "_u_is", None)
+        self._vr_cache = {}
         self._built = None
         self._core = None
         self._build_core()
@@ -208,56 +211,68 @@ class _Adapter(Fmi2Slave):
     def terminate(self):
         pass
 
-    def _bad_vrs(self, vrs, want_real):
-        vrs = np.asarray(vrs, dtype=int)
-        if vrs.size and (vrs.min() < 0 or vrs.max() >= len(self._specs)):
-            self.log(f"unknown value reference in {vrs.tolist()}", Fmi2Status.error)
+    def _lookup(self, vrs, want_real):
+        """Cached (index array, all settable now, any input) for a vr list; None if bad."""
+        key = (tuple(vrs), want_real, self._initialized)
+        hit = self._vr_cache.get(key)
+        if hit is not None:
+            return hit
+        arr = np.asarray(vrs, dtype=int)
+        if arr.size and (arr.min() < 0 or arr.max() >= len(self._specs)):
+            self.log(f"unknown value reference in {arr.tolist()}", Fmi2Status.error)
             return None
-        if vrs.size and not np.all(self._kinds[vrs] == want_real):
-            self.log(f"value references {vrs.tolist()} are not all of type "
+        if arr.size and not (self._kinds[arr] == want_real).all():
+            self.log(f"value references {arr.tolist()} are not all of type "
                      f"{'Real' if want_real else 'Integer'}", Fmi2Status.error)
             return None
-        return vrs
+        ok = self._is_input[arr] | (self._is_param[arr] & (not self._initialized))
+        hit = (arr, ok, bool(ok.all()), bool(self._is_input[arr].any()),
+               bool(self._u_flag[arr].any()) if self._u_flag is not None else False)
+        if len(self._vr_cache) < 256:
+            self._vr_cache[key] = hit
+        return hit
 
     def get_real(self, vrs):
         try:
-            arr = self._bad_vrs(vrs, True)
-            if arr is None:
+            hit = self._lookup(vrs, True)
+            if hit is None:
                 return [float("nan")] * len(vrs)
-            self._before_get(arr)
-            return self._values[arr].tolist()
+            if hit[4]:
+                self._before_get()
+            return self._values[hit[0]].tolist()
         except Exception as exc:
             self._fail("fmi2GetReal", exc, fatal_for_instance=False)
             return [float("nan")] * len(vrs)
 
     def get_integer(self, vrs):
         try:
-            arr = self._bad_vrs(vrs, False)
-            if arr is None:
+            hit = self._lookup(vrs, False)
+            if hit is None:
                 return [0] * len(vrs)
-            return [int(v) for v in self._values[arr]]
+            return [int(v) for v in self._values[hit[0]]]
         except Exception as exc:
             self._fail("fmi2GetInteger", exc, fatal_for_instance=False)
             return [0] * len(vrs)
 
     def _set(self, vrs, values, want_real):
         try:
-            arr = self._bad_vrs(vrs, want_real)
-            if arr is None:
+            hit = self._lookup(vrs, want_real)
+            if hit is None:
                 return
-            vals = np.asarray(values, dtype=float)
-            ok = self._is_input[arr] | (self._is_param[arr] & (not self._initialized))
-            if not np.all(ok):
+            arr, ok, all_ok, any_input, _ = hit
+            if all_ok:
+                self._values[arr] = values
+            else:
                 bad = [self._specs[v][0] for v in arr[~ok]]
                 self.log(f"cannot set {bad} now (outputs never; parameters only before "
                          f"exitInitializationMode); ignored", Fmi2Status.error)
-                arr, vals = arr[ok], vals[ok]
-            self._values[arr] = vals
-            if not np.all(np.isfinite(vals)):
-                bad = [self._specs[v][0] for v, x in zip(arr, vals) if not np.isfinite(x)]
+                self._values[arr[ok]] = np.asarray(values, dtype=float)[ok]
+            if not all(map(math.isfinite, values)):
+                bad = [self._specs[v][0] for v, x in zip(arr, values) if not math.isfinite(x)]
                 self.log(f"non-finite value set for {bad}; the next doStep will return "
                          f"fmi2Discard unless valid values are set", Fmi2Status.warning)
-            self._after_set(arr)
+            if any_input:
+                self._after_set()
         except Exception as exc:
             self._fail("fmi2Set", exc, fatal_for_instance=False)
 
@@ -267,10 +282,10 @@ class _Adapter(Fmi2Slave):
     def set_integer(self, vrs, values):
         self._set(vrs, values, False)
 
-    def _before_get(self, vrs):
+    def _before_get(self):
         pass
 
-    def _after_set(self, vrs):
+    def _after_set(self):
         pass
 
     # -- FMU state (whole core state, pickled) ------------------------------------
@@ -398,7 +413,7 @@ class PlantAdapter(_Adapter):
                      f"restore an FMU state", Fmi2Status.error)
             return False
         u = self._values[self.u_vrs]
-        if not np.all(np.isfinite(u)):
+        if not np.isfinite(u).all():
             self.log(f"doStep at t = {current_time}: input u = {u.tolist()} is not finite; "
                      f"step discarded, state unchanged", Fmi2Status.error)
             return False
@@ -451,14 +466,14 @@ class ControllerAdapter(_Adapter):
         lay = self.layout
         w = self._values[self.w_vrs].copy()
         x = self._values[self.x_vrs].reshape(lay.n_x, lay.M + 1).copy()
-        if not (np.all(np.isfinite(w)) and np.all(np.isfinite(x))):
+        if not (np.isfinite(w).all() and np.isfinite(x).all()):
             self._values[self.u_vrs] = np.nan
             self.log(f"controller inputs at t = {t} are not finite; u set to NaN and the "
                      f"next doStep discarded", Fmi2Status.error)
             return False
         try:
             u = np.asarray(self._core.control(t, w, x), dtype=float).ravel()
-            if u.shape != (lay.n_u,) or not np.all(np.isfinite(u)):
+            if u.shape != (lay.n_u,) or not np.isfinite(u).all():
                 raise ValueError(f"controller returned u = {u.tolist()}")
         except Exception as exc:
             self._values[self.u_vrs] = np.nan
@@ -467,13 +482,12 @@ class ControllerAdapter(_Adapter):
         self._dirty = False
         return True
 
-    def _before_get(self, vrs):
-        if self._dirty and self._initialized and self._error is None and np.any(self._u_is[vrs]):
+    def _before_get(self):
+        if self._dirty and self._initialized and self._error is None:
             self._evaluate(self._t)
 
-    def _after_set(self, vrs):
-        if np.any(self._is_input[vrs]):
-            self._dirty = True
+    def _after_set(self):
+        self._dirty = True
 
     def do_step(self, current_time, step_size):
         if self._error is not None:
@@ -482,7 +496,7 @@ class ControllerAdapter(_Adapter):
             return False
         if self._dirty and not self._evaluate(current_time):
             return False
-        if not np.all(np.isfinite(self._values[self.u_vrs])):
+        if not np.isfinite(self._values[self.u_vrs]).all():
             self.log("controller output is not finite (invalid inputs); step discarded",
                      Fmi2Status.error)
             return False

@@ -23,9 +23,10 @@ def case(request):
 
 def _close(a, b):
     """FMU vs a separately constructed core object.  Not bit for bit: two
-    constructions of the csl2024 controller already differ by ~1e-13 (BLAS
-    rounding depends on buffer alignment); same-instance checks are exact."""
-    np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-11)
+    constructions of a parabolic plant differ by ~3e-16 (scipy barycentric weights
+    summed in random order) and the csl2024 controller amplifies that to ~1e-9;
+    same-instance checks are exact."""
+    np.testing.assert_allclose(a, b, rtol=1e-8, atol=1e-10)
 
 
 def _tight(a, b):

@@ -20,9 +20,25 @@ def _max_diff(a, b):
     return diffs
 
 
+def _seeded():
+    """Same global numpy RNG state before each run: the parabolic plant builds
+    scipy BarycentricInterpolators without random_state, whose weights are summed
+    in a random order (~3e-16 differences per construction, which the csl2024
+    controller amplifies to ~2e-9 in u).  With the RNG seeded, the FMU loop and
+    the in-process loop are bit for bit identical (max diff 0.0)."""
+    np.random.seed(12345)
+
+
+def _in_process(ex, **kw):
+    from sbcontrol_core.loop import run_closed_loop
+    _seeded()
+    return run_closed_loop(ex, **kw)
+
+
 def _fmu_run(name, M, **kw):
     from sbcontrol_core.cosim import run_fmu_closed_loop
     built(name, M)
+    _seeded()
     return run_fmu_closed_loop(example(name), M=M, fmu_dir=fmu_dir(name, M),
                                **build_kwargs(name), **kw)
 
@@ -30,9 +46,8 @@ def _fmu_run(name, M, **kw):
 def test_fmu_loop_agrees_with_in_process_loop():
     """Default csl2024 settings (t_end = 5 s, dt = 1 ms, M = 30): every column
     of result.csv (and the PDE samples) within 1e-9."""
-    from sbcontrol_core.loop import run_closed_loop
     ex = example(REAL)
-    ref = run_closed_loop(ex, M=30)
+    ref = _in_process(ex, M=30)
     res = _fmu_run(REAL, 30)
     assert res.settings["mode"] == "fmu"
     assert res.time.shape == ref.time.shape
@@ -51,11 +66,10 @@ def test_fmpy_marshalling_and_fast_path_agree():
 def test_other_examples_agree(name):
     if name != "fmu-dummy" and not has_example(name):
         pytest.skip(f"{name} not written yet")
-    from sbcontrol_core.loop import run_closed_loop
     ex = example(name)
     M = 10 if name == "fmu-dummy" else 30
     t_end = min(ex.t_end, 100 * ex.dt)
-    ref = run_closed_loop(ex, t_end=t_end, M=M)
+    ref = _in_process(ex, t_end=t_end, M=M)
     res = _fmu_run(name, M, t_end=t_end)
     diffs = _max_diff(ref, res)
     assert max(diffs.values()) <= 1e-9, diffs

@@ -74,7 +74,9 @@ def test_native_c_host_closes_the_loop():
     ref = _reference(K_STEPS * dt)
     assert data.shape == (K_STEPS + 1, 1 + len(u) + len(c_in))
     np.testing.assert_allclose(data[:, 0], ref.time, atol=1e-12)
-    np.testing.assert_allclose(data[:, 1], ref.u[:, 0], rtol=0, atol=1e-9)
+    # another process: the core's RNG-dependent interpolation weights differ by
+    # ~1e-16 (see test_fmu_cosim._seeded), amplified by the controller to ~1e-9
+    np.testing.assert_allclose(data[:, 1], ref.u[:, 0], rtol=0, atol=1e-7)
     np.testing.assert_allclose(data[:, 2:4], ref.w, rtol=0, atol=1e-9)
 
 
