@@ -23,7 +23,19 @@ from scipy.linalg import expm
 from ..base import Plant, SbcontrolError, as_finite_vector, check_finite, check_positive
 from .system import ParabolicSystem
 
-__all__ = ["ParabolicPlant", "chebyshev_grid"]
+__all__ = ["ParabolicPlant", "chebyshev_grid", "chebyshev_weights"]
+
+
+def chebyshev_weights(N):
+    """Barycentric weights of the N+1 Gauss–Lobatto points: (-1)^j, halved at the ends.
+
+    Closed form (Berrut & Trefethen 2004): exact and deterministic (scipy would
+    otherwise compute them with a random node ordering, changing the last bits
+    from one construction to the next).
+    """
+    w = (-1.0) ** np.arange(N + 1)
+    w[[0, -1]] *= 0.5
+    return w
 
 
 def chebyshev_grid(N):
@@ -96,7 +108,8 @@ class ParabolicPlant(Plant):
         # the boundary signal the ODE sees: y = x_z(0) (Dirichlet) or x(0) (Neumann)
         cy = D[0] if system.boundary0 == "dirichlet" else e0
         self._cy_i, self._cy_u = cy @ P, cy @ q
-        self._dense = BarycentricInterpolator(z, np.eye(n))(np.linspace(0.0, 1.0, 401))
+        self._bary = chebyshev_weights(self.N)
+        self._dense = self._interpolator(np.eye(n))(np.linspace(0.0, 1.0, 401))
         self._sample_cache = {}
         self._step_cache = {}
         w0 = as_finite_vector("w0", w0, self.n_w)
@@ -128,15 +141,18 @@ class ParabolicPlant(Plant):
         """Boundary signal driving the ODE: x_z(0, t) (Dirichlet) or x(0, t)."""
         return float(self._cy_i @ self.v + self._cy_u * self.u_last)
 
+    def _interpolator(self, values):
+        return BarycentricInterpolator(self.z_nodes, values, wi=self._bary)
+
     def evaluate(self, z):
         """x(z, t) at arbitrary points z in [0, 1] (spectral interpolation)."""
-        return BarycentricInterpolator(self.z_nodes, self.nodal_values())(np.asarray(z, float))
+        return self._interpolator(self.nodal_values())(np.asarray(z, float))
 
     def outputs(self, M):
         S = self._sample_cache.get(M)
         if S is None:
             zj = np.arange(M + 1) / M
-            S = BarycentricInterpolator(self.z_nodes, np.eye(self.N + 1))(zj)
+            S = self._interpolator(np.eye(self.N + 1))(zj)
             self._sample_cache[M] = S
         v = self.nodal_values()
         return {"w": self.w.copy(), "x": (S @ v)[None, :], "y": np.array([self.y()]),
