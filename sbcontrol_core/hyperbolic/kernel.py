@@ -36,7 +36,8 @@ from numba import njit, prange
 
 from ..base import SbcontrolError
 
-__all__ = ["BacksteppingKernel", "solve_kernel", "load_or_solve_kernel", "cache_dir"]
+__all__ = ["BacksteppingKernel", "solve_kernel", "load_or_solve_kernel", "cache_dir",
+           "characteristic_residual"]
 
 _FINE = 16385   # uniform tables for lambda, a/lambda and the diagonal data
 
@@ -498,3 +499,51 @@ def load_or_solve_kernel(system, N, shipped=None, use_cache=True):
         except OSError:
             pass
     return ker
+
+
+def characteristic_residual(kernel, system, margin=2):
+    """Finite-difference residual of the kernel PDE (2.10a) for rows 1..n_-.
+
+    r_ij = lambda_i(z) dK_ij/dz + d(K_ij lambda_j)/dzeta - sum_k K_ik a_kj   (2.10a)
+
+    by central differences at interior nodes (p, q) with 1 <= q, q + 1 <= p - 1, p <= N - 1
+    whose distance to every jump line of the row (the characteristics of K_ik, i < k <= n_-,
+    from the corner (0, 0)) exceeds ``margin`` cells (across them K jumps or has a kink), and,
+    for j < i, to the characteristic of K_ij into the corner (1, 1) (a kink: the constant
+    artificial boundary value meets the diagonal data there with a different slope).
+
+    Returns
+    -------
+    res : (n_-, n, N+1, N+1) array, NaN where not evaluated
+    """
+    N, nm, n = kernel.N, kernel.n_minus, kernel.n
+    h = 1.0 / N
+    z = np.arange(N + 1) * h
+    lam = system.speeds(z)                 # (n, N+1)
+    A = system.coupling(z)                 # (n, n, N+1)
+    K = kernel.K
+    res = np.full(K.shape, np.nan)
+    P, Q = np.meshgrid(np.arange(N + 1), np.arange(N + 1), indexing="ij")
+    inner = (Q >= 1) & (Q + 1 <= P - 1) & (P <= N - 1)
+    for i in range(nm):
+        ok = inner.copy()
+        for k in range(i + 1, nm):
+            # distance (in cells) to the jump line phi_i(z) = phi_k(zeta), measured in zeta
+            zeta_line = np.clip(system.psi(k, kernel.phig[i, P]), 0.0, 1.0)
+            ok &= np.abs(Q * h - zeta_line) > margin * h
+        for j in range(n):
+            okj = ok.copy()
+            if j < i:
+                # kink along the characteristic into the corner (1, 1) (artificial BC side)
+                cst = kernel.phig[i, N] - kernel.phig[j, N]
+                zeta_sep = np.clip(system.psi(j, kernel.phig[i, P] - cst), 0.0, 1.0)
+                okj &= np.abs(Q * h - zeta_sep) > margin * h
+            G = K[i, j] * lam[j][None, :]
+            dz = (K[i, j, 2:, :] - K[i, j, :-2, :]) / (2 * h)            # rows p = 1..N-1
+            dG = (G[:, 2:] - G[:, :-2]) / (2 * h)                         # cols q = 1..N-1
+            src = np.einsum("pqk,kq->pq", np.moveaxis(K[i], 0, -1), A[:, j, :])
+            r = np.full((N + 1, N + 1), np.nan)
+            r[1:-1, 1:-1] = (lam[i][1:-1, None] * dz[:, 1:-1] + dG[1:-1, :] - src[1:-1, 1:-1])
+            r[~okj] = np.nan
+            res[i, j] = r
+    return res

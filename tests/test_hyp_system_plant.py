@@ -1,0 +1,140 @@
+"""Hyperbolic class (2.1): system validation and the MOC plant simulator."""
+import numpy as np
+import pytest
+
+from sbcontrol_core.base import SbcontrolError
+from sbcontrol_core.examples import automatica2023 as ex
+from sbcontrol_core.hyperbolic.plant import HyperbolicPlant
+from sbcontrol_core.hyperbolic.system import HyperbolicSystem
+
+
+def _f(w, x, d):
+    return -w
+
+
+def _c(w, x, d):
+    return np.zeros(1)
+
+
+def _lam2(z):
+    z = np.asarray(z, float)
+    return np.array([1.0 + 0 * z, -1.0 + 0 * z])
+
+
+def _A2(z):
+    z = np.atleast_1d(np.asarray(z, float))
+    a = np.zeros((2, 2, z.size))
+    a[0, 1] = 0.5
+    return a
+
+
+def test_delays_match_paper():
+    s = ex.system()
+    np.testing.assert_allclose(s.Delta_minus, [0.3083, 0.3812], atol=5e-5)
+    np.testing.assert_allclose(s.Delta_minus, [2 * np.log(7 / 6), 4 * np.log(1.1)], rtol=1e-13)
+    np.testing.assert_allclose(s.Delta_minus.sum(), 0.6895, atol=5e-5)
+    z = np.linspace(0, 1, 101)
+    for k in range(4):
+        assert np.max(np.abs(s.psi(k, s.phi(k, z)) - z)) < 1e-12
+    # closed form of (2.4a) for lambda_1^- = 3 + z/2
+    np.testing.assert_allclose(s.phi(0, z), 2 * np.log((3 + z / 2) / 3), atol=1e-13)
+
+
+@pytest.mark.parametrize("lam, msg", [
+    (lambda z: np.array([1.0 + 0 * z, 2.0 + 0 * z, -1.0 + 0 * z]), "descending"),
+    (lambda z: np.array([1.0 + 0 * z, -0.5 + 0 * z, -1.0 + 0 * z]), "positive"),
+    (lambda z: np.array([2.0 + 0 * z, 1.0 + 0 * z, 1.0 + 0 * z]), "negative"),
+])
+def test_unordered_speeds_rejected(lam, msg):
+    A = lambda z: np.zeros((3, 3, np.size(z)))
+    with pytest.raises(SbcontrolError, match=msg):
+        HyperbolicSystem(2, 1, lam, A, np.zeros((1, 2)), np.zeros((2, 1)), _f,
+                         lambda w, x, d: np.zeros(1), 1)
+
+
+def test_bad_definitions_rejected():
+    ok = dict(n_minus=1, n_plus=1, lam=_lam2, A=_A2, Q0=[[1.0]], Q1=[[1.0]], f=_f, c=_c, n_w=1)
+    HyperbolicSystem(**ok)
+    with pytest.raises(SbcontrolError, match="zero diagonal"):
+        HyperbolicSystem(**{**ok, "A": np.array([[0.1, 0.5], [0.0, 0.0]])})
+    with pytest.raises(SbcontrolError, match="shape"):
+        HyperbolicSystem(**{**ok, "Q0": np.zeros((2, 1))})
+    with pytest.raises(SbcontrolError, match="non-finite"):
+        HyperbolicSystem(**{**ok, "Q1": [[np.nan]]})
+    with pytest.raises(SbcontrolError, match="shape"):
+        HyperbolicSystem(**{**ok, "lam": lambda z: np.ones((3, np.size(z)))})
+    with pytest.raises(SbcontrolError, match="f must return"):
+        HyperbolicSystem(**{**ok, "f": lambda w, x, d: np.zeros(2)})
+    with pytest.raises(SbcontrolError, match="non-finite"):
+        HyperbolicSystem(**{**ok, "A": lambda z: np.full((2, 2, np.size(z)), np.inf)})
+
+
+def test_plant_input_checks_and_state_roundtrip():
+    p = ex.make_plant({"plant_h": 2e-3})
+    with pytest.raises(SbcontrolError):
+        p.step(np.zeros(2), 0.0)
+    with pytest.raises(SbcontrolError):
+        p.step(np.zeros(2), -1e-3)
+    with pytest.raises(SbcontrolError, match="multiple"):
+        p.step(np.zeros(2), 3e-3)
+    with pytest.raises(SbcontrolError):
+        p.step(np.zeros(3), 2e-3)
+    with pytest.raises(SbcontrolError):
+        p.step(np.array([np.nan, 0.0]), 2e-3)
+    p.step(np.array([0.1, -0.2]), 4e-3)
+    snap = p.get_state()
+    o1 = None
+    for _ in range(5):
+        p.step(np.array([0.3, 0.1]), 2e-3)
+    o1 = p.outputs(40)
+    p.set_state(snap)
+    for _ in range(5):
+        p.step(np.array([0.3, 0.1]), 2e-3)
+    o2 = p.outputs(40)
+    assert np.array_equal(o1["x"], o2["x"]) and np.array_equal(o1["w"], o2["w"])
+    assert o1["x"].shape == (4, 41) and o1["eta"].shape == (2,) and o1["y"].shape == (2,)
+    p.reset()
+    assert p.t == 0.0 and np.allclose(p.outputs(10)["w"], [0, 0.1, -0.2])
+
+
+def _open_loop(h, T=0.6):
+    p = ex.make_plant({"plant_h": h})
+    K = int(round(T / 0.012))
+    for _ in range(K):
+        p.step(np.zeros(2), 0.012)
+    o = p.outputs(24)
+    return o["w"], o["x"]
+
+
+def test_plant_second_order():
+    """u = 0 keeps the paper's initial data (68) compatible: smooth solution, order 2."""
+    hs = [4e-3, 2e-3, 1e-3]
+    sol = [_open_loop(h) for h in hs]
+    ew = [np.max(np.abs(a[0] - b[0])) for a, b in zip(sol, sol[1:])]
+    exx = [np.max(np.abs(a[1] - b[1])) for a, b in zip(sol, sol[1:])]
+    order_w = np.log2(ew[0] / ew[1])
+    order_x = np.log2(exx[0] / exx[1])
+    assert order_w > 1.8, (ew, order_w)
+    assert order_x > 1.5, (exx, order_x)
+    assert ew[1] < 2e-5 and exx[1] < 1e-4
+
+
+def test_open_loop_unstable():
+    p = ex.make_plant({"plant_h": 4e-3})
+    x_inf0 = p.outputs(10)["x_inf"]
+    for _ in range(250):
+        p.step(np.zeros(2), 0.02)
+    assert p.outputs(10)["x_inf"] > 10 * x_inf0
+
+
+def test_pure_transport_exact():
+    """A = 0, Q0 = 0: x_-(0, t) = x_-(psi(t), 0) exactly (the shift is exact)."""
+    lam = lambda z: np.array([2.0 + np.asarray(z, float), -1.5 + 0 * np.asarray(z, float)])
+    s = HyperbolicSystem(1, 1, lam, np.zeros((2, 2)), [[0.0]], [[0.0]], _f, _c, 1)
+    x0 = lambda z: np.array([np.sin(3 * np.asarray(z, float)), 0 * np.asarray(z, float)])
+    p = HyperbolicPlant(s, x0, [0.0], h=1e-3)
+    for _ in range(200):
+        p.step(np.zeros(1), 1e-3)
+    # characteristic from z0 reaches z = 0 after phi(z0) = ln((2 + z0)/2) = t
+    z0 = 2 * np.exp(p.t) - 2
+    assert abs(p.outputs(10)["y"][0] - np.sin(3 * z0)) < 1e-6
