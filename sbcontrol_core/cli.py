@@ -28,7 +28,9 @@ def build_parser():
     run.add_argument("example", choices=EXAMPLES)
     run.add_argument("--t-end", type=float, default=None, help="final time (s)")
     run.add_argument("--dt", type=float, default=None, help="sample period (s)")
-    run.add_argument("--M", type=int, default=30, help="PDE samples z_j = j/M seen by the controller")
+    run.add_argument("--M", type=int, default=None,
+                     help="PDE samples z_j = j/M seen by the controller "
+                          "(default: the example's metadata['M'], else 30)")
     run.add_argument("--set", action="append", metavar="NAME=VALUE",
                      help="override an example parameter (vectors comma-separated)")
     run.add_argument("--out", required=True, help="output directory")
@@ -48,13 +50,14 @@ def main(argv=None):
             return 0
         example = get_example(args.example)
         params = _parse_set(args.set)
+        M = args.M if args.M is not None else int(example.metadata.get("M", 30))
         if args.fmu:
             from .cosim import run_fmu_closed_loop
-            result = run_fmu_closed_loop(example, t_end=args.t_end, dt=args.dt, M=args.M,
+            result = run_fmu_closed_loop(example, t_end=args.t_end, dt=args.dt, M=M,
                                          params=params, progress=True)
         else:
             from .loop import run_closed_loop
-            result = run_closed_loop(example, t_end=args.t_end, dt=args.dt, M=args.M,
+            result = run_closed_loop(example, t_end=args.t_end, dt=args.dt, M=M,
                                      params=params, progress=True)
         from .results import write_results
         info = write_results(result, args.out, plot=not args.no_plot)

@@ -105,19 +105,19 @@ def x0_profile(amplitude=0.4):
     return x0
 
 
-def kernel_file(N=200):
+def kernel_file(N=100):
     """Path of the shipped kernel ``.npz`` for grid N (``$SBCONTROL_KERNEL_DIR`` or the package
     ``examples/data`` folder); it may not exist, then the cache or a solve is used."""
     folder = os.environ.get("SBCONTROL_KERNEL_DIR") or os.path.join(os.path.dirname(__file__), "data")
     return os.path.join(folder, f"automatica2023_kernel_N{int(N)}.npz")
 
 
-def make_kernel(N=200):
+def make_kernel(N=100):
     """The backstepping kernel (2.10) of the example on grid N (shipped/cached/solved)."""
     return load_or_solve_kernel(system(), int(N), shipped=kernel_file(N))
 
 
-def write_kernel_file(path=None, N=200):
+def write_kernel_file(path=None, N=100):
     """Solve (or load) the kernel and write it to ``path`` (default :func:`kernel_file`)."""
     path = path or kernel_file(N)
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
@@ -129,12 +129,12 @@ def make_plant(params):
     """MOC plant with initial data (68) and sub-step ``plant_h``."""
     amp = params.get("x0_amplitude", 0.4)
     return HyperbolicPlant(system(), x0_profile(amp), params.get("w0", (0.0, 0.1, -0.2)),
-                           h=params.get("plant_h", 1e-3))
+                           h=params.get("plant_h", 2e-3))
 
 
 def make_controller(params, M):
     """Solution-based controller on M+1 samples per component."""
-    ker = make_kernel(params.get("kernel_N", 200))
+    ker = make_kernel(params.get("kernel_N", 100))
     return SolutionBasedController(system(), ker, kappa, M, dtau=params.get("dtau", 2e-3),
                                    cascaded=bool(params.get("cascaded", 0)),
                                    average=bool(params.get("average", 1)), tag="automatica2023")
@@ -153,9 +153,9 @@ EXAMPLE = Example(
     parameters=(
         Parameter("w0", (0.0, 0.1, -0.2), "initial ODE state w(0) (68b)", target="plant"),
         Parameter("x0_amplitude", 0.4, "amplitude of the initial profile (68a)", target="plant"),
-        Parameter("plant_h", 1e-3, "plant sub-step (s); the sample time must be a multiple",
+        Parameter("plant_h", 2e-3, "plant sub-step (s); the sample time must be a multiple",
                   unit="s", target="plant", lower=1e-5, upper=0.1),
-        Parameter("kernel_N", 200, "backstepping kernel grid N", target="controller",
+        Parameter("kernel_N", 100, "backstepping kernel grid N", target="controller",
                   lower=8, upper=2000, integer=True),
         Parameter("dtau", 2e-3, "predictor step (s)", unit="s", target="controller",
                   lower=1e-5, upper=0.05),
@@ -179,6 +179,6 @@ if __name__ == "__main__":   # pragma: no cover
     import argparse
     ap = argparse.ArgumentParser(description="write the shipped kernel file of automatica2023")
     ap.add_argument("--write-kernel", metavar="PATH", default=None)
-    ap.add_argument("--N", type=int, default=200)
+    ap.add_argument("--N", type=int, default=100)
     a = ap.parse_args()
     print(write_kernel_file(a.write_kernel, a.N))
