@@ -22,12 +22,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 
 def _best(fn, repeat):
-    best = float("inf")
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
+    """Best loop wall time (ClosedLoopResult.wall_time: the sample loop only,
+    without FMU extraction/instantiation) over ``repeat`` runs."""
+    return min(fn().wall_time for _ in range(repeat))
 
 
 def _split(example, M, fmu_dir, steps):
@@ -101,7 +98,7 @@ def main(argv=None):
             rows.append((M, 1e6 * t_in / n, 1e6 * t_slow / n, 1e6 * t_fast / n,
                          _split(ex, M, fmu_dir, min(args.steps, 1000))))
     print(f"{args.example}: {args.steps} steps of dt = {ex.dt:g} s, best of {args.repeat} "
-          f"(whole loop incl. instantiation, us per communication step)")
+          f"(sample loop only, us per communication step)")
     print(f"{'M':>5} {'in-process':>11} {'FMU fmpy':>10} {'FMU fast':>10} "
           f"{'fmpy/in':>8} {'fast/in':>8}")
     for M, a, b, c, _ in rows:

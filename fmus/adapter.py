@@ -386,6 +386,8 @@ class PlantAdapter(_Adapter):
         self.eta_vrs = self._add_block(lay.eta_names, "output", lay.eta_start,
                                        lambda i: f"measurement eta{i + 1}(t) = x_+(1, t)",
                                        self._unit("eta"))
+        last = self.eta_vrs[-1] if lay.n_eta else self.xinf_vrs[-1]
+        self._out_slice = slice(int(self.w_vrs[0]), int(last) + 1)
 
     def _make_core(self, params):
         return self.example.make_plant(params)
@@ -399,13 +401,10 @@ class PlantAdapter(_Adapter):
 
     def _refresh(self):
         out = self._core.outputs(self.M)
-        lay = self.layout
-        self._values[self.w_vrs] = np.asarray(out["w"], dtype=float).ravel()
-        self._values[self.x_vrs] = np.asarray(out["x"], dtype=float).reshape(lay.n_x * (lay.M + 1))
-        self._values[self.y_vrs] = np.asarray(out["y"], dtype=float).ravel()
-        self._values[self.xinf_vrs] = float(out["x_inf"])
-        if lay.n_eta:
-            self._values[self.eta_vrs] = np.asarray(out["eta"], dtype=float).ravel()
+        parts = [np.ravel(out["w"]), np.ravel(out["x"]), np.ravel(out["y"]), [out["x_inf"]]]
+        if self.layout.n_eta:
+            parts.append(np.ravel(out["eta"]))
+        self._values[self._out_slice] = np.concatenate(parts)     # contiguous output vrs
 
     def do_step(self, current_time, step_size):
         if self._error is not None:
@@ -451,6 +450,8 @@ class ControllerAdapter(_Adapter):
             lambda i: "control input u(t_k) = control(t_k, w, x) from the inputs at the "
                       "communication point t_k, held over the step", self._unit("u"))
         self._dirty = True
+        self._in_slice = slice(int(self.w_vrs[0]), int(self.x_vrs[-1]) + 1)
+        assert self._in_slice.stop - self._in_slice.start == len(self.w_vrs) + len(self.x_vrs)
         self._u_is = np.zeros(len(self._values), dtype=bool)
         self._u_is[self.u_vrs] = True
 
@@ -464,9 +465,10 @@ class ControllerAdapter(_Adapter):
     def _evaluate(self, t):
         """u = control(t, w, x) from the current inputs; False (logged) on failure."""
         lay = self.layout
-        w = self._values[self.w_vrs].copy()
-        x = self._values[self.x_vrs].reshape(lay.n_x, lay.M + 1).copy()
-        if not (np.isfinite(w).all() and np.isfinite(x).all()):
+        inputs = self._values[self._in_slice].copy()     # w then x, contiguous vrs
+        w = inputs[:lay.n_w]
+        x = inputs[lay.n_w:].reshape(lay.n_x, lay.M + 1)
+        if not np.isfinite(inputs).all():
             self._values[self.u_vrs] = np.nan
             self.log(f"controller inputs at t = {t} are not finite; u set to NaN and the "
                      f"next doStep discarded", Fmi2Status.error)

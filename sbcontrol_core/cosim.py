@@ -238,6 +238,8 @@ def run_fmu_closed_loop(example, t_end=None, dt=None, M=30, params=None, progres
         y_idx = [idx[n] for n in names if n == "y" or n.startswith("y[")]
         eta_idx = [idx[n] for n in names if n == "eta" or n.startswith("eta[")]
         cin_idx = [idx[n] for n in c_in]
+        if cin_idx == list(range(cin_idx[0], cin_idx[0] + len(cin_idx))):
+            cin_idx = slice(cin_idx[0], cin_idx[0] + len(cin_idx))   # w, x: contiguous
         n_x = len(x_idx) // (M + 1)
         if fast:
             get_plant = plant.fast_getter(names)

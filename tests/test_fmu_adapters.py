@@ -9,6 +9,7 @@ import zipfile
 import numpy as np
 import pytest
 
+from fmu_support import fmu_exit_guard  # noqa: F401 (session fixture)
 from fmu_support import REAL, ROOT, Instance, built, example, has_example, tmpdir
 
 CASES = [("fmu-dummy", 10)] + ([(REAL, 30)] if has_example(REAL) else [])
