@@ -30,7 +30,7 @@ from ..hyperbolic.plant import HyperbolicPlant
 from ..hyperbolic.system import HyperbolicSystem
 from . import Example, Parameter
 
-__all__ = ["EXAMPLE", "system", "kappa", "f", "c", "kernel_file", "write_kernel_file", "make_kernel",
+__all__ = ["EXAMPLE", "system", "kappa", "kappa_tracking", "flat_reference", "reference", "f", "c", "kernel_file", "write_kernel_file", "make_kernel",
            "make_plant", "make_controller", "diagnostics"]
 
 DELTA_MINUS_PAPER = (0.3083, 0.3812)      # paper / issue figures, for the tests
@@ -81,6 +81,52 @@ def kappa(t, w):
     out[0] = (-6.0 * w[1] + 2.0 * w[2]) / (1.0 + w[0] ** 2)
     out[1] = -7.0 * w[0]
     return out
+
+
+# ---------------------------------------------------------------- tracking (Assumption 2.2)
+# The ODE (64) is flat with flat output y = (w1, w2 - w3):
+#   w = (y1, 2 y2 + y2', y2 + y2'),  x_-(0) = ((y2'' + 3 y2' + 2 y2) / (1 + y1^2), (y1' + y1) / 2).
+# Planned flat output y_r(t) = (a1 sin(om1 t), a2 sin(om2 t)).
+REF_FLAT = (0.05, 2.0, 0.05, 3.0)          # a1, om1, a2, om2
+
+
+@njit(cache=True)
+def flat_reference(t):
+    """(w_r(t), x_{-,r}(0, t)) from the planned flat output (exact solution of (2.6a))."""
+    a1, om1, a2, om2 = REF_FLAT
+    y1, dy1 = a1 * np.sin(om1 * t), a1 * om1 * np.cos(om1 * t)
+    y2, dy2, ddy2 = a2 * np.sin(om2 * t), a2 * om2 * np.cos(om2 * t), -a2 * om2 ** 2 * np.sin(om2 * t)
+    w = np.empty(3)
+    w[0], w[1], w[2] = y1, 2.0 * y2 + dy2, y2 + dy2
+    v = np.empty(2)
+    v[0] = (ddy2 + 3.0 * dy2 + 2.0 * y2) / (1.0 + y1 ** 2)
+    v[1] = 0.5 * (dy1 + y1)
+    return w, v
+
+
+@njit(cache=True)
+def kappa_tracking(t, w):
+    """Tracking feedback kappa(t, w) (Assumption 2.2): error dynamics e = w - w_r(t) with
+    e1' = -15 e1, (e2, e3)' = [[-7, 2], [-6, 0]] (e2, e3) (the poles of (66)), and
+    kappa(t, w_r(t)) = x_{-,r}(0, t)."""
+    wr, vr = flat_reference(t)
+    e0, e1, e2 = w[0] - wr[0], w[1] - wr[1], w[2] - wr[2]
+    qr = (1.0 + wr[0] ** 2) * vr[0]
+    out = np.empty(2)
+    out[0] = (qr - 6.0 * e1 + 2.0 * e2) / (1.0 + w[0] ** 2)
+    out[1] = vr[1] - 7.0 * e0
+    return out
+
+
+def reference(t0=0.0, t1=4.0, dt=1e-3, N=50):
+    """Reference (w_r, x_r, u_r) of (2.6) for the planned flat output on [t0, t1]."""
+    from ..hyperbolic.reference import reference_trajectory
+    return reference_trajectory(system(), lambda t: flat_reference(t)[0],
+                                lambda t: flat_reference(t)[1], t0, t1, dt=dt, N=N)
+
+
+def _kappa_of(params):
+    return kappa_tracking if int(params.get("tracking", 0)) else kappa
 
 
 _SYSTEM = None
@@ -135,14 +181,17 @@ def make_plant(params):
 def make_controller(params, M):
     """Solution-based controller on M+1 samples per component."""
     ker = make_kernel(params.get("kernel_N", 100))
-    return SolutionBasedController(system(), ker, kappa, M, dtau=params.get("dtau", 2e-3),
+    tracking = int(params.get("tracking", 0))
+    return SolutionBasedController(system(), ker, _kappa_of(params), M, dtau=params.get("dtau", 2e-3),
                                    cascaded=bool(params.get("cascaded", 0)),
-                                   average=bool(params.get("average", 1)), tag="automatica2023")
+                                   average=bool(params.get("average", 1)),
+                                   tag="automatica2023" + ("_tracking" if tracking else ""))
 
 
 def diagnostics(t, outputs, u, params):
-    """inv = x_-(0, t) - kappa(t, w(t)) from the plant outputs; zero for t > Delta_2^-."""
-    k = kappa(float(t), np.asarray(outputs["w"], dtype=float))
+    """inv = x_-(0, t) - kappa(t, w(t)) from the plant outputs; zero for t > Delta_2^-
+    (kappa = k(w) (66), or kappa_tracking with ``tracking=1``)."""
+    k = _kappa_of(params)(float(t), np.asarray(outputs["w"], dtype=float))
     y = np.asarray(outputs["y"], dtype=float)
     return {"inv[1]": float(y[0] - k[0]), "inv[2]": float(y[1] - k[1])}
 
@@ -161,6 +210,8 @@ EXAMPLE = Example(
                   lower=1e-5, upper=0.05),
         Parameter("cascaded", 0, "1: paper's cascaded variant (15), 0: thesis minimum-time variant",
                   target="controller", lower=0, upper=1, integer=True),
+        Parameter("tracking", 0, "1: track the planned flat-output reference (kappa_tracking), "
+                  "0: stabilise w = 0 with k(w) (66)", target="both", lower=0, upper=1, integer=True),
         Parameter("average", 1, "1: average the state over the predictor cells (anti-aliasing)",
                   target="controller", lower=0, upper=1, integer=True),
     ),
