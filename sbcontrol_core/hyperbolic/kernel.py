@@ -326,13 +326,6 @@ class BacksteppingKernel:
         self.n, self.n_minus = int(n), int(n_minus)
         self.iterations, self.contraction, self.key = int(iterations), float(contraction), key
 
-    # one-sided evaluation on the column z = 1 (used by the control law (2.21))
-    def jump_zeta_at_z1(self, i, j):
-        """zeta of the jump line of K_ij on z = 1 (i < j <= n_-), else None."""
-        if not (i < j < self.n_minus):
-            return None
-        return None  # resolved with phig by the caller (see column_pieces)
-
     def column_pieces(self, system, p, i, j):
         """Piecewise-linear representation of zeta -> K_ij(z_p, zeta) on [0, z_p].
 

@@ -176,9 +176,6 @@ class HyperbolicPlant(Plant):
         self.w = self._w0.copy()
         self.X = self._X0.copy()
 
-    def set_state(self, state):
-        super().set_state(state)
-
     def _substep(self, u):
         sys_, h, nm = self.sys, self.h, self.sys.n_minus
         X, w, t = self.X, self.w, self.t

@@ -218,6 +218,33 @@ def _eps_cascade(i, k1, taus, kI, A0P, XR, KP, xi_new, kq):
     return acc
 
 
+def _code_hash(fns):
+    import hashlib
+    h = hashlib.sha1()
+    seen = set()
+
+    def visit(fn):
+        py = getattr(fn, "py_func", fn)
+        code = getattr(py, "__code__", None)
+        if code is None or id(code) in seen:
+            return
+        seen.add(id(code))
+        h.update(code.co_code)
+        h.update(repr(code.co_consts).encode())
+        h.update(repr(code.co_names).encode())
+        glob = getattr(py, "__globals__", {})
+        for nm in code.co_names:
+            obj = glob.get(nm)
+            if _is_jitted(obj) or isinstance(obj, (tuple, float, int)):
+                if _is_jitted(obj):
+                    visit(obj)
+                else:
+                    h.update(repr(obj).encode())
+    for fn in fns:
+        visit(fn)
+    return h.hexdigest()[:10]
+
+
 def _is_jitted(fn):
     from numba.core.registry import CPUDispatcher
     return isinstance(fn, CPUDispatcher)
@@ -243,6 +270,10 @@ def make_predictor(f, c, kappa, tag=None):
     g = dict(_core.__globals__)
     g.update(_F=f, _C=c, _KAP=kappa)
     name = "predict_" + ("".join(ch if ch.isalnum() else "_" for ch in tag) if tag else "anon")
+    if tag:
+        # numba only watches predictor.py for cache invalidation: put a hash of the user
+        # functions' code (and of the jitted functions they call) into the cached name
+        name += "_" + _code_hash((f, c, kappa))
     code = _core.__code__.replace(co_name=name, co_qualname=name)
     fn = types.FunctionType(code, g, name)
     if _is_jitted(f) and _is_jitted(c) and _is_jitted(kappa):

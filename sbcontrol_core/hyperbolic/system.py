@@ -219,6 +219,16 @@ class HyperbolicSystem:
         """In-domain coupling A(z), shape (n, n, m)."""
         return self.A(np.atleast_1d(np.asarray(z, dtype=float)))
 
+    def output(self, w, xm0, d=None):
+        """Controlled output y = G x_-(0) + g(w, d) (paper (2e)); needs ``G`` (and ``g``)."""
+        if self.G is None:
+            raise SbcontrolError("this system defines no output (G is None)")
+        d = np.zeros(self.n_d) if d is None else np.asarray(d, float)
+        y = self.G @ np.asarray(xm0, float)
+        if self.g is not None:
+            y = y + np.asarray(self.g(np.asarray(w, float), d), float)
+        return y
+
     def key(self, extra=()):
         """A hash of the linear data (Lambda, A, Q0, Q1) for kernel caching."""
         import hashlib
