@@ -12,10 +12,18 @@ minimum-time solution-based state feedback (Ch. 2) or the paper's cascaded varia
 
 Delta_1^- = 2 ln(7/6) = 0.3083, Delta_2^- = 4 ln(11/10) = 0.3812.
 
+Sampling: the plant sub-step ``plant_h`` defaults to the sample time 2e-3, so that the
+actuated boundary value is Q1 x_+(1, t_k) + u_k exactly at every sample.  With a finer
+plant the jumps created by the incompatible initial data (u(0) != x_-(1, 0) - Q1 x_+(1, 0))
+reach z = 1 between samples, and the held input then lets pulses shorter than one sample
+through (|Q0 Q1| = 1: they are neither damped nor amplified); this is the physics of the
+sampled loop, visible as spikes in ``inv``.  ``tracking=1`` tracks a planned flat-output
+reference (:func:`flat_reference`, :func:`reference`).
+
 The kernel (grid ``kernel_N``) is read from a shipped file (:func:`kernel_file`, e.g.
 bundled in the controller FMU; write it with :func:`write_kernel_file` or
 ``python -m sbcontrol_core.examples.automatica2023 --write-kernel PATH``), else from the
-user cache, else solved (~10 s at N = 200) and cached.
+user cache, else solved (~1.5 s at N = 100, ~8 s at N = 200) and cached.
 """
 from __future__ import annotations
 

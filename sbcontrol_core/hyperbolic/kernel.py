@@ -23,8 +23,11 @@ grid, the characteristic traced *exactly* (tabulated phi, psi), the integrand in
 linearly along the grid rows it crosses, and the whole solved by successive approximation
 (Picard iteration, a contraction).  K_ij with i < j <= n_- jumps across the characteristic
 from the corner (0, 0) (bottom data vs diagonal data).  Interpolation is one-sided at these
-jump lines and every zeta-quadrature is split where it crosses one, which keeps the scheme
-second order (measured in the tests).
+jump lines and every zeta-quadrature is split where it crosses one.  Measured on the
+example: nodal values converge at second order except in a band of one cell along the
+jump lines (the other entries have kinks there, first order in the sup norm), A0 and H at
+order ~1.5-2.2, the finite-difference residual of (2.10a) decreases ~2-3x per grid
+halving; block Gauss-Seidel sweeps converge in 9 iterations (contraction ~0.016).
 """
 from __future__ import annotations
 
