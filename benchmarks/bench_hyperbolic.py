@@ -130,9 +130,16 @@ def main():
     print("\n== closed loop automatica2023 (3 s, dt = 2e-3, M = 400, N = 100)")
     exm = get_example("automatica2023")
     run_closed_loop(exm, t_end=0.01, dt=2e-3, M=400)
-    r = run_closed_loop(exm, t_end=3.0, dt=2e-3, M=400)
-    print(f"wall {r.wall_time:.2f} s, controller {1e3 * r.controller_time:.3f} ms/eval, "
-          f"|w(3)| = {np.linalg.norm(r.w[-1]):.3e}")
+    print(f"{'predictor':>10} {'wall s':>7} {'ms/eval':>8} {'|w(3)|':>10} "
+          f"{'med|inv| [0.4,1.1]':>19} {'med|inv| [1.3,3]':>17}")
+    for name, extra in (("heun", {}), ("euler", {"euler": 1})):
+        run_closed_loop(exm, t_end=0.01, dt=2e-3, M=400, params=extra)
+        r = run_closed_loop(exm, t_end=3.0, dt=2e-3, M=400, params=extra)
+        inv = np.abs(np.column_stack([r.diagnostics["inv[1]"], r.diagnostics["inv[2]"]]))
+        early = np.median(inv[(r.time >= 0.4) & (r.time <= 1.1)])
+        late = np.median(inv[r.time >= 1.3])
+        print(f"{name:>10} {r.wall_time:7.2f} {1e3 * r.controller_time:8.3f} "
+              f"{np.linalg.norm(r.w[-1]):10.3e} {early:19.2e} {late:17.2e}")
 
 
 if __name__ == "__main__":

@@ -104,6 +104,13 @@ def test_predictor_second_order():
         orders = np.log2(np.array(e[:-1]) / np.array(e[1:]))
         assert np.all(orders > 1.8), (e, orders)
         assert e[-1] < 1e-4
+    # the paper's explicit Euler predictor: first order, far less accurate at the same step
+    w, x = cases[0]
+    ref = ctrls[2.5e-4].control(0.0, w, x)
+    eu = [np.abs(ex.make_controller({"kernel_N": 100, "dtau": d, "euler": 1}, 400).control(0.0, w, x)
+                 - ref).max() for d in (4e-3, 2e-3)]
+    assert 0.8 < np.log2(eu[0] / eu[1]) < 1.3, eu
+    assert eu[1] > 100 * np.abs(ctrls[2e-3].control(0.0, w, x) - ref).max()
 
 
 def test_anti_aliasing():

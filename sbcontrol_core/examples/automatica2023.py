@@ -193,6 +193,7 @@ def make_controller(params, M):
     return SolutionBasedController(system(), ker, _kappa_of(params), M, dtau=params.get("dtau", 2e-3),
                                    cascaded=bool(params.get("cascaded", 0)),
                                    average=bool(params.get("average", 1)),
+                                   scheme="euler" if int(params.get("euler", 0)) else "heun",
                                    tag="automatica2023" + ("_tracking" if tracking else ""))
 
 
@@ -220,6 +221,8 @@ EXAMPLE = Example(
                   target="controller", lower=0, upper=1, integer=True),
         Parameter("tracking", 0, "1: track the planned flat-output reference (kappa_tracking), "
                   "0: stabilise w = 0 with k(w) (66)", target="both", lower=0, upper=1, integer=True),
+        Parameter("euler", 0, "1: the paper's explicit Euler predictor (first order) instead of "
+                  "Heun + trapezoid (second order)", target="controller", lower=0, upper=1, integer=True),
         Parameter("average", 1, "1: average the state over the predictor cells (anti-aliasing)",
                   target="controller", lower=0, upper=1, integer=True),
     ),

@@ -98,12 +98,17 @@ class SolutionBasedController(Controller):
         Unique name enabling numba's disk cache of the compiled predictor.
     d : array_like (n_d,), optional
         Constant disturbance used in the prediction (default zero).
+    n_gauss : int
+        Gauss-Legendre points per tau cell for the averaging.
+    scheme : {"heun", "euler"}
+        Predictor discretisation: Heun + trapezoid (second order, default) or the paper's
+        explicit Euler + rectangle rule (first order, for comparison).
     """
 
     _state_attrs = ()
 
     def __init__(self, system, kernel, kappa, M, dtau, cascaded=False, average=True, tag=None,
-                 d=None, n_gauss=6):
+                 d=None, n_gauss=6, scheme="heun"):
         self.sys = system
         self.kernel = kernel
         self.M = int(M)
@@ -118,6 +123,10 @@ class SolutionBasedController(Controller):
         if kernel.n != system.n or kernel.n_minus != system.n_minus:
             raise SbcontrolError("kernel does not match the system dimensions")
         self.average = bool(average)
+        if scheme not in ("heun", "euler"):
+            raise SbcontrolError(f"scheme must be 'heun' or 'euler', got {scheme!r}")
+        self.scheme = scheme
+        self._euler = scheme == "euler"
         self.kappa = kappa
         self.d = np.zeros(system.n_d) if d is None else as_finite_vector("d", d, system.n_d)
         self.taus, self.kI = tau_grid(system.Delta_minus, self.dtau)
@@ -211,7 +220,7 @@ class SolutionBasedController(Controller):
         X = x.ravel()
         xin = (self._Sin @ X).reshape(s.n_minus, -1)
         chi1, _, _ = self._predict(t, w, xin, self.taus, self.kI, self._A0P, self._HP, self.d,
-                                   self.cascaded)
+                                   self.cascaded, self._euler)
         return chi1 + self._R @ X
 
     def prediction(self, t, w, x):
@@ -219,7 +228,7 @@ class SolutionBasedController(Controller):
         X = check_finite("x", x).ravel()
         xin = (self._Sin @ X).reshape(self.sys.n_minus, -1)
         _, W, XL = self._predict(float(t), as_finite_vector("w", w, self.sys.n_w), xin, self.taus,
-                                 self.kI, self._A0P, self._HP, self.d, self.cascaded)
+                                 self.kI, self._A0P, self._HP, self.d, self.cascaded, self._euler)
         return self.taus.copy(), W, XL
 
     def transform(self, x):

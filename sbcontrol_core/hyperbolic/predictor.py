@@ -51,7 +51,7 @@ def tau_grid(Delta, dtau):
     return taus, np.array(kI, dtype=np.int64)
 
 
-def _core(t, w0, xin, taus, kI, A0P, HP, d, cascaded):
+def _core(t, w0, xin, taus, kI, A0P, HP, d, cascaded, euler):
     """Solve the prediction problem (2.33) and return the control part chi~_-(1, t).
 
     ``_F, _C, _KAP`` (globals bound by :func:`make_predictor`) are f(w, xm0, d),
@@ -69,6 +69,9 @@ def _core(t, w0, xin, taus, kI, A0P, HP, d, cascaded):
     d : (n_d,) disturbance (held).
     cascaded : bool
         Paper variant (15)/(30) instead of the minimum-time variant (2.14)/(2.32).
+    euler : bool
+        Explicit Euler for (2.33a) and left rectangle rules for the integrals (first order,
+        as in the paper's implementation) instead of Heun + trapezoid (second order).
 
     Returns
     -------
@@ -117,10 +120,15 @@ def _core(t, w0, xin, taus, kI, A0P, HP, d, cascaded):
                     for j in range(npl):
                         fr += HP[i, k1, m, j] * CR[m, j]
                         fl += HP[i, k1, m, j] * CL[m, j]
-                    s += dr * fr + dl * fl
+                    if euler:
+                        s += 2.0 * dr * fr
+                    else:
+                        s += dr * fr + dl * fl
             hist[i] = s
         wst = W[k] + dtk * fk
-        for stage in range(2):
+        if euler:
+            W[k1] = wst
+        for stage in range(1 if euler else 2):
             wq = wst if stage == 0 else W[k1]
             kq = _KAP(t + taus[k1], wq)
             # fixed-point sweeps for the implicit end-point term (tau_m = tau_k1)
@@ -135,12 +143,12 @@ def _core(t, w0, xin, taus, kI, A0P, HP, d, cascaded):
                             e += A0P[i, k1, k1, j] * xi_new[j]
                         for j in range(npl):
                             e += HP[i, k1, k1, j] * cq[j]
-                        xi_new[i] = xin[i, k1] + hist[i] + 0.5 * dtk * e
+                        xi_new[i] = xin[i, k1] + hist[i] + (0.0 if euler else 0.5 * dtk * e)
                     elif cascaded:
                         xi_new[i] = kq[i] + _eps_cascade(i, k1, taus, kI, A0P, XR, KP, xi_new, kq)
                     else:
                         xi_new[i] = kq[i]          # branch (2.30)
-            if stage == 0:
+            if stage == 0 and not euler:
                 fst = _F(wst, xi_new, d)
                 W[k1] = W[k] + 0.5 * dtk * (fk + fst)
         KP[k1] = kq
@@ -165,6 +173,8 @@ def _core(t, w0, xin, taus, kI, A0P, HP, d, cascaded):
             for m in range(kk + 1):
                 dr = 0.5 * (taus[m + 1] - taus[m]) if m < kk else 0.0
                 dl = 0.5 * (taus[m] - taus[m - 1]) if m > 0 else 0.0
+                if euler:
+                    dr, dl = 2.0 * dr, 0.0
                 fm = 0.0
                 for j in range(nm):
                     fm += A0P[i, kk, m, j] * KP[m, j]
@@ -264,7 +274,7 @@ def make_predictor(f, c, kappa, tag=None):
 
     Returns
     -------
-    callable ``predict(t, w0, xin, taus, kI, A0P, HP, d, cascaded) -> (chi1, W, XL)``
+    callable ``predict(t, w0, xin, taus, kI, A0P, HP, d, cascaded, euler) -> (chi1, W, XL)``
     """
     import types
     g = dict(_core.__globals__)
