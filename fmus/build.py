@@ -44,8 +44,18 @@ _HERE = _os.path.dirname(_os.path.abspath(__file__))
 
 
 def _graft(roots=("sbcontrol_core", "fmus")):
-    """Let packages already imported by another FMU (whose folder may be gone)
-    also find their submodules in this FMU's resources."""
+    """All pythonfmu FMUs of a process share sys.modules.  Modules another FMU
+    imported from a folder that is gone (its importer removed the unzipped FMU)
+    are dropped, so that they are imported again from here (numba cannot even
+    cache-compile a function whose source file is gone); packages still alive
+    also search this FMU's resources for submodules they have not loaded yet."""
+    ours = [n for n in _sys.modules if n.split(".")[0] in roots]
+    stale = [n for n in ours if getattr(_sys.modules[n], "__file__", None)
+             and not _os.path.exists(_sys.modules[n].__file__)]
+    if any(n in roots for n in stale):
+        stale = ours
+    for n in stale:
+        del _sys.modules[n]
     for name, mod in list(_sys.modules.items()):
         if name.split(".")[0] in roots and hasattr(mod, "__path__"):
             folder = _os.path.join(_HERE, *name.split("."))

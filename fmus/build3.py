@@ -27,8 +27,14 @@ import os as _os
 import sys as _sys
 
 _HERE = _os.path.dirname(_os.path.abspath(__file__))
+_ROOTS = ("sbcontrol_core", "fmus")
+_ours = [n for n in _sys.modules if n.split(".")[0] in _ROOTS]
+_stale = [n for n in _ours if getattr(_sys.modules[n], "__file__", None)
+          and not _os.path.exists(_sys.modules[n].__file__)]
+for _n in (_ours if any(n in _ROOTS for n in _stale) else _stale):
+    del _sys.modules[_n]      # imported by an FMU whose folder is gone: import again
 for _name, _mod in list(_sys.modules.items()):
-    if _name.split(".")[0] in ("sbcontrol_core", "fmus") and hasattr(_mod, "__path__"):
+    if _name.split(".")[0] in _ROOTS and hasattr(_mod, "__path__"):
         _folder = _os.path.join(_HERE, *_name.split("."))
         if _os.path.isdir(_folder) and _folder not in list(_mod.__path__):
             _mod.__path__.append(_folder)
@@ -55,8 +61,14 @@ def build_example3(name, M=30, out_dir=None, module=None, extra_files=(), kinds=
     module = module or example_module(name)
     example = load_example(module, name)
     params = resolve_parameters(example)
-    layout = layout_from_plant(example.make_plant(params), M,
-                               example.make_controller(params, M)).to_dict()
+    plant = example.make_plant(params)
+    layout = layout_from_plant(plant, M, example.make_controller(params, M)).to_dict()
+    from .me_bridge import UnsupportedPlant, bridge
+    try:
+        bridge(plant)
+    except UnsupportedPlant as exc:      # e.g. the hyperbolic plant: no ME variant
+        kinds = tuple(k for k in kinds if k != "plant_me")
+        print(f"note: {name}: no model-exchange FMU ({exc})", file=sys.stderr)
     out_dir = Path(out_dir) if out_dir is not None else default_build_dir(M) / "fmi3"
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = {}

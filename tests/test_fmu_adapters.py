@@ -12,7 +12,8 @@ import pytest
 from fmu_support import fmu_exit_guard  # noqa: F401 (session fixture)
 from fmu_support import REAL, ROOT, Instance, built, example, has_example, tmpdir
 
-CASES = [("fmu-dummy", 10)] + ([(REAL, 30)] if has_example(REAL) else [])
+CASES = [("fmu-dummy", 10)] + ([(REAL, 30)] if has_example(REAL) else []) + \
+    ([("automatica2023", 20)] if has_example("automatica2023") else [])   # hyperbolic pair
 IDS = [c[0] for c in CASES]
 
 
@@ -123,10 +124,16 @@ def test_build_is_reproducible(case):
             assert a.read("modelDescription.xml") == b.read("modelDescription.xml")
 
 
+def _set_u(inst, value):
+    """Set every plant input (``u`` or ``u[1..m]``) to ``value``."""
+    names = inst.names("input")
+    inst.set(names, [value] * len(names))
+
+
 def _run(inst, u_seq, t0, dt, outs):
     rows = []
     for k, u in enumerate(u_seq):
-        inst.set(["u"], [u])
+        _set_u(inst, u)
         assert inst.step(t0 + k * dt, dt) == 0
         rows.append(inst.get(outs))
     return np.array(rows)
@@ -142,7 +149,7 @@ def test_plant_matches_core_and_state_roundtrip(case):
         u_seq = [0.3, -0.2, 0.1, 0.05]
         ref = []
         for u in u_seq:
-            plant_core.step(np.array([u]), dt)
+            plant_core.step(np.full(plant_core.n_u, u), dt)
             o = plant_core.outputs(M)
             ref.append(np.concatenate([o["w"], np.ravel(o["x"]), o["y"], [o["x_inf"]]]))
         got = _run(p, u_seq, 0.0, dt, outs)
@@ -246,12 +253,12 @@ def test_nan_input_is_discarded_with_log_and_instance_survives(case):
         outs = p.names("output")
         before = p.get(outs)
         for bad in (float("nan"), float("inf")):
-            p.set(["u"], [bad])
+            _set_u(p, bad)
             status = p.step(0.0, ex.dt)
             assert status in (2, 3), status          # fmi2Discard / fmi2Error, no crash
             assert any(s >= 3 and "not finite" in m for s, _, m in p.messages)
             np.testing.assert_array_equal(p.get(outs), before)   # state unchanged
-        p.set(["u"], [0.1])
+        _set_u(p, 0.1)
         assert p.step(0.0, ex.dt) == 0                # still usable
         assert np.all(np.isfinite(p.get(outs)))
     finally:
@@ -275,7 +282,7 @@ def test_bad_calls_are_logged_not_fatal(case):
         p.fmu.setReal([p.vr["x_inf"]], [3.0])                 # outputs cannot be set
         p.fmu.getReal([10 ** 6])                             # unknown value reference
         assert sum(s >= 3 for s, _, _ in p.messages[n_before:]) >= 2
-        p.set(["u"], [0.0])
+        _set_u(p, 0.0)
         assert p.step(0.0, ex.dt) == 0
     finally:
         p.close()
@@ -299,7 +306,7 @@ def test_invalid_parameter_gives_logged_discard(case):
     try:
         p.start({bad[0]: bad[1]})
         assert any(s >= 3 and bad[0].split("[")[0] in m for s, _, m in p.messages), p.messages
-        p.set(["u"], [0.0])
+        _set_u(p, 0.0)
         assert p.step(0.0, ex.dt) in (2, 3)
     finally:
         p.close()
