@@ -93,7 +93,7 @@ def test_predictor_second_order():
 
     The state is the paper's initial data (68) (smooth, compatible) and a scaled copy with a
     larger ODE state, so that the nonlinearities and both branches of (2.32) matter."""
-    p = ex.make_plant({"plant_h": 2e-3})
+    p = ex.make_plant({"plant_h": 2e-3, "sensor_average": 0})      # point samples
     o = p.outputs(400)
     cases = [(o["w"], o["x"]), (3 * o["w"] + 0.1, 1.5 * o["x"])]
     ctrls = {d: ex.make_controller({"kernel_N": 100, "dtau": d}, 400)
@@ -123,6 +123,16 @@ def test_anti_aliasing():
     assert np.max(good.x_inf[good.time > 1.0]) < 0.3
     # without averaging an oscillation grows (x_inf far above its initial 0.4)
     assert bad.x_inf[-1] > 2.0 and bad.x_inf[-1] > 20 * good.x_inf[-1], (bad.x_inf[-1], good.x_inf[-1])
+
+
+def test_sample_aliasing_small_M():
+    """FMU split with few samples (M = 30, plant grid ~190 nodes per component): point
+    samples alias and the loop diverges; the aperture sensor (sensor_average=1) is fine."""
+    good = _run(3.0, 2e-3, 30, sensor_average=1)
+    bad = _run(3.0, 2e-3, 30, sensor_average=0)
+    assert abs(np.linalg.norm(good.w[-1]) - 3.3e-4) < 2e-5 and good.x_inf[-1] < 2e-3
+    assert np.median(_inv(good)[good.time >= 1.3]) < 2e-5
+    assert bad.x_inf[-1] > 100.0, bad.x_inf[-1]
 
 
 def test_cascaded_variant_slower():

@@ -98,7 +98,7 @@ def test_plant_input_checks_and_state_roundtrip():
 
 
 def _open_loop(h, T=0.6):
-    p = ex.make_plant({"plant_h": h})
+    p = ex.make_plant({"plant_h": h, "sensor_average": 0})
     K = int(round(T / 0.012))
     for _ in range(K):
         p.step(np.zeros(2), 0.012)
@@ -125,6 +125,21 @@ def test_open_loop_unstable():
     for _ in range(250):
         p.step(np.zeros(2), 0.02)
     assert p.outputs(10)["x_inf"] > 10 * x_inf0
+
+
+def test_sensor_average():
+    """Aperture sensor: cell averages of the (piecewise-linear) state, point values at the ends."""
+    p = ex.make_plant({"plant_h": 1e-3, "sensor_average": 1})
+    x_avg = p.outputs(20)["x"]
+    zf = np.linspace(0, 1, 200001)
+    xf = p.evaluate(zf, cubic=False)
+    for j in (1, 7, 13):
+        m = np.abs(zf - j / 20) <= 0.025
+        np.testing.assert_allclose(x_avg[:, j], xf[:, m].mean(axis=1), atol=2e-5)
+    np.testing.assert_allclose(x_avg[:, [0, -1]], p.evaluate([0.0, 1.0]), atol=1e-14)
+    # for a smooth state the average is the point value up to O(1/M^2)
+    pt = ex.make_plant({"plant_h": 1e-3, "sensor_average": 0}).outputs(400)["x"]
+    assert np.abs(p.outputs(400)["x"] - pt).max() < 5e-4
 
 
 def test_pure_transport_exact():

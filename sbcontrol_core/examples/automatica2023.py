@@ -17,7 +17,13 @@ actuated boundary value is Q1 x_+(1, t_k) + u_k exactly at every sample.  With a
 plant the jumps created by the incompatible initial data (u(0) != x_-(1, 0) - Q1 x_+(1, 0))
 reach z = 1 between samples, and the held input then lets pulses shorter than one sample
 through (|Q0 Q1| = 1: they are neither damped nor amplified); this is the physics of the
-sampled loop, visible as spikes in ``inv``.  ``tracking=1`` tracks a planned flat-output
+sampled loop, visible as spikes in ``inv``.
+
+Measurement: by default (``sensor_average=1``) the plant reports x at the interior sample
+points z_j as the average over [z_j - 1/(2M), z_j + 1/(2M)] (a sensor with aperture 1/M).
+Point samples of a plant resolved more finely than the samples alias, and the closed loop
+is then unstable for small M (M = 30: x_inf ~ 2e3 at t = 3); averaged samples are
+stable and accurate for any M (M = 30: median |inv| 5e-6 after t = 1.3).  ``tracking=1`` tracks a planned flat-output
 reference (:func:`flat_reference`, :func:`reference`).
 
 The kernel (grid ``kernel_N``) is read from a shipped file (:func:`kernel_file`, e.g.
@@ -183,7 +189,8 @@ def make_plant(params):
     """MOC plant with initial data (68) and sub-step ``plant_h``."""
     amp = params.get("x0_amplitude", 0.4)
     return HyperbolicPlant(system(), x0_profile(amp), params.get("w0", (0.0, 0.1, -0.2)),
-                           h=params.get("plant_h", 2e-3))
+                           h=params.get("plant_h", 2e-3),
+                           sensor_average=bool(params.get("sensor_average", 1)))
 
 
 def make_controller(params, M):
@@ -213,6 +220,10 @@ EXAMPLE = Example(
         Parameter("x0_amplitude", 0.4, "amplitude of the initial profile (68a)", target="plant"),
         Parameter("plant_h", 2e-3, "plant sub-step (s); the sample time must be a multiple",
                   unit="s", target="plant", lower=1e-5, upper=0.1),
+        Parameter("sensor_average", 1, "1: the plant reports x averaged over the sample cells "
+                  "(anti-aliasing sensor, robust for any M), 0: point samples (needs M >= ~200)",
+                  target="plant",
+                  lower=0, upper=1, integer=True),
         Parameter("kernel_N", 100, "backstepping kernel grid N", target="controller",
                   lower=8, upper=2000, integer=True),
         Parameter("dtau", 2e-3, "predictor step (s)", unit="s", target="controller",

@@ -60,13 +60,19 @@ class HyperbolicPlant(Plant):
     cubic_outputs : bool
         Sample ``outputs(M)["x"]`` by cubic splines through the grid nodes (default) or
         linearly.
+    sensor_average : bool
+        Report in ``outputs(M)["x"]`` the average of x over [z_j - 1/(2M), z_j + 1/(2M)] at
+        the interior points (a sensor with aperture 1/M, i.e. an anti-aliasing filter when
+        M is coarser than the plant grid) instead of point values; z = 0 and z = 1 stay
+        point values.
     """
 
     _state_attrs = ("t", "X", "w")
 
-    def __init__(self, system, x0, w0, h, d=None, cubic_outputs=True):
+    def __init__(self, system, x0, w0, h, d=None, cubic_outputs=True, sensor_average=False):
         self.sys = system
         self.cubic_outputs = bool(cubic_outputs)
+        self.sensor_average = bool(sensor_average)
         self.h = check_positive("h", h)
         self.n_u = system.n_minus
         self.n_w = system.n_w
@@ -244,14 +250,38 @@ class HyperbolicPlant(Plant):
                 out[k] = np.interp(z, zk, vk)
         return out
 
+    def cell_average(self, z, half):
+        """Average of x over [z - half, z + half] (exact for the piecewise-linear state on the
+        grid); the end points z = 0 and z = 1 are returned as point values, shape (n, m)."""
+        z = np.atleast_1d(np.asarray(z, dtype=float))
+        a = np.clip(z - half, 0.0, 1.0)
+        b = np.clip(z + half, 0.0, 1.0)
+        out = np.empty((self.n_x, z.size))
+        for k in range(self.n_x):
+            zk, vk = self.component(k)
+            F = np.concatenate([[0.0], np.cumsum(0.5 * (vk[1:] + vk[:-1]) * np.diff(zk))])
+
+            def prim(y):
+                m = np.clip(np.searchsorted(zk, y, side="right") - 1, 0, zk.size - 2)
+                dz = y - zk[m]
+                slope = (vk[m + 1] - vk[m]) / (zk[m + 1] - zk[m])
+                return F[m] + vk[m] * dz + 0.5 * slope * dz * dz
+            out[k] = (prim(b) - prim(a)) / np.maximum(b - a, 1e-300)
+        ends = (z <= 0.0) | (z >= 1.0)
+        if np.any(ends):
+            out[:, ends] = self.evaluate(z[ends])
+        return out
+
     def outputs(self, M):
         M = int(M)
         if M < 1:
             raise SbcontrolError(f"M must be a positive integer, got {M}")
         nm = self.sys.n_minus
+        zs = np.arange(M + 1) / M
+        x = self.cell_average(zs, 0.5 / M) if self.sensor_average else self.evaluate(zs)
         return {
             "w": self.w.copy(),
-            "x": self.evaluate(np.arange(M + 1) / M),
+            "x": x,
             "y": self.X[self.i_out[:nm]].copy(),
             "eta": self.X[self.i_out[nm:]].copy(),
             "x_inf": float(np.max(np.abs(self.X))),
