@@ -192,6 +192,12 @@ class _Adapter(Fmi2Slave):
         self.log(msg, Fmi2Status.error)
         return False
 
+    def log(self, msg, status=Fmi2Status.ok, category=None, debug=None):
+        # pythonfmu hands the text to the host's logger as the printf *format*
+        # (cppfmu Logger::Log): a '%' in a message (tracebacks, reprs) would read
+        # arguments that are not there
+        super().log(str(msg).replace("%", "%%"), status, category)
+
     # -- FMI calls ---------------------------------------------------------------
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
         self._t = float(start_time)
