@@ -85,8 +85,10 @@ def test_native_c_host_closes_the_loop():
 def _libcosim():
     try:
         import libcosimpy.CosimExecution  # noqa: F401
+        from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
     except Exception as exc:   # pragma: no cover - CI installs it (extra "hosts")
         pytest.skip(f"libcosimpy not installable here: {exc}")
+    log_output_level(CosimLogLevel.WARNING)
 
 
 def _cosim_run(execution, slaves, names, t_end, dt):
@@ -148,14 +150,18 @@ def _compare_with_fmpy_ssp(got, t_end, dt):
 
 
 def test_libcosim_runs_our_ssp_file():
+    """libcosim applies the SSP's ParameterBindings (.ssv): a non-default w0."""
     _libcosim()
     from libcosimpy.CosimExecution import CosimExecution
 
     from sbcontrol_core.cosim import write_ssp
+    from sbcontrol_core.loop import run_closed_loop
     ex = example(REAL)
     built(REAL, 30)
     work = tmpdir()
-    path = write_ssp(ex, work / "closed_loop.ssp", M=30, fmu_dir=fmu_dir(REAL, 30))
+    params = {"w0": (0.5, -0.25)}
+    path = write_ssp(ex, work / "closed_loop.ssp", M=30, params=params,
+                     fmu_dir=fmu_dir(REAL, 30))
     unpacked = work / "ssp"
     with zipfile.ZipFile(path) as z:
         z.extractall(unpacked)
@@ -168,7 +174,8 @@ def test_libcosim_runs_our_ssp_file():
           for v in read_model_description(str(fmu_dir(REAL, 30) / "csl2024_plant.fmu")).modelVariables}
     t_end = 0.2
     got = _cosim_run(execution, infos, [("plant", vr["w[1]"]), ("plant", vr["w[2]"])], t_end, ex.dt)
-    ref = _reference(t_end)
+    ref = run_closed_loop(ex, t_end=t_end, params=params)
+    assert abs(ref.w[0, 0] - 0.5) < 1e-12 and abs(got[0, 0] - 0.5) < 5e-3
     np.testing.assert_allclose(got[:, 0], ref.w[1:, 0], atol=5e-3)
     np.testing.assert_allclose(got[:, 1], ref.w[1:, 1], atol=5e-3)
 
