@@ -52,9 +52,13 @@ class DummyPlant(Plant):
             self._cache[dt] = np.linalg.inv(Mat)
         return self._cache[dt]
 
+    POISON = 12345.0     # input that makes step() fail like a core bug (FMU error tests)
+
     def step(self, u, dt):
         u = as_finite_vector("u", u, 1)
         dt = check_positive("dt", dt)
+        if u[0] == self.POISON:
+            raise RuntimeError("simulated internal failure of the core")
         rhs = self.xs.copy()
         rhs[-1] = u[0]
         self.xs = self._matrix(dt) @ rhs

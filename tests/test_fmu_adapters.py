@@ -288,6 +288,26 @@ def test_bad_calls_are_logged_not_fatal(case):
         p.close()
 
 
+def test_failing_core_call_is_logged_and_reset_recovers():
+    """A core exception (not a rejected input) puts the instance in error: every
+    doStep returns fmi2Discard with a log until fmi2Reset; the host never crashes."""
+    from fmu_dummy_example import DummyPlant
+    p = Instance(built("fmu-dummy", 10)["plant"], "p")
+    try:
+        _set_u(p, DummyPlant.POISON)
+        assert p.step(0.0, 0.01) in (2, 3)
+        assert any(s >= 3 and "simulated internal failure" in m and "Traceback" in m
+                   for s, _, m in p.messages), p.messages
+        _set_u(p, 0.0)
+        assert p.step(0.0, 0.01) in (2, 3)              # sticky until reset
+        p.fmu.reset()
+        p.start()
+        _set_u(p, 0.0)
+        assert p.step(0.0, 0.01) == 0
+    finally:
+        p.close()
+
+
 def _invalid_parameter(ex):
     for prm in ex.parameters:
         if prm.target in ("plant", "both") and np.isfinite(prm.upper):
