@@ -147,7 +147,6 @@ class SolutionBasedController(Controller):
                     b, v = ker.column_pieces(s, p, i, j)
                     I[i, p, j * (M + 1):(j + 1) * (M + 1)] = pl_hat_weights(b, v, M)
         self._I_grid = I
-        zg = np.arange(N + 1) / N
         T = self.taus.size - 1
         Sin = np.zeros((nm, T + 1, nc))
         xg, wg = np.polynomial.legendre.leggauss(n_gauss)

@@ -31,7 +31,6 @@ halving; block Gauss-Seidel sweeps converge in 9 iterations (contraction ~0.016)
 """
 from __future__ import annotations
 
-import hashlib
 import os
 
 import numpy as np

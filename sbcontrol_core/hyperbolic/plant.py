@@ -128,7 +128,7 @@ class HyperbolicPlant(Plant):
         self.i_tgt = np.concatenate(tgt)
         self.i_src = np.concatenate(src)
         # coupling S_k(z) = sum_j a_kj(z) x_j(z) at the nodes of k: linear interpolation
-        T, C, I0, I1, W = [], [], [], [], []
+        T, C, I0 = [], [], []
         for k in range(n):
             zk = self.z_nodes[k]
             Ak = sys_.coupling(zk)

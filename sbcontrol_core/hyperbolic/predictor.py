@@ -134,7 +134,7 @@ def _core(t, w0, xin, taus, kI, A0P, HP, d, cascaded, euler):
             # fixed-point sweeps for the implicit end-point term (tau_m = tau_k1)
             for i in range(nm):
                 xi_new[i] = XR[k, i]
-            for sweep in range(2):
+            for _sweep in range(2):
                 cq = _C(wq, xi_new, d)
                 for i in range(nm):
                     if k1 <= kI[i]:

@@ -122,7 +122,7 @@ def reference_trajectory(system, w_r, xm0_r, t0, t1, dt=1e-3, N=100, tol=1e-12, 
     for k in range(n):
         for p in range(N + 1):
             X[k, p] = interp_rows(B[k], phi[k, p])
-    for it in range(max_iter):
+    for _ in range(max_iter):
         AX = np.einsum("kjp,jpt->kpt", A, X) / lam[:, :, None]     # (A x)_k / lambda_k
         Xn = np.empty_like(X)
         for k in range(n):
