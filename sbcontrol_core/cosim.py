@@ -209,6 +209,13 @@ class FmuInstance:
         _LOG_SINKS.pop(self._instance_name, None)
 
 
+def _as_slice(index):
+    """A contiguous index list as a slice (views instead of fancy-index copies)."""
+    if index and list(index) == list(range(index[0], index[0] + len(index))):
+        return slice(index[0], index[0] + len(index))
+    return np.asarray(index, dtype=int)
+
+
 def run_fmu_closed_loop(example, t_end=None, dt=None, M=30, params=None, progress=False,
                         fmu_dir=None, fast=True, module=None, extra_files=()):
     """Sampled closed loop of ``example`` through its FMUs (see module docstring).
@@ -237,10 +244,11 @@ def run_fmu_closed_loop(example, t_end=None, dt=None, M=30, params=None, progres
         x_idx = [idx[n] for n in names if n.startswith("x[")]
         y_idx = [idx[n] for n in names if n == "y" or n.startswith("y[")]
         eta_idx = [idx[n] for n in names if n == "eta" or n.startswith("eta[")]
-        cin_idx = [idx[n] for n in c_in]
-        if cin_idx == list(range(cin_idx[0], cin_idx[0] + len(cin_idx))):
-            cin_idx = slice(cin_idx[0], cin_idx[0] + len(cin_idx))   # w, x: contiguous
-        n_x = len(x_idx) // (M + 1)
+        cin_idx = _as_slice([idx[n] for n in c_in])
+        w_idx, x_idx, y_idx = _as_slice(w_idx), _as_slice(x_idx), _as_slice(y_idx)
+        has_eta = bool(eta_idx)
+        eta_idx = _as_slice(eta_idx) if has_eta else None
+        n_x = len([n for n in names if n.startswith("x[")]) // (M + 1)
         if fast:
             get_plant = plant.fast_getter(names)
             set_ctrl = ctrl.fast_setter(c_in)
@@ -279,7 +287,7 @@ def run_fmu_closed_loop(example, t_end=None, dt=None, M=30, params=None, progres
                                      f"{times[k]}: {ctrl.messages[-1:]}")
             out = {"w": y[w_idx], "x": y[x_idx].reshape(n_x, M + 1), "y": y[y_idx],
                    "x_inf": float(y[idx["x_inf"]])}
-            if eta_idx:
+            if has_eta:
                 out["eta"] = y[eta_idx]
             rows_u.append(u)
             rows_w.append(out["w"])
