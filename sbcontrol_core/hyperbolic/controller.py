@@ -12,6 +12,12 @@ x~_-,i(psi_i(.), t) over the tau-cell around tau_k (Gauss-Legendre).  Point samp
 that is resolved more finely than the tau grid lets an oscillation of period dtau (in
 travel time) alias to a constant and destabilises the loop; the average removes it while
 keeping second order (the cell average differs from the point value by O(dtau^2)).
+The same aliasing happens one level earlier if the M+1 samples the controller receives
+are *point* samples of a plant resolved more finely than 1/M: then no controller-side
+averaging can help (measured: automatica2023 with M = 30 point samples diverges).  The
+samples must either resolve the plant (M >= its grid) or be cell averages over the sample
+cells, as delivered by ``HyperbolicPlant(..., sensor_average=True)`` (default in the
+automatica2023 example; stable and accurate down to M = 30).
 """
 from __future__ import annotations
 
