@@ -74,6 +74,9 @@ def test_other_examples_agree(name):
     res = _fmu_run(name, M, t_end=t_end)
     diffs = _max_diff(ref, res)
     assert max(diffs.values()) <= 1e-9, diffs
+    from fmpy.validation import validate_fmu
+    for role, path in built(name, M).items():
+        assert validate_fmu(str(path)) == [], (name, role)
 
 
 def test_cli_run_fmu_writes_the_result_files(monkeypatch, capsys):
