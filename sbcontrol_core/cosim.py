@@ -20,7 +20,7 @@ numbers.
 from __future__ import annotations
 
 import ctypes
-import os
+import itertools
 import shutil
 import tempfile
 import time as _time
@@ -59,8 +59,6 @@ def parameter_assignments(example, values, role):
             out.append((name, int(v) if p.integer else float(v), p.integer))
     return out
 
-
-import itertools
 
 _COUNTER = itertools.count(1)
 _LOG_SINKS = {}      # instance name -> message list of the live FmuInstance
@@ -224,7 +222,6 @@ def run_fmu_closed_loop(example, t_end=None, dt=None, M=30, params=None, progres
     (``settings["mode"] == "fmu"``); FMUs are taken from ``fmu_dir`` (default
     ``fmus/build/M<M>``) and built first if missing or stale.
     """
-    from fmus.naming import Layout  # noqa: F401  (import check: fmus installed)
     t_end = example.t_end if t_end is None else t_end
     dt = example.dt if dt is None else dt
     K = sample_count(t_end, dt)

@@ -4,10 +4,7 @@ from __future__ import annotations
 import os
 import shutil
 import subprocess
-import sys
-import sysconfig
 import zipfile
-from pathlib import Path
 
 import numpy as np
 import pytest
