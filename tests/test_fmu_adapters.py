@@ -398,7 +398,9 @@ assert mod.__file__.startswith(str(d1)), mod.__file__
 shutil.rmtree(d1)
 r2 = simulate_fmu({str(paths['controller'])!r}, stop_time=0.01, output_interval=0.005)
 r3 = simulate_fmu({str(dummy['plant'])!r}, stop_time=0.02, output_interval=0.01)
-print('OK', len(r), len(r2), len(r3))
+print('OK', len(r), len(r2), len(r3), flush=True)
+import os
+os._exit(0)   # skip pythonfmu 0.7.0's rare teardown abort (README, known limits)
 """
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
                          cwd=str(tmpdir()), timeout=300)

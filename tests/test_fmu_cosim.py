@@ -21,25 +21,14 @@ def _max_diff(a, b):
     return diffs
 
 
-def _seeded():
-    """Same global numpy RNG state before each run: the parabolic plant builds
-    scipy BarycentricInterpolators without random_state, whose weights are summed
-    in a random order (~3e-16 differences per construction, which the csl2024
-    controller amplifies to ~2e-9 in u).  With the RNG seeded, the FMU loop and
-    the in-process loop are bit for bit identical (max diff 0.0)."""
-    np.random.seed(12345)
-
-
 def _in_process(ex, **kw):
     from sbcontrol_core.loop import run_closed_loop
-    _seeded()
     return run_closed_loop(ex, **kw)
 
 
 def _fmu_run(name, M, **kw):
     from sbcontrol_core.cosim import run_fmu_closed_loop
     built(name, M)
-    _seeded()
     return run_fmu_closed_loop(example(name), M=M, fmu_dir=fmu_dir(name, M),
                                **build_kwargs(name), **kw)
 

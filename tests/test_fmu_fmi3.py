@@ -68,9 +68,7 @@ def test_fmi3_cs_closed_loop_agrees_with_in_process(name, M):
     ex = example(name)
     paths = built3(name, M)
     K = 40
-    np.random.seed(7)      # see tests/test_fmu_cosim.py::_seeded (core RNG use)
     ref = run_closed_loop(ex, t_end=K * ex.dt, M=M)
-    np.random.seed(7)
     p, c = Instance3(paths["plant_cs"], "p3"), Instance3(paths["controller_cs"], "c3")
     try:
         us, ws = [], []

@@ -40,9 +40,9 @@ def test_native_c_host_closes_the_loop():
     ref = _reference(K_STEPS * dt)
     assert data.shape[0] == K_STEPS + 1 and data.shape[1] > 4
     np.testing.assert_allclose(data[:, 0], ref.time, atol=1e-12)
-    # another process: the core's RNG-dependent interpolation weights differ by
-    # ~1e-16 (see test_fmu_cosim._seeded), amplified by the controller to ~1e-9
-    np.testing.assert_allclose(data[:, 1], ref.u[:, 0], rtol=0, atol=1e-7)
+    # another process, another BLAS/alignment: the t = 0 series cancellation of the
+    # csl2024 controller amplifies last-bit differences to ~1e-9 in u
+    np.testing.assert_allclose(data[:, 1], ref.u[:, 0], rtol=0, atol=1e-8)
     np.testing.assert_allclose(data[:, 2:4], ref.w, rtol=0, atol=1e-9)
 
 

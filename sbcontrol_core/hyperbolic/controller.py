@@ -24,6 +24,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..base import Controller, SbcontrolError, as_finite_vector, check_finite, check_positive
+from ..linalg import matvec
 from .predictor import make_predictor, tau_grid
 
 __all__ = ["SolutionBasedController", "pl_hat_weights"]
@@ -182,13 +183,13 @@ class SolutionBasedController(Controller):
                 Pz[np.arange(zq.size), pos + 1] += tt
                 row -= (wq @ Pz) @ I[i]
                 Sin[i, k] = row
-        self._Sin = Sin.reshape(nm * (T + 1), nc)
+        self._Sin = np.ascontiguousarray(Sin.reshape(nm * (T + 1), nc))
         # (2.21): -Q1 x_+(1) + int_0^1 E_-^T K(1, z) x(z) dz
         R = I[:, N, :].copy()
         for i in range(nm):
             for l in range(s.n_plus):
                 R[i, (nm + l) * (M + 1) + M] -= s.Q1[i, l]
-        self._R = R
+        self._R = np.ascontiguousarray(R)
 
     def _build_coupling(self):
         s, ker = self.sys, self.kernel
@@ -222,16 +223,16 @@ class SolutionBasedController(Controller):
         x = check_finite("x", x)
         if x.shape != (s.n, self.M + 1):
             raise SbcontrolError(f"x must have shape (n, M+1) = {(s.n, self.M + 1)}, got {x.shape}")
-        X = x.ravel()
-        xin = (self._Sin @ X).reshape(s.n_minus, -1)
+        X = np.ascontiguousarray(x).ravel()
+        xin = matvec(self._Sin, X).reshape(s.n_minus, -1)
         chi1, _, _ = self._predict(t, w, xin, self.taus, self.kI, self._A0P, self._HP, self.d,
                                    self.cascaded, self._euler)
-        return chi1 + self._R @ X
+        return chi1 + matvec(self._R, X)
 
     def prediction(self, t, w, x):
         """Predicted (w_p(tau_k; t), x~_-(0, t + tau_k)) on the tau nodes (for diagnostics)."""
-        X = check_finite("x", x).ravel()
-        xin = (self._Sin @ X).reshape(self.sys.n_minus, -1)
+        X = np.ascontiguousarray(check_finite("x", x)).ravel()
+        xin = matvec(self._Sin, X).reshape(self.sys.n_minus, -1)
         _, W, XL = self._predict(float(t), as_finite_vector("w", w, self.sys.n_w), xin, self.taus,
                                  self.kI, self._A0P, self._HP, self.d, self.cascaded, self._euler)
         return self.taus.copy(), W, XL

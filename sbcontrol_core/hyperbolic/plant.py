@@ -21,6 +21,7 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 
 from ..base import Plant, SbcontrolError, as_finite_vector, check_finite, check_positive
+from ..linalg import matvec
 
 __all__ = ["HyperbolicPlant"]
 
@@ -73,6 +74,7 @@ class HyperbolicPlant(Plant):
         self.sys = system
         self.cubic_outputs = bool(cubic_outputs)
         self.sensor_average = bool(sensor_average)
+        self._sample_cache = {}
         self.h = check_positive("h", h)
         self.n_u = system.n_minus
         self.n_w = system.n_w
@@ -272,13 +274,59 @@ class HyperbolicPlant(Plant):
             out[:, ends] = self.evaluate(z[ends])
         return out
 
+    def _sample_matrix(self, M):
+        """Linear map X -> samples (n_x * (M+1),) of ``outputs`` (cached per M).
+
+        The cubic spline, linear interpolation and the cell average of the
+        piecewise-linear state are all linear in the nodal values, so their
+        matrices are built once here (the same formulas as :meth:`evaluate` and
+        :meth:`cell_average`, applied to the unit vectors) instead of rebuilding
+        splines at every sample.
+        """
+        S = self._sample_cache.get(M)
+        if S is not None:
+            return S
+        zs = np.arange(M + 1) / M
+        S = np.zeros((self.n_x, M + 1, self.X.size))
+        for k in range(self.n_x):
+            z = self.z_nodes[k]
+            cols = np.arange(self.off[k], self.off[k + 1])
+            if z[0] > z[-1]:
+                z, cols = z[::-1], cols[::-1]
+            E = np.eye(z.size)
+            if self.cubic_outputs:
+                point = CubicSpline(z, E)(zs)
+            else:
+                point = np.stack([np.interp(zs, z, e) for e in E], axis=1)
+            if self.sensor_average:
+                half = 0.5 / M
+                a, b = np.clip(zs - half, 0.0, 1.0), np.clip(zs + half, 0.0, 1.0)
+                h = np.diff(z)
+                F = np.vstack([np.zeros(z.size), np.cumsum(0.5 * (E[1:] + E[:-1]) * h[:, None], 0)])
+
+                def prim(y):
+                    m = np.clip(np.searchsorted(z, y, side="right") - 1, 0, z.size - 2)
+                    dz = (y - z[m])[:, None]
+                    slope = (E[m + 1] - E[m]) / h[m][:, None]
+                    return F[m] + E[m] * dz + 0.5 * slope * dz * dz
+                rows = (prim(b) - prim(a)) / np.maximum(b - a, 1e-300)[:, None]
+                ends = (zs <= 0.0) | (zs >= 1.0)
+                rows[ends] = point[ends]
+            else:
+                rows = point
+            S[k][:, cols] = rows
+        S = S.reshape(self.n_x * (M + 1), self.X.size)
+        if len(self._sample_cache) > 8:
+            self._sample_cache.clear()
+        self._sample_cache[M] = S
+        return S
+
     def outputs(self, M):
         M = int(M)
         if M < 1:
             raise SbcontrolError(f"M must be a positive integer, got {M}")
         nm = self.sys.n_minus
-        zs = np.arange(M + 1) / M
-        x = self.cell_average(zs, 0.5 / M) if self.sensor_average else self.evaluate(zs)
+        x = matvec(self._sample_matrix(M), self.X).reshape(self.n_x, M + 1)
         return {
             "w": self.w.copy(),
             "x": x,

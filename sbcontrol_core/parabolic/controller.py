@@ -32,6 +32,7 @@ import math
 import numpy as np
 
 from ..base import Controller, SbcontrolError, as_finite_vector, check_finite
+from ..linalg import matvec
 from ..taylor import TaylorODE
 from .flat import FlatCoordinateFit, SampleQuadrature, sample_grid
 from .kernel import Kernel
@@ -118,7 +119,7 @@ class SolutionBasedController(Controller):
         rows = [self.fit.matrix @ tr.T, tr.integral[None, :]]
         if system.actuation == "neumann":
             rows += [tr.T[-1:], (tr.integral_dz + tr.k11 * np.eye(self.M + 1)[-1])[None, :]]
-        self._L = np.vstack(rows)                           # all linear work in one matrix
+        self._L = np.ascontiguousarray(np.vstack(rows))     # all linear work in one matrix
         self._omega = series_weights(self.n_series, system.odd)
         self._omega_dz = series_weights(self.n_series, system.odd, derivative=True)
         self._state_attrs = ()
@@ -144,7 +145,7 @@ class SolutionBasedController(Controller):
     def kappa_taylor(self, w, x):
         """Taylor coefficients c_0..c_N of κ(w(t+s)) and the linear terms L x."""
         w, x = self._inputs(w, x)
-        lin = self._L @ x
+        lin = matvec(self._L, x)
         return self.taylor.coefficients(w, lin[: self.n_fit]), lin
 
     def lie_derivatives(self, w, x):

@@ -158,6 +158,25 @@ class ParabolicPlant(Plant):
         return {"w": self.w.copy(), "x": (S @ v)[None, :], "y": np.array([self.y()]),
                 "x_inf": float(np.max(np.abs(self._dense @ v)))}
 
+    # continuous-state view (FMI model exchange) ------------------------------
+    def me_state(self):
+        """Continuous state s = [w, interior nodal values v] of the semi-discretisation."""
+        return np.concatenate([self.w, self.v])
+
+    def me_set_state(self, s, u):
+        """Set s = [w, v] and the boundary input u (outputs follow them)."""
+        s = check_finite("state", s).reshape(-1)
+        if s.size != self.n_w + self.v.size:
+            raise SbcontrolError(f"state must have {self.n_w + self.v.size} entries, got {s.size}")
+        self.w, self.v = s[: self.n_w].copy(), s[self.n_w:].copy()
+        self.u_last = float(as_finite_vector("u", u, 1)[0])
+
+    def me_derivatives(self, u):
+        """ds/dt = [f(w, y), A v + B u] with y = c·v + c_u u (what ``step`` integrates)."""
+        u = float(as_finite_vector("u", u, 1)[0])
+        y = float(self._cy_i @ self.v + self._cy_u * u)
+        return np.concatenate([self.system.rhs(self.w, y), self.A @ self.v + self.B * u])
+
     # time stepping ---------------------------------------------------------
     def _step_data(self, dt):
         key = float(dt)
