@@ -156,6 +156,9 @@ def build_example(name, M=30, out_dir=None, module=None, extra_files=(), roles=R
     with tempfile.TemporaryDirectory(prefix="sbcontrol_fmu_") as tmp:
         stage = Path(tmp) / "stage"
         project = _stage(stage) + [Path(f).resolve() for f in extra_files]
+        bundle = example.metadata.get("bundle_data")
+        if bundle is not None:          # offline data the FMU must not recompute (kernels)
+            bundle(str(stage / "sbcontrol_core"), params)
         for role in roles:
             mod = module_name(name, role, M)
             script = Path(tmp) / f"{mod}.py"

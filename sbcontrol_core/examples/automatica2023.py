@@ -185,6 +185,14 @@ def write_kernel_file(path=None, N=100):
     return path
 
 
+def bundle_data(core_dir, params):
+    """Write the kernel for ``params["kernel_N"]`` into a staged copy of the package
+    (``core_dir``/examples/data), so that an FMU built from it loads it instead of solving."""
+    N = int(params.get("kernel_N", 100))
+    return write_kernel_file(os.path.join(core_dir, "examples", "data",
+                                          os.path.basename(kernel_file(N))), N)
+
+
 def make_plant(params):
     """MOC plant with initial data (68) and sub-step ``plant_h``."""
     amp = params.get("x0_amplitude", 0.4)
@@ -243,7 +251,7 @@ EXAMPLE = Example(
     diagnostic_names=("inv[1]", "inv[2]"),
     t_end=3.0,
     dt=2e-3,
-    metadata={"M": 400, "Delta_minus": DELTA_MINUS_PAPER,
+    metadata={"M": 400, "Delta_minus": DELTA_MINUS_PAPER, "bundle_data": bundle_data,
               "reference_w_norm": {0.5: 0.129, 1.0: 0.0715, 2.0: 5.8e-3, 3.0: 3.3e-4}},
 )
 
