@@ -32,7 +32,7 @@ import numpy as np
 
 from .base import SbcontrolError
 from .examples import resolve_parameters
-from .loop import ClosedLoopResult, sample_count
+from .loop import Recorder, sample_count
 
 __all__ = ["run_fmu_closed_loop", "ensure_fmus", "FmuInstance", "write_ssp",
            "ssp_parameter_set", "parameter_assignments"]
@@ -256,29 +256,21 @@ def run_fmu_closed_loop(example, t_end=None, dt=None, M=30, params=None, progres
         else:
             p_vr, cin_vr = plant.vrs(names), ctrl.vrs(c_in)
             u_vr_c, u_vr_p = ctrl.vrs(u_names), plant.vrs(u_names)
-        times = np.arange(K + 1) * dt
-        rows_u, rows_w, rows_xinf, rows_x = [], [], [], []
-        diag = {name: [] for name in example.diagnostic_names}
-        ctrl_time = 0.0
-        bar = None
-        if progress:
-            from tqdm import tqdm
-            bar = tqdm(total=K + 1, desc=f"{example.name} (FMU)", unit="sample", delay=2.0,
-                       leave=False)
-        wall0 = _time.perf_counter()
+        rec = Recorder(example, values, K, dt, progress, label=f"{example.name} (FMU)")
+        times = rec.times
         for k in range(K + 1):
             if fast:
                 y = get_plant().copy()
                 c0 = _time.perf_counter()
                 set_ctrl(y[cin_idx])
                 u = get_u().copy()
-                ctrl_time += _time.perf_counter() - c0
+                rec.controller_time += _time.perf_counter() - c0
             else:
                 y = np.array(plant.call("getReal", p_vr))
                 c0 = _time.perf_counter()
                 ctrl.call("setReal", cin_vr, y[cin_idx].tolist())
                 u = np.array(ctrl.call("getReal", u_vr_c))
-                ctrl_time += _time.perf_counter() - c0
+                rec.controller_time += _time.perf_counter() - c0
             if not np.all(np.isfinite(u)):
                 raise SbcontrolError(f"controller FMU returned u = {u.tolist()} at t = "
                                      f"{times[k]}: {ctrl.messages[-1:]}")
@@ -286,12 +278,7 @@ def run_fmu_closed_loop(example, t_end=None, dt=None, M=30, params=None, progres
                    "x_inf": float(y[idx["x_inf"]])}
             if has_eta:
                 out["eta"] = y[eta_idx]
-            rows_u.append(u)
-            rows_w.append(out["w"])
-            rows_xinf.append(out["x_inf"])
-            rows_x.append(out["x"])
-            for name, value in example.diagnostics(times[k], out, u, values).items():
-                diag[name].append(value)
+            rec.record(k, out, u)
             if k < K:
                 if fast:
                     set_u(u)
@@ -307,11 +294,6 @@ def run_fmu_closed_loop(example, t_end=None, dt=None, M=30, params=None, progres
                                communicationStepSize=dt)
                     ctrl.call("doStep", currentCommunicationPoint=times[k],
                               communicationStepSize=dt)
-            if bar is not None:
-                bar.update(1)
-        wall = _time.perf_counter() - wall0
-        if bar is not None:
-            bar.close()
     except SbcontrolError:
         raise
     except Exception as exc:
@@ -320,14 +302,9 @@ def run_fmu_closed_loop(example, t_end=None, dt=None, M=30, params=None, progres
         plant.close()
         if ctrl is not None:
             ctrl.close()
-    return ClosedLoopResult(
-        example=example.name, time=times, u=np.array(rows_u), w=np.array(rows_w),
-        x_inf=np.array(rows_xinf, dtype=float),
-        diagnostics={k: np.array(v, dtype=float) for k, v in diag.items()},
-        x=np.array(rows_x), wall_time=wall, controller_time=ctrl_time / (K + 1),
-        settings={"t_end": float(t_end), "dt": float(dt), "M": int(M), "params": values,
-                  "mode": "fmu", "fmus": {r: str(p) for r, p in paths.items()},
-                  "marshalling": "fast" if fast else "fmpy"})
+    return rec.result({"t_end": float(t_end), "dt": float(dt), "M": int(M), "params": values,
+                       "mode": "fmu", "fmus": {r: str(p) for r, p in paths.items()},
+                       "marshalling": "fast" if fast else "fmpy"})
 
 
 # ---------------------------------------------------------------------------- SSP

@@ -18,7 +18,7 @@ import numpy as np
 from .base import SbcontrolError, check_positive
 from .examples import resolve_parameters
 
-__all__ = ["ClosedLoopResult", "run_closed_loop", "sample_count"]
+__all__ = ["ClosedLoopResult", "Recorder", "run_closed_loop", "sample_count"]
 
 
 @dataclass
@@ -70,6 +70,47 @@ def sample_count(t_end, dt):
     return K
 
 
+class Recorder:
+    """Collects the rows of the master algorithm (shared by the in-process and FMU loops).
+
+    Row k = (t_k, u_k, w(t_k), x_inf(t_k), diagnostics(t_k), x samples), see the
+    module docstring.
+    """
+
+    def __init__(self, example, values, K, dt, progress=False, label=None):
+        self.example, self.values = example, values
+        self.times = np.arange(K + 1) * dt
+        self.u, self.w, self.x_inf, self.x = [], [], [], []
+        self.diag = {name: [] for name in example.diagnostic_names}
+        self.controller_time = 0.0
+        self._bar = _progress(K + 1, label or example.name) if progress else None
+        self._wall0 = _time.perf_counter()
+
+    def record(self, k, out, u):
+        """Store row k from the plant outputs ``out`` (dict of Plant.outputs) and u_k."""
+        self.u.append(u)
+        self.w.append(out["w"])
+        self.x_inf.append(out["x_inf"])
+        self.x.append(out["x"])
+        for name, value in self.example.diagnostics(self.times[k], out, u, self.values).items():
+            self.diag[name].append(value)
+        if self._bar is not None:
+            self._bar.update(1)
+
+    def result(self, settings):
+        """The :class:`ClosedLoopResult` (closes the progress bar)."""
+        wall = _time.perf_counter() - self._wall0
+        if self._bar is not None:
+            self._bar.close()
+        n = self.times.size
+        return ClosedLoopResult(
+            example=self.example.name, time=self.times, u=np.array(self.u),
+            w=np.array(self.w), x_inf=np.array(self.x_inf, dtype=float),
+            diagnostics={k: np.array(v, dtype=float) for k, v in self.diag.items()},
+            x=np.array(self.x), wall_time=wall, controller_time=self.controller_time / n,
+            settings=settings)
+
+
 def run_closed_loop(example, t_end=None, dt=None, M=30, params=None, progress=False):
     """Run the sampled closed loop of ``example`` in-process.
 
@@ -91,37 +132,17 @@ def run_closed_loop(example, t_end=None, dt=None, M=30, params=None, progress=Fa
     values = resolve_parameters(example, params)
     plant = example.make_plant(values)
     controller = example.make_controller(values, M)
-    rows_u, rows_w, rows_xinf, rows_x = [], [], [], []
-    diag = {name: [] for name in example.diagnostic_names}
-    times = np.arange(K + 1) * dt
-    ctrl_time = 0.0
-    bar = _progress(K + 1, example.name) if progress else None
-    wall0 = _time.perf_counter()
+    rec = Recorder(example, values, K, dt, progress)
     for k in range(K + 1):
         out = plant.outputs(M)
         c0 = _time.perf_counter()
-        u = np.asarray(controller.control(times[k], out["w"], out["x"]), dtype=float)
-        ctrl_time += _time.perf_counter() - c0
-        rows_u.append(u)
-        rows_w.append(out["w"])
-        rows_xinf.append(out["x_inf"])
-        rows_x.append(out["x"])
-        for name, value in example.diagnostics(times[k], out, u, values).items():
-            diag[name].append(value)
+        u = np.asarray(controller.control(rec.times[k], out["w"], out["x"]), dtype=float)
+        rec.controller_time += _time.perf_counter() - c0
+        rec.record(k, out, u)
         if k < K:
             plant.step(u, dt)
-        if bar is not None:
-            bar.update(1)
-    wall = _time.perf_counter() - wall0
-    if bar is not None:
-        bar.close()
-    return ClosedLoopResult(
-        example=example.name, time=times, u=np.array(rows_u), w=np.array(rows_w),
-        x_inf=np.array(rows_xinf, dtype=float),
-        diagnostics={k: np.array(v, dtype=float) for k, v in diag.items()},
-        x=np.array(rows_x), wall_time=wall, controller_time=ctrl_time / (K + 1),
-        settings={"t_end": float(t_end), "dt": float(dt), "M": int(M), "params": values,
-                  "mode": "in-process"})
+    return rec.result({"t_end": float(t_end), "dt": float(dt), "M": int(M), "params": values,
+                       "mode": "in-process"})
 
 
 def _progress(total, name):

@@ -23,7 +23,6 @@ from scipy.linalg import expm
 
 from ..base import Controller, SbcontrolError, as_finite_vector, check_finite
 from .controller import SampledTransformation
-from .flat import sample_grid
 from .system import ParabolicSystem
 
 __all__ = ["gain_profiles", "LinearBacksteppingController", "LinearTransformation"]
