@@ -160,7 +160,8 @@ class _Adapter(Fmi2Slave):
         lay = self.layout
         i, j = divmod(k, lay.M + 1)
         comp = "" if lay.n_x == 1 else f", component {i + 1}"
-        return f"PDE state x(z, t) at z = {j}/{lay.M} = {j / lay.M:.6g}{comp}"
+        note = self.example.metadata.get("x_sample_note", "")   # e.g. a sensor model
+        return f"PDE state x(z, t) at z = {j}/{lay.M} = {j / lay.M:.6g}{comp}{note}"
 
     def _unit(self, key):
         u = self._units.get(key)

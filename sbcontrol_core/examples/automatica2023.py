@@ -252,6 +252,8 @@ EXAMPLE = Example(
     t_end=3.0,
     dt=2e-3,
     metadata={"M": 400, "Delta_minus": DELTA_MINUS_PAPER, "bundle_data": bundle_data,
+              "x_sample_note": " (interior z_j: average over [z_j - 1/(2M), z_j + 1/(2M)] "
+                               "when sensor_average = 1, the default)",
               "reference_w_norm": {0.5: 0.129, 1.0: 0.0715, 2.0: 5.8e-3, 3.0: 3.3e-4}},
 )
 

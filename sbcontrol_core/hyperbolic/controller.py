@@ -140,6 +140,11 @@ class SolutionBasedController(Controller):
         self._predict = make_predictor(system.f, system.c, kappa, tag)
         self._build_linear_maps(n_gauss)
         self._build_coupling()
+        # compile / load the numba predictor now, not inside the first control step
+        try:
+            self.control(0.0, np.zeros(system.n_w), np.zeros((system.n, self.M + 1)))
+        except SbcontrolError:
+            pass
 
     # ------------------------------------------------------------------ precomputation
     def _build_linear_maps(self, n_gauss):
