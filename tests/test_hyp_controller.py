@@ -1,5 +1,4 @@
 """Solution-based controller (2.21) with online predictor (2.33) on example automatica2023."""
-import os
 
 import numpy as np
 import pytest
@@ -11,9 +10,8 @@ from sbcontrol_core.examples import get_example
 from sbcontrol_core.loop import run_closed_loop
 
 EXAMPLE = get_example("automatica2023")
-# long refinement studies: marked slow and only run with SBCONTROL_SLOW=1 (the CI runs
-# plain ``pytest -q``)
-slow = pytest.mark.skipif(not os.environ.get("SBCONTROL_SLOW"), reason="set SBCONTROL_SLOW=1")
+# long refinement studies: deselected by default (pyproject addopts), run with -m slow
+slow = pytest.mark.slow
 
 
 def _run(t_end, dt, M, N=100, h=None, dtau=None, **extra):

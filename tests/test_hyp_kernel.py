@@ -129,7 +129,7 @@ def test_target_property(kernels):
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(not os.environ.get("SBCONTROL_SLOW"), reason="set SBCONTROL_SLOW=1")
+@pytest.mark.slow
 def test_target_property_fine():
     s = ex.system()
     assert _target_residual(solve_kernel(s, 200), 5e-4, 1600) < 3e-6
