@@ -362,34 +362,21 @@ def taylor_kernel(code, cs, n_w, w0, ycoef, N, f_slots, kappa_slot, S):
                     for i in range(1, j + 1):
                         s += ((p + 1.0) * i - j) * S[a, i] * S[o, j - i]
                     S[o, j] = s / (j * S[a, 0])
-            elif op == 12:  # o = sin, x = cos
+            elif op >= 12 and op <= 15:
+                # sin/cos (12, 13) and sinh/cosh (14, 15) pairs: (sn, cs) = the slots
+                # holding sin(h) and cos(h); sn' = a' cs, cs' = sg a' sn
+                sn, cs_ = (o, x) if op == 12 or op == 14 else (x, o)
+                sg = -1.0 if op <= 13 else 1.0
                 if j == 0:
-                    S[o, 0] = math.sin(S[a, 0])
-                    S[x, 0] = math.cos(S[a, 0])
+                    if op <= 13:
+                        S[sn, 0] = math.sin(S[a, 0])
+                        S[cs_, 0] = math.cos(S[a, 0])
+                    else:
+                        S[sn, 0] = math.sinh(S[a, 0])
+                        S[cs_, 0] = math.cosh(S[a, 0])
                 else:
-                    S[o, j] = _dconv(S, a, x, j)
-                    S[x, j] = -_dconv(S, a, o, j)
-            elif op == 13:  # o = cos, x = sin
-                if j == 0:
-                    S[o, 0] = math.cos(S[a, 0])
-                    S[x, 0] = math.sin(S[a, 0])
-                else:
-                    S[x, j] = _dconv(S, a, o, j)
-                    S[o, j] = -_dconv(S, a, x, j)
-            elif op == 14:  # o = sinh, x = cosh
-                if j == 0:
-                    S[o, 0] = math.sinh(S[a, 0])
-                    S[x, 0] = math.cosh(S[a, 0])
-                else:
-                    S[o, j] = _dconv(S, a, x, j)
-                    S[x, j] = _dconv(S, a, o, j)
-            elif op == 15:  # o = cosh, x = sinh
-                if j == 0:
-                    S[o, 0] = math.cosh(S[a, 0])
-                    S[x, 0] = math.sinh(S[a, 0])
-                else:
-                    S[x, j] = _dconv(S, a, o, j)
-                    S[o, j] = _dconv(S, a, x, j)
+                    S[sn, j] = _dconv(S, a, cs_, j)
+                    S[cs_, j] = sg * _dconv(S, a, sn, j)
             elif op == 16 or op == 18:  # tanh (x = 1 - o^2), tan (x = 1 + o^2)
                 sg = -1.0 if op == 16 else 1.0
                 if j == 0:
