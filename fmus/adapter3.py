@@ -49,6 +49,13 @@ class _Base3(Fmi3SlaveBase):
     M = 30
     LAYOUT = None
 
+
+    def _plant_input(self, description):
+        """Register the plant input array ``u`` (scalar if the example has one input)."""
+        lay = self.layout
+        start = ((lay.u_start or (0.0,) * lay.n_u) if self._u_shape()
+                 else (lay.u_start or (0.0,))[0])
+        self._arr("u", self._u_shape(), "input", start, description)
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self.example = load_example(self.EXAMPLE_MODULE, self.EXAMPLE)
@@ -241,10 +248,7 @@ class PlantCS3(_Base3, CoSimulation):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        lay = self.layout
-        self._arr("u", self._u_shape(), "input", (lay.u_start or (0.0,) * lay.n_u)
-                  if self._u_shape() else (lay.u_start or (0.0,))[0],
-                  "boundary input u(t), held over each step")
+        self._plant_input("boundary input u(t), held over each step")
         self._plant_outputs(True)
         self._build()
         self._write_outputs(self._core.outputs(self.M))
@@ -282,10 +286,7 @@ class PlantME3(_Base3, ModelExchange):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         from .me_bridge import bridge
-        lay = self.layout
-        self._arr("u", self._u_shape(), "input", (lay.u_start or (0.0,) * lay.n_u)
-                  if self._u_shape() else (lay.u_start or (0.0,))[0],
-                  "boundary input u(t)")
+        self._plant_input("boundary input u(t)")
         self._plant_outputs(True)
         self._build()
         self._bridge = bridge(self._core)

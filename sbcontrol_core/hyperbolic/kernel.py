@@ -45,10 +45,10 @@ _FINE = 16385   # uniform tables for lambda, a/lambda and the diagonal data
 
 
 # ---------------------------------------------------------------------------- numba helpers
-@njit(cache=True)
-def _herm(ytab, dtab, x0, hx, x):
-    T = ytab.shape[0]
-    s = (x - x0) / hx
+@njit(cache=True, inline="always")
+def _cell(s, T):
+    """Cell index k and local coordinate t in [0, 1] of position s in a table of T
+    uniform nodes (clamped to the table)."""
     if s < 0.0:
         s = 0.0
     if s > T - 1.0:
@@ -56,7 +56,12 @@ def _herm(ytab, dtab, x0, hx, x):
     k = int(s)
     if k > T - 2:
         k = T - 2
-    t = s - k
+    return k, s - k
+
+
+@njit(cache=True)
+def _herm(ytab, dtab, x0, hx, x):
+    k, t = _cell((x - x0) / hx, ytab.shape[0])
     h00 = (1 + 2 * t) * (1 - t) ** 2
     h10 = t * (1 - t) ** 2
     h01 = t * t * (3 - 2 * t)
@@ -67,16 +72,7 @@ def _herm(ytab, dtab, x0, hx, x):
 @njit(cache=True)
 def _lin(tab, x):
     """Linear interpolation in a uniform table on [0, 1]."""
-    T = tab.shape[0]
-    s = x * (T - 1)
-    if s < 0.0:
-        s = 0.0
-    if s > T - 1.0:
-        s = T - 1.0
-    k = int(s)
-    if k > T - 2:
-        k = T - 2
-    t = s - k
+    k, t = _cell(x * (tab.shape[0] - 1), tab.shape[0])
     return (1.0 - t) * tab[k] + t * tab[k + 1]
 
 
