@@ -49,13 +49,13 @@ class _Base3(Fmi3SlaveBase):
     M = 30
     LAYOUT = None
 
-
     def _plant_input(self, description):
         """Register the plant input array ``u`` (scalar if the example has one input)."""
         lay = self.layout
         start = ((lay.u_start or (0.0,) * lay.n_u) if self._u_shape()
                  else (lay.u_start or (0.0,))[0])
         self._arr("u", self._u_shape(), "input", start, description)
+
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self.example = load_example(self.EXAMPLE_MODULE, self.EXAMPLE)
