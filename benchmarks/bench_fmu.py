@@ -31,7 +31,7 @@ def _split(example, M, fmu_dir, steps):
     """Per-call cost inside the fast loop (one FMU step broken down)."""
     import numpy as np
 
-    from sbcontrol_core.cosim import FmuInstance, ensure_fmus, parameter_assignments
+    from sbcontrol.cosim import FmuInstance, ensure_fmus, parameter_assignments
     from sbcontrol_core.examples import resolve_parameters
     values = resolve_parameters(example)
     paths = ensure_fmus(example, M, fmu_dir)
@@ -78,7 +78,7 @@ def main(argv=None):
     parser.add_argument("--steps", type=int, default=2000)
     parser.add_argument("--repeat", type=int, default=3)
     args = parser.parse_args(argv)
-    from sbcontrol_core.cosim import run_fmu_closed_loop
+    from sbcontrol.cosim import run_fmu_closed_loop
     from sbcontrol_core.examples import get_example
     from sbcontrol_core.loop import run_closed_loop
     ex = get_example(args.example)

@@ -18,7 +18,7 @@ import numpy as np  # noqa: E402
 
 from sbcontrol_core.examples import get_example, resolve_parameters  # noqa: E402
 from sbcontrol_core.loop import run_closed_loop  # noqa: E402
-from sbcontrol_core import taylor  # noqa: E402
+from sbcontrol_core.parabolic import taylor  # noqa: E402
 
 
 def per_call(fn, n):

@@ -44,7 +44,7 @@ def paper_recipe_u0(N=30):
     """|u(0)| with the paper's (35)-(36): invert the N x N odd Vandermonde matrix."""
     import math
     from sbcontrol_core.parabolic.controller import SampledTransformation, series_weights
-    from sbcontrol_core.taylor import TaylorODE
+    from sbcontrol_core.parabolic.taylor import TaylorODE
     ex = get_example("csl2024")
     p = resolve_parameters(ex)
     plant = ex.make_plant(p)

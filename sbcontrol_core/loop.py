@@ -77,13 +77,14 @@ class Recorder:
     module docstring.
     """
 
-    def __init__(self, example, values, K, dt, progress=False, label=None):
+    def __init__(self, example, values, K, dt, progress=None, label=None):
         self.example, self.values = example, values
         self.times = np.arange(K + 1) * dt
         self.u, self.w, self.x_inf, self.x = [], [], [], []
         self.diag = {name: [] for name in example.diagnostic_names}
         self.controller_time = 0.0
-        self._bar = _progress(K + 1, label or example.name) if progress else None
+        # progress: factory (total, label) -> object with update(n) and close(), e.g. tqdm
+        self._bar = progress(K + 1, label or example.name) if progress else None
         self._wall0 = _time.perf_counter()
 
     def record(self, k, out, u):
@@ -111,7 +112,7 @@ class Recorder:
             settings=settings)
 
 
-def run_closed_loop(example, t_end=None, dt=None, M=30, params=None, progress=False):
+def run_closed_loop(example, t_end=None, dt=None, M=30, params=None, progress=None):
     """Run the sampled closed loop of ``example`` in-process.
 
     Parameters
@@ -123,8 +124,9 @@ def run_closed_loop(example, t_end=None, dt=None, M=30, params=None, progress=Fa
         The controller sees the PDE at z_j = j/M, j = 0..M.
     params : dict, optional
         Parameter overrides (validated).
-    progress : bool
-        Show a progress bar (stderr).
+    progress : callable, optional
+        ``progress(total, label)`` returns a bar with ``update(n)`` and ``close()``
+        (the command line passes a tqdm factory; the core imports no UI library).
     """
     t_end = example.t_end if t_end is None else t_end
     dt = example.dt if dt is None else dt
@@ -143,8 +145,3 @@ def run_closed_loop(example, t_end=None, dt=None, M=30, params=None, progress=Fa
             plant.step(u, dt)
     return rec.result({"t_end": float(t_end), "dt": float(dt), "M": int(M), "params": values,
                        "mode": "in-process"})
-
-
-def _progress(total, name):
-    from tqdm import tqdm
-    return tqdm(total=total, desc=name, unit="sample", delay=2.0, leave=False)

@@ -98,7 +98,7 @@ class Instance:
     """Minimal fmpy wrapper: name-based get/set, captured log, status codes."""
 
     def __init__(self, path, name="inst", start=True, params=None):
-        from sbcontrol_core.cosim import FmuInstance
+        from sbcontrol.cosim import FmuInstance
         self.inst = FmuInstance(path, name, unzip_root=str(_TMP))
         self.fmu = self.inst.fmu
         self.vr = self.inst.vr

@@ -27,7 +27,7 @@ def _in_process(ex, **kw):
 
 
 def _fmu_run(name, M, **kw):
-    from sbcontrol_core.cosim import run_fmu_closed_loop
+    from sbcontrol.cosim import run_fmu_closed_loop
     built(name, M)
     return run_fmu_closed_loop(example(name), M=M, fmu_dir=fmu_dir(name, M),
                                **build_kwargs(name), **kw)
@@ -69,8 +69,8 @@ def test_other_examples_agree(name):
 
 
 def test_cli_run_fmu_writes_the_result_files(monkeypatch, capsys):
-    from sbcontrol_core.cli import main
-    from sbcontrol_core.results import read_csv
+    from sbcontrol.cli import main
+    from sbcontrol.results import read_csv
     built(REAL, 30)
     monkeypatch.setenv("SBCONTROL_FMU_DIR", str(fmu_dir(REAL, 30).parent / "cli"))
     # the CLI builds into SBCONTROL_FMU_DIR/M30 when the FMUs are missing there
@@ -89,7 +89,7 @@ def test_cli_run_fmu_writes_the_result_files(monkeypatch, capsys):
 def test_ssp_file_runs_with_fmpy_ssp():
     from fmpy.ssp.simulation import simulate_ssp
 
-    from sbcontrol_core.cosim import ssp_parameter_set, write_ssp
+    from sbcontrol.cosim import ssp_parameter_set, write_ssp
     from sbcontrol_core.examples import resolve_parameters
     from sbcontrol_core.loop import run_closed_loop
     ex = example(REAL)

@@ -22,7 +22,7 @@ def _reference(t_end):
 
 
 def test_native_c_host_closes_the_loop():
-    from fmus.c_host import host_environment, libpython, write_host_config
+    from sbcontrol.c_host import host_environment, libpython, write_host_config
     cc = shutil.which("cc") or shutil.which("gcc")
     if cc is None or libpython() is None:
         pytest.skip("needs a C compiler and a shared libpython")
@@ -105,7 +105,7 @@ def _compare_with_fmpy_ssp(got, t_end, dt):
     """Same Jacobi scheme as fmpy.ssp -> the two third-party runs agree closely."""
     from fmpy.ssp.simulation import simulate_ssp
 
-    from sbcontrol_core.cosim import ssp_parameter_set, write_ssp
+    from sbcontrol.cosim import ssp_parameter_set, write_ssp
     from sbcontrol_core.examples import resolve_parameters
     ex = example(REAL)
     path = write_ssp(ex, tmpdir() / "cl.ssp", M=30, fmu_dir=fmu_dir(REAL, 30))
@@ -119,7 +119,7 @@ def test_libcosim_runs_our_ssp_file():
     _libcosim()
     from libcosimpy.CosimExecution import CosimExecution
 
-    from sbcontrol_core.cosim import write_ssp
+    from sbcontrol.cosim import write_ssp
     from sbcontrol_core.loop import run_closed_loop
     ex = example(REAL)
     built(REAL, 30)
@@ -151,7 +151,7 @@ def test_fmu_container_of_plant_and_controller_runs_in_fmpy():
         from fmu_manipulation_toolbox.assembly import Assembly  # noqa: F401
     except Exception as exc:   # pragma: no cover - CI installs it (extra "hosts")
         pytest.skip(f"fmu-manipulation-toolbox not installable here: {exc}")
-    from fmus.hosts import build_container
+    from sbcontrol.hosts import build_container
     paths = built(REAL, 30)
     ex = example(REAL)
     container = build_container(paths, tmpdir() / "csl2024_closed_loop.fmu", step_size=ex.dt)

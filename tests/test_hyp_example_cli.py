@@ -4,10 +4,10 @@ import os
 
 import numpy as np
 
-from sbcontrol_core.cli import main
+from sbcontrol.cli import main
 from sbcontrol_core.examples import get_example
 from sbcontrol_core.examples import automatica2023 as ex
-from sbcontrol_core.results import read_csv
+from sbcontrol.results import read_csv
 
 
 def test_cli_run_writes_outputs(tmp_path):

@@ -6,8 +6,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sbcontrol_core.cli import main
-from sbcontrol_core.results import read_csv
+from sbcontrol.cli import main
+from sbcontrol.results import read_csv
 
 README = Path(__file__).resolve().parents[1] / "README.md"
 

@@ -8,7 +8,7 @@ import sympy as sp
 
 from sbcontrol_core.base import SbcontrolError
 from sbcontrol_core.examples.csl2024 import f as csl_f, make_kappa
-from sbcontrol_core.taylor import taylor_coefficients
+from sbcontrol_core.parabolic.taylor import taylor_coefficients
 
 
 def _sympy_series(f_sym, kappa_sym, w0, ycoef, order):

@@ -33,7 +33,7 @@ import numpy as np
 
 from ..base import Controller, SbcontrolError, as_finite_vector, check_finite
 from ..linalg import matvec
-from ..taylor import TaylorODE
+from .taylor import TaylorODE
 from .flat import FlatCoordinateFit, SampleQuadrature, sample_grid
 from .kernel import Kernel
 from .system import ParabolicSystem

@@ -28,7 +28,7 @@ import numbers
 import numpy as np
 from numba import njit
 
-from .base import SbcontrolError
+from ..base import SbcontrolError
 
 __all__ = ["Tape", "trace", "taylor_coefficients"]
 

@@ -30,9 +30,9 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
-from .base import SbcontrolError
-from .examples import resolve_parameters
-from .loop import Recorder, sample_count
+from sbcontrol_core.base import SbcontrolError
+from sbcontrol_core.examples import resolve_parameters
+from sbcontrol_core.loop import Recorder, sample_count
 
 __all__ = ["run_fmu_closed_loop", "ensure_fmus", "FmuInstance", "write_ssp",
            "ssp_parameter_set", "parameter_assignments"]
@@ -214,7 +214,7 @@ def _as_slice(index):
     return np.asarray(index, dtype=int)
 
 
-def run_fmu_closed_loop(example, t_end=None, dt=None, M=30, params=None, progress=False,
+def run_fmu_closed_loop(example, t_end=None, dt=None, M=30, params=None, progress=None,
                         fmu_dir=None, fast=True, module=None, extra_files=()):
     """Sampled closed loop of ``example`` through its FMUs (see module docstring).
 

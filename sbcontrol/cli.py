@@ -4,10 +4,16 @@ from __future__ import annotations
 import argparse
 import sys
 
-from .base import SbcontrolError
-from .examples import EXAMPLES, get_example
+from sbcontrol_core.base import SbcontrolError
+from sbcontrol_core.examples import EXAMPLES, get_example
 
-__all__ = ["main"]
+__all__ = ["main", "progress_bar"]
+
+
+def progress_bar(total, label):
+    """A tqdm bar on stderr (shown after 2 s) for the closed loops' ``progress``."""
+    from tqdm import tqdm
+    return tqdm(total=total, desc=label, unit="sample", delay=2.0, leave=False)
 
 
 def _parse_set(items):
@@ -54,11 +60,11 @@ def main(argv=None):
         if args.fmu:
             from .cosim import run_fmu_closed_loop
             result = run_fmu_closed_loop(example, t_end=args.t_end, dt=args.dt, M=M,
-                                         params=params, progress=True)
+                                         params=params, progress=progress_bar)
         else:
-            from .loop import run_closed_loop
+            from sbcontrol_core.loop import run_closed_loop
             result = run_closed_loop(example, t_end=args.t_end, dt=args.dt, M=M,
-                                     params=params, progress=True)
+                                     params=params, progress=progress_bar)
         from .results import write_results
         info = write_results(result, args.out, plot=not args.no_plot)
     except SbcontrolError as exc:
