@@ -32,7 +32,7 @@ def linear_errors(n_fit, n_series):
     p = resolve_parameters(ex)
     ref = run_closed_loop(ex, t_end=2.0, dt=1e-3)
     sb = ex.make_controller(dict(p, n_fit=n_fit, n_series=n_series), 30)
-    bs = LinearBacksteppingController(ex.metadata["system"](p), lin.F, lin.b,
+    bs = LinearBacksteppingController(ex.make_system(p), lin.F, lin.b,
                                       lin.place_gains(p["k1"], p["k0"]), M=30)
     d = np.array([abs(sb.control(0, ref.w[k], ref.x[k])[0] - bs.control(0, ref.w[k], ref.x[k])[0])
                   for k in range(0, ref.time.size, 5)])
@@ -55,7 +55,7 @@ def paper_recipe_u0(N=30):
     V = np.stack([z[1:] ** (2 * k + 1) for k in range(N)], axis=1)          # (36)
     a = np.linalg.solve(V, xbar[1:])                                          # (35)
     Y = a * np.array([math.factorial(2 * k + 1) / math.factorial(k) for k in range(N)])
-    taylor = TaylorODE(ex.metadata["f"], ex.metadata["make_kappa"](p), 2, N)
+    taylor = TaylorODE(ex.make_system(p).f, ex.make_kappa(p), 2, N)
     c = taylor.coefficients(out["w"], Y)
     u0 = series_weights(N, True) @ c + tr.integral @ out["x"][0]
     return np.linalg.cond(V), u0

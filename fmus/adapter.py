@@ -32,7 +32,6 @@ pickled - not only the registered variables as pythonfmu does by default.
 from __future__ import annotations
 
 import hashlib
-import importlib
 import math
 import pickle
 import traceback
@@ -52,11 +51,9 @@ STATE_FORMAT = 1
 
 
 def load_example(module, name):
-    """The :class:`Example` ``name`` defined in ``module`` (EXAMPLES dict or EXAMPLE)."""
-    mod = importlib.import_module(module)
-    if hasattr(mod, "EXAMPLES") and name in mod.EXAMPLES:
-        return mod.EXAMPLES[name]
-    return mod.EXAMPLE
+    """The :class:`Example` ``name``, registered by importing ``module``."""
+    from sbcontrol_core.examples import get_example
+    return get_example(name, module)
 
 
 class _UnitReal(Real):
@@ -95,7 +92,7 @@ class _Adapter(Fmi2Slave):
         self.default_experiment = DefaultExperiment(start_time=0.0,
                                                     stop_time=float(self.example.t_end),
                                                     step_size=float(self.example.dt))
-        self._units = dict(self.example.metadata.get("units", {}))
+        self._units = dict(self.example.units)
         self._specs = []            # (name, kind, causality) by value reference
         self._values = []           # start values, later a float array
         self._error = None          # message once a core call failed
@@ -160,7 +157,7 @@ class _Adapter(Fmi2Slave):
         lay = self.layout
         i, j = divmod(k, lay.M + 1)
         comp = "" if lay.n_x == 1 else f", component {i + 1}"
-        note = self.example.metadata.get("x_sample_note", "")   # e.g. a sensor model
+        note = self.example.sample_note   # e.g. a sensor model
         return f"PDE state x(z, t) at z = {j}/{lay.M} = {j / lay.M:.6g}{comp}{note}"
 
     def _unit(self, key):

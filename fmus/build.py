@@ -86,8 +86,8 @@ class {cls}(Fmi2Slave):
 
 def example_module(name):
     """Module that defines the registered example ``name``."""
-    from sbcontrol_core.examples import _REGISTRY
-    return _REGISTRY[name]
+    from sbcontrol_core.examples import get_example
+    return get_example(name).module
 
 
 def default_build_dir(M=30):
@@ -156,7 +156,7 @@ def build_example(name, M=30, out_dir=None, module=None, extra_files=(), roles=R
     with tempfile.TemporaryDirectory(prefix="sbcontrol_fmu_") as tmp:
         stage = Path(tmp) / "stage"
         project = _stage(stage) + [Path(f).resolve() for f in extra_files]
-        bundle = example.metadata.get("bundle_data")
+        bundle = example.bundle_data
         if bundle is not None:          # offline data the FMU must not recompute (kernels)
             bundle(str(stage / "sbcontrol_core"), params)
         for role in roles:
@@ -203,18 +203,9 @@ def is_fresh(name, out_dir, extra_files=()):
 
 
 def available_examples():
-    """Registered examples whose module exists (the others are not written yet)."""
-    import importlib.util
-
-    from sbcontrol_core.examples import _REGISTRY
-    names = []
-    for name, mod in _REGISTRY.items():
-        try:
-            if importlib.util.find_spec(mod) is not None:
-                names.append(name)
-        except ModuleNotFoundError:
-            pass
-    return names
+    """Every registered example of the package."""
+    from sbcontrol_core.examples import example_names
+    return list(example_names())
 
 
 def build_all(examples=None, Ms=(30,), out_root=None, quiet=True):

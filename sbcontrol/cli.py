@@ -5,7 +5,7 @@ import argparse
 import sys
 
 from sbcontrol_core.base import SbcontrolError
-from sbcontrol_core.examples import EXAMPLES, get_example
+from sbcontrol_core.examples import example_names, get_example
 
 __all__ = ["main", "progress_bar"]
 
@@ -31,12 +31,12 @@ def build_parser():
     parser = argparse.ArgumentParser(prog="sbcontrol", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     run = sub.add_parser("run", help="run the closed loop of an example")
-    run.add_argument("example", choices=EXAMPLES)
+    run.add_argument("example", choices=example_names())
     run.add_argument("--t-end", type=float, default=None, help="final time (s)")
     run.add_argument("--dt", type=float, default=None, help="sample period (s)")
     run.add_argument("--M", type=int, default=None,
                      help="PDE samples z_j = j/M seen by the controller "
-                          "(default: the example's metadata['M'], else 30)")
+                          "(default: the example's M)")
     run.add_argument("--set", action="append", metavar="NAME=VALUE",
                      help="override an example parameter (vectors comma-separated)")
     run.add_argument("--out", required=True, help="output directory")
@@ -51,12 +51,12 @@ def main(argv=None):
     args = build_parser().parse_args(argv)
     try:
         if args.command == "list":
-            for name in EXAMPLES:
+            for name in example_names():
                 print(f"{name:26s} {get_example(name).description}")
             return 0
         example = get_example(args.example)
         params = _parse_set(args.set)
-        M = args.M if args.M is not None else int(example.metadata.get("M", 30))
+        M = args.M if args.M is not None else example.M
         if args.fmu:
             from .cosim import run_fmu_closed_loop
             result = run_fmu_closed_loop(example, t_end=args.t_end, dt=args.dt, M=M,

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from sbcontrol_core.base import Controller, Plant, SbcontrolError, as_finite_vector, check_positive
-from sbcontrol_core.examples import Example, Parameter
+from sbcontrol_core.examples import Example, Parameter, register
 
 A = np.array([[-1.0, 1.0], [0.0, -2.0]])
 B = np.array([0.0, 1.0])
@@ -115,7 +115,7 @@ def _diagnostics(t, out, u, params):
     return {"varpi": float(out["w"][0] - out["y"][0])}
 
 
-EXAMPLE = Example(
+EXAMPLE = register(Example(
     name="fmu-dummy",
     description="linear heat equation + 2-state ODE (FMU infrastructure test only)",
     parameters=(
@@ -132,5 +132,5 @@ EXAMPLE = Example(
     diagnostic_names=("varpi",),
     t_end=1.0,
     dt=0.01,
-    metadata={"units": {"u": "K", "x": "K", "y": "K/m", "x_inf": "K"}},
-)
+    units={"u": "K", "x": "K", "y": "K/m", "x_inf": "K"},
+))

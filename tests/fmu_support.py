@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import atexit
 import functools
-import importlib.util
 import os
 import shutil
 import sys
@@ -28,11 +27,8 @@ REAL = "csl2024"
 
 
 def has_example(name):
-    from sbcontrol_core.examples import _REGISTRY
-    try:
-        return importlib.util.find_spec(_REGISTRY[name]) is not None
-    except ModuleNotFoundError:
-        return False
+    from sbcontrol_core.examples import example_names
+    return name in example_names()
 
 
 def example(name):

@@ -31,7 +31,7 @@ def paper_run():
 
 def test_reference_norms(paper_run):
     r = paper_run
-    for t, ref in EXAMPLE.metadata["reference_w_norm"].items():
+    for t, ref in ex.REFERENCE_W_NORM.items():
         k = int(round(t / 2e-3))
         assert abs(np.linalg.norm(r.w[k]) - ref) / ref < 0.03, (t, np.linalg.norm(r.w[k]), ref)
 

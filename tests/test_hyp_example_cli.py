@@ -17,7 +17,7 @@ def test_cli_run_writes_outputs(tmp_path):
     assert list(cols) == ["time", "u[1]", "u[2]", "w[1]", "w[2]", "w[3]", "x_inf", "inv[1]", "inv[2]"]
     assert cols["time"].size == 51 and np.all(np.isfinite(np.column_stack(list(cols.values()))))
     info = json.loads((out / "summary.json").read_text())
-    assert info["settings"]["M"] == get_example("automatica2023").metadata["M"]
+    assert info["settings"]["M"] == get_example("automatica2023").M
     assert os.path.getsize(out / "closed_loop.png") > 10_000
     # inv = x_-(0) - kappa(w) at t = 0: x_-(0, 0) = 0 and kappa(w(0)) = (-1, 0)
     assert abs(cols["inv[1]"][0] - 1.0) < 1e-12 and abs(cols["inv[2]"][0]) < 1e-12

@@ -24,12 +24,12 @@ def csl_run():
 def _linear_pair(name, actuation="dirichlet"):
     ex = get_example(name)
     p = resolve_parameters(ex)
-    base = ex.metadata["system"](p)
+    base = ex.make_system(p)
     system = ParabolicSystem(base.r, base.f, base.n_w, base.boundary0, actuation)
     k = lin_ex.place_gains(p["k1"], p["k0"])
-    sb = SolutionBasedController(system, ex.metadata["make_kappa"](p), M=30)
+    sb = SolutionBasedController(system, ex.make_kappa(p), M=30)
     explicit = LinearBacksteppingController(system, lin_ex.F, lin_ex.b, k, M=30)
-    plant = ParabolicPlant(system, p["w0"], ex.metadata["x0"], N=40)
+    plant = ParabolicPlant(system, p["w0"], ex.x0, N=40)
     return sb, explicit, plant
 
 
@@ -148,11 +148,11 @@ def test_controller_rejects_bad_input():
         ctrl.control(0.0, [1.0, 0.0], np.zeros(30))
     with pytest.raises(SbcontrolError, match="length 2"):
         ctrl.control(0.0, [1.0], x)
-    system = ex.metadata["system"](p)
+    system = ex.make_system(p)
     with pytest.raises(SbcontrolError, match="one value|scalar"):
         SolutionBasedController(system, lambda w: w, M=30)
     with pytest.raises(SbcontrolError, match="n_fit"):
-        SolutionBasedController(system, ex.metadata["make_kappa"](p), M=10, n_fit=12)
+        SolutionBasedController(system, ex.make_kappa(p), M=10, n_fit=12)
 
 
 @pytest.mark.parametrize("bc0,root", [
@@ -165,10 +165,10 @@ def test_neumann_actuation_varpi_decays_at_robin_target_rate(bc0, root):
     from scipy.optimize import brentq
     ex = get_example("csl2024")
     p = resolve_parameters(ex)
-    system = ParabolicSystem(20.0, ex.metadata["f"], 2, bc0, "neumann")
-    kappa = ex.metadata["make_kappa"](p)
+    system = ParabolicSystem(20.0, ex.make_system(p).f, 2, bc0, "neumann")
+    kappa = ex.make_kappa(p)
     ctrl = SolutionBasedController(system, kappa, M=30, gamma=1.0)
-    plant = ParabolicPlant(system, p["w0"], ex.metadata["x0"], N=40)
+    plant = ParabolicPlant(system, p["w0"], ex.x0, N=40)
     dt, ts, vs = 5e-4, [], []
     for k in range(int(1.5 / dt) + 1):
         out = plant.outputs(30)

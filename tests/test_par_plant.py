@@ -91,7 +91,7 @@ def test_open_loop_is_unstable():
     plant = ex.make_plant(p)
     assert np.max(np.linalg.eigvals(plant.A).real) == pytest.approx(R - np.pi ** 2, rel=1e-9)
     # sin³(2πz) holds only the stable modes 2 and 6; any sin(πz) content grows at r - π²
-    system = ex.metadata["system"](p)
+    system = ex.make_system(p)
     plant = ParabolicPlant(system, p["w0"], lambda z: np.sin(2 * np.pi * z) ** 3
                            + 1e-3 * np.sin(np.pi * z), N=40)
     xinf = []
@@ -100,7 +100,7 @@ def test_open_loop_is_unstable():
         xinf.append(plant.outputs(30)["x_inf"])
     rate = np.log(xinf[-1] / xinf[-11]) / 0.25
     assert rate == pytest.approx(R - np.pi ** 2, rel=1e-3)
-    f = ex.metadata["f"]
+    f = ex.make_system(p).f
     h = 1e-6
     J = np.column_stack([(f(np.eye(2)[i] * h, 0.0) - f(-np.eye(2)[i] * h, 0.0)) / (2 * h)
                          for i in range(2)])

@@ -1,6 +1,11 @@
-"""The paper examples, each defined in one place as data plus functions.
+"""The paper examples, each defined in one file as data plus functions.
 
-``get_example(name)`` returns an :class:`Example`; ``EXAMPLES`` lists the names.
+An example module of this package ends with ``EXAMPLE = register(Example(...))``
+(or a builder such as :func:`~sbcontrol_core.examples.parabolic.parabolic_example`);
+every module here whose name does not start with ``_`` is discovered on the first
+call of :func:`get_example` / :func:`example_names`.  A module elsewhere (a user's
+or a test's) registers its examples simply by being imported.
+
 An example knows its tunable parameters (these become FMU parameters), how to
 build its plant and its controller from them, default run settings and the
 diagnostic columns of ``result.csv`` computed from the plant outputs.
@@ -8,14 +13,17 @@ diagnostic columns of ``result.csv`` computed from the plant outputs.
 from __future__ import annotations
 
 import importlib
-from dataclasses import dataclass, field
-from typing import Callable
+import pkgutil
+import sys
+from dataclasses import dataclass, field, replace
+from typing import Any, Callable, Mapping
 
 import numpy as np
 
 from ..base import SbcontrolError
 
-__all__ = ["Parameter", "Example", "get_example", "EXAMPLES", "resolve_parameters"]
+__all__ = ["Parameter", "Example", "register", "get_example", "example_names",
+           "resolve_parameters"]
 
 
 @dataclass(frozen=True)
@@ -62,10 +70,38 @@ class Parameter:
 class Example:
     """One paper example.
 
-    make_plant(params) -> Plant; make_controller(params, M) -> Controller;
-    diagnostics(t, outputs, u, params) -> dict of the extra result columns
-    (names in ``diagnostic_names``), computed from plant outputs only so that
-    the in-process and the FMU closed loop report the same numbers.
+    Parameters
+    ----------
+    name, description : str
+    parameters : tuple of Parameter
+        Everything a user tunes; the only place defaults live.
+    make_plant : callable
+        ``make_plant(params) -> Plant``.
+    make_controller : callable
+        ``make_controller(params, M) -> Controller`` seeing the PDE at z_j = j/M.
+    diagnostics : callable
+        ``diagnostics(t, outputs, u, params) -> dict`` of the extra result columns
+        (names in ``diagnostic_names``), computed from plant outputs only so that the
+        in-process and the FMU closed loop report the same numbers.
+    diagnostic_names : tuple of str
+    t_end, dt : float
+        Default final time and sample period (s).
+    M : int
+        Default number of sample intervals z_j = j/M of the command line and the FMUs.
+    units : mapping
+        Unit per FMU output group (``"u"``, ``"w"``, ``"x"``, ``"y"``, ``"x_inf"``, ``"eta"``).
+    sample_note : str
+        Appended to the descriptions of the x samples (e.g. the sensor model).
+    bundle_data : callable, optional
+        ``bundle_data(core_dir, params)`` writes offline data (kernels) into the staged
+        copy of ``sbcontrol_core`` of an FMU, so that loading it never recomputes them.
+    make_system, make_kappa : callable, optional
+        ``params -> system`` and ``params -> kappa`` for users and tests that assemble
+        their own loops from an example's data.
+    x0 : callable, optional
+        Initial PDE profile z -> x(z, 0).
+    module : str
+        The module that registered the example (filled in by :func:`register`).
     """
 
     name: str
@@ -77,9 +113,16 @@ class Example:
     diagnostic_names: tuple
     t_end: float = 5.0
     dt: float = 1e-3
-    metadata: dict = field(default_factory=dict)
+    M: int = 30
+    units: Mapping[str, str] = field(default_factory=dict)
+    sample_note: str = ""
+    bundle_data: Callable | None = None
+    make_system: Callable | None = None
+    make_kappa: Callable | None = None
+    x0: Callable | None = None
+    module: str = ""
 
-    def parameter(self, name):
+    def parameter(self, name: str) -> Parameter:
         for p in self.parameters:
             if p.name == name:
                 return p
@@ -87,7 +130,7 @@ class Example:
                              f"known: {[p.name for p in self.parameters]}")
 
 
-def resolve_parameters(example, overrides=None):
+def resolve_parameters(example: Example, overrides: Mapping[str, Any] | None = None) -> dict:
     """Defaults of ``example`` updated by ``overrides``, every value validated."""
     params = {p.name: p.validate(p.default) for p in example.parameters}
     for name, value in (overrides or {}).items():
@@ -95,22 +138,54 @@ def resolve_parameters(example, overrides=None):
     return params
 
 
-# name -> module that defines EXAMPLE (imported lazily: numba compiles on first use)
-_REGISTRY = {
-    "csl2024": "sbcontrol_core.examples.csl2024",
-    "thesis-neumann": "sbcontrol_core.examples.thesis_neumann",
-    "parabolic-linear": "sbcontrol_core.examples.parabolic_linear",
-    "parabolic-linear-neumann": "sbcontrol_core.examples.parabolic_linear",
-    "automatica2023": "sbcontrol_core.examples.automatica2023",
-}
-EXAMPLES = tuple(_REGISTRY)
+_REGISTRY: dict[str, Example] = {}
+_discovered = False
 
 
-def get_example(name):
-    """Return the :class:`Example` called ``name`` (see ``EXAMPLES``)."""
+def register(example: Example, module: str | None = None) -> Example:
+    """Add ``example`` to the registry and return it (with ``module`` filled in).
+
+    ``module`` defaults to the calling module, whose import re-creates the example in
+    another process (the FMUs import it by this name).
+    """
+    if module is None:
+        module = sys._getframe(1).f_globals.get("__name__", "")
+    example = replace(example, module=module)
+    old = _REGISTRY.get(example.name)
+    if old is not None and old.module != module:
+        raise SbcontrolError(f"example {example.name!r} is registered twice "
+                             f"({old.module} and {module})")
+    _REGISTRY[example.name] = example
+    return example
+
+
+def _discover() -> None:
+    global _discovered
+    if _discovered:
+        return
+    _discovered = True
+    for info in pkgutil.iter_modules(__path__):
+        if not info.name.startswith("_"):
+            importlib.import_module(f"{__name__}.{info.name}")
+
+
+def example_names() -> tuple:
+    """Names of every registered example (the package's own first, in file order)."""
+    _discover()
+    return tuple(_REGISTRY)
+
+
+def get_example(name: str, module: str | None = None) -> Example:
+    """Return the registered :class:`Example` called ``name``.
+
+    ``module``: import this module first (it registers the example), e.g. in an FMU.
+    """
+    if module:
+        importlib.import_module(module)
+    if name not in _REGISTRY:
+        _discover()
     try:
-        module = _REGISTRY[name]
+        return _REGISTRY[name]
     except KeyError:
-        raise SbcontrolError(f"unknown example {name!r}; choose one of {list(EXAMPLES)}") from None
-    mod = importlib.import_module(module)
-    return mod.EXAMPLES[name] if hasattr(mod, "EXAMPLES") else mod.EXAMPLE
+        raise SbcontrolError(f"unknown example {name!r}; choose one of "
+                             f"{list(example_names())}") from None

@@ -58,5 +58,4 @@ def parabolic_example(name, description, f, make_kappa, boundary0, actuation="di
     return Example(name=name, description=description, parameters=params,
                    make_plant=make_plant, make_controller=make_controller,
                    diagnostics=diagnostics, diagnostic_names=("varpi",), t_end=t_end, dt=dt,
-                   metadata={"f": f, "make_kappa": make_kappa, "system": system, "x0": x0,
-                             "boundary0": boundary0, "actuation": actuation})
+                   make_system=system, make_kappa=make_kappa, x0=x0)

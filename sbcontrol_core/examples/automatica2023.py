@@ -42,12 +42,13 @@ from ..hyperbolic.controller import SolutionBasedController
 from ..hyperbolic.kernel import load_or_solve_kernel
 from ..hyperbolic.plant import HyperbolicPlant
 from ..hyperbolic.system import HyperbolicSystem
-from . import Example, Parameter
+from . import Example, Parameter, register
 
 __all__ = ["EXAMPLE", "system", "kappa", "kappa_tracking", "flat_reference", "reference", "f", "c", "kernel_file", "write_kernel_file", "make_kernel",
            "make_plant", "make_controller", "diagnostics"]
 
 DELTA_MINUS_PAPER = (0.3083, 0.3812)      # paper / issue figures, for the tests
+REFERENCE_W_NORM = {0.5: 0.129, 1.0: 0.0715, 2.0: 5.8e-3, 3.0: 3.3e-4}   # paper Fig. of ||w||
 
 
 def lam(z):
@@ -220,7 +221,7 @@ def diagnostics(t, outputs, u, params):
     return {"inv[1]": float(y[0] - k[0]), "inv[2]": float(y[1] - k[1])}
 
 
-EXAMPLE = Example(
+EXAMPLE = register(Example(
     name="automatica2023",
     description="4x4 heterodirectional hyperbolic PDE + nonlinear 3-state ODE (Automatica 2023, Sec. 6, d=0)",
     parameters=(
@@ -251,11 +252,13 @@ EXAMPLE = Example(
     diagnostic_names=("inv[1]", "inv[2]"),
     t_end=3.0,
     dt=2e-3,
-    metadata={"M": 400, "Delta_minus": DELTA_MINUS_PAPER, "bundle_data": bundle_data,
-              "x_sample_note": " (interior z_j: average over [z_j - 1/(2M), z_j + 1/(2M)] "
-                               "when sensor_average = 1, the default)",
-              "reference_w_norm": {0.5: 0.129, 1.0: 0.0715, 2.0: 5.8e-3, 3.0: 3.3e-4}},
-)
+    M=400,
+    bundle_data=bundle_data,
+    sample_note=" (interior z_j: average over [z_j - 1/(2M), z_j + 1/(2M)] "
+                "when sensor_average = 1, the default)",
+    make_system=lambda params: system(),
+    make_kappa=_kappa_of,
+))
 
 
 if __name__ == "__main__":   # pragma: no cover

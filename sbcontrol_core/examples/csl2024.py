@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import register
 from ._parabolic import parabolic_example
 
 __all__ = ["f", "make_kappa", "EXAMPLE"]
@@ -29,6 +30,6 @@ def make_kappa(p):
     return kappa
 
 
-EXAMPLE = parabolic_example(
+EXAMPLE = register(parabolic_example(
     "csl2024", "CSL 2024 Sec. V: nonlinear ODE (29), Dirichlet at z=0, r=20",
-    f, make_kappa, boundary0="dirichlet")
+    f, make_kappa, boundary0="dirichlet"))

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import register
 from ._parabolic import parabolic_example
 
 __all__ = ["F", "b", "place_gains", "f", "make_kappa", "EXAMPLES"]
@@ -36,8 +37,8 @@ def make_kappa(p):
 
 
 EXAMPLES = {
-    name: parabolic_example(
+    name: register(parabolic_example(
         name, f"linear ODE, eigenvalues -2, -3 placed; {bc} boundary at z=0, r=20",
-        f, make_kappa, boundary0=bc, w0=(1.0, -1.0))
+        f, make_kappa, boundary0=bc, w0=(1.0, -1.0)))
     for name, bc in (("parabolic-linear", "dirichlet"), ("parabolic-linear-neumann", "neumann"))
 }

@@ -5,11 +5,12 @@ satisfies x_z(0) = 0.  Target system decay rate π²/4.
 """
 from __future__ import annotations
 
+from . import register
 from ._parabolic import parabolic_example
 from .csl2024 import f, make_kappa
 
 __all__ = ["EXAMPLE"]
 
-EXAMPLE = parabolic_example(
+EXAMPLE = register(parabolic_example(
     "thesis-neumann", "thesis 3.3: ODE (29) with Neumann boundary at z=0, r=20",
-    f, make_kappa, boundary0="neumann")
+    f, make_kappa, boundary0="neumann"))
