@@ -44,8 +44,7 @@ def main(argv=None):
         for name in names:
             paths = dict(build.build_example(name, M, out_dir))
             if args.fmi3:
-                from fmus import build3
-                paths.update(build3.build_example3(name, M, out_dir / "fmi3"))
+                paths.update(build.build_example(name, M, out_dir / "fmi3", fmi=3))
             for role, path in paths.items():
                 line = f"{name:18s} M={M:<4d} {role:14s} {path}"
                 if args.validate:

@@ -107,7 +107,7 @@ def main():
     for N, M, dtau in ((100, 400, 4e-3), (100, 400, 2e-3), (100, 400, 1e-3), (100, 800, 2e-3),
                        (100, 100, 2e-3), (200, 400, 2e-3)):
         t0 = time.perf_counter()
-        c = SolutionBasedController(s, kernels[N], ex.kappa, M, dtau=dtau, tag="automatica2023")
+        c = SolutionBasedController(s, ex.kappa, M, kernel=kernels[N], dtau=dtau, tag="automatica2023")
         tb = time.perf_counter() - t0
         o = p.outputs(M)
         te = _eval_time(c, o["w"], o["x"])
@@ -122,7 +122,7 @@ def main():
         k = solve_kernel(sy, 50)
         tk = time.perf_counter() - t0
         kap = _kappa_gen(nh)
-        c = SolutionBasedController(sy, k, kap, 200, dtau=2e-3)
+        c = SolutionBasedController(sy, kap, 200, kernel=k, dtau=2e-3)
         x = 0.1 * np.ones((2 * nh, 201))
         te = _eval_time(c, np.array([0.1]), x)
         print(f"{2 * nh:3d} {tk:9.2f} {1e3 * te:8.3f}")

@@ -14,8 +14,9 @@ Controller FMU
 Parameters      every example parameter read by that side; a vector parameter
                 of size s becomes ``name[1]``..``name[s]``.
 
-Pure Python (no FMI import): used by the adapters, the fmpy orchestration,
-the SSP writer and the tests.
+Pure Python (no FMI import): used by the builder, the fmpy orchestration, the SSP
+writer and the tests; the order itself is defined once, by
+:class:`sbcontrol_core.base.PlantOutputs`.
 """
 from __future__ import annotations
 
@@ -23,15 +24,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["Layout", "vector_names", "layout_from_plant", "parameter_names",
-           "module_name", "class_name", "sanitize"]
+from sbcontrol_core.base import PlantOutputs
 
+from .binding import parameter_names
 
-def vector_names(base, size, scalar_if_one=True):
-    """``base`` for size 1 (if ``scalar_if_one``), else ``base[1]``..``base[size]``."""
-    if size == 1 and scalar_if_one:
-        return [base]
-    return [f"{base}[{i + 1}]" for i in range(size)]
+__all__ = ["Layout", "layout_from_plant", "parameter_names", "module_name", "class_name",
+           "sanitize"]
 
 
 @dataclass(frozen=True)
@@ -56,40 +54,14 @@ class Layout:
     eta_start: tuple = ()
     u_start: tuple = field(default=())
 
-    # -- names ----------------------------------------------------------------
-    @property
-    def u_names(self):
-        return vector_names("u", self.n_u)
-
-    @property
-    def w_names(self):
-        return vector_names("w", self.n_w, scalar_if_one=False)
-
-    @property
-    def x_names(self):
-        """Row-major names of the PDE samples (component i, sample j)."""
-        if self.n_x == 1:
-            return [f"x[{j}]" for j in range(self.M + 1)]
-        return [f"x[{i + 1},{j}]" for i in range(self.n_x) for j in range(self.M + 1)]
-
-    @property
-    def y_names(self):
-        return vector_names("y", self.n_y)
-
-    @property
-    def eta_names(self):
-        return vector_names("eta", self.n_eta) if self.n_eta else []
-
+    # -- names (the order of PlantOutputs.vector) ------------------------------------
     @property
     def plant_output_names(self):
-        return self.w_names + self.x_names + self.y_names + ["x_inf"] + self.eta_names
+        return PlantOutputs.output_names(self.n_w, self.n_x, self.M, self.n_y, self.n_eta)
 
     @property
     def controller_input_names(self):
-        return self.w_names + self.x_names
-
-    def z(self, j):
-        return j / self.M
+        return self.plant_output_names[:self.n_w + self.n_x * (self.M + 1)]
 
     def to_dict(self):
         return {k: getattr(self, k) for k in self.__dataclass_fields__}
@@ -114,13 +86,6 @@ def layout_from_plant(plant, M, controller=None):
                   w_start=tuple(map(float, w)), x_start=tuple(map(float, x.ravel())),
                   y_start=tuple(map(float, y)), x_inf_start=float(out["x_inf"]),
                   eta_start=tuple(map(float, eta)), u_start=u0)
-
-
-def parameter_names(parameter):
-    """FMU variable names of an example :class:`Parameter`."""
-    if parameter.size:
-        return [f"{parameter.name}[{i + 1}]" for i in range(parameter.size)]
-    return [parameter.name]
 
 
 def sanitize(name):

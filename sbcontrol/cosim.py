@@ -1,7 +1,8 @@
 """Closed loop through the plant and controller FMUs (fmpy), and the SSP writer.
 
-The only module of ``sbcontrol_core`` that imports FMI tooling (fmpy, the FMU
-builder in :mod:`fmus.build`).
+Part of the application package (it imports fmpy and the FMU builder
+:mod:`fmus.build`); the master algorithm itself is the core's
+:func:`sbcontrol_core.loop.run_master`, driven here by the FMU I/O strategy :class:`FmuIO`.
 
 Master algorithm (fixed communication step dt, Gauss-Seidel, identical to the
 in-process loop of :mod:`sbcontrol_core.loop`): at t_k = k dt, k = 0..K,
@@ -23,18 +24,17 @@ import ctypes
 import itertools
 import shutil
 import tempfile
-import time as _time
+import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
-from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
-from sbcontrol_core.base import SbcontrolError
+from sbcontrol_core.base import PlantOutputs, SbcontrolError
 from sbcontrol_core.examples import resolve_parameters
-from sbcontrol_core.loop import Recorder, sample_count
+from sbcontrol_core.loop import Recorder, run_master, sample_count
 
-__all__ = ["run_fmu_closed_loop", "ensure_fmus", "FmuInstance", "write_ssp",
+__all__ = ["run_fmu_closed_loop", "ensure_fmus", "FmuInstance", "FmuIO", "write_ssp",
            "ssp_parameter_set", "parameter_assignments"]
 
 
@@ -44,7 +44,7 @@ def ensure_fmus(example, M=30, fmu_dir=None, module=None, extra_files=(), rebuil
     out_dir = Path(fmu_dir) if fmu_dir is not None else build.default_build_dir(M)
     if rebuild or not build.is_fresh(example.name, out_dir, extra_files):
         build.build_example(example.name, M, out_dir, module=module, extra_files=extra_files)
-    return build.fmu_paths(example.name, out_dir)
+    return build.fmu_paths(example.name, out_dir)  # {"plant": ..., "controller": ...}
 
 
 def parameter_assignments(example, values, role):
@@ -207,11 +207,69 @@ class FmuInstance:
         _LOG_SINKS.pop(self._instance_name, None)
 
 
-def _as_slice(index):
-    """A contiguous index list as a slice (views instead of fancy-index copies)."""
-    if index and list(index) == list(range(index[0], index[0] + len(index))):
-        return slice(index[0], index[0] + len(index))
-    return np.asarray(index, dtype=int)
+class FmuIO:
+    """I/O strategy of :func:`sbcontrol_core.loop.run_master` through a plant and a
+    controller FMU (Gauss-Seidel: the controller sees the plant outputs of t_k).
+
+    ``fast=True`` marshals through preallocated ctypes arrays and calls
+    fmi2GetReal/fmi2SetReal/fmi2DoStep directly; ``fast=False`` uses fmpy's
+    ``getReal``/``setReal``/``doStep`` (list conversions each call).  Both give
+    identical numbers.
+    """
+
+    def __init__(self, plant, ctrl, M, fast=True):
+        self.plant, self.ctrl = plant, ctrl
+        names = [v.name for v in plant.md.modelVariables if v.causality == "output"]
+        c_in = [v.name for v in ctrl.md.modelVariables if v.causality == "input"]
+        u_names = [v.name for v in ctrl.md.modelVariables if v.causality == "output"]
+        count = lambda pred: sum(1 for n in names if pred(n))
+        n_x = count(lambda n: n.startswith("x[")) // (M + 1)
+        self.sizes = {"n_w": count(lambda n: n.startswith("w[")), "n_x": n_x, "M": int(M),
+                      "n_y": count(lambda n: n == "y" or n.startswith("y[")),
+                      "n_eta": count(lambda n: n == "eta" or n.startswith("eta["))}
+        if names != PlantOutputs.output_names(**self.sizes) or \
+                c_in != names[:len(c_in)]:
+            raise SbcontrolError(f"{plant.path.name} / {ctrl.path.name}: variables are not "
+                                 f"in the order of PlantOutputs (rebuild the FMUs)")
+        self.n_in = len(c_in)
+        if fast:
+            self._get_plant = plant.fast_getter(names)
+            self._set_ctrl = ctrl.fast_setter(c_in)
+            self._get_u = ctrl.fast_getter(u_names)
+            self._set_u = plant.fast_setter(u_names)
+            self._p_step, self._c_step = plant.raw("fmi2DoStep"), ctrl.raw("fmi2DoStep")
+        else:
+            p_vr, cin_vr = plant.vrs(names), ctrl.vrs(c_in)
+            u_vr_c, u_vr_p = ctrl.vrs(u_names), plant.vrs(u_names)
+            self._get_plant = lambda: np.array(plant.call("getReal", p_vr))
+            self._set_ctrl = lambda v: ctrl.call("setReal", cin_vr, v.tolist())
+            self._get_u = lambda: np.array(ctrl.call("getReal", u_vr_c))
+            self._set_u = lambda u: plant.call("setReal", u_vr_p, u.tolist())
+        self.fast = fast
+
+    def outputs(self):
+        return PlantOutputs.from_vector(self._get_plant().copy(), **self.sizes)
+
+    def control(self, t, out):
+        self._set_ctrl(np.concatenate([np.ravel(out.w), np.ravel(out.x)]))
+        u = self._get_u().copy()
+        if not np.all(np.isfinite(u)):
+            raise SbcontrolError(f"controller FMU returned u = {u.tolist()} at t = {t}: "
+                                 f"{self.ctrl.messages[-1:]}")
+        return u
+
+    def step(self, t, u, dt):
+        self._set_u(u)
+        if self.fast:
+            st = self._p_step(self.plant.fmu.component, t, dt, 1)
+            sc = self._c_step(self.ctrl.fmu.component, t, dt, 1)
+            if st or sc:
+                raise SbcontrolError(
+                    f"doStep at t = {t} failed (plant {st}, controller {sc}): "
+                    f"{(self.plant.messages + self.ctrl.messages)[-2:]}")
+        else:
+            self.plant.call("doStep", currentCommunicationPoint=t, communicationStepSize=dt)
+            self.ctrl.call("doStep", currentCommunicationPoint=t, communicationStepSize=dt)
 
 
 def run_fmu_closed_loop(example, t_end=None, dt=None, M=30, params=None, progress=None,
@@ -233,67 +291,9 @@ def run_fmu_closed_loop(example, t_end=None, dt=None, M=30, params=None, progres
         ctrl = FmuInstance(paths["controller"], "controller")
         plant.initialize(parameter_assignments(example, values, "plant"))
         ctrl.initialize(parameter_assignments(example, values, "controller"))
-        names = [v.name for v in plant.md.modelVariables if v.causality == "output"]
-        c_in = [v.name for v in ctrl.md.modelVariables if v.causality == "input"]
-        u_names = [v.name for v in ctrl.md.modelVariables if v.causality == "output"]
-        idx = {n: i for i, n in enumerate(names)}
-        w_idx = [idx[n] for n in names if n.startswith("w[")]
-        x_idx = [idx[n] for n in names if n.startswith("x[")]
-        y_idx = [idx[n] for n in names if n == "y" or n.startswith("y[")]
-        eta_idx = [idx[n] for n in names if n == "eta" or n.startswith("eta[")]
-        cin_idx = _as_slice([idx[n] for n in c_in])
-        w_idx, x_idx, y_idx = _as_slice(w_idx), _as_slice(x_idx), _as_slice(y_idx)
-        has_eta = bool(eta_idx)
-        eta_idx = _as_slice(eta_idx) if has_eta else None
-        n_x = len([n for n in names if n.startswith("x[")]) // (M + 1)
-        if fast:
-            get_plant = plant.fast_getter(names)
-            set_ctrl = ctrl.fast_setter(c_in)
-            get_u = ctrl.fast_getter(u_names)
-            set_u = plant.fast_setter(u_names)
-            p_step, c_step = plant.raw("fmi2DoStep"), ctrl.raw("fmi2DoStep")
-            p_comp, c_comp = plant.fmu.component, ctrl.fmu.component
-        else:
-            p_vr, cin_vr = plant.vrs(names), ctrl.vrs(c_in)
-            u_vr_c, u_vr_p = ctrl.vrs(u_names), plant.vrs(u_names)
-        rec = Recorder(example, values, K, dt, progress, label=f"{example.name} (FMU)")
-        times = rec.times
-        for k in range(K + 1):
-            if fast:
-                y = get_plant().copy()
-                c0 = _time.perf_counter()
-                set_ctrl(y[cin_idx])
-                u = get_u().copy()
-                rec.controller_time += _time.perf_counter() - c0
-            else:
-                y = np.array(plant.call("getReal", p_vr))
-                c0 = _time.perf_counter()
-                ctrl.call("setReal", cin_vr, y[cin_idx].tolist())
-                u = np.array(ctrl.call("getReal", u_vr_c))
-                rec.controller_time += _time.perf_counter() - c0
-            if not np.all(np.isfinite(u)):
-                raise SbcontrolError(f"controller FMU returned u = {u.tolist()} at t = "
-                                     f"{times[k]}: {ctrl.messages[-1:]}")
-            out = {"w": y[w_idx], "x": y[x_idx].reshape(n_x, M + 1), "y": y[y_idx],
-                   "x_inf": float(y[idx["x_inf"]])}
-            if has_eta:
-                out["eta"] = y[eta_idx]
-            rec.record(k, out, u)
-            if k < K:
-                if fast:
-                    set_u(u)
-                    st = p_step(p_comp, times[k], dt, 1)
-                    sc = c_step(c_comp, times[k], dt, 1)
-                    if st or sc:
-                        raise SbcontrolError(
-                            f"doStep at t = {times[k]} failed (plant {st}, controller {sc}): "
-                            f"{(plant.messages + ctrl.messages)[-2:]}")
-                else:
-                    plant.call("setReal", u_vr_p, u.tolist())
-                    plant.call("doStep", currentCommunicationPoint=times[k],
-                               communicationStepSize=dt)
-                    ctrl.call("doStep", currentCommunicationPoint=times[k],
-                              communicationStepSize=dt)
+        io = FmuIO(plant, ctrl, M, fast)
+        rec = run_master(io, Recorder(example, values, K, dt, progress,
+                                      label=f"{example.name} (FMU)"), dt)
     except SbcontrolError:
         raise
     except Exception as exc:
@@ -308,17 +308,30 @@ def run_fmu_closed_loop(example, t_end=None, dt=None, M=30, params=None, progres
 
 
 # ---------------------------------------------------------------------------- SSP
-def _ssv(assignments, prefix=""):
-    lines = ['<?xml version="1.0" encoding="UTF-8"?>',
-             '<ssv:ParameterSet xmlns:ssc="http://ssp-standard.org/SSP1/SystemStructureCommon" '
-             'xmlns:ssv="http://ssp-standard.org/SSP1/SystemStructureParameterValues" '
-             'version="1.0" name="parameters">', "  <ssv:Parameters>"]
+_SSC = "http://ssp-standard.org/SSP1/SystemStructureCommon"
+_SSD = "http://ssp-standard.org/SSP1/SystemStructureDescription"
+_SSV = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
+ET.register_namespace("ssc", _SSC)
+ET.register_namespace("ssd", _SSD)
+ET.register_namespace("ssv", _SSV)
+
+
+def _xml_bytes(root):
+    ET.indent(root)
+    return ET.tostring(root, encoding="UTF-8", xml_declaration=True)
+
+
+def _ssv(assignments):
+    """A ParameterSet (.ssv) document of [(name, value, is_integer)]."""
+    root = ET.Element(f"{{{_SSV}}}ParameterSet", {"version": "1.0", "name": "parameters"})
+    params = ET.SubElement(root, f"{{{_SSV}}}Parameters")
     for name, value, is_int in assignments:
-        kind = f'<ssv:Integer value="{int(value)}"/>' if is_int else \
-            f'<ssv:Real value="{float(value)!r}"/>'
-        lines.append(f"    <ssv:Parameter name={quoteattr(prefix + name)}>{kind}</ssv:Parameter>")
-    lines += ["  </ssv:Parameters>", "</ssv:ParameterSet>", ""]
-    return "\n".join(lines)
+        p = ET.SubElement(params, f"{{{_SSV}}}Parameter", {"name": name})
+        if is_int:
+            ET.SubElement(p, f"{{{_SSV}}}Integer", {"value": str(int(value))})
+        else:
+            ET.SubElement(p, f"{{{_SSV}}}Real", {"value": repr(float(value))})
+    return _xml_bytes(root)
 
 
 def ssp_parameter_set(example, values):
@@ -349,56 +362,45 @@ def write_ssp(example, path, M=30, params=None, fmu_dir=None, t_end=None, dt=Non
     from fmpy import read_model_description
     mds = {r: read_model_description(str(p)) for r, p in paths.items()}
 
-    def connectors(md):
-        out = []
-        for v in md.modelVariables:
+    root = ET.Element(f"{{{_SSD}}}SystemStructureDescription",
+                      {"version": "1.0", "name": f"sbcontrol_{example.name}_closed_loop"})
+    system = ET.SubElement(root, f"{{{_SSD}}}System",
+                           {"name": "closed_loop", "description": example.description})
+    elements = ET.SubElement(system, f"{{{_SSD}}}Elements")
+    for role in ("plant", "controller"):
+        comp = ET.SubElement(elements, f"{{{_SSD}}}Component",
+                             {"name": role, "type": "application/x-fmu-sharedlibrary",
+                              "source": f"resources/{role}.fmu"})
+        conns = ET.SubElement(comp, f"{{{_SSD}}}Connectors")
+        for v in mds[role].modelVariables:
             if v.causality in ("input", "output"):
-                unit = f' unit={quoteattr(v.unit)}' if getattr(v, "unit", None) else ""
-                out.append(f'        <ssd:Connector name={quoteattr(v.name)} kind="{v.causality}">'
-                           f'<ssc:Real{unit}/></ssd:Connector>')
-        return out
-
+                c = ET.SubElement(conns, f"{{{_SSD}}}Connector",
+                                  {"name": v.name, "kind": v.causality})
+                ET.SubElement(c, f"{{{_SSC}}}Real",
+                              {"unit": v.unit} if getattr(v, "unit", None) else {})
+        binds = ET.SubElement(comp, f"{{{_SSD}}}ParameterBindings")
+        ET.SubElement(binds, f"{{{_SSD}}}ParameterBinding", {"source": f"resources/{role}.ssv"})
     c_inputs = [v.name for v in mds["controller"].modelVariables if v.causality == "input"]
     u_names = [v.name for v in mds["controller"].modelVariables if v.causality == "output"]
-    conns = [(("plant", n), ("controller", n)) for n in c_inputs] + \
-            [(("controller", n), ("plant", n)) for n in u_names]
+    connections = ET.SubElement(system, f"{{{_SSD}}}Connections")
+    for (a, av), (b, bv) in ([(("plant", n), ("controller", n)) for n in c_inputs]
+                             + [(("controller", n), ("plant", n)) for n in u_names]):
+        ET.SubElement(connections, f"{{{_SSD}}}Connection",
+                      {"startElement": a, "startConnector": av, "endElement": b,
+                       "endConnector": bv})
     units = sorted({v.unit for md in mds.values() for v in md.modelVariables
                     if getattr(v, "unit", None)})
-    lines = ['<?xml version="1.0" encoding="UTF-8"?>',
-             '<ssd:SystemStructureDescription '
-             'xmlns:ssc="http://ssp-standard.org/SSP1/SystemStructureCommon" '
-             'xmlns:ssd="http://ssp-standard.org/SSP1/SystemStructureDescription" '
-             f'version="1.0" name="sbcontrol_{example.name}_closed_loop">',
-             f'  <ssd:System name="closed_loop" description={quoteattr(example.description)}>',
-             "    <ssd:Elements>"]
-    for role in ("plant", "controller"):
-        lines.append(f'      <ssd:Component name="{role}" type="application/x-fmu-sharedlibrary" '
-                     f'source="resources/{role}.fmu">')
-        lines.append("        <ssd:Connectors>")
-        lines += ["  " + c for c in connectors(mds[role])]
-        lines.append("        </ssd:Connectors>")
-        lines.append("        <ssd:ParameterBindings>")
-        lines.append(f'          <ssd:ParameterBinding source="resources/{role}.ssv"/>')
-        lines.append("        </ssd:ParameterBindings>")
-        lines.append("      </ssd:Component>")
-    lines.append("    </ssd:Elements>")
-    lines.append("    <ssd:Connections>")
-    for (a, av), (b, bv) in conns:
-        lines.append(f'      <ssd:Connection startElement="{a}" startConnector={quoteattr(av)} '
-                     f'endElement="{b}" endConnector={quoteattr(bv)}/>')
-    lines.append("    </ssd:Connections>")
-    lines.append("  </ssd:System>")
     if units:
-        lines.append("  <ssd:Units>")
-        lines += [f'    <ssc:Unit name={quoteattr(u)}><ssc:BaseUnit/></ssc:Unit>' for u in units]
-        lines.append("  </ssd:Units>")
-    lines.append(f'  <ssd:DefaultExperiment startTime="0.0" stopTime="{float(t_end)!r}"/>')
-    lines.append("</ssd:SystemStructureDescription>")
-    lines.append("")
+        unit_defs = ET.SubElement(root, f"{{{_SSD}}}Units")
+        for u in units:
+            ET.SubElement(ET.SubElement(unit_defs, f"{{{_SSC}}}Unit", {"name": u}),
+                          f"{{{_SSC}}}BaseUnit")
+    ET.SubElement(root, f"{{{_SSD}}}DefaultExperiment",
+                  {"startTime": "0.0", "stopTime": repr(float(t_end))})
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as z:
-        z.writestr("SystemStructure.ssd", "\n".join(lines))
+        z.writestr("SystemStructure.ssd", _xml_bytes(root))
         for role, p in paths.items():
             z.write(p, f"resources/{role}.fmu")
             z.writestr(f"resources/{role}.ssv",

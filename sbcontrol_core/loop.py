@@ -1,12 +1,15 @@
-"""In-process sampled closed loop (zero-order hold).
+"""The sampled closed loop (zero-order hold): one master algorithm, two I/O strategies.
 
-Master algorithm (the FMU orchestration in ``cosim.py`` follows it exactly):
-at every sample instant t_k = k * dt, k = 0..K,
+Master algorithm (:func:`run_master`): at every sample instant t_k = k * dt, k = 0..K,
 
 1. read the plant outputs at t_k,
 2. evaluate the controller on them: u_k = control(t_k, w(t_k), x(., t_k)),
 3. record row k = (t_k, u_k, w(t_k), x_inf(t_k), diagnostics(t_k)),
 4. if k < K, advance the plant over [t_k, t_k + dt] with u_k held.
+
+The I/O strategy says how outputs are read, the controller is asked and the plant
+is stepped: :class:`CoreIO` calls the core objects in-process; the FMU strategy
+of :mod:`sbcontrol.cosim` does the same through fmpy.
 """
 from __future__ import annotations
 
@@ -15,10 +18,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .base import SbcontrolError, check_positive
+from .base import PlantOutputs, SbcontrolError, check_positive
 from .examples import resolve_parameters
 
-__all__ = ["ClosedLoopResult", "Recorder", "run_closed_loop", "sample_count"]
+__all__ = ["ClosedLoopResult", "Recorder", "CoreIO", "run_master", "run_closed_loop",
+           "sample_count"]
 
 
 @dataclass
@@ -112,6 +116,37 @@ class Recorder:
             settings=settings)
 
 
+class CoreIO:
+    """I/O strategy of the in-process loop: the core plant and controller themselves."""
+
+    def __init__(self, plant, controller, M: int):
+        self.plant, self.controller, self.M = plant, controller, int(M)
+
+    def outputs(self) -> PlantOutputs:
+        return self.plant.outputs(self.M)
+
+    def control(self, t: float, out: PlantOutputs) -> np.ndarray:
+        return np.asarray(self.controller.control(t, out.w, out.x), dtype=float)
+
+    def step(self, t: float, u, dt: float) -> None:
+        self.plant.step(u, dt)
+
+
+def run_master(io, recorder: Recorder, dt: float) -> Recorder:
+    """The master algorithm (module docstring) over ``recorder.times`` with ``io``."""
+    times = recorder.times
+    K = times.size - 1
+    for k in range(K + 1):
+        out = io.outputs()
+        c0 = _time.perf_counter()
+        u = io.control(times[k], out)
+        recorder.controller_time += _time.perf_counter() - c0
+        recorder.record(k, out, u)
+        if k < K:
+            io.step(times[k], u, dt)
+    return recorder
+
+
 def run_closed_loop(example, t_end=None, dt=None, M=30, params=None, progress=None):
     """Run the sampled closed loop of ``example`` in-process.
 
@@ -132,16 +167,7 @@ def run_closed_loop(example, t_end=None, dt=None, M=30, params=None, progress=No
     dt = example.dt if dt is None else dt
     K = sample_count(t_end, dt)
     values = resolve_parameters(example, params)
-    plant = example.make_plant(values)
-    controller = example.make_controller(values, M)
-    rec = Recorder(example, values, K, dt, progress)
-    for k in range(K + 1):
-        out = plant.outputs(M)
-        c0 = _time.perf_counter()
-        u = np.asarray(controller.control(rec.times[k], out["w"], out["x"]), dtype=float)
-        rec.controller_time += _time.perf_counter() - c0
-        rec.record(k, out, u)
-        if k < K:
-            plant.step(u, dt)
+    io = CoreIO(example.make_plant(values), example.make_controller(values, M), M)
+    rec = run_master(io, Recorder(example, values, K, dt, progress), dt)
     return rec.result({"t_end": float(t_end), "dt": float(dt), "M": int(M), "params": values,
                        "mode": "in-process"})

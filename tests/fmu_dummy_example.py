@@ -10,14 +10,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from sbcontrol_core.base import Controller, Plant, SbcontrolError, as_finite_vector, check_positive
+from sbcontrol_core.base import (Controller, ContinuousStatePlant, Plant, PlantOutputs, SbcontrolError,
+                                 as_finite_vector, check_positive)
 from sbcontrol_core.examples import Example, Parameter, register
 
 A = np.array([[-1.0, 1.0], [0.0, -2.0]])
 B = np.array([0.0, 1.0])
 
 
-class DummyPlant(Plant):
+class DummyPlant(Plant, ContinuousStatePlant):
     _state_attrs = ("t", "w", "xs", "n_steps")
 
     def __init__(self, w0, x0, N):
@@ -67,16 +68,16 @@ class DummyPlant(Plant):
         self.t += dt
         self.n_steps += 1
 
-    # continuous view for the FMI 3 model-exchange FMU (fmus/me_bridge.py)
-    def me_state(self):
+    # continuous view for the FMI 3 model-exchange FMU (sbcontrol_core.base.ContinuousStatePlant)
+    def continuous_state(self):
         return np.concatenate([self.w, self.xs[:-1]])
 
-    def me_set_state(self, s, u):
+    def set_continuous_state(self, s, u):
         s = np.asarray(s, dtype=float)
         self.w = s[:2].copy()
         self.xs = np.append(s[2:], float(np.ravel(u)[0]))
 
-    def me_derivatives(self, u):
+    def state_derivative(self, u):
         h = 1.0 / (self.N - 1)
         x = np.append(self.xs[:-1], float(np.ravel(u)[0]))
         dx = np.empty(self.N - 1)
@@ -87,8 +88,8 @@ class DummyPlant(Plant):
     def outputs(self, M):
         z = np.arange(M + 1) / M
         x = np.interp(z, self.zgrid, self.xs)[None, :]
-        return {"w": self.w.copy(), "x": x, "y": np.array([self.xs[0]]),
-                "x_inf": float(np.max(np.abs(self.xs)))}
+        return PlantOutputs(w=self.w.copy(), x=x, y=np.array([self.xs[0]]),
+                            x_inf=float(np.max(np.abs(self.xs))))
 
 
 class DummyController(Controller):

@@ -139,8 +139,8 @@ class Instance:
 @functools.lru_cache(maxsize=None)
 def built3(name, M):
     """{kind: path} of the FMI 3.0 FMUs of ``name`` at ``M`` (once per session)."""
-    from fmus.build3 import build_example3
-    return build_example3(name, M, fmu_dir(name, M) / "fmi3", **build_kwargs(name))
+    from fmus.build import build_example
+    return build_example(name, M, fmu_dir(name, M) / "fmi3", fmi=3, **build_kwargs(name))
 
 
 class Instance3:

@@ -65,11 +65,11 @@ def test_invariant_general(nm, npl, cascaded):
     assert ker.contraction < 0.5
     kap = _kappa_for(nm)
     dt, M = 2e-3, 300
-    ctrl = SolutionBasedController(s, ker, kap, M, dtau=dt, cascaded=cascaded)
+    ctrl = SolutionBasedController(s, kap, M, kernel=ker, dtau=dt, cascaded=cascaded)
     n = nm + npl
     x0 = lambda z: np.array([0.3 * np.sin(np.pi * (k + 1) * np.asarray(z, float)) ** 2
                              for k in range(n)])
-    p = HyperbolicPlant(s, x0, [0.2], h=dt)
+    p = HyperbolicPlant(s, [0.2], x0, h=dt)
     T = s.Delta_minus.sum() + 0.8
     inv, ts = [], []
     for k in range(int(round(T / dt)) + 1):

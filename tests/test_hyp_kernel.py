@@ -80,7 +80,7 @@ def _target_residual(ker, h, M, T=0.9):
     with x~ = T_b[x] (2.9) computed from the plant samples and c~ from A0, H (2.31).
     """
     s = ex.system()
-    ctrl = SolutionBasedController(s, ker, ex.kappa, M, dtau=4e-3)
+    ctrl = SolutionBasedController(s, ex.kappa, M, kernel=ker, dtau=4e-3)
     p = ex.make_plant({"plant_h": h})
     K = int(round(T / h))
     ts, ys, ws, x1 = [], [], [], []

@@ -147,7 +147,7 @@ def test_pure_transport_exact():
     lam = lambda z: np.array([2.0 + np.asarray(z, float), -1.5 + 0 * np.asarray(z, float)])
     s = HyperbolicSystem(1, 1, lam, np.zeros((2, 2)), [[0.0]], [[0.0]], _f, _c, 1)
     x0 = lambda z: np.array([np.sin(3 * np.asarray(z, float)), 0 * np.asarray(z, float)])
-    p = HyperbolicPlant(s, x0, [0.0], h=1e-3)
+    p = HyperbolicPlant(s, [0.0], x0, h=1e-3)
     for _ in range(200):
         p.step(np.zeros(1), 1e-3)
     # characteristic from z0 reaches z = 0 after phi(z0) = ln((2 + z0)/2) = t

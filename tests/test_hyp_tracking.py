@@ -26,7 +26,7 @@ def test_flat_reference_solves_ode():
 def test_reference_satisfies_plant(ref):
     """Feedforward: the plant started at (x_r(., 0), w_r(0)) and driven by u_r stays on w_r
     (and x_r), although it is open-loop unstable."""
-    p = HyperbolicPlant(ex.system(), ref.profile(0.0), ref.w[0], h=2e-3)
+    p = HyperbolicPlant(ex.system(), ref.w[0], ref.profile(0.0), h=2e-3)
     err_w = 0.0
     for _ in range(300):
         w_r, u_r, _ = ref.at(p.t)

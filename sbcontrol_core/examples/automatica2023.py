@@ -197,7 +197,7 @@ def bundle_data(core_dir, params):
 def make_plant(params):
     """MOC plant with initial data (68) and sub-step ``plant_h``."""
     amp = params.get("x0_amplitude", 0.4)
-    return HyperbolicPlant(system(), x0_profile(amp), params.get("w0", (0.0, 0.1, -0.2)),
+    return HyperbolicPlant(system(), params.get("w0", (0.0, 0.1, -0.2)), x0_profile(amp),
                            h=params.get("plant_h", 2e-3),
                            sensor_average=bool(params.get("sensor_average", 1)))
 
@@ -206,7 +206,7 @@ def make_controller(params, M):
     """Solution-based controller on M+1 samples per component."""
     ker = make_kernel(params.get("kernel_N", 100))
     tracking = int(params.get("tracking", 0))
-    return SolutionBasedController(system(), ker, _kappa_of(params), M, dtau=params.get("dtau", 2e-3),
+    return SolutionBasedController(system(), _kappa_of(params), M, kernel=ker, dtau=params.get("dtau", 2e-3),
                                    cascaded=bool(params.get("cascaded", 0)),
                                    average=bool(params.get("average", 1)),
                                    scheme="euler" if int(params.get("euler", 0)) else "heun",

@@ -88,12 +88,13 @@ class SolutionBasedController(Controller):
     Parameters
     ----------
     system : HyperbolicSystem
-    kernel : BacksteppingKernel
-        Rows 1..n_- of the kernel (2.10) of ``system``.
     kappa : callable
         ``kappa(t, w)`` -> (n_-,), the (tracking) feedback of Assumption 2.2.
     M : int
         The controller receives x at z_j = j/M, j = 0..M (shape (n, M+1)).
+    kernel : BacksteppingKernel, optional
+        Rows 1..n_- of the kernel (2.10) of ``system``; default
+        ``load_or_solve_kernel(system, 100)`` (disk cache, else a solve of ~1.5 s).
     dtau : float
         Nominal predictor step (s); the tau grid has a node at every Delta_i^-.
     cascaded : bool
@@ -114,9 +115,14 @@ class SolutionBasedController(Controller):
 
     _state_attrs = ()
 
-    def __init__(self, system, kernel, kappa, M, dtau, cascaded=False, average=True, tag=None,
-                 d=None, n_gauss=6, scheme="heun"):
-        self.sys = system
+    def __init__(self, system, kappa, M, kernel=None, dtau=2e-3, cascaded=False, average=True,
+                 tag=None, d=None, n_gauss=6, scheme="heun"):
+        if not callable(kappa):
+            raise SbcontrolError("kappa must be a callable kappa(t, w) -> (n_-,)")
+        if kernel is None:
+            from .kernel import load_or_solve_kernel
+            kernel = load_or_solve_kernel(system, 100)
+        self.system = system
         self.kernel = kernel
         self.M = int(M)
         if self.M < 2:
@@ -148,7 +154,7 @@ class SolutionBasedController(Controller):
 
     # ------------------------------------------------------------------ precomputation
     def _build_linear_maps(self, n_gauss):
-        s, ker, M = self.sys, self.kernel, self.M
+        s, ker, M = self.system, self.kernel, self.M
         n, nm, N = s.n, s.n_minus, ker.N
         nc = n * (M + 1)
         # integral part of (2.9) on the kernel grid: I[i, p] . X = int_0^{z_p} K_i.(z_p, .) x
@@ -197,7 +203,7 @@ class SolutionBasedController(Controller):
         self._R = np.ascontiguousarray(R)
 
     def _build_coupling(self):
-        s, ker = self.sys, self.kernel
+        s, ker = self.system, self.kernel
         nm, npl, N = s.n_minus, s.n_plus, ker.N
         T = self.taus.size - 1
         zg = np.arange(N + 1) / N
@@ -220,7 +226,7 @@ class SolutionBasedController(Controller):
 
     # ------------------------------------------------------------------ evaluation
     def control(self, t, w, x):
-        s = self.sys
+        s = self.system
         t = float(t)
         if not np.isfinite(t):
             raise SbcontrolError(f"t must be finite, got {t}")
@@ -237,15 +243,15 @@ class SolutionBasedController(Controller):
     def prediction(self, t, w, x):
         """Predicted (w_p(tau_k; t), x~_-(0, t + tau_k)) on the tau nodes (for diagnostics)."""
         X = np.ascontiguousarray(check_finite("x", x)).ravel()
-        xin = matvec(self._Sin, X).reshape(self.sys.n_minus, -1)
-        _, W, XL = self._predict(float(t), as_finite_vector("w", w, self.sys.n_w), xin, self.taus,
+        xin = matvec(self._Sin, X).reshape(self.system.n_minus, -1)
+        _, W, XL = self._predict(float(t), as_finite_vector("w", w, self.system.n_w), xin, self.taus,
                                  self.kI, self._A0P, self._HP, self.d, self.cascaded, self._euler)
         return self.taus.copy(), W, XL
 
     def transform(self, x):
         """x~_- = T_b[x]_- (2.9) on the kernel grid z_p = p/N from samples x (n, M+1)."""
         X = check_finite("x", x).ravel()
-        s, N, M = self.sys, self.kernel.N, self.M
+        s, N, M = self.system, self.kernel.N, self.M
         zg = np.arange(N + 1) / N
         out = np.empty((s.n_minus, N + 1))
         for i in range(s.n_minus):

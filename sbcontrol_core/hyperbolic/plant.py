@@ -20,7 +20,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from ..base import Plant, SbcontrolError, as_finite_vector, check_finite, check_positive
+from ..base import (Plant, PlantOutputs, SbcontrolError, as_finite_vector, check_finite,
+                    check_positive, check_sample_count)
 from ..linalg import matvec
 
 __all__ = ["HyperbolicPlant"]
@@ -49,10 +50,10 @@ class HyperbolicPlant(Plant):
     Parameters
     ----------
     system : HyperbolicSystem
-    x0 : callable
-        ``x0(z)`` for z of shape (m,) returns the initial PDE state, shape (n, m).
     w0 : array_like (n_w,)
         Initial ODE state.
+    x0 : callable
+        ``x0(z)`` for z of shape (m,) returns the initial PDE state, shape (n, m).
     h : float
         Simulation sub-step (s); it fixes the characteristic grids (about
         Delta_k / h nodes per component).  ``step(u, dt)`` needs dt = integer * h.
@@ -70,8 +71,8 @@ class HyperbolicPlant(Plant):
 
     _state_attrs = ("t", "X", "w")
 
-    def __init__(self, system, x0, w0, h, d=None, cubic_outputs=True, sensor_average=False):
-        self.sys = system
+    def __init__(self, system, w0, x0, h, d=None, cubic_outputs=True, sensor_average=False):
+        self.system = system
         self.cubic_outputs = bool(cubic_outputs)
         self.sensor_average = bool(sensor_average)
         self._sample_cache = {}
@@ -96,7 +97,7 @@ class HyperbolicPlant(Plant):
 
     # ------------------------------------------------------------------ grids
     def _build_grids(self):
-        sys_, h = self.sys, self.h
+        sys_, h = self.system, self.h
         n, nm = sys_.n, sys_.n_minus
         D = np.abs(sys_.phi1)
         if np.any(D < 3.0 * h):
@@ -165,14 +166,14 @@ class HyperbolicPlant(Plant):
         return np.bincount(self._cT, weights=self._cC * X[self._cI0], minlength=self.L)
 
     def _dist(self, t):
-        if self.sys.n_d == 0:
+        if self.system.n_d == 0:
             return np.zeros(0)
-        return as_finite_vector("d(t)", self._d(t) if self._d is not None else np.zeros(self.sys.n_d),
-                                self.sys.n_d)
+        return as_finite_vector("d(t)", self._d(t) if self._d is not None else np.zeros(self.system.n_d),
+                                self.system.n_d)
 
     def _set_boundary(self, X, w, u, t):
         """Inflow boundary nodes from (2.1b) and (2.1d) with the current outflow values."""
-        sys_, nm = self.sys, self.sys.n_minus
+        sys_, nm = self.system, self.system.n_minus
         xm0 = X[self.i_out[:nm]]
         xp1 = X[self.i_out[nm:]]
         X[self.i_bnd[nm:]] = sys_.Q0 @ xm0 + np.asarray(sys_.c(w, xm0, self._dist(t)), float)
@@ -185,7 +186,7 @@ class HyperbolicPlant(Plant):
         self.X = self._X0.copy()
 
     def _substep(self, u):
-        sys_, h, nm = self.sys, self.h, self.sys.n_minus
+        sys_, h, nm = self.system, self.h, self.system.n_minus
         X, w, t = self.X, self.w, self.t
         S0 = self._source(X)
         d0 = self._dist(t)
@@ -218,8 +219,8 @@ class HyperbolicPlant(Plant):
         t_end = self.t + dt
         # right limit of the actuated boundary value (2.1d) at the sample instant: the
         # time interpolation at the inflow cell then sees the new input only
-        nm = self.sys.n_minus
-        self.X[self.i_bnd[:nm]] = self.sys.Q1 @ self.X[self.i_out[nm:]] + u
+        nm = self.system.n_minus
+        self.X[self.i_bnd[:nm]] = self.system.Q1 @ self.X[self.i_out[nm:]] + u
         for _ in range(nsub):
             self._substep(u)
         self.t = t_end
@@ -252,35 +253,13 @@ class HyperbolicPlant(Plant):
                 out[k] = np.interp(z, zk, vk)
         return out
 
-    def cell_average(self, z, half):
-        """Average of x over [z - half, z + half] (exact for the piecewise-linear state on the
-        grid); the end points z = 0 and z = 1 are returned as point values, shape (n, m)."""
-        z = np.atleast_1d(np.asarray(z, dtype=float))
-        a = np.clip(z - half, 0.0, 1.0)
-        b = np.clip(z + half, 0.0, 1.0)
-        out = np.empty((self.n_x, z.size))
-        for k in range(self.n_x):
-            zk, vk = self.component(k)
-            F = np.concatenate([[0.0], np.cumsum(0.5 * (vk[1:] + vk[:-1]) * np.diff(zk))])
-
-            def prim(y):
-                m = np.clip(np.searchsorted(zk, y, side="right") - 1, 0, zk.size - 2)
-                dz = y - zk[m]
-                slope = (vk[m + 1] - vk[m]) / (zk[m + 1] - zk[m])
-                return F[m] + vk[m] * dz + 0.5 * slope * dz * dz
-            out[k] = (prim(b) - prim(a)) / np.maximum(b - a, 1e-300)
-        ends = (z <= 0.0) | (z >= 1.0)
-        if np.any(ends):
-            out[:, ends] = self.evaluate(z[ends])
-        return out
-
     def _sample_matrix(self, M):
         """Linear map X -> samples (n_x * (M+1),) of ``outputs`` (cached per M).
 
         The cubic spline, linear interpolation and the cell average of the
         piecewise-linear state are all linear in the nodal values, so their
-        matrices are built once here (the same formulas as :meth:`evaluate` and
-        :meth:`cell_average`, applied to the unit vectors) instead of rebuilding
+        matrices are built once here (the same formulas as :meth:`evaluate` and the
+        exact cell average of the piecewise-linear state, applied to the unit vectors) instead of rebuilding
         splines at every sample.
         """
         S = self._sample_cache.get(M)
@@ -322,15 +301,9 @@ class HyperbolicPlant(Plant):
         return S
 
     def outputs(self, M):
-        M = int(M)
-        if M < 1:
-            raise SbcontrolError(f"M must be a positive integer, got {M}")
-        nm = self.sys.n_minus
+        M = check_sample_count(M)
+        nm = self.system.n_minus
         x = matvec(self._sample_matrix(M), self.X).reshape(self.n_x, M + 1)
-        return {
-            "w": self.w.copy(),
-            "x": x,
-            "y": self.X[self.i_out[:nm]].copy(),
-            "eta": self.X[self.i_out[nm:]].copy(),
-            "x_inf": float(np.max(np.abs(self.X))),
-        }
+        return PlantOutputs(w=self.w.copy(), x=x, y=self.X[self.i_out[:nm]].copy(),
+                            x_inf=float(np.max(np.abs(self.X))),
+                            eta=self.X[self.i_out[nm:]].copy())

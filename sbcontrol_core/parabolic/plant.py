@@ -20,7 +20,8 @@ import numpy as np
 from scipy.interpolate import BarycentricInterpolator
 from scipy.linalg import expm
 
-from ..base import Plant, SbcontrolError, as_finite_vector, check_finite, check_positive
+from ..base import (ContinuousStatePlant, Plant, PlantOutputs, SbcontrolError, as_finite_vector,
+                    check_finite, check_positive, check_sample_count)
 from .system import ParabolicSystem
 
 __all__ = ["ParabolicPlant", "chebyshev_grid", "chebyshev_weights"]
@@ -52,7 +53,7 @@ def chebyshev_grid(N):
     return z, -2.0 * D
 
 
-class ParabolicPlant(Plant):
+class ParabolicPlant(Plant, ContinuousStatePlant):
     """Stateful simulator: ``step(u, dt)``, ``outputs(M)``, snapshots.
 
     Parameters
@@ -149,21 +150,22 @@ class ParabolicPlant(Plant):
         return self._interpolator(self.nodal_values())(np.asarray(z, float))
 
     def outputs(self, M):
+        M = check_sample_count(M)
         S = self._sample_cache.get(M)
         if S is None:
             zj = np.arange(M + 1) / M
             S = self._interpolator(np.eye(self.N + 1))(zj)
             self._sample_cache[M] = S
         v = self.nodal_values()
-        return {"w": self.w.copy(), "x": (S @ v)[None, :], "y": np.array([self.y()]),
-                "x_inf": float(np.max(np.abs(self._dense @ v)))}
+        return PlantOutputs(w=self.w.copy(), x=(S @ v)[None, :], y=np.array([self.y()]),
+                            x_inf=float(np.max(np.abs(self._dense @ v))))
 
     # continuous-state view (FMI model exchange) ------------------------------
-    def me_state(self):
+    def continuous_state(self):
         """Continuous state s = [w, interior nodal values v] of the semi-discretisation."""
         return np.concatenate([self.w, self.v])
 
-    def me_set_state(self, s, u):
+    def set_continuous_state(self, s, u):
         """Set s = [w, v] and the boundary input u (outputs follow them)."""
         s = check_finite("state", s).reshape(-1)
         if s.size != self.n_w + self.v.size:
@@ -171,7 +173,7 @@ class ParabolicPlant(Plant):
         self.w, self.v = s[: self.n_w].copy(), s[self.n_w:].copy()
         self.u_last = float(as_finite_vector("u", u, 1)[0])
 
-    def me_derivatives(self, u):
+    def state_derivative(self, u):
         """ds/dt = [f(w, y), A v + B u] with y = c·v + c_u u (what ``step`` integrates)."""
         u = float(as_finite_vector("u", u, 1)[0])
         y = float(self._cy_i @ self.v + self._cy_u * u)
