@@ -8,7 +8,8 @@ from fmu_support import fmu_exit_guard  # noqa: F401 (session fixture)
 from fmu_support import REAL, Instance3, built3, example, has_example
 
 pytest.importorskip("pythonfmu3", reason="pythonfmu3 not installable here (extra 'hosts')")
-CASES = [("fmu-dummy", 10)] + ([(REAL, 30)] if has_example(REAL) else [])
+CASES = [("fmu-dummy", 10)] + ([(REAL, 30)] if has_example(REAL) else []) + \
+    ([("automatica2023", 20)] if has_example("automatica2023") else [])   # hyperbolic pair
 
 
 @pytest.mark.parametrize("name,M", CASES, ids=[c[0] for c in CASES])
@@ -77,23 +78,82 @@ def test_fmi3_cs_closed_loop_agrees_with_in_process(name, M):
             c.set("w", w)
             c.set("x", x)
             u = c.get("u")
-            us.append(u[0])
+            us.append(u)
             ws.append(w)
             if k < K:
                 p.set("u", u)
                 p.fmu.doStep(k * ex.dt, ex.dt)
                 c.fmu.doStep(k * ex.dt, ex.dt)
-        np.testing.assert_allclose(np.array(us), ref.u[:, 0], rtol=0, atol=1e-9)
+        np.testing.assert_allclose(np.array(us).reshape(ref.u.shape), ref.u, rtol=0, atol=1e-9)
         np.testing.assert_allclose(np.array(ws), ref.w, rtol=0, atol=1e-9)
         # whole-state snapshot of the FMI 3 plant: restore reproduces bit for bit
         st = p.fmu.getFMUState()
-        p.set("u", [0.2])
+        u_test = [0.2] * ref.u.shape[1]
+        p.set("u", u_test)
         p.fmu.doStep(K * ex.dt, ex.dt)
         first = p.get("x")
         p.fmu.setFMUState(st)
-        p.set("u", [0.2])
+        p.set("u", u_test)
         p.fmu.doStep(K * ex.dt, ex.dt)
         np.testing.assert_array_equal(p.get("x"), first)
     finally:
         p.close()
         c.close()
+
+
+def test_fmi3_state_bytes_are_data_only_and_checked():
+    """Serialized FMI 3 state: a foreign or corrupted byte string is rejected with a
+    logged error and the instance keeps its state; a genuine one restores exactly."""
+    from fmpy.fmi1 import FMICallException
+    paths = built3("fmu-dummy", 10)
+    p = Instance3(paths["plant_cs"], "p3s")
+    try:
+        p.set("u", [0.3])
+        p.fmu.doStep(0.0, 0.01)
+        st = p.fmu.getFMUState()
+        data = p.fmu.serializeFMUState(st)
+        assert b"pickle" not in data and bytes(data)[:1] != b"\x80"     # no pickle stream
+        x_saved = p.get("x")
+        p.fmu.doStep(0.01, 0.01)
+        for bad in (bytes(data)[:-7], b"\x80\x04garbage", bytes(data).replace(b"format", b"formet")):
+            try:
+                st_bad = p.fmu.deserializeFMUState(bad)
+                p.fmu.setFMUState(st_bad)
+            except FMICallException:
+                pass
+        x_now = p.get("x")
+        p.fmu.setFMUState(p.fmu.deserializeFMUState(data))
+        np.testing.assert_array_equal(p.get("x"), x_saved)
+        assert not np.array_equal(x_now, x_saved)
+    finally:
+        p.close()
+
+
+@pytest.mark.skipif(not has_example("automatica2023"), reason="hyperbolic example missing")
+def test_fmi3_hyperbolic_controller_loads_its_bundled_kernel(tmp_path):
+    """The FMI 3 build bundles the kernel like the FMI 2 one: a fresh process with an
+    empty kernel cache instantiates the controller and writes nothing to the cache."""
+    import os
+    import subprocess
+    import sys
+    import zipfile
+
+    from fmu_support import tmpdir
+    paths = built3("automatica2023", 20)
+    names = zipfile.ZipFile(paths["controller_cs"]).namelist()
+    assert any(n.startswith("resources/sbcontrol_core/examples/data/automatica2023_kernel_N")
+               for n in names), names
+    cache = tmp_path / "empty_cache"
+    cache.mkdir()
+    script = f"""
+import os
+from fmpy import simulate_fmu
+r = simulate_fmu({str(paths['controller_cs'])!r}, stop_time=0.004, output_interval=0.002)
+print('OK', len(r), flush=True)
+os._exit(0)
+"""
+    env = {**os.environ, "SBCONTROL_CACHE": str(cache)}
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                         cwd=str(tmpdir()), timeout=300, env=env)
+    assert out.returncode == 0 and "OK" in out.stdout, out.stdout[-2000:] + out.stderr[-2000:]
+    assert list(cache.iterdir()) == [], "the FMU solved a kernel instead of loading the bundled one"

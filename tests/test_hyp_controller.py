@@ -75,7 +75,6 @@ def test_invariant_refinement(paper_run):
     assert np.median(_inv(r1)[e1]) / np.median(_inv(r2)[e2]) > 1.5
 
 
-@pytest.mark.slow
 @slow
 def test_invariant_refinement_slow():
     meds = []
@@ -152,14 +151,14 @@ def test_controller_input_checks():
     x = np.zeros((4, 41))
     w = np.zeros(3)
     assert np.allclose(c.control(0.0, w, x), 0.0)          # origin is an equilibrium
-    with pytest.raises(SbcontrolError):
+    with pytest.raises(SbcontrolError, match=r"x must have shape \(n, M\+1\)"):
         c.control(0.0, w, np.zeros((4, 40)))
-    with pytest.raises(SbcontrolError):
+    with pytest.raises(SbcontrolError, match="w must have length 3"):
         c.control(0.0, np.zeros(2), x)
-    with pytest.raises(SbcontrolError):
+    with pytest.raises(SbcontrolError, match="w contains non-finite"):
         c.control(0.0, np.array([np.nan, 0, 0]), x)
-    with pytest.raises(SbcontrolError):
+    with pytest.raises(SbcontrolError, match="t must be finite"):
         c.control(np.inf, w, x)
-    with pytest.raises(SbcontrolError):
+    with pytest.raises(SbcontrolError, match="dtau must be finite and positive"):
         ex.make_controller({"kernel_N": 100, "dtau": 0.0}, 40)
     assert c.get_state() == {}

@@ -129,7 +129,6 @@ def test_target_property(kernels):
 
 
 @pytest.mark.slow
-@pytest.mark.slow
 def test_target_property_fine():
     s = ex.system()
     assert _target_residual(solve_kernel(s, 200), 5e-4, 1600) < 3e-6

@@ -71,15 +71,15 @@ def test_bad_definitions_rejected():
 
 def test_plant_input_checks_and_state_roundtrip():
     p = ex.make_plant({"plant_h": 2e-3})
-    with pytest.raises(SbcontrolError):
+    with pytest.raises(SbcontrolError, match="dt must be finite and positive"):
         p.step(np.zeros(2), 0.0)
-    with pytest.raises(SbcontrolError):
+    with pytest.raises(SbcontrolError, match="dt must be finite and positive"):
         p.step(np.zeros(2), -1e-3)
     with pytest.raises(SbcontrolError, match="multiple"):
         p.step(np.zeros(2), 3e-3)
-    with pytest.raises(SbcontrolError):
+    with pytest.raises(SbcontrolError, match="u must have length 2"):
         p.step(np.zeros(3), 2e-3)
-    with pytest.raises(SbcontrolError):
+    with pytest.raises(SbcontrolError, match="non-finite"):
         p.step(np.array([np.nan, 0.0]), 2e-3)
     p.step(np.array([0.1, -0.2]), 4e-3)
     snap = p.get_state()
@@ -119,12 +119,63 @@ def test_plant_second_order():
     assert ew[1] < 2e-5 and exx[1] < 1e-4
 
 
-def test_open_loop_unstable():
-    p = ex.make_plant({"plant_h": 4e-3})
-    x_inf0 = p.outputs(10)["x_inf"]
-    for _ in range(250):
+def _linear_open_loop_rate(N):
+    """Dominant eigenvalue of a first-order upwind discretisation (N cells) of the
+    open loop (u = 0) linearised at 0: x_t = Lambda x_z + A x, x_-(1) = Q1 x_+(1),
+    x_+(0) = Q0 x_-(0) + c_w w with c_w = dc/dw(0) = [[1, 0, 0], [0, 2, 1]],
+    w' = F w + B x_-(0) with F = df/dw(0), B = df/dx_-(0) - independent of the MOC plant."""
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as sla
+    h = 1.0 / N
+    z = np.arange(N + 1) * h
+    lam, Az = ex.lam(z), ex.A(z)
+    idx = {}
+    for k in range(4):
+        for i in (range(0, N) if k < 2 else range(1, N + 1)):
+            idx[(k, i)] = len(idx)
+    W = len(idx)
+    entries = []
+
+    def node(k, i):          # (column, coefficient) list of x_k(z_i), boundaries eliminated
+        if k < 2 and i == N:
+            return [(idx[(k + 2, N)], -1.0)]                       # Q1 = -I
+        if k >= 2 and i == 0:
+            cw = [(W, 1.0)] if k == 2 else [(W + 1, 2.0), (W + 2, 1.0)]
+            return [(idx[(k - 2, 0)], -1.0)] + cw                  # Q0 = -I
+        return [(idx[(k, i)], 1.0)]
+
+    for (k, i), r in idx.items():
+        a, b = ((i + 1, i) if k < 2 else (i, i - 1))                # upwind side
+        entries += [(r, c, v * lam[k, i] / h) for c, v in node(k, a)]
+        entries += [(r, c, -v * lam[k, i] / h) for c, v in node(k, b)]
+        entries += [(r, c, Az[k, j, i] * v) for j in range(4) if Az[k, j, i] != 0
+                    for c, v in node(j, i)]
+    F = np.diag([-1.0, -1.0, -2.0])
+    B = np.array([[0.0, 2.0], [1.0, 0.0], [1.0, 0.0]])
+    entries += [(W + a, W + a, F[a, a]) for a in range(3)]
+    entries += [(W + a, idx[(j, 0)], B[a, j]) for a in range(3) for j in range(2) if B[a, j]]
+    r, c, v = map(np.array, zip(*entries))
+    mat = sp.csc_matrix((v, (r, c)), shape=(W + 3, W + 3))
+    ev = sla.eigs(mat, k=4, sigma=1.2, return_eigenvectors=False)
+    return float(ev.real.max())
+
+
+def test_open_loop_growth_rate_is_the_linear_eigenvalue():
+    """u = 0 from tiny initial data: the plant's state grows like exp(lambda t) with
+    lambda the dominant eigenvalue of the linearised system (computed independently by
+    an upwind discretisation, Richardson-extrapolated in N): 0.9825 for (62)-(64)."""
+    lam1, lam2 = _linear_open_loop_rate(1000), _linear_open_loop_rate(2000)
+    lam = 2 * lam2 - lam1
+    assert 0.9 < lam < 1.1
+    p = ex.make_plant({"plant_h": 4e-3, "x0_amplitude": 1e-8, "w0": (0.0, 1e-8, -2e-8),
+                       "sensor_average": 1})
+    norms = {}
+    for k in range(1, 501):
         p.step(np.zeros(2), 0.02)
-    assert p.outputs(10)["x_inf"] > 10 * x_inf0
+        if k in (400, 500):
+            norms[k] = np.linalg.norm(p.X)
+    rate = np.log(norms[500] / norms[400]) / 2.0
+    assert rate == pytest.approx(lam, rel=2e-3), (rate, lam)
 
 
 def test_sensor_average():

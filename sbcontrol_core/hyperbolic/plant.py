@@ -217,15 +217,21 @@ class HyperbolicPlant(Plant):
         if nsub < 1 or abs(nsub * self.h - dt) > 1e-9 * max(dt, 1e-300) + 1e-13:
             raise SbcontrolError(f"dt={dt} must be a positive integer multiple of the plant sub-step h={self.h}")
         t_end = self.t + dt
-        # right limit of the actuated boundary value (2.1d) at the sample instant: the
-        # time interpolation at the inflow cell then sees the new input only
-        nm = self.system.n_minus
-        self.X[self.i_bnd[:nm]] = self.system.Q1 @ self.X[self.i_out[nm:]] + u
-        for _ in range(nsub):
-            self._substep(u)
+        saved = (self.X.copy(), self.w.copy(), self.t)      # commit only after success
+        try:
+            # right limit of the actuated boundary value (2.1d) at the sample instant: the
+            # time interpolation at the inflow cell then sees the new input only
+            nm = self.system.n_minus
+            self.X[self.i_bnd[:nm]] = self.system.Q1 @ self.X[self.i_out[nm:]] + u
+            for _ in range(nsub):
+                self._substep(u)
+            if not (np.all(np.isfinite(self.X)) and np.all(np.isfinite(self.w))):
+                raise SbcontrolError(f"plant state became non-finite in the step from "
+                                     f"t={saved[2]} (state unchanged)")
+        except BaseException:
+            self.X, self.w, self.t = saved
+            raise
         self.t = t_end
-        if not (np.all(np.isfinite(self.X)) and np.all(np.isfinite(self.w))):
-            raise SbcontrolError(f"plant state became non-finite at t={self.t}")
 
     def component(self, k):
         """(z, x_k) on the characteristic grid of component k (z ascending)."""
