@@ -159,6 +159,6 @@ def test_controller_input_checks():
         c.control(0.0, np.array([np.nan, 0, 0]), x)
     with pytest.raises(SbcontrolError, match="t must be finite"):
         c.control(np.inf, w, x)
-    with pytest.raises(SbcontrolError, match="dtau must be finite and positive"):
+    with pytest.raises(SbcontrolError, match=r"dtau=0.0 is out of range"):
         ex.make_controller({"kernel_N": 100, "dtau": 0.0}, 40)
     assert c.get_state() == {}

@@ -38,11 +38,10 @@ import os
 import numpy as np
 from numba import njit
 
-from ..hyperbolic.controller import SolutionBasedController
 from ..hyperbolic.kernel import load_or_solve_kernel
-from ..hyperbolic.plant import HyperbolicPlant
 from ..hyperbolic.system import HyperbolicSystem
-from . import Example, Parameter, register
+from . import Parameter, register, resolve_parameters
+from ._hyperbolic import hyperbolic_example, kernel_path
 
 __all__ = ["EXAMPLE", "system", "kappa", "kappa_tracking", "flat_reference", "reference", "f", "c", "kernel_file", "write_kernel_file", "make_kernel",
            "make_plant", "make_controller", "diagnostics"]
@@ -141,7 +140,7 @@ def reference(t0=0.0, t1=4.0, dt=1e-3, N=50):
 
 
 def _kappa_of(params):
-    return kappa_tracking if int(params.get("tracking", 0)) else kappa
+    return kappa_tracking if int(params["tracking"]) else kappa
 
 
 _SYSTEM = None
@@ -169,8 +168,7 @@ def x0_profile(amplitude=0.4):
 def kernel_file(N=100):
     """Path of the shipped kernel ``.npz`` for grid N (``$SBCONTROL_KERNEL_DIR`` or the package
     ``examples/data`` folder); it may not exist, then the cache or a solve is used."""
-    folder = os.environ.get("SBCONTROL_KERNEL_DIR") or os.path.join(os.path.dirname(__file__), "data")
-    return os.path.join(folder, f"automatica2023_kernel_N{int(N)}.npz")
+    return kernel_path("automatica2023", N)
 
 
 def make_kernel(N=100):
@@ -186,79 +184,31 @@ def write_kernel_file(path=None, N=100):
     return path
 
 
-def bundle_data(core_dir, params):
-    """Write the kernel for ``params["kernel_N"]`` into a staged copy of the package
-    (``core_dir``/examples/data), so that an FMU built from it loads it instead of solving."""
-    N = int(params.get("kernel_N", 100))
-    return write_kernel_file(os.path.join(core_dir, "examples", "data",
-                                          os.path.basename(kernel_file(N))), N)
+EXAMPLE = register(hyperbolic_example(
+    "automatica2023",
+    "4x4 heterodirectional hyperbolic PDE + nonlinear 3-state ODE (Automatica 2023, Sec. 6, d=0)",
+    system, kappa, w0=(0.0, 0.1, -0.2), x0=lambda p: x0_profile(p["x0_amplitude"]),
+    x0_amplitude=0.4, kappa_of=_kappa_of,
+    extra_parameters=(
+        Parameter("tracking", 0, "1: track the planned flat-output reference (kappa_tracking), "
+                  "0: stabilise w = 0 with k(w) (66)", target="both", lower=0, upper=1,
+                  integer=True),),
+    t_end=3.0, dt=2e-3, M=400))
 
 
 def make_plant(params):
-    """MOC plant with initial data (68) and sub-step ``plant_h``."""
-    amp = params.get("x0_amplitude", 0.4)
-    return HyperbolicPlant(system(), params.get("w0", (0.0, 0.1, -0.2)), x0_profile(amp),
-                           h=params.get("plant_h", 2e-3),
-                           sensor_average=bool(params.get("sensor_average", 1)))
+    """MOC plant with initial data (68); missing parameters take their defaults."""
+    return EXAMPLE.make_plant(resolve_parameters(EXAMPLE, params))
 
 
 def make_controller(params, M):
-    """Solution-based controller on M+1 samples per component."""
-    ker = make_kernel(params.get("kernel_N", 100))
-    tracking = int(params.get("tracking", 0))
-    return SolutionBasedController(system(), _kappa_of(params), M, kernel=ker, dtau=params.get("dtau", 2e-3),
-                                   cascaded=bool(params.get("cascaded", 0)),
-                                   average=bool(params.get("average", 1)),
-                                   scheme="euler" if int(params.get("euler", 0)) else "heun",
-                                   tag="automatica2023" + ("_tracking" if tracking else ""))
+    """Solution-based controller on M+1 samples per component (defaults filled in)."""
+    return EXAMPLE.make_controller(resolve_parameters(EXAMPLE, params), M)
 
 
 def diagnostics(t, outputs, u, params):
-    """inv = x_-(0, t) - kappa(t, w(t)) from the plant outputs; zero for t > Delta_2^-
-    (kappa = k(w) (66), or kappa_tracking with ``tracking=1``)."""
-    k = _kappa_of(params)(float(t), np.asarray(outputs["w"], dtype=float))
-    y = np.asarray(outputs["y"], dtype=float)
-    return {"inv[1]": float(y[0] - k[0]), "inv[2]": float(y[1] - k[1])}
-
-
-EXAMPLE = register(Example(
-    name="automatica2023",
-    description="4x4 heterodirectional hyperbolic PDE + nonlinear 3-state ODE (Automatica 2023, Sec. 6, d=0)",
-    parameters=(
-        Parameter("w0", (0.0, 0.1, -0.2), "initial ODE state w(0) (68b)", target="plant"),
-        Parameter("x0_amplitude", 0.4, "amplitude of the initial profile (68a)", target="plant"),
-        Parameter("plant_h", 2e-3, "plant sub-step (s); the sample time must be a multiple",
-                  unit="s", target="plant", lower=1e-5, upper=0.1),
-        Parameter("sensor_average", 1, "1: the plant reports x averaged over the sample cells "
-                  "(anti-aliasing sensor, robust for any M), 0: point samples (needs M >= ~200)",
-                  target="plant",
-                  lower=0, upper=1, integer=True),
-        Parameter("kernel_N", 100, "backstepping kernel grid N", target="controller",
-                  lower=8, upper=2000, integer=True),
-        Parameter("dtau", 2e-3, "predictor step (s)", unit="s", target="controller",
-                  lower=1e-5, upper=0.05),
-        Parameter("cascaded", 0, "1: paper's cascaded variant (15), 0: thesis minimum-time variant",
-                  target="controller", lower=0, upper=1, integer=True),
-        Parameter("tracking", 0, "1: track the planned flat-output reference (kappa_tracking), "
-                  "0: stabilise w = 0 with k(w) (66)", target="both", lower=0, upper=1, integer=True),
-        Parameter("euler", 0, "1: the paper's explicit Euler predictor (first order) instead of "
-                  "Heun + trapezoid (second order)", target="controller", lower=0, upper=1, integer=True),
-        Parameter("average", 1, "1: average the state over the predictor cells (anti-aliasing)",
-                  target="controller", lower=0, upper=1, integer=True),
-    ),
-    make_plant=make_plant,
-    make_controller=make_controller,
-    diagnostics=diagnostics,
-    diagnostic_names=("inv[1]", "inv[2]"),
-    t_end=3.0,
-    dt=2e-3,
-    M=400,
-    bundle_data=bundle_data,
-    sample_note=" (interior z_j: average over [z_j - 1/(2M), z_j + 1/(2M)] "
-                "when sensor_average = 1, the default)",
-    make_system=lambda params: system(),
-    make_kappa=_kappa_of,
-))
+    """inv = x_-(0, t) - kappa(t, w(t)) from the plant outputs; zero for t > Delta_2^-."""
+    return EXAMPLE.diagnostics(t, outputs, u, resolve_parameters(EXAMPLE, params))
 
 
 if __name__ == "__main__":   # pragma: no cover
