@@ -21,7 +21,7 @@ from pythonfmu import DefaultExperiment, Fmi2Causality, Fmi2Initial, Fmi2Slave, 
 from pythonfmu import Integer, Real
 from pythonfmu.enums import Fmi2Status
 
-from .binding import OK, Binding, decode_state, encode_state, reproducible_xml
+from .binding import OK, Binding, add_bounds, decode_state, encode_state, reproducible_xml
 
 __all__ = ["PlantAdapter", "ControllerAdapter"]
 
@@ -176,6 +176,7 @@ class _Adapter(Fmi2Slave):
             if outputs is not None:      # plant outputs are states: no direct feedthrough
                 for unknown in outputs:
                     unknown.set("dependencies", "")
+        add_bounds(root, 2, self.b.bounds())
         return reproducible_xml(root, 2)
 
 

@@ -12,13 +12,16 @@ values, semantics, errors and the FMU state live in the shared binding.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
+from pythonfmu3.modelexchange import Fmi3UpdateDiscreteStatesResult
 from pythonfmu3 import (CoSimulation, DefaultExperiment, Dimension, Fmi3Causality, Fmi3Initial,
                         Fmi3SlaveBase, Fmi3Status, Fmi3Variability, Float64, Int32, ModelExchange)
 
 from sbcontrol_core.base import ContinuousStatePlant
 
-from .binding import OK, Binding, decode_state, encode_state, reproducible_xml
+from .binding import OK, Binding, add_bounds, decode_state, encode_state, reproducible_xml
 
 __all__ = ["PlantCS3", "PlantME3", "ControllerCS3"]
 
@@ -40,6 +43,17 @@ class _ArrayDerivative(Float64):
             attrs["derivative"] = der
         node.set("derivative", str(der))
         return node
+
+
+@dataclass
+class _DiscreteStatesResult(Fmi3UpdateDiscreteStatesResult):
+    """pythonfmu3 0.3.4's result names two flags differently from what its C++ reads
+    (discreteStatesNeedUpdate, nominalContinuousStatesChanged), so those output flags
+    are never written and a master that starts them at true loops for ever; carry both
+    spellings (all False: the plant has no discrete states)."""
+
+    discreteStatesNeedUpdate: bool = False
+    nominalContinuousStatesChanged: bool = False
 
 
 class _Base3(Fmi3SlaveBase):
@@ -154,7 +168,9 @@ class _Base3(Fmi3SlaveBase):
             return {"invalid": f"DeserializeFMUState: {exc}"}
 
     def to_xml(self, model_options=dict()):
-        return reproducible_xml(super().to_xml(model_options), 3)
+        root = super().to_xml(model_options)
+        add_bounds(root, 3, self.b.bounds())
+        return reproducible_xml(root, 3)
 
 
 class PlantCS3(_Base3, CoSimulation):
@@ -202,6 +218,9 @@ class PlantME3(_Base3, ModelExchange):
             return
         self.s = s
         self._dirty = True
+
+    def update_discrete_states(self):
+        return _DiscreteStatesResult()
 
     def get_number_of_continuous_states(self):
         return self._n_s          # pythonfmu3 0.3.4 counts array variables, not elements

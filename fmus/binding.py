@@ -41,7 +41,7 @@ from sbcontrol_core.base import PlantOutputs, SbcontrolError, vector_names
 from sbcontrol_core.examples import Parameter, get_example
 
 __all__ = ["Binding", "Group", "OK", "WARNING", "DISCARD", "ERROR", "FATAL", "STATE_FORMAT",
-           "encode_state", "decode_state", "parameter_names", "reproducible_xml"]
+           "encode_state", "decode_state", "parameter_names", "reproducible_xml", "add_bounds"]
 
 OK, WARNING, DISCARD, ERROR, FATAL = range(5)    # fmi2Status / fmi3Status values
 STATE_FORMAT = 2            # version of the serialized FMU state (data only, no pickle)
@@ -126,6 +126,11 @@ class Binding:
             self.is_input[g.slice] = g.causality == "input"
             self.is_param[g.slice] = g.causality == "parameter"
             self.is_integer[g.slice] = g.integer
+        self._param_of = {}
+        for g in self.groups:
+            if g.parameter is not None:
+                for k in range(g.size):
+                    self._param_of[g.start + k] = g.parameter
         self._vr_cache: dict = {}
         self.t = 0.0
         self.error: str | None = None
@@ -333,6 +338,15 @@ class Binding:
             self.log(f"{arr.size} value references but {vals.size} values", ERROR)
             return ERROR
         status = OK
+        if self.is_param[arr].any():
+            bad = self._out_of_range(arr, vals)
+            if bad:
+                self.log(f"parameter values rejected (unchanged): {'; '.join(bad)}", ERROR)
+                keep = np.array([self.names()[v] not in {b.split(' ')[0] for b in bad}
+                                 for v in arr])
+                arr, vals, ok = arr[keep], vals[keep], ok[keep]
+                all_ok = bool(ok.all())
+                status = ERROR
         if all_ok:
             self.values[arr] = vals
         else:
@@ -349,6 +363,33 @@ class Binding:
         if any_input:
             self.dirty = True
         return status
+
+    def _out_of_range(self, arr, vals):
+        """Messages for parameter entries outside their declared range (or non-finite,
+        or non-integer for Integer parameters)."""
+        bad = []
+        for v, x in zip(arr, vals):
+            if not self.is_param[v]:
+                continue
+            prm = self._param_of[v]
+            name = self.names()[v]
+            if not math.isfinite(x):
+                bad.append(f"{name} = {x} (not finite)")
+            elif x < prm.lower or x > prm.upper:
+                bad.append(f"{name} = {x:g} (outside [{prm.lower:g}, {prm.upper:g}])")
+            elif prm.integer and x != round(x):
+                bad.append(f"{name} = {x:g} (not an integer)")
+        return bad
+
+    def bounds(self) -> dict:
+        """{variable name: (min, max)} of every parameter entry with a finite bound."""
+        out = {}
+        for g in self.groups:
+            p = g.parameter
+            if p is not None and (np.isfinite(p.lower) or np.isfinite(p.upper)):
+                for n in g.names:
+                    out[n] = (p.lower, p.upper)
+        return out
 
     # -- stepping --------------------------------------------------------------------
     def do_step(self, current_time: float, step_size: float) -> int:
@@ -546,6 +587,34 @@ def decode_state(data) -> dict:
 def _round_start(text):
     vals = [float(v) for v in text.split()]
     return " ".join("0" if abs(v) < 1e-9 else f"{v:.8g}" for v in vals)
+
+
+def _bound_text(v, integer):
+    return str(int(v)) if integer else repr(float(v))
+
+
+def add_bounds(root, fmi_version: int, bounds: dict):
+    """Write ``min``/``max`` attributes of the parameters with declared ranges."""
+    if fmi_version == 2:
+        for sv in root.iter("ScalarVariable"):
+            b = bounds.get(sv.get("name"))
+            if b is None:
+                continue
+            node = sv.find("Real")
+            integer = node is None
+            node = node if node is not None else sv.find("Integer")
+            for attr, v in zip(("min", "max"), b):
+                if np.isfinite(v):
+                    node.set(attr, _bound_text(v, integer))
+    else:
+        for var in root.find("ModelVariables"):
+            b = bounds.get(var.get("name"))
+            if b is None:
+                continue
+            for attr, v in zip(("min", "max"), b):
+                if np.isfinite(v):
+                    var.set(attr, _bound_text(v, var.tag.startswith("Int")))
+    return root
 
 
 def reproducible_xml(root, fmi_version: int):

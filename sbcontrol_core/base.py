@@ -34,6 +34,9 @@ __all__ = [
     "check_finite",
     "check_positive",
     "check_sample_count",
+    "check_substeps",
+    "flush_tiny",
+    "MAX_SUBSTEPS",
     "vector_names",
 ]
 
@@ -48,6 +51,26 @@ class SbcontrolError(ValueError):
 
 class StepRejected(SbcontrolError):
     """A plant refused a step (e.g. too large to be done in bounded work); state unchanged."""
+
+
+MAX_SUBSTEPS = 100_000      # bound on the work (and memory) of one plant step
+_TINY = 1e-200              # |values| below this are zero: keeps hot paths out of subnormals
+
+
+def check_substeps(n, dt, h):
+    """Raise :class:`StepRejected` if a step of ``dt`` needs more than MAX_SUBSTEPS of ``h``."""
+    if n > MAX_SUBSTEPS:
+        raise StepRejected(f"step dt={dt:g} needs {n} sub-steps of {h:g} (limit "
+                           f"{MAX_SUBSTEPS}); take smaller communication steps")
+
+
+def flush_tiny(arr):
+    """Set entries with |x| < 1e-200 to zero in place (returns ``arr``).
+
+    A decaying closed loop otherwise drifts into subnormal numbers (~1e-320 after a few
+    hundred seconds), on which floating-point arithmetic is 10-30x slower."""
+    arr[np.abs(arr) < _TINY] = 0.0
+    return arr
 
 
 def vector_names(base, size, scalar_if_one=True):

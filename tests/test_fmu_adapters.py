@@ -318,18 +318,37 @@ def _invalid_parameter(ex):
     return None
 
 
-def test_invalid_parameter_gives_logged_discard(case):
+def test_invalid_parameter_is_rejected_at_set_with_a_log(case):
+    """A parameter value outside its declared range (or NaN) is rejected when it is set:
+    logged as an error naming it, the value keeps its default, the instance runs; the
+    range is declared as min/max in the modelDescription."""
     name, M, ex, paths = case
     bad = _invalid_parameter(ex)
     assert bad is not None
     p = Instance(paths["plant"], "p", start=False)
     try:
+        default = p.get([bad[0]]) if p.md_var(bad[0]).type == "Real" else None
         p.start({bad[0]: bad[1]})
-        assert any(s >= 3 and bad[0].split("[")[0] in m for s, _, m in p.messages), p.messages
+        assert any(s >= 3 and bad[0] in m and "rejected" in m for s, _, m in p.messages), \
+            p.messages
+        if default is not None:
+            np.testing.assert_array_equal(p.get([bad[0]]), default)
         _set_u(p, 0.0)
-        assert p.step(0.0, ex.dt) in (2, 3)
+        assert p.step(0.0, ex.dt) == 0
     finally:
         p.close()
+    root = _md_root(paths["plant"])
+    ranged = [prm for prm in ex.parameters if prm.target in ("plant", "both")
+              and (np.isfinite(prm.lower) or np.isfinite(prm.upper))]
+    for prm in ranged:
+        var_name = prm.name if not prm.size else f"{prm.name}[1]"
+        sv = next(v for v in root.iter("ScalarVariable") if v.get("name") == var_name)
+        node = sv.find("Real") if sv.find("Real") is not None else sv.find("Integer")
+        if np.isfinite(prm.upper):
+            assert float(node.get("max")) == prm.upper, var_name
+        if np.isfinite(prm.lower):
+            assert float(node.get("min")) == prm.lower, var_name
+    assert root.find("CoSimulation").get("needsExecutionTool") == "false"
 
 
 def test_parameters_reach_the_core(case):

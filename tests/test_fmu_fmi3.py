@@ -157,3 +157,32 @@ os._exit(0)
                          cwd=str(tmpdir()), timeout=300, env=env)
     assert out.returncode == 0 and "OK" in out.stdout, out.stdout[-2000:] + out.stderr[-2000:]
     assert list(cache.iterdir()) == [], "the FMU solved a kernel instead of loading the bundled one"
+
+
+def test_model_exchange_update_discrete_states_writes_its_flags():
+    """A master that starts the output flags of fmi3UpdateDiscreteStates at true (as the
+    Modelica Reference-FMUs' fmusim does) gets them written false: no event iteration
+    for ever (pythonfmu3 0.3.4 alone never writes two of them)."""
+    import shutil
+    import tempfile
+    from ctypes import byref
+
+    from fmpy import extract, read_model_description
+    from fmpy.fmi3 import FMU3Model, fmi3Boolean, fmi3Float64
+    path = built3("fmu-dummy", 10)["plant_me"]
+    md = read_model_description(str(path))
+    unzip = extract(str(path), unzipdir=tempfile.mkdtemp())
+    fmu = FMU3Model(guid=md.guid, unzipDirectory=unzip,
+                    modelIdentifier=md.modelExchange.modelIdentifier, instanceName="me")
+    try:
+        fmu.instantiate()
+        fmu.enterInitializationMode(startTime=0.0)
+        fmu.exitInitializationMode()
+        flags = [fmi3Boolean(True) for _ in range(5)]
+        t_next = fmi3Float64(1.0)
+        fmu.fmi3UpdateDiscreteStates(fmu.component, *(byref(f) for f in flags), byref(t_next))
+        assert [bool(f.value) for f in flags] == [False] * 5
+        fmu.terminate()
+        fmu.freeInstance()
+    finally:
+        shutil.rmtree(unzip, ignore_errors=True)

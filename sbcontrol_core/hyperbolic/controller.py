@@ -23,7 +23,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..base import Controller, SbcontrolError, as_finite_vector, check_finite, check_positive
+from ..base import (Controller, SbcontrolError, as_finite_vector, check_finite, check_positive,
+                    flush_tiny)
 from ..linalg import matvec
 from .predictor import make_predictor, tau_grid
 
@@ -234,7 +235,8 @@ class SolutionBasedController(Controller):
         x = check_finite("x", x)
         if x.shape != (s.n, self.M + 1):
             raise SbcontrolError(f"x must have shape (n, M+1) = {(s.n, self.M + 1)}, got {x.shape}")
-        X = np.ascontiguousarray(x).ravel()
+        X = flush_tiny(np.array(x, dtype=float).ravel())
+        w = flush_tiny(w.copy())
         xin = matvec(self._Sin, X).reshape(s.n_minus, -1)
         chi1, _, _ = self._predict(t, w, xin, self.taus, self.kI, self._A0P, self._HP, self.d,
                                    self.cascaded, self._euler)

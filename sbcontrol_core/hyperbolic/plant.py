@@ -21,7 +21,7 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 
 from ..base import (Plant, PlantOutputs, SbcontrolError, as_finite_vector, check_finite,
-                    check_positive, check_sample_count)
+                    check_positive, check_sample_count, check_substeps, flush_tiny)
 from ..linalg import matvec
 
 __all__ = ["HyperbolicPlant"]
@@ -216,6 +216,7 @@ class HyperbolicPlant(Plant):
         nsub = int(round(dt / self.h))
         if nsub < 1 or abs(nsub * self.h - dt) > 1e-9 * max(dt, 1e-300) + 1e-13:
             raise SbcontrolError(f"dt={dt} must be a positive integer multiple of the plant sub-step h={self.h}")
+        check_substeps(nsub, dt, self.h)
         t_end = self.t + dt
         saved = (self.X.copy(), self.w.copy(), self.t)      # commit only after success
         try:
@@ -228,6 +229,8 @@ class HyperbolicPlant(Plant):
             if not (np.all(np.isfinite(self.X)) and np.all(np.isfinite(self.w))):
                 raise SbcontrolError(f"plant state became non-finite in the step from "
                                      f"t={saved[2]} (state unchanged)")
+            flush_tiny(self.X)
+            flush_tiny(self.w)
         except BaseException:
             self.X, self.w, self.t = saved
             raise

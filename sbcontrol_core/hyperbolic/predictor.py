@@ -260,8 +260,46 @@ def _is_jitted(fn):
     return isinstance(fn, CPUDispatcher)
 
 
+_PREDICTORS: dict = {}      # (tag, ids of f, c, kappa) -> (predictor, f, c, kappa)
+
+
+def _auto_jit(fn):
+    """``fn`` itself if jitted, else a lazily compiled numba version of the plain function."""
+    return fn if _is_jitted(fn) else njit(fn)
+
+
+class _FallbackPredictor:
+    """The compiled predictor; if numba cannot compile the user's plain functions (an
+    unsupported Python construct), the same algorithm runs in Python (slower) with a
+    warning, so that nothing requires the user to write numba-compatible code."""
+
+    def __init__(self, compiled, python, names):
+        self._fn, self._python, self._names, self._tried = compiled, python, names, False
+
+    def __call__(self, *args):
+        if self._tried:
+            return self._fn(*args)
+        from numba.core.errors import NumbaError
+        try:
+            out = self._fn(*args)
+        except NumbaError as exc:
+            import warnings
+            warnings.warn(f"numba could not compile {self._names}; the predictor runs in "
+                          f"pure Python (~100x slower): {str(exc).splitlines()[0]}",
+                          RuntimeWarning, stacklevel=2)
+            self._fn = self._python
+            out = self._fn(*args)
+        self._tried = True
+        return out
+
+
 def make_predictor(f, c, kappa, tag=None):
-    """Bind f, c, kappa into the predictor; compile it with numba when they are jitted.
+    """Bind f, c, kappa into the predictor and compile it with numba.
+
+    Plain Python functions are compiled by numba too (falling back to the pure-Python
+    predictor with a warning if numba cannot compile them).  One predictor is made per
+    (tag, f, c, kappa) and process: constructing many controllers (FMU instantiate /
+    reset) does not compile or load new machine code each time.
 
     Parameters
     ----------
@@ -276,16 +314,29 @@ def make_predictor(f, c, kappa, tag=None):
     -------
     callable ``predict(t, w0, xin, taus, kI, A0P, HP, d, cascaded, euler) -> (chi1, W, XL)``
     """
+    key = (tag, id(f), id(c), id(kappa))
+    hit = _PREDICTORS.get(key)
+    if hit is not None and hit[1] is f and hit[2] is c and hit[3] is kappa:
+        return hit[0]
     import types
-    g = dict(_core.__globals__)
-    g.update(_F=f, _C=c, _KAP=kappa)
+    all_jitted = _is_jitted(f) and _is_jitted(c) and _is_jitted(kappa)
     name = "predict_" + ("".join(ch if ch.isalnum() else "_" for ch in tag) if tag else "anon")
     if tag:
         # numba only watches predictor.py for cache invalidation: put a hash of the user
         # functions' code (and of the jitted functions they call) into the cached name
         name += "_" + _code_hash((f, c, kappa))
-    code = _core.__code__.replace(co_name=name, co_qualname=name)
-    fn = types.FunctionType(code, g, name)
-    if _is_jitted(f) and _is_jitted(c) and _is_jitted(kappa):
-        return njit(cache=tag is not None)(fn)
-    return fn
+
+    def bind(ff, cc, kk):
+        g = dict(_core.__globals__)
+        g.update(_F=ff, _C=cc, _KAP=kk)
+        code = _core.__code__.replace(co_name=name, co_qualname=name)
+        return types.FunctionType(code, g, name)
+
+    compiled = njit(cache=tag is not None and all_jitted)(
+        bind(_auto_jit(f), _auto_jit(c), _auto_jit(kappa)))
+    predictor = compiled if all_jitted else _FallbackPredictor(
+        compiled, bind(f, c, kappa), "f, c, kappa")
+    if len(_PREDICTORS) > 64:
+        _PREDICTORS.clear()
+    _PREDICTORS[key] = (predictor, f, c, kappa)
+    return predictor

@@ -21,7 +21,8 @@ from scipy.interpolate import BarycentricInterpolator
 from scipy.linalg import expm
 
 from ..base import (ContinuousStatePlant, Plant, PlantOutputs, SbcontrolError, as_finite_vector,
-                    check_finite, check_positive, check_sample_count)
+                    check_finite, check_positive, check_sample_count, check_substeps,
+                    flush_tiny)
 from .system import ParabolicSystem
 
 __all__ = ["ParabolicPlant", "chebyshev_grid", "chebyshev_weights"]
@@ -186,6 +187,7 @@ class ParabolicPlant(Plant, ContinuousStatePlant):
         if data is None:
             n_sub = max(1, math.ceil(dt / self.h_max - 1e-12))
             h = dt / n_sub
+            check_substeps(n_sub, dt, self.h_max)
             m = self.A.shape[0]
             aug = np.zeros((m + 1, m + 1))
             aug[:m, :m], aug[:m, m] = self.A, self.B
@@ -228,5 +230,5 @@ class ParabolicPlant(Plant, ContinuousStatePlant):
         if not (np.all(np.isfinite(w)) and np.all(np.isfinite(v))):
             raise SbcontrolError(f"state became non-finite in the step from t={self.t}; "
                                  "state left unchanged")
-        self.w, self.v, self.u_last = w, v, u
+        self.w, self.v, self.u_last = flush_tiny(w), flush_tiny(v), u
         self.t += dt
