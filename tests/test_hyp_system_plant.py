@@ -75,8 +75,8 @@ def test_plant_input_checks_and_state_roundtrip():
         p.step(np.zeros(2), 0.0)
     with pytest.raises(SbcontrolError, match="dt must be finite and positive"):
         p.step(np.zeros(2), -1e-3)
-    with pytest.raises(SbcontrolError, match="multiple"):
-        p.step(np.zeros(2), 3e-3)
+    with pytest.raises(SbcontrolError, match="smallest sub-step"):
+        p.step(np.zeros(2), 1e-6)
     with pytest.raises(SbcontrolError, match="u must have length 2"):
         p.step(np.zeros(3), 2e-3)
     with pytest.raises(SbcontrolError, match="non-finite"):

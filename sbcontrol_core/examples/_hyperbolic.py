@@ -60,7 +60,8 @@ def hyperbolic_example(name: str, description: str, system: Callable, kappa: Cal
         Parameter("w0", tuple(w0), "initial ODE state w(0)", target="plant"),
         *((Parameter("x0_amplitude", x0_amplitude, "amplitude of the initial PDE profile",
                      target="plant"),) if x0_amplitude is not None else ()),
-        Parameter("plant_h", plant_h, "plant sub-step (s); the sample time must be a multiple",
+        Parameter("plant_h", plant_h, "nominal plant sub-step (s); any communication step "
+                  ">= plant_h/16 is accepted",
                   unit="s", target="plant", lower=1e-5, upper=0.1),
         Parameter("sensor_average", 1, "1: the plant reports x averaged over the sample cells "
                   "(anti-aliasing sensor, robust for any M), 0: point samples (needs M >= ~200)",

@@ -21,7 +21,8 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 
 from ..base import (Plant, PlantOutputs, SbcontrolError, as_finite_vector, check_finite,
-                    check_positive, check_sample_count, check_substeps, flush_tiny)
+                    StepRejected, check_positive, check_sample_count, check_substeps,
+                    flush_tiny)
 from ..linalg import matvec
 
 __all__ = ["HyperbolicPlant"]
@@ -55,8 +56,12 @@ class HyperbolicPlant(Plant):
     x0 : callable
         ``x0(z)`` for z of shape (m,) returns the initial PDE state, shape (n, m).
     h : float
-        Simulation sub-step (s); it fixes the characteristic grids (about
-        Delta_k / h nodes per component).  ``step(u, dt)`` needs dt = integer * h.
+        Nominal simulation sub-step (s); it fixes the characteristic grids (about
+        Delta_k / h nodes per component).  ``step(u, dt)`` accepts any dt: a multiple of
+        the current sub-step is done on the current grids; otherwise the plant moves to
+        the sub-step dt / ceil(dt / h) (grids cached per sub-step, the state carried over
+        along z once per change of step size by the interpolation of :meth:`evaluate`),
+        down to h / 16.
     d : callable, optional
         Disturbance ``d(t)`` -> (n_d,) (default zero).
     cubic_outputs : bool
@@ -69,14 +74,18 @@ class HyperbolicPlant(Plant):
         point values.
     """
 
-    _state_attrs = ("t", "X", "w")
+    _state_attrs = ("t", "X", "w", "h")
+    MIN_SUBSTEP_FRACTION = 1.0 / 16          # smallest sub-step: h / 16 (grid memory)
+    _GRID_ATTRS = ("z_nodes", "alpha", "off", "L", "i_bnd", "i_out", "i_K", "i_Km1", "i_tgt",
+                   "i_src", "_cT", "_cC", "_cI0", "i_foot", "w_foot")
 
     def __init__(self, system, w0, x0, h, d=None, cubic_outputs=True, sensor_average=False):
         self.system = system
         self.cubic_outputs = bool(cubic_outputs)
         self.sensor_average = bool(sensor_average)
         self._sample_cache = {}
-        self.h = check_positive("h", h)
+        self.h = self._h0 = check_positive("h", h)
+        self._grid_cache = {}
         self.n_u = system.n_minus
         self.n_w = system.n_w
         self.n_x = system.n
@@ -86,6 +95,7 @@ class HyperbolicPlant(Plant):
         if not callable(x0):
             raise SbcontrolError("x0 must be a callable x0(z) -> (n, m)")
         self._build_grids()
+        self._grid_cache[self.h] = {a: getattr(self, a) for a in self._GRID_ATTRS}
         X0 = np.empty(self.L)
         for k in range(system.n):
             vals = check_finite("x0(z)", np.asarray(x0(self.z_nodes[k]), dtype=float))
@@ -96,6 +106,53 @@ class HyperbolicPlant(Plant):
         self.reset()
 
     # ------------------------------------------------------------------ grids
+    def _use_substep(self, h, carry_state=True):
+        """Switch to the characteristic grids of sub-step ``h`` (cached); with
+        ``carry_state`` the PDE state is interpolated onto the new nodes (as :meth:`evaluate`)."""
+        if h == self.h and hasattr(self, "L"):
+            return
+        pieces = [self.component(k) for k in range(self.n_x)] if carry_state else None
+        key = float(h)
+        grids = self._grid_cache.get(key)
+        old_h = self.h
+        if grids is None:
+            self.h = key
+            try:
+                self._build_grids()
+            except BaseException:
+                self.h = old_h
+                raise
+            grids = {a: getattr(self, a) for a in self._GRID_ATTRS}
+            if len(self._grid_cache) > 8:
+                self._grid_cache.clear()
+            self._grid_cache[key] = grids
+        else:
+            for a, v in grids.items():
+                setattr(self, a, v)
+        self.h = key
+        if carry_state:
+            X = np.empty(self.L)
+            for k, (zk, vk) in enumerate(pieces):    # as evaluate(): cubic or linear
+                X[self.off[k]:self.off[k + 1]] = (
+                    CubicSpline(zk, vk)(self.z_nodes[k]) if self.cubic_outputs
+                    else np.interp(self.z_nodes[k], zk, vk))
+            self.X = X
+
+    def _substep_for(self, dt):
+        """(sub-step, count) for a step of ``dt``: the current grids if dt is a multiple
+        of their sub-step, else the nominal h, else dt / ceil(dt / h)."""
+        for h in (self.h, self._h0):
+            n = int(round(dt / h))
+            if n >= 1 and abs(n * h - dt) <= 1e-9 * dt + 1e-13:
+                return h, n
+        n = int(np.ceil(dt / self._h0 - 1e-9))
+        h = dt / n
+        if h < self.MIN_SUBSTEP_FRACTION * self._h0 * (1 - 1e-12):
+            raise StepRejected(f"step dt={dt:g} is shorter than the smallest sub-step "
+                               f"h/16 = {self._h0 / 16:g} of this plant (nominal h = "
+                               f"{self._h0:g}); construct it with a smaller h (plant_h)")
+        return h, n
+
     def _build_grids(self):
         sys_, h = self.system, self.h
         n, nm = sys_.n, sys_.n_minus
@@ -148,7 +205,7 @@ class HyperbolicPlant(Plant):
         if T:
             self._cT, self._cC, self._cI0 = np.concatenate(T), np.concatenate(C), np.concatenate(I0)
         else:
-            self._cT = None
+            self._cT = self._cC = self._cI0 = None
         # outflow foot point r = h: cubic Lagrange on (r_out = 0, r_K, r_K + h, r_K + 2 h)
         self.i_foot = np.stack([o[1:] - 1, o[1:] - 2, o[1:] - 3, o[1:] - 4], axis=1)
         self.w_foot = np.empty((n, 4))
@@ -181,9 +238,16 @@ class HyperbolicPlant(Plant):
 
     # ------------------------------------------------------------------ Plant API
     def reset(self):
+        self._use_substep(self._h0, carry_state=False)
         self.t = 0.0
         self.w = self._w0.copy()
         self.X = self._X0.copy()
+
+    def set_state(self, state):
+        """Restore :meth:`get_state` (also onto the grids of the sub-step it was taken on)."""
+        if "h" in state:
+            self._use_substep(float(state["h"]), carry_state=False)
+        super().set_state(state)
 
     def _substep(self, u):
         sys_, h, nm = self.system, self.h, self.system.n_minus
@@ -213,13 +277,12 @@ class HyperbolicPlant(Plant):
         """Advance by ``dt`` (an integer multiple of ``h``) with ``u`` (n_-,) held constant."""
         dt = check_positive("dt", dt)
         u = as_finite_vector("u", u, self.n_u)
-        nsub = int(round(dt / self.h))
-        if nsub < 1 or abs(nsub * self.h - dt) > 1e-9 * max(dt, 1e-300) + 1e-13:
-            raise SbcontrolError(f"dt={dt} must be a positive integer multiple of the plant sub-step h={self.h}")
-        check_substeps(nsub, dt, self.h)
+        h_sub, nsub = self._substep_for(dt)
+        check_substeps(nsub, dt, h_sub)
         t_end = self.t + dt
-        saved = (self.X.copy(), self.w.copy(), self.t)      # commit only after success
+        saved = (self.X.copy(), self.w.copy(), self.t, self.h)   # commit only after success
         try:
+            self._use_substep(h_sub)
             # right limit of the actuated boundary value (2.1d) at the sample instant: the
             # time interpolation at the inflow cell then sees the new input only
             nm = self.system.n_minus
@@ -232,7 +295,8 @@ class HyperbolicPlant(Plant):
             flush_tiny(self.X)
             flush_tiny(self.w)
         except BaseException:
-            self.X, self.w, self.t = saved
+            self._use_substep(saved[3], carry_state=False)
+            self.X, self.w, self.t = saved[:3]
             raise
         self.t = t_end
 
@@ -271,7 +335,7 @@ class HyperbolicPlant(Plant):
         exact cell average of the piecewise-linear state, applied to the unit vectors) instead of rebuilding
         splines at every sample.
         """
-        S = self._sample_cache.get(M)
+        S = self._sample_cache.get((self.h, M))
         if S is not None:
             return S
         zs = np.arange(M + 1) / M
@@ -306,7 +370,7 @@ class HyperbolicPlant(Plant):
         S = S.reshape(self.n_x * (M + 1), self.X.size)
         if len(self._sample_cache) > 8:
             self._sample_cache.clear()
-        self._sample_cache[M] = S
+        self._sample_cache[(self.h, M)] = S
         return S
 
     def outputs(self, M):
