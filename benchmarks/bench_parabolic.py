@@ -38,10 +38,11 @@ def main():
     out = plant.outputs(30)
     w, x = out["w"], out["x"]
     t_eval = per_call(lambda: ctrl.control(0.0, w, x), 3000)
-    c, lin = ctrl.kappa_taylor(w, x)
+    c, lin = ctrl.kappa_taylor(0.0, w, x)
     code, cs = ctrl.taylor._arrays
     args = (code, cs, ctrl.taylor.n_w, w, lin[:ctrl.n_fit], ctrl.n_series,
-            ctrl.taylor.f_slots, ctrl.taylor.kappa_slot, ctrl.taylor._work)
+            ctrl.taylor.f_slots, ctrl.taylor.kappa_slot, ctrl.taylor._work, 0.0,
+            ctrl.taylor._sig)
     t_kernel = per_call(lambda: taylor.taylor_kernel(*args), 3000)
     t_naive = per_call(lambda: taylor.taylor_kernel.py_func(*args), 5)
     print(f"csl2024, n_fit={ctrl.n_fit}, n_series={ctrl.n_series}, tape {len(ctrl.taylor.tape.ops)} ops")

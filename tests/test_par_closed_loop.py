@@ -150,7 +150,7 @@ def test_controller_rejects_bad_input():
         ctrl.control(0.0, [1.0], x)
     system = ex.make_system(p)
     with pytest.raises(SbcontrolError, match="one value|scalar"):
-        SolutionBasedController(system, lambda w: w, M=30)
+        SolutionBasedController(system, lambda t, w: w, M=30)
     with pytest.raises(SbcontrolError, match="n_fit"):
         SolutionBasedController(system, ex.make_kappa(p), M=10, n_fit=12)
 
@@ -173,7 +173,7 @@ def test_neumann_actuation_varpi_decays_at_robin_target_rate(bc0, root):
     for k in range(int(1.5 / dt) + 1):
         out = plant.outputs(30)
         ts.append(k * dt)
-        vs.append(out["y"][0] - kappa(out["w"]))
+        vs.append(out["y"][0] - kappa(k * dt, out["w"]))
         plant.step(ctrl.control(k * dt, out["w"], out["x"]), dt)
     ts, vs = np.array(ts), np.array(vs)
     m = ts >= 0.5

@@ -146,3 +146,11 @@ def test_bad_definitions_are_rejected():
     ok = ParabolicSystem(1.0, lambda w, y: -w, 1)
     with pytest.raises(SbcontrolError, match="w0"):
         ParabolicPlant(ok, [np.nan], lambda z: 0 * z)
+
+
+@pytest.mark.parametrize("M", [0, -3, 2.5, "30", True])
+def test_outputs_reject_bad_sample_count(M):
+    ex = get_example("csl2024")
+    plant = ex.make_plant(resolve_parameters(ex))
+    with pytest.raises(SbcontrolError, match="positive integer"):
+        plant.outputs(M)

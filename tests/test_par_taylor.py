@@ -57,7 +57,7 @@ def test_elementary_functions_match_sympy():
                          np.exp(-w[0]) / (2 + np.cos(w[1])) + np.sqrt(3 + w[0]) - np.log1p(w[1] ** 2)
                          + np.sinh(0.5 * w[0]) * np.cosh(w[1]) + np.tan(0.3 * w[1]) + (2 + w[0]) ** 1.5])
 
-    def kappa(w):
+    def kappa(t, w):
         return np.log(2 + w[0]) * np.sin(w[1]) + 1.0 / (1 + w[0] ** 2)
 
     def f_sym(w, y):
@@ -83,7 +83,7 @@ def test_linear_case_matches_closed_form_high_order():
     w0 = np.array([0.3, -0.2])
     ycoef = np.array([0.5, 0.1, -0.3, 0.2])
     order = 30
-    got = taylor_coefficients(lambda w, y: F @ w + b * y, lambda w: k @ w, w0, ycoef, order)
+    got = taylor_coefficients(lambda w, y: F @ w + b * y, lambda t, w: k @ w, w0, ycoef, order)
     Fq = [[Fraction(int(v)) for v in row] for row in F]
 
     def matvec(A, x):
@@ -116,11 +116,45 @@ def test_branching_f_is_rejected_with_clear_error():
         return np.array([w[0] if w[0] > 0 else -w[0]])
 
     with pytest.raises(SbcontrolError, match="analytic"):
-        taylor_coefficients(f, lambda w: w[0], [1.0], [0.0], 3)
+        taylor_coefficients(f, lambda t, w: w[0], [1.0], [0.0], 3)
 
 
 def test_wrong_shapes_are_rejected():
     with pytest.raises(SbcontrolError, match="must return 2 values"):
-        taylor_coefficients(lambda w, y: np.array([w[0]]), lambda w: w[0], [1.0, 2.0], [0.0], 3)
+        taylor_coefficients(lambda w, y: np.array([w[0]]), lambda t, w: w[0], [1.0, 2.0], [0.0], 3)
     with pytest.raises(SbcontrolError, match="one value"):
-        taylor_coefficients(lambda w, y: w * y, lambda w: w, [1.0, 2.0], [0.0], 3)
+        taylor_coefficients(lambda w, y: w * y, lambda t, w: w, [1.0, 2.0], [0.0], 3)
+
+
+def test_time_varying_kappa_matches_sympy():
+    """t is traced with t' = 1: d/dt adds ∂κ/∂t to the Lie derivative (tracking κ(t, w))."""
+    t0, w0, ycoef, order = 0.3, [0.4, -0.2], [0.2, -0.1, 0.05], 5
+
+    def f(w, y):
+        return np.array([w[1], -np.sin(w[0]) + y])
+
+    def kappa(t, w):
+        return np.sin(2 * t) * w[0] + t ** 2 * np.cos(w[1]) + np.exp(-t)
+
+    t, s = sp.symbols("t s")
+    w = sp.symbols("w0:2")
+    ys = sp.symbols(f"y0:{order + 1}")
+    rhs = [w[1], -sp.sin(w[0]) + ys[0]]
+    phi = sp.sin(2 * t) * w[0] + t ** 2 * sp.cos(w[1]) + sp.exp(-t)
+    values = {t: t0, w[0]: w0[0], w[1]: w0[1]}
+    values.update({ys[j]: (math.factorial(j) * ycoef[j] if j < len(ycoef) else 0.0)
+                   for j in range(order + 1)})
+    ref = []
+    for k in range(order + 1):
+        ref.append(float(phi.evalf(30, subs=values)) / math.factorial(k))
+        phi = (sp.diff(phi, t) + sum(sp.diff(phi, w[i]) * rhs[i] for i in range(2))
+               + sum(sp.diff(phi, ys[j]) * ys[j + 1] for j in range(order)))
+    got = taylor_coefficients(f, kappa, w0, ycoef, order, t=t0)
+    np.testing.assert_allclose(got, ref, rtol=1e-11, atol=1e-13)
+
+
+def test_no_ode_kappa_is_a_function_of_time():
+    """n_w = 0: the Taylor coefficients of κ(t) = a reference y_r(t) itself."""
+    got = taylor_coefficients(None, lambda t, w: np.exp(2 * t), [], [0.0], 8, t=0.5)
+    ref = [np.exp(1.0) * 2.0 ** j / math.factorial(j) for j in range(9)]
+    np.testing.assert_allclose(got, ref, rtol=1e-14)

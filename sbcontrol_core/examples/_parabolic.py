@@ -26,7 +26,7 @@ def parabolic_example(name, description, f, make_kappa, boundary0, actuation="di
         Parameter("w0", tuple(w0), "initial ODE state w(0)", "1", "plant"),
         Parameter("n_fit", 12, "number of fitted flat coordinates", "1", "controller",
                   1, 30, integer=True),
-        Parameter("n_series", 60, "highest time derivative of kappa(w(t)) in the series",
+        Parameter("n_series", 60, "highest time derivative of kappa(t, w(t)) in the series",
                   "1", "controller", 1, 200, integer=True),
         Parameter("N_plant", 40, "Chebyshev degree of the plant simulator", "1", "plant",
                   8, 200, integer=True),
@@ -48,12 +48,12 @@ def parabolic_example(name, description, f, make_kappa, boundary0, actuation="di
     kappas = {}
 
     def diagnostics(t, out, u, p):
-        # varpi = y - kappa(w): the term disturbing the target ODE (22a)/(3.38a)
+        # varpi = y - kappa(t, w): the term disturbing the target ODE (22a)/(3.38a)
         key = tuple(sorted(p.items()))
         kappa = kappas.get(key)
         if kappa is None:
             kappa = kappas[key] = make_kappa(p)
-        return {"varpi": float(out["y"][0] - float(kappa(out["w"])))}
+        return {"varpi": float(out["y"][0] - float(kappa(t, out["w"])))}
 
     return Example(name=name, description=description, parameters=params,
                    make_plant=make_plant, make_controller=make_controller,

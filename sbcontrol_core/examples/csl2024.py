@@ -23,7 +23,7 @@ def make_kappa(p):
     """κ (31) with gains k0, k1 (eigenvalues -2, -3 for k0 = 6, k1 = 5)."""
     k0, k1 = p["k0"], p["k1"]
 
-    def kappa(w):
+    def kappa(t, w):
         return (np.log(1 + w[0] ** 2) - 2 * np.sin(3 * w[1]) - k0 * w[0]
                 - (np.sin(2 * w[0]) + 2 * w[0] * np.cos(2 * w[0]) + k1)
                 * (w[0] * np.sin(2 * w[0]) + w[1]))

@@ -31,7 +31,7 @@ def f(w, y):
 def make_kappa(p):
     k = place_gains(p["k1"], p["k0"])
 
-    def kappa(w):
+    def kappa(t, w):
         return k[0] * w[0] + k[1] * w[1]
     return kappa
 

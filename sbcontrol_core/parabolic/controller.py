@@ -3,10 +3,17 @@
     u(t) = χ(1, t) + ∫_0^1 k(1, ζ) x(ζ, t) dζ                      (3)
 
 with χ the solution of the Cauchy problem (5) (Dirichlet at z = 0) or (3.35)
-(Neumann) driven by the ODE controller κ(w):
+(Neumann) driven by the ODE controller κ(t, w):
 
-    χ(z, t) = Σ_k z^{2k+1}/(2k+1)! d^k/dt^k κ(w(t))      (15)   Dirichlet
-    χ(z, t) = Σ_k z^{2k}/(2k)!     d^k/dt^k κ(w(t))      (3.39) Neumann
+    χ(z, t) = Σ_k z^{2k+1}/(2k+1)! d^k/dt^k κ(t, w(t))      (15)   Dirichlet
+    χ(z, t) = Σ_k z^{2k}/(2k)!     d^k/dt^k κ(t, w(t))      (3.39) Neumann
+
+Without an ODE (n_w = 0, thesis 3.1 and A.1.2) κ(t) = y_r(t) is the reference
+of the flat output y (x(0, t) for Neumann, ∂z x(0, t) for Dirichlet at z = 0):
+χ = Σ z^{2k}/(2k)! y_r^(k) + ∫_0^z k(z, ζ) x dζ solves the Cauchy problem (3.7)
+(superposition, thesis 3.1.2), the series is the flatness-based feedforward
+(3.3) of the heat equation (Laroche et al. 1998), convergent for y_r of Gevrey
+class < 2, and the error x̃ = x̄ - χ obeys the target heat equation (3.8).
 
 The time derivatives are those along the intermediate system (7)/(3.33), i.e.
 along w' = f(w, y_0(t)) with the flat output y_0 of x̄ = x - ∫k x, whose
@@ -15,8 +22,8 @@ derivatives are the flat coordinates y_k (16)/(3.43).  Per sample:
 1. one matrix-vector product maps the M + 1 samples to the flat coordinates
    (preliminary transformation (6) composed with the least-squares fit) and
    to the backstepping integral ∫_0^1 k(1, ζ) x dζ;
-2. Taylor arithmetic (``sbcontrol_core.taylor``) gives the Taylor coefficients
-   c_k of κ(w(t + s)) exactly, so d^k/dt^k κ = k! c_k (18);
+2. Taylor arithmetic (``parabolic.taylor``) gives the Taylor coefficients
+   c_k of κ(t + s, w(t + s)) exactly, so d^k/dt^k κ = k! c_k (18);
 3. χ(1, t) = Σ_k c_k k!/(2k+1)! (odd) or Σ_k c_k k!/(2k)! (even) up to
    k = n_series (33).
 
@@ -24,6 +31,16 @@ With Neumann actuation x_z(1) = u (thesis Remark 3.2) the target boundary
 condition is x̌_z(1) + γ x̌(1) = 0:
 
     u = k(1,1) x(1) + ∫_0^1 k_z(1, ζ) x dζ + χ_z(1) - γ (x̄(1) - χ(1))   (cf. (3.15))
+
+Input derivatives (``control_derivatives``, Dirichlet actuation): along the
+continuous closed loop x̄(1, t) = χ(1, t) and x̄ solves the heat equation, so
+
+    u^(m) = ∂_t^m χ(1, t) + ∫_0^1 l(1, ζ) ∂_ζ^{2m} x̄(ζ, t) dζ      (x = T⁻¹ x̄)
+
+with l the inverse kernel; ∂_t^m χ(1) = Σ_k (k+m)! c_{k+m} / (2k+1)! (or (2k)!)
+and ∂_ζ^{2m} x̄ from the fitted flat polynomial.  A plant that holds the input
+as this Taylor polynomial over a sample period (FMI 2 input derivatives) follows
+the continuous-time feedback up to O(dt^(p+1)) instead of the O(dt) of a hold.
 """
 from __future__ import annotations
 
@@ -35,7 +52,7 @@ from ..base import Controller, SbcontrolError, as_finite_vector, check_finite
 from ..linalg import matvec
 from .taylor import TaylorODE
 from .flat import FlatCoordinateFit, SampleQuadrature, sample_grid
-from .kernel import Kernel
+from .kernel import Kernel, volterra_integral
 from .system import ParabolicSystem
 
 __all__ = ["SolutionBasedController", "SampledTransformation", "series_weights"]
@@ -85,8 +102,12 @@ class SolutionBasedController(Controller):
     Parameters
     ----------
     system : ParabolicSystem
-    kappa : callable
-        ODE controller κ(w) -> scalar (Assumption 1), analytic, numpy functions.
+    kappa : callable or None
+        ODE controller κ(t, w) -> scalar (Assumption 1; time first, a tracking
+        controller may depend on t), analytic, numpy functions and
+        :class:`~sbcontrol_core.parabolic.taylor.Signal` references of t.  For
+        n_w = 0, κ(t, w) = y_r(t) is the reference of the flat output (w is
+        empty); None means y_r = 0 (pure stabilisation, no Taylor arithmetic).
     M : int
         The controller sees x(z_j), z_j = j / M, j = 0..M.
     n_fit : int
@@ -96,15 +117,24 @@ class SolutionBasedController(Controller):
         Keep n_series >= 4 n_fit (see README: shorter series diverge).
     gamma : float
         Robin gain γ > 0 of the target system for Neumann actuation (3.15).
+    hold_order : int
+        Highest input derivative :meth:`control_derivatives` may be asked for
+        (Dirichlet actuation only; default 0).
     """
 
-    def __init__(self, system, kappa, M=30, n_fit=12, n_series=60, gamma=1.0):
+    def __init__(self, system, kappa, M=30, n_fit=12, n_series=60, gamma=1.0, hold_order=0):
         if not isinstance(system, ParabolicSystem):
             raise SbcontrolError("system must be a ParabolicSystem")
-        if not callable(kappa):
-            raise SbcontrolError("kappa must be callable kappa(w)")
+        if kappa is None and system.n_w:
+            raise SbcontrolError("kappa(t, w) is required when the system has an ODE")
+        if kappa is not None and not callable(kappa):
+            raise SbcontrolError("kappa must be callable kappa(t, w)")
         if int(n_series) != n_series or n_series < 1:
             raise SbcontrolError(f"n_series must be a positive integer, got {n_series!r}")
+        if int(hold_order) != hold_order or hold_order < 0:
+            raise SbcontrolError(f"hold_order must be a non-negative integer, got {hold_order!r}")
+        if hold_order and system.actuation != "dirichlet":
+            raise SbcontrolError("input derivatives (hold_order > 0) need Dirichlet actuation")
         gamma = float(gamma)
         if system.actuation == "neumann" and not (np.isfinite(gamma) and gamma > 0):
             raise SbcontrolError(f"gamma must be finite and > 0, got {gamma!r}")
@@ -112,9 +142,11 @@ class SolutionBasedController(Controller):
         self.M, self.n_u = int(M), 1
         self.z = sample_grid(self.M)
         self.n_fit, self.n_series = int(n_fit), int(n_series)
+        self.hold_order = int(hold_order)
         self.transformation = SampledTransformation(system.r, system.boundary0, self.M)
         self.fit = FlatCoordinateFit(self.M, self.n_fit, odd=system.odd)
-        self.taylor = TaylorODE(system.f, kappa, system.n_w, self.n_series)
+        self.taylor = None if kappa is None else TaylorODE(
+            system.f, kappa, system.n_w, self.n_series + self.hold_order)
         tr = self.transformation
         rows = [self.fit.matrix @ tr.T, tr.integral[None, :]]
         if system.actuation == "neumann":
@@ -123,16 +155,40 @@ class SolutionBasedController(Controller):
         self._omega = series_weights(self.n_series, system.odd)
         self._omega_dz = series_weights(self.n_series, system.odd, derivative=True)
         self._state_attrs = ()
-        self._check_kappa()
+        if kappa is not None:
+            self._check_kappa()
+        self._D = self._derivative_rows() if self.hold_order else None
 
     def _check_kappa(self):
         w = np.zeros(self.system.n_w)
         try:
-            val = np.asarray(self.kappa(w), dtype=float)
+            val = np.asarray(self.kappa(0.0, w), dtype=float)
         except Exception as exc:  # noqa: BLE001
-            raise SbcontrolError(f"kappa(w) raised {type(exc).__name__}: {exc}") from exc
+            raise SbcontrolError(f"kappa(t, w) raised {type(exc).__name__}: {exc}") from exc
         if val.size != 1:
-            raise SbcontrolError(f"kappa(w) must return a scalar, got shape {val.shape}")
+            raise SbcontrolError(f"kappa(t, w) must return a scalar, got shape {val.shape}")
+
+    def _derivative_rows(self):
+        """Rows R_m, m = 1..hold_order: R_m x = ∫ l(1, ζ) ∂_ζ^{2m} x̄(ζ) dζ (fitted x̄)."""
+        inverse = Kernel(self.system.r, self.system.boundary0, inverse=True)
+        degrees = self.fit.degrees
+        R = np.zeros((self.hold_order, self.M + 1))
+        for m in range(1, self.hold_order + 1):
+            g = np.zeros(degrees.size)
+            for i, d in enumerate(degrees):
+                if d < 2 * m:
+                    continue
+                fall = math.exp(math.lgamma(d + 1) - math.lgamma(d - 2 * m + 1))
+                g[i] = fall * volterra_integral(
+                    inverse, lambda zeta, q=d - 2 * m: zeta ** q, [1.0], order=64)[0]
+            R[m - 1] = g @ self.fit.monomial_matrix @ self.transformation.T
+        # ∂_t^m χ(1) = Σ_k (k + m)! / (2k + 1)! c_{k+m}  (even: (2k)!)
+        W = np.zeros((self.hold_order, self.n_series + self.hold_order + 1))
+        odd = 1 if self.system.odd else 0
+        for m in range(1, self.hold_order + 1):
+            for k in range(self.n_series + 1):
+                W[m - 1, k + m] = math.exp(math.lgamma(k + m + 1) - math.lgamma(2 * k + odd + 1))
+        return np.ascontiguousarray(R), W
 
     # ------------------------------------------------------------------
     def _inputs(self, w, x):
@@ -142,20 +198,26 @@ class SolutionBasedController(Controller):
             raise SbcontrolError(f"x must hold the M+1={self.M + 1} samples, got {x.size}")
         return w, x
 
-    def kappa_taylor(self, w, x):
-        """Taylor coefficients c_0..c_N of κ(w(t+s)) and the linear terms L x."""
+    def kappa_taylor(self, t, w, x):
+        """Taylor coefficients c_0..c_N of κ(t+s, w(t+s)) and the linear terms L x.
+
+        N = n_series + hold_order; c is zero if there is no κ (n_w = 0, y_r = 0).
+        """
         w, x = self._inputs(w, x)
         lin = matvec(self._L, x)
-        return self.taylor.coefficients(w, lin[: self.n_fit]), lin
+        if self.taylor is None:
+            return np.zeros(self.n_series + self.hold_order + 1), lin
+        return self.taylor.coefficients(w, lin[: self.n_fit], float(t)), lin
 
-    def lie_derivatives(self, w, x):
-        """φ_k = d^k/dt^k κ(w(t)), k = 0..n_series (18)/(3.44)."""
-        c, _ = self.kappa_taylor(w, x)
+    def lie_derivatives(self, t, w, x):
+        """φ_k = d^k/dt^k κ(t, w(t)), k = 0..N (18)/(3.44)."""
+        c, _ = self.kappa_taylor(t, w, x)
         return c * np.array([math.factorial(k) for k in range(c.size)], dtype=float)
 
-    def chi(self, w, x, z):
+    def chi(self, t, w, x, z):
         """χ(z, t) of the Cauchy problem (5)/(3.35) by the truncated series (33)."""
-        c, _ = self.kappa_taylor(w, x)
+        c, _ = self.kappa_taylor(t, w, x)
+        c = c[: self.n_series + 1]
         z = np.asarray(z, dtype=float)
         k = np.arange(c.size)
         power = 2 * k + (1 if self.system.odd else 0)
@@ -164,7 +226,32 @@ class SolutionBasedController(Controller):
                       axis=0).reshape(z.shape)
 
     def control(self, t, w, x):
-        c, lin = self.kappa_taylor(w, x)
+        c, lin = self.kappa_taylor(t, w, x)
+        return np.array([self._u(t, c, lin)])
+
+    def control_derivatives(self, t, w, x, order=None):
+        """(order + 1,) [u, u', ..., u^(order)] at t along the continuous closed loop.
+
+        u is :meth:`control`'s value; the derivatives are those of the input the
+        continuous-time feedback would apply from the current state on (module
+        docstring).  ``order`` <= ``hold_order`` (default ``hold_order``).
+        """
+        order = self.hold_order if order is None else int(order)
+        if not 0 <= order <= self.hold_order:
+            raise SbcontrolError(f"order must be in 0..hold_order={self.hold_order}, got {order}")
+        c, lin = self.kappa_taylor(t, w, x)
+        out = np.empty(order + 1)
+        out[0] = self._u(t, c, lin)
+        if order:
+            R, W = self._D
+            x = np.asarray(x, dtype=float).reshape(-1)
+            out[1:] = (R[:order] @ x) + W[:order] @ c
+            if not np.all(np.isfinite(out)):
+                raise SbcontrolError(f"input derivatives are not finite at t={t}")
+        return out
+
+    def _u(self, t, c, lin):
+        c = c[: self.n_series + 1]
         chi1 = float(self._omega @ c)
         if self.system.actuation == "dirichlet":
             u = chi1 + lin[self.n_fit]                                  # (3), (3.47)
@@ -175,4 +262,4 @@ class SolutionBasedController(Controller):
             raise SbcontrolError(
                 f"controller output is not finite at t={t} (series diverged: increase "
                 f"n_series relative to n_fit={self.n_fit})")
-        return np.array([u])
+        return u

@@ -11,6 +11,11 @@ integrated *exactly* by the matrix exponential of the augmented system
 structure (the PDE does not see w) lets the ODE w' = f(w, y(t)) be integrated
 afterwards by classical RK4 on sub-steps h <= h_max, with the boundary signal
 y(t) evaluated exactly at every stage time (4th order in h).
+
+Optionally the input is a polynomial over the step, given by its derivatives at
+the step start (as FMI 2's input derivatives): u(t + s) = Σ_m u^(m) s^m / m!.
+The input then joins the augmented system as a nilpotent chain, so the step
+stays exact.
 """
 from __future__ import annotations
 
@@ -59,7 +64,7 @@ class ParabolicPlant(Plant):
     ----------
     system : ParabolicSystem
     w0 : (n_w,) array_like
-        Initial ODE state.
+        Initial ODE state (empty or None if n_w = 0).
     x0 : callable or (N+1,) array_like
         Initial PDE profile x0(z) (vectorised callable) or nodal values on the
         Chebyshev grid.  Should satisfy the z = 0 boundary condition.
@@ -112,7 +117,7 @@ class ParabolicPlant(Plant):
         self._dense = self._interpolator(np.eye(n))(np.linspace(0.0, 1.0, 401))
         self._sample_cache = {}
         self._step_cache = {}
-        w0 = as_finite_vector("w0", w0, self.n_w)
+        w0 = as_finite_vector("w0", () if w0 is None else w0, self.n_w)
         if callable(x0):
             v0 = check_finite("x0(z)", np.asarray(x0(z), dtype=float).reshape(-1))
             if v0.size != n:
@@ -149,6 +154,9 @@ class ParabolicPlant(Plant):
         return self._interpolator(self.nodal_values())(np.asarray(z, float))
 
     def outputs(self, M):
+        if isinstance(M, bool) or not isinstance(M, (int, np.integer)) or M < 1:
+            raise SbcontrolError(f"M must be a positive integer, got {M!r}")
+        M = int(M)
         S = self._sample_cache.get(M)
         if S is None:
             zj = np.arange(M + 1) / M
@@ -178,11 +186,15 @@ class ParabolicPlant(Plant):
         return np.concatenate([self.system.rhs(self.w, y), self.A @ self.v + self.B * u])
 
     # time stepping ---------------------------------------------------------
-    def _step_data(self, dt):
-        key = float(dt)
+    def _step_data(self, dt, p=0):
+        key = (float(dt), p)
         data = self._step_cache.get(key)
-        if data is None:
-            n_sub = max(1, math.ceil(dt / self.h_max - 1e-12))
+        if data is not None:
+            return data
+        if p:
+            data = self._poly_step_data(dt, p)
+        else:
+            n_sub = self._n_sub(dt)
             h = dt / n_sub
             m = self.A.shape[0]
             aug = np.zeros((m + 1, m + 1))
@@ -197,22 +209,71 @@ class ParabolicPlant(Plant):
                 powv = half @ powv
             full = np.linalg.matrix_power(half, 2 * n_sub)
             data = (n_sub, h, full[:m, :m], full[:m, m], Ys[:, :m], Ys[:, m])
-            if len(self._step_cache) > 16:
-                self._step_cache.clear()
-            self._step_cache[key] = data
+        if len(self._step_cache) > 16:
+            self._step_cache.clear()
+        self._step_cache[key] = data
         return data
 
-    def step(self, u, dt):
-        """Advance by ``dt`` with x(1, t) = u (or x_z(1, t) = u) held constant."""
+    def _n_sub(self, dt):
+        """RK4 sub-steps of the ODE (none needed without an ODE)."""
+        return max(1, math.ceil(dt / self.h_max - 1e-12)) if self.n_w else 1
+
+    def _poly_step_data(self, dt, p):
+        """Step data for a degree-p input polynomial: chain ξ_i' = ξ_{i+1}, ξ_0 = u."""
+        n_sub = self._n_sub(dt)
+        h = dt / n_sub
+        m = self.A.shape[0]
+        aug = np.zeros((m + p + 1, m + p + 1))
+        aug[:m, :m], aug[:m, m] = self.A, self.B
+        aug[m + np.arange(p), m + 1 + np.arange(p)] = 1.0
+        half = expm(aug * (h / 2))
+        row = np.concatenate([self._cy_i, [self._cy_u], np.zeros(p)])
+        Ys = np.empty((2 * n_sub + 1, m + p + 1))
+        powv = np.eye(m + p + 1)
+        for i in range(2 * n_sub + 1):
+            Ys[i] = row @ powv
+            powv = half @ powv
+        full = np.linalg.matrix_power(half, 2 * n_sub)
+        # (.., Gam (m, p+1), .., end: input value at the step end from ξ(0))
+        return (n_sub, h, full[:m, :m], full[:m, m:], Ys[:, :m], Ys[:, m:], full[m, m:])
+
+    def step(self, u, dt, derivatives=None):
+        """Advance by ``dt`` with x(1, t) = u (or x_z(1, t) = u) held constant.
+
+        ``derivatives`` (p,), optional: u', u'', ..., u^(p) at the step start; the
+        input is then the polynomial u(t + s) = u + Σ_m u^(m) s^m / m! over the step.
+        """
         u = float(as_finite_vector("u", u, 1)[0])
         dt = check_positive("dt", dt)
+        if derivatives is not None and np.size(derivatives):
+            return self._step_poly(u, dt, as_finite_vector("derivatives", derivatives))
         n_sub, h, Phi, Gam, Yv, Yu = self._step_data(dt)
+        if not self.n_w:                              # no ODE: the PDE step is all
+            self._commit(self.w, Phi @ self.v + Gam * u, u, dt)
+            return
         ys = Yv @ self.v + Yu * u                     # y at all stage times, exact
         # At s = 0 the input jump u_last -> u has not yet reached z = 0 (the heat kernel
         # is ~exp(-1/4s)); the collocation polynomial would feel it at once through its
         # global stencil (an O(|u - u_last|) artefact lasting ~1/N^4), which costs RK4 an
         # O(h) error.  Use the pre-jump boundary signal there.
         ys[0] += self._cy_u * (self.u_last - u)
+        w = self._rk4(ys, n_sub, h)
+        v = Phi @ self.v + Gam * u
+        self._commit(w, v, u, dt)
+
+    def _step_poly(self, u, dt, derivatives):
+        p = derivatives.size
+        n_sub, h, Phi, Gam, Yv, Yxi, end = self._step_data(dt, p)
+        xi = np.concatenate([[u], derivatives])       # chain state ξ(0) = (u, u', .., u^(p))
+        w = self.w
+        if self.n_w:
+            ys = Yv @ self.v + Yxi @ xi
+            ys[0] += self._cy_u * (self.u_last - u)   # pre-jump boundary signal (see step)
+            w = self._rk4(ys, n_sub, h)
+        v = Phi @ self.v + Gam @ xi
+        self._commit(w, v, float(end @ xi), dt)
+
+    def _rk4(self, ys, n_sub, h):
         w = self.w
         rhs = self.system.rhs
         for i in range(n_sub):                        # classical RK4
@@ -222,9 +283,11 @@ class ParabolicPlant(Plant):
             k3 = rhs(w + 0.5 * h * k2, y1)
             k4 = rhs(w + h * k3, y2)
             w = w + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-        v = Phi @ self.v + Gam * u
-        if not (np.all(np.isfinite(w)) and np.all(np.isfinite(v))):
+        return w
+
+    def _commit(self, w, v, u_end, dt):
+        if not (np.all(np.isfinite(w)) and np.all(np.isfinite(v)) and math.isfinite(u_end)):
             raise SbcontrolError(f"state became non-finite in the step from t={self.t}; "
                                  "state left unchanged")
-        self.w, self.v, self.u_last = w, v, u
+        self.w, self.v, self.u_last = w, v, u_end
         self.t += dt

@@ -1,13 +1,17 @@
 """Truncated power-series (Taylor-mode) arithmetic over user-supplied ODEs.
 
-The solution-based controllers need the time derivatives of κ(w(t)) along the
+The solution-based controllers need the time derivatives of κ(t, w(t)) along the
 ODE w' = f(w, y(t)) up to a high order N (thesis (3.44), CSL paper (18)), where
 the boundary signal y(t) has known Taylor coefficients (the flat coordinates).
+Time is traced as one more variable with t' = 1, so a time-varying κ (tracking:
+references, their derivatives) gets its time derivatives from the same arithmetic;
+a reference that is not an elementary expression (the Gevrey step, an integral)
+enters as a :class:`Signal` that supplies its own Taylor coefficients.
 Symbolic Lie derivatives are far too slow (~45 s for order 6 on the CSL
 example), so the derivatives are computed *exactly* (to round-off) by Taylor
 arithmetic:
 
-1. ``trace`` evaluates the user's plain Python functions f(w, y) and κ(w) once
+1. ``trace`` evaluates the user's plain Python functions f(w, y) and κ(t, w) once
    on symbolic placeholders and records a tape of elementary operations
    (+, -, *, /, powers, exp, log, log1p, sin, cos, tan, sinh, cosh, tanh,
    arctan, sqrt).  Users write ordinary code with numpy functions
@@ -17,8 +21,8 @@ arithmetic:
    lower ones (Cauchy products and the standard recurrences for elementary
    functions) and gets w_{j+1} = [f]_j / (j + 1).  Cost O(N^2 * tape length).
 
-The result is the Taylor coefficients c_j of κ(w(t0 + s)) = Σ c_j s^j, so the
-j-th time derivative is j! c_j.
+The result is the Taylor coefficients c_j of κ(t0 + s, w(t0 + s)) = Σ c_j s^j, so
+the j-th time derivative is j! c_j.
 """
 from __future__ import annotations
 
@@ -30,7 +34,7 @@ from numba import njit
 
 from ..base import SbcontrolError
 
-__all__ = ["Tape", "trace", "taylor_coefficients"]
+__all__ = ["Tape", "Signal", "trace", "taylor_coefficients", "TaylorODE"]
 
 # opcodes ------------------------------------------------------------------
 OP_ADD, OP_SUB, OP_MUL, OP_DIV = 0, 1, 2, 3
@@ -38,7 +42,7 @@ OP_ADDC, OP_MULC, OP_RSUBC, OP_RDIVC = 4, 5, 6, 7       # a + c, a * c, c - a, c
 OP_EXP, OP_LOG, OP_LOG1P, OP_POWC = 8, 9, 10, 11
 OP_SIN, OP_COS, OP_SINH, OP_COSH = 12, 13, 14, 15        # write (out, aux) pair
 OP_TANH, OP_ARCTAN, OP_TAN, OP_NEG = 16, 17, 18, 19
-OP_COPY = 20
+OP_COPY, OP_SIGNAL = 20, 21                             # copy; external signal of t
 
 
 class _Node:
@@ -190,16 +194,31 @@ _BINARY = {
 class Tape:
     """A recorded sequence of elementary operations over numbered slots.
 
-    Slots 0..n_w-1 hold w, slot n_w holds y; every operation writes one slot
-    (sin/cos-like pairs also an auxiliary slot).  ``outputs`` are the slots of
-    f_1..f_n and of κ.
+    Slots 0..n_w-1 hold w, slot n_w holds y, slot n_w + 1 holds t; every
+    operation writes one slot (sin/cos-like pairs also an auxiliary slot).
+    ``signals`` are the :class:`Signal` objects read by OP_SIGNAL entries (the
+    entry's constant is the index into this list).
     """
 
     def __init__(self, n_w):
         self.n_w = n_w
-        self.n_slots = n_w + 1
+        self.t_slot = n_w + 1
+        self.n_slots = n_w + 2
         self.ops = []          # (op, a, b, out, aux, const)
         self._seen = {}        # (op, a, b, const) -> node: common subexpressions once
+        self.signals = []
+
+    def emit_signal(self, signal, t):
+        """Slot holding ``signal(t)``; ``t`` must be the traced time itself."""
+        if not (isinstance(t, _Node) and t.tape is self and t.slot == self.t_slot):
+            raise SbcontrolError(
+                f"{type(signal).__name__} must be called with the time t itself (got an "
+                "expression of t or of the state); write e.g. y_r(t) and transform its value")
+        for i, s in enumerate(self.signals):
+            if s is signal:
+                return self.emit(OP_SIGNAL, t, None, float(i))
+        self.signals.append(signal)
+        return self.emit(OP_SIGNAL, t, None, float(len(self.signals) - 1))
 
     def emit(self, op, a, b=None, const=0.0):
         key = (op, a.slot, -1 if b is None else b.slot, const)
@@ -242,7 +261,9 @@ class Tape:
 
 
 def trace(f, kappa, n_w):
-    """Record ``f(w, y)`` (R^n x R -> R^n) and ``kappa(w)`` (R^n -> R) on a tape.
+    """Record ``f(w, y)`` (R^n x R -> R^n) and ``kappa(t, w)`` (R x R^n -> R) on a tape.
+
+    ``f`` may be None if n_w = 0 (no ODE: κ(t) is then a reference of the flat output).
 
     Returns
     -------
@@ -255,25 +276,31 @@ def trace(f, kappa, n_w):
     for i in range(n_w):
         w[i] = _Node(tape, i)
     y = _Node(tape, n_w)
-    try:
-        fw = f(w, y)
-    except SbcontrolError:
-        raise
-    except Exception as exc:  # noqa: BLE001 - report the user's own error clearly
-        raise SbcontrolError(f"tracing f(w, y) failed: {type(exc).__name__}: {exc}") from exc
+    t = _Node(tape, tape.t_slot)
+    if f is None:
+        if n_w:
+            raise SbcontrolError("f(w, y) is required when n_w > 0")
+        fw = np.zeros(0, dtype=object)
+    else:
+        try:
+            fw = f(w, y)
+        except SbcontrolError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - report the user's own error clearly
+            raise SbcontrolError(f"tracing f(w, y) failed: {type(exc).__name__}: {exc}") from exc
     fw = np.asarray(fw, dtype=object).ravel()
     if fw.shape != (n_w,):
         raise SbcontrolError(f"f(w, y) must return {n_w} values, got shape {fw.shape}")
     f_slots = np.array([tape.slot_of(v, "f") for v in fw], dtype=np.int64)
     try:
-        kw = kappa(w)
+        kw = kappa(t, w)
     except SbcontrolError:
         raise
     except Exception as exc:  # noqa: BLE001
-        raise SbcontrolError(f"tracing kappa(w) failed: {type(exc).__name__}: {exc}") from exc
+        raise SbcontrolError(f"tracing kappa(t, w) failed: {type(exc).__name__}: {exc}") from exc
     kw = np.asarray(kw, dtype=object).ravel()
     if kw.shape != (1,):
-        raise SbcontrolError(f"kappa(w) must return one value, got shape {kw.shape}")
+        raise SbcontrolError(f"kappa(t, w) must return one value, got shape {kw.shape}")
     kappa_slot = tape.slot_of(kw[0], "kappa")
     return tape, f_slots, int(kappa_slot)
 
@@ -297,12 +324,13 @@ def _dconv(S, a, b, j):
 
 
 @njit(cache=True, error_model="numpy")
-def taylor_kernel(code, cs, n_w, w0, ycoef, N, f_slots, kappa_slot, S):
-    """Taylor coefficients of κ(w(s)) for w' = f(w, y(s)), w(0) = w0.
+def taylor_kernel(code, cs, n_w, w0, ycoef, N, f_slots, kappa_slot, S, t0, sig):
+    """Taylor coefficients of κ(t0 + s, w(t0 + s)) for w' = f(w, y), w(t0) = w0.
 
     ``code`` (n_ops, 5) holds (opcode, a, b, out, aux) per tape entry, ``cs`` the
     constants; ycoef[j] is the j-th Taylor coefficient of y (zero beyond its
-    length); S (n_slots, N + 1) is workspace.  Returns c[0..N].
+    length); sig (n_signals, N + 1) the Taylor coefficients of the signals at t0;
+    S (n_slots, N + 1) is workspace.  Returns c[0..N].
     """
     ny = ycoef.shape[0]
     for i in range(n_w):
@@ -311,6 +339,7 @@ def taylor_kernel(code, cs, n_w, w0, ycoef, N, f_slots, kappa_slot, S):
     c = np.empty(N + 1)
     for j in range(N + 1):
         S[n_w, j] = ycoef[j] if j < ny else 0.0
+        S[n_w + 1, j] = t0 if j == 0 else (1.0 if j == 1 else 0.0)     # t' = 1
         for k in range(n_ops):
             op = code[k, 0]
             a = code[k, 1]
@@ -396,6 +425,8 @@ def taylor_kernel(code, cs, n_w, w0, ycoef, N, f_slots, kappa_slot, S):
                     S[o, j] = s / (j * S[x, 0])
             elif op == 19:
                 S[o, j] = -S[a, j]
+            elif op == 21:
+                S[o, j] = sig[int(cs[k]), j]
             else:
                 S[o, j] = S[a, j]
         c[j] = S[kappa_slot, j]
@@ -405,13 +436,51 @@ def taylor_kernel(code, cs, n_w, w0, ycoef, N, f_slots, kappa_slot, S):
     return c
 
 
+class Signal:
+    """A known function of time r(t) that supplies its own Taylor coefficients.
+
+    Subclasses implement :meth:`taylor`; calling the signal on a float gives its
+    value, calling it on the traced time ``t`` inside ``kappa(t, w)`` records it on
+    the tape (only t itself, not an expression of t, may be passed).
+    """
+
+    def taylor(self, t, order):
+        """(order + 1,) Taylor coefficients r_j of r(t + s) = Σ r_j s^j."""
+        raise NotImplementedError
+
+    def __call__(self, t):
+        if isinstance(t, _Node):
+            return t.tape.emit_signal(self, t)
+        if isinstance(t, np.ndarray) and t.ndim > 0:
+            return np.array([self.taylor(float(tt), 0)[0] for tt in t.ravel()]).reshape(t.shape)
+        return float(self.taylor(float(t), 0)[0])
+
+    def derivative(self, m=1):
+        """The signal d^m r / dt^m (a :class:`Signal` too)."""
+        return _DerivedSignal(self, int(m)) if m else self
+
+
+class _DerivedSignal(Signal):
+    def __init__(self, parent, m):
+        if m < 0:
+            raise SbcontrolError(f"derivative order must be >= 0, got {m}")
+        self.parent, self.m = parent, m
+
+    def taylor(self, t, order):
+        c = self.parent.taylor(t, order + self.m)
+        j = np.arange(order + 1)
+        # coefficient j of r^(m)(t + s) is (j + m)! / j! r_{j+m}
+        fall = np.exp(np.array([math.lgamma(jj + self.m + 1) - math.lgamma(jj + 1) for jj in j]))
+        return fall * c[self.m:]
+
+
 class TaylorODE:
-    """Taylor coefficients of κ(w(t0 + s)) along w' = f(w, y) for given y-series.
+    """Taylor coefficients of κ(t0 + s, w(t0 + s)) along w' = f(w, y) for given y-series.
 
     Parameters
     ----------
-    f : callable f(w, y) -> (n_w,)
-    kappa : callable kappa(w) -> scalar
+    f : callable f(w, y) -> (n_w,), or None if n_w = 0
+    kappa : callable kappa(t, w) -> scalar
     n_w : int
     order : int
         Highest coefficient N computed.
@@ -423,23 +492,27 @@ class TaylorODE:
         self.order = int(order)
         self.n_w = int(n_w)
         self.tape, self.f_slots, self.kappa_slot = trace(f, kappa, self.n_w)
+        self.signals = tuple(self.tape.signals)
         self._arrays = self.tape.arrays()
         self._work = np.zeros((self.tape.n_slots, self.order + 1))
+        self._sig = np.zeros((len(self.signals), self.order + 1))
         # compile / load the numba kernel now, not inside the first control step
         self.coefficients(np.zeros(self.n_w), np.zeros(1))
 
-    def coefficients(self, w, ycoef):
-        """c[0..N] with κ(w(s)) = Σ c_j s^j; ``ycoef`` Taylor coefficients of y.
+    def coefficients(self, w, ycoef, t=0.0):
+        """c[0..N] with κ(t + s, w(t + s)) = Σ c_j s^j; ``ycoef`` Taylor coefficients of y.
 
         ``w`` and ``ycoef`` must be float64 arrays (every entry of the workspace
         read at order j is written before, so it is not cleared).
         """
         code, cs = self._arrays
+        for i, signal in enumerate(self.signals):
+            self._sig[i] = signal.taylor(float(t), self.order)
         return taylor_kernel(code, cs, self.n_w, w, ycoef, self.order, self.f_slots,
-                             self.kappa_slot, self._work)
+                             self.kappa_slot, self._work, float(t), self._sig)
 
 
-def taylor_coefficients(f, kappa, w, ycoef, order):
+def taylor_coefficients(f, kappa, w, ycoef, order, t=0.0):
     """One-shot convenience wrapper around :class:`TaylorODE`."""
     w = np.asarray(w, dtype=float)
-    return TaylorODE(f, kappa, w.size, order).coefficients(w, np.asarray(ycoef, dtype=float))
+    return TaylorODE(f, kappa, w.size, order).coefficients(w, np.asarray(ycoef, dtype=float), t)
