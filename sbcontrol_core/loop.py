@@ -135,13 +135,23 @@ def run_closed_loop(example, t_end=None, dt=None, M=30, params=None, progress=No
     plant = example.make_plant(values)
     controller = example.make_controller(values, M)
     rec = Recorder(example, values, K, dt, progress)
+    # a controller with an input polynomial (hold_order > 0, parabolic n_w = 0) hands the
+    # plant u and its derivatives over the period, as FMI 2 input derivatives would
+    hold = getattr(controller, "hold_order", 0) > 0
     for k in range(K + 1):
         out = plant.outputs(M)
         c0 = _time.perf_counter()
-        u = np.asarray(controller.control(rec.times[k], out["w"], out["x"]), dtype=float)
+        if hold:
+            d = controller.control_hold(rec.times[k], out["w"], out["x"], dt)
+            u = d[:1]
+        else:
+            u = np.asarray(controller.control(rec.times[k], out["w"], out["x"]), dtype=float)
         rec.controller_time += _time.perf_counter() - c0
         rec.record(k, out, u)
         if k < K:
-            plant.step(u, dt)
+            if hold:
+                plant.step(u, dt, d[1:])
+            else:
+                plant.step(u, dt)
     return rec.result({"t_end": float(t_end), "dt": float(dt), "M": int(M), "params": values,
                        "mode": "in-process"})

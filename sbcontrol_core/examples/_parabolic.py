@@ -1,14 +1,16 @@
-"""Shared builder of the parabolic examples (CSL 2024 Section V, thesis 3.3)."""
+"""Shared builders of the parabolic examples (CSL 2024 Section V, thesis 3.1 and 3.3)."""
 from __future__ import annotations
 
 import numpy as np
 
 from ..parabolic.controller import SolutionBasedController
+from ..parabolic.kernel import Kernel, volterra_integral
 from ..parabolic.plant import ParabolicPlant
+from ..parabolic.reference import GevreyStep
 from ..parabolic.system import ParabolicSystem
 from . import Example, Parameter
 
-__all__ = ["parabolic_example", "sin3"]
+__all__ = ["parabolic_example", "rd_example", "inverse_profile", "sin3"]
 
 
 def sin3(z):
@@ -59,3 +61,92 @@ def parabolic_example(name, description, f, make_kappa, boundary0, actuation="di
                    make_plant=make_plant, make_controller=make_controller,
                    diagnostics=diagnostics, diagnostic_names=("varpi",), t_end=t_end, dt=dt,
                    make_system=system, make_kappa=make_kappa, x0=x0)
+
+
+def inverse_profile(r, boundary0, xt):
+    """x0 = T⁻¹[x̃0]: x0(z) = x̃0(z) + ∫_0^z l(z, ζ) x̃0(ζ) dζ (inverse backstepping kernel).
+
+    With this initial profile the target (error) system starts from x̃0 exactly.
+    """
+    inverse = Kernel(r, boundary0, inverse=True)
+
+    def x0(z):
+        z = np.asarray(z, dtype=float)
+        flat = z.reshape(-1)
+        return (xt(flat) + volterra_integral(inverse, xt, flat, order=48)).reshape(z.shape)
+    return x0
+
+
+def rd_example(name, description, boundary0, r, x0, reference=None, t_end=5.0, dt=1e-3,
+               N_plant=24, diagnostics=None, diagnostic_names=None):
+    """Build an :class:`Example` of the pure reaction-diffusion loop (thesis 3.1, n_w = 0).
+
+    Dirichlet actuation x(1, t) = u; y = x(0, t) (Neumann at z = 0) or ∂z x(0, t)
+    (Dirichlet, Appendix A.1.2) is the flat output.  ``reference`` = (y_a, y_b, T, sigma,
+    t0) of a Gevrey step of y (parameters of the example), or None for stabilisation
+    (u = ∫_0^1 k(1, ζ) x dζ).  Default diagnostics: y, y_ref and e_y = y - y_r (tracking).
+    """
+    params = [
+        Parameter("r", r, "reaction coefficient of x_t = x_zz + r x", "1/s", "both"),
+        Parameter("n_fit", 12, "number of fitted flat coordinates", "1", "controller",
+                  1, 30, integer=True),
+        Parameter("N_plant", N_plant, "Chebyshev degree of the plant simulator", "1", "plant",
+                  8, 200, integer=True),
+        Parameter("hold_order", 0, "degree of the input polynomial over a sample period "
+                  "(0: zero-order hold; >0 in-process only)", "1", "controller", 0, 8,
+                  integer=True),
+    ]
+    if reference is not None:
+        y_a, y_b, T, sigma, t0 = reference
+        params += [
+            Parameter("n_series", 60, "highest time derivative of y_r in the series (3.3)",
+                      "1", "controller", 1, 200, integer=True),
+            Parameter("y_a", y_a, "reference: initial value of the flat output", "1",
+                      "controller"),
+            Parameter("y_b", y_b, "reference: final value of the flat output", "1",
+                      "controller"),
+            Parameter("T_ref", T, "reference: transition time", "s", "controller", 1e-3, 1e3),
+            Parameter("sigma", sigma, "reference: Gevrey parameter (order 1 + 1/sigma)", "1",
+                      "controller", 1.0 + 1e-9, 10.0),
+            Parameter("t_ref", t0, "reference: start of the transition", "s", "controller"),
+        ]
+
+    def system(p):
+        return ParabolicSystem(p["r"], None, 0, boundary0, "dirichlet")
+
+    def make_plant(p):
+        return ParabolicPlant(system(p), (), x0, N=p["N_plant"])
+
+    def make_kappa(p):
+        if reference is None:
+            return None
+        y_r = GevreyStep(p["y_a"], p["y_b"], p["T_ref"], p["sigma"], p["t_ref"])
+
+        def kappa(t, w):          # n_w = 0: the reference of the flat output
+            return y_r(t)
+        return kappa
+
+    def make_controller(p, M):
+        return SolutionBasedController(system(p), make_kappa(p), M=M, n_fit=p["n_fit"],
+                                       n_series=p.get("n_series", 60),
+                                       hold_order=p["hold_order"])
+
+    refs = {}
+
+    def tracking(t, out, u, p):
+        if reference is None:
+            y_r = 0.0
+        else:
+            key = tuple(sorted(p.items()))
+            kappa = refs.get(key)
+            if kappa is None:
+                kappa = refs[key] = make_kappa(p)
+            y_r = float(kappa(float(t), np.zeros(0)))
+        y = float(out["y"][0])
+        return {"y": y, "y_ref": y_r, "e_y": y - y_r}
+
+    return Example(name=name, description=description, parameters=tuple(params),
+                   make_plant=make_plant, make_controller=make_controller,
+                   diagnostics=diagnostics or tracking,
+                   diagnostic_names=diagnostic_names or ("y", "y_ref", "e_y"),
+                   t_end=t_end, dt=dt, make_system=system, make_kappa=make_kappa, x0=x0)

@@ -32,15 +32,18 @@ condition is x̌_z(1) + γ x̌(1) = 0:
 
     u = k(1,1) x(1) + ∫_0^1 k_z(1, ζ) x dζ + χ_z(1) - γ (x̄(1) - χ(1))   (cf. (3.15))
 
-Input derivatives (``control_derivatives``, Dirichlet actuation): along the
-continuous closed loop x̄(1, t) = χ(1, t) and x̄ solves the heat equation, so
-
-    u^(m) = ∂_t^m χ(1, t) + ∫_0^1 l(1, ζ) ∂_ζ^{2m} x̄(ζ, t) dζ      (x = T⁻¹ x̄)
-
-with l the inverse kernel; ∂_t^m χ(1) = Σ_k (k+m)! c_{k+m} / (2k+1)! (or (2k)!)
-and ∂_ζ^{2m} x̄ from the fitted flat polynomial.  A plant that holds the input
-as this Taylor polynomial over a sample period (FMI 2 input derivatives) follows
-the continuous-time feedback up to O(dt^(p+1)) instead of the O(dt) of a hold.
+Input polynomial over a sample period (``control_hold``; n_w = 0, Dirichlet
+actuation): a zero-order hold leaves x̃(1, t) = u_k - χ(1, t) = O(dt u̇), an
+O(dt) error no feedback can remove.  For the linear loop the continuous-time
+closed loop is known exactly: x̃ = x̄ - χ_r solves the heat equation with
+homogeneous data (3.8), x̃(t + s) = Σ_n e^{-λ_n s} b_n φ_n, and
+u = x(1) = T⁻¹[x̃ + χ_r](1) (l the inverse kernel).  ``control_hold`` returns
+the derivatives at s = 0 of the degree-p polynomial that interpolates this
+predicted input at p + 1 Chebyshev–Lobatto points of [0, dt] (modal part) plus
+the exact Taylor polynomial of the feedforward T⁻¹[χ_r](1) (reference part); a
+plant that applies it as FMI 2 input derivatives follows the continuous loop
+up to the interpolation error O((λ dt)^{p+1}) of its slow modes (bounded for the
+fast ones: no explicit-Euler-type instability).
 """
 from __future__ import annotations
 
@@ -118,8 +121,8 @@ class SolutionBasedController(Controller):
     gamma : float
         Robin gain γ > 0 of the target system for Neumann actuation (3.15).
     hold_order : int
-        Highest input derivative :meth:`control_derivatives` may be asked for
-        (Dirichlet actuation only; default 0).
+        Degree p of the input polynomial of :meth:`control_hold` (n_w = 0 and
+        Dirichlet actuation only; default 0: zero-order hold).
     """
 
     def __init__(self, system, kappa, M=30, n_fit=12, n_series=60, gamma=1.0, hold_order=0):
@@ -133,8 +136,9 @@ class SolutionBasedController(Controller):
             raise SbcontrolError(f"n_series must be a positive integer, got {n_series!r}")
         if int(hold_order) != hold_order or hold_order < 0:
             raise SbcontrolError(f"hold_order must be a non-negative integer, got {hold_order!r}")
-        if hold_order and system.actuation != "dirichlet":
-            raise SbcontrolError("input derivatives (hold_order > 0) need Dirichlet actuation")
+        if hold_order and (system.actuation != "dirichlet" or system.n_w):
+            raise SbcontrolError("an input polynomial (hold_order > 0) needs n_w = 0 and "
+                                 "Dirichlet actuation")
         gamma = float(gamma)
         if system.actuation == "neumann" and not (np.isfinite(gamma) and gamma > 0):
             raise SbcontrolError(f"gamma must be finite and > 0, got {gamma!r}")
@@ -157,7 +161,7 @@ class SolutionBasedController(Controller):
         self._state_attrs = ()
         if kappa is not None:
             self._check_kappa()
-        self._D = self._derivative_rows() if self.hold_order else None
+        self._hold_cache = {}
 
     def _check_kappa(self):
         w = np.zeros(self.system.n_w)
@@ -168,27 +172,49 @@ class SolutionBasedController(Controller):
         if val.size != 1:
             raise SbcontrolError(f"kappa(t, w) must return a scalar, got shape {val.shape}")
 
-    def _derivative_rows(self):
-        """Rows R_m, m = 1..hold_order: R_m x = ∫ l(1, ζ) ∂_ζ^{2m} x̄(ζ) dζ (fitted x̄)."""
-        inverse = Kernel(self.system.r, self.system.boundary0, inverse=True)
-        degrees = self.fit.degrees
-        R = np.zeros((self.hold_order, self.M + 1))
-        for m in range(1, self.hold_order + 1):
-            g = np.zeros(degrees.size)
-            for i, d in enumerate(degrees):
-                if d < 2 * m:
-                    continue
-                fall = math.exp(math.lgamma(d + 1) - math.lgamma(d - 2 * m + 1))
-                g[i] = fall * volterra_integral(
-                    inverse, lambda zeta, q=d - 2 * m: zeta ** q, [1.0], order=64)[0]
-            R[m - 1] = g @ self.fit.monomial_matrix @ self.transformation.T
-        # ∂_t^m χ(1) = Σ_k (k + m)! / (2k + 1)! c_{k+m}  (even: (2k)!)
-        W = np.zeros((self.hold_order, self.n_series + self.hold_order + 1))
-        odd = 1 if self.system.odd else 0
-        for m in range(1, self.hold_order + 1):
-            for k in range(self.n_series + 1):
-                W[m - 1, k + m] = math.exp(math.lgamma(k + m + 1) - math.lgamma(2 * k + odd + 1))
-        return np.ascontiguousarray(R), W
+    def _hold_data(self, dt):
+        """(D_x, D_c): [u', .., u^(p)] = D_x x + D_c c for the sample period dt."""
+        data = self._hold_cache.get(dt)
+        if data is not None:
+            return data
+        p, sysm, tr = self.hold_order, self.system, self.transformation
+        n_modes = max(4, min(self.M, 40))
+        n = np.arange(1, n_modes + 1)
+        mu = n * np.pi if sysm.odd else (n - 0.5) * np.pi         # φ_n = sin(μz) / cos(μz)
+        phi = (lambda zz, m: np.sin(m * zz)) if sysm.odd else (lambda zz, m: np.cos(m * zz))
+        inverse = Kernel(sysm.r, sysm.boundary0, inverse=True)
+        # g_n = T⁻¹[φ_n](1) (φ_n(1) = 0),  Q_n x = b_n = 2 ∫ φ_n x̄ (x̄ = T x, sample quadrature)
+        g = np.array([volterra_integral(inverse, lambda zz, m=m: phi(zz, m), [1.0], 96)[0]
+                      for m in mu])
+        Q = 2.0 * np.array([tr.quadrature.weights(lambda zz, m=m: phi(zz, m)) for m in mu]) @ tr.T
+        # interpolation of e^{-λ s} - 1 at Chebyshev–Lobatto points s_i of [0, dt]
+        s_nodes = 0.5 * dt * (1.0 - np.cos(np.pi * np.arange(p + 1) / p))
+        V = np.vander(s_nodes, p + 1, increasing=True)
+        E = np.linalg.solve(V, np.exp(-np.outer(s_nodes, mu ** 2)) - 1.0)   # (p+1, n_modes)
+        fact = np.array([math.factorial(j) for j in range(p + 1)], dtype=float)
+        D_x = (fact[1:, None] * E[1:]) @ (g[:, None] * Q)
+        # reference: χ_r(z, t) = Σ_k z^{2k+1}/(2k+1)! k! c_k (odd; even: 2k) at t
+        n_c = self.n_series + p + 1
+        odd = 1 if sysm.odd else 0
+        D_c = np.zeros((p, n_c))
+        if self.taylor is not None:
+            K = self.n_series + 1
+            powers = 2 * np.arange(K) + odd
+            lf = np.array([math.lgamma(k + 1) - math.lgamma(pw + 1) for k, pw in enumerate(powers)])
+            # α_k = T⁻¹[z^{pw}/pw!](1) k!  (y_r^(k) = k! c_k),  β_{n,k} = 2∫ φ_n z^{pw}/pw! k!
+            alpha = np.exp(lf) * np.array([1.0 + volterra_integral(
+                inverse, lambda zz, q=pw: zz ** q, [1.0], 96)[0] for pw in powers])
+            xg, wg = np.polynomial.legendre.leggauss(96)
+            zg = 0.5 * (xg + 1.0)
+            beta = 2.0 * (0.5 * wg * phi(zg[None, :], mu[:, None])) @ (
+                zg[:, None] ** powers[None, :]) * np.exp(lf)[None, :]          # (n_modes, K)
+            for j in range(1, p + 1):
+                # Taylor coefficient j of Σ_k α_k/k! y_r^(k)(t + s): Σ_k α_k C(k+j, j) c_{k+j}
+                for k in range(K):
+                    D_c[j - 1, k + j] += fact[j] * alpha[k] * math.comb(k + j, j)
+            D_c[:, :K] -= (fact[1:, None] * E[1:]) @ (g[:, None] * beta)
+        data = self._hold_cache[dt] = (np.ascontiguousarray(D_x), D_c)
+        return data
 
     # ------------------------------------------------------------------
     def _inputs(self, w, x):
@@ -229,25 +255,25 @@ class SolutionBasedController(Controller):
         c, lin = self.kappa_taylor(t, w, x)
         return np.array([self._u(t, c, lin)])
 
-    def control_derivatives(self, t, w, x, order=None):
-        """(order + 1,) [u, u', ..., u^(order)] at t along the continuous closed loop.
+    def control_hold(self, t, w, x, dt):
+        """(p + 1,) [u, u', ..., u^(p)] at t of the input polynomial over [t, t + dt].
 
-        u is :meth:`control`'s value; the derivatives are those of the input the
-        continuous-time feedback would apply from the current state on (module
-        docstring).  ``order`` <= ``hold_order`` (default ``hold_order``).
+        u is :meth:`control`'s value; the derivatives describe the input the
+        continuous-time closed loop applies over the next sample period (module
+        docstring); pass them to ``ParabolicPlant.step(u, dt, derivatives)``.
         """
-        order = self.hold_order if order is None else int(order)
-        if not 0 <= order <= self.hold_order:
-            raise SbcontrolError(f"order must be in 0..hold_order={self.hold_order}, got {order}")
+        if not self.hold_order:
+            raise SbcontrolError("control_hold needs hold_order > 0")
+        dt = float(dt)
+        if not (math.isfinite(dt) and dt > 0):
+            raise SbcontrolError(f"dt must be finite and positive, got {dt!r}")
         c, lin = self.kappa_taylor(t, w, x)
-        out = np.empty(order + 1)
+        D_x, D_c = self._hold_data(dt)
+        out = np.empty(self.hold_order + 1)
         out[0] = self._u(t, c, lin)
-        if order:
-            R, W = self._D
-            x = np.asarray(x, dtype=float).reshape(-1)
-            out[1:] = (R[:order] @ x) + W[:order] @ c
-            if not np.all(np.isfinite(out)):
-                raise SbcontrolError(f"input derivatives are not finite at t={t}")
+        out[1:] = matvec(D_x, np.asarray(x, dtype=float).reshape(-1)) + D_c @ c
+        if not np.all(np.isfinite(out)):
+            raise SbcontrolError(f"input polynomial is not finite at t={t}")
         return out
 
     def _u(self, t, c, lin):
