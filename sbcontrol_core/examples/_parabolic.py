@@ -20,8 +20,12 @@ def sin3(z):
 
 def parabolic_example(name, description, f, make_kappa, boundary0, actuation="dirichlet",
                       w0=(2.0, -2.0), r=20.0, x0=sin3, extra_parameters=(), t_end=5.0,
-                      dt=1e-3, gains=(("k0", 6.0), ("k1", 5.0))):
-    """Build an :class:`Example` for f(w, y), κ = make_kappa(params)."""
+                      dt=1e-3, gains=(("k0", 6.0), ("k1", 5.0)), make_w_ref=None):
+    """Build an :class:`Example` for f(w, y), κ = make_kappa(params).
+
+    ``make_w_ref(params) -> w_ref(t)`` (tracking examples): the planned ODE trajectory;
+    adds the diagnostics ``w_ref[i]`` and ``e_w`` = |w - w_ref| to ``varpi``.
+    """
     params = (
         Parameter("r", r, "reaction coefficient of x_t = x_zz + r x", "1/s", "both"),
         *(Parameter(g, v, f"ODE controller gain {g}", "1", "controller") for g, v in gains),
@@ -48,18 +52,28 @@ def parabolic_example(name, description, f, make_kappa, boundary0, actuation="di
                                        n_series=p["n_series"], gamma=p.get("gamma", 1.0))
 
     kappas = {}
+    n_w = len(w0)
+    names = ("varpi",)
+    if make_w_ref is not None:
+        names += tuple(f"w_ref[{i + 1}]" for i in range(n_w)) + ("e_w",)
 
     def diagnostics(t, out, u, p):
         # varpi = y - kappa(t, w): the term disturbing the target ODE (22a)/(3.38a)
         key = tuple(sorted(p.items()))
-        kappa = kappas.get(key)
-        if kappa is None:
-            kappa = kappas[key] = make_kappa(p)
-        return {"varpi": float(out["y"][0] - float(kappa(t, out["w"])))}
+        cached = kappas.get(key)
+        if cached is None:
+            cached = kappas[key] = (make_kappa(p), make_w_ref(p) if make_w_ref else None)
+        kappa, w_ref = cached
+        values = {"varpi": float(out["y"][0] - float(kappa(t, out["w"])))}
+        if w_ref is not None:
+            wr = np.asarray(w_ref(float(t)), dtype=float)
+            values.update({f"w_ref[{i + 1}]": float(wr[i]) for i in range(n_w)})
+            values["e_w"] = float(np.linalg.norm(np.asarray(out["w"]) - wr))
+        return values
 
     return Example(name=name, description=description, parameters=params,
                    make_plant=make_plant, make_controller=make_controller,
-                   diagnostics=diagnostics, diagnostic_names=("varpi",), t_end=t_end, dt=dt,
+                   diagnostics=diagnostics, diagnostic_names=names, t_end=t_end, dt=dt,
                    make_system=system, make_kappa=make_kappa, x0=x0)
 
 
