@@ -391,7 +391,8 @@ class PlantAdapter(_Adapter):
                                        lambda i: f"measurement eta{i + 1}(t) = x_+(1, t)",
                                        self._unit("eta"))
         last = self.eta_vrs[-1] if lay.n_eta else self.xinf_vrs[-1]
-        self._out_slice = slice(int(self.w_vrs[0]), int(last) + 1)
+        first = self.w_vrs[0] if lay.n_w else self.x_vrs[0]      # n_w = 0: no ODE outputs
+        self._out_slice = slice(int(first), int(last) + 1)
 
     def _make_core(self, params):
         return self.example.make_plant(params)
@@ -454,7 +455,8 @@ class ControllerAdapter(_Adapter):
             lambda i: "control input u(t_k) = control(t_k, w, x) from the inputs at the "
                       "communication point t_k, held over the step", self._unit("u"))
         self._dirty = True
-        self._in_slice = slice(int(self.w_vrs[0]), int(self.x_vrs[-1]) + 1)
+        first = self.w_vrs[0] if lay.n_w else self.x_vrs[0]      # n_w = 0: x only
+        self._in_slice = slice(int(first), int(self.x_vrs[-1]) + 1)
         assert self._in_slice.stop - self._in_slice.start == len(self.w_vrs) + len(self.x_vrs)
         self._u_is = np.zeros(len(self._values), dtype=bool)
         self._u_is[self.u_vrs] = True

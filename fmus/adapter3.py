@@ -162,7 +162,8 @@ class _Base3(Fmi3SlaveBase):
     def _plant_outputs(self, start):
         lay = self.layout
         xshape = (lay.M + 1,) if lay.n_x == 1 else (lay.n_x, lay.M + 1)
-        self._arr("w", (lay.n_w,), "output", lay.w_start, "ODE state w(t)")
+        if lay.n_w:          # n_w = 0 (no ODE): no w variable rather than a 0-size array
+            self._arr("w", (lay.n_w,), "output", lay.w_start, "ODE state w(t)")
         self._arr("x", xshape, "output", lay.x_start,
                   f"PDE state x(z_j, t) at z_j = j/{lay.M}, j = 0..{lay.M}")
         self._arr("y", (lay.n_y,), "output", lay.y_start, "boundary values the ODE sees")
@@ -172,7 +173,8 @@ class _Base3(Fmi3SlaveBase):
 
     def _write_outputs(self, out):
         lay = self.layout
-        self.w = np.asarray(out["w"], dtype=float).reshape(lay.n_w)
+        if lay.n_w:
+            self.w = np.asarray(out["w"], dtype=float).reshape(lay.n_w)
         self.x = np.asarray(out["x"], dtype=float).reshape(self.x.shape)
         self.y = np.asarray(out["y"], dtype=float).reshape(lay.n_y)
         self.x_inf = float(out["x_inf"])
@@ -364,7 +366,8 @@ class ControllerCS3(_Base3, CoSimulation):
         super().__init__(**kwargs)
         lay = self.layout
         xshape = (lay.M + 1,) if lay.n_x == 1 else (lay.n_x, lay.M + 1)
-        self._arr("w", (lay.n_w,), "input", lay.w_start, "measured ODE state w(t_k)")
+        if lay.n_w:
+            self._arr("w", (lay.n_w,), "input", lay.w_start, "measured ODE state w(t_k)")
         self._arr("x", xshape, "input", lay.x_start,
                   f"measured PDE state x(z_j, t_k) at z_j = j/{lay.M}")
         self._arr("u", self._u_shape(), "output", (lay.u_start or (0.0,) * lay.n_u)
@@ -386,7 +389,8 @@ class ControllerCS3(_Base3, CoSimulation):
     def _evaluate(self, t):
         lay = self.layout
         try:
-            u = np.asarray(self._core.control(t, np.asarray(self.w, dtype=float).copy(),
+            w = np.asarray(self.w, dtype=float).copy() if lay.n_w else np.zeros(0)
+            u = np.asarray(self._core.control(t, w,
                                               np.asarray(self.x, dtype=float)
                                               .reshape(lay.n_x, lay.M + 1).copy()),
                            dtype=float).ravel()
