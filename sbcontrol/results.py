@@ -79,13 +79,30 @@ def plot_closed_loop(result, path):
             ax.plot(t, cols[name], color="tab:red" if name == "u" else None, label=name)
     ax.set_ylabel("input")
     ax.legend(loc="upper right", fontsize=8)
+    # signals against their references on a linear axis (w_ref[i] dashed over w_i; with no
+    # ODE the flat output y and y_ref take the panel), the other diagnostics on a log axis
     ax = axes[n_x + 1]
+    diag = result.diagnostics
+    linear = {n for n in diag if n.startswith("w_ref[")}
     for i in range(result.w.shape[1]):
-        ax.plot(t, result.w[:, i], label=f"w{i + 1}")
-    ax.set_ylabel("ODE state")
-    ax.legend(loc="upper right", fontsize=8)
+        line, = ax.plot(t, result.w[:, i], label=f"w{i + 1}")
+        ref = diag.get(f"w_ref[{i + 1}]")
+        if ref is not None:
+            ax.plot(t, ref, "--", color=line.get_color(), label=f"w{i + 1} reference")
+    if result.w.shape[1]:
+        ax.set_ylabel("ODE state")
+    else:
+        for name, style in (("y", "-"), ("y_ref", "--")):
+            if name in diag:
+                linear.add(name)
+                ax.plot(t, diag[name], style, label=name)
+        ax.set_ylabel("flat output")
+    if ax.lines:
+        ax.legend(loc="upper right", fontsize=8)
     ax = axes[n_x + 2]
-    for name, col in result.diagnostics.items():
+    for name, col in diag.items():
+        if name in linear:
+            continue
         ax.semilogy(t, np.maximum(np.abs(col), 1e-16), label=f"|{name}|")
     ax.set_ylabel("diagnostics")
     ax.legend(loc="upper right", fontsize=8)

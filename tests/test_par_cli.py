@@ -43,3 +43,21 @@ def test_readme_python_examples_run(tmp_path, monkeypatch):
         scope = {}
         exec(compile(code, "README.md", "exec"), scope)   # noqa: S102 - our own docs
     assert (tmp_path / "out" / "csl2024" / "result.csv").exists()
+
+
+@pytest.mark.parametrize("name,columns", [
+    ("thesis-rd", ["time", "u", "x_inf", "y", "y_ref", "e_y"]),
+    ("rd-dirichlet", ["time", "u", "x_inf", "e_exact", "y"]),
+])
+def test_cli_no_ode_examples_write_their_columns(tmp_path, name, columns):
+    """n_w = 0: no w columns; the tracking error (or the error against the exact
+    solution) instead of varpi."""
+    out = tmp_path / name
+    assert main(["run", name, "--t-end", "0.2", "--dt", "0.002", "--out", str(out)]) == 0
+    cols = read_csv(out / "result.csv")
+    assert list(cols) == columns
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["final_w_norm"] == 0.0
+    assert (out / "closed_loop.png").stat().st_size > 10_000
+    if name == "thesis-rd":
+        np.testing.assert_allclose(cols["e_y"], cols["y"] - cols["y_ref"], atol=1e-15)
