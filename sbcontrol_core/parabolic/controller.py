@@ -162,6 +162,7 @@ class SolutionBasedController(Controller):
         if kappa is not None:
             self._check_kappa()
         self._hold_cache = {}
+        self._modal = self._modal_data() if self.hold_order else None
 
     def _check_kappa(self):
         w = np.zeros(self.system.n_w)
@@ -172,47 +173,57 @@ class SolutionBasedController(Controller):
         if val.size != 1:
             raise SbcontrolError(f"kappa(t, w) must return a scalar, got shape {val.shape}")
 
-    def _hold_data(self, dt):
-        """(D_x, D_c): [u', .., u^(p)] = D_x x + D_c c for the sample period dt."""
-        data = self._hold_cache.get(dt)
-        if data is not None:
-            return data
-        p, sysm, tr = self.hold_order, self.system, self.transformation
+    def _modal_data(self):
+        """dt-independent data of the input polynomial (module docstring).
+
+        μ_n, g_n = T⁻¹[φ_n](1), rows Q_n (b_n = Q_n x, b_n = 2∫φ_n x̄ by the sample
+        quadrature), and for a reference α_k (T⁻¹[z^{2k+1}/(2k+1)!](1) k!) and β_{n,k}
+        (modal coefficients of χ_r per Taylor coefficient c_k).
+        """
+        sysm, tr = self.system, self.transformation
         n_modes = max(4, min(self.M, 40))
         n = np.arange(1, n_modes + 1)
         mu = n * np.pi if sysm.odd else (n - 0.5) * np.pi         # φ_n = sin(μz) / cos(μz)
         phi = (lambda zz, m: np.sin(m * zz)) if sysm.odd else (lambda zz, m: np.cos(m * zz))
         inverse = Kernel(sysm.r, sysm.boundary0, inverse=True)
-        # g_n = T⁻¹[φ_n](1) (φ_n(1) = 0),  Q_n x = b_n = 2 ∫ φ_n x̄ (x̄ = T x, sample quadrature)
-        g = np.array([volterra_integral(inverse, lambda zz, m=m: phi(zz, m), [1.0], 96)[0]
-                      for m in mu])
+        xg, wg = np.polynomial.legendre.leggauss(96)
+        zg = 0.5 * (xg + 1.0)
+        l1 = inverse(np.ones_like(zg), zg) * 0.5 * wg              # ∫_0^1 l(1, ζ) · dζ
+        g = phi(zg[None, :], mu[:, None]) @ l1                     # φ_n(1) = 0
         Q = 2.0 * np.array([tr.quadrature.weights(lambda zz, m=m: phi(zz, m)) for m in mu]) @ tr.T
+        alpha = beta = None
+        if self.taylor is not None:
+            K = self.n_series + 1
+            powers = 2 * np.arange(K) + (1 if sysm.odd else 0)
+            lf = np.exp([math.lgamma(k + 1) - math.lgamma(pw + 1) for k, pw in enumerate(powers)])
+            zp = zg[:, None] ** powers[None, :]                    # (96, K)
+            alpha = lf * (1.0 + l1 @ zp)                           # z^pw(1) = 1
+            beta = 2.0 * (0.5 * wg * phi(zg[None, :], mu[:, None])) @ zp * lf[None, :]
+        return mu, g, Q, alpha, beta
+
+    def _hold_data(self, dt):
+        """(D_x, D_c): [u', .., u^(p)] = D_x x + D_c c for the sample period dt."""
+        data = self._hold_cache.get(dt)
+        if data is not None:
+            return data
+        p = self.hold_order
+        mu, g, Q, alpha, beta = self._modal
         # interpolation of e^{-λ s} - 1 at Chebyshev–Lobatto points s_i of [0, dt]
         s_nodes = 0.5 * dt * (1.0 - np.cos(np.pi * np.arange(p + 1) / p))
         V = np.vander(s_nodes, p + 1, increasing=True)
         E = np.linalg.solve(V, np.exp(-np.outer(s_nodes, mu ** 2)) - 1.0)   # (p+1, n_modes)
         fact = np.array([math.factorial(j) for j in range(p + 1)], dtype=float)
         D_x = (fact[1:, None] * E[1:]) @ (g[:, None] * Q)
-        # reference: χ_r(z, t) = Σ_k z^{2k+1}/(2k+1)! k! c_k (odd; even: 2k) at t
-        n_c = self.n_series + p + 1
-        odd = 1 if sysm.odd else 0
-        D_c = np.zeros((p, n_c))
-        if self.taylor is not None:
-            K = self.n_series + 1
-            powers = 2 * np.arange(K) + odd
-            lf = np.array([math.lgamma(k + 1) - math.lgamma(pw + 1) for k, pw in enumerate(powers)])
-            # α_k = T⁻¹[z^{pw}/pw!](1) k!  (y_r^(k) = k! c_k),  β_{n,k} = 2∫ φ_n z^{pw}/pw! k!
-            alpha = np.exp(lf) * np.array([1.0 + volterra_integral(
-                inverse, lambda zz, q=pw: zz ** q, [1.0], 96)[0] for pw in powers])
-            xg, wg = np.polynomial.legendre.leggauss(96)
-            zg = 0.5 * (xg + 1.0)
-            beta = 2.0 * (0.5 * wg * phi(zg[None, :], mu[:, None])) @ (
-                zg[:, None] ** powers[None, :]) * np.exp(lf)[None, :]          # (n_modes, K)
+        D_c = np.zeros((p, self.n_series + p + 1))
+        if alpha is not None:
+            K = alpha.size
             for j in range(1, p + 1):
                 # Taylor coefficient j of Σ_k α_k/k! y_r^(k)(t + s): Σ_k α_k C(k+j, j) c_{k+j}
                 for k in range(K):
                     D_c[j - 1, k + j] += fact[j] * alpha[k] * math.comb(k + j, j)
             D_c[:, :K] -= (fact[1:, None] * E[1:]) @ (g[:, None] * beta)
+        if len(self._hold_cache) > 16:
+            self._hold_cache.clear()
         data = self._hold_cache[dt] = (np.ascontiguousarray(D_x), D_c)
         return data
 
