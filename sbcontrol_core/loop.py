@@ -1,12 +1,15 @@
-"""In-process sampled closed loop (zero-order hold).
+"""The sampled closed loop (zero-order hold): one master algorithm, two I/O strategies.
 
-Master algorithm (the FMU orchestration in ``cosim.py`` follows it exactly):
-at every sample instant t_k = k * dt, k = 0..K,
+Master algorithm (:func:`run_master`): at every sample instant t_k = k * dt, k = 0..K,
 
 1. read the plant outputs at t_k,
 2. evaluate the controller on them: u_k = control(t_k, w(t_k), x(., t_k)),
 3. record row k = (t_k, u_k, w(t_k), x_inf(t_k), diagnostics(t_k)),
 4. if k < K, advance the plant over [t_k, t_k + dt] with u_k held.
+
+The I/O strategy says how outputs are read, the controller is asked and the plant
+is stepped: :class:`CoreIO` calls the core objects in-process; the FMU strategy
+of :mod:`sbcontrol.cosim` does the same through fmpy.
 """
 from __future__ import annotations
 
@@ -15,10 +18,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .base import SbcontrolError, check_positive
+from .base import PlantOutputs, SbcontrolError, check_positive
 from .examples import resolve_parameters
 
-__all__ = ["ClosedLoopResult", "Recorder", "run_closed_loop", "sample_count"]
+__all__ = ["ClosedLoopResult", "Recorder", "CoreIO", "run_master", "run_closed_loop",
+           "sample_count"]
 
 
 @dataclass
@@ -112,6 +116,54 @@ class Recorder:
             settings=settings)
 
 
+class CoreIO:
+    """I/O strategy of the in-process loop: the core plant and controller themselves.
+
+    A controller with an input polynomial (``hold_order`` > 0: parabolic, n_w = 0,
+    see ``SolutionBasedController.control_hold``) hands the plant u_k and its
+    derivatives over the sample period ``dt``, as FMI 2 input derivatives would; the
+    recorded u_k is the value at t_k.
+    """
+
+    def __init__(self, plant, controller, M: int, dt: float | None = None):
+        self.plant, self.controller, self.M = plant, controller, int(M)
+        self._hold = getattr(controller, "hold_order", 0) > 0
+        if self._hold and dt is None:
+            raise SbcontrolError("a controller with hold_order > 0 needs the sample period dt")
+        self.dt, self._derivatives = dt, None
+
+    def outputs(self) -> PlantOutputs:
+        return self.plant.outputs(self.M)
+
+    def control(self, t: float, out: PlantOutputs) -> np.ndarray:
+        if self._hold:
+            d = self.controller.control_hold(t, out.w, out.x, self.dt)
+            self._derivatives = d[1:]
+            return d[:1]
+        return np.asarray(self.controller.control(t, out.w, out.x), dtype=float)
+
+    def step(self, t: float, u, dt: float) -> None:
+        if self._hold:
+            self.plant.step(u, dt, self._derivatives)
+        else:
+            self.plant.step(u, dt)
+
+
+def run_master(io, recorder: Recorder, dt: float) -> Recorder:
+    """The master algorithm (module docstring) over ``recorder.times`` with ``io``."""
+    times = recorder.times
+    K = times.size - 1
+    for k in range(K + 1):
+        out = io.outputs()
+        c0 = _time.perf_counter()
+        u = io.control(times[k], out)
+        recorder.controller_time += _time.perf_counter() - c0
+        recorder.record(k, out, u)
+        if k < K:
+            io.step(times[k], u, dt)
+    return recorder
+
+
 def run_closed_loop(example, t_end=None, dt=None, M=30, params=None, progress=None):
     """Run the sampled closed loop of ``example`` in-process.
 
@@ -132,26 +184,7 @@ def run_closed_loop(example, t_end=None, dt=None, M=30, params=None, progress=No
     dt = example.dt if dt is None else dt
     K = sample_count(t_end, dt)
     values = resolve_parameters(example, params)
-    plant = example.make_plant(values)
-    controller = example.make_controller(values, M)
-    rec = Recorder(example, values, K, dt, progress)
-    # a controller with an input polynomial (hold_order > 0, parabolic n_w = 0) hands the
-    # plant u and its derivatives over the period, as FMI 2 input derivatives would
-    hold = getattr(controller, "hold_order", 0) > 0
-    for k in range(K + 1):
-        out = plant.outputs(M)
-        c0 = _time.perf_counter()
-        if hold:
-            d = controller.control_hold(rec.times[k], out["w"], out["x"], dt)
-            u = d[:1]
-        else:
-            u = np.asarray(controller.control(rec.times[k], out["w"], out["x"]), dtype=float)
-        rec.controller_time += _time.perf_counter() - c0
-        rec.record(k, out, u)
-        if k < K:
-            if hold:
-                plant.step(u, dt, d[1:])
-            else:
-                plant.step(u, dt)
+    io = CoreIO(example.make_plant(values), example.make_controller(values, M), M, dt)
+    rec = run_master(io, Recorder(example, values, K, dt, progress), dt)
     return rec.result({"t_end": float(t_end), "dt": float(dt), "M": int(M), "params": values,
                        "mode": "in-process"})
