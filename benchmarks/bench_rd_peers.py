@@ -30,14 +30,13 @@ from sbcontrol_core.examples import rd_dirichlet as rd
 from sbcontrol_core.loop import run_closed_loop
 
 T_END = 5.0
-LADDER = [  # (N_plant, M, dt, hold_order)
+LADDER = [  # (N_plant, M, dt, hold_order); p = 3 loses stability near dt = 0.1 at M = 30
     (24, 30, 1e-3, 0),
     (24, 30, 2e-4, 0),
     (24, 30, 1e-2, 1),
     (24, 30, 1e-2, 2),
-    (12, 10, 5e-2, 3),
+    (16, 16, 2e-2, 3),
     (16, 20, 2e-2, 3),
-    (20, 20, 2e-2, 3),
     (24, 30, 5e-2, 3),
     (24, 30, 2e-2, 3),
     (24, 30, 1e-2, 3),

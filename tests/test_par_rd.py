@@ -222,3 +222,73 @@ def test_csl_tracking_varpi_decays_at_target_rate_during_the_transition():
     m = (t >= 0.4) & (t <= 0.8)
     rate = -np.polyfit(t[m], np.log(np.abs(v[m])), 1)[0]
     assert rate == pytest.approx(np.pi ** 2, rel=0.03)
+
+
+@pytest.mark.parametrize("bc0", ["neumann", "dirichlet"])
+def test_neumann_actuation_tracking_error_obeys_robin_target(bc0):
+    """Remark 3.2, (3.15) with γ = 1 and y_r a Gevrey step: x̃ = T[x] - χ_r solves the
+    heat equation with x̃_z(1) + γ x̃(1) = 0, so from x̃0 = φ_1 - φ_2/2 (Robin modes
+    cos(μz), μ tan μ = γ, or sin(μz), μ cot μ = -γ) the tracking error is
+    e_y = Σ b_n φ_n'(0 or 0) e^{-μ_n² t}; the zero-order hold adds O(dt) (halving dt
+    halves the deviation)."""
+    from scipy.optimize import brentq
+
+    from sbcontrol_core.examples._parabolic import inverse_profile
+    if bc0 == "neumann":
+        mus = [brentq(lambda m: m * np.tan(m) - 1.0, a, b) for a, b in ((0.1, 1.5), (3.2, 4.6))]
+        mode = lambda zz, m: np.cos(m * zz)                                  # noqa: E731
+        trace = [1.0, 1.0]                                  # φ_n(0): y = x(0)
+    else:
+        mus = [brentq(lambda m: m * np.cos(m) + np.sin(m), a, b) for a, b in ((1.6, 3.1),
+                                                                             (4.7, 6.2))]
+        mode = lambda zz, m: np.sin(m * zz)                                  # noqa: E731
+        trace = list(mus)                                   # φ_n'(0): y = x_z(0)
+    b = [1.0, -0.5]
+    r = 10.0
+    x0 = inverse_profile(r, bc0, lambda zz: b[0] * mode(zz, mus[0]) + b[1] * mode(zz, mus[1]))
+    system = ParabolicSystem(r, None, 0, bc0, "neumann")
+    y_r = GevreyStep(0.0, 1.0, T=1.5, sigma=1.1, t0=0.5)
+    devs = []
+    for dt in (1e-3, 5e-4):
+        plant = ParabolicPlant(system, (), x0, N=24)
+        ctrl = SolutionBasedController(system, lambda t, w: y_r(t), M=30, gamma=1.0)
+        dev = 0.0
+        for k in range(int(round(2.5 / dt)) + 1):
+            t = k * dt
+            out = plant.outputs(30)
+            modal = sum(bn * tr * np.exp(-m ** 2 * t) for bn, tr, m in zip(b, trace, mus))
+            dev = max(dev, abs(out["y"][0] - y_r(t) - modal))
+            plant.step(ctrl.control(t, out["w"], out["x"]), dt)
+        devs.append(dev)
+    assert devs[0] / devs[1] == pytest.approx(2.0, rel=0.15)
+    assert devs[1] < 5e-3
+
+
+def _loop_matrix(dt, p, M=30, N=24):
+    """The sampled closed loop of rd-dirichlet as a linear map of (v, u_last) per period."""
+    ex = get_example("rd-dirichlet")
+    par = resolve_parameters(ex, {"N_plant": N, "hold_order": p})
+    plant, ctrl = ex.make_plant(par), ex.make_controller(par, M)
+    n = plant.v.size + 1
+    cols = []
+    for i in range(n):
+        e = np.eye(n)[i]
+        plant.v, plant.u_last = e[:-1].copy(), e[-1]
+        out = plant.outputs(M)
+        if p:
+            d = ctrl.control_hold(0.0, out["w"], out["x"], dt)
+            plant.step(d[0], dt, d[1:])
+        else:
+            plant.step(ctrl.control(0.0, out["w"], out["x"]), dt)
+        cols.append(np.append(plant.v, plant.u_last))
+    return np.array(cols).T
+
+
+@pytest.mark.parametrize("dt", [0.01, 0.02])
+def test_sampled_loop_with_input_polynomial_has_the_continuous_spectral_radius(dt):
+    """With the cubic input polynomial the sampled loop's slowest eigenvalue is that of
+    the continuous target system, e^{-π² dt} (to 1e-7); the zero-order hold's is not."""
+    rho = max(abs(np.linalg.eigvals(_loop_matrix(dt, 3))))
+    assert rho == pytest.approx(np.exp(-np.pi ** 2 * dt), rel=1e-7)
+    rho0 = max(abs(np.linalg.eigvals(_loop_matrix(dt, 0))))
+    assert abs(rho0 - np.exp(-np.pi ** 2 * dt)) > 1e-3

@@ -42,8 +42,12 @@ the derivatives at s = 0 of the degree-p polynomial that interpolates this
 predicted input at p + 1 Chebyshev–Lobatto points of [0, dt] (modal part) plus
 the exact Taylor polynomial of the feedforward T⁻¹[χ_r](1) (reference part); a
 plant that applies it as FMI 2 input derivatives follows the continuous loop
-up to the interpolation error O((λ dt)^{p+1}) of its slow modes (bounded for the
-fast ones: no explicit-Euler-type instability).
+up to the interpolation error O((λ dt)^{p+1}) of its slow modes.  (Taylor
+derivatives u^(m) = ∫ l ∂^{2m} x̄ instead would be an explicit scheme for the
+fast modes and diverge.)  Modes n <= M/2 (resolved by the samples) are used.
+Measured on rd-dirichlet (M = 30, p = 3), spectral radius of the sampled loop:
+e^{-π² dt} to 4e-9 at dt = 0.01 s, 0.98 at dt = 0.05 s, 2.3 at dt = 0.1 s
+(unstable; the zero-order hold is unstable already at 0.05 s: 5.0).
 """
 from __future__ import annotations
 
@@ -59,6 +63,8 @@ from .kernel import Kernel, volterra_integral
 from .system import ParabolicSystem
 
 __all__ = ["SolutionBasedController", "SampledTransformation", "series_weights"]
+
+
 
 
 def series_weights(n_series, odd, derivative=False):
@@ -181,7 +187,7 @@ class SolutionBasedController(Controller):
         (modal coefficients of χ_r per Taylor coefficient c_k).
         """
         sysm, tr = self.system, self.transformation
-        n_modes = max(4, min(self.M, 40))
+        n_modes = max(2, min(self.M // 2, 40))        # resolved by the M + 1 samples
         n = np.arange(1, n_modes + 1)
         mu = n * np.pi if sysm.odd else (n - 0.5) * np.pi         # φ_n = sin(μz) / cos(μz)
         phi = (lambda zz, m: np.sin(m * zz)) if sysm.odd else (lambda zz, m: np.cos(m * zz))
@@ -202,26 +208,27 @@ class SolutionBasedController(Controller):
         return mu, g, Q, alpha, beta
 
     def _hold_data(self, dt):
-        """(D_x, D_c): [u', .., u^(p)] = D_x x + D_c c for the sample period dt."""
+        """(D_x, D_c): [u, u', .., u^(p)] - [u_k, 0, ..] = D_x x + D_c c for the period dt."""
         data = self._hold_cache.get(dt)
         if data is not None:
             return data
         p = self.hold_order
         mu, g, Q, alpha, beta = self._modal
+        fact = np.array([math.factorial(j) for j in range(p + 1)], dtype=float)
         # interpolation of e^{-λ s} - 1 at Chebyshev–Lobatto points s_i of [0, dt]
         s_nodes = 0.5 * dt * (1.0 - np.cos(np.pi * np.arange(p + 1) / p))
         V = np.vander(s_nodes, p + 1, increasing=True)
         E = np.linalg.solve(V, np.exp(-np.outer(s_nodes, mu ** 2)) - 1.0)   # (p+1, n_modes)
-        fact = np.array([math.factorial(j) for j in range(p + 1)], dtype=float)
-        D_x = (fact[1:, None] * E[1:]) @ (g[:, None] * Q)
-        D_c = np.zeros((p, self.n_series + p + 1))
+        E[0] = 0.0                                 # s = 0 is a node: u_k itself
+        D_x = (fact[:, None] * E) @ (g[:, None] * Q)                        # (p+1, M+1)
+        D_c = np.zeros((p + 1, self.n_series + p + 1))
         if alpha is not None:
             K = alpha.size
             for j in range(1, p + 1):
                 # Taylor coefficient j of Σ_k α_k/k! y_r^(k)(t + s): Σ_k α_k C(k+j, j) c_{k+j}
                 for k in range(K):
-                    D_c[j - 1, k + j] += fact[j] * alpha[k] * math.comb(k + j, j)
-            D_c[:, :K] -= (fact[1:, None] * E[1:]) @ (g[:, None] * beta)
+                    D_c[j, k + j] += fact[j] * alpha[k] * math.comb(k + j, j)
+            D_c[:, :K] -= (fact[:, None] * E) @ (g[:, None] * beta)
         if len(self._hold_cache) > 16:
             self._hold_cache.clear()
         data = self._hold_cache[dt] = (np.ascontiguousarray(D_x), D_c)
@@ -280,9 +287,8 @@ class SolutionBasedController(Controller):
             raise SbcontrolError(f"dt must be finite and positive, got {dt!r}")
         c, lin = self.kappa_taylor(t, w, x)
         D_x, D_c = self._hold_data(dt)
-        out = np.empty(self.hold_order + 1)
-        out[0] = self._u(t, c, lin)
-        out[1:] = matvec(D_x, np.asarray(x, dtype=float).reshape(-1)) + D_c @ c
+        out = matvec(D_x, np.asarray(x, dtype=float).reshape(-1)) + D_c @ c
+        out[0] += self._u(t, c, lin)
         if not np.all(np.isfinite(out)):
             raise SbcontrolError(f"input polynomial is not finite at t={t}")
         return out
