@@ -284,6 +284,10 @@ def run_fmu_closed_loop(example, t_end=None, dt=None, M=30, params=None, progres
     dt = example.dt if dt is None else dt
     K = sample_count(t_end, dt)
     values = resolve_parameters(example, params)
+    for p in example.parameters:     # e.g. hold_order: the FMUs hold u constant
+        if p.target == "in-process" and values[p.name] != p.validate(p.default):
+            raise SbcontrolError(f"parameter {p.name} is in-process only; the FMU loop "
+                                 f"runs with its default {p.default!r}")
     paths = ensure_fmus(example, M, fmu_dir, module=module, extra_files=extra_files)
     plant = FmuInstance(paths["plant"], "plant")
     ctrl = None

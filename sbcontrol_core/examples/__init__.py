@@ -30,7 +30,9 @@ __all__ = ["Parameter", "Example", "register", "get_example", "example_names",
 class Parameter:
     """A scalar or vector parameter a user tunes at load time.
 
-    ``target`` says who reads it: ``"plant"``, ``"controller"`` or ``"both"``.
+    ``target`` says who reads it: ``"plant"``, ``"controller"`` or ``"both"``;
+    ``"in-process"``: only the in-process loop (no FMU parameter; the FMU loop rejects a
+    non-default value).
     A vector parameter of size s becomes the FMU parameters ``name[1..s]``.
     """
 

@@ -107,7 +107,7 @@ def rd_example(name, description, boundary0, r, x0, reference=None, t_end=5.0, d
         Parameter("N_plant", N_plant, "Chebyshev degree of the plant simulator", "1", "plant",
                   8, 200, integer=True),
         Parameter("hold_order", 0, "degree of the input polynomial over a sample period "
-                  "(0: zero-order hold; >0 in-process only)", "1", "controller", 0, 8,
+                  "(0: zero-order hold; > 0 in-process only)", "1", "in-process", 0, 8,
                   integer=True),
     ]
     if reference is not None:
