@@ -292,3 +292,25 @@ def test_sampled_loop_with_input_polynomial_has_the_continuous_spectral_radius(d
     assert rho == pytest.approx(np.exp(-np.pi ** 2 * dt), rel=1e-7)
     rho0 = max(abs(np.linalg.eigvals(_loop_matrix(dt, 0))))
     assert abs(rho0 - np.exp(-np.pi ** 2 * dt)) > 1e-3
+
+
+def test_user_given_reference_is_tracked_exactly():
+    """y_r(t) = a sin(ωt) written by the user inside κ(t, w) (traced with t' = 1): its
+    heat-flat parameterisation is χ_r(z, t) = a Im[e^{iωt} cosh(√(iω) z)], so from
+    x0 = T⁻¹[cos(πz/2) + χ_r(., 0)] the error is exactly e_y = e^{-π² t/4}."""
+    from sbcontrol_core.examples._parabolic import inverse_profile
+    from sbcontrol_core.loop import CoreIO
+    a, om, r = 0.3, 2.0, 10.0
+    chi0 = lambda zz: a * np.imag(np.cosh(np.sqrt(1j * om) * zz))          # noqa: E731
+    x0 = inverse_profile(r, "neumann", lambda zz: np.cos(np.pi * zz / 2) + chi0(zz))
+    system = ParabolicSystem(r, None, 0, "neumann")
+    plant = ParabolicPlant(system, (), x0, N=24)
+    ctrl = SolutionBasedController(system, lambda t, w: a * np.sin(om * t), M=30, hold_order=3)
+    dt, ts, es = 0.01, [], []
+    io = CoreIO(plant, ctrl, 30, dt)
+    for k in range(301):
+        out = io.outputs()
+        ts.append(k * dt)
+        es.append(out.y[0] - a * np.sin(om * k * dt))
+        io.step(k * dt, io.control(k * dt, out), dt)
+    np.testing.assert_allclose(es, np.exp(-np.pi ** 2 * np.array(ts) / 4), rtol=0, atol=1e-6)

@@ -3,8 +3,10 @@ from .controller import SampledTransformation, SolutionBasedController
 from .kernel import Kernel
 from .linear import LinearBacksteppingController, LinearTransformation, gain_profiles
 from .plant import ParabolicPlant
+from .reference import GevreyStep
 from .system import ParabolicSystem
+from .taylor import Signal
 
 __all__ = ["ParabolicSystem", "ParabolicPlant", "Kernel", "SolutionBasedController",
            "SampledTransformation", "LinearBacksteppingController", "LinearTransformation",
-           "gain_profiles"]
+           "gain_profiles", "GevreyStep", "Signal"]
