@@ -9,8 +9,9 @@ from fmu_support import fmu_exit_guard  # noqa: F401 (session fixture)
 from fmu_support import Instance3, build_kwargs, built, built3, example, fmu_dir
 
 
-@pytest.mark.parametrize("name", ["rd-dirichlet", "thesis-rd"])
-def test_no_ode_fmi2_loop_agrees_with_in_process(name):
+@pytest.mark.parametrize("name", ["rd-dirichlet", "thesis-rd", "csl2024-tracking"])
+def test_fmi2_loop_agrees_with_in_process(name):
+    """n_w = 0 examples and the PDE-ODE tracking example (κ(t, w) inside the FMU)."""
     from fmpy.validation import validate_fmu
 
     from sbcontrol.cosim import run_fmu_closed_loop
@@ -21,7 +22,7 @@ def test_no_ode_fmi2_loop_agrees_with_in_process(name):
     res = run_fmu_closed_loop(ex, t_end=0.1, M=30, fmu_dir=fmu_dir(name, 30),
                               **build_kwargs(name))
     a, b = ref.columns(), res.columns()
-    assert list(a) == list(b) and "w[1]" not in a
+    assert list(a) == list(b) and ("w[1]" in a) == (name == "csl2024-tracking")
     assert max(float(np.max(np.abs(a[k] - b[k]))) for k in a) <= 1e-9
     for role, path in built(name, 30).items():
         assert validate_fmu(str(path)) == [], role

@@ -14,6 +14,9 @@ of the flat output y (x(0, t) for Neumann, ∂z x(0, t) for Dirichlet at z = 0):
 (superposition, thesis 3.1.2), the series is the flatness-based feedforward
 (3.3) of the heat equation (Laroche et al. 1998), convergent for y_r of Gevrey
 class < 2, and the error x̃ = x̄ - χ obeys the target heat equation (3.8).
+Truncation: the series stops at k = n_series (default 60; y_r^(k) from Taylor
+arithmetic, exact to round-off); for the Gevrey steps of the examples
+(σ = 1.1, T >= 0.5 s) the omitted tail is below 1e-13 of the sum (tested).
 
 The time derivatives are those along the intermediate system (7)/(3.33), i.e.
 along w' = f(w, y_0(t)) with the flat output y_0 of x̄ = x - ∫k x, whose
