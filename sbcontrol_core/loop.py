@@ -117,19 +117,36 @@ class Recorder:
 
 
 class CoreIO:
-    """I/O strategy of the in-process loop: the core plant and controller themselves."""
+    """I/O strategy of the in-process loop: the core plant and controller themselves.
 
-    def __init__(self, plant, controller, M: int):
+    A controller with an input polynomial (``hold_order`` > 0: parabolic, n_w = 0,
+    see ``SolutionBasedController.control_hold``) hands the plant u_k and its
+    derivatives over the sample period ``dt``, as FMI 2 input derivatives would; the
+    recorded u_k is the value at t_k.
+    """
+
+    def __init__(self, plant, controller, M: int, dt: float | None = None):
         self.plant, self.controller, self.M = plant, controller, int(M)
+        self._hold = getattr(controller, "hold_order", 0) > 0
+        if self._hold and dt is None:
+            raise SbcontrolError("a controller with hold_order > 0 needs the sample period dt")
+        self.dt, self._derivatives = dt, None
 
     def outputs(self) -> PlantOutputs:
         return self.plant.outputs(self.M)
 
     def control(self, t: float, out: PlantOutputs) -> np.ndarray:
+        if self._hold:
+            d = self.controller.control_hold(t, out.w, out.x, self.dt)
+            self._derivatives = d[1:]
+            return d[:1]
         return np.asarray(self.controller.control(t, out.w, out.x), dtype=float)
 
     def step(self, t: float, u, dt: float) -> None:
-        self.plant.step(u, dt)
+        if self._hold:
+            self.plant.step(u, dt, self._derivatives)
+        else:
+            self.plant.step(u, dt)
 
 
 def run_master(io, recorder: Recorder, dt: float) -> Recorder:
@@ -167,7 +184,7 @@ def run_closed_loop(example, t_end=None, dt=None, M=30, params=None, progress=No
     dt = example.dt if dt is None else dt
     K = sample_count(t_end, dt)
     values = resolve_parameters(example, params)
-    io = CoreIO(example.make_plant(values), example.make_controller(values, M), M)
+    io = CoreIO(example.make_plant(values), example.make_controller(values, M), M, dt)
     rec = run_master(io, Recorder(example, values, K, dt, progress), dt)
     return rec.result({"t_end": float(t_end), "dt": float(dt), "M": int(M), "params": values,
                        "mode": "in-process"})

@@ -3,10 +3,20 @@
     u(t) = χ(1, t) + ∫_0^1 k(1, ζ) x(ζ, t) dζ                      (3)
 
 with χ the solution of the Cauchy problem (5) (Dirichlet at z = 0) or (3.35)
-(Neumann) driven by the ODE controller κ(w):
+(Neumann) driven by the ODE controller κ(t, w):
 
-    χ(z, t) = Σ_k z^{2k+1}/(2k+1)! d^k/dt^k κ(w(t))      (15)   Dirichlet
-    χ(z, t) = Σ_k z^{2k}/(2k)!     d^k/dt^k κ(w(t))      (3.39) Neumann
+    χ(z, t) = Σ_k z^{2k+1}/(2k+1)! d^k/dt^k κ(t, w(t))      (15)   Dirichlet
+    χ(z, t) = Σ_k z^{2k}/(2k)!     d^k/dt^k κ(t, w(t))      (3.39) Neumann
+
+Without an ODE (n_w = 0, thesis 3.1 and A.1.2) κ(t) = y_r(t) is the reference
+of the flat output y (x(0, t) for Neumann, ∂z x(0, t) for Dirichlet at z = 0):
+χ = Σ z^{2k}/(2k)! y_r^(k) + ∫_0^z k(z, ζ) x dζ solves the Cauchy problem (3.7)
+(superposition, thesis 3.1.2), the series is the flatness-based feedforward
+(3.3) of the heat equation (Laroche et al. 1998), convergent for y_r of Gevrey
+class < 2, and the error x̃ = x̄ - χ obeys the target heat equation (3.8).
+Truncation: the series stops at k = n_series (default 60; y_r^(k) from Taylor
+arithmetic, exact to round-off); for the Gevrey steps of the examples
+(σ = 1.1, T >= 0.5 s) the omitted tail is below 1e-13 of the sum (tested).
 
 The time derivatives are those along the intermediate system (7)/(3.33), i.e.
 along w' = f(w, y_0(t)) with the flat output y_0 of x̄ = x - ∫k x, whose
@@ -15,8 +25,8 @@ derivatives are the flat coordinates y_k (16)/(3.43).  Per sample:
 1. one matrix-vector product maps the M + 1 samples to the flat coordinates
    (preliminary transformation (6) composed with the least-squares fit) and
    to the backstepping integral ∫_0^1 k(1, ζ) x dζ;
-2. Taylor arithmetic (``sbcontrol_core.taylor``) gives the Taylor coefficients
-   c_k of κ(w(t + s)) exactly, so d^k/dt^k κ = k! c_k (18);
+2. Taylor arithmetic (``parabolic.taylor``) gives the Taylor coefficients
+   c_k of κ(t + s, w(t + s)) exactly, so d^k/dt^k κ = k! c_k (18);
 3. χ(1, t) = Σ_k c_k k!/(2k+1)! (odd) or Σ_k c_k k!/(2k)! (even) up to
    k = n_series (33).
 
@@ -24,6 +34,23 @@ With Neumann actuation x_z(1) = u (thesis Remark 3.2) the target boundary
 condition is x̌_z(1) + γ x̌(1) = 0:
 
     u = k(1,1) x(1) + ∫_0^1 k_z(1, ζ) x dζ + χ_z(1) - γ (x̄(1) - χ(1))   (cf. (3.15))
+
+Input polynomial over a sample period (``control_hold``; n_w = 0, Dirichlet
+actuation): a zero-order hold leaves x̃(1, t) = u_k - χ(1, t) = O(dt u̇), an
+O(dt) error no feedback can remove.  For the linear loop the continuous-time
+closed loop is known exactly: x̃ = x̄ - χ_r solves the heat equation with
+homogeneous data (3.8), x̃(t + s) = Σ_n e^{-λ_n s} b_n φ_n, and
+u = x(1) = T⁻¹[x̃ + χ_r](1) (l the inverse kernel).  ``control_hold`` returns
+the derivatives at s = 0 of the degree-p polynomial that interpolates this
+predicted input at p + 1 Chebyshev–Lobatto points of [0, dt] (modal part) plus
+the exact Taylor polynomial of the feedforward T⁻¹[χ_r](1) (reference part); a
+plant that applies it as FMI 2 input derivatives follows the continuous loop
+up to the interpolation error O((λ dt)^{p+1}) of its slow modes.  (Taylor
+derivatives u^(m) = ∫ l ∂^{2m} x̄ instead would be an explicit scheme for the
+fast modes and diverge.)  Modes n <= M/2 (resolved by the samples) are used.
+Measured on rd-dirichlet (M = 30, p = 3), spectral radius of the sampled loop:
+e^{-π² dt} to 4e-9 at dt = 0.01 s, 0.98 at dt = 0.05 s, 2.3 at dt = 0.1 s
+(unstable; the zero-order hold is unstable already at 0.05 s: 5.0).
 """
 from __future__ import annotations
 
@@ -35,10 +62,12 @@ from ..base import Controller, SbcontrolError, as_finite_vector, check_finite
 from ..linalg import matvec
 from .taylor import TaylorODE
 from .flat import FlatCoordinateFit, SampleQuadrature, sample_grid
-from .kernel import Kernel
+from .kernel import Kernel, volterra_integral
 from .system import ParabolicSystem
 
 __all__ = ["SolutionBasedController", "SampledTransformation", "series_weights"]
+
+
 
 
 def series_weights(n_series, odd, derivative=False):
@@ -85,8 +114,12 @@ class SolutionBasedController(Controller):
     Parameters
     ----------
     system : ParabolicSystem
-    kappa : callable
-        ODE controller κ(w) -> scalar (Assumption 1), analytic, numpy functions.
+    kappa : callable or None
+        ODE controller κ(t, w) -> scalar (Assumption 1; time first, a tracking
+        controller may depend on t), analytic, numpy functions and
+        :class:`~sbcontrol_core.parabolic.taylor.Signal` references of t.  For
+        n_w = 0, κ(t, w) = y_r(t) is the reference of the flat output (w is
+        empty); None means y_r = 0 (pure stabilisation, no Taylor arithmetic).
     M : int
         The controller sees x(z_j), z_j = j / M, j = 0..M.
     n_fit : int
@@ -96,15 +129,25 @@ class SolutionBasedController(Controller):
         Keep n_series >= 4 n_fit (see README: shorter series diverge).
     gamma : float
         Robin gain γ > 0 of the target system for Neumann actuation (3.15).
+    hold_order : int
+        Degree p of the input polynomial of :meth:`control_hold` (n_w = 0 and
+        Dirichlet actuation only; default 0: zero-order hold).
     """
 
-    def __init__(self, system, kappa, M=30, n_fit=12, n_series=60, gamma=1.0):
+    def __init__(self, system, kappa, M=30, n_fit=12, n_series=60, gamma=1.0, hold_order=0):
         if not isinstance(system, ParabolicSystem):
             raise SbcontrolError("system must be a ParabolicSystem")
-        if not callable(kappa):
-            raise SbcontrolError("kappa must be callable kappa(w)")
+        if kappa is None and system.n_w:
+            raise SbcontrolError("kappa(t, w) is required when the system has an ODE")
+        if kappa is not None and not callable(kappa):
+            raise SbcontrolError("kappa must be callable kappa(t, w)")
         if int(n_series) != n_series or n_series < 1:
             raise SbcontrolError(f"n_series must be a positive integer, got {n_series!r}")
+        if int(hold_order) != hold_order or hold_order < 0:
+            raise SbcontrolError(f"hold_order must be a non-negative integer, got {hold_order!r}")
+        if hold_order and (system.actuation != "dirichlet" or system.n_w):
+            raise SbcontrolError("an input polynomial (hold_order > 0) needs n_w = 0 and "
+                                 "Dirichlet actuation")
         gamma = float(gamma)
         if system.actuation == "neumann" and not (np.isfinite(gamma) and gamma > 0):
             raise SbcontrolError(f"gamma must be finite and > 0, got {gamma!r}")
@@ -112,9 +155,11 @@ class SolutionBasedController(Controller):
         self.M, self.n_u = int(M), 1
         self.z = sample_grid(self.M)
         self.n_fit, self.n_series = int(n_fit), int(n_series)
+        self.hold_order = int(hold_order)
         self.transformation = SampledTransformation(system.r, system.boundary0, self.M)
         self.fit = FlatCoordinateFit(self.M, self.n_fit, odd=system.odd)
-        self.taylor = TaylorODE(system.f, kappa, system.n_w, self.n_series)
+        self.taylor = None if kappa is None else TaylorODE(
+            system.f, kappa, system.n_w, self.n_series + self.hold_order)
         tr = self.transformation
         rows = [self.fit.matrix @ tr.T, tr.integral[None, :]]
         if system.actuation == "neumann":
@@ -123,16 +168,74 @@ class SolutionBasedController(Controller):
         self._omega = series_weights(self.n_series, system.odd)
         self._omega_dz = series_weights(self.n_series, system.odd, derivative=True)
         self._state_attrs = ()
-        self._check_kappa()
+        if kappa is not None:
+            self._check_kappa()
+        self._hold_cache = {}
+        self._modal = self._modal_data() if self.hold_order else None
 
     def _check_kappa(self):
         w = np.zeros(self.system.n_w)
         try:
-            val = np.asarray(self.kappa(w), dtype=float)
+            val = np.asarray(self.kappa(0.0, w), dtype=float)
         except Exception as exc:  # noqa: BLE001
-            raise SbcontrolError(f"kappa(w) raised {type(exc).__name__}: {exc}") from exc
+            raise SbcontrolError(f"kappa(t, w) raised {type(exc).__name__}: {exc}") from exc
         if val.size != 1:
-            raise SbcontrolError(f"kappa(w) must return a scalar, got shape {val.shape}")
+            raise SbcontrolError(f"kappa(t, w) must return a scalar, got shape {val.shape}")
+
+    def _modal_data(self):
+        """dt-independent data of the input polynomial (module docstring).
+
+        μ_n, g_n = T⁻¹[φ_n](1), rows Q_n (b_n = Q_n x, b_n = 2∫φ_n x̄ by the sample
+        quadrature), and for a reference α_k (T⁻¹[z^{2k+1}/(2k+1)!](1) k!) and β_{n,k}
+        (modal coefficients of χ_r per Taylor coefficient c_k).
+        """
+        sysm, tr = self.system, self.transformation
+        n_modes = max(2, min(self.M // 2, 40))        # resolved by the M + 1 samples
+        n = np.arange(1, n_modes + 1)
+        mu = n * np.pi if sysm.odd else (n - 0.5) * np.pi         # φ_n = sin(μz) / cos(μz)
+        phi = (lambda zz, m: np.sin(m * zz)) if sysm.odd else (lambda zz, m: np.cos(m * zz))
+        inverse = Kernel(sysm.r, sysm.boundary0, inverse=True)
+        xg, wg = np.polynomial.legendre.leggauss(96)
+        zg = 0.5 * (xg + 1.0)
+        l1 = inverse(np.ones_like(zg), zg) * 0.5 * wg              # ∫_0^1 l(1, ζ) · dζ
+        g = phi(zg[None, :], mu[:, None]) @ l1                     # φ_n(1) = 0
+        Q = 2.0 * np.array([tr.quadrature.weights(lambda zz, m=m: phi(zz, m)) for m in mu]) @ tr.T
+        alpha = beta = None
+        if self.taylor is not None:
+            K = self.n_series + 1
+            powers = 2 * np.arange(K) + (1 if sysm.odd else 0)
+            lf = np.exp([math.lgamma(k + 1) - math.lgamma(pw + 1) for k, pw in enumerate(powers)])
+            zp = zg[:, None] ** powers[None, :]                    # (96, K)
+            alpha = lf * (1.0 + l1 @ zp)                           # z^pw(1) = 1
+            beta = 2.0 * (0.5 * wg * phi(zg[None, :], mu[:, None])) @ zp * lf[None, :]
+        return mu, g, Q, alpha, beta
+
+    def _hold_data(self, dt):
+        """(D_x, D_c): [u, u', .., u^(p)] - [u_k, 0, ..] = D_x x + D_c c for the period dt."""
+        data = self._hold_cache.get(dt)
+        if data is not None:
+            return data
+        p = self.hold_order
+        mu, g, Q, alpha, beta = self._modal
+        fact = np.array([math.factorial(j) for j in range(p + 1)], dtype=float)
+        # interpolation of e^{-λ s} - 1 at Chebyshev–Lobatto points s_i of [0, dt]
+        s_nodes = 0.5 * dt * (1.0 - np.cos(np.pi * np.arange(p + 1) / p))
+        V = np.vander(s_nodes, p + 1, increasing=True)
+        E = np.linalg.solve(V, np.exp(-np.outer(s_nodes, mu ** 2)) - 1.0)   # (p+1, n_modes)
+        E[0] = 0.0                                 # s = 0 is a node: u_k itself
+        D_x = (fact[:, None] * E) @ (g[:, None] * Q)                        # (p+1, M+1)
+        D_c = np.zeros((p + 1, self.n_series + p + 1))
+        if alpha is not None:
+            K = alpha.size
+            for j in range(1, p + 1):
+                # Taylor coefficient j of Σ_k α_k/k! y_r^(k)(t + s): Σ_k α_k C(k+j, j) c_{k+j}
+                for k in range(K):
+                    D_c[j, k + j] += fact[j] * alpha[k] * math.comb(k + j, j)
+            D_c[:, :K] -= (fact[:, None] * E) @ (g[:, None] * beta)
+        if len(self._hold_cache) > 16:
+            self._hold_cache.clear()
+        data = self._hold_cache[dt] = (np.ascontiguousarray(D_x), D_c)
+        return data
 
     # ------------------------------------------------------------------
     def _inputs(self, w, x):
@@ -142,20 +245,26 @@ class SolutionBasedController(Controller):
             raise SbcontrolError(f"x must hold the M+1={self.M + 1} samples, got {x.size}")
         return w, x
 
-    def kappa_taylor(self, w, x):
-        """Taylor coefficients c_0..c_N of κ(w(t+s)) and the linear terms L x."""
+    def kappa_taylor(self, t, w, x):
+        """Taylor coefficients c_0..c_N of κ(t+s, w(t+s)) and the linear terms L x.
+
+        N = n_series + hold_order; c is zero if there is no κ (n_w = 0, y_r = 0).
+        """
         w, x = self._inputs(w, x)
         lin = matvec(self._L, x)
-        return self.taylor.coefficients(w, lin[: self.n_fit]), lin
+        if self.taylor is None:
+            return np.zeros(self.n_series + self.hold_order + 1), lin
+        return self.taylor.coefficients(w, lin[: self.n_fit], float(t)), lin
 
-    def lie_derivatives(self, w, x):
-        """φ_k = d^k/dt^k κ(w(t)), k = 0..n_series (18)/(3.44)."""
-        c, _ = self.kappa_taylor(w, x)
+    def lie_derivatives(self, t, w, x):
+        """φ_k = d^k/dt^k κ(t, w(t)), k = 0..N (18)/(3.44)."""
+        c, _ = self.kappa_taylor(t, w, x)
         return c * np.array([math.factorial(k) for k in range(c.size)], dtype=float)
 
-    def chi(self, w, x, z):
+    def chi(self, t, w, x, z):
         """χ(z, t) of the Cauchy problem (5)/(3.35) by the truncated series (33)."""
-        c, _ = self.kappa_taylor(w, x)
+        c, _ = self.kappa_taylor(t, w, x)
+        c = c[: self.n_series + 1]
         z = np.asarray(z, dtype=float)
         k = np.arange(c.size)
         power = 2 * k + (1 if self.system.odd else 0)
@@ -164,7 +273,31 @@ class SolutionBasedController(Controller):
                       axis=0).reshape(z.shape)
 
     def control(self, t, w, x):
-        c, lin = self.kappa_taylor(w, x)
+        c, lin = self.kappa_taylor(t, w, x)
+        return np.array([self._u(t, c, lin)])
+
+    def control_hold(self, t, w, x, dt):
+        """(p + 1,) [u, u', ..., u^(p)] at t of the input polynomial over [t, t + dt].
+
+        u is :meth:`control`'s value; the derivatives describe the input the
+        continuous-time closed loop applies over the next sample period (module
+        docstring); pass them to ``ParabolicPlant.step(u, dt, derivatives)``.
+        """
+        if not self.hold_order:
+            raise SbcontrolError("control_hold needs hold_order > 0")
+        dt = float(dt)
+        if not (math.isfinite(dt) and dt > 0):
+            raise SbcontrolError(f"dt must be finite and positive, got {dt!r}")
+        c, lin = self.kappa_taylor(t, w, x)
+        D_x, D_c = self._hold_data(dt)
+        out = matvec(D_x, np.asarray(x, dtype=float).reshape(-1)) + D_c @ c
+        out[0] += self._u(t, c, lin)
+        if not np.all(np.isfinite(out)):
+            raise SbcontrolError(f"input polynomial is not finite at t={t}")
+        return out
+
+    def _u(self, t, c, lin):
+        c = c[: self.n_series + 1]
         chi1 = float(self._omega @ c)
         if self.system.actuation == "dirichlet":
             u = chi1 + lin[self.n_fit]                                  # (3), (3.47)
@@ -175,4 +308,4 @@ class SolutionBasedController(Controller):
             raise SbcontrolError(
                 f"controller output is not finite at t={t} (series diverged: increase "
                 f"n_series relative to n_fit={self.n_fit})")
-        return np.array([u])
+        return u
