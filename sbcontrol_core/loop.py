@@ -18,7 +18,8 @@ import numpy as np
 from .base import SbcontrolError, check_positive
 from .examples import resolve_parameters
 
-__all__ = ["ClosedLoopResult", "Recorder", "run_closed_loop", "sample_count"]
+__all__ = ["ClosedLoopResult", "ClosedLoopAborted", "Recorder", "run_closed_loop",
+           "sample_count"]
 
 
 @dataclass
@@ -70,6 +71,22 @@ def sample_count(t_end, dt):
     return K
 
 
+class ClosedLoopAborted(SbcontrolError):
+    """A plant or controller call failed mid-run; ``result`` holds the rows recorded before.
+
+    Attributes
+    ----------
+    result : ClosedLoopResult
+        Rows 0..n-1 recorded before the failing call (n may be 0).
+    cause : SbcontrolError
+        The error of the failing call.
+    """
+
+    def __init__(self, message, result, cause):
+        super().__init__(message)
+        self.result, self.cause = result, cause
+
+
 class Recorder:
     """Collects the rows of the master algorithm (shared by the in-process and FMU loops).
 
@@ -89,27 +106,36 @@ class Recorder:
 
     def record(self, k, out, u):
         """Store row k from the plant outputs ``out`` (dict of Plant.outputs) and u_k."""
+        diag = self.example.diagnostics(self.times[k], out, u, self.values)
         self.u.append(u)
         self.w.append(out["w"])
         self.x_inf.append(out["x_inf"])
         self.x.append(out["x"])
-        for name, value in self.example.diagnostics(self.times[k], out, u, self.values).items():
+        for name, value in diag.items():
             self.diag[name].append(value)
         if self._bar is not None:
             self._bar.update(1)
 
     def result(self, settings):
-        """The :class:`ClosedLoopResult` (closes the progress bar)."""
+        """The :class:`ClosedLoopResult` of the rows recorded so far (closes the bar)."""
         wall = _time.perf_counter() - self._wall0
         if self._bar is not None:
             self._bar.close()
-        n = self.times.size
+            self._bar = None
+        n = len(self.u)
         return ClosedLoopResult(
-            example=self.example.name, time=self.times, u=np.array(self.u),
+            example=self.example.name, time=self.times[:n], u=np.array(self.u),
             w=np.array(self.w), x_inf=np.array(self.x_inf, dtype=float),
             diagnostics={k: np.array(v, dtype=float) for k, v in self.diag.items()},
-            x=np.array(self.x), wall_time=wall, controller_time=self.controller_time / n,
-            settings=settings)
+            x=np.array(self.x), wall_time=wall,
+            controller_time=self.controller_time / n if n else float("nan"), settings=settings)
+
+    def aborted(self, exc, settings):
+        """:class:`ClosedLoopAborted` for ``exc``, keeping the rows recorded before it."""
+        n = len(self.u)
+        t = self.times[min(n, self.times.size - 1)]
+        return ClosedLoopAborted(f"closed loop stopped at t = {t:g} s after {n} recorded "
+                                 f"samples: {exc}", self.result(settings), exc)
 
 
 def run_closed_loop(example, t_end=None, dt=None, M=30, params=None, progress=None):
@@ -127,6 +153,12 @@ def run_closed_loop(example, t_end=None, dt=None, M=30, params=None, progress=No
     progress : callable, optional
         ``progress(total, label)`` returns a bar with ``update(n)`` and ``close()``
         (the command line passes a tqdm factory; the core imports no UI library).
+
+    Raises
+    ------
+    ClosedLoopAborted
+        A plant or controller call raised :class:`SbcontrolError` mid-run; its
+        ``result`` holds the rows recorded before.
     """
     t_end = example.t_end if t_end is None else t_end
     dt = example.dt if dt is None else dt
@@ -134,14 +166,18 @@ def run_closed_loop(example, t_end=None, dt=None, M=30, params=None, progress=No
     values = resolve_parameters(example, params)
     plant = example.make_plant(values)
     controller = example.make_controller(values, M)
+    settings = {"t_end": float(t_end), "dt": float(dt), "M": int(M), "params": values,
+                "mode": "in-process"}
     rec = Recorder(example, values, K, dt, progress)
-    for k in range(K + 1):
-        out = plant.outputs(M)
-        c0 = _time.perf_counter()
-        u = np.asarray(controller.control(rec.times[k], out["w"], out["x"]), dtype=float)
-        rec.controller_time += _time.perf_counter() - c0
-        rec.record(k, out, u)
-        if k < K:
-            plant.step(u, dt)
-    return rec.result({"t_end": float(t_end), "dt": float(dt), "M": int(M), "params": values,
-                       "mode": "in-process"})
+    try:
+        for k in range(K + 1):
+            out = plant.outputs(M)
+            c0 = _time.perf_counter()
+            u = np.asarray(controller.control(rec.times[k], out["w"], out["x"]), dtype=float)
+            rec.controller_time += _time.perf_counter() - c0
+            rec.record(k, out, u)
+            if k < K:
+                plant.step(u, dt)
+    except SbcontrolError as exc:     # keep what was computed (the caller reports it)
+        raise rec.aborted(exc, settings) from exc
+    return rec.result(settings)

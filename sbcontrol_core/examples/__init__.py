@@ -100,6 +100,9 @@ class Example:
         their own loops from an example's data.
     x0 : callable, optional
         Initial PDE profile z -> x(z, 0).
+    w_reference : callable, optional
+        ``w_reference(params)`` -> None (stabilise w = 0) or a callable t -> w_r(t), shape
+        (n_w,): the planned ODE reference the loop tracks (figures, tracking error).
     module : str
         The module that registered the example (filled in by :func:`register`).
     """
@@ -120,6 +123,7 @@ class Example:
     make_system: Callable | None = None
     make_kappa: Callable | None = None
     x0: Callable | None = None
+    w_reference: Callable | None = None
     module: str = ""
 
     def parameter(self, name: str) -> Parameter:

@@ -144,6 +144,13 @@ def _kappa_of(params):
     return kappa_tracking if int(params.get("tracking", 0)) else kappa
 
 
+def _w_reference(params):
+    """w_r(t) of the planned flat output with ``tracking=1``, else None (w_r = 0)."""
+    if not int(params.get("tracking", 0)):
+        return None
+    return lambda t: flat_reference(float(t))[0]
+
+
 _SYSTEM = None
 
 
@@ -258,6 +265,7 @@ EXAMPLE = register(Example(
                 "when sensor_average = 1, the default)",
     make_system=lambda params: system(),
     make_kappa=_kappa_of,
+    w_reference=_w_reference,
 ))
 
 
