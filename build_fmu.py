@@ -4,7 +4,10 @@
     python build_fmu.py                      # every available example, M = 30
     python build_fmu.py csl2024 --M 30 60    # selected examples and sample counts
     python build_fmu.py --fmi3               # also the FMI 3.0 variants (pythonfmu3)
-    python build_fmu.py --out DIR            # DIR/M<M>/ instead of fmus/build/M<M>/
+    python build_fmu.py --out ROOT           # ROOT/M<M>/ instead of fmus/build/M<M>/
+
+``--out ROOT`` is a root: the FMUs of each M go to ``ROOT/M<M>/`` (one folder per M, as
+several M may be built at once); ``sbcontrol run EXAMPLE --fmu --fmu-dir ROOT`` uses them.
 
 Output (default ``fmus/build/M<M>/``):
     <example>_plant.fmu, <example>_controller.fmu   FMI 2.0 CS
@@ -26,11 +29,16 @@ def main(argv=None):
     from fmus import build
 
     available = build.available_examples()
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    from sbcontrol.cli import M_MAX
+
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                     epilog=__doc__.split("\n\n")[2])
     parser.add_argument("examples", nargs="*", help=f"examples (default: all of {available})")
     parser.add_argument("--M", type=int, nargs="+", default=[30],
-                        help="PDE samples z_j = j/M exposed by the FMUs (default 30)")
-    parser.add_argument("--out", default=None, help="output root (default fmus/build)")
+                        help="sensor resolution: the FMUs exchange the PDE state at the M+1 "
+                             f"points z = j/M, 2 <= M <= {M_MAX} (default 30)")
+    parser.add_argument("--out", default=None, metavar="ROOT",
+                        help="output root: the FMUs go to ROOT/M<M>/ (default fmus/build)")
     parser.add_argument("--fmi3", action="store_true", help="also build the FMI 3.0 FMUs")
     parser.add_argument("--validate", action="store_true", help="run fmpy validate on each FMU")
     args = parser.parse_args(argv)
@@ -38,6 +46,9 @@ def main(argv=None):
     unknown = [n for n in names if n not in available]
     if unknown:
         parser.error(f"unknown or unavailable examples {unknown}; available: {available}")
+    bad = [M for M in args.M if not 2 <= M <= M_MAX]
+    if bad:
+        parser.error(f"--M {bad}: must be between 2 and {M_MAX}")
     problems = 0
     for M in args.M:
         out_dir = Path(args.out) / f"M{M}" if args.out else build.default_build_dir(M)
@@ -54,6 +65,7 @@ def main(argv=None):
                     problems += len(found)
                     line += "  valid" if not found else f"  PROBLEMS: {found}"
                 print(line)
+        print(f"FMUs for M = {M} are in {out_dir}/")
     return 1 if problems else 0
 
 
