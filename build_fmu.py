@@ -27,10 +27,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 def main(argv=None):
     from fmus import build
-
-    available = build.available_examples()
     from sbcontrol.cli import M_MAX
 
+    available = build.available_examples()
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                      epilog=__doc__.split("\n\n")[2])
     parser.add_argument("examples", nargs="*", help=f"examples (default: all of {available})")
@@ -55,8 +54,7 @@ def main(argv=None):
         for name in names:
             paths = dict(build.build_example(name, M, out_dir))
             if args.fmi3:
-                from fmus import build3
-                paths.update(build3.build_example3(name, M, out_dir / "fmi3"))
+                paths.update(build.build_example(name, M, out_dir / "fmi3", fmi=3))
             for role, path in paths.items():
                 line = f"{name:18s} M={M:<4d} {role:14s} {path}"
                 if args.validate:

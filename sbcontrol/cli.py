@@ -270,6 +270,9 @@ def _run(args):
             result = run_closed_loop(example, t_end=t_end, dt=dt, M=M, params=params,
                                      progress=progress_bar)
     except ClosedLoopAborted as exc:
+        if not exc.settings:                 # the FMU loop does not fill them in
+            exc.settings = {"t_end": float(t_end), "dt": float(dt), "M": int(M),
+                            "params": values, "mode": "fmu" if args.fmu else "in-process"}
         result, stopped = exc.result, str(exc)
         if result.time.size == 0:
             print(f"sbcontrol: error: {stopped}", file=sys.stderr)
