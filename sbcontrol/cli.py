@@ -226,7 +226,8 @@ def _show(example):
 def _summary_line(info, out):
     s = info["settings"]
     dt = s["dt"]
-    head = (f"{info['example']} ({s['mode']}, dt = {dt * 1e3:g} ms, M = {s['M']}): "
+    changed = "".join(f", {c}" for c in info.get("changed_parameters", ()))
+    head = (f"{info['example']} ({s['mode']}, dt = {dt * 1e3:g} ms, M = {s['M']}{changed}): "
             f"t = 0..{info['t_end']:g} s")
     if "final_tracking_error" in info:
         state = f"|w(T) - w_r(T)| = {info['final_tracking_error']:.3e}"
@@ -280,8 +281,9 @@ def _run(args):
     info = write_results(result, args.out, plot=not args.no_plot, stopped=stopped)
     print(_summary_line(info, args.out), flush=True)
     if info["status"] != "ok":
-        print(f"sbcontrol: {info['status']}: {info['status_message']} "
-              f"(the {info['samples']} samples computed are in {args.out})", file=sys.stderr)
+        what = "the closed loop diverged: " if info["status"] == "diverged" else ""
+        print(f"sbcontrol: {what}{info['status_message']}; the {info['samples']} samples "
+              f"computed are in {args.out}", file=sys.stderr)
         return EXIT_DIVERGED
     return EXIT_OK
 

@@ -103,6 +103,7 @@ def summary(result, stopped=None):
         out["controller_time_per_evaluation_s"] = float(result.controller_time)
     for name, col in result.diagnostics.items():
         out[f"final_abs_{name}"] = float(abs(col[-1]))
+    out["changed_parameters"] = changed_parameters(result)
     out["settings"] = _jsonable(result.settings)
     return out
 
@@ -128,9 +129,10 @@ def log_limits(columns, decades=12):
     pos = vals[np.isfinite(vals) & (vals > 0)]
     if pos.size == 0:
         return 1e-3, 1.0
-    hi = 10.0 ** np.ceil(np.log10(pos.max()) + 1e-9)
+    hi = 10.0 ** np.ceil(np.log10(pos.max()) - 1e-12)
     lo = 10.0 ** np.floor(np.log10(np.percentile(pos, 1.0)))
-    return float(max(lo, hi * 10.0 ** -decades)), float(hi)
+    lo = min(max(lo, hi * 10.0 ** -decades), hi / 10.0)
+    return float(lo), float(hi)
 
 
 def _unit(example, group):
@@ -163,6 +165,18 @@ def _diag_panel(names):
     return "|diagnostics|", [f"|{n}|" for n in names]
 
 
+def changed_parameters(result, example=None):
+    """["name=value", ...] of the parameters that differ from the example's defaults."""
+    example = example or _example(result)
+    params = result.settings.get("params")
+    if example is None or not params:
+        return []
+    from sbcontrol_core.examples import resolve_parameters
+    defaults = resolve_parameters(example)
+    return [f"{k}={','.join(f'{x:g}' for x in np.atleast_1d(v))}"
+            for k, v in params.items() if k in defaults and v != defaults[k]]
+
+
 def _title(result, example):
     s = result.settings
     parts = [f"{result.example}: closed loop ({s.get('mode', '')})"]
@@ -170,13 +184,9 @@ def _title(result, example):
         parts.append(f"dt = {1e3 * s['dt']:g} ms")
     if "M" in s:
         parts.append(f"M = {s['M']}")
-    if example is not None and "params" in s:
-        from sbcontrol_core.examples import resolve_parameters
-        defaults = resolve_parameters(example)
-        changed = [f"{k}={','.join(f'{x:g}' for x in np.atleast_1d(v))}"
-                   for k, v in s["params"].items() if k in defaults and v != defaults[k]]
-        if changed:
-            parts.append(" ".join(changed))
+    changed = changed_parameters(result, example)
+    if changed:
+        parts.append(" ".join(changed))
     return ", ".join(parts)
 
 
@@ -234,6 +244,7 @@ def plot_closed_loop(result, path, status=None):
         label = "u" if name == "u" else f"$u_{name[2:-1]}$"
         ax.plot(t, cols[name], label=label, color="tab:red" if name == "u" else None)
     ax.set_ylabel(f"input u(t){_unit(example, 'u')}")
+    info["u_ylim"] = tuple(float(v) for v in ax.get_ylim())
     ax.legend(**_LEGEND, ncol=len(ax.get_lines()))
     ax = axes[n_x + 1]
     ref = w_reference(result)
@@ -242,6 +253,7 @@ def plot_closed_loop(result, path, status=None):
         if ref is not None:
             ax.plot(t, ref[:, i], "--", color=line.get_color(), lw=1)
     ax.set_ylabel(f"ODE state w(t){_unit(example, 'w')}")
+    info["reference"] = ref is not None
     if ref is not None:
         ax.plot([], [], "--", color="0.4", lw=1, label="reference $w_r$ (dashed)")
         err = np.linalg.norm(result.w - ref, axis=1)
@@ -266,6 +278,7 @@ def plot_closed_loop(result, path, status=None):
         import textwrap
         title += "\n" + textwrap.fill(status, 110)
     fig.suptitle(title, fontsize=10, color="tab:red" if status else "black")
+    info["title"], info["diagnostics_ylabel"] = title, ylabel
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return info

@@ -143,9 +143,9 @@ class Recorder:
     def aborted(self, exc):
         """:class:`ClosedLoopAborted` for ``exc``, keeping the rows recorded before it."""
         n = len(self.u)
-        t = self.times[min(n, self.times.size - 1)]
-        return ClosedLoopAborted(f"closed loop stopped at t = {t:g} s after {n} recorded "
-                                 f"samples: {exc}", self, exc)
+        rows = f"after {n} recorded samples (t = 0..{self.times[n - 1]:g} s)" if n else \
+            "before the first sample"
+        return ClosedLoopAborted(f"closed loop stopped {rows}: {exc}", self, exc)
 
 
 class CoreIO:

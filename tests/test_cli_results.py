@@ -1,0 +1,173 @@
+"""What `sbcontrol run` writes and reports: stale files, diverging and stopped loops, and
+figure limits/labels from the data (issue 10, items 4, 5, 9-11)."""
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from sbcontrol.cli import main
+from sbcontrol.results import (GROWTH_LIMIT, assess, log_limits, plot_closed_loop, read_csv,
+                               summary)
+from sbcontrol_core.base import SbcontrolError
+from sbcontrol_core.examples import get_example
+from sbcontrol_core.loop import ClosedLoopAborted, ClosedLoopResult, run_closed_loop
+
+
+def test_no_plot_rerun_removes_the_old_figure(tmp_path):
+    out = tmp_path / "o"
+    argv = ["run", "csl2024", "--t-end", "0.02", "--dt", "0.002", "--out", str(out)]
+    assert main(argv) == 0 and (out / "closed_loop.png").exists()
+    assert main(argv[:-2] + ["--t-end", "0.01", "--out", str(out), "--no-plot"]) == 0
+    assert not (out / "closed_loop.png").exists()
+    assert read_csv(out / "result.csv")["time"][-1] == pytest.approx(0.01)
+
+
+def _result(w, x_inf, u=None):
+    n = len(x_inf)
+    u = np.zeros((n, 1)) if u is None else np.asarray(u, dtype=float).reshape(n, 1)
+    return ClosedLoopResult(example="synthetic", time=np.arange(n) * 0.1, u=u,
+                            w=np.asarray(w, dtype=float).reshape(n, -1),
+                            x_inf=np.asarray(x_inf, dtype=float), diagnostics={},
+                            x=np.zeros((n, 1, 3)))
+
+
+def test_assess_growth_and_non_finite_values():
+    t = np.arange(11) * 0.1
+    decaying = _result(np.exp(-t), 0.5 * np.exp(-t))
+    assert assess(decaying) == ("ok", "")
+    growing = _result(np.exp(3 * t), 0.5 * np.exp(-t))        # |w| 1 -> e^3 = 20.1
+    status, msg = assess(growing)
+    assert status == "diverged" and "grew from 1 at t = 0 to 20.1 at t = 1 s" in msg
+    limit = _result(np.full(11, 1.0), np.r_[np.zeros(10), GROWTH_LIMIT])   # exactly 10x: ok
+    assert assess(limit)[0] == "ok"
+    nan = _result(np.exp(-t), np.r_[0.5 * np.exp(-t[:7]), np.nan, np.inf, np.nan, np.nan])
+    status, msg = assess(nan)
+    assert status == "diverged" and msg == "non-finite values in x_inf from t = 0.7 s on"
+    # with a reference w_r the error w - w_r counts, not w
+    ref = np.column_stack([np.exp(3 * t)])
+    assert assess(_result(np.exp(3 * t) + 0.1 * np.exp(-t), 0.01 * np.ones(11)), ref)[0] == "ok"
+
+
+def test_diverging_loop_exits_3_and_keeps_its_results(tmp_path, capsys):
+    """The issue's case: point samples at M = 30 alias and the loop diverges."""
+    out = tmp_path / "o"
+    assert main(["run", "automatica2023", "--M", "30", "--set", "sensor_average=0",
+                 "--out", str(out), "--no-plot"]) == 3
+    err = capsys.readouterr().err
+    assert "the closed loop diverged: max(|w|, x_inf) grew from 0.4 at t = 0" in err
+    cols = read_csv(out / "result.csv")
+    assert cols["time"].size == 1501 and cols["x_inf"][-1] > 100 * cols["x_inf"][0]
+    info = json.loads((out / "summary.json").read_text())
+    assert info["status"] == "diverged" and info["final_x_inf"] == cols["x_inf"][-1]
+
+
+def _nan_controller_example(k_nan):
+    """csl2024 whose controller returns NaN from sample k_nan on (the plant then raises)."""
+    ex = get_example("csl2024")
+
+    def make_controller(params, M):
+        inner = ex.make_controller(params, M)
+
+        class NanAfter:
+            k = 0
+
+            def control(self, t, w, x):
+                u = inner.control(t, w, x)
+                NanAfter.k += 1
+                return u if NanAfter.k <= k_nan else np.full_like(np.atleast_1d(u), np.nan)
+        return NanAfter()
+    return dataclasses.replace(ex, make_controller=make_controller)
+
+
+def test_plant_rejecting_nan_mid_run_loses_no_rows():
+    ref = run_closed_loop(get_example("csl2024"), t_end=0.02, dt=1e-3)
+    with pytest.raises(ClosedLoopAborted) as info:
+        run_closed_loop(_nan_controller_example(10), t_end=0.02, dt=1e-3)
+    exc = info.value
+    assert isinstance(exc.cause, SbcontrolError) and "non-finite" in str(exc.cause)
+    assert "stopped after 11 recorded samples (t = 0..0.01 s): u contains non-finite" in str(exc)
+    res = exc.result
+    assert res.time.size == 11 and res.settings["mode"] == "in-process"
+    assert np.isnan(res.u[10, 0])                         # row k = 10 holds the bad input
+    for name, col in res.columns().items():               # rows 0..9 identical to a good run
+        assert np.array_equal(col[:10], ref.columns()[name][:10]), name
+    assert np.array_equal(res.x[:10], ref.x[:10])
+    assert summary(res, str(exc))["status"] == "stopped"
+
+
+def test_stopped_loop_writes_the_rows_computed(tmp_path, capsys):
+    """k0 = -6 makes the ODE unstable; the controller's series blows up at t = 2.11 s."""
+    out = tmp_path / "o"
+    assert main(["run", "csl2024", "--set", "k0=-6", "--out", str(out)]) == 3
+    err = capsys.readouterr().err
+    assert "closed loop stopped after 2110 recorded samples (t = 0..2.109 s): controller " \
+           "output is not finite at t=2.11" in err
+    good = run_closed_loop(get_example("csl2024"), t_end=2.0, params={"k0": -6.0}).columns()
+    cols = read_csv(out / "result.csv")
+    assert cols["time"].size == 2110
+    for name in good:                     # the CSV keeps full precision: equal bit for bit
+        assert np.array_equal(cols[name][:2001], good[name]), name
+    assert json.loads((out / "summary.json").read_text())["status"] == "stopped"
+    assert (out / "closed_loop.png").exists()
+
+
+def test_log_limits_from_the_data():
+    col1 = np.r_[0.0, np.logspace(-6, 0, 200)]        # an exact zero (inv[2](0)) and 1e-6..1
+    lo, hi = log_limits([col1, np.full(10, 1e-3)])
+    assert (lo, hi) == (1e-6, 1.0)
+    lo, hi = log_limits([np.r_[np.full(50, 1e-30), np.ones(200)]])
+    assert (lo, hi) == (1e-12, 1.0)                    # at most 12 decades
+    assert log_limits([np.r_[1e-30, np.ones(200)]]) == (0.1, 1.0)   # one outlier: ignored
+    assert log_limits([np.zeros(5)]) == (1e-3, 1.0)
+
+
+def test_csl2024_figure_is_honest(tmp_path):
+    res = run_closed_loop(get_example("csl2024"), t_end=0.5, dt=1e-3,
+                          params={"k0": 4.0, "w0": (1.5, -1.0)})
+    info = plot_closed_loop(res, tmp_path / "f.png")
+    x = info["x"]
+    u = res.u[:, 0]
+    # u(0) = -6.0 is the minimum of x (the row z = 1 is u): outside the colour range,
+    # marked by an arrow, and stated; the u panel shows it unclipped
+    assert x["min"] == pytest.approx(u.min()) and x["min"] < -x["vmax"]
+    assert x["extend"] in ("min", "both")
+    lo, hi = info["u_ylim"]
+    assert lo <= u.min() and hi >= u.max()
+    assert "dt = 1 ms" in info["title"] and "M = 30" in info["title"]
+    assert "k0=4" in info["title"] and "w0=1.5,-1" in info["title"]
+    assert "varpi" in info["diagnostics_ylabel"]
+    pos = np.abs(res.diagnostics["varpi"])
+    lo, hi = info["diagnostics_ylim"]
+    assert lo <= np.percentile(pos[pos > 0], 1) < 10 * lo and pos.max() <= hi < 10 * pos.max()
+
+
+def test_automatica2023_figure_names_and_limits(tmp_path):
+    res = run_closed_loop(get_example("automatica2023"), t_end=0.5, M=30)
+    inv = np.abs(np.column_stack(list(res.diagnostics.values())))
+    assert inv[0, 1] == 0.0                            # the exact zero that was floored to 1e-16
+    info = plot_closed_loop(res, tmp_path / "f.png")
+    assert [k for k in info if k.startswith("x_")] == ["x_{-,1}", "x_{-,2}", "x_{+,1}",
+                                                       "x_{+,2}"]
+    lo, hi = info["diagnostics_ylim"]
+    pos = inv[inv > 0]
+    assert lo <= np.percentile(pos, 1) < 10 * lo and pos.max() <= hi < 10 * pos.max()
+    assert lo > 1e-12 and "invariant" in info["diagnostics_ylabel"]
+    assert info["reference"] is False and "M = 30" in info["title"]
+
+
+def test_tracking_reports_the_tracking_error(tmp_path, capsys):
+    from sbcontrol_core.examples.automatica2023 import flat_reference
+    out = tmp_path / "o"
+    assert main(["run", "automatica2023", "--set", "tracking=1", "--M", "30",
+                 "--out", str(out)]) == 0
+    line = capsys.readouterr().out
+    cols = read_csv(out / "result.csv")
+    w = np.column_stack([cols[f"w[{i}]"] for i in (1, 2, 3)])
+    wr = np.array([flat_reference(t)[0] for t in cols["time"]])
+    err = np.linalg.norm(w - wr, axis=1)
+    info = json.loads((out / "summary.json").read_text())
+    assert info["final_tracking_error"] == pytest.approx(err[-1], rel=1e-12)
+    assert info["final_tracking_error"] < 2e-3 * info["final_w_norm"]   # |w| stays ~0.15
+    assert f"|w(T) - w_r(T)| = {err[-1]:.3e}" in line and "|w(T)| =" not in line
+    assert "tracking=1" in line
