@@ -35,11 +35,20 @@ def test_cli_reports_bad_input_clearly(tmp_path, capsys):
     assert "n_fit" in capsys.readouterr().err
 
 
-def test_readme_python_examples_run(tmp_path, monkeypatch):
-    blocks = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
-    assert blocks
+def test_readme_python_examples_run(tmp_path, monkeypatch, capsys):
+    """Every ```python block except the fmpy master (tests/test_cli_fmu.py, needs FMUs)."""
+    blocks = [b for b in re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
+              if "FMU2Slave" not in b]
+    assert len(blocks) >= 2
     monkeypatch.chdir(tmp_path)
     for code in blocks:
         scope = {}
         exec(compile(code, "README.md", "exec"), scope)   # noqa: S102 - our own docs
     assert (tmp_path / "out" / "csl2024" / "result.csv").exists()
+    # "your own system" prints its outcome: |w| decays like e^{-t} (pole -1) from 1 at t = 0
+    lines = [ln for ln in capsys.readouterr().out.splitlines() if "|w| =" in ln]
+    w = [float(re.search(r"\|w\| = ([-+.e0-9]+)", ln).group(1)) for ln in lines]
+    assert len(w) == 6 and w[0] == 1.0
+    assert np.log(w[3] / w[5]) / 4.0 == pytest.approx(1.0, rel=0.05)   # t = 6 .. 10 s
+    said = re.search(r"prints \|w\| = ([-+.e0-9, ]+) at t = 0, 2", README.read_text())
+    assert [float(v) for v in said.group(1).split(",")] == w          # the README says so

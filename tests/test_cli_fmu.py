@@ -1,0 +1,85 @@
+"""FMU workflow of the command line (issue 10, item 8): build_fmu.py --out ROOT, sbcontrol
+run --fmu --fmu-dir, the build notice, the FMU timing's name, the README's fmpy master."""
+import json
+import re
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fmu_support import fmu_exit_guard  # noqa: F401 (session fixture)
+from fmu_support import REAL, built, fmu_dir, has_example, tmpdir
+
+pytestmark = pytest.mark.skipif(not has_example(REAL), reason="csl2024 not written yet")
+
+ROOT = Path(__file__).resolve().parents[1]
+README = ROOT / "README.md"
+
+
+def _build_fmu_main():
+    sys.path.insert(0, str(ROOT))
+    try:
+        import build_fmu
+    finally:
+        sys.path.remove(str(ROOT))
+    return build_fmu.main
+
+
+def test_build_root_is_used_by_run_fmu_dir(capsys):
+    from sbcontrol.cli import main
+    root = tmpdir() / "myfmus"
+    assert _build_fmu_main()([REAL, "--out", str(root)]) == 0
+    printed = capsys.readouterr().out
+    assert f"FMUs for M = 30 are in {root / 'M30'}/" in printed
+    assert (root / "M30" / f"{REAL}_plant.fmu").exists()
+    for fmu_dir_arg in (root, root / "M30"):           # the root, or the folder itself
+        out = tmpdir()
+        assert main(["run", REAL, "--fmu", "--fmu-dir", str(fmu_dir_arg), "--t-end", "0.01",
+                     "--out", str(out), "--no-plot"]) == 0
+        captured = capsys.readouterr()
+        assert "building" not in captured.err           # fresh: nothing rebuilt
+        info = json.loads((out / "summary.json").read_text())
+        assert info["settings"]["fmus"]["plant"] == str(root / "M30" / f"{REAL}_plant.fmu")
+        # named for what it measures: set the inputs + get u through FMI, not the law alone
+        assert info["controller_fmu_set_get_time_per_step_s"] > 0
+        assert "controller_time_per_evaluation_s" not in info
+        assert "controller FMU set inputs + get u" in captured.out
+    # the FMUs in ROOT/M30 are built for M = 30
+    assert main(["run", REAL, "--fmu", "--fmu-dir", str(root / "M30"), "--M", "20",
+                 "--t-end", "0.01", "--out", str(tmpdir())]) == 2
+    assert "built for M = 30, not M = 20" in capsys.readouterr().err
+
+
+def test_run_fmu_says_when_it_builds(capsys):
+    from sbcontrol.cli import main
+    root = tmpdir() / "empty"
+    assert main(["run", REAL, "--fmu", "--fmu-dir", str(root), "--M", "12", "--t-end", "0.01",
+                 "--out", str(tmpdir()), "--no-plot"]) == 0
+    err = capsys.readouterr().err
+    assert f"building the {REAL} FMUs for M = 12 into {root / 'M12'}" in err
+    assert (root / "M12" / "build_info.json").exists()
+
+
+def test_build_fmu_rejects_huge_M(capsys):
+    with pytest.raises(SystemExit) as exc:
+        _build_fmu_main()([REAL, "--M", "100000"])
+    assert exc.value.code == 2
+    assert "--M [100000]: must be between 2 and" in capsys.readouterr().err
+
+
+def test_readme_fmpy_master_runs(capsys):
+    """The README's minimal fmpy master gives the in-process numbers."""
+    from sbcontrol_core.examples import get_example
+    from sbcontrol_core.loop import run_closed_loop
+    blocks = [b for b in re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
+              if "FMU2Slave" in b]
+    assert len(blocks) == 1
+    built(REAL, 30)
+    code = blocks[0].replace("fmus/build/M30", str(fmu_dir(REAL, 30)))
+    code = code.replace("dt, K = 1e-3, 5000", "dt, K = 1e-3, 500")      # 0.5 s suffices here
+    exec(compile(code, "README.md", "exec"), {})    # noqa: S102 - our own docs
+    line = capsys.readouterr().out.strip().splitlines()[-1]
+    ref = run_closed_loop(get_example(REAL), t_end=0.5, dt=1e-3)
+    w = np.linalg.norm(ref.w[-1])
+    assert line == f"t = 0.5 s: |w| = {w:.2e}, x_inf = {ref.x_inf[-1]:.2e}"
