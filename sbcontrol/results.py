@@ -38,8 +38,24 @@ def _example(result):
         return None
 
 
+# diagnostic columns that are signals (drawn on a linear axis), not errors (log axis)
+_SIGNALS = ("y", "y_ref")
+
+
+def _is_signal(name):
+    return name in _SIGNALS or name.startswith("w_ref[")
+
+
 def w_reference(result):
-    """(K+1, n_w) planned ODE reference w_r(t_k) the loop tracks, or None (w_r = 0)."""
+    """(K+1, n_w) planned ODE reference w_r(t_k) the loop tracks, or None (w_r = 0).
+
+    From the diagnostic columns ``w_ref[1..n_w]`` when the example records them, else
+    from the example's ``w_reference(params)``.
+    """
+    n_w = result.w.shape[1]
+    names = [f"w_ref[{i + 1}]" for i in range(n_w)]
+    if n_w and all(n in result.diagnostics for n in names):
+        return np.column_stack([result.diagnostics[n] for n in names])
     ex = _example(result)
     make = getattr(ex, "w_reference", None)
     ref = make(result.settings.get("params", {})) if make is not None else None
@@ -123,13 +139,13 @@ def log_limits(columns, decades=12):
 
     Zeros carry no information on a log axis and are left out (not floored): lo is the
     decade below the 1st percentile of the positive values (dips below it leave the
-    axis), hi the decade above the largest, at most ``decades`` decades apart.
+    axis), hi the decade above 1.2 times the largest, at most ``decades`` decades apart.
     """
     vals = np.concatenate([np.abs(np.asarray(c, dtype=float)).ravel() for c in columns])
     pos = vals[np.isfinite(vals) & (vals > 0)]
     if pos.size == 0:
         return 1e-3, 1.0
-    hi = 10.0 ** np.ceil(np.log10(pos.max()) - 1e-12)
+    hi = 10.0 ** np.ceil(np.log10(1.2 * pos.max()))      # headroom above the largest
     lo = 10.0 ** np.floor(np.log10(np.percentile(pos, 1.0)))
     lo = min(max(lo, hi * 10.0 ** -decades), hi / 10.0)
     return float(lo), float(hi)
@@ -162,7 +178,9 @@ def _diag_panel(names):
     if names and all(n.startswith("inv[") for n in names):
         return (r"invariant $|x_-(0) - \kappa|$",
                 [rf"$|x_{{-,{n[4:-1]}}}(0,t) - \kappa_{{{n[4:-1]}}}(t,w)|$" for n in names])
-    return "|diagnostics|", [f"|{n}|" for n in names]
+    known = {"e_y": r"$|y - y_{ref}|$ (tracking error)",
+             "e_w": r"$|w - w_{ref}|$ (tracking error)", "varpi": r"$|\varpi|$"}
+    return "|errors|", [known.get(n, f"|{n}|") for n in names]
 
 
 def changed_parameters(result, example=None):
@@ -252,7 +270,13 @@ def plot_closed_loop(result, path, status=None):
         line, = ax.plot(t, result.w[:, i], label=f"$w_{i + 1}$")
         if ref is not None:
             ax.plot(t, ref[:, i], "--", color=line.get_color(), lw=1)
-    ax.set_ylabel(f"ODE state w(t){_unit(example, 'w')}")
+    if result.w.shape[1]:
+        ax.set_ylabel(f"ODE state w(t){_unit(example, 'w')}")
+    else:                         # no ODE: the flat output and its reference, if recorded
+        for name, style in (("y", "-"), ("y_ref", "--")):
+            if name in result.diagnostics:
+                ax.plot(t, result.diagnostics[name], style, label=name)
+        ax.set_ylabel("flat output y(t)" if ax.lines else "(no ODE)")
     info["reference"] = ref is not None
     if ref is not None:
         ax.plot([], [], "--", color="0.4", lw=1, label="reference $w_r$ (dashed)")
@@ -260,17 +284,20 @@ def plot_closed_loop(result, path, status=None):
         ax.text(0.99, 0.05, f"tracking error $|w(T) - w_r(T)|$ = {err[-1]:.2e}", fontsize=8,
                 ha="right", va="bottom", transform=ax.transAxes,
                 bbox={"facecolor": "white", "alpha": 0.8, "edgecolor": "none"})
-    ax.legend(**_LEGEND, ncol=len(ax.get_lines()))
+    if ax.lines:
+        ax.legend(**_LEGEND, ncol=len(ax.get_lines()))
     ax = axes[n_x + 2]
-    ylabel, labels = _diag_panel(list(result.diagnostics))
-    for (name, col), label in zip(result.diagnostics.items(), labels):
+    errors = {n: c for n, c in result.diagnostics.items() if not _is_signal(n)}
+    ylabel, labels = _diag_panel(list(errors))
+    for (name, col), label in zip(errors.items(), labels):
         a = np.abs(col)
         ax.semilogy(t, np.where(a > 0, a, np.nan), label=label)     # zeros: no point
-    if result.diagnostics:
-        info["diagnostics_ylim"] = log_limits(result.diagnostics.values())
+    if errors:
+        info["diagnostics_ylim"] = log_limits(errors.values())
         ax.set_ylim(*info["diagnostics_ylim"])
     ax.set_ylabel(ylabel)
-    ax.legend(**_LEGEND, ncol=len(ax.get_lines()))
+    if ax.lines:
+        ax.legend(**_LEGEND, ncol=len(ax.get_lines()))
     axes[-1].set_xlabel("t (s)")
     axes[-1].set_xlim(t[0], t[-1])
     title = _title(result, example)

@@ -115,10 +115,10 @@ def test_stopped_loop_writes_the_rows_computed(tmp_path, capsys):
 def test_log_limits_from_the_data():
     col1 = np.r_[0.0, np.logspace(-6, 0, 200)]        # an exact zero (inv[2](0)) and 1e-6..1
     lo, hi = log_limits([col1, np.full(10, 1e-3)])
-    assert (lo, hi) == (1e-6, 1.0)
+    assert (lo, hi) == (1e-6, 10.0)
     lo, hi = log_limits([np.r_[np.full(50, 1e-30), np.ones(200)]])
-    assert (lo, hi) == (1e-12, 1.0)                    # at most 12 decades
-    assert log_limits([np.r_[1e-30, np.ones(200)]]) == (0.1, 1.0)   # one outlier: ignored
+    assert (lo, hi) == (1e-11, 10.0)                   # at most 12 decades
+    assert log_limits([np.r_[1e-30, np.ones(200)]]) == (1.0, 10.0)  # one outlier: ignored
     assert log_limits([np.zeros(5)]) == (1e-3, 1.0)
 
 
@@ -139,7 +139,7 @@ def test_csl2024_figure_is_honest(tmp_path):
     assert "varpi" in info["diagnostics_ylabel"]
     pos = np.abs(res.diagnostics["varpi"])
     lo, hi = info["diagnostics_ylim"]
-    assert lo <= np.percentile(pos[pos > 0], 1) < 10 * lo and pos.max() <= hi < 10 * pos.max()
+    assert lo <= np.percentile(pos[pos > 0], 1) < 10 * lo and 1.2 * pos.max() <= hi < 12 * pos.max()
 
 
 def test_automatica2023_figure_names_and_limits(tmp_path):
@@ -151,7 +151,7 @@ def test_automatica2023_figure_names_and_limits(tmp_path):
                                                        "x_{+,2}"]
     lo, hi = info["diagnostics_ylim"]
     pos = inv[inv > 0]
-    assert lo <= np.percentile(pos, 1) < 10 * lo and pos.max() <= hi < 10 * pos.max()
+    assert lo <= np.percentile(pos, 1) < 10 * lo and 1.2 * pos.max() <= hi < 12 * pos.max()
     assert lo > 1e-12 and "invariant" in info["diagnostics_ylabel"]
     assert info["reference"] is False and "M = 30" in info["title"]
 
@@ -171,3 +171,25 @@ def test_tracking_reports_the_tracking_error(tmp_path, capsys):
     assert info["final_tracking_error"] < 2e-3 * info["final_w_norm"]   # |w| stays ~0.15
     assert f"|w(T) - w_r(T)| = {err[-1]:.3e}" in line and "|w(T)| =" not in line
     assert "tracking=1" in line
+
+
+def test_figure_without_ode_and_with_recorded_reference(tmp_path):
+    """n_w = 0 with the flat output y, y_ref and the error e_y as diagnostics; and w_ref[i]
+    columns, which are the reference (dashed), not errors on the log axis."""
+    n = 21
+    t = np.arange(n) * 0.05
+    y_ref = np.sin(t)
+    res = ClosedLoopResult(example="synthetic", time=t, u=np.cos(t)[:, None], w=np.zeros((n, 0)),
+                           x_inf=np.abs(np.sin(t)),
+                           diagnostics={"y": y_ref + 1e-3 * np.exp(-t), "y_ref": y_ref,
+                                        "e_y": 1e-3 * np.exp(-t)},
+                           x=np.zeros((n, 1, 5)))
+    info = plot_closed_loop(res, tmp_path / "a.png")
+    assert info["diagnostics_ylim"] == (1e-4, 1e-2)      # e_y only: 1e-3 e^{-t}, t <= 1
+    assert summary(res)["final_w_norm"] == 0.0
+    w = np.column_stack([np.exp(-t), -np.exp(-t)])
+    res2 = dataclasses.replace(res, w=w + 0.01, diagnostics={
+        "w_ref[1]": w[:, 0], "w_ref[2]": w[:, 1], "e_w": np.full(n, np.sqrt(2) * 0.01)})
+    info = plot_closed_loop(res2, tmp_path / "b.png")
+    assert info["reference"] is True and info["diagnostics_ylim"] == (0.01, 0.1)
+    assert summary(res2)["final_tracking_error"] == pytest.approx(np.sqrt(2) * 0.01)
