@@ -111,7 +111,6 @@ def summary(result, stopped=None):
     if ref is not None:
         err = np.linalg.norm(result.w - ref, axis=1)
         out["final_tracking_error"] = float(err[-1])      # |w(T) - w_r(T)|
-        out["max_tracking_error_last_half"] = float(np.max(err[err.size // 2:]))
     if mode == "fmu":
         # fmi2SetReal of the controller inputs + fmi2GetReal of u (which evaluates the law)
         out["controller_fmu_set_get_time_per_step_s"] = float(result.controller_time)
