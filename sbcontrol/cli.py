@@ -254,13 +254,14 @@ def _run(args):
     _check_sizes(example, values, M, t_end, dt)
     if args.fmu_dir is not None and not args.fmu:
         raise SbcontrolError("--fmu-dir needs --fmu")
+    if args.fmu:
+        folder, build = _fmu_dir(example, M, args.fmu_dir)
     _check_out(args.out)
     from sbcontrol_core.loop import ClosedLoopAborted
     stopped = None
     try:
         if args.fmu:
             from .cosim import run_fmu_closed_loop
-            folder, build = _fmu_dir(example, M, args.fmu_dir)
             if build:
                 print(f"sbcontrol: building the {example.name} FMUs for M = {M} into "
                       f"{folder} (once; takes a while) ...", file=sys.stderr, flush=True)

@@ -46,9 +46,11 @@ def test_build_root_is_used_by_run_fmu_dir(capsys):
         assert "controller_time_per_evaluation_s" not in info
         assert "controller FMU set inputs + get u" in captured.out
     # the FMUs in ROOT/M30 are built for M = 30
+    out = tmpdir() / "not-created"
     assert main(["run", REAL, "--fmu", "--fmu-dir", str(root / "M30"), "--M", "20",
-                 "--t-end", "0.01", "--out", str(tmpdir())]) == 2
+                 "--t-end", "0.01", "--out", str(out)]) == 2
     assert "built for M = 30, not M = 20" in capsys.readouterr().err
+    assert not out.exists()
 
 
 def test_run_fmu_says_when_it_builds(capsys):
