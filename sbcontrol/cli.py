@@ -90,7 +90,7 @@ def build_parser():
     run.add_argument("example", metavar="EXAMPLE", choices=names,
                      help=f"one of {', '.join(names)}")
     run.add_argument("--out", required=True, metavar="DIR",
-                     help="output folder (created; checked before the run)")
+                     help="output folder (created and checked before the run)")
     run.add_argument("--t-end", type=float, default=None, metavar="T",
                      help=f"final time in s (default: {_defaults_text('t_end', '{:g}'.format)})")
     run.add_argument("--dt", type=float, default=None, metavar="DT",
@@ -111,7 +111,8 @@ def build_parser():
                           "their build_info.json, or the --out folder of build_fmu.py, "
                           "whose DIR/M<M>/ is used; default fmus/build/M<M>/)")
     run.add_argument("--no-plot", action="store_true",
-                     help="skip closed_loop.png (an older one in DIR is removed)")
+                     help="skip closed_loop.png (an older run's outputs in DIR are "
+                          "removed before every run)")
     show = sub.add_parser("show", help="an example's parameters, defaults and bounds",
                           description="Print an example's run defaults and its parameters: "
                                       "default, bounds, unit, which FMU reads each.")
@@ -170,6 +171,18 @@ def _check_out(path):
     except OSError as exc:
         raise SbcontrolError(f"--out {path}: cannot write there "
                              f"({exc.strerror or exc})") from None
+
+
+OUTPUTS = ("result.csv", "summary.json", "closed_loop.png")
+
+
+def _clear_outputs(out):
+    """Remove an older run's outputs from ``out``, so that none is mistaken for this run's
+    however this one ends."""
+    for name in OUTPUTS:
+        path = Path(out) / name
+        if path.is_file():
+            path.unlink()
 
 
 def _fmu_dir(example, M, fmu_dir):
@@ -257,6 +270,7 @@ def _run(args):
     if args.fmu:
         folder, build = _fmu_dir(example, M, args.fmu_dir)
     _check_out(args.out)
+    _clear_outputs(args.out)
     from sbcontrol_core.loop import ClosedLoopAborted
     stopped = None
     try:
@@ -277,7 +291,7 @@ def _run(args):
                             "params": values, "mode": "fmu" if args.fmu else "in-process"}
         result, stopped = exc.result, str(exc)
         if result.time.size == 0:
-            print(f"sbcontrol: error: {stopped}", file=sys.stderr)
+            print(f"sbcontrol: {stopped}; nothing to write", file=sys.stderr)
             return EXIT_DIVERGED
     info = write_results(result, args.out, plot=not args.no_plot, stopped=stopped)
     print(_summary_line(info, args.out), flush=True)

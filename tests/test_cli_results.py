@@ -193,3 +193,27 @@ def test_figure_without_ode_and_with_recorded_reference(tmp_path):
     info = plot_closed_loop(res2, tmp_path / "b.png")
     assert info["reference"] is True and info["diagnostics_ylim"] == (0.01, 0.1)
     assert summary(res2)["final_tracking_error"] == pytest.approx(np.sqrt(2) * 0.01)
+
+
+def test_a_failed_rerun_leaves_no_stale_outputs(tmp_path, monkeypatch, capsys):
+    """The controller rejects the very first sample: nothing to write, and the older run's
+    files are gone rather than left to be mistaken for this run's."""
+    import sbcontrol.cli as cli
+    ex = get_example("csl2024")
+
+    def make_controller(params, M):
+        class Rejecting:
+            def control(self, t, w, x):
+                raise SbcontrolError("controller rejects its input")
+        return Rejecting()
+    monkeypatch.setattr(cli, "get_example",
+                        lambda name: dataclasses.replace(ex, make_controller=make_controller))
+    out = tmp_path / "o"
+    out.mkdir()
+    for name in cli.OUTPUTS:
+        (out / name).write_text("an older run")
+    (out / "notes.txt").write_text("the user's")
+    assert main(["run", "csl2024", "--t-end", "0.01", "--out", str(out)]) == 3
+    assert "closed loop stopped before the first sample: controller rejects its input; " \
+           "nothing to write" in capsys.readouterr().err
+    assert sorted(p.name for p in out.iterdir()) == ["notes.txt"]
