@@ -10,6 +10,7 @@ mid-run (the rows computed so far are written); 1 an unexpected error.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 import tempfile
@@ -133,7 +134,13 @@ def _parse_set(items, example):
         par = example.parameter(name)          # unknown name: lists the known ones
         parts = value.split(",")
         if not all(_is_number(v) for v in parts):
+            choices = tuple(getattr(par, "choices", ()))     # named values of an enumeration
+            if value.strip() in choices:
+                params[name] = par.validate(value.strip())
+                continue
             what = "a number" if not par.size else f"{par.size} comma-separated numbers"
+            if choices:
+                what += f" or one of {list(choices)}"
             raise SbcontrolError(f"--set {name}: {value!r} is not {what}")
         nums = [float(v) for v in parts]
         params[name] = par.validate(nums if len(nums) > 1 else nums[0])
@@ -149,11 +156,11 @@ def _check_sizes(example, values, M, t_end, dt):
     K = sample_count(t_end, dt)
     system = example.make_system(values) if example.make_system else None
     n_x = int(getattr(system, "n", 1))         # PDE components (hyperbolic: n- + n+)
-    values = (K + 1) * n_x * (M + 1)
-    if values > MAX_RECORDED_VALUES:
+    n_values = (K + 1) * n_x * (M + 1)
+    if n_values > MAX_RECORDED_VALUES:
         raise SbcontrolError(
             f"the run would record {K + 1} samples x {n_x * (M + 1)} PDE values "
-            f"= {values:.2e} numbers ({8 * values / 2**30:.1f} GiB); the limit is "
+            f"= {n_values:.2e} numbers ({8 * n_values / 2**30:.1f} GiB); the limit is "
             f"{MAX_RECORDED_VALUES:.0e}: shorten --t-end, enlarge --dt or reduce --M")
     return K
 
@@ -199,7 +206,6 @@ def _fmu_dir(example, M, fmu_dir):
             folder = root / f"M{M}"
     info_path = folder / "build_info.json"
     if info_path.exists():
-        import json
         entry = json.loads(info_path.read_text()).get(example.name) or {}
         if entry.get("M") not in (None, M):
             raise SbcontrolError(
@@ -222,7 +228,10 @@ def _show(example):
         default = ",".join(f"{v:g}" for v in p.default) if p.size else f"{p.default:g}"
         lo = "-inf" if p.lower == -float("inf") else f"{p.lower:g}"
         hi = "inf" if p.upper == float("inf") else f"{p.upper:g}"
-        if p.integer and p.lower == 0 and p.upper == 1:
+        choices = tuple(getattr(p, "choices", ()))
+        if choices:
+            rng = ", ".join(f"{i}={c}" for i, c in enumerate(choices))
+        elif p.integer and p.lower == 0 and p.upper == 1:
             rng = "0 or 1"
         elif lo == "-inf" and hi == "inf":
             rng = "any" + (" integer" if p.integer else "")
