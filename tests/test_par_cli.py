@@ -52,3 +52,23 @@ def test_readme_python_examples_run(tmp_path, monkeypatch, capsys):
     assert np.log(w[3] / w[5]) / 4.0 == pytest.approx(1.0, rel=0.05)   # t = 6 .. 10 s
     said = re.search(r"prints \|w\| = ([-+.e0-9, ]+) at t = 0, 2", README.read_text())
     assert [float(v) for v in said.group(1).split(",")] == w          # the README says so
+
+
+def test_readme_describes_the_csl2024_varpi_figure():
+    """The README's account of |varpi(t)| in the csl2024 figure, measured (issue 10, item 13)."""
+    from sbcontrol_core.examples import get_example
+    from sbcontrol_core.loop import run_closed_loop
+    res = run_closed_loop(get_example("csl2024"))                 # t_end = 5 s, dt = 1 ms
+    t, v = res.time, np.abs(res.diagnostics["varpi"])
+    late = t > 1.5
+    k = int(np.argmax(np.where(late, v, 0.0)))
+    window = (t > 1.2) & (t < 1.6)
+    t_zero = t[window][np.argmin(v[window])]
+    rate = -np.polyfit(t[t >= 2.0], np.log(v[t >= 2.0]), 1)[0]
+    text = " ".join(README.read_text().split())
+
+    def e(x):                                                    # 3.3e-04 -> 3.3e-4
+        return f"{x:.1e}".replace("e-0", "e-")
+    assert (f"ϖ crosses zero at t = {t_zero:.2f} s, peaks at {e(v[k])} at t = {t[k]:.2f} s "
+            f"and then decays with the closed-loop ODE (rate {rate:.2f} ≈ its slowest "
+            f"eigenvalue −2) to {e(v[-1])} at t = 5 s") in text
