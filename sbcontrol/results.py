@@ -7,11 +7,13 @@ import os
 import numpy as np
 
 __all__ = ["write_results", "write_csv", "summary", "assess", "plot_closed_loop", "read_csv",
-           "log_limits", "GROWTH_LIMIT"]
+           "log_limits", "GROWTH_LIMIT", "GROWTH_FLOOR"]
 
 # The loop is reported as diverged when its state at t_end (max of |w - w_r| and x_inf)
-# exceeds GROWTH_LIMIT times its value at t = 0, or when any recorded value is not finite.
+# exceeds GROWTH_LIMIT times its value at t = 0 (at least GROWTH_FLOOR: rounding noise on a
+# zero initial state is no divergence), or when any recorded value is not finite.
 GROWTH_LIMIT = 10.0
+GROWTH_FLOOR = 1e-9
 
 
 def write_csv(result, path):
@@ -81,7 +83,7 @@ def assess(result, ref=None):
                             f"{result.time[k]:g} s on")
     s = _state_size(result, ref)
     what = "max(|w - w_r|, x_inf)" if ref is not None else "max(|w|, x_inf)"
-    if s[-1] > GROWTH_LIMIT * s[0]:
+    if s[-1] > GROWTH_LIMIT * max(s[0], GROWTH_FLOOR):
         return "diverged", (f"{what} grew from {s[0]:.3g} at t = 0 to {s[-1]:.3g} at t = "
                             f"{result.time[-1]:g} s (more than {GROWTH_LIMIT:g}x)")
     return "ok", ""

@@ -41,6 +41,8 @@ def test_assess_growth_and_non_finite_values():
     assert status == "diverged" and "grew from 1 at t = 0 to 20.1 at t = 1 s" in msg
     limit = _result(np.full(11, 1.0), np.r_[np.zeros(10), GROWTH_LIMIT])   # exactly 10x: ok
     assert assess(limit)[0] == "ok"
+    assert assess(_result(np.zeros(11), np.r_[np.zeros(10), 1e-15]))[0] == "ok"  # noise on 0
+    assert assess(_result(np.zeros(11), np.r_[np.zeros(10), 1e-3]))[0] == "diverged"
     nan = _result(np.exp(-t), np.r_[0.5 * np.exp(-t[:7]), np.nan, np.inf, np.nan, np.nan])
     status, msg = assess(nan)
     assert status == "diverged" and msg == "non-finite values in x_inf from t = 0.7 s on"
