@@ -31,7 +31,7 @@ def main(argv=None):
 
     available = build.available_examples()
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
-                                     epilog=__doc__.split("\n\n")[2])
+                                     epilog=__doc__.split("\n\n")[2].replace("``", ""))
     parser.add_argument("examples", nargs="*", help=f"examples (default: all of {available})")
     parser.add_argument("--M", type=int, nargs="+", default=[30],
                         help="sensor resolution: the FMUs exchange the PDE state at the M+1 "
