@@ -167,6 +167,8 @@ def _check_sizes(example, values, M, t_end, dt):
 
 def _check_out(path):
     """Create ``path`` and prove it writable (one probe file), before the simulation."""
+    if not str(path).strip():
+        raise SbcontrolError("--out needs a folder name")
     p = Path(path)
     if p.exists() and not p.is_dir():
         raise SbcontrolError(f"--out {path}: exists and is not a folder")

@@ -61,6 +61,11 @@ def test_out_is_an_existing_file(tmp_path, capsys, no_simulation):
     assert afile.read_text() == "keep me"
 
 
+def test_out_is_empty(capsys, no_simulation):
+    assert main(["run", "csl2024", "--out", ""]) == 2
+    assert "--out needs a folder name" in _one_line_error(capsys)
+
+
 def test_out_below_a_file(tmp_path, capsys, no_simulation):
     (tmp_path / "afile").write_text("")
     assert main(["run", "csl2024", "--out", str(tmp_path / "afile" / "sub")]) == 2
