@@ -34,6 +34,7 @@ user cache, else solved (~1.5 s at N = 100, ~8 s at N = 200) and cached.
 from __future__ import annotations
 
 import os
+from dataclasses import replace
 
 import numpy as np
 from numba import njit
@@ -143,6 +144,13 @@ def _kappa_of(params):
     return kappa_tracking if int(params["tracking"]) else kappa
 
 
+def _w_reference(params):
+    """w_r(t) of the planned flat output with ``tracking=1``, else None (w_r = 0)."""
+    if not int(params.get("tracking", 0)):
+        return None
+    return lambda t: flat_reference(float(t))[0]
+
+
 _SYSTEM = None
 
 
@@ -184,7 +192,7 @@ def write_kernel_file(path=None, N=100):
     return path
 
 
-EXAMPLE = register(hyperbolic_example(
+EXAMPLE = register(replace(hyperbolic_example(
     "automatica2023",
     "4x4 heterodirectional hyperbolic PDE + nonlinear 3-state ODE (Automatica 2023, Sec. 6, d=0)",
     system, kappa, w0=(0.0, 0.1, -0.2), x0=lambda p: x0_profile(p["x0_amplitude"]),
@@ -193,7 +201,7 @@ EXAMPLE = register(hyperbolic_example(
         Parameter("tracking", 0, "1: track the planned flat-output reference (kappa_tracking), "
                   "0: stabilise w = 0 with k(w) (66)", target="both", lower=0, upper=1,
                   integer=True),),
-    t_end=3.0, dt=2e-3, M=400))
+    t_end=3.0, dt=2e-3, M=400), w_reference=_w_reference))
 
 
 def make_plant(params):
