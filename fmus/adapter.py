@@ -21,7 +21,7 @@ from pythonfmu import DefaultExperiment, Fmi2Causality, Fmi2Initial, Fmi2Slave, 
 from pythonfmu import Integer, Real
 from pythonfmu.enums import Fmi2Status
 
-from .binding import OK, Binding, add_bounds, decode_state, encode_state, reproducible_xml
+from .binding import OK, Binding, add_bounds, encode_state, reproducible_xml, state_from_bytes
 
 __all__ = ["PlantAdapter", "ControllerAdapter"]
 
@@ -156,10 +156,7 @@ class _Adapter(Fmi2Slave):
 
     @staticmethod
     def _fmu_state_from_bytes(data):
-        try:
-            return decode_state(data)
-        except Exception as exc:     # rejected by set_state with this message, logged
-            return {"invalid": f"fmi2DeSerializeFMUstate: {exc}"}
+        return state_from_bytes(data, "fmi2DeSerializeFMUstate")
 
     def to_xml(self, model_options=dict()):
         root = super().to_xml(model_options)

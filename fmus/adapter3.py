@@ -21,7 +21,7 @@ from pythonfmu3 import (CoSimulation, DefaultExperiment, Dimension, Fmi3Causalit
 
 from sbcontrol_core.base import ContinuousStatePlant
 
-from .binding import OK, Binding, add_bounds, decode_state, encode_state, reproducible_xml
+from .binding import OK, Binding, add_bounds, encode_state, reproducible_xml, state_from_bytes
 
 __all__ = ["PlantCS3", "PlantME3", "ControllerCS3"]
 
@@ -163,10 +163,7 @@ class _Base3(Fmi3SlaveBase):
 
     @staticmethod
     def _fmu_state_from_bytes(data):
-        try:
-            return decode_state(data)
-        except Exception as exc:     # rejected by set_state with this message, logged
-            return {"invalid": f"DeserializeFMUState: {exc}"}
+        return state_from_bytes(data, "DeserializeFMUState")
 
     def to_xml(self, model_options=dict()):
         root = super().to_xml(model_options)

@@ -41,7 +41,7 @@ from sbcontrol_core.base import PlantOutputs, SbcontrolError, vector_names
 from sbcontrol_core.examples import Parameter, get_example
 
 __all__ = ["Binding", "Group", "OK", "WARNING", "DISCARD", "ERROR", "FATAL", "STATE_FORMAT",
-           "encode_state", "decode_state", "parameter_names", "reproducible_xml", "add_bounds"]
+           "encode_state", "decode_state", "state_from_bytes", "parameter_names", "reproducible_xml", "add_bounds"]
 
 OK, WARNING, DISCARD, ERROR, FATAL = range(5)    # fmi2Status / fmi3Status values
 STATE_FORMAT = 2            # version of the serialized FMU state (data only, no pickle)
@@ -558,6 +558,15 @@ def encode_state(state: dict) -> bytes:
     doc = {"magic": _STATE_MAGIC, "format": STATE_FORMAT, "state": _encode(state)}
     body = json.dumps(doc, separators=(",", ":")).encode("utf-8")
     return hashlib.sha256(body).hexdigest().encode("ascii") + b"\n" + body
+
+
+def state_from_bytes(data, where: str) -> dict:
+    """:func:`decode_state`, or a marker that :meth:`Binding.set_state` rejects with the
+    reason logged (pythonfmu calls the deserializer without an instance to log to)."""
+    try:
+        return decode_state(data)
+    except Exception as exc:
+        return {"invalid": f"{where}: {exc}"}
 
 
 def decode_state(data) -> dict:

@@ -256,22 +256,6 @@ class SolutionBasedController(Controller):
             return np.zeros(self.n_series + self.hold_order + 1), lin
         return self.taylor.coefficients(w, lin[: self.n_fit], float(t)), lin
 
-    def lie_derivatives(self, t, w, x):
-        """φ_k = d^k/dt^k κ(t, w(t)), k = 0..N (18)/(3.44)."""
-        c, _ = self.kappa_taylor(t, w, x)
-        return c * np.array([math.factorial(k) for k in range(c.size)], dtype=float)
-
-    def chi(self, t, w, x, z):
-        """χ(z, t) of the Cauchy problem (5)/(3.35) by the truncated series (33)."""
-        c, _ = self.kappa_taylor(t, w, x)
-        c = c[: self.n_series + 1]
-        z = np.asarray(z, dtype=float)
-        k = np.arange(c.size)
-        power = 2 * k + (1 if self.system.odd else 0)
-        logf = np.array([math.lgamma(kk + 1) - math.lgamma(p + 1) for kk, p in zip(k, power)])
-        return np.sum(c[:, None] * np.exp(logf)[:, None] * z.reshape(1, -1) ** power[:, None],
-                      axis=0).reshape(z.shape)
-
     def control(self, t, w, x):
         c, lin = self.kappa_taylor(t, w, x)
         return np.array([self._u(t, c, lin)])

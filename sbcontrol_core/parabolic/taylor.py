@@ -42,7 +42,7 @@ OP_ADDC, OP_MULC, OP_RSUBC, OP_RDIVC = 4, 5, 6, 7       # a + c, a * c, c - a, c
 OP_EXP, OP_LOG, OP_LOG1P, OP_POWC = 8, 9, 10, 11
 OP_SIN, OP_COS, OP_SINH, OP_COSH = 12, 13, 14, 15        # write (out, aux) pair
 OP_TANH, OP_ARCTAN, OP_TAN, OP_NEG = 16, 17, 18, 19
-OP_COPY, OP_SIGNAL = 20, 21                             # copy; external signal of t
+OP_SIGNAL = 21                                           # external signal of t
 
 
 class _Node:
