@@ -286,6 +286,41 @@ class _Adapter(Fmi2Slave):
     def set_integer(self, vrs, values):
         self._set(vrs, values, False)
 
+    # -- fast array protocol of the native binary (fmus/native/fmi2_cs.c) --------------
+    # The binary has already checked value references, types and the permission to
+    # set; vrs/values are memoryviews over the host's C arrays, valid during the call
+    # only (nothing may keep them).  Returns an fmi2Status int.
+    def _native_index(self, vrs):
+        cache = self.__dict__.setdefault("_native_cache", {})
+        key = bytes(vrs)
+        idx = cache.get(key)
+        if idx is None:
+            idx = np.frombuffer(key, dtype=np.uint32).astype(np.intp)
+            if len(cache) < 256:
+                cache[key] = idx
+        return idx
+
+    def fmi2_get_real_into(self, vrs, values):
+        idx = self._native_index(vrs)
+        if self._u_flag is not None and self._u_flag[idx].any():
+            self._before_get()
+        np.frombuffer(values, dtype=np.float64)[:] = self._values[idx]
+        return int(Fmi2Status.ok)
+
+    def fmi2_set_real_from(self, vrs, values):
+        idx = self._native_index(vrs)
+        v = np.frombuffer(values, dtype=np.float64)
+        self._values[idx] = v
+        status = Fmi2Status.ok
+        if not np.isfinite(v).all():
+            bad = [self._specs[i][0] for i, x in zip(idx, v) if not math.isfinite(x)]
+            self.log(f"non-finite value set for {bad}; the next doStep will return "
+                     f"fmi2Discard unless valid values are set", Fmi2Status.warning)
+            status = Fmi2Status.warning
+        if self._is_input[idx].any():
+            self._after_set()
+        return int(status)
+
     def _before_get(self):
         pass
 

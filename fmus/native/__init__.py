@@ -1,0 +1,168 @@
+"""Native FMI 2.0 co-simulation binary (``fmi2_cs.c``) for the pythonfmu FMUs.
+
+pythonfmu stays the authoring layer (slave module, class, variables,
+modelDescription); :func:`install_into_fmu` replaces the stock pythonfmu
+binary ``binaries/linux64/<modelIdentifier>.so`` of a built FMU by ours,
+compiled with the platform C compiler by :func:`compile_binary`.  Where no
+compiler is found, ``compile_binary`` returns False with a warning and the FMU
+keeps the stock pythonfmu binary (the documented fallback).
+
+The binary records the libpython, PYTHONHOME and site directories of the
+Python that compiles it, so a native host needs neither LD_PRELOAD nor
+environment variables; ``SBCONTROL_LIBPYTHON`` / ``PYTHONHOME`` override them.
+Semantics (state machine, statuses, logging, FMU-state bytes, the fast array
+protocol ``fmi2_get_real_into``/``fmi2_set_real_from``): the header comment
+of ``fmi2_cs.c``.
+"""
+from __future__ import annotations
+
+import functools
+import hashlib
+import os
+import shutil
+import site
+import subprocess
+import sys
+import sysconfig
+import tempfile
+import warnings
+import zipfile
+from pathlib import Path
+from xml.etree import ElementTree
+
+__all__ = ["SOURCE", "VERSION_SYMBOL", "compile_binary", "find_compiler", "install_into_fmu",
+           "is_native", "libpython"]
+
+SOURCE = Path(__file__).resolve().parent / "fmi2_cs.c"
+VERSION_SYMBOL = b"sbcontrol-fmi2-native"      # text of sbcontrol_fmi2_native_version
+PLATFORM_DIR = "linux64"
+# the binary reads GUID, variables and log categories from this copy (fmpy unzips only
+# resources/ and binaries/)
+MD_COPY = "resources/sbcontrol_native/modelDescription.xml"
+
+
+def find_compiler():
+    """Path of the platform C compiler ($CC, cc, gcc, clang) or None."""
+    for name in filter(None, (os.environ.get("CC"), "cc", "gcc", "clang")):
+        path = shutil.which(name)
+        if path:
+            return path
+    return None
+
+
+def libpython():
+    """Path of this interpreter's shared libpython (None if Python is linked statically)."""
+    name = sysconfig.get_config_var("LDLIBRARY") or ""
+    if not (name.endswith(".so") or ".so." in name):
+        return None
+    for d in (sysconfig.get_config_var("LIBDIR"), sysconfig.get_config_var("LIBPL")):
+        if d and (Path(d) / name).exists():
+            return str(Path(d) / name)
+    return None
+
+
+def _c_string(text):
+    return '"' + text.replace("\\", "\\\\").replace('"', '\\"') + '"'
+
+
+def _defines():
+    """What the binary records about the Python that builds it."""
+    lib = libpython() or ""
+    soname = sysconfig.get_config_var("INSTSONAME") or ""
+    sites = [p for p in site.getsitepackages() + [site.getusersitepackages()] if os.path.isdir(p)]
+    return {"SBC_LIBPYTHON": lib, "SBC_LIBPYTHON_SONAME": soname if ".so" in soname else "",
+            "SBC_PYTHONHOME": sys.base_prefix, "SBC_SITE_DIRS": os.pathsep.join(sites)}
+
+
+def compile_binary(out_path, cc=None, extra_flags=()):
+    """Compile ``fmi2_cs.c`` into the shared library ``out_path``.
+
+    Returns True on success; False with a :class:`RuntimeWarning` when no C
+    compiler is found or the compilation fails (keep the stock pythonfmu
+    binary then).
+    """
+    if not sys.platform.startswith("linux"):
+        warnings.warn("the native FMI binary is built for Linux only; keeping pythonfmu's",
+                      RuntimeWarning, stacklevel=2)
+        return False
+    cc = cc or find_compiler()
+    if cc is None:
+        warnings.warn("no C compiler found (set CC); the FMU keeps the stock pythonfmu binary",
+                      RuntimeWarning, stacklevel=2)
+        return False
+    out_path = Path(out_path)
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    cmd = [cc, "-O2", "-std=c99", "-fPIC", "-shared", "-fvisibility=hidden",
+           *[f"-D{k}={_c_string(v)}" for k, v in _defines().items()], *extra_flags,
+           "-o", str(out_path), str(SOURCE), "-ldl", "-lpthread", "-lm"]
+    try:
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    except (OSError, subprocess.SubprocessError) as exc:
+        warnings.warn(f"compiling the native FMI binary failed ({exc}); keeping pythonfmu's",
+                      RuntimeWarning, stacklevel=2)
+        return False
+    if proc.returncode != 0:
+        warnings.warn(f"compiling the native FMI binary failed; keeping pythonfmu's:\n"
+                      f"{proc.stderr[-2000:]}", RuntimeWarning, stacklevel=2)
+        return False
+    return True
+
+
+@functools.lru_cache(maxsize=None)
+def _cached_binary(key):
+    """One compiled binary per source/configuration and process."""
+    folder = Path(tempfile.mkdtemp(prefix="sbcontrol_native_"))
+    path = folder / "fmi2_cs.so"
+    return path if compile_binary(path) else None
+
+
+def _binary():
+    key = hashlib.sha256(SOURCE.read_bytes() + repr(sorted(_defines().items())).encode())
+    return _cached_binary(key.hexdigest())
+
+
+def _model_identifier(zf):
+    root = ElementTree.fromstring(zf.read("modelDescription.xml"))
+    cs = root.find("CoSimulation")
+    if cs is None:
+        raise ValueError("the FMU has no CoSimulation interface")
+    return cs.get("modelIdentifier")
+
+
+def is_native(fmu_path):
+    """True if the FMU's linux64 binary is the sbcontrol native one."""
+    with zipfile.ZipFile(fmu_path) as zf:
+        ident = _model_identifier(zf)
+        name = f"binaries/{PLATFORM_DIR}/{ident}.so"
+        return name in zf.namelist() and VERSION_SYMBOL in zf.read(name)
+
+
+def install_into_fmu(fmu_path):
+    """Replace the stock linux64 binary of the built FMU ``fmu_path`` by the native one.
+
+    Returns True if the FMU now carries the native binary, False (FMU
+    unchanged, warning issued) if it could not be compiled.
+    """
+    fmu_path = Path(fmu_path)
+    binary = _binary()
+    if binary is None:
+        return False
+    data = binary.read_bytes()
+    with zipfile.ZipFile(fmu_path) as zf:
+        ident = _model_identifier(zf)
+        target = f"binaries/{PLATFORM_DIR}/{ident}.so"
+        md = zf.read("modelDescription.xml")
+        entries = [(info, zf.read(info.filename)) for info in zf.infolist()
+                   if info.filename not in (target, MD_COPY)]
+    tmp = fmu_path.with_name(fmu_path.name + ".native.tmp")
+    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as out:
+        for info, content in entries:
+            out.writestr(info, content)
+        info = zipfile.ZipInfo(target, date_time=(1980, 1, 1, 0, 0, 0))
+        info.external_attr = 0o755 << 16
+        info.compress_type = zipfile.ZIP_DEFLATED
+        out.writestr(info, data)
+        out.writestr(zipfile.ZipInfo(MD_COPY, date_time=(1980, 1, 1, 0, 0, 0)), md,
+                     zipfile.ZIP_DEFLATED)
+    os.replace(tmp, fmu_path)
+    return True
