@@ -10,11 +10,17 @@
  * LD_PRELOAD=libpython3.X.so) and the embedded interpreter must find its
  * standard library and site-packages (PYTHONHOME / PYTHONPATH).
  *
- * Build:  cc -O2 -o fmu_host fmu_host.c -ldl
- * Usage:  fmu_host CONFIG          (config format: see read_config below)
+ * FMUs carrying the sbcontrol native binary (fmus/native/fmi2_cs.c) load and
+ * initialize libpython themselves: run with --native (no preload, no
+ * environment needed, main returns normally).  --thread runs the whole
+ * simulation in a second host thread (the FMU must take the GIL itself).
+ *
+ * Build:  cc -O2 -o fmu_host fmu_host.c -ldl -lpthread
+ * Usage:  fmu_host [--native] [--thread] CONFIG   (config format: see main below)
  * Output: one line per sample instant: "t u[0..m) y[0..n)" (%.17g)
  */
 #include <dlfcn.h>
+#include <pthread.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -134,7 +140,9 @@ static unsigned *read_vrs(FILE *in, size_t *n) {
  *   m    vr...   controller outputs u
  *   m    vr...   plant inputs u
  */
-int main(int argc, char **argv) {
+static int native_mode;
+
+static int simulate(const char *cfg_path) {
     char libpy[4096], pdir[4096], pid[256], pguid[256], cdir[4096], cid[256], cguid[256];
     double dt;
     long steps, k;
@@ -143,10 +151,7 @@ int main(int argc, char **argv) {
     double *y, *u;
     Fmu plant, ctrl;
     FILE *in;
-    if (argc != 2 || !(in = fopen(argv[1], "r"))) {
-        fprintf(stderr, "usage: %s CONFIG\n", argv[0]);
-        return 2;
-    }
+    if (!(in = fopen(cfg_path, "r"))) return 2;
     if (fscanf(in, "%4095s %4095s %255s %255s %4095s %255s %255s %lf %ld", libpy, pdir, pid,
                pguid, cdir, cid, cguid, &dt, &steps) != 9)
         return 2;
@@ -156,7 +161,7 @@ int main(int argc, char **argv) {
     vu_p = read_vrs(in, &m2);
     fclose(in);
     if (m != m2 || nc > ny) return 2;
-    if (!dlopen(libpy, RTLD_NOW | RTLD_GLOBAL)) {
+    if (!native_mode && !dlopen(libpy, RTLD_NOW | RTLD_GLOBAL)) {
         fprintf(stderr, "dlopen %s: %s\n", libpy, dlerror());
         return 3;
     }
@@ -191,10 +196,60 @@ int main(int argc, char **argv) {
     ctrl.free_instance(ctrl.c);
     free(y);
     free(u);
+    free(vy);
+    free(vc);
+    free(vu_c);
+    free(vu_p);
+    return 0;
+}
+
+typedef struct {
+    const char *cfg;
+    int rc;
+} Job;
+
+static void *run_job(void *arg) {
+    Job *job = arg;
+    job->rc = simulate(job->cfg);
+    return NULL;
+}
+
+/* Config (whitespace separated):
+ *   LIBPYTHON_PATH               (not used with --native)
+ *   PLANT_DIR PLANT_ID PLANT_GUID
+ *   CTRL_DIR CTRL_ID CTRL_GUID
+ *   DT STEPS
+ *   n_y  vr...   plant outputs to print and pass on (first n_c go to the controller)
+ *   n_c  vr...   controller inputs (same order as the first n_c plant outputs)
+ *   m    vr...   controller outputs u
+ *   m    vr...   plant inputs u
+ */
+int main(int argc, char **argv) {
+    int a, threaded = 0, rc;
+    const char *cfg = NULL;
+    for (a = 1; a < argc; a++) {
+        if (strcmp(argv[a], "--native") == 0) native_mode = 1;
+        else if (strcmp(argv[a], "--thread") == 0) threaded = 1;
+        else cfg = argv[a];
+    }
+    if (!cfg) {
+        fprintf(stderr, "usage: %s [--native] [--thread] CONFIG\n", argv[0]);
+        return 2;
+    }
+    if (threaded) {
+        Job job = {cfg, 1};
+        pthread_t th;
+        if (pthread_create(&th, NULL, run_job, &job) != 0) return 6;
+        pthread_join(th, NULL);
+        rc = job.rc;
+    } else {
+        rc = simulate(cfg);
+    }
+    fflush(stdout);
+    fflush(stderr);
+    if (native_mode) return rc; /* the native binary leaves nothing to tear down */
     /* Exit without running the FMU libraries' destructors: each pythonfmu 0.7.0
      * binary finalizes "its" interpreter when unloaded, and with two of them in one
      * process the second one touches a finalized interpreter (segfault at exit). */
-    fflush(stdout);
-    fflush(stderr);
-    _exit(0);
+    _exit(rc);
 }

@@ -1,0 +1,561 @@
+"""The native FMI 2.0 CS binary (fmus/native/fmi2_cs.c) in place of pythonfmu's.
+
+Same numbers as the stock binary (fmpy simulate_fmu, FMU2Slave loop), fresh
+processes and the native C host exit with their own status, and every
+state-machine / resource-URI / FMU-state case returns the status FMI 2.0
+prescribes (checked through the raw C API with ctypes).
+"""
+from __future__ import annotations
+
+import ctypes as C
+import os
+import shutil
+import struct
+import subprocess
+import sys
+import textwrap
+import zipfile
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fmu_support import fmu_exit_guard  # noqa: F401 (session fixture)
+from fmu_support import REAL, TESTS, built, example, fmu_dir, has_example, tmpdir
+
+pytestmark = [pytest.mark.skipif(not has_example(REAL), reason="csl2024 not written yet"),
+              pytest.mark.skipif(not sys.platform.startswith("linux"), reason="linux64 only")]
+
+OK, WARNING, DISCARD, ERROR, FATAL = range(5)
+DO_STEP_STATUS, PENDING_STATUS, LAST_SUCCESSFUL_TIME, TERMINATED = range(4)
+CO_SIMULATION, MODEL_EXCHANGE = 1, 0
+N_PROCESSES = 20
+
+
+def _need_compiler():
+    from fmus.native import find_compiler
+    if find_compiler() is None:
+        pytest.skip("no C compiler: the FMUs keep the stock pythonfmu binary")
+
+
+_NATIVE = {}
+
+
+def native_fmus():
+    """{role: path} of csl2024 FMUs with the native binary (folder copy of the stock build,
+    build_info.json included, so sbcontrol.cosim uses them as they are)."""
+    _need_compiler()
+    if not _NATIVE:
+        from fmus.native import install_into_fmu
+        stock = built(REAL, 30)
+        dest = tmpdir() / "native"
+        shutil.copytree(fmu_dir(REAL, 30), dest)
+        for role, path in stock.items():
+            assert install_into_fmu(dest / path.name)
+            _NATIVE[role] = dest / path.name
+    return dict(_NATIVE)
+
+
+def unzip(path):
+    out = tmpdir() / Path(path).stem
+    with zipfile.ZipFile(path) as z:
+        z.extractall(out)
+    return out
+
+
+# ------------------------------------------------------------------- raw C API
+LOGGER = C.CFUNCTYPE(None, C.c_void_p, C.c_char_p, C.c_int, C.c_char_p, C.c_char_p)
+
+
+class Callbacks(C.Structure):
+    _fields_ = [("logger", LOGGER), ("allocateMemory", C.c_void_p), ("freeMemory", C.c_void_p),
+                ("stepFinished", C.c_void_p), ("componentEnvironment", C.c_void_p)]
+
+
+class Raw:
+    """One instance of an unzipped native FMU, called through ctypes (statuses as ints)."""
+
+    def __init__(self, folder, guid=None, uri=None, fmu_type=CO_SIMULATION, name="raw"):
+        from fmpy import read_model_description
+        self.folder = Path(folder)
+        self.md = read_model_description(str(self.folder / "modelDescription.xml"))
+        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
+        ident = self.md.coSimulation.modelIdentifier
+        self.lib = C.CDLL(str(self.folder / "binaries" / "linux64" / f"{ident}.so"))
+        self._protos()
+        self.messages = []
+        self._logger = LOGGER(lambda env, inst, status, cat, msg: self.messages.append(
+            (status, (cat or b"").decode(), (msg or b"").decode())))
+        self._cb = Callbacks(self._logger, None, None, None, None)
+        uri = uri if uri is not None else (self.folder / "resources").as_uri()
+        self.c = self.lib.fmi2Instantiate(name.encode(), fmu_type,
+                                          (guid or self.md.guid).encode(),
+                                          uri.encode() if isinstance(uri, str) else uri,
+                                          C.byref(self._cb), 0, 0)
+
+    def _protos(self):
+        L, vp, sz = self.lib, C.c_void_p, C.c_size_t
+        L.fmi2Instantiate.restype = vp
+        L.fmi2Instantiate.argtypes = [C.c_char_p, C.c_int, C.c_char_p, C.c_char_p,
+                                      C.POINTER(Callbacks), C.c_int, C.c_int]
+        L.fmi2FreeInstance.argtypes = [vp]
+        L.fmi2FreeInstance.restype = None
+        for f in ("fmi2EnterInitializationMode", "fmi2ExitInitializationMode", "fmi2Terminate",
+                  "fmi2Reset", "fmi2CancelStep"):
+            getattr(L, f).argtypes = [vp]
+        L.fmi2SetupExperiment.argtypes = [vp, C.c_int, C.c_double, C.c_double, C.c_int,
+                                          C.c_double]
+        for f, t in (("Real", C.c_double), ("Integer", C.c_int)):
+            getattr(L, f"fmi2Get{f}").argtypes = [vp, C.POINTER(C.c_uint), sz, C.POINTER(t)]
+            getattr(L, f"fmi2Set{f}").argtypes = [vp, C.POINTER(C.c_uint), sz, C.POINTER(t)]
+        L.fmi2DoStep.argtypes = [vp, C.c_double, C.c_double, C.c_int]
+        L.fmi2GetStatus.argtypes = [vp, C.c_int, C.POINTER(C.c_int)]
+        L.fmi2GetRealStatus.argtypes = [vp, C.c_int, C.POINTER(C.c_double)]
+        L.fmi2GetBooleanStatus.argtypes = [vp, C.c_int, C.POINTER(C.c_int)]
+        L.fmi2GetFMUstate.argtypes = [vp, C.POINTER(vp)]
+        L.fmi2SetFMUstate.argtypes = [vp, vp]
+        L.fmi2FreeFMUstate.argtypes = [vp, C.POINTER(vp)]
+        L.fmi2SerializedFMUstateSize.argtypes = [vp, vp, C.POINTER(sz)]
+        L.fmi2SerializeFMUstate.argtypes = [vp, vp, C.c_char_p, sz]
+        L.fmi2DeSerializeFMUstate.argtypes = [vp, C.c_char_p, sz, C.POINTER(vp)]
+
+    # --- calls (status ints) ---
+    def init(self, start=0.0):
+        assert self.lib.fmi2SetupExperiment(self.c, 0, 0.0, start, 0, 0.0) == OK
+        assert self.lib.fmi2EnterInitializationMode(self.c) == OK
+        assert self.lib.fmi2ExitInitializationMode(self.c) == OK
+
+    def _arr(self, names, ctype, values=None):
+        vrs = (C.c_uint * len(names))(*[self.vr[n] if isinstance(n, str) else n for n in names])
+        vals = (ctype * len(names))(*(values if values is not None else [0] * len(names)))
+        return vrs, vals
+
+    def get(self, names):
+        vrs, vals = self._arr(names, C.c_double)
+        return self.lib.fmi2GetReal(self.c, vrs, len(names), vals), list(vals)
+
+    def set(self, names, values):
+        vrs, vals = self._arr(names, C.c_double, values)
+        return self.lib.fmi2SetReal(self.c, vrs, len(names), vals)
+
+    def set_int(self, names, values):
+        vrs, vals = self._arr(names, C.c_int, values)
+        return self.lib.fmi2SetInteger(self.c, vrs, len(names), vals)
+
+    def step(self, t, h):
+        return self.lib.fmi2DoStep(self.c, t, h, 1)
+
+    def terminated(self):
+        v = C.c_int(-1)
+        return self.lib.fmi2GetBooleanStatus(self.c, TERMINATED, C.byref(v)), v.value
+
+    def last_time(self):
+        v = C.c_double(np.nan)
+        return self.lib.fmi2GetRealStatus(self.c, LAST_SUCCESSFUL_TIME, C.byref(v)), v.value
+
+    def step_status(self):
+        v = C.c_int(-1)
+        return self.lib.fmi2GetStatus(self.c, DO_STEP_STATUS, C.byref(v)), v.value
+
+    def get_state(self, state=None):
+        state = state if state is not None else C.c_void_p()
+        return self.lib.fmi2GetFMUstate(self.c, C.byref(state)), state
+
+    def serialize(self, state):
+        n = C.c_size_t(0)
+        assert self.lib.fmi2SerializedFMUstateSize(self.c, state, C.byref(n)) == OK
+        buf = C.create_string_buffer(n.value)
+        assert self.lib.fmi2SerializeFMUstate(self.c, state, buf, n.value) == OK
+        return buf.raw
+
+    def deserialize(self, data):
+        state = C.c_void_p()
+        return self.lib.fmi2DeSerializeFMUstate(self.c, data, len(data), C.byref(state)), state
+
+    def logged(self, text):
+        return any(text in m for _, _, m in self.messages)
+
+    def free(self):
+        if self.c:
+            self.lib.fmi2FreeInstance(self.c)
+            self.c = None
+
+
+@pytest.fixture(scope="module")
+def plant_dir():
+    return unzip(native_fmus()["plant"])
+
+
+@pytest.fixture(scope="module")
+def ctrl_dir():
+    return unzip(native_fmus()["controller"])
+
+
+@pytest.fixture
+def plant(plant_dir):
+    p = Raw(plant_dir)
+    assert p.c, p.messages
+    yield p
+    p.free()
+
+
+# ------------------------------------------------------------------ same numbers
+def test_install_swaps_the_binary_and_keeps_everything_else():
+    from fmus.native import MD_COPY, is_native
+    paths = native_fmus()
+    stock = built(REAL, 30)
+    for role in paths:
+        assert is_native(paths[role]) and not is_native(stock[role])
+        with zipfile.ZipFile(paths[role]) as a, zipfile.ZipFile(stock[role]) as b:
+            names_a, names_b = set(a.namelist()), set(b.namelist())
+            assert names_a - names_b == {MD_COPY}
+            for n in names_b:
+                if not n.endswith(".so"):
+                    assert a.read(n) == b.read(n), n
+            assert a.read(MD_COPY) == b.read("modelDescription.xml")
+
+
+def test_simulate_fmu_gives_the_stock_binary_numbers():
+    from fmpy import simulate_fmu
+    dt = example(REAL).dt
+    runs = [simulate_fmu(str(p), stop_time=40 * dt, step_size=dt, output_interval=dt,
+                         start_values={"u": 0.25})
+            for p in (built(REAL, 30)["plant"], native_fmus()["plant"])]
+    assert runs[0].dtype.names == runs[1].dtype.names and len(runs[0]) == 41
+    for name in runs[0].dtype.names:
+        np.testing.assert_array_equal(runs[1][name], runs[0][name], err_msg=name)
+    assert np.ptp(runs[1]["w[1]"]) > 0
+
+
+@pytest.mark.parametrize("fast", [True, False])
+def test_closed_fmu_loop_gives_the_stock_binary_numbers(fast):
+    from sbcontrol.cosim import run_fmu_closed_loop
+    ex = example(REAL)
+    native = native_fmus()
+    res = [run_fmu_closed_loop(ex, t_end=30 * ex.dt, M=30, fmu_dir=d, fast=fast)
+           for d in (fmu_dir(REAL, 30), native["plant"].parent)]
+    np.testing.assert_array_equal(res[1].time, res[0].time)
+    np.testing.assert_array_equal(res[1].u, res[0].u)
+    np.testing.assert_array_equal(res[1].w, res[0].w)
+    assert np.all(np.isfinite(res[1].w)) and res[1].w.shape[0] == 31
+
+
+# -------------------------------------------------------------- fresh processes
+_SCRIPT = textwrap.dedent("""
+    import shutil, sys, tempfile
+    import numpy as np
+    from fmpy import extract, read_model_description, simulate_fmu
+    from fmpy.fmi2 import FMU2Slave
+    plant, ctrl, mode, status = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4])
+    if mode == "simulate":
+        r = simulate_fmu(plant, stop_time=0.03, step_size=1e-3)
+        assert np.isfinite(r["w[1]"]).all()
+        sys.exit(status)
+    fmus = []
+    for path, name in ((plant, "plant"), (ctrl, "controller")):
+        md = read_model_description(path)
+        d = extract(path, unzipdir=tempfile.mkdtemp())
+        f = FMU2Slave(guid=md.guid, unzipDirectory=d,
+                      modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+        f.instantiate()
+        f.setupExperiment(startTime=0.0)
+        f.enterInitializationMode()
+        f.exitInitializationMode()
+        vr = {v.name: v.valueReference for v in md.modelVariables}
+        fmus.append((f, d, vr, md))
+    (p, pd, pvr, pmd), (c, cd, cvr, cmd) = fmus
+    cin = [v.name for v in cmd.modelVariables if v.causality == "input"]
+    for k in range(30):
+        y = p.getReal([pvr[n] for n in cin])
+        c.setReal([cvr[n] for n in cin], y)
+        u = c.getReal([cvr["u"]])
+        p.setReal([pvr["u"]], u)
+        p.doStep(k * 1e-3, 1e-3)
+        c.doStep(k * 1e-3, 1e-3)
+    for f, d, _, _ in fmus:
+        f.terminate()
+        f.freeInstance()
+        shutil.rmtree(d)
+    sys.exit(status)
+""")
+
+
+def test_fresh_fmpy_processes_exit_with_their_own_status():
+    paths = native_fmus()
+    script = tmpdir() / "host.py"
+    script.write_text(_SCRIPT)
+
+    def run(i):
+        mode = "simulate" if i % 4 == 3 else "loop"
+        out = subprocess.run([sys.executable, str(script), str(paths["plant"]),
+                              str(paths["controller"]), mode, str(10 + i)],
+                             capture_output=True, text=True, timeout=600)
+        return i, out.returncode, out.stderr[-1500:]
+
+    with ThreadPoolExecutor(2) as pool:
+        results = list(pool.map(run, range(N_PROCESSES)))
+    bad = [(i, rc, err) for i, rc, err in results if rc != 10 + i]
+    assert not bad, bad
+
+
+def _host_exe():
+    from fmus.native import find_compiler
+    exe = tmpdir() / "fmu_host"
+    subprocess.run([find_compiler(), "-O2", "-o", str(exe), str(TESTS / "c_host" / "fmu_host.c"),
+                    "-ldl", "-lpthread"], check=True)
+    return exe
+
+
+def test_native_c_host_needs_no_preload_and_returns_from_main():
+    from sbcontrol.c_host import write_host_config
+    from sbcontrol_core.loop import run_closed_loop
+    paths = native_fmus()
+    exe = _host_exe()
+    work = tmpdir()
+    dt, steps = example(REAL).dt, 10
+    cfg = write_host_config(paths["plant"], paths["controller"], work, dt, steps,
+                            libpy="/nonexistent/libpython.so")
+    env = {"PATH": os.environ.get("PATH", "/usr/bin:/bin")}     # no PYTHONHOME/PATH, no preload
+
+    def run(i):
+        args = [str(exe), "--native"] + (["--thread"] if i % 5 == 4 else []) + [str(cfg)]
+        out = subprocess.run(args, capture_output=True, text=True, env=env, cwd=str(work),
+                             timeout=600)
+        return i, out.returncode, out.stdout, out.stderr[-1500:]
+
+    with ThreadPoolExecutor(2) as pool:
+        results = list(pool.map(run, range(N_PROCESSES)))
+    bad = [(i, rc, err) for i, rc, _, err in results if rc != 0]
+    assert not bad, bad
+    ref = run_closed_loop(example(REAL), t_end=steps * dt)
+    for _, _, stdout, _ in results[:5:4]:              # a plain and a threaded run
+        data = np.loadtxt(stdout.splitlines())
+        np.testing.assert_allclose(data[:, 0], ref.time, atol=1e-12)
+        np.testing.assert_allclose(data[:, 1], ref.u[:, 0], rtol=0, atol=1e-8)
+        np.testing.assert_allclose(data[:, 2:4], ref.w, rtol=0, atol=1e-9)
+
+
+# ---------------------------------------------------------------- instantiate
+def test_instantiate_checks_guid_and_fmu_type(plant_dir):
+    wrong = Raw(plant_dir, guid="{00000000-0000-0000-0000-000000000000}")
+    assert not wrong.c and wrong.logged("does not match")
+    me = Raw(plant_dir, fmu_type=MODEL_EXCHANGE)
+    assert not me.c and me.logged("fmi2CoSimulation only")
+
+
+@pytest.mark.parametrize("folder", ["jürgen", "a+b", "with space", "pct%41"])
+@pytest.mark.parametrize("form", ["file:///", "file:/", "file://localhost/", "FILE://LocalHost/"])
+def test_resource_uri_forms_and_escapes(plant_dir, folder, form):
+    from urllib.parse import quote
+    base = tmpdir() / folder
+    shutil.copytree(plant_dir, base)
+    raw = Raw(base, uri=form + quote(str(base / "resources").lstrip("/")))
+    assert raw.c, raw.messages
+    raw.init()
+    assert raw.get(["w[1]"])[0] == OK
+    raw.free()
+    if folder in ("jürgen", "a+b"):     # unescaped UTF-8 / '+' as some hosts pass them
+        raw = Raw(base, uri=form + str(base / "resources").lstrip("/"))
+        assert raw.c, raw.messages
+        raw.free()
+
+
+@pytest.mark.parametrize("uri, why", [
+    ("http://host/x", "not a file: URI"), ("file://otherhost/tmp/x", "remote host"),
+    ("file:relative/resources", "not an absolute"), ("", "empty"),
+    ("file:///tmp/%4", "percent escape"), ("file:///tmp/%zz/x", "percent escape"),
+    ("file:///tmp/a%00b", "percent escape"), ("file:///nonexistent/sbcontrol/resources",
+                                              "does not exist")])
+def test_bad_resource_uri_returns_null_with_a_message(plant_dir, uri, why):
+    raw = Raw(plant_dir, uri=uri)
+    assert not raw.c
+    assert raw.messages and raw.messages[0][0] == ERROR and raw.logged(why), raw.messages
+
+
+def test_missing_slave_module_name_returns_null(plant_dir):
+    base = tmpdir() / "broken"
+    shutil.copytree(plant_dir, base)
+    (base / "resources" / "slavemodule.txt").unlink()
+    raw = Raw(base)
+    assert not raw.c and raw.logged("slave module name")
+
+
+def test_sys_path_does_not_grow_per_instantiation(plant_dir):
+    import sys as _sys
+    Raw(plant_dir).free()
+    n = len(_sys.path)
+    for _ in range(5):
+        r = Raw(plant_dir)
+        assert r.c
+        r.free()
+    assert len(_sys.path) == n
+
+
+# --------------------------------------------------------------- state machine
+def test_calls_outside_their_states_are_errors(plant_dir):
+    p = Raw(plant_dir)
+    assert p.step(0.0, 1e-3) == ERROR and p.logged("not allowed in state instantiated")
+    assert p.lib.fmi2Reset(p.c) == OK
+    assert p.get(["w[1]"])[0] == ERROR                        # no getter before init mode
+    assert p.lib.fmi2Reset(p.c) == OK
+    assert p.lib.fmi2ExitInitializationMode(p.c) == ERROR
+    assert p.lib.fmi2Reset(p.c) == OK
+    assert p.lib.fmi2SetupExperiment(p.c, 0, 0.0, 0.0, 0, 0.0) == OK
+    assert p.lib.fmi2EnterInitializationMode(p.c) == OK
+    assert p.step(0.0, 1e-3) == ERROR                         # inside initialization mode
+    p.free()
+
+
+def test_set_rules_and_unknown_references(plant):
+    assert plant.set(["r"], [0.5]) == OK                       # parameter before init
+    assert plant.set(["w[1]"], [1.0]) == ERROR                # output
+    assert plant.logged("'w[1]' (causality output")
+    assert plant.lib.fmi2Reset(plant.c) == OK
+    assert plant.set([10_000], [1.0]) == ERROR and plant.logged("not the value reference")
+    assert plant.lib.fmi2Reset(plant.c) == OK
+    assert plant.set_int(["u"], [1]) == ERROR                  # Integer access to a Real
+    assert plant.lib.fmi2Reset(plant.c) == OK
+    plant.init()
+    assert plant.set(["u"], [0.1]) == OK                       # input after init
+    assert plant.set(["r"], [0.5]) == ERROR                    # fixed parameter after init
+    assert plant.logged("variability fixed")
+
+
+def test_an_error_is_sticky_until_reset_or_restore(plant):
+    plant.init()
+    status, state = plant.get_state()
+    assert status == OK
+    assert plant.get([10_000])[0] == ERROR
+    assert plant.step(0.0, 1e-3) == ERROR and plant.logged("error state")
+    assert plant.get(["w[1]"])[0] == OK                        # getters stay usable (debug)
+    assert plant.lib.fmi2SetFMUstate(plant.c, state) == OK
+    assert plant.step(0.0, 1e-3) == OK
+    assert plant.lib.fmi2FreeFMUstate(plant.c, C.byref(state)) == OK
+
+
+def test_do_step_time_must_follow_the_fmu_clock(plant):
+    plant.init(start=0.5)
+    assert plant.step(0.0, 1e-3) == ERROR and plant.logged("differs from the FMU's time")
+    assert plant.lib.fmi2Reset(plant.c) == OK
+    plant.init(start=0.5)
+    assert plant.step(0.5, 0.0) == ERROR                       # h must be > 0
+    assert plant.lib.fmi2Reset(plant.c) == OK
+    plant.init(start=0.5)
+    assert plant.step(0.5, 1e-3) == OK and plant.step(0.501, 1e-3) == OK
+    assert plant.step(0.501, 1e-3) == ERROR                    # jumps back
+
+
+def test_discard_is_not_termination_and_the_step_can_be_retried(plant):
+    plant.init()
+    assert plant.step(0.0, 1e-3) == OK
+    assert plant.set(["u"], [float("nan")]) == WARNING        # status int from the slave
+    assert plant.step(1e-3, 1e-3) == DISCARD
+    assert plant.terminated() == (OK, 0)
+    assert plant.last_time() == (OK, 1e-3)
+    assert plant.step_status() == (OK, DISCARD)
+    assert plant.set(["u"], [0.2]) == OK
+    assert plant.step(1e-3, 1e-3) == OK and plant.step_status() == (OK, OK)
+    assert plant.terminated() == (OK, 0)
+    assert plant.lib.fmi2Terminate(plant.c) == OK
+    assert plant.terminated() == (OK, 1)
+    assert plant.step(2e-3, 1e-3) == ERROR and plant.set(["u"], [0.0]) == ERROR
+    assert plant.lib.fmi2Reset(plant.c) == OK
+    plant.init()
+    assert plant.terminated() == (OK, 0)
+
+
+def test_cancel_step_without_pending_step_is_an_error(plant):
+    plant.init()
+    assert plant.lib.fmi2CancelStep(plant.c) == ERROR
+    assert plant.lib.fmi2Reset(plant.c) == OK
+
+
+# ------------------------------------------------------------------ FMU states
+def test_state_pointer_rules(plant):
+    plant.init()
+    status, state = plant.get_state()
+    assert status == OK and state.value
+    first = state.value
+    assert plant.step(0.0, 1e-3) == OK
+    status, state = plant.get_state(state)                     # reuse a non-NULL state
+    assert status == OK and state.value == first
+    assert plant.lib.fmi2FreeFMUstate(plant.c, C.byref(state)) == OK
+    assert state.value is None                                  # *FMUstate = NULL
+    assert plant.lib.fmi2FreeFMUstate(plant.c, C.byref(state)) == OK   # freeing NULL is a no-op
+
+
+def test_state_round_trip_restores_values_and_clock(plant):
+    plant.init()
+    assert plant.set(["u"], [0.3]) == OK
+    for k in range(3):
+        assert plant.step(k * 1e-3, 1e-3) == OK
+    status, state = plant.get_state()
+    data = plant.serialize(state)
+    names = ["w[1]", "w[2]", "x[5]"]
+    saved = plant.get(names)[1]
+    for k in range(3, 6):
+        assert plant.step(k * 1e-3, 1e-3) == OK
+    later = plant.get(names)[1]
+    assert later != saved
+    status, copy = plant.deserialize(data)
+    assert status == OK and copy.value
+    assert plant.lib.fmi2SetFMUstate(plant.c, copy) == OK
+    assert plant.get(names)[1] == saved
+    assert plant.last_time() == (OK, 3e-3)
+    assert plant.step(3e-3, 1e-3) == OK and plant.step(4e-3, 1e-3) == OK
+    assert plant.step(5e-3, 1e-3) == OK and plant.get(names)[1] == later
+    for s in (state, copy):
+        assert plant.lib.fmi2FreeFMUstate(plant.c, C.byref(s)) == OK
+
+
+def test_truncated_corrupted_and_foreign_state_bytes_are_errors(plant, ctrl_dir):
+    plant.init()
+    _, state = plant.get_state()
+    data = plant.serialize(state)
+    for n in (0, 8, 71, 72, len(data) - 1):
+        assert plant.deserialize(data[:n])[0] == ERROR, n
+        assert plant.lib.fmi2Reset(plant.c) == OK
+        plant.init()
+    flipped = bytearray(data)
+    flipped[-3] ^= 0xFF
+    assert plant.deserialize(bytes(flipped))[0] == ERROR and plant.logged("checksum")
+    assert plant.lib.fmi2SetFMUstate(plant.c, state) == OK     # restore leaves the error state
+    ctrl = Raw(ctrl_dir)
+    ctrl.init()
+    _, cstate = ctrl.get_state()
+    assert plant.lib.fmi2SetFMUstate(plant.c, cstate) == ERROR and plant.logged("another FMU")
+    assert plant.deserialize(ctrl.serialize(cstate))[0] == ERROR
+    assert ctrl.lib.fmi2FreeFMUstate(ctrl.c, C.byref(cstate)) == OK
+    ctrl.free()
+    assert plant.lib.fmi2FreeFMUstate(plant.c, C.byref(state)) == OK
+
+
+def _fnv1a(data):
+    h = 1469598103934665603
+    for b in data:
+        h = ((h ^ b) * 1099511628211) & 0xFFFFFFFFFFFFFFFF
+    return h
+
+
+def test_python_exception_is_an_error_with_traceback_and_the_instance_recovers(plant):
+    plant.init()
+    _, state = plant.get_state()
+    data = plant.serialize(state)
+    payload = b"not a state"                                   # valid header, bad payload
+    header = bytearray(data[:72])
+    header[56:72] = struct.pack("=QQ", len(payload), _fnv1a(payload))
+    assert plant.deserialize(bytes(header) + payload)[0] == ERROR
+    assert plant.logged("Traceback (most recent call last)")
+    assert plant.step(0.0, 1e-3) == ERROR                      # error state ...
+    assert plant.lib.fmi2SetFMUstate(plant.c, state) == OK     # ... left by a restore
+    assert plant.step(0.0, 1e-3) == OK
+    assert plant.lib.fmi2FreeFMUstate(plant.c, C.byref(state)) == OK
+
+
+def test_compile_binary_without_compiler_falls_back(monkeypatch, tmp_path):
+    from fmus import native
+    monkeypatch.setattr(native, "find_compiler", lambda: None)
+    with pytest.warns(RuntimeWarning, match="no C compiler"):
+        assert native.compile_binary(tmp_path / "x.so") is False
+    assert not (tmp_path / "x.so").exists()
