@@ -7,6 +7,8 @@ For each M: the in-process loop (loop.run_closed_loop), the FMU loop with
 fmpy's getReal/setReal (lists converted each call) and with the preallocated
 ctypes fast path (cosim.run_fmu_closed_loop(fast=True)); best of --repeat runs,
 microseconds per step, and the ratio to in-process (target <= 1.5 at M = 30).
+With --native (default when a C compiler is found) the same FMUs with the
+sbcontrol native binary (fmus/native) instead of pythonfmu's stock one.
 Also the split of one FMU step: plant outputs get, controller set+get, plant set
 + 2 doStep.  Timing only - no assertions.
 """
@@ -71,13 +73,30 @@ def _split(example, M, fmu_dir, steps):
         c.close()
 
 
+def _native_copy(fmu_dir):
+    """Copy of ``fmu_dir`` whose FMUs carry the native binary (None without compiler)."""
+    import shutil
+
+    from fmus.native import install_into_fmu
+    dest = Path(str(fmu_dir) + "_native")
+    shutil.copytree(fmu_dir, dest, dirs_exist_ok=True)
+    for fmu in dest.glob("*.fmu"):
+        if not install_into_fmu(fmu):
+            return None
+    return dest
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--example", default="csl2024")
     parser.add_argument("--M", type=int, nargs="+", default=[30, 200])
     parser.add_argument("--steps", type=int, default=2000)
     parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--no-native", dest="native", action="store_false",
+                        help="skip the native-binary columns")
     args = parser.parse_args(argv)
+    import numpy as np
+
     from sbcontrol.cosim import run_fmu_closed_loop
     from sbcontrol_core.examples import get_example
     from sbcontrol_core.loop import run_closed_loop
@@ -95,17 +114,27 @@ def main(argv=None):
             t_fast = _best(lambda: run_fmu_closed_loop(ex, t_end=t_end, M=M, fmu_dir=fmu_dir,
                                                        fast=True), args.repeat)
             n = args.steps + 1
-            rows.append((M, 1e6 * t_in / n, 1e6 * t_slow / n, 1e6 * t_fast / n,
-                         _split(ex, M, fmu_dir, min(args.steps, 1000))))
+            split = {"stock": _split(ex, M, fmu_dir, min(args.steps, 1000))}
+            nat = (np.nan, np.nan)
+            native_dir = _native_copy(fmu_dir) if args.native else None
+            if native_dir is not None:
+                run_fmu_closed_loop(ex, t_end=10 * ex.dt, M=M, fmu_dir=native_dir)
+                nat = tuple(1e6 * _best(lambda f=f: run_fmu_closed_loop(
+                    ex, t_end=t_end, M=M, fmu_dir=native_dir, fast=f), args.repeat) / n
+                    for f in (False, True))
+                split["native"] = _split(ex, M, native_dir, min(args.steps, 1000))
+            rows.append((M, 1e6 * t_in / n, 1e6 * t_slow / n, 1e6 * t_fast / n, nat, split))
     print(f"{args.example}: {args.steps} steps of dt = {ex.dt:g} s, best of {args.repeat} "
           f"(sample loop only, us per communication step)")
     print(f"{'M':>5} {'in-process':>11} {'FMU fmpy':>10} {'FMU fast':>10} "
-          f"{'fmpy/in':>8} {'fast/in':>8}")
-    for M, a, b, c, _ in rows:
-        print(f"{M:5d} {a:11.1f} {b:10.1f} {c:10.1f} {b / a:8.2f} {c / a:8.2f}")
+          f"{'fmpy/in':>8} {'fast/in':>8} {'nat fmpy':>9} {'nat fast':>9} {'natfast/in':>10}")
+    for M, a, b, c, (nb, nc), _ in rows:
+        print(f"{M:5d} {a:11.1f} {b:10.1f} {c:10.1f} {b / a:8.2f} {c / a:8.2f} "
+              f"{nb:9.1f} {nc:9.1f} {nc / a:10.2f}")
     for M, *_, split in rows:
-        print(f"  M={M} fast-path split (us/step): "
-              + ", ".join(f"{k} {v:.1f}" for k, v in split.items()))
+        for binary, parts in split.items():
+            print(f"  M={M} {binary} binary, fast-path split (us/step): "
+                  + ", ".join(f"{k} {v:.1f}" for k, v in parts.items()))
     return 0
 
 

@@ -290,36 +290,41 @@ class _Adapter(Fmi2Slave):
     # The binary has already checked value references, types and the permission to
     # set; vrs/values are memoryviews over the host's C arrays, valid during the call
     # only (nothing may keep them).  Returns an fmi2Status int.
-    def _native_index(self, vrs):
+    def _native_plan(self, vrs):
+        """Cached (index or slice, evaluate before get, any input, names) for a vr array."""
         cache = self.__dict__.setdefault("_native_cache", {})
         key = bytes(vrs)
-        idx = cache.get(key)
-        if idx is None:
+        plan = cache.get(key)
+        if plan is None:
             idx = np.frombuffer(key, dtype=np.uint32).astype(np.intp)
+            sel = (slice(int(idx[0]), int(idx[-1]) + 1)
+                   if idx.size and (np.diff(idx) == 1).all() else idx)
+            plan = (sel, self._u_flag is not None and bool(self._u_flag[idx].any()),
+                    bool(self._is_input[idx].any()), [self._specs[i][0] for i in idx])
             if len(cache) < 256:
-                cache[key] = idx
-        return idx
+                cache[key] = plan
+        return plan
 
     def fmi2_get_real_into(self, vrs, values):
-        idx = self._native_index(vrs)
-        if self._u_flag is not None and self._u_flag[idx].any():
+        sel, before_get, _, _ = self._native_plan(vrs)
+        if before_get:
             self._before_get()
-        np.frombuffer(values, dtype=np.float64)[:] = self._values[idx]
-        return int(Fmi2Status.ok)
+        values.cast("d")[:] = self._values[sel]
+        return 0
 
     def fmi2_set_real_from(self, vrs, values):
-        idx = self._native_index(vrs)
-        v = np.frombuffer(values, dtype=np.float64)
-        self._values[idx] = v
-        status = Fmi2Status.ok
-        if not np.isfinite(v).all():
-            bad = [self._specs[i][0] for i, x in zip(idx, v) if not math.isfinite(x)]
+        sel, _, any_input, names = self._native_plan(vrs)
+        v = values.cast("d")
+        self._values[sel] = v
+        status = 0
+        if not (all(map(math.isfinite, v)) if len(v) <= 4 else np.isfinite(self._values[sel]).all()):
+            bad = [n for n, x in zip(names, v) if not math.isfinite(x)]
             self.log(f"non-finite value set for {bad}; the next doStep will return "
                      f"fmi2Discard unless valid values are set", Fmi2Status.warning)
-            status = Fmi2Status.warning
-        if self._is_input[idx].any():
+            status = 1
+        if any_input:
             self._after_set()
-        return int(status)
+        return status
 
     def _before_get(self):
         pass

@@ -1256,9 +1256,16 @@ static PyObject *vr_list(const fmi2ValueReference vr[], size_t nvr) {
     return l;
 }
 
-/* release a memoryview handed to the slave; -1 if the slave still exports it */
+/* drop a memoryview handed to the slave; -1 if the slave still exports it.  A view
+ * only we reference dies with our reference (ob_refcnt is the first field of every
+ * object in the non-free-threaded CPython ABI); one the slave kept is released. */
 static int release_view(Instance *I, const char *fn, PyObject *mv) {
-    PyObject *r = py.PyObject_CallMethodObjArgs(mv, names[N_RELEASE], NULL);
+    PyObject *r;
+    if (*(const Py_ssize_t *)mv == 1) {
+        py.Py_DecRef(mv);
+        return 0;
+    }
+    r = py.PyObject_CallMethodObjArgs(mv, names[N_RELEASE], NULL);
     py.Py_DecRef(mv);
     if (r) {
         py.Py_DecRef(r);
