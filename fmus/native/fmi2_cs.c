@@ -204,6 +204,7 @@ static struct {
     PyObject *(*PyMemoryView_FromMemory)(char *, Py_ssize_t, int);
     PyObject *(*Py_CompileString)(const char *, const char *, int);
     PyObject *(*PyEval_EvalCode)(PyObject *, PyObject *, PyObject *);
+    int (*Py_IsFinalizing)(void);                        /* optional (3.13: public name) */
     void (*Py_SetPythonHome)(const wchar_t *);          /* optional */
     wchar_t *(*Py_DecodeLocale)(const char *, size_t *); /* optional */
     PyObject *None, *True, *False;
@@ -479,10 +480,19 @@ static fmi2Status allowed(Instance *I, const char *fn, int mask) {
     return settle(I, fmi2Error);
 }
 
-#define BEGIN(fn, mask)                                      \
-    Instance *I = as_instance(c);                            \
-    fmi2Status st_;                                          \
-    if (!I) return fmi2Error;                                \
+/* the interpreter can still run code (a Python host may be shutting down) */
+static int python_alive(void) {
+    return py.Py_IsInitialized() && !(py.Py_IsFinalizing && py.Py_IsFinalizing());
+}
+
+#define BEGIN(fn, mask)                                                          \
+    Instance *I = as_instance(c);                                                \
+    fmi2Status st_;                                                              \
+    if (!I) return fmi2Error;                                                    \
+    if (!python_alive()) {                                                       \
+        logf_(I, fmi2Error, "%s: the Python interpreter is shutting down", fn);  \
+        return fmi2Error;                                                        \
+    }                                                                            \
     if ((st_ = allowed(I, fn, mask)) != fmi2OK) return st_;
 
 /* ------------------------------------------------------------ Python loading */
@@ -568,6 +578,8 @@ static int ensure_python(char *err, size_t n) {
     py.None = dlsym(h, "_Py_NoneStruct");
     py.True = dlsym(h, "_Py_TrueStruct");
     py.False = dlsym(h, "_Py_FalseStruct");
+    *(void **)&py.Py_IsFinalizing = dlsym(h, "Py_IsFinalizing");
+    if (!py.Py_IsFinalizing) *(void **)&py.Py_IsFinalizing = dlsym(h, "_Py_IsFinalizing");
     *(void **)&py.Py_SetPythonHome = dlsym(h, "Py_SetPythonHome");
     *(void **)&py.Py_DecodeLocale = dlsym(h, "Py_DecodeLocale");
     if (err[0]) goto out;
@@ -1094,6 +1106,10 @@ EXPORT void fmi2FreeInstance(fmi2Component c) {
     Instance *I = as_instance(c);
     PyGILState_STATE g;
     if (!I) return;
+    if (!python_alive()) { /* host's interpreter is gone or going: leave its objects alone */
+        free_instance_memory(I);
+        return;
+    }
     g = py.PyGILState_Ensure();
     drain_log(I);
     if (I->str_hold) py.Py_DecRef(I->str_hold);
@@ -1532,10 +1548,12 @@ EXPORT fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
         logf_(I, fmi2Error, "fmi2FreeFMUstate: not an FMU state of this binary (already freed?)");
         return settle(I, fmi2Error);
     }
-    g = py.PyGILState_Ensure();
-    if (S->py) py.Py_DecRef(S->py);
-    if (S->bytes) py.Py_DecRef(S->bytes);
-    py.PyGILState_Release(g);
+    if (python_alive()) {
+        g = py.PyGILState_Ensure();
+        if (S->py) py.Py_DecRef(S->py);
+        if (S->bytes) py.Py_DecRef(S->bytes);
+        py.PyGILState_Release(g);
+    }
     S->magic = 0;
     free(S);
     *FMUstate = NULL;
