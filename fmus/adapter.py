@@ -178,7 +178,9 @@ class _Adapter(Fmi2Slave):
         return self.b.get_state()
 
     def _set_fmu_state(self, state):
-        return self.b.set_state(state)
+        # a rejected state is fmi2Error: FMI 2.0 has no Discard for fmi2SetFMUstate
+        status = self.b.set_state(state)
+        return 3 if status == 2 else status
 
     # pythonfmu calls these two on the class (static methods)
     @staticmethod

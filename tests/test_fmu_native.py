@@ -538,19 +538,61 @@ def _fnv1a(data):
     return h
 
 
-def test_python_exception_is_an_error_with_traceback_and_the_instance_recovers(plant):
+def test_crafted_payload_behind_a_valid_header_is_an_error(plant):
     plant.init()
     _, state = plant.get_state()
     data = plant.serialize(state)
     payload = b"not a state"                                   # valid header, bad payload
     header = bytearray(data[:72])
     header[56:72] = struct.pack("=QQ", len(payload), _fnv1a(payload))
-    assert plant.deserialize(bytes(header) + payload)[0] == ERROR
-    assert plant.logged("Traceback (most recent call last)")
+    status, crafted = plant.deserialize(bytes(header) + payload)
+    if status == OK:                          # the slave may defer the rejection to set
+        assert plant.lib.fmi2SetFMUstate(plant.c, crafted) == ERROR
+        assert plant.lib.fmi2FreeFMUstate(plant.c, C.byref(crafted)) == OK
+    else:
+        assert status == ERROR
     assert plant.step(0.0, 1e-3) == ERROR                      # error state ...
     assert plant.lib.fmi2SetFMUstate(plant.c, state) == OK     # ... left by a restore
     assert plant.step(0.0, 1e-3) == OK
     assert plant.lib.fmi2FreeFMUstate(plant.c, C.byref(state)) == OK
+
+
+def _slave_class(folder):
+    import re
+    res = Path(folder) / "resources"
+    module = (res / "slavemodule.txt").read_text().split()[0]
+    name = re.search(r"^class\s+(\w+)\s*\(\s*Fmi2Slave\s*\)\s*:",
+                     (res / f"{module}.py").read_text(), re.M).group(1)
+    return getattr(sys.modules[module], name)
+
+
+def test_python_exception_is_an_error_with_traceback_and_the_instance_recovers(
+        plant, plant_dir, monkeypatch):
+    plant.init()
+    _, state = plant.get_state()
+
+    def broken(self, t, h):
+        raise ZeroDivisionError("injected bug")
+    monkeypatch.setattr(_slave_class(plant_dir), "do_step", broken)
+    assert plant.step(0.0, 1e-3) == ERROR
+    assert plant.logged("Traceback (most recent call last)") and plant.logged("injected bug")
+    assert plant.get(["w[1]"])[0] == OK                        # objects alive, getters work
+    monkeypatch.undo()
+    assert plant.step(0.0, 1e-3) == ERROR                      # error state until restore
+    assert plant.lib.fmi2SetFMUstate(plant.c, state) == OK
+    assert plant.step(0.0, 1e-3) == OK
+    assert plant.lib.fmi2FreeFMUstate(plant.c, C.byref(state)) == OK
+
+
+def test_status_ints_returned_by_python_methods_are_the_fmi_status(plant, plant_dir,
+                                                                  monkeypatch):
+    plant.init()
+    cls = _slave_class(plant_dir)
+    for code in (OK, WARNING, DISCARD):
+        monkeypatch.setattr(cls, "fmi2_set_real_from", lambda self, v, x, code=code: code)
+        assert plant.set(["u"], [0.0]) == code
+    monkeypatch.setattr(cls, "fmi2_set_real_from", lambda self, v, x: 7)
+    assert plant.set(["u"], [0.0]) == ERROR and plant.logged("not an fmi2Status")
 
 
 def test_compile_binary_without_compiler_falls_back(monkeypatch, tmp_path):
