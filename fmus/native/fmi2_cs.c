@@ -59,7 +59,10 @@
  * committed) inputs may be set and fmi2DoStep retried from
  * fmi2LastSuccessfulTime.  fmi2DoStep requires h > 0 and
  * currentCommunicationPoint = the FMU's time (start time plus the accepted
- * steps, or the time of a restored FMU state; tolerance 1e-9 max(1, |t|)).
+ * steps, or the time of a restored FMU state; tolerance 1e-9 max(1, |t|)): a
+ * master that moves on to the next communication point after an fmi2Discard
+ * (fmpy and fmusim do when fmi2Terminated is false) gets fmi2Error, because the
+ * FMU did not advance.
  * Settable: causality input or parameter (variability fixed or tunable) before
  * fmi2ExitInitializationMode, afterwards inputs and tunable parameters only.
  * Getters from initialization mode on.  fmi2Terminated is true only after
