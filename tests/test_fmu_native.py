@@ -601,3 +601,85 @@ def test_compile_binary_without_compiler_falls_back(monkeypatch, tmp_path):
     with pytest.warns(RuntimeWarning, match="no C compiler"):
         assert native.compile_binary(tmp_path / "x.so") is False
     assert not (tmp_path / "x.so").exists()
+
+
+# ------------------------------------------------ any pythonfmu slave, all types
+_PLAIN_SLAVE = '''
+from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
+from pythonfmu.enums import Fmi2Status
+
+
+class PlainSlave(Fmi2Slave):
+    author = "sbcontrol tests"
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.x, self.n, self.flag, self.label, self.gain = 1.0, 3, True, "h\\u00e9llo", 2.0
+        self.register_variable(Real("x", causality=Fmi2Causality.output))
+        self.register_variable(Integer("n", causality=Fmi2Causality.input,
+                                       variability=Fmi2Variability.discrete))
+        self.register_variable(Boolean("flag", causality=Fmi2Causality.input,
+                                       variability=Fmi2Variability.discrete))
+        self.register_variable(String("label", causality=Fmi2Causality.input,
+                                       variability=Fmi2Variability.discrete))
+        self.register_variable(Real("gain", causality=Fmi2Causality.parameter,
+                                    variability=Fmi2Variability.tunable))
+
+    def do_step(self, current_time, step_size):
+        self.log("100% done at %d", Fmi2Status.warning)
+        self.log("quiet", Fmi2Status.ok)
+        if self.n < 0:
+            return False
+        if self.n == 99:
+            raise RuntimeError("boom")
+        self.x += self.gain * step_size * (1 if self.flag else -1)
+        return True
+'''
+
+
+@pytest.fixture(scope="module")
+def plain_dir():
+    _need_compiler()
+    from pythonfmu import FmuBuilder
+
+    from fmus.native import install_into_fmu
+    work = tmpdir()
+    script = work / "plain_slave.py"
+    script.write_text(_PLAIN_SLAVE)
+    fmu = FmuBuilder.build_FMU(script, dest=work)
+    assert install_into_fmu(fmu)
+    return unzip(fmu)
+
+
+def test_any_pythonfmu_slave_with_all_variable_types(plain_dir):
+    p = Raw(plain_dir)
+    assert p.c, p.messages
+    L, vp = p.lib, C.c_void_p
+    L.fmi2GetString.argtypes = [vp, C.POINTER(C.c_uint), C.c_size_t, C.POINTER(C.c_char_p)]
+    L.fmi2SetString.argtypes = [vp, C.POINTER(C.c_uint), C.c_size_t, C.POINTER(C.c_char_p)]
+    L.fmi2GetBoolean.argtypes = [vp, C.POINTER(C.c_uint), C.c_size_t, C.POINTER(C.c_int)]
+    L.fmi2SetBoolean.argtypes = [vp, C.POINTER(C.c_uint), C.c_size_t, C.POINTER(C.c_int)]
+    L.fmi2GetInteger.argtypes = [vp, C.POINTER(C.c_uint), C.c_size_t, C.POINTER(C.c_int)]
+    vr = lambda n: (C.c_uint * 1)(p.vr[n])  # noqa: E731
+    p.init()
+    s = (C.c_char_p * 1)()
+    assert L.fmi2GetString(p.c, vr("label"), 1, s) == OK and s[0].decode() == "h\u00e9llo"
+    assert L.fmi2SetString(p.c, vr("label"), 1, (C.c_char_p * 1)("ça".encode())) == OK
+    assert L.fmi2GetString(p.c, vr("label"), 1, s) == OK and s[0].decode() == "ça"
+    b = (C.c_int * 1)(0)
+    assert L.fmi2SetBoolean(p.c, vr("flag"), 1, b) == OK
+    assert L.fmi2GetBoolean(p.c, vr("flag"), 1, b) == OK and b[0] == 0
+    assert p.set(["gain"], [4.0]) == OK                      # tunable parameter after init
+    assert p.step(0.0, 0.5) == OK and p.get(["x"]) == (OK, [-1.0])
+    fmt = [m for st, cat, m in p.messages if st == WARNING]
+    assert fmt and fmt[-1] == "100%% done at %%d"            # printf-safe format, no args
+    assert not p.logged("quiet")                            # fmi2OK messages need loggingOn
+    assert p.set_int(["n"], [-1]) == OK and p.step(0.5, 0.5) == DISCARD
+    n = (C.c_int * 1)(0)
+    assert L.fmi2GetInteger(p.c, vr("n"), 1, n) == OK and n[0] == -1
+    assert p.set_int(["n"], [99]) == OK and p.step(0.5, 0.5) == ERROR
+    assert p.logged("RuntimeError: boom") and p.logged("Traceback")
+    assert p.lib.fmi2Reset(p.c) == OK
+    p.init()
+    assert p.get(["x"]) == (OK, [1.0]) and p.step(0.0, 0.5) == OK
+    p.free()
