@@ -595,6 +595,18 @@ def test_status_ints_returned_by_python_methods_are_the_fmi_status(plant, plant_
     assert plant.set(["u"], [0.0]) == ERROR and plant.logged("not an fmi2Status")
 
 
+def test_install_refuses_a_non_fmi2_fmu(tmp_path):
+    from fmus.native import install_into_fmu
+    fmu = tmp_path / "x.fmu"
+    with zipfile.ZipFile(fmu, "w") as z:
+        z.writestr("modelDescription.xml", '<fmiModelDescription fmiVersion="3.0">'
+                                           '<CoSimulation modelIdentifier="x"/></fmiModelDescription>')
+    before = fmu.read_bytes()
+    with pytest.raises(ValueError, match="FMI 2.0"):
+        install_into_fmu(fmu)
+    assert fmu.read_bytes() == before
+
+
 def test_compile_binary_without_compiler_falls_back(monkeypatch, tmp_path):
     from fmus import native
     monkeypatch.setattr(native, "find_compiler", lambda: None)
@@ -683,3 +695,29 @@ def test_any_pythonfmu_slave_with_all_variable_types(plain_dir):
     p.init()
     assert p.get(["x"]) == (OK, [1.0]) and p.step(0.0, 0.5) == OK
     p.free()
+
+
+def test_instances_stepped_concurrently_from_host_threads(plant_dir):
+    """ctypes releases the GIL: the binary takes it itself in each call."""
+    import threading
+
+    def run(out, key):
+        p = Raw(plant_dir, name=f"thread{key}")
+        try:
+            p.init()
+            assert p.set(["u"], [0.1 * (key + 1)]) == OK
+            for k in range(40):
+                assert p.step(k * 1e-3, 1e-3) == OK
+            out[key] = p.get(["w[1]", "w[2]"])
+        finally:
+            p.free()
+
+    seq, par = {}, {}
+    for key in range(3):
+        run(seq, key)
+    threads = [threading.Thread(target=run, args=(par, key)) for key in range(3)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert par == seq and len(set(str(v) for v in seq.values())) == 3

@@ -123,6 +123,9 @@ def _binary():
 
 def _model_identifier(zf):
     root = ElementTree.fromstring(zf.read("modelDescription.xml"))
+    if root.get("fmiVersion") != "2.0":
+        raise ValueError(f"the native binary implements FMI 2.0; this FMU is FMI "
+                         f"{root.get('fmiVersion')}")
     cs = root.find("CoSimulation")
     if cs is None:
         raise ValueError("the FMU has no CoSimulation interface")
@@ -141,7 +144,8 @@ def install_into_fmu(fmu_path):
     """Replace the stock linux64 binary of the built FMU ``fmu_path`` by the native one.
 
     Returns True if the FMU now carries the native binary, False (FMU
-    unchanged, warning issued) if it could not be compiled.
+    unchanged, warning issued) if it could not be compiled.  Raises ValueError
+    for an FMU that is not FMI 2.0 co-simulation.
     """
     fmu_path = Path(fmu_path)
     binary = _binary()
