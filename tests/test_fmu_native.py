@@ -252,8 +252,8 @@ _SCRIPT = textwrap.dedent("""
         r = simulate_fmu(plant, stop_time=0.03, step_size=1e-3)
         assert np.isfinite(r["w[1]"]).all()
         sys.exit(status)
-    fmus = []
-    for path, name in ((plant, "plant"), (ctrl, "controller")):
+
+    def open_fmu(path, name):
         md = read_model_description(path)
         d = extract(path, unzipdir=tempfile.mkdtemp())
         f = FMU2Slave(guid=md.guid, unzipDirectory=d,
@@ -262,23 +262,29 @@ _SCRIPT = textwrap.dedent("""
         f.setupExperiment(startTime=0.0)
         f.enterInitializationMode()
         f.exitInitializationMode()
-        vr = {v.name: v.valueReference for v in md.modelVariables}
-        fmus.append((f, d, vr, md))
-    (p, pd, pvr, pmd), (c, cd, cvr, cmd) = fmus
-    cin = [v.name for v in cmd.modelVariables if v.causality == "input"]
-    for k in range(30):
-        y = p.getReal([pvr[n] for n in cin])
-        c.setReal([cvr[n] for n in cin], y)
-        u = c.getReal([cvr["u"]])
-        p.setReal([pvr["u"]], u)
-        p.doStep(k * 1e-3, 1e-3)
-        c.doStep(k * 1e-3, 1e-3)
+        return f, d, {v.name: v.valueReference for v in md.modelVariables}, md
+
+    pairs = 5 if mode == "ten" else 1               # "ten": 5 plants + 5 controllers
+    fmus = [open_fmu(path, f"{name}{i}") for i in range(pairs)
+            for path, name in ((plant, "plant"), (ctrl, "controller"))]
+    for i in range(pairs):
+        (p, pd, pvr, pmd), (c, cd, cvr, cmd) = fmus[2 * i], fmus[2 * i + 1]
+        cin = [v.name for v in cmd.modelVariables if v.causality == "input"]
+        for k in range(30 if pairs == 1 else 5):
+            y = p.getReal([pvr[n] for n in cin])
+            c.setReal([cvr[n] for n in cin], y)
+            u = c.getReal([cvr["u"]])
+            p.setReal([pvr["u"]], u)
+            p.doStep(k * 1e-3, 1e-3)
+            c.doStep(k * 1e-3, 1e-3)
     for f, d, _, _ in fmus:
         f.terminate()
         f.freeInstance()
-        shutil.rmtree(d)
+        if mode != "keep":                          # "keep": leave the unzip folders
+            shutil.rmtree(d)
     sys.exit(status)
 """)
+MODES = ("loop", "keep", "ten", "simulate")
 
 
 def test_fresh_fmpy_processes_exit_with_their_own_status():
@@ -287,7 +293,7 @@ def test_fresh_fmpy_processes_exit_with_their_own_status():
     script.write_text(_SCRIPT)
 
     def run(i):
-        mode = "simulate" if i % 4 == 3 else "loop"
+        mode = MODES[i % len(MODES)]
         out = subprocess.run([sys.executable, str(script), str(paths["plant"]),
                               str(paths["controller"]), mode, str(10 + i)],
                              capture_output=True, text=True, timeout=600)
