@@ -460,7 +460,9 @@ def test_discard_is_not_termination_and_the_step_can_be_retried(plant):
     assert plant.terminated() == (OK, 0)
     assert plant.last_time() == (OK, 1e-3)
     assert plant.step_status() == (OK, DISCARD)
-    assert plant.set(["u"], [0.2]) == OK
+    assert plant.step(1e-3, 1e-3) == DISCARD                   # same step, same input again:
+    assert plant.terminated() == (OK, 1)                        # the slave gives up (fmpy
+    assert plant.set(["u"], [0.2]) == OK                        # would retry for ever)
     assert plant.step(1e-3, 1e-3) == OK and plant.step_status() == (OK, OK)
     assert plant.terminated() == (OK, 0)
     assert plant.lib.fmi2Terminate(plant.c) == OK
@@ -727,3 +729,21 @@ def test_instances_stepped_concurrently_from_host_threads(plant_dir):
     for t in threads:
         t.join()
     assert par == seq and len(set(str(v) for v in seq.values())) == 3
+
+
+def test_fmpy_simulation_ends_when_a_step_is_always_discarded():
+    """fmpy retries a discarded step while fmi2Terminated is false: the second identical
+    discard makes the slave give up, so the run ends at the last successful time."""
+    script = textwrap.dedent(f"""
+        import sys
+        from fmpy import simulate_fmu
+        r = simulate_fmu({str(native_fmus()['plant'])!r}, stop_time=0.01, step_size=1e-3,
+                         start_values={{"u": float("nan")}})
+        print(len(r), r["time"][-1])
+    """)
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                         timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    rows, t_last = out.stdout.splitlines()[-1].split()    # (fmpy prints the log before)
+    assert float(t_last) == 0.0 and int(rows) <= 3, out.stdout[-2000:]
+    assert "discarded twice" in out.stdout

@@ -65,8 +65,12 @@
  * FMU did not advance.
  * Settable: causality input or parameter (variability fixed or tunable) before
  * fmi2ExitInitializationMode, afterwards inputs and tunable parameters only.
- * Getters from initialization mode on.  fmi2Terminated is true only after
- * fmi2Terminate.  fmi2GetStatus(fmi2DoStepStatus) is the last doStep's status.
+ * Getters from initialization mode on.  fmi2Terminated is true after
+ * fmi2Terminate, and while the slave cannot continue: the same step (t, h) was
+ * discarded twice in a row (fmpy retries a discarded step for ever while
+ * fmi2Terminated is false); one fmi2Discard alone never sets it, a successful
+ * step, fmi2SetFMUstate or fmi2Reset clears it.
+ * fmi2GetStatus(fmi2DoStepStatus) is the last doStep's status.
  *
  * Logging.  Messages with status >= fmi2Warning always reach the logger;
  * fmi2OK messages only with loggingOn and their category enabled.  The message
@@ -328,9 +332,9 @@ typedef struct {
     int visible;
     PyObject *cls, *obj, *queue, *str_hold;
     int fast_get[2], fast_set[2]; /* Real, Integer */
-    int phase, terminated;
+    int phase, terminated, gave_up; /* gave_up: the same step was discarded twice */
     fmi2Status last_step;
-    double time, last_ok;
+    double time, last_ok, discard_t, discard_h;
     VarInfo *vars[T_COUNT];
     size_t nvars[T_COUNT];
 } Instance;
@@ -985,7 +989,7 @@ static void adopt_slave(Instance *I, PyObject *obj) {
         I->fast_set[k] = py.PyObject_HasAttrString(obj, method_names[N_FSET0 + k]);
     }
     I->phase = PH_INSTANTIATED;
-    I->terminated = 0;
+    I->terminated = I->gave_up = 0;
     I->last_step = fmi2OK;
     I->time = I->last_ok = 0.0;
     if (oldq) py.Py_DecRef(oldq);
@@ -1537,6 +1541,7 @@ EXPORT fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate) {
         I->phase = S->phase;
         I->terminated = S->terminated;
         I->last_step = S->last_step;
+        I->gave_up = 0;
     }
     return settle(I, s);
 }
@@ -1765,14 +1770,23 @@ EXPORT fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint
     if (a) py.Py_DecRef(a);
     if (b) py.Py_DecRef(b);
     py.PyGILState_Release(g);
-    I->last_step = s;
     if (s <= fmi2Warning) {
         I->time = I->last_ok = t + h;
         I->phase = PH_STEP_COMPLETE;
+        I->gave_up = 0;
     } else if (s == fmi2Discard) {
+        if (I->last_step == fmi2Discard && t == I->discard_t && h == I->discard_h && !I->gave_up) {
+            I->gave_up = 1;
+            logf_(I, fmi2Warning, "fmi2DoStep: the step from t = %.17g with h = %.17g was "
+                  "discarded twice; fmi2Terminated is true until a step succeeds (set other "
+                  "inputs, change the step, restore an FMU state or reset)", t, h);
+        }
+        I->discard_t = t;
+        I->discard_h = h;
         I->last_ok = I->time;
         I->phase = PH_STEP_FAILED;
     }
+    I->last_step = s;
     return settle(I, s);
 }
 
@@ -1818,7 +1832,7 @@ EXPORT fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, 
     BEGIN("fmi2GetBooleanStatus", STATUS_PHASES);
     if (!value) return settle(I, fmi2Error);
     if (s == fmi2Terminated) {
-        *value = I->terminated ? fmi2True : fmi2False;
+        *value = (I->terminated || I->gave_up) ? fmi2True : fmi2False;
         return fmi2OK;
     }
     logf_(I, fmi2Discard, "fmi2GetBooleanStatus: status kind %d is not a Boolean status", (int)s);
