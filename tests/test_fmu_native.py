@@ -607,8 +607,8 @@ def test_install_refuses_a_non_fmi2_fmu(tmp_path):
     from fmus.native import install_into_fmu
     fmu = tmp_path / "x.fmu"
     with zipfile.ZipFile(fmu, "w") as z:
-        z.writestr("modelDescription.xml", '<fmiModelDescription fmiVersion="3.0">'
-                                           '<CoSimulation modelIdentifier="x"/></fmiModelDescription>')
+        z.writestr("modelDescription.xml", '<fmiModelDescription fmiVersion="3.0"><CoSimulation'
+                                           ' modelIdentifier="x"/></fmiModelDescription>')
     before = fmu.read_bytes()
     with pytest.raises(ValueError, match="FMI 2.0"):
         install_into_fmu(fmu)
