@@ -17,6 +17,8 @@ from __future__ import annotations
 
 from xml.etree.ElementTree import Element, SubElement
 
+import numpy as np
+
 from pythonfmu import DefaultExperiment, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability
 from pythonfmu import Integer, Real
 from pythonfmu.enums import Fmi2Status
@@ -98,13 +100,13 @@ class _Adapter(Fmi2Slave):
 
     # -- FMI calls -------------------------------------------------------------------
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
-        self.b.setup_experiment(start_time)
+        return self.b.setup_experiment(start_time)
 
     def enter_initialization_mode(self):
         pass
 
     def exit_initialization_mode(self):
-        self.b.exit_initialization()
+        return self.b.exit_initialization()
 
     def terminate(self):
         pass
@@ -125,15 +127,15 @@ class _Adapter(Fmi2Slave):
 
     def set_real(self, vrs, values):
         try:
-            self.b.set(vrs, values, True)
+            return self.b.set(vrs, values, True)
         except Exception as exc:
-            self.b.fail("fmi2SetReal", exc, sticky=False)
+            return self.b.fail("fmi2SetReal", exc, sticky=False)
 
     def set_integer(self, vrs, values):
         try:
-            self.b.set(vrs, values, False)
+            return self.b.set(vrs, values, False)
         except Exception as exc:
-            self.b.fail("fmi2SetInteger", exc, sticky=False)
+            return self.b.fail("fmi2SetInteger", exc, sticky=False)
 
     def do_step(self, current_time, step_size):
         try:
@@ -142,12 +144,43 @@ class _Adapter(Fmi2Slave):
             self.b.fail("doStep", exc)
             return False
 
+    # -- fast array protocol of the native binary (fmus/native/fmi2_cs.c) --------------
+    # vrs / values are memoryviews over the host's C arrays (uint32 / float64), valid
+    # during the call only: nothing may keep them.  Statuses are the binding's ints
+    # (pythonfmu ignores the results of set_* and _set_fmu_state; the native binary
+    # returns them as the fmi2Status).
+    def _native_vrs(self, vrs):
+        cache = self.__dict__.setdefault("_native_vrs_cache", {})
+        key = bytes(vrs)
+        hit = cache.get(key)
+        if hit is None:
+            hit = tuple(memoryview(key).cast("I").tolist())
+            if len(cache) < 256:
+                cache[key] = hit
+        return hit
+
+    def fmi2_get_real_into(self, vrs, values):
+        try:
+            out, status = self.b.get(self._native_vrs(vrs), True)
+            values.cast("d")[:] = np.ascontiguousarray(out, dtype=float)
+            return status
+        except Exception as exc:
+            return self.b.fail("fmi2GetReal", exc, sticky=False)
+
+    def fmi2_set_real_from(self, vrs, values):
+        try:
+            return self.b.set(self._native_vrs(vrs), np.frombuffer(values, dtype=np.float64))
+        except Exception as exc:
+            return self.b.fail("fmi2SetReal", exc, sticky=False)
+
     # -- FMU state: the whole binding state, data only ----------------------------------
     def _get_fmu_state(self):
         return self.b.get_state()
 
     def _set_fmu_state(self, state):
-        self.b.set_state(state)
+        # a rejected state is fmi2Error: FMI 2.0 has no Discard for fmi2SetFMUstate
+        status = self.b.set_state(state)
+        return 3 if status == 2 else status
 
     # pythonfmu calls these two on the class (static methods)
     @staticmethod
