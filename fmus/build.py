@@ -1,6 +1,10 @@
 """Build the plant and controller FMUs of an example (FMI 2.0 with pythonfmu, FMI 3.0
 with pythonfmu3): ``build_example(name, M, fmi=2|3)``.
 
+FMI 2 FMUs carry the project's own FMI 2.0 binary (:mod:`fmus.native`, compiled with
+the platform C compiler; pythonfmu's stock binary is the fallback without a compiler or
+with ``SBCONTROL_STOCK_BINARY=1``).
+
 An FMU bundles what runs inside it and nothing else (``resources/``): the generated
 slave module, ``sbcontrol_core`` (the numerics, plus offline data such as kernels),
 ``fmus/__init__.py``, ``fmus/binding.py`` and the adapter of its FMI version.  The
@@ -103,6 +107,12 @@ def default_build_dir(M=30):
     return Path(base) / f"M{int(M)}"
 
 
+def native_binary_wanted(fmi=2):
+    """FMI 2 FMUs carry our native binary (fmus/native) unless SBCONTROL_STOCK_BINARY=1
+    (or no C compiler is found: then pythonfmu's stock binary, with a warning)."""
+    return fmi == 2 and os.environ.get("SBCONTROL_STOCK_BINARY", "") not in ("1", "true")
+
+
 def runtime_files(fmi=2):
     """(source path, path inside resources/) of every Python file an FMU runs."""
     files = [(p, Path("sbcontrol_core") / p.relative_to(CORE_DIR))
@@ -123,6 +133,9 @@ def source_hash(extra_files=(), fmi=2):
     for src, rel in runtime_files(fmi):
         h.update(str(rel).encode())
         h.update(src.read_bytes())
+    if native_binary_wanted(fmi):
+        from .native import SOURCE
+        h.update(b"native:" + SOURCE.read_bytes())
     for f in extra_files:
         h.update(Path(f).read_bytes())
     return h.hexdigest()[:16]
@@ -204,6 +217,9 @@ def build_example(name, M=30, out_dir=None, fmi=2, module=None, extra_files=(), 
             if str(Path(tmp)) in sys.path:
                 sys.path.remove(str(Path(tmp)))
             shutil.move(str(built), paths[kind])
+            if native_binary_wanted(fmi):
+                from .native import install_into_fmu
+                install_into_fmu(paths[kind])       # False (warned): stock binary kept
             _check_zip(paths[kind])
     info_path = out_dir / "build_info.json"
     info = json.loads(info_path.read_text()) if info_path.exists() else {}

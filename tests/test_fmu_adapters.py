@@ -274,14 +274,31 @@ def test_nan_input_is_discarded_with_log_and_instance_survives(case):
         c.close()
 
 
-def test_bad_calls_are_logged_not_fatal(case):
+def _raw(inst, fname, *args):
+    """Status of a raw FMI call (fmpy raises on error statuses)."""
+    return inst.inst.raw(fname)(inst.fmu.component, *args)
+
+
+def test_bad_calls_return_fmi2Error_with_a_log_and_reset_recovers(case):
+    """Setting an output or reading an unknown value reference is fmi2Error with the
+    reason logged (FMI 2.0 2.1.3: the instance is then in error until fmi2Reset or
+    fmi2SetFMUstate); after fmi2Reset it runs again.  Never fmi2Fatal, never a crash."""
+    from ctypes import c_double, c_uint
     name, M, ex, paths = case
     p = Instance(paths["plant"], "p")
     try:
         n_before = len(p.messages)
-        p.fmu.setReal([p.vr["x_inf"]], [3.0])                 # outputs cannot be set
-        p.fmu.getReal([10 ** 6])                             # unknown value reference
+        vr = (c_uint * 1)(p.vr["x_inf"])
+        val = (c_double * 1)(3.0)
+        assert _raw(p, "fmi2SetReal", vr, 1, val) == 3           # outputs cannot be set
+        p.fmu.reset()
+        p.start()
+        bad = (c_uint * 1)(10 ** 6)
+        assert _raw(p, "fmi2GetReal", bad, 1, val) == 3          # unknown value reference
         assert sum(s >= 3 for s, _, _ in p.messages[n_before:]) >= 2
+        assert any("x_inf" in m for _, _, m in p.messages[n_before:]), p.messages
+        p.fmu.reset()
+        p.start()
         _set_u(p, 0.0)
         assert p.step(0.0, ex.dt) == 0
     finally:
@@ -325,14 +342,20 @@ def test_invalid_parameter_is_rejected_at_set_with_a_log(case):
     name, M, ex, paths = case
     bad = _invalid_parameter(ex)
     assert bad is not None
+    from ctypes import c_double, c_int, c_uint
     p = Instance(paths["plant"], "p", start=False)
     try:
-        default = p.get([bad[0]]) if p.md_var(bad[0]).type == "Real" else None
-        p.start({bad[0]: bad[1]})
+        p.fmu.setupExperiment(startTime=0.0)
+        vr = (c_uint * 1)(p.vr[bad[0]])
+        if p.md_var(bad[0]).type == "Real":
+            status = _raw(p, "fmi2SetReal", vr, 1, (c_double * 1)(bad[1]))
+        else:
+            status = _raw(p, "fmi2SetInteger", vr, 1, (c_int * 1)(int(bad[1])))
+        assert status == 3                                      # fmi2Error at the set
         assert any(s >= 3 and bad[0] in m and "rejected" in m for s, _, m in p.messages), \
             p.messages
-        if default is not None:
-            np.testing.assert_array_equal(p.get([bad[0]]), default)
+        p.fmu.reset()
+        p.start()
         _set_u(p, 0.0)
         assert p.step(0.0, ex.dt) == 0
     finally:
@@ -450,3 +473,23 @@ os._exit(0)   # skip pythonfmu 0.7.0's rare teardown abort (README, known limits
                          cwd=str(tmpdir()), timeout=300, env=env)
     assert out.returncode == 0 and "OK" in out.stdout, out.stdout[-2000:] + out.stderr[-2000:]
     assert list(cache.iterdir()) == [], "the FMU solved a kernel instead of loading the bundled one"
+
+
+def test_binding_rejects_out_of_range_parameters_without_storing_them():
+    """The binding (pythonfmu-free) keeps the previous value of a rejected parameter."""
+    from fmus.binding import ERROR, OK, Binding
+    from fmus.naming import layout_from_plant
+    from sbcontrol_core.examples import resolve_parameters
+    ex = example(REAL)
+    values = resolve_parameters(ex)
+    lay = layout_from_plant(ex.make_plant(values), 30, ex.make_controller(values, 30)).to_dict()
+    logs = []
+    b = Binding(REAL, ex.module, "plant", 30, lay, lambda m, s: logs.append((s, m)))
+    g = b.g_N_plant
+    before = b.values.copy()
+    assert b.set([g.start], [1e6], want_real=False) == ERROR
+    assert b.set([g.start], [float("nan")], want_real=False) == ERROR
+    np.testing.assert_array_equal(b.values, before)
+    assert sum("N_plant" in m for _, m in logs) == 2
+    assert b.set([g.start], [24], want_real=False) == OK
+    assert b.values[g.start] == 24

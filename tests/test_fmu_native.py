@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 
 from fmu_support import fmu_exit_guard  # noqa: F401 (session fixture)
-from fmu_support import REAL, TESTS, built, example, fmu_dir, has_example, tmpdir
+from fmu_support import REAL, TESTS, example, has_example, tmpdir
 
 pytestmark = [pytest.mark.skipif(not has_example(REAL), reason="csl2024 not written yet"),
               pytest.mark.skipif(not sys.platform.startswith("linux"), reason="linux64 only")]
@@ -40,20 +40,35 @@ def _need_compiler():
 
 
 _NATIVE = {}
+_STOCK = {}
+
+
+def stock_fmus():
+    """{role: path} of csl2024 FMUs with pythonfmu's stock binary (SBCONTROL_STOCK_BINARY=1:
+    the builder otherwise installs the native one), built once into their own folder."""
+    if not _STOCK:
+        import os
+        from fmus.build import build_example
+        old = os.environ.get("SBCONTROL_STOCK_BINARY")
+        os.environ["SBCONTROL_STOCK_BINARY"] = "1"
+        try:
+            _STOCK.update(build_example(REAL, 30, tmpdir() / "stock"))
+        finally:
+            if old is None:
+                del os.environ["SBCONTROL_STOCK_BINARY"]
+            else:
+                os.environ["SBCONTROL_STOCK_BINARY"] = old
+    return dict(_STOCK)
 
 
 def native_fmus():
-    """{role: path} of csl2024 FMUs with the native binary (folder copy of the stock build,
-    build_info.json included, so sbcontrol.cosim uses them as they are)."""
+    """{role: path} of csl2024 FMUs as the builder makes them (native binary installed by
+    fmus.build.build_example), in their own folder with build_info.json."""
     _need_compiler()
     if not _NATIVE:
-        from fmus.native import install_into_fmu
-        stock = built(REAL, 30)
-        dest = tmpdir() / "native"
-        shutil.copytree(fmu_dir(REAL, 30), dest)
-        for role, path in stock.items():
-            assert install_into_fmu(dest / path.name)
-            _NATIVE[role] = dest / path.name
+        from fmus.build import build_example, native_binary_wanted
+        assert native_binary_wanted(2), "SBCONTROL_STOCK_BINARY is set"
+        _NATIVE.update(build_example(REAL, 30, tmpdir() / "native"))  # installs the binary
     return dict(_NATIVE)
 
 
@@ -204,7 +219,7 @@ def plant(plant_dir):
 def test_install_swaps_the_binary_and_keeps_everything_else():
     from fmus.native import MD_COPY, is_native
     paths = native_fmus()
-    stock = built(REAL, 30)
+    stock = stock_fmus()
     for role in paths:
         assert is_native(paths[role]) and not is_native(stock[role])
         with zipfile.ZipFile(paths[role]) as a, zipfile.ZipFile(stock[role]) as b:
@@ -221,7 +236,7 @@ def test_simulate_fmu_gives_the_stock_binary_numbers():
     dt = example(REAL).dt
     runs = [simulate_fmu(str(p), stop_time=40 * dt, step_size=dt, output_interval=dt,
                          start_values={"u": 0.25})
-            for p in (built(REAL, 30)["plant"], native_fmus()["plant"])]
+            for p in (stock_fmus()["plant"], native_fmus()["plant"])]
     assert runs[0].dtype.names == runs[1].dtype.names and len(runs[0]) == 41
     for name in runs[0].dtype.names:
         np.testing.assert_array_equal(runs[1][name], runs[0][name], err_msg=name)
@@ -229,12 +244,17 @@ def test_simulate_fmu_gives_the_stock_binary_numbers():
 
 
 @pytest.mark.parametrize("fast", [True, False])
-def test_closed_fmu_loop_gives_the_stock_binary_numbers(fast):
+def test_closed_fmu_loop_gives_the_stock_binary_numbers(fast, monkeypatch):
+    from fmus.native import is_native
     from sbcontrol.cosim import run_fmu_closed_loop
     ex = example(REAL)
-    native = native_fmus()
-    res = [run_fmu_closed_loop(ex, t_end=30 * ex.dt, M=30, fmu_dir=d, fast=fast)
-           for d in (fmu_dir(REAL, 30), native["plant"].parent)]
+    native, stock = native_fmus(), stock_fmus()
+    res = [run_fmu_closed_loop(ex, t_end=30 * ex.dt, M=30, fmu_dir=native["plant"].parent,
+                               fast=fast)]
+    monkeypatch.setenv("SBCONTROL_STOCK_BINARY", "1")     # the stock folder stays fresh
+    res.insert(0, run_fmu_closed_loop(ex, t_end=30 * ex.dt, M=30,
+                                      fmu_dir=stock["plant"].parent, fast=fast))
+    assert is_native(native["plant"]) and not is_native(stock["plant"])
     np.testing.assert_array_equal(res[1].time, res[0].time)
     np.testing.assert_array_equal(res[1].u, res[0].u)
     np.testing.assert_array_equal(res[1].w, res[0].w)
