@@ -22,7 +22,11 @@ def _parse_set(items):
         if "=" not in item:
             raise SbcontrolError(f"--set expects NAME=VALUE, got {item!r}")
         name, value = item.split("=", 1)
-        parts = [float(v) for v in value.split(",")]
+        try:
+            parts = [float(v) for v in value.split(",")]
+        except ValueError:          # a named choice, e.g. feedback=state
+            params[name.strip()] = value.strip()
+            continue
         params[name.strip()] = parts if len(parts) > 1 else parts[0]
     return params
 

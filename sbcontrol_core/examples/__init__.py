@@ -32,6 +32,8 @@ class Parameter:
 
     ``target`` says who reads it: ``"plant"``, ``"controller"`` or ``"both"``.
     A vector parameter of size s becomes the FMU parameters ``name[1..s]``.
+    ``choices`` names the values 0, 1, .. of an integer parameter (an enumeration): the
+    name is accepted wherever the number is (e.g. ``--set feedback=state``).
     """
 
     name: str
@@ -42,6 +44,7 @@ class Parameter:
     lower: float = -np.inf
     upper: float = np.inf
     integer: bool = False
+    choices: tuple = ()
 
     @property
     def size(self):
@@ -49,6 +52,12 @@ class Parameter:
 
     def validate(self, value):
         """Return the checked value (float, int or tuple); raise SbcontrolError."""
+        if isinstance(value, str):
+            if value not in self.choices:
+                raise SbcontrolError(f"parameter {self.name} must be a number"
+                                     + (f" or one of {list(self.choices)}" if self.choices else "")
+                                     + f", got {value!r}")
+            value = self.choices.index(value)
         vals = np.atleast_1d(np.asarray(value, dtype=float))
         if vals.shape != (max(self.size, 1),):
             raise SbcontrolError(

@@ -137,6 +137,9 @@ class SolutionBasedController(Controller):
         self.kappa = kappa
         self.d = np.zeros(system.n_d) if d is None else as_finite_vector("d", d, system.n_d)
         self.taus, self.kI = tau_grid(system.Delta_minus, self.dtau)
+        # the held disturbance and a zero kappa offset on the tau nodes (predictor arguments)
+        self._D = np.ascontiguousarray(np.tile(self.d, (self.taus.size, 1)))
+        self._QT = np.zeros((self.taus.size, system.n_minus))
         self._predict = make_predictor(system.f, system.c, kappa, tag)
         self._build_linear_maps(n_gauss)
         self._build_coupling()
@@ -230,8 +233,8 @@ class SolutionBasedController(Controller):
             raise SbcontrolError(f"x must have shape (n, M+1) = {(s.n, self.M + 1)}, got {x.shape}")
         X = np.ascontiguousarray(x).ravel()
         xin = matvec(self._Sin, X).reshape(s.n_minus, -1)
-        chi1, _, _ = self._predict(t, w, xin, self.taus, self.kI, self._A0P, self._HP, self.d,
-                                   self.cascaded, self._euler)
+        chi1, _, _ = self._predict(t, w, xin, self.taus, self.kI, self._A0P, self._HP, self._D,
+                                   self._QT, self.cascaded, self._euler)
         return chi1 + matvec(self._R, X)
 
     def prediction(self, t, w, x):
@@ -239,7 +242,8 @@ class SolutionBasedController(Controller):
         X = np.ascontiguousarray(check_finite("x", x)).ravel()
         xin = matvec(self._Sin, X).reshape(self.sys.n_minus, -1)
         _, W, XL = self._predict(float(t), as_finite_vector("w", w, self.sys.n_w), xin, self.taus,
-                                 self.kI, self._A0P, self._HP, self.d, self.cascaded, self._euler)
+                                 self.kI, self._A0P, self._HP, self._D, self._QT, self.cascaded,
+                                 self._euler)
         return self.taus.copy(), W, XL
 
     def transform(self, x):

@@ -51,7 +51,7 @@ def tau_grid(Delta, dtau):
     return taus, np.array(kI, dtype=np.int64)
 
 
-def _core(t, w0, xin, taus, kI, A0P, HP, d, cascaded, euler):
+def _core(t, w0, xin, taus, kI, A0P, HP, D, QT, cascaded, euler):
     """Solve the prediction problem (2.33) and return the control part chi~_-(1, t).
 
     ``_F, _C, _KAP`` (globals bound by :func:`make_predictor`) are f(w, xm0, d),
@@ -66,7 +66,11 @@ def _core(t, w0, xin, taus, kI, A0P, HP, d, cascaded, euler):
     taus : (T+1,) tau nodes; kI : (n_-,) indices of Delta_i.
     A0P, HP : (n_-, T+1, T+1, n_-), (n_-, T+1, T+1, n_+)
         a0_i(psi_i(tau_k - tau_m)) and h_i(psi_i(tau_k - tau_m)) for m <= k (2.31).
-    d : (n_d,) disturbance (held).
+    D : (T+1, n_d) disturbance at the tau nodes, d(t + tau_k) (a held d: every row equal;
+        the regulator: p(v_p(tau_k; t)), paper (27b)).
+    QT : (T+1, n_-) offset added to kappa at the tau nodes (zero for the plain controller;
+        the regulator: q~(v_p(tau_k; t)) of (22), so that kappa + QT is the boundary value
+        k(w) + q~(v) of (29) and the cascaded branch gives M_- + P_- of (26)).
     cascaded : bool
         Paper variant (15)/(30) instead of the minimum-time variant (2.14)/(2.32).
     euler : bool
@@ -82,7 +86,7 @@ def _core(t, w0, xin, taus, kI, A0P, HP, d, cascaded, euler):
     T = taus.shape[0] - 1
     nm = xin.shape[0]
     nw = w0.shape[0]
-    c0 = _C(w0, xin[:, 0], d)
+    c0 = _C(w0, xin[:, 0], D[0])
     npl = c0.shape[0]
     W = np.zeros((T + 1, nw))
     XL = np.zeros((T + 1, nm))
@@ -94,17 +98,17 @@ def _core(t, w0, xin, taus, kI, A0P, HP, d, cascaded, euler):
     for i in range(nm):
         XL[0, i] = xin[i, 0]
         XR[0, i] = xin[i, 0]
-    c0 = _C(w0, XL[0], d)
+    c0 = _C(w0, XL[0], D[0])
     CL[0] = c0
     CR[0] = c0
-    KP[0] = _KAP(t, w0)
+    KP[0] = _KAP(t, w0) + QT[0]
     # right limits at tau = 0 for components with Delta_i = 0 cannot occur (Delta_i > 0)
     hist = np.zeros(nm)              # known part of the Volterra sums at the new node
     xi_new = np.zeros(nm)
     for k in range(T):
         k1 = k + 1
         dtk = taus[k1] - taus[k]
-        fk = _F(W[k], XR[k], d)
+        fk = _F(W[k], XR[k], D[k])
         # known part of the trapezoid sums at node k1 (m = 0..k), for branch-I components
         for i in range(nm):
             s = 0.0
@@ -130,12 +134,12 @@ def _core(t, w0, xin, taus, kI, A0P, HP, d, cascaded, euler):
             W[k1] = wst
         for stage in range(1 if euler else 2):
             wq = wst if stage == 0 else W[k1]
-            kq = _KAP(t + taus[k1], wq)
+            kq = _KAP(t + taus[k1], wq) + QT[k1]
             # fixed-point sweeps for the implicit end-point term (tau_m = tau_k1)
             for i in range(nm):
                 xi_new[i] = XR[k, i]
             for _sweep in range(2):
-                cq = _C(wq, xi_new, d)
+                cq = _C(wq, xi_new, D[k1])
                 for i in range(nm):
                     if k1 <= kI[i]:
                         e = 0.0
@@ -149,7 +153,7 @@ def _core(t, w0, xin, taus, kI, A0P, HP, d, cascaded, euler):
                     else:
                         xi_new[i] = kq[i]          # branch (2.30)
             if stage == 0 and not euler:
-                fst = _F(wst, xi_new, d)
+                fst = _F(wst, xi_new, D[k1])
                 W[k1] = W[k] + 0.5 * dtk * (fk + fst)
         KP[k1] = kq
         for i in range(nm):
@@ -161,8 +165,8 @@ def _core(t, w0, xin, taus, kI, A0P, HP, d, cascaded, euler):
                     XR[k1, i] = kq[i] + _eps_cascade(i, k1, taus, kI, A0P, XR, KP, xi_new, kq)
                 else:
                     XR[k1, i] = kq[i]
-        CL[k1] = _C(W[k1], XL[k1], d)
-        CR[k1] = _C(W[k1], XR[k1], d)
+        CL[k1] = _C(W[k1], XL[k1], D[k1])
+        CR[k1] = _C(W[k1], XR[k1], D[k1])
     chi1 = np.zeros(nm)
     for i in range(nm):
         kk = kI[i]
@@ -274,7 +278,7 @@ def make_predictor(f, c, kappa, tag=None):
 
     Returns
     -------
-    callable ``predict(t, w0, xin, taus, kI, A0P, HP, d, cascaded, euler) -> (chi1, W, XL)``
+    callable ``predict(t, w0, xin, taus, kI, A0P, HP, D, QT, cascaded, euler) -> (chi1, W, XL)``
     """
     import types
     g = dict(_core.__globals__)

@@ -1,0 +1,330 @@
+"""State-feedback regulator of the Automatica 2023 paper (Theorem 12, control law (31)).
+
+Regulator equations (20)-(22) for the signal model (4) (:mod:`.signal_model`):
+
+    d_v gamma(v) s(v) = f(gamma(v), k(gamma(v)) + q~(v), p(v)),  gamma(0) = 0     (21)
+    0 = G (q~(v) + k(gamma(v))) + g(gamma(v), p(v)) - q(v)                        (22)
+
+so that on the invariant manifold w = gamma(v) the boundary value is
+x_-(0) = k(gamma) + q~ = G^{-1} (q(v) - g(gamma, p(v))) and (21) does not involve k.
+:func:`solve_centre_manifold` computes gamma as a polynomial of chosen degree by
+collocation (nonlinear least squares on the monomial coefficients over points in a ball):
+for a linear s(v) = S v and polynomial f, g, q, p (the paper's example) the exact solution
+is a polynomial and is found to rounding; otherwise it is a least-squares polynomial
+approximation and the residual of (21) (reported) says how good it is.
+
+The Cauchy problem (20) is never solved on a grid: its solution pi enters the regulator only
+through P_-[v] (26b) at the tau nodes, which together with M_- (26a) is exactly the cascaded
+predictor of :mod:`.predictor` with the boundary value kappa = k(w_p) + q~(v_p) and the
+disturbance p(v_p) at every node:
+
+    M_-,i + P_-,i (psi_i(tau)) = (k_i(w_p) + q~_i(v_p))(tau)
+                                 - int_0^tau a0_i^T(psi_i(tau - s)) (k(w_p) + q~(v_p))(s) ds
+                                 - int_0^tau h_i^T(psi_i(tau - s)) c(w_p(s), p(v_p(s))) ds
+
+(theta = A0 q~ in (26b)), and the predicted boundary value (29) x_-(0) = eps~_-(0) + k + q~
+with (30).  The signal prediction (27a) v_p(tau; t) = phi_s(tau, v(t)) is computed first
+(closed form for a linear model), then q~ and p at the nodes (one jitted loop), then the
+GNVIDE (27b), (29), (30) for w_p, and finally (31).
+"""
+from __future__ import annotations
+
+import itertools
+import types
+
+import numpy as np
+from numba import njit
+from scipy.optimize import least_squares
+
+from ..base import SbcontrolError, as_finite_vector, check_finite, check_positive
+from ..linalg import matvec
+from .controller import SolutionBasedController
+from .predictor import _code_hash, _is_jitted
+
+__all__ = ["PolynomialMap", "solve_centre_manifold", "make_qtilde", "StateFeedbackRegulator"]
+
+
+class PolynomialMap:
+    """A polynomial map v -> sum_m coef[m] * prod_l v_l^expo[m, l] (no constant term).
+
+    Attributes
+    ----------
+    expo : (n_mon, n_v) int exponents, coef : (n_mon, n_out) coefficients
+    residual : float, max |residual| of the defining equation at check points (if solved)
+    """
+
+    def __init__(self, expo, coef, residual=float("nan")):
+        self.expo = np.ascontiguousarray(np.asarray(expo, dtype=np.int64))
+        self.coef = np.ascontiguousarray(check_finite("coef", coef))
+        self.residual = float(residual)
+
+    @staticmethod
+    def monomials(n_v, degree):
+        """Exponents of all monomials of total degree 1..degree in n_v variables, (n_mon, n_v)."""
+        rows = []
+        for deg in range(1, int(degree) + 1):
+            for combo in itertools.combinations_with_replacement(range(n_v), deg):
+                e = np.zeros(n_v, dtype=np.int64)
+                for l in combo:
+                    e[l] += 1
+                rows.append(e)
+        return np.array(rows, dtype=np.int64).reshape(-1, n_v)
+
+    def basis(self, V):
+        """Monomial values, V (m, n_v) -> (m, n_mon)."""
+        V = np.atleast_2d(np.asarray(V, float))
+        return np.prod(V[:, None, :] ** self.expo[None, :, :], axis=2)
+
+    def basis_derivative(self, V, Sv):
+        """Directional derivatives d_v m(V) . Sv for V, Sv (m, n_v) -> (m, n_mon)."""
+        V = np.atleast_2d(np.asarray(V, float))
+        out = np.zeros((V.shape[0], self.expo.shape[0]))
+        for l in range(V.shape[1]):
+            e = self.expo.copy()
+            a = e[:, l].astype(float)
+            e[:, l] = np.maximum(e[:, l] - 1, 0)
+            out += a[None, :] * np.prod(V[:, None, :] ** e[None, :, :], axis=2) * Sv[:, l:l + 1]
+        return out
+
+    def __call__(self, v):
+        v = np.asarray(v, float)
+        val = self.basis(v) @ self.coef
+        return val[0] if v.ndim == 1 else val
+
+
+def _manifold_residual(gamma, system, signal, V):
+    """Residual of (21) with (22) at the points V (m, n_v), shape (m, n_w)."""
+    Sv = np.array([np.asarray(signal.s(v), float) for v in V])
+    W = gamma.basis(V) @ gamma.coef
+    lhs = gamma.basis_derivative(V, Sv) @ gamma.coef
+    Ginv = np.linalg.inv(system.G)
+    R = np.empty_like(lhs)
+    for m, v in enumerate(V):
+        d = np.atleast_1d(np.asarray(signal.p(v), float))
+        y = np.atleast_1d(np.asarray(signal.q(v), float))
+        if system.g is not None:
+            y = y - np.asarray(system.g(W[m], d), float)
+        xm = Ginv @ y                                      # k(gamma) + q~ from (22)
+        R[m] = lhs[m] - np.asarray(system.f(W[m], xm, d), float)
+    return R
+
+
+def _ball(rng, n, n_v, radius):
+    X = rng.normal(size=(n, n_v))
+    X /= np.linalg.norm(X, axis=1, keepdims=True)
+    return radius * X * rng.uniform(0, 1, size=(n, 1)) ** (1.0 / n_v)
+
+
+def solve_centre_manifold(system, signal, degree=3, radius=1.0, n_points=None, seed=0):
+    """Polynomial solution gamma(v) of the regulator equations (21), (22).
+
+    Parameters
+    ----------
+    system : HyperbolicSystem
+        Needs G (det G != 0) and optionally g (paper (2e)).
+    signal : SignalModel
+    degree : int
+        Highest total degree of the polynomial ansatz (the example needs 3: gamma_1 is
+        linear, gamma_2, gamma_3 are linear plus the cubic term from (1 + gamma_1^2) v_1).
+    radius : float
+        Radius of the ball of v on which the collocation points lie (and the residual is
+        checked); irrelevant when the exact solution is a polynomial of the given degree.
+    n_points : int, optional
+        Number of collocation points (default 4 x the number of monomials, >= 40).
+
+    Returns
+    -------
+    PolynomialMap
+        gamma with ``residual`` = max |(21)| at 500 fresh points in the ball.
+    """
+    if system.G is None:
+        raise SbcontrolError("the regulator needs the output matrix G (paper (2e))")
+    nm = system.n_minus
+    if system.G.shape != (nm, nm) or abs(np.linalg.det(system.G)) < 1e-12:
+        raise SbcontrolError("the regulator needs a square invertible G (det G != 0, paper Sec. 2)")
+    degree = int(degree)
+    if degree < 1:
+        raise SbcontrolError("degree must be >= 1")
+    radius = check_positive("radius", radius)
+    expo = PolynomialMap.monomials(signal.n_v, degree)
+    nmon, nw = expo.shape[0], system.n_w
+    n_points = int(n_points or max(40, 4 * nmon))
+    rng = np.random.default_rng(seed)
+    V = _ball(rng, n_points, signal.n_v, radius)
+    gam = PolynomialMap(expo, np.zeros((nmon, nw)))
+    scale = radius ** expo.sum(axis=1).astype(float)       # coefficient scaling
+
+    def res(c):
+        gam.coef = (c.reshape(nmon, nw) / scale[:, None])
+        return _manifold_residual(gam, system, signal, V).ravel()
+
+    sol = least_squares(res, np.zeros(nmon * nw), method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15,
+                        max_nfev=200 * nmon * nw)
+    coef = sol.x.reshape(nmon, nw) / scale[:, None]
+    gam = PolynomialMap(expo, coef)
+    Vc = _ball(np.random.default_rng(seed + 1), 500, signal.n_v, radius)
+    gam.residual = float(np.abs(_manifold_residual(gam, system, signal, Vc)).max())
+    return gam
+
+
+def _qtilde_core(t, taus, VP, EXPO, COEF, GINV, has_g):
+    """q~(v_p(tau_k)) of (22) and p(v_p(tau_k)) at the tau nodes.
+
+    ``_P, _Q, _G, _KAP`` (globals bound by :func:`make_qtilde`) are p(v), q(v), g(w, d),
+    kappa(t, w).  Returns QT (T+1, n_-) and D (T+1, n_d).
+    """
+    T1 = VP.shape[0]
+    nmon, nw = COEF.shape
+    nv = VP.shape[1]
+    nm = GINV.shape[0]
+    d0 = _P(VP[0])
+    D = np.zeros((T1, d0.shape[0]))
+    QT = np.zeros((T1, nm))
+    gam = np.zeros(nw)
+    for k in range(T1):
+        for j in range(nw):
+            gam[j] = 0.0
+        for m in range(nmon):
+            mon = 1.0
+            for l in range(nv):
+                for _ in range(EXPO[m, l]):
+                    mon *= VP[k, l]
+            for j in range(nw):
+                gam[j] += COEF[m, j] * mon
+        d = _P(VP[k])
+        r = _Q(VP[k])
+        if has_g:
+            r = r - _G(gam, d)
+        kg = _KAP(t + taus[k], gam)
+        for i in range(nm):
+            s = 0.0
+            for j in range(nm):
+                s += GINV[i, j] * r[j]
+            QT[k, i] = s - kg[i]
+        for j in range(d.shape[0]):
+            D[k, j] = d[j]
+    return QT, D
+
+
+@njit(cache=True)
+def _no_g(w, d):
+    return np.zeros(0)
+
+
+def make_qtilde(p, q, g, kappa, tag=None):
+    """Bind p, q, g, kappa into :func:`_qtilde_core` (numba when all are jitted).
+
+    Returns ``qtilde(t, taus, VP, EXPO, COEF, GINV, has_g) -> (QT, D)``.
+    """
+    g = _no_g if g is None else g
+    gl = dict(_qtilde_core.__globals__)
+    gl.update(_P=p, _Q=q, _G=g, _KAP=kappa)
+    name = "qtilde_" + ("".join(ch if ch.isalnum() else "_" for ch in tag) if tag else "anon")
+    if tag:
+        name += "_" + _code_hash((p, q, g, kappa))
+    code = _qtilde_core.__code__.replace(co_name=name, co_qualname=name)
+    fn = types.FunctionType(code, gl, name)
+    if all(_is_jitted(h) for h in (p, q, g, kappa)):
+        return njit(cache=tag is not None)(fn)
+    return fn
+
+
+class StateFeedbackRegulator(SolutionBasedController):
+    """State-feedback regulator (31) of Theorem 12 for the system (2) and signal model (4).
+
+    u(t) = M_-[w_p, v_p](1, t) + P_-[v_p](1, t) + int_0^1 E_-^T K(1, z) x(z, t) dz - Q1 x_+(1, t)
+
+    Parameters
+    ----------
+    system : HyperbolicSystem
+        With G invertible (and g); d of (2) is p(v).
+    kernel : BacksteppingKernel
+    kappa : callable
+        ``kappa(t, w)``: the stabilising feedback k(w) of Assumption 1.
+    signal : SignalModel
+    gamma : PolynomialMap
+        Solution of (21) (:func:`solve_centre_manifold`).
+    M : int
+        Samples x(z_j), z_j = j/M, j = 0..M.
+    dtau : float
+        Predictor step (s).
+    cascaded : bool
+        The paper's cascaded decoupling (26a)/(30) (default) or the thesis' minimum-time
+        variant (the same regulator with kappa(t, w) = k(w) + q~(v(t))).
+    v_of_t : callable, optional
+        ``v_of_t(t)`` -> (n_v,), the signal model state used when :meth:`control` is called
+        without ``v`` (e.g. :meth:`SignalSource.v`).
+    tag : str, optional
+        Unique name enabling numba's disk cache.
+    average, n_gauss, scheme : see :class:`SolutionBasedController`.
+    """
+
+    def __init__(self, system, kernel, kappa, signal, gamma, M, dtau, cascaded=True, v_of_t=None,
+                 tag=None, average=True, n_gauss=6, scheme="heun"):
+        if system.G is None or system.G.shape != (system.n_minus, system.n_minus):
+            raise SbcontrolError("the regulator needs a square output matrix G")
+        if gamma.coef.shape[1] != system.n_w or gamma.expo.shape[1] != signal.n_v:
+            raise SbcontrolError("gamma does not match n_v -> n_w")
+        if signal.n_d != system.n_d:
+            raise SbcontrolError(f"p(v) has {signal.n_d} entries but the system has n_d = {system.n_d}")
+        if signal.n_r != system.G.shape[0]:
+            raise SbcontrolError("q(v) must have as many entries as y")
+        self.signal, self.gamma = signal, gamma
+        self.v_of_t = v_of_t
+        self._Ginv = np.ascontiguousarray(np.linalg.inv(system.G))
+        self._has_g = system.g is not None
+        self._qtilde = make_qtilde(signal.p, signal.q, system.g, kappa,
+                                   None if tag is None else tag + "_qt")
+        self._Eflow = None
+        super().__init__(system, kernel, kappa, M, dtau, cascaded=cascaded, average=average, tag=tag,
+                         d=None, n_gauss=n_gauss, scheme=scheme)
+
+    def _nodes(self, t, v):
+        """v_p (27a), q~(v_p) (22) and p(v_p) at the tau nodes."""
+        if self.signal.linear:
+            if self._Eflow is None:
+                self._Eflow = self.signal.flow_matrices(self.taus)
+            VP = np.ascontiguousarray(np.einsum("kab,b->ka", self._Eflow, v))
+        else:
+            VP = self.signal.flow(v, self.taus)
+        QT, D = self._qtilde(t, self.taus, VP, self.gamma.expo, self.gamma.coef, self._Ginv, self._has_g)
+        return VP, QT, D
+
+    def _v(self, t, v):
+        if v is None:
+            v = self.v_of_t(t) if self.v_of_t is not None else np.zeros(self.signal.n_v)
+        return as_finite_vector("v", v, self.signal.n_v)
+
+    def control(self, t, w, x, v=None):
+        """u(t) of (31) from w(t), the samples x(z_j, t) and the signal state v(t)."""
+        s = self.sys
+        t = float(t)
+        if not np.isfinite(t):
+            raise SbcontrolError(f"t must be finite, got {t}")
+        w = as_finite_vector("w", w, s.n_w)
+        v = self._v(t, v)
+        x = check_finite("x", x)
+        if x.shape != (s.n, self.M + 1):
+            raise SbcontrolError(f"x must have shape (n, M+1) = {(s.n, self.M + 1)}, got {x.shape}")
+        X = np.ascontiguousarray(x).ravel()
+        xin = matvec(self._Sin, X).reshape(s.n_minus, -1)
+        _, QT, D = self._nodes(t, v)
+        chi1, _, _ = self._predict(t, w, xin, self.taus, self.kI, self._A0P, self._HP, D, QT,
+                                   self.cascaded, self._euler)
+        return chi1 + matvec(self._R, X)
+
+    def prediction(self, t, w, x, v=None):
+        """(taus, v_p, w_p, x_-(0, t + tau)) on the tau nodes (diagnostics, Corollary 11)."""
+        X = np.ascontiguousarray(check_finite("x", x)).ravel()
+        xin = matvec(self._Sin, X).reshape(self.sys.n_minus, -1)
+        VP, QT, D = self._nodes(float(t), self._v(t, v))
+        _, W, XL = self._predict(float(t), as_finite_vector("w", w, self.sys.n_w), xin, self.taus,
+                                 self.kI, self._A0P, self._HP, D, QT, self.cascaded, self._euler)
+        return self.taus.copy(), VP, W, XL
+
+    def q_tilde(self, t, v):
+        """q~(v) of (22), (n_-,)."""
+        V = np.atleast_2d(as_finite_vector("v", v, self.signal.n_v))
+        QT, _ = self._qtilde(float(t), np.zeros(1), np.ascontiguousarray(V), self.gamma.expo,
+                             self.gamma.coef, self._Ginv, self._has_g)
+        return QT[0]

@@ -1,0 +1,108 @@
+"""Output regulation (Automatica 2023): signal model (4), regulator equations (20)-(22),
+state-feedback regulator (31) (Theorem 12) on the example of Section 6."""
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+from scipy.linalg import expm
+
+from sbcontrol_core.base import SbcontrolError
+from sbcontrol_core.examples import automatica2023 as base
+from sbcontrol_core.examples import automatica2023_regulation as ex
+from sbcontrol_core.examples import get_example
+from sbcontrol_core.hyperbolic.controller import SolutionBasedController
+from sbcontrol_core.hyperbolic.regulator import StateFeedbackRegulator
+from sbcontrol_core.hyperbolic.signal_model import SignalSource
+from sbcontrol_core.loop import run_closed_loop
+
+EXAMPLE = get_example("automatica2023-regulation")
+
+
+def test_gamma_closed_form_and_invariance():
+    """gamma_1 = (5 v1 + v2)/13 by hand from (21); w = gamma(v) is invariant under (64) with
+    x_-(0) = q(v) (y = r, G = I, g = 0) along the flow of (65) (independent integration)."""
+    gam = ex.gamma()
+    assert gam.residual < 1e-12
+    rng = np.random.default_rng(5)
+    V = rng.normal(size=(20, 3)) * 0.4
+    assert np.allclose(gam(V)[:, 0], (5 * V[:, 0] + V[:, 1]) / 13, atol=1e-13, rtol=0)
+    S = ex.S_SIGNAL
+    v0 = np.array([0.4, 0.0, 0.25])
+
+    def rhs(t, w):
+        v = expm(S * t) @ v0
+        return ex.f(w, v[:2].copy(), v[2:].copy())
+    ts = np.linspace(0.0, 3.0, 31)
+    sol = solve_ivp(rhs, (0, 3.0), gam(v0), t_eval=ts, rtol=1e-12, atol=1e-14, method="DOP853")
+    ref = np.array([gam(expm(S * t) @ v0) for t in ts])
+    assert np.abs(sol.y.T - ref).max() < 1e-9
+
+
+def test_signal_source_step():
+    src = SignalSource(ex.signal_model(), (0.4, 0.0, 0.25), steps=((1.0, (-0.1,)),))
+    assert np.allclose(src.v(0.5), [0.4 * np.cos(2.5), -0.4 * np.sin(2.5), 0.25], atol=1e-14)
+    assert src.d(0.999)[0] == 0.25 and src.d(1.0)[0] == -0.1
+    assert np.allclose(src.r(2.0), [0.4 * np.cos(10.0), -0.4 * np.sin(10.0)], atol=1e-13)
+    with pytest.raises(SbcontrolError):
+        src.v(-1.0)
+
+
+@pytest.mark.parametrize("cascaded", [True, False])
+def test_reduces_to_controller_for_v_zero(cascaded):
+    """v = 0, d = 0: the regulator (31) is bit for bit today's automatica2023 controller."""
+    ker = base.make_kernel(100)
+    M = 60
+    reg = StateFeedbackRegulator(ex.system(), ker, base.kappa, ex.signal_model(), ex.gamma(), M,
+                                 dtau=2e-3, cascaded=cascaded, tag="automatica2023_regulation")
+    ctl = SolutionBasedController(base.system(), ker, base.kappa, M, dtau=2e-3, cascaded=cascaded,
+                                  tag="automatica2023")
+    rng = np.random.default_rng(2)
+    for k in range(4):
+        w = rng.normal(size=3) * 0.2
+        x = rng.normal(size=(4, M + 1)) * 0.2
+        np.testing.assert_array_equal(reg.control(0.1 * k, w, x, np.zeros(3)), ctl.control(0.1 * k, w, x))
+    # and v != 0 changes the input (the regulator part pi_-(1, v) (19) is not trivially zero)
+    assert np.abs(reg.control(0.0, w, x, np.array([0.4, 0.0, 0.25])) - ctl.control(0.0, w, x)).max() > 1e-2
+
+
+def test_regulator_rejects_bad_input():
+    ker = base.make_kernel(100)
+    reg = StateFeedbackRegulator(ex.system(), ker, base.kappa, ex.signal_model(), ex.gamma(), 20,
+                                 dtau=2e-3, tag="automatica2023_regulation")
+    with pytest.raises(SbcontrolError):
+        reg.control(0.0, np.zeros(3), np.zeros((4, 21)), np.array([np.nan, 0, 0]))
+    with pytest.raises(SbcontrolError):
+        reg.control(0.0, np.zeros(3), np.zeros((4, 20)), np.zeros(3))
+
+
+@pytest.fixture(scope="module")
+def state_run():
+    return run_closed_loop(EXAMPLE, t_end=4.0, dt=2e-3, M=100, params={"feedback": "state"})
+
+
+def test_state_feedback_regulation(state_run):
+    """y - r -> 0 (Theorem 12) and w -> w_ref = gamma(v) (centre manifold)."""
+    r = state_run
+    t, e = r.time, r.diagnostics["e_y"]
+    assert e[t < 0.3].max() > 0.3                 # not trivially regulated
+    assert e[t >= 2.0].max() < 1e-3
+    assert e[t >= 3.0].max() < 2e-4
+    src = ex.signal_source({"v0": ex.V0})
+    ew = np.array([np.linalg.norm(r.w[k] - ex.gamma()(src.v(tk))) for k, tk in enumerate(t)])
+    assert ew[t >= 3.0].max() < 1e-4
+    assert ew[t < 0.5].max() > 0.1
+
+
+def test_state_feedback_disturbance_step():
+    """A step of d at t = 1.5 disturbs y - r, and the regulator rejects it again (the error
+    decays with the closed-loop ODE modes -3, -4 of (64) with k (66))."""
+    r = run_closed_loop(EXAMPLE, t_end=4.5, dt=2e-3, M=100,
+                        params={"feedback": "state", "d_step_time": 1.5, "d_step_value": -0.3})
+    t, e = r.time, r.diagnostics["e_y"]
+    assert e[(t > 1.3) & (t < 1.5)].max() < 1e-2
+    peak = e[(t >= 1.5) & (t < 2.5)].max()
+    assert peak > 0.5
+    assert e[t >= 4.2].max() < 1e-3 * peak
+    # exponential decay: the error shrinks by > e^(-2) per second late after the step
+    a, b = e[(t >= 3.0) & (t < 3.05)].max(), e[(t >= 4.0) & (t < 4.05)].max()
+    assert b < np.exp(-2.0) * a
