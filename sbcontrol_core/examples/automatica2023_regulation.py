@@ -24,8 +24,12 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from ..hyperbolic.observer import (LinearReferenceObserver, PDEObserver, RetardedObserver,
+                                   observer_gain)
+from ..hyperbolic.observer_kernel import load_or_solve_observer_kernel
 from ..hyperbolic.plant import HyperbolicPlant
-from ..hyperbolic.regulator import StateFeedbackRegulator, solve_centre_manifold
+from ..hyperbolic.regulator import (OutputFeedbackRegulator, StateFeedbackRegulator,
+                                    solve_centre_manifold)
 from ..hyperbolic.signal_model import SignalModel, SignalSource
 from ..hyperbolic.system import HyperbolicSystem
 from . import Example, Parameter, register
@@ -91,6 +95,54 @@ def s(v):
     return out
 
 
+# ---------------------------------------------------------------- observer (Sec. 4, 6.2)
+# w_o = col(v_d, w) = (v3, w1, w2, w3); ODE observer (67) with error dynamics
+# e' = (A_O + L0 C_O) e, eigenvalues -7/2, -4, -9/2, -19
+A_O = np.array([[0.0, 0, 0, 0], [0, -1, 0, 0], [1, 0, -1, 0], [1, 0, 0, -2]])
+C_O = np.array([[0.0, 1, 0, 0], [0, 0, 2, 1]])
+OBSERVER_POLES = (-3.5, -4.0, -4.5, -19.0)
+L0 = observer_gain(A_O, C_O, OBSERVER_POLES)
+REFERENCE_POLES = (-20.0, -20.0 - 1e-6)       # (5): Luenberger, double eigenvalue -20
+
+
+@njit(cache=True)
+def f_o(wo, xm0):
+    """f_o(w_o, x_-(0)) = col(s_d(v_d), f(w, x_-(0), p_d(v_d)))."""
+    out = np.empty(4)
+    out[0] = 0.0
+    out[1] = 2.0 * xm0[1] - wo[1]
+    out[2] = (1.0 + wo[1] ** 2) * xm0[0] - wo[2] + wo[0]
+    out[3] = (1.0 + wo[1] ** 2) * xm0[0] - 2.0 * wo[3] + wo[0]
+    return out
+
+
+@njit(cache=True)
+def c_o(wo):
+    """c_o(w_o) = c(w, p_d(v_d)) (63)."""
+    out = np.empty(2)
+    out[0] = np.expm1(wo[1])
+    out[1] = 2.0 * wo[2] + wo[3]
+    return out
+
+
+@njit(cache=True)
+def fbar_o(wh, xm0, co):
+    """Nonlinear ODE observer (67) with inputs x_-(0) (estimate) and c_o (estimate).
+
+    ln(1 + c_o,1) = w1 recovers w1 from the first output; its argument is clamped at
+    -0.99 so that an early (large) estimation error cannot produce NaN."""
+    y1 = np.log1p(max(co[0], -0.99))
+    out = f_o(wh, xm0)
+    corr = (y1 * y1 - wh[1] * wh[1]) * xm0[0]
+    out[2] += corr
+    out[3] += corr
+    r0 = wh[1] - y1
+    r1 = 2.0 * wh[2] + wh[3] - co[1]
+    for i in range(4):
+        out[i] += L0[i, 0] * r0 + L0[i, 1] * r1
+    return out
+
+
 _CACHE = {}
 
 
@@ -132,17 +184,29 @@ def make_plant(params):
                            d=src.d, sensor_average=bool(params.get("sensor_average", 1)))
 
 
-def make_controller(params, M):
-    """State-feedback regulator (31) (``feedback=state``)."""
-    feedback = FEEDBACK[int(params.get("feedback", 1))]
+def make_observer_kernel(N=50):
+    """Observer kernel (38) of the example (cached on disk)."""
+    return load_or_solve_observer_kernel(system(), int(N))
+
+
+def make_controller(params, M, dt=2e-3):
+    """Output-feedback regulator (59) (``feedback=output``, default) or the state-feedback
+    regulator (31) (``feedback=state``) on M+1 samples; ``dt`` is the observer sample time."""
+    feedback = FEEDBACK[int(params.get("feedback", 0))]
     ker = base.make_kernel(params.get("kernel_N", 100))
-    if feedback != "state":
-        raise NotImplementedError("output feedback regulator: not yet")
     src = signal_source(params)
-    return StateFeedbackRegulator(system(), ker, base.kappa, signal_model(), gamma(), M,
-                                  dtau=params.get("dtau", 2e-3),
-                                  cascaded=bool(params.get("cascaded", 1)), v_of_t=src.v,
-                                  tag="automatica2023_regulation")
+    reg = StateFeedbackRegulator(system(), ker, base.kappa, signal_model(), gamma(), M,
+                                 dtau=params.get("dtau", 2e-3),
+                                 cascaded=bool(params.get("cascaded", 1)), v_of_t=src.v,
+                                 tag="automatica2023_regulation")
+    if feedback == "state":
+        return reg
+    dt = float(params.get("observer_dt", dt))
+    okr = make_observer_kernel(params.get("observer_kernel_N", 50))
+    pde = PDEObserver(system(), okr, h=dt, sensor_average=bool(params.get("sensor_average", 1)))
+    ref = LinearReferenceObserver(S_SIGNAL[:2, :2], np.eye(2), REFERENCE_POLES)
+    ode = RetardedObserver(system(), okr, f_o, c_o, fbar_o, 4, dt, tag="automatica2023_regulation")
+    return OutputFeedbackRegulator(reg, pde, ref, ode, c_o, r_of_t=src.r)
 
 
 _SOURCES = {}
@@ -180,9 +244,13 @@ EXAMPLE = register(Example(
                   unit="s", target="plant", lower=1e-5, upper=0.1),
         Parameter("sensor_average", 1, "1: cell-averaged PDE samples (anti-aliasing sensor)",
                   target="plant", lower=0, upper=1, integer=True),
-        Parameter("feedback", 1, "regulator: 0 = output feedback (59) from eta and r, "
+        Parameter("feedback", 0, "regulator: 0 = output feedback (59) from eta and r, "
                   "1 = state feedback (31) from w, x and v", target="both", lower=0, upper=1,
                   integer=True, choices=FEEDBACK),
+        Parameter("observer_kernel_N", 50, "observer kernel (38) grid N", target="controller",
+                  lower=8, upper=400, integer=True),
+        Parameter("observer_dt", 2e-3, "observer sample time (s); the loop's sample time must "
+                  "be a multiple", unit="s", target="controller", lower=1e-5, upper=0.05),
         Parameter("kernel_N", 100, "backstepping kernel grid N", target="controller",
                   lower=8, upper=2000, integer=True),
         Parameter("dtau", 2e-3, "predictor step (s)", unit="s", target="controller",

@@ -41,7 +41,8 @@ from ..linalg import matvec
 from .controller import SolutionBasedController
 from .predictor import _code_hash, _is_jitted
 
-__all__ = ["PolynomialMap", "solve_centre_manifold", "make_qtilde", "StateFeedbackRegulator"]
+__all__ = ["PolynomialMap", "solve_centre_manifold", "make_qtilde", "StateFeedbackRegulator",
+           "OutputFeedbackRegulator"]
 
 
 class PolynomialMap:
@@ -328,3 +329,122 @@ class StateFeedbackRegulator(SolutionBasedController):
         QT, _ = self._qtilde(float(t), np.zeros(1), np.ascontiguousarray(V), self.gamma.expo,
                              self.gamma.coef, self._Ginv, self._has_g)
         return QT[0]
+
+
+class OutputFeedbackRegulator:
+    """Output-feedback regulator (59), (60) (Theorem 16): the state-feedback regulator (31)
+    fed with the estimates of the reference observer (5), the PDE observer (32) and the
+    retarded ODE observer (43) with its predictor (55), (56) (Fig. 5).
+
+    It reads only the measurement eta(t) = x_+(1, t) and the reference r(t).
+
+    Parameters
+    ----------
+    regulator : StateFeedbackRegulator
+        Evaluated on (wh(t), xh samples, vh(t) = col(vh_r, vh_d)); its M sets the samples.
+    pde_observer : PDEObserver
+    ref_observer : object with ``step(r, dt)`` and attribute ``v`` (vh_r), e.g.
+        :class:`~.observer.LinearReferenceObserver`
+    ode_observer : RetardedObserver
+        w_o = col(v_d, w).
+    c_o : callable
+        c_o(w_o) -> (n_+,) for the PDE observer's boundary (32b).
+    r_of_t : callable, optional
+        ``r_of_t(t)``, used by :meth:`control` (the in-process loop hands the controller
+        (t, w, x) only: eta is read from x[n_-:, M], the point samples at z = 1, and w is
+        ignored).
+
+    Notes
+    -----
+    Every call advances all observers from the previous call's instant to t in steps of
+    the observer sample time dt (t - t_prev must be a positive integer multiple of dt,
+    eta, r and u held over the interval); a repeated call at the same t returns the same u.
+    """
+
+    _state_keys = ("t", "u", "eta", "r", "c_hat", "w_o_hat", "e_eta")
+
+    def __init__(self, regulator, pde_observer, ref_observer, ode_observer, c_o, r_of_t=None):
+        self.reg, self.pde, self.ref, self.ode = regulator, pde_observer, ref_observer, ode_observer
+        self.sys = regulator.sys
+        self.M, self.n_u = regulator.M, regulator.n_u
+        self.c_o = c_o
+        self.r_of_t = r_of_t
+        self.dt = ode_observer.dt
+        sig = regulator.signal
+        if ode_observer.n_o != sig.n_vd + self.sys.n_w:
+            raise SbcontrolError("w_o = col(v_d, w) must have n_vd + n_w entries")
+        self.reset()
+
+    def reset(self):
+        self.pde.reset()
+        self.ode.reset()
+        self.ref.v = np.zeros_like(self.ref.v)
+        self.t = None
+        self.u = np.zeros(self.n_u)
+        self.eta = np.zeros(self.sys.n_plus)
+        self.r = np.zeros(self.reg.signal.n_r)
+        self.c_hat = np.zeros(self.sys.n_plus)
+        self.w_o_hat = np.zeros(self.ode.n_o)
+        self.e_eta = np.zeros(self.sys.n_plus)
+
+    def _sample(self, t):
+        self.e_eta = self.eta - self.pde.eta_hat()
+        self.w_o_hat = self.ode.sample(t, self.e_eta, self.pde.xm0_hat())
+        self.c_hat = np.asarray(self.c_o(self.w_o_hat), float)
+
+    def _advance(self):
+        self.pde.update(self.eta, self.u, self.c_hat, self.dt)
+        self.ode.advance()
+        self.ref.step(self.r, self.dt)
+
+    def estimates(self):
+        """Current estimates: w_o_hat = col(vh_d, wh), v_hat = col(vh_r, vh_d), x_hat samples."""
+        nvd = self.reg.signal.n_vd
+        return {"w_o_hat": self.w_o_hat.copy(), "w_hat": self.w_o_hat[nvd:].copy(),
+                "v_hat": np.concatenate([self.ref.v, self.w_o_hat[:nvd]]),
+                "x_hat": self.pde.outputs(self.M)["x"], "e_eta": self.e_eta.copy()}
+
+    def control_measured(self, t, eta, r):
+        """u(t) (59) from eta(t) (n_+,) and r(t) (n_r,)."""
+        t = float(t)
+        eta = as_finite_vector("eta", eta, self.sys.n_plus)
+        r = as_finite_vector("r", r, self.reg.signal.n_r)
+        if self.t is not None:
+            if abs(t - self.t) <= 1e-12 * max(1.0, abs(t)):
+                return self.u.copy()
+            nsteps = int(round((t - self.t) / self.dt))
+            if nsteps < 1 or abs(nsteps * self.dt - (t - self.t)) > 1e-9 * self.dt:
+                raise SbcontrolError(f"t - t_prev = {t - self.t} must be a positive multiple of "
+                                     f"the observer sample time {self.dt}")
+            for m in range(nsteps):
+                self._advance()
+                if m < nsteps - 1:
+                    self._sample(self.t + (m + 1) * self.dt)   # eta, r held in between
+        self.eta, self.r, self.t = eta, r, t
+        self._sample(t)
+        nvd = self.reg.signal.n_vd
+        v_hat = np.concatenate([self.ref.v, self.w_o_hat[:nvd]])
+        x_hat = self.pde.outputs(self.M)["x"]
+        self.u = np.asarray(self.reg.control(t, self.w_o_hat[nvd:], x_hat, v_hat), float)
+        return self.u.copy()
+
+    def control(self, t, w, x):
+        """Loop interface: eta = x[n_-:, M] (point samples at z = 1), r = r_of_t(t); w unused."""
+        if self.r_of_t is None:
+            raise SbcontrolError("control(t, w, x) needs r_of_t; use control_measured(t, eta, r)")
+        x = check_finite("x", x)
+        return self.control_measured(t, x[self.sys.n_minus:, -1], self.r_of_t(float(t)))
+
+    def get_state(self):
+        import copy
+        return {"own": {k: copy.deepcopy(getattr(self, k)) for k in self._state_keys},
+                "pde": self.pde.get_state(), "ode": self.ode.get_state(),
+                "ref": self.ref.get_state()}
+
+    def set_state(self, state):
+        import copy
+        for k in self._state_keys:
+            setattr(self, k, copy.deepcopy(state["own"][k]))
+        self.pde.set_state(state["pde"])
+        self.ode.set_state(state["ode"])
+        self.ref.set_state(state["ref"])

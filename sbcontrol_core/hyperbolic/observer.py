@@ -1,0 +1,409 @@
+"""Observer from the collocated measurement eta = x_+(1) (Automatica 2023, Section 4; the
+lost equations (32)-(43) are reconstructed in ``docs/automatica2023_observer.md``).
+
+* :class:`PDEObserver` -- PDE observer (32) with the injection gain P(z) (35) of the
+  observer kernel (38) (:mod:`.observer_kernel`), simulated by the method of
+  characteristics of :class:`HyperbolicPlant` (same grids, second order).
+* :class:`LinearReferenceObserver` -- Luenberger reference observer (5).
+* :func:`observer_gain` -- L with eig(A + L C) = poles (the example's L_0 of (67)).
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+from scipy.signal import place_poles
+
+from ..base import SbcontrolError, as_finite_vector, check_finite, check_positive
+from .plant import HyperbolicPlant
+from .system import HyperbolicSystem
+
+__all__ = ["PDEObserver", "LinearReferenceObserver", "RetardedObserver", "observer_gain", "make_retarded"]
+
+
+def observer_gain(A, C, poles):
+    """L such that A + L C has the eigenvalues ``poles`` (error dynamics e' = (A + L C) e)."""
+    A = check_finite("A", A)
+    C = check_finite("C", C)
+    res = place_poles(A.T, C.T, np.asarray(poles, float))
+    return -res.gain_matrix.T
+
+
+def _zero_f(w, xm0, d):
+    return np.zeros(0)
+
+
+class PDEObserver(HyperbolicPlant):
+    """PDE observer (32) for the PDE part of ``system``:
+
+        d_t xh = Lambda d_z xh + A xh + P(z) e_eta,   e_eta = eta - xh_+(1)      (32a)
+        xh_+(0) = Q0 xh_-(0) + c_o(wh_o)                                        (32b)
+        xh_-(1) = Q1 eta + u                                                    (32c)
+
+    Parameters
+    ----------
+    system : HyperbolicSystem
+    kernel : ObserverKernel
+        Supplies P(z) (35).
+    h : float
+        Sub-step (s); :meth:`update` needs dt = integer * h.
+    x0 : callable, optional
+        Initial estimate z -> (n, m) (default zero).
+    sensor_average : bool
+        Sampling of :meth:`outputs` (as the plant's).
+
+    Notes
+    -----
+    ``eta``, ``u`` and ``c_o(wh_o)`` are held over an update (zero-order hold of the
+    samples); so is the injection e_eta = eta - xh_+(1) at the update's start.
+    """
+
+    _state_attrs = ("t", "X", "w", "_held")
+
+    def __init__(self, system, kernel, h, x0=None, sensor_average=True):
+        n, nm = system.n, system.n_minus
+        pde = HyperbolicSystem(nm, system.n_plus, system.lam, system.A, system.Q0, system.Q1,
+                               _zero_f, lambda w, x, d: np.zeros(system.n_plus), n_w=0, n_d=0,
+                               c_depends_on_xm0=False, name=system.name + "-observer")
+        x0 = x0 if x0 is not None else (lambda z: np.zeros((n, np.size(z))))
+        self._held = (np.zeros(system.n_plus), np.zeros(nm), np.zeros(system.n_plus),
+                      np.zeros(system.n_plus))
+        super().__init__(pde, x0, np.zeros(0), h, sensor_average=sensor_average)
+        self.plant_system = system
+        # injection gain at every node of the characteristic grids: (L, n_+)
+        self._Pn = np.zeros((self.L, system.n_plus))
+        for k in range(n):
+            Pk = kernel.gain(self.z_nodes[k])          # (m, n, n_+)
+            self._Pn[self.off[k]:self.off[k + 1]] = Pk[:, k, :]
+
+    def _source(self, X):
+        S = super()._source(X)
+        return S + self._Pn @ self._held[3]
+
+    def _set_boundary(self, X, w, u, t):
+        nm = self.sys.n_minus
+        eta, uu, ch, _ = self._held
+        X[self.i_bnd[nm:]] = self.sys.Q0 @ X[self.i_out[:nm]] + ch
+        X[self.i_bnd[:nm]] = self.sys.Q1 @ eta + uu
+
+    def update(self, eta, u, c_hat, dt):
+        """Advance the estimate over ``dt`` with eta(t), u(t), c_o(wh_o(t)) held.
+
+        Returns e_eta(t) = eta(t) - xh_+(1, t) (the injection used).
+        """
+        dt = check_positive("dt", dt)
+        eta = as_finite_vector("eta", eta, self.sys.n_plus)
+        u = as_finite_vector("u", u, self.sys.n_minus)
+        c_hat = as_finite_vector("c_hat", c_hat, self.sys.n_plus)
+        nsub = int(round(dt / self.h))
+        if nsub < 1 or abs(nsub * self.h - dt) > 1e-9 * dt + 1e-13:
+            raise SbcontrolError(f"dt={dt} must be a positive integer multiple of h={self.h}")
+        nm = self.sys.n_minus
+        e_eta = eta - self.X[self.i_out[nm:]]
+        self._held = (eta, u, c_hat, e_eta)
+        t_end = self.t + dt
+        self.X[self.i_bnd[:nm]] = self.sys.Q1 @ eta + u
+        for _ in range(nsub):
+            self._substep(u)
+        self.t = t_end
+        if not np.all(np.isfinite(self.X)):
+            raise SbcontrolError(f"PDE observer state became non-finite at t={self.t}")
+        return e_eta
+
+    def eta_hat(self):
+        """xh_+(1, t), (n_+,)."""
+        return self.X[self.i_out[self.sys.n_minus:]].copy()
+
+    def xm0_hat(self):
+        """xh_-(0, t), (n_-,)."""
+        return self.X[self.i_out[:self.sys.n_minus]].copy()
+
+
+class LinearReferenceObserver:
+    """Luenberger reference observer (5) for v_r' = S_r v_r, r = C_r v_r:
+
+        vh_r' = S_r vh_r + L_r (r - C_r vh_r)
+
+    advanced exactly over a step with r held (zero-order hold: the discretisation of the
+    linear error dynamics is exact for constant r; the paper uses explicit Euler).
+
+    Parameters
+    ----------
+    S_r : (n_vr, n_vr); C_r : (n_r, n_vr); poles : eigenvalues of S_r - L_r C_r
+    """
+
+    _state_attrs = ("v",)
+
+    def __init__(self, S_r, C_r, poles, v0=None):
+        from scipy.linalg import expm
+        self.S = check_finite("S_r", S_r)
+        self.C = check_finite("C_r", C_r)
+        nv = self.S.shape[0]
+        if self.S.shape != (nv, nv) or self.C.ndim != 2 or self.C.shape[1] != nv:
+            raise SbcontrolError("S_r must be square and C_r have n_vr columns")
+        res = place_poles(self.S.T, self.C.T, np.asarray(poles, float))
+        self.L = res.gain_matrix.T                    # eig(S_r - L_r C_r) = poles
+        self.F = self.S - self.L @ self.C
+        self._expm = expm
+        self._cache = {}
+        self.v = np.zeros(nv) if v0 is None else as_finite_vector("v0", v0, nv)
+
+    def _matrices(self, dt):
+        """Phi = e^{F dt}, Gam = int_0^dt e^{F s} ds (one augmented exponential, cached)."""
+        key = round(dt, 15)
+        if key not in self._cache:
+            nv = self.S.shape[0]
+            Mbig = np.zeros((2 * nv, 2 * nv))
+            Mbig[:nv, :nv] = self.F
+            Mbig[:nv, nv:] = np.eye(nv)
+            E = self._expm(Mbig * dt)
+            self._cache[key] = (E[:nv, :nv], E[:nv, nv:])
+        return self._cache[key]
+
+    def step(self, r, dt):
+        """Advance vh_r over dt with r held; returns the new vh_r."""
+        r = as_finite_vector("r", r, self.C.shape[0])
+        Phi, Gam = self._matrices(check_positive("dt", dt))
+        self.v = Phi @ self.v + Gam @ (self.L @ r)
+        return self.v.copy()
+
+    def get_state(self):
+        return {"v": self.v.copy()}
+
+    def set_state(self, state):
+        self.v = as_finite_vector("v", state["v"], self.S.shape[0])
+
+
+# ----------------------------------------------------------------------------- retarded observer
+@njit(cache=True)
+def _buf_interp(B, lag, j):
+    """B[m, j] is the value at t - m dt; linear interpolation at t - lag dt (lag >= 0)."""
+    if lag < 0.0:
+        lag = 0.0
+    m0 = int(lag)
+    if m0 > B.shape[0] - 2:
+        m0 = B.shape[0] - 2
+    w = lag - m0
+    if w > 1.0:
+        w = 1.0
+    return (1.0 - w) * B[m0, j] + w * B[m0 + 1, j]
+
+
+@njit(cache=True)
+def _shifted_val(E, o, j, k, cidx, fr, m):
+    """e_eta,j at (shifted-grid index k) - phi_j^+(zeta_m)/dt by linear interpolation."""
+    i0 = o + k - cidx[j, m]
+    v = (1.0 - fr[j, m]) * E[j, i0]
+    if fr[j, m] != 0.0:
+        v += fr[j, m] * E[j, i0 + 1]
+    return v
+
+
+def _retarded_core(omega, Bx, Bw, Be, lagD, dlag, Kp, K, rlast, dt, cidx, fr, W1, W2, active):
+    """Inputs of the retarded observer (43) at t and the prediction (55)/(56).
+
+    ``_FO, _CO, _FB`` (globals bound by :func:`make_retarded`) are f_o(w_o, xm0), c_o(w_o)
+    and fbar_o(wh_o, xm0, co).
+
+    Parameters
+    ----------
+    omega : (n_o,) retarded estimate wh_o-hat(t) of w_o(t - Delta_1^+) (43)
+    Bx, Bw, Be : (Nb, .) buffers of xh_-(0), wh_o (current-time estimates (55)) and e_eta,
+        row m = time t - m dt
+    lagD : Delta_1^+ / dt;  dlag : (n_+,) (Delta_1^+ - Delta_j^+) / dt
+    Kp, K : past / future extent of the shifted grids (indices); rlast : last partial step (s)
+    cidx, fr : (n_+, Nq+1) integer and fractional offsets phi_j^+(zeta_m)/dt
+    W1 : (n_+, n_+, Nq+1) quadrature weights x Ab0_+,ij(zeta_m) (50) (strictly lower)
+    W2 : (n_-, n_+, Nq+1) quadrature weights x Kb_-+(0, zeta_m) (53)
+
+    Returns
+    -------
+    w_hat : (n_o,) wh_o(t) = wh_o,p(Delta_1^+; t) (55) (zeros when not active)
+    rhs : (n_o,) fbar_o of (43) at t (zeros when not active)
+    """
+    npl = Be.shape[1]
+    nm = W2.shape[0]
+    no = omega.shape[0]
+    Nq1 = W1.shape[2]
+    o = Kp
+    E = np.zeros((npl, Kp + K + 3))
+    # past part of every shifted grid: E[j, o + k] = e_eta,j(t - dlag_j dt + k dt)
+    for j in range(npl):
+        kmax = int(np.floor(dlag[j] + 1e-12))
+        for k in range(-Kp, kmax + 1):
+            E[j, o + k] = _buf_interp(Be, dlag[j] - k, j)
+    w_hat = np.zeros(no)
+    rhs = np.zeros(no)
+    if not active:
+        return w_hat, rhs
+    # ---- (43): inputs at t (index k = 0, past values only)
+    C1 = np.zeros(npl)
+    C2 = np.zeros(nm)
+    for i in range(npl):
+        s = E[i, o]
+        for j in range(i):
+            for m in range(Nq1):
+                if W1[i, j, m] != 0.0:
+                    s += W1[i, j, m] * _shifted_val(E, o, j, 0, cidx, fr, m)
+        C1[i] = s
+    for i in range(nm):
+        s = 0.0
+        for j in range(npl):
+            for m in range(Nq1):
+                s += W2[i, j, m] * _shifted_val(E, o, j, 0, cidx, fr, m)
+        C2[i] = s
+    wd = np.zeros(no)
+    for l in range(no):
+        wd[l] = _buf_interp(Bw, lagD, l)
+    co_d = _CO(wd)
+    xarg = np.zeros(nm)
+    for i in range(nm):
+        xarg[i] = _buf_interp(Bx, lagD, i) - C2[i]
+    carg = C1 + co_d
+    rhs = _FB(omega, xarg, carg)
+    # ---- prediction (56) with S_o (B.7): explicit Euler on tau_k = k dt, k = 0..K, last
+    # partial step rlast; future e_eta from (49) (delta_1 neglected), lower triangular
+    W = omega.copy()
+    So = np.zeros(nm)
+    for k in range(K + 1):
+        cp = _CO(W)
+        for l in range(no):
+            wd[l] = _buf_interp(Bw, lagD - k, l)
+        cd = _CO(wd)
+        for i in range(npl):
+            if k > dlag[i] + 1e-12:
+                s = cp[i] - cd[i]
+                for j in range(i):
+                    for m in range(Nq1):
+                        if W1[i, j, m] != 0.0:
+                            s -= W1[i, j, m] * _shifted_val(E, o, j, k, cidx, fr, m)
+                E[i, o + k] = s
+        for i in range(nm):
+            s = 0.0
+            for j in range(npl):
+                for m in range(Nq1):
+                    s += W2[i, j, m] * _shifted_val(E, o, j, k, cidx, fr, m)
+            So[i] = _buf_interp(Bx, lagD - k, i) - s
+        h = dt if k < K else rlast
+        if h > 0.0:
+            fk = _FO(W, So)
+            for l in range(no):
+                W[l] += h * fk[l]
+    return W, rhs
+
+
+def make_retarded(f_o, c_o, fbar_o, tag=None):
+    """Bind f_o, c_o, fbar_o into :func:`_retarded_core` (numba when all are jitted)."""
+    import types
+    from .predictor import _code_hash, _is_jitted
+    g = dict(_retarded_core.__globals__)
+    g.update(_FO=f_o, _CO=c_o, _FB=fbar_o)
+    name = "retarded_" + ("".join(ch if ch.isalnum() else "_" for ch in tag) if tag else "anon")
+    if tag:
+        name += "_" + _code_hash((f_o, c_o, fbar_o))
+    code = _retarded_core.__code__.replace(co_name=name, co_qualname=name)
+    fn = types.FunctionType(code, g, name)
+    if all(_is_jitted(h) for h in (f_o, c_o, fbar_o)):
+        return njit(cache=tag is not None)(fn)
+    return fn
+
+
+class RetardedObserver:
+    """Retarded ODE observer (43) with the prediction (55), (56) and the buffers of Fig. 5.
+
+    Per sample instant t_k = t_0 + k dt: :meth:`sample` stores e_eta(t_k) and xh_-(0, t_k)
+    and returns the current estimate wh_o(t_k) (zero until t_k > Delta_1^+, Section 6.4);
+    :meth:`advance` integrates (43) (explicit Euler, as in the paper) to t_k + dt.
+
+    Parameters
+    ----------
+    system : HyperbolicSystem
+    kernel : ObserverKernel
+    f_o, c_o, fbar_o : callables
+        f_o(w_o, xm0) -> (n_o,), c_o(w_o) -> (n_+,), fbar_o(wh_o, xm0, co) -> (n_o,) (6), (67).
+    n_o : int
+        Dimension of w_o = col(v_d, w).
+    dt : float
+        Sample time (s): the buffers and the predictor run on this grid.
+    tag : str, optional
+        numba disk-cache name.
+    """
+
+    _state_attrs = ("t", "omega", "Bx", "Bw", "Be", "count", "_rhs")
+
+    def __init__(self, system, kernel, f_o, c_o, fbar_o, n_o, dt, tag=None):
+        self.sys = system
+        self.dt = check_positive("dt", dt)
+        self.n_o = int(n_o)
+        nm, npl = system.n_minus, system.n_plus
+        if npl < 1:
+            raise SbcontrolError("the collocated observer needs n_+ >= 1")
+        D1 = float(system.Delta_plus[0])
+        self.Delta1 = D1
+        self.lagD = D1 / self.dt
+        self.dlag = np.ascontiguousarray((D1 - system.Delta_plus) / self.dt)
+        self.K = int(np.floor(self.lagD + 1e-12))
+        self.rlast = D1 - self.K * self.dt
+        N = kernel.N
+        zq = np.arange(N + 1) / N
+        wq = np.full(N + 1, 1.0 / N)
+        wq[0] = wq[-1] = 0.5 / N
+        off = np.array([-system.phi(nm + j, zq) for j in range(npl)]) / self.dt   # phi_j^+/dt
+        self.cidx = np.ascontiguousarray(np.ceil(off - 1e-12).astype(np.int64))
+        self.fr = np.ascontiguousarray(self.cidx - off)
+        self.fr[np.abs(self.fr) < 1e-12] = 0.0
+        self.Kp = int(np.max(self.cidx)) + 2
+        self.W1 = np.ascontiguousarray(np.transpose(kernel.Ab0[:, :, nm:], (1, 2, 0)) * wq)
+        self.W2 = np.ascontiguousarray(np.transpose(kernel.K0m[:, :, nm:], (1, 2, 0)) * wq)
+        self.Nb = self.K + max(self.Kp, 0) + 4
+        self._core = make_retarded(f_o, c_o, fbar_o, tag)
+        self.reset()
+
+    def reset(self):
+        nm, npl = self.sys.n_minus, self.sys.n_plus
+        self.t = None
+        self.count = 0
+        self.omega = np.zeros(self.n_o)
+        self.Bx = np.zeros((self.Nb, nm))
+        self.Bw = np.zeros((self.Nb, self.n_o))
+        self.Be = np.zeros((self.Nb, npl))
+        self._rhs = np.zeros(self.n_o)
+
+    @property
+    def active(self):
+        return self.t is not None and self.t > self.Delta1 + 1e-12 and self.count > self.lagD + 1
+
+    def sample(self, t, e_eta, xm0_hat):
+        """Store the samples at t and return wh_o(t) (55), shape (n_o,)."""
+        t = float(t)
+        if self.t is not None and abs(t - self.t - self.dt) > 1e-9 * self.dt:
+            raise SbcontrolError(f"samples must be dt={self.dt} apart (got t={t} after {self.t})")
+        e_eta = as_finite_vector("e_eta", e_eta, self.sys.n_plus)
+        xm0_hat = as_finite_vector("xm0_hat", xm0_hat, self.sys.n_minus)
+        for B, val in ((self.Be, e_eta), (self.Bx, xm0_hat)):
+            B[1:] = B[:-1].copy()
+            B[0] = val
+        self.t = t
+        self.count += 1
+        w_hat, rhs = self._core(self.omega, self.Bx, self.Bw, self.Be, self.lagD, self.dlag, self.Kp,
+                                self.K, self.rlast, self.dt, self.cidx, self.fr, self.W1, self.W2,
+                                self.active)
+        self.Bw[1:] = self.Bw[:-1].copy()
+        self.Bw[0] = w_hat
+        self._rhs = np.asarray(rhs, float)
+        return np.asarray(w_hat, float).copy()
+
+    def advance(self):
+        """Integrate (43) over one sample time (explicit Euler with the inputs at t)."""
+        if self.active:
+            self.omega = self.omega + self.dt * self._rhs
+            if not np.all(np.isfinite(self.omega)):
+                raise SbcontrolError(f"retarded observer state became non-finite at t={self.t}")
+
+    def get_state(self):
+        import copy
+        return {a: copy.deepcopy(getattr(self, a)) for a in self._state_attrs}
+
+    def set_state(self, state):
+        import copy
+        for a in self._state_attrs:
+            setattr(self, a, copy.deepcopy(state[a]))
