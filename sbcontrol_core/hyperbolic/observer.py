@@ -123,58 +123,73 @@ class LinearReferenceObserver:
 
         vh_r' = S_r vh_r + L_r (r - C_r vh_r)
 
-    advanced exactly over a step with r held (zero-order hold: the discretisation of the
-    linear error dynamics is exact for constant r; the paper uses explicit Euler).
+    advanced exactly over a step for an input r that is held (``hold="zoh"``) or
+    extrapolated linearly from the last two samples (``hold="foh"``, default: the lag of a
+    held harmonic reference, O(dt), becomes O(dt^2); the paper uses explicit Euler).
 
     Parameters
     ----------
     S_r : (n_vr, n_vr); C_r : (n_r, n_vr); poles : eigenvalues of S_r - L_r C_r
     """
 
-    _state_attrs = ("v",)
+    _state_attrs = ("v", "r_prev")
 
-    def __init__(self, S_r, C_r, poles, v0=None):
+    def __init__(self, S_r, C_r, poles, v0=None, hold="foh"):
         from scipy.linalg import expm
         self.S = check_finite("S_r", S_r)
         self.C = check_finite("C_r", C_r)
         nv = self.S.shape[0]
         if self.S.shape != (nv, nv) or self.C.ndim != 2 or self.C.shape[1] != nv:
             raise SbcontrolError("S_r must be square and C_r have n_vr columns")
+        if hold not in ("zoh", "foh"):
+            raise SbcontrolError(f"hold must be 'zoh' or 'foh', got {hold!r}")
+        self.hold = hold
         res = place_poles(self.S.T, self.C.T, np.asarray(poles, float))
         self.L = res.gain_matrix.T                    # eig(S_r - L_r C_r) = poles
         self.F = self.S - self.L @ self.C
         self._expm = expm
         self._cache = {}
-        self.v = np.zeros(nv) if v0 is None else as_finite_vector("v0", v0, nv)
+        self._v0 = np.zeros(nv) if v0 is None else as_finite_vector("v0", v0, nv)
+        self.reset()
+
+    def reset(self):
+        self.v = self._v0.copy()
+        self.r_prev = None
 
     def _matrices(self, dt):
-        """Phi = e^{F dt}, Gam = int_0^dt e^{F s} ds (one augmented exponential, cached)."""
+        """e^{F dt}, int_0^dt e^{F(dt-s)} ds, int_0^dt e^{F(dt-s)} s ds (cached)."""
         key = round(dt, 15)
         if key not in self._cache:
             nv = self.S.shape[0]
-            Mbig = np.zeros((2 * nv, 2 * nv))
+            Mbig = np.zeros((3 * nv, 3 * nv))
             Mbig[:nv, :nv] = self.F
-            Mbig[:nv, nv:] = np.eye(nv)
+            Mbig[:nv, nv:2 * nv] = np.eye(nv)
+            Mbig[nv:2 * nv, 2 * nv:] = np.eye(nv)
             E = self._expm(Mbig * dt)
-            self._cache[key] = (E[:nv, :nv], E[:nv, nv:])
+            self._cache[key] = (E[:nv, :nv], E[:nv, nv:2 * nv], E[:nv, 2 * nv:])
         return self._cache[key]
 
     def step(self, r, dt):
-        """Advance vh_r over dt with r held; returns the new vh_r."""
+        """Advance vh_r over dt from the sample r(t); returns the new vh_r."""
         r = as_finite_vector("r", r, self.C.shape[0])
-        Phi, Gam = self._matrices(check_positive("dt", dt))
-        self.v = Phi @ self.v + Gam @ (self.L @ r)
+        dt = check_positive("dt", dt)
+        Phi, Gam, Gam1 = self._matrices(dt)
+        v = Phi @ self.v + Gam @ (self.L @ r)
+        if self.hold == "foh" and self.r_prev is not None:
+            v = v + Gam1 @ (self.L @ ((r - self.r_prev) / dt))
+        self.v, self.r_prev = v, r
         return self.v.copy()
 
     def get_state(self):
-        return {"v": self.v.copy()}
+        return {"v": self.v.copy(), "r_prev": None if self.r_prev is None else self.r_prev.copy()}
 
     def set_state(self, state):
         self.v = as_finite_vector("v", state["v"], self.S.shape[0])
+        self.r_prev = None if state["r_prev"] is None else np.array(state["r_prev"], float)
 
 
 # ----------------------------------------------------------------------------- retarded observer
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _buf_interp(B, lag, j):
     """B[m, j] is the value at t - m dt; linear interpolation at t - lag dt (lag >= 0)."""
     if lag < 0.0:
@@ -188,17 +203,17 @@ def _buf_interp(B, lag, j):
     return (1.0 - w) * B[m0, j] + w * B[m0 + 1, j]
 
 
-@njit(cache=True)
-def _shifted_val(E, o, j, k, cidx, fr, m):
-    """e_eta,j at (shifted-grid index k) - phi_j^+(zeta_m)/dt by linear interpolation."""
-    i0 = o + k - cidx[j, m]
-    v = (1.0 - fr[j, m]) * E[j, i0]
-    if fr[j, m] != 0.0:
-        v += fr[j, m] * E[j, i0 + 1]
-    return v
+@njit(cache=True, inline="always", fastmath={"reassoc", "contract"})
+def _conv(Wc, i, j, E, idx):
+    """sum_d Wc[i, j, d] E[j, idx - d]: a quadrature over zeta of e_eta,j(s - phi_j^+(zeta))
+    with the linear interpolation in time folded into the weights (see :class:`RetardedObserver`)."""
+    s = 0.0
+    for d in range(Wc.shape[2]):
+        s += Wc[i, j, d] * E[j, idx - d]
+    return s
 
 
-def _retarded_core(omega, Bx, Bw, Be, lagD, dlag, Kp, K, rlast, dt, cidx, fr, W1, W2, active):
+def _retarded_core(omega, Bx, Bw, Be, lagD, dlag, Kp, K, rlast, dt, W1, W2, active):
     """Inputs of the retarded observer (43) at t and the prediction (55)/(56).
 
     ``_FO, _CO, _FB`` (globals bound by :func:`make_retarded`) are f_o(w_o, xm0), c_o(w_o)
@@ -211,9 +226,9 @@ def _retarded_core(omega, Bx, Bw, Be, lagD, dlag, Kp, K, rlast, dt, cidx, fr, W1
         row m = time t - m dt
     lagD : Delta_1^+ / dt;  dlag : (n_+,) (Delta_1^+ - Delta_j^+) / dt
     Kp, K : past / future extent of the shifted grids (indices); rlast : last partial step (s)
-    cidx, fr : (n_+, Nq+1) integer and fractional offsets phi_j^+(zeta_m)/dt
-    W1 : (n_+, n_+, Nq+1) quadrature weights x Ab0_+,ij(zeta_m) (50) (strictly lower)
-    W2 : (n_-, n_+, Nq+1) quadrature weights x Kb_-+(0, zeta_m) (53)
+    W1 : (n_+, n_+, D) weights of e_eta,j(s - d dt), d = 0..D-1, in the Ab0_+ integral of
+        (50) (strictly lower in i, j)
+    W2 : (n_-, n_+, D) the same for the Kb_-+(0, .) integral of (53)
 
     Returns
     -------
@@ -223,7 +238,6 @@ def _retarded_core(omega, Bx, Bw, Be, lagD, dlag, Kp, K, rlast, dt, cidx, fr, W1
     npl = Be.shape[1]
     nm = W2.shape[0]
     no = omega.shape[0]
-    Nq1 = W1.shape[2]
     o = Kp
     E = np.zeros((npl, Kp + K + 3))
     # past part of every shifted grid: E[j, o + k] = e_eta,j(t - dlag_j dt + k dt)
@@ -241,15 +255,12 @@ def _retarded_core(omega, Bx, Bw, Be, lagD, dlag, Kp, K, rlast, dt, cidx, fr, W1
     for i in range(npl):
         s = E[i, o]
         for j in range(i):
-            for m in range(Nq1):
-                if W1[i, j, m] != 0.0:
-                    s += W1[i, j, m] * _shifted_val(E, o, j, 0, cidx, fr, m)
+            s += _conv(W1, i, j, E, o)
         C1[i] = s
     for i in range(nm):
         s = 0.0
         for j in range(npl):
-            for m in range(Nq1):
-                s += W2[i, j, m] * _shifted_val(E, o, j, 0, cidx, fr, m)
+            s += _conv(W2, i, j, E, o)
         C2[i] = s
     wd = np.zeros(no)
     for l in range(no):
@@ -273,15 +284,12 @@ def _retarded_core(omega, Bx, Bw, Be, lagD, dlag, Kp, K, rlast, dt, cidx, fr, W1
             if k > dlag[i] + 1e-12:
                 s = cp[i] - cd[i]
                 for j in range(i):
-                    for m in range(Nq1):
-                        if W1[i, j, m] != 0.0:
-                            s -= W1[i, j, m] * _shifted_val(E, o, j, k, cidx, fr, m)
+                    s -= _conv(W1, i, j, E, o + k)
                 E[i, o + k] = s
         for i in range(nm):
             s = 0.0
             for j in range(npl):
-                for m in range(Nq1):
-                    s += W2[i, j, m] * _shifted_val(E, o, j, k, cidx, fr, m)
+                s += _conv(W2, i, j, E, o + k)
             So[i] = _buf_interp(Bx, lagD - k, i) - s
         h = dt if k < K else rlast
         if h > 0.0:
@@ -348,12 +356,24 @@ class RetardedObserver:
         wq = np.full(N + 1, 1.0 / N)
         wq[0] = wq[-1] = 0.5 / N
         off = np.array([-system.phi(nm + j, zq) for j in range(npl)]) / self.dt   # phi_j^+/dt
-        self.cidx = np.ascontiguousarray(np.ceil(off - 1e-12).astype(np.int64))
-        self.fr = np.ascontiguousarray(self.cidx - off)
-        self.fr[np.abs(self.fr) < 1e-12] = 0.0
-        self.Kp = int(np.max(self.cidx)) + 2
-        self.W1 = np.ascontiguousarray(np.transpose(kernel.Ab0[:, :, nm:], (1, 2, 0)) * wq)
-        self.W2 = np.ascontiguousarray(np.transpose(kernel.K0m[:, :, nm:], (1, 2, 0)) * wq)
+        cidx = np.ceil(off - 1e-12).astype(np.int64)
+        fr = cidx - off
+        fr[np.abs(fr) < 1e-12] = 0.0
+        D = int(cidx.max()) + 1
+        A = np.transpose(kernel.Ab0[:, :, nm:], (1, 2, 0)) * wq          # (n_+, n_+, N+1)
+        B = np.transpose(kernel.K0m[:, :, nm:], (1, 2, 0)) * wq          # (n_-, n_+, N+1)
+        # e_eta,j(s - off dt) = (1 - fr) E[idx - c] + fr E[idx - c + 1]: fold into weights
+        self.W1 = np.zeros((npl, npl, D))
+        self.W2 = np.zeros((nm, npl, D))
+        for j in range(npl):
+            for m in range(N + 1):
+                c, f = cidx[j, m], fr[j, m]
+                self.W1[:, j, c] += (1 - f) * A[:, j, m]
+                self.W2[:, j, c] += (1 - f) * B[:, j, m]
+                if f != 0.0:
+                    self.W1[:, j, c - 1] += f * A[:, j, m]
+                    self.W2[:, j, c - 1] += f * B[:, j, m]
+        self.Kp = D + 2
         self.Nb = self.K + max(self.Kp, 0) + 4
         self._core = make_retarded(f_o, c_o, fbar_o, tag)
         self.reset()
@@ -385,8 +405,7 @@ class RetardedObserver:
         self.t = t
         self.count += 1
         w_hat, rhs = self._core(self.omega, self.Bx, self.Bw, self.Be, self.lagD, self.dlag, self.Kp,
-                                self.K, self.rlast, self.dt, self.cidx, self.fr, self.W1, self.W2,
-                                self.active)
+                                self.K, self.rlast, self.dt, self.W1, self.W2, self.active)
         self.Bw[1:] = self.Bw[:-1].copy()
         self.Bw[0] = w_hat
         self._rhs = np.asarray(rhs, float)

@@ -378,7 +378,7 @@ class OutputFeedbackRegulator:
     def reset(self):
         self.pde.reset()
         self.ode.reset()
-        self.ref.v = np.zeros_like(self.ref.v)
+        self.ref.reset()
         self.t = None
         self.u = np.zeros(self.n_u)
         self.eta = np.zeros(self.sys.n_plus)

@@ -56,6 +56,13 @@ class SignalModel:
             raise SbcontrolError("p and q must be callables of v")
         self.p, self.q = p, q
         self.rk4_step = float(rk4_step)
+        self._eig = None
+        if self.S is not None:
+            # expm(S sigma) = V diag(e^{lambda sigma}) V^-1 when S is well diagonalisable
+            # (~10 us instead of a Pade expm per evaluation); else scipy's expm
+            lam, V = np.linalg.eig(self.S)
+            if np.linalg.cond(V) < 1e6:
+                self._eig = (lam, V, np.linalg.inv(V))
         v0 = np.zeros(self.n_v)
         self.n_d = np.atleast_1d(check_finite("p(0)", p(v0))).size
         self.n_r = np.atleast_1d(check_finite("q(0)", q(v0))).size
@@ -66,11 +73,17 @@ class SignalModel:
     def linear(self):
         return self.S is not None
 
+    def _expm(self, sigma):
+        if self._eig is not None:
+            lam, V, Vi = self._eig
+            return ((V * np.exp(lam * sigma)) @ Vi).real
+        return expm(self.S * sigma)
+
     def flow_matrices(self, taus):
         """expm(S tau_k), shape (T+1, n_v, n_v), for a linear model."""
         if not self.linear:
             raise SbcontrolError("flow matrices need a linear signal model (S given)")
-        return np.ascontiguousarray(np.array([expm(self.S * float(tk)) for tk in np.asarray(taus)]))
+        return np.ascontiguousarray(np.array([self._expm(float(tk)) for tk in np.asarray(taus)]))
 
     def flow(self, v, taus):
         """phi_s(tau_k, v) for ascending taus >= 0 starting at taus[0] = 0, shape (T+1, n_v)."""
@@ -105,7 +118,7 @@ class SignalModel:
         """phi_s(sigma, v), sigma >= 0 (s)."""
         v = as_finite_vector("v", v, self.n_v)
         if self.linear:
-            return expm(self.S * float(sigma)) @ v
+            return self._expm(float(sigma)) @ v
         return self._rk4(v, float(sigma))
 
 
