@@ -5,7 +5,9 @@ at every sample instant t_k = k * dt, k = 0..K,
 
 1. read the plant outputs at t_k,
 2. evaluate the controller on them: u_k = control(t_k, w(t_k), x(., t_k)),
-3. record row k = (t_k, u_k, w(t_k), x_inf(t_k), diagnostics(t_k)),
+3. record row k = (t_k, u_k, w(t_k), x_inf(t_k), diagnostics(t_k)) (an observer-based
+   controller with an ``estimates()`` method hands its estimates to the diagnostics as
+   ``outputs["estimates"]``, so that they can be compared with the plant's true state),
 4. if k < K, advance the plant over [t_k, t_k + dt] with u_k held.
 """
 from __future__ import annotations
@@ -140,6 +142,8 @@ def run_closed_loop(example, t_end=None, dt=None, M=30, params=None, progress=No
         c0 = _time.perf_counter()
         u = np.asarray(controller.control(rec.times[k], out["w"], out["x"]), dtype=float)
         rec.controller_time += _time.perf_counter() - c0
+        if hasattr(controller, "estimates"):
+            out = dict(out, estimates=controller.estimates())
         rec.record(k, out, u)
         if k < K:
             plant.step(u, dt)

@@ -222,11 +222,21 @@ def _source_cached(params):
 
 
 def diagnostics(t, outputs, u, params):
-    """y = x_-(0) (G = I, g = 0), r = q(v(t)), e_y = max_i |y_i - r_i|."""
+    """y = x_-(0) (G = I, g = 0), r = q(v(t)), e_y = max_i |y_i - r_i|; with an observer
+    (``outputs["estimates"]``): e_wo = ||w_o - wh_o|| (w_o = col(v_d(t), w)) and
+    e_x = max |x - xh| over the samples (NaN for the state feedback)."""
     y = np.asarray(outputs["y"], float)
-    r = _source_cached(params).r(t)
+    src = _source_cached(params)
+    r = src.r(t)
+    est = outputs.get("estimates")
+    if est is not None:
+        w_o = np.concatenate([src.v(t)[2:], np.asarray(outputs["w"], float)])
+        e_wo = float(np.linalg.norm(w_o - est["w_o_hat"]))
+        e_x = float(np.max(np.abs(np.asarray(outputs["x"], float) - est["x_hat"])))
+    else:
+        e_wo = e_x = float("nan")
     return {"y[1]": float(y[0]), "y[2]": float(y[1]), "r[1]": float(r[0]), "r[2]": float(r[1]),
-            "e_y": float(np.max(np.abs(y - r)))}
+            "e_y": float(np.max(np.abs(y - r))), "e_wo": e_wo, "e_x": e_x}
 
 
 EXAMPLE = register(Example(
@@ -261,7 +271,7 @@ EXAMPLE = register(Example(
     make_plant=make_plant,
     make_controller=make_controller,
     diagnostics=diagnostics,
-    diagnostic_names=("y[1]", "y[2]", "r[1]", "r[2]", "e_y"),
+    diagnostic_names=("y[1]", "y[2]", "r[1]", "r[2]", "e_y", "e_wo", "e_x"),
     t_end=6.0,
     dt=2e-3,
     M=400,

@@ -1,0 +1,87 @@
+"""Time one evaluation of the automatica2023-regulation controllers, with the breakdown.
+
+    PYTHONPATH=$PWD python benchmarks/bench_regulation.py [--M 100] [--repeat 200]
+
+Prints min and median wall time per call (a loaded machine inflates the median; the
+minimum is the figure to compare with the 2 ms sample time of the paper).  The parts of the
+output-feedback regulator (59), in the order of one sample (Fig. 5):
+
+    pde_update     PDE observer (32) over one sample (MOC sub-step, injection P(z) e_eta)
+    ref_step       reference observer (5)
+    retarded       retarded observer inputs (43) + prediction (55)/(56) with S_o (B.7)
+    pde_samples    estimate samples xh(z_j), j = 0..M (sensor model)
+    regulator      state-feedback regulator (31) on the estimates: v_p, q~, GNVIDE (60)
+    total          OutputFeedbackRegulator.control (all of the above + bookkeeping)
+"""
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from sbcontrol_core.examples import automatica2023_regulation as ex
+from sbcontrol_core.examples import get_example, resolve_parameters
+
+
+def _time(fn, repeat):
+    fn()
+    ts = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t0)
+    return 1e3 * min(ts), 1e3 * float(np.median(ts))
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--M", type=int, default=100)
+    ap.add_argument("--repeat", type=int, default=200)
+    a = ap.parse_args()
+    E = get_example("automatica2023-regulation")
+    vals = resolve_parameters(E, {"feedback": "output"})
+    ctl = E.make_controller(vals, a.M)
+    plant = E.make_plant(vals)
+    dt = 2e-3
+    # run the loop past Delta_1^+ so that the retarded observer and its predictor are active
+    for k in range(300):
+        out = plant.outputs(a.M)
+        u = ctl.control(k * dt, out["w"], out["x"])
+        plant.step(u, dt)
+    assert ctl.ode.active
+    out = plant.outputs(a.M)
+    x, w = out["x"], out["w"]
+    state = ctl.get_state()
+    k = [300]
+
+    def total():
+        ctl.control(k[0] * dt, w, x)
+        k[0] += 1
+    ode = ctl.ode
+    parts = {
+        "pde_update": lambda: ctl.pde.update(out["eta"], u, np.zeros(2), dt),
+        "ref_step": lambda: ctl.ref.step(np.zeros(2), dt),
+        "retarded": lambda: ode._core(ode.omega, ode.Bx, ode.Bw, ode.Be, ode.lagD, ode.dlag,
+                                      ode.Kp, ode.K, ode.rlast, ode.dt, ode.W1, ode.W2, True),
+        "pde_samples": lambda: ctl.pde.outputs(a.M),
+        "regulator": lambda: ctl.reg.control(0.7, w, x, np.array([0.4, 0.0, 0.25])),
+    }
+    print(f"automatica2023-regulation, M = {a.M}, tau grid {ctl.reg.taus.size} nodes, "
+          f"observer buffers {ode.Nb} samples, retarded prediction {ode.K} steps")
+    print(f"{'part':<14} {'min ms':>8} {'median ms':>10}")
+    for name, fn in parts.items():
+        s = ctl.get_state()
+        mn, md = _time(fn, a.repeat)
+        ctl.set_state(s)
+        print(f"{name:<14} {mn:8.3f} {md:10.3f}")
+    ctl.set_state(state)
+    mn, md = _time(total, a.repeat)
+    print(f"{'total':<14} {mn:8.3f} {md:10.3f}")
+    sf = E.make_controller(resolve_parameters(E, {"feedback": "state"}), a.M)
+    mn, md = _time(lambda: sf.control(0.7, w, x), a.repeat)
+    print(f"{'state feedback (31)':<20} {mn:8.3f} {md:10.3f}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,197 @@
+"""Observer from eta = x_+(1) (Automatica 2023, Section 4, reconstructed in
+docs/automatica2023_observer.md) and the output-feedback regulator (59) on the example."""
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+from scipy.linalg import expm
+
+from sbcontrol_core.base import SbcontrolError
+from sbcontrol_core.examples import automatica2023_regulation as ex
+from sbcontrol_core.examples import get_example, resolve_parameters
+from sbcontrol_core.hyperbolic.observer import LinearReferenceObserver, PDEObserver
+from sbcontrol_core.loop import run_closed_loop
+
+EXAMPLE = get_example("automatica2023-regulation")
+DT = 2e-3
+
+
+def test_ode_observer_error_dynamics():
+    """(67) with exact inputs x_-(0) and c_o(w_o): the error obeys e' = (A_o + L0 C) e with the
+    eigenvalues -7/2, -4, -9/2, -19 (independent integration of plant ODE and observer)."""
+    assert np.allclose(np.sort(np.linalg.eigvals(ex.A_O + ex.L0 @ ex.C_O).real),
+                       sorted(ex.OBSERVER_POLES), atol=1e-8)
+
+    def xm(t):
+        return np.array([0.3 * np.sin(3 * t), 0.2 * np.cos(2 * t)])
+
+    def rhs(t, y):
+        wo, wh = y[:4], y[4:]
+        return np.concatenate([ex.f_o(wo, xm(t)), ex.fbar_o(wh, xm(t), ex.c_o(wo))])
+    y0 = np.array([0.25, 0.1, -0.1, 0.2, 0, 0, 0, 0])
+    ts = np.linspace(0, 8, 161)
+    sol = solve_ivp(rhs, (0, 8), y0, t_eval=ts, rtol=1e-11, atol=1e-13, method="DOP853")
+    e = sol.y[:4] - sol.y[4:]
+    ref = np.array([expm((ex.A_O + ex.L0 @ ex.C_O) * t) @ (y0[:4] - y0[4:]) for t in ts]).T
+    assert np.abs(e - ref).max() < 1e-9
+    # fitted decay rate: the slowest mode -7/2 once the close modes -4, -9/2 have decayed
+    late = ts >= 4.0
+    slope = np.polyfit(ts[late], np.log(np.linalg.norm(e[:, late], axis=0)), 1)[0]
+    assert abs(slope + 3.5) < 0.05, slope
+
+
+@pytest.mark.parametrize("hold,order", [("zoh", 1.0), ("foh", 2.0)])
+def test_reference_observer_order(hold, order):
+    """(5) with eigenvalues -20, -20 tracks v_r of the harmonic model (65); the sampled
+    reference costs O(dt) (held) or O(dt^2) (first-order hold)."""
+    S = ex.S_SIGNAL[:2, :2]
+    errs = []
+    for dt in (2e-3, 1e-3):
+        obs = LinearReferenceObserver(S, np.eye(2), ex.REFERENCE_POLES, hold=hold)
+        v0 = np.array([0.4, 0.0])
+        e = []
+        for k in range(int(round(2.0 / dt)) + 1):
+            t = k * dt
+            vr = expm(S * t) @ v0
+            if t >= 1.0:
+                e.append(np.linalg.norm(obs.v - vr))
+            obs.step(vr, dt)
+        errs.append(max(e))
+    rate = np.log2(errs[0] / errs[1])
+    assert abs(rate - order) < 0.2, (errs, rate)
+    assert errs[0] < (3e-3 if hold == "zoh" else 3e-5)
+
+
+def _pde_observer_error(dt):
+    """Error of the PDE observer (32) fed with the exact c_o(w_o(t)): min over t < 0.6 and
+    max over [1.2, 2] of the RMS over the characteristic-grid nodes (the jumps of the
+    incompatible initial data leave sample-short pulses in the sup norm)."""
+    params = resolve_parameters(EXAMPLE, {"feedback": "state", "plant_h": dt, "dtau": dt})
+    plant = EXAMPLE.make_plant(params)
+    ctl = EXAMPLE.make_controller(params, 60)
+    src = ex.signal_source(params)
+    obs = PDEObserver(ex.system(), ex.make_observer_kernel(50), h=dt)
+    early, late = [], []
+    for k in range(int(round(2.0 / dt)) + 1):
+        t = k * dt
+        out = plant.outputs(60)
+        u = ctl.control(t, out["w"], out["x"])
+        err = np.sqrt(np.mean((plant.X - obs.X) ** 2))      # same characteristic grids
+        (early if t < 0.6 else late if t >= 1.2 else []).append(err)
+        obs.update(out["eta"], u, ex.c(plant.w, None, src.d(t)), dt)
+        plant.step(u, dt)
+    return min(early), max(late)
+
+
+def test_pde_observer_finite_time():
+    """With the exact ODE output the PDE observer error drops from ~0.4 to the (first order)
+    discretisation error of the sampled eta and c_o (finite-time convergence of (37))."""
+    e0, e1 = _pde_observer_error(2e-3)
+    f0, f1 = _pde_observer_error(1e-3)
+    assert e0 > 0.05 and f0 > 0.05
+    assert e1 < 0.03 * e0
+    assert 1.6 < e1 / f1 < 2.6, (e1, f1)
+
+
+def test_observer_kernel_structure():
+    okr = ex.make_observer_kernel(50)
+    nm = 2
+    assert np.all(okr.Ab0[:, 0, nm:] == 0.0) and np.all(okr.Ab0[:, 1, nm + 1:] == 0.0)
+    assert np.abs(okr.Ab0[:, 1, nm]).max() > 1e-2        # the free strictly-lower entry
+    # (38b) on the diagonal: Kb_ij(z, z) = a_ij / (lambda_j - lambda_i)
+    z = np.arange(okr.N + 1) / okr.N
+    lam, A = ex.system().speeds(z), ex.system().coupling(z)
+    for i, j in ((0, 1), (0, 3), (2, 1), (3, 2)):
+        kd = okr.K[i, j, np.arange(okr.N + 1), np.arange(okr.N + 1)]
+        assert np.abs(kd - A[i, j] / (lam[j] - lam[i])).max() < 1e-8
+
+
+@pytest.fixture(scope="module")
+def output_run():
+    """Output-feedback regulator (59) on the paper data, 5 s, with the estimates logged."""
+    params = resolve_parameters(EXAMPLE, {"feedback": "output"})
+    plant = EXAMPLE.make_plant(params)
+    ctl = EXAMPLE.make_controller(params, 100)
+    src = ex.signal_source(params)
+    D1 = float(ex.system().Delta_plus[0])
+    rows = []
+    hist = {}
+    for k in range(int(round(5.0 / DT)) + 1):
+        t = k * DT
+        out = plant.outputs(100)
+        u = ctl.control(t, out["w"], out["x"])
+        est = ctl.estimates()
+        wo = np.concatenate([src.v(t)[2:], plant.w])
+        hist[k] = wo
+        kr = k - int(round(D1 / DT))
+        # retarded error w_o(t - Delta_1^+) - omega_hat(t) (linear interpolation in time)
+        lag = D1 / DT - int(D1 / DT)
+        e_om = np.full(4, np.nan)
+        if kr - 1 >= 0:
+            k0 = k - int(D1 / DT)
+            w_ret = (1 - lag) * hist[k0] + lag * hist[k0 - 1]
+            e_om = w_ret - ctl.ode.omega
+        rows.append((t, np.abs(out["y"] - src.r(t)).max(), np.linalg.norm(wo - est["w_o_hat"]),
+                     np.abs(out["x"] - est["x_hat"]).max(), *e_om))
+        plant.step(u, DT)
+    return np.array(rows), ctl
+
+
+def test_output_feedback_regulation(output_run):
+    """y - r -> 0 (Theorem 16) with eta and r only."""
+    R, _ = output_run
+    t, ey = R[:, 0], R[:, 1]
+    assert ey[t < 1.5].max() > 0.3
+    assert ey[t >= 4.0].max() < 1e-2
+
+
+def test_observer_errors(output_run):
+    """e_wo large before Delta_2^- + Delta_1^+ ~ 0.76 (delta_1, delta_2 != 0), after that the
+    retarded error omega_o - omega_hat_o follows the assigned linear error dynamics
+    e' = (A_o + L0 C) e (eigenvalues -7/2, -4, -9/2, -19, (67)) to 2 % of its size, until the
+    discretisation floor (~3e-3 at dt = 2e-3); eps = x - xh -> 0."""
+    R, _ = output_run
+    t, ewo, exx, E = R[:, 0], R[:, 2], R[:, 3], R[:, 4:]
+    assert ewo[t < 0.76].min() > 0.2
+    assert ewo[t >= 2.5].max() < 5e-3
+    assert exx[t < 0.4].min() > 0.3 and exx[t >= 2.5].max() < 1e-2
+    F = ex.A_O + ex.L0 @ ex.C_O
+
+    def mismatch(t0, span):
+        k0, k1 = int(round(t0 / DT)), int(round((t0 + span) / DT))
+        return np.linalg.norm(E[k1] - expm(F * span) @ E[k0]), np.linalg.norm(E[k0])
+    for span in (0.1, 0.2, 0.4, 0.6):
+        mis, size = mismatch(0.78, span)
+        assert size > 0.5 and mis < 0.02 * size, (span, mis, size)
+    # before 0.76 the retarded observer's inputs are still wrong: no such agreement
+    assert mismatch(0.45, 0.3)[0] > 0.1
+
+
+def test_state_roundtrip(output_run):
+    """get_state/set_state cover every buffer: a restored controller repeats its inputs."""
+    _, ctl = output_run
+    t0 = 5.0
+    snap = ctl.get_state()
+    x = np.zeros((4, 101))
+    x[2:, -1] = [0.01, -0.02]
+    u1 = [ctl.control(t0 + DT * (m + 1), None, x) for m in range(5)]
+    ctl.set_state(snap)
+    u2 = [ctl.control(t0 + DT * (m + 1), None, x) for m in range(5)]
+    np.testing.assert_array_equal(np.array(u1), np.array(u2))
+    with pytest.raises(SbcontrolError):
+        ctl.control(t0 + 0.5 * DT, None, x)          # not a multiple of the sample time
+
+
+def test_output_feedback_disturbance_step():
+    """A step of d at t = 3 is rejected again by the output-feedback regulator."""
+    r = run_closed_loop(EXAMPLE, t_end=7.0, dt=DT, M=100,
+                        params={"feedback": "output", "d_step_time": 3.0, "d_step_value": -0.2})
+    t, e = r.time, r.diagnostics["e_y"]
+    assert list(r.columns())[:14] == ["time", "u[1]", "u[2]", "w[1]", "w[2]", "w[3]", "x_inf",
+                                      "y[1]", "y[2]", "r[1]", "r[2]", "e_y", "e_wo", "e_x"]
+    assert e[(t > 2.6) & (t < 3.0)].max() < 2e-2
+    assert e[(t >= 3.0) & (t < 4.0)].max() > 0.1
+    assert e[t >= 6.0].max() < 1e-2
+    ewo = r.diagnostics["e_wo"]
+    assert ewo[(t > 3.0) & (t < 3.5)].max() > 0.05          # v_d estimate re-converges
+    assert ewo[t >= 6.0].max() < 5e-3
