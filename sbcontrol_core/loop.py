@@ -1,14 +1,17 @@
-"""In-process sampled closed loop (zero-order hold).
+"""The sampled closed loop (zero-order hold): one master algorithm, two I/O strategies.
 
-Master algorithm (the FMU orchestration in ``cosim.py`` follows it exactly):
-at every sample instant t_k = k * dt, k = 0..K,
+Master algorithm (:func:`run_master`): at every sample instant t_k = k * dt, k = 0..K,
 
 1. read the plant outputs at t_k,
 2. evaluate the controller on them: u_k = control(t_k, w(t_k), x(., t_k)),
 3. record row k = (t_k, u_k, w(t_k), x_inf(t_k), diagnostics(t_k)) (an observer-based
-   controller with an ``estimates()`` method hands its estimates to the diagnostics as
-   ``outputs["estimates"]``, so that they can be compared with the plant's true state),
+   controller with an ``estimates()`` method hands them to the diagnostics as the
+   keyword ``estimates``, so that they can be compared with the plant's true state),
 4. if k < K, advance the plant over [t_k, t_k + dt] with u_k held.
+
+The I/O strategy says how outputs are read, the controller is asked and the plant
+is stepped: :class:`CoreIO` calls the core objects in-process; the FMU strategy
+of :mod:`sbcontrol.cosim` does the same through fmpy.
 """
 from __future__ import annotations
 
@@ -17,10 +20,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .base import SbcontrolError, check_positive
+from .base import PlantOutputs, SbcontrolError, check_positive
 from .examples import resolve_parameters
 
-__all__ = ["ClosedLoopResult", "Recorder", "run_closed_loop", "sample_count"]
+__all__ = ["ClosedLoopResult", "Recorder", "CoreIO", "run_master", "run_closed_loop",
+           "sample_count"]
 
 
 @dataclass
@@ -89,13 +93,20 @@ class Recorder:
         self._bar = progress(K + 1, label or example.name) if progress else None
         self._wall0 = _time.perf_counter()
 
-    def record(self, k, out, u):
-        """Store row k from the plant outputs ``out`` (dict of Plant.outputs) and u_k."""
+    def record(self, k, out, u, estimates=None):
+        """Store row k from the plant outputs ``out`` (dict of Plant.outputs) and u_k.
+
+        ``estimates``: the controller's estimates (an observer-based controller's
+        ``estimates()`` dict), handed to the example's diagnostics as the keyword
+        ``estimates`` (so that they can be compared with the plant's true state).
+        """
         self.u.append(u)
         self.w.append(out["w"])
         self.x_inf.append(out["x_inf"])
         self.x.append(out["x"])
-        for name, value in self.example.diagnostics(self.times[k], out, u, self.values).items():
+        extra = {} if estimates is None else {"estimates": estimates}
+        for name, value in self.example.diagnostics(self.times[k], out, u, self.values,
+                                                    **extra).items():
             self.diag[name].append(value)
         if self._bar is not None:
             self._bar.update(1)
@@ -112,6 +123,40 @@ class Recorder:
             diagnostics={k: np.array(v, dtype=float) for k, v in self.diag.items()},
             x=np.array(self.x), wall_time=wall, controller_time=self.controller_time / n,
             settings=settings)
+
+
+class CoreIO:
+    """I/O strategy of the in-process loop: the core plant and controller themselves."""
+
+    def __init__(self, plant, controller, M: int):
+        self.plant, self.controller, self.M = plant, controller, int(M)
+
+    def outputs(self) -> PlantOutputs:
+        return self.plant.outputs(self.M)
+
+    def control(self, t: float, out: PlantOutputs) -> np.ndarray:
+        u = np.asarray(self.controller.control(t, out.w, out.x), dtype=float)
+        # an observer-based controller reports its estimates for the diagnostics
+        self.estimates = self.controller.estimates() if hasattr(self.controller, "estimates") else None
+        return u
+
+    def step(self, t: float, u, dt: float) -> None:
+        self.plant.step(u, dt)
+
+
+def run_master(io, recorder: Recorder, dt: float) -> Recorder:
+    """The master algorithm (module docstring) over ``recorder.times`` with ``io``."""
+    times = recorder.times
+    K = times.size - 1
+    for k in range(K + 1):
+        out = io.outputs()
+        c0 = _time.perf_counter()
+        u = io.control(times[k], out)
+        recorder.controller_time += _time.perf_counter() - c0
+        recorder.record(k, out, u, getattr(io, "estimates", None))
+        if k < K:
+            io.step(times[k], u, dt)
+    return recorder
 
 
 def run_closed_loop(example, t_end=None, dt=None, M=30, params=None, progress=None):
@@ -134,18 +179,7 @@ def run_closed_loop(example, t_end=None, dt=None, M=30, params=None, progress=No
     dt = example.dt if dt is None else dt
     K = sample_count(t_end, dt)
     values = resolve_parameters(example, params)
-    plant = example.make_plant(values)
-    controller = example.make_controller(values, M)
-    rec = Recorder(example, values, K, dt, progress)
-    for k in range(K + 1):
-        out = plant.outputs(M)
-        c0 = _time.perf_counter()
-        u = np.asarray(controller.control(rec.times[k], out["w"], out["x"]), dtype=float)
-        rec.controller_time += _time.perf_counter() - c0
-        if hasattr(controller, "estimates"):
-            out = dict(out, estimates=controller.estimates())
-        rec.record(k, out, u)
-        if k < K:
-            plant.step(u, dt)
+    io = CoreIO(example.make_plant(values), example.make_controller(values, M), M)
+    rec = run_master(io, Recorder(example, values, K, dt, progress), dt)
     return rec.result({"t_end": float(t_end), "dt": float(dt), "M": int(M), "params": values,
                        "mode": "in-process"})

@@ -80,7 +80,7 @@ def _target_residual(ker, h, M, T=0.9):
     with x~ = T_b[x] (2.9) computed from the plant samples and c~ from A0, H (2.31).
     """
     s = ex.system()
-    ctrl = SolutionBasedController(s, ker, ex.kappa, M, dtau=4e-3)
+    ctrl = SolutionBasedController(s, ex.kappa, M, kernel=ker, dtau=4e-3)
     p = ex.make_plant({"plant_h": h})
     K = int(round(T / h))
     ts, ys, ws, x1 = [], [], [], []
@@ -128,7 +128,6 @@ def test_target_property(kernels):
     assert _target_residual(bad, 1e-3, 800) > 100 * r_fine
 
 
-@pytest.mark.slow
 @pytest.mark.slow
 def test_target_property_fine():
     s = ex.system()

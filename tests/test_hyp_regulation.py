@@ -54,8 +54,8 @@ def test_reduces_to_controller_for_v_zero(cascaded):
     M = 60
     reg = StateFeedbackRegulator(ex.system(), ker, base.kappa, ex.signal_model(), ex.gamma(), M,
                                  dtau=2e-3, cascaded=cascaded, tag="automatica2023_regulation")
-    ctl = SolutionBasedController(base.system(), ker, base.kappa, M, dtau=2e-3, cascaded=cascaded,
-                                  tag="automatica2023")
+    ctl = SolutionBasedController(base.system(), base.kappa, M, kernel=ker, dtau=2e-3,
+                                  cascaded=cascaded, tag="automatica2023")
     rng = np.random.default_rng(2)
     for k in range(4):
         w = rng.normal(size=3) * 0.2

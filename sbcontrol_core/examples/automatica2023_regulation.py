@@ -21,6 +21,8 @@ realisation the plant's disturbance comes from).
 """
 from __future__ import annotations
 
+import os
+
 import numpy as np
 from numba import njit
 
@@ -34,6 +36,7 @@ from ..hyperbolic.signal_model import SignalModel, SignalSource
 from ..hyperbolic.system import HyperbolicSystem
 from . import Example, Parameter, register
 from . import automatica2023 as base
+from ._hyperbolic import kernel_path
 
 __all__ = ["EXAMPLE", "system", "signal_model", "signal_source", "gamma", "f", "c", "g", "p", "q",
            "S_SIGNAL", "make_plant", "make_controller", "diagnostics"]
@@ -184,9 +187,25 @@ def make_plant(params):
                            d=src.d, sensor_average=bool(params.get("sensor_average", 1)))
 
 
+def observer_kernel_file(N=50, folder=None):
+    """Shipped observer kernel ``.npz`` (may not exist: then the cache or a solve is used)."""
+    return kernel_path("automatica2023_regulation_observer", N, folder)
+
+
 def make_observer_kernel(N=50):
-    """Observer kernel (38) of the example (cached on disk)."""
-    return load_or_solve_observer_kernel(system(), int(N))
+    """Observer kernel (38) of the example (shipped, cached on disk or solved, ~10 s at N = 50)."""
+    return load_or_solve_observer_kernel(system(), int(N), shipped=observer_kernel_file(N))
+
+
+def bundle_data(core_dir, params):
+    """Write the controller kernel (2.10) and the observer kernel (38) into the staged package
+    of an FMU (``core_dir``/examples/data)."""
+    folder = os.path.join(core_dir, "examples", "data")
+    os.makedirs(folder, exist_ok=True)
+    base.EXAMPLE.bundle_data(core_dir, {"kernel_N": int(params.get("kernel_N", 100))})
+    path = observer_kernel_file(int(params.get("observer_kernel_N", 50)), folder)
+    make_observer_kernel(int(params.get("observer_kernel_N", 50))).save(path)
+    return path
 
 
 def make_controller(params, M, dt=2e-3):
@@ -221,14 +240,14 @@ def _source_cached(params):
     return _SOURCES[key]
 
 
-def diagnostics(t, outputs, u, params):
-    """y = x_-(0) (G = I, g = 0), r = q(v(t)), e_y = max_i |y_i - r_i|; with an observer
-    (``outputs["estimates"]``): e_wo = ||w_o - wh_o|| (w_o = col(v_d(t), w)) and
-    e_x = max |x - xh| over the samples (NaN for the state feedback)."""
+def diagnostics(t, outputs, u, params, estimates=None):
+    """y = x_-(0) (G = I, g = 0), r = q(v(t)), e_y = max_i |y_i - r_i|; with the observer's
+    ``estimates`` (``OutputFeedbackRegulator.estimates()``): e_wo = ||w_o - wh_o||
+    (w_o = col(v_d(t), w)) and e_x = max |x - xh| over the samples (NaN without)."""
     y = np.asarray(outputs["y"], float)
     src = _source_cached(params)
     r = src.r(t)
-    est = outputs.get("estimates")
+    est = estimates
     if est is not None:
         w_o = np.concatenate([src.v(t)[2:], np.asarray(outputs["w"], float)])
         e_wo = float(np.linalg.norm(w_o - est["w_o_hat"]))
@@ -275,7 +294,7 @@ EXAMPLE = register(Example(
     t_end=6.0,
     dt=2e-3,
     M=400,
-    bundle_data=base.bundle_data,
+    bundle_data=bundle_data,
     make_system=lambda params: system(),
     make_kappa=lambda params: base.kappa,
 ))

@@ -67,7 +67,7 @@ class PDEObserver(HyperbolicPlant):
         x0 = x0 if x0 is not None else (lambda z: np.zeros((n, np.size(z))))
         self._held = (np.zeros(system.n_plus), np.zeros(nm), np.zeros(system.n_plus),
                       np.zeros(system.n_plus))
-        super().__init__(pde, x0, np.zeros(0), h, sensor_average=sensor_average)
+        super().__init__(pde, w0=np.zeros(0), x0=x0, h=h, sensor_average=sensor_average)
         self.plant_system = system
         # injection gain at every node of the characteristic grids: (L, n_+)
         self._Pn = np.zeros((self.L, system.n_plus))
@@ -80,10 +80,10 @@ class PDEObserver(HyperbolicPlant):
         return S + self._Pn @ self._held[3]
 
     def _set_boundary(self, X, w, u, t):
-        nm = self.sys.n_minus
+        nm = self.system.n_minus
         eta, uu, ch, _ = self._held
-        X[self.i_bnd[nm:]] = self.sys.Q0 @ X[self.i_out[:nm]] + ch
-        X[self.i_bnd[:nm]] = self.sys.Q1 @ eta + uu
+        X[self.i_bnd[nm:]] = self.system.Q0 @ X[self.i_out[:nm]] + ch
+        X[self.i_bnd[:nm]] = self.system.Q1 @ eta + uu
 
     def update(self, eta, u, c_hat, dt):
         """Advance the estimate over ``dt`` with eta(t), u(t), c_o(wh_o(t)) held.
@@ -91,17 +91,17 @@ class PDEObserver(HyperbolicPlant):
         Returns e_eta(t) = eta(t) - xh_+(1, t) (the injection used).
         """
         dt = check_positive("dt", dt)
-        eta = as_finite_vector("eta", eta, self.sys.n_plus)
-        u = as_finite_vector("u", u, self.sys.n_minus)
-        c_hat = as_finite_vector("c_hat", c_hat, self.sys.n_plus)
+        eta = as_finite_vector("eta", eta, self.system.n_plus)
+        u = as_finite_vector("u", u, self.system.n_minus)
+        c_hat = as_finite_vector("c_hat", c_hat, self.system.n_plus)
         nsub = int(round(dt / self.h))
         if nsub < 1 or abs(nsub * self.h - dt) > 1e-9 * dt + 1e-13:
             raise SbcontrolError(f"dt={dt} must be a positive integer multiple of h={self.h}")
-        nm = self.sys.n_minus
+        nm = self.system.n_minus
         e_eta = eta - self.X[self.i_out[nm:]]
         self._held = (eta, u, c_hat, e_eta)
         t_end = self.t + dt
-        self.X[self.i_bnd[:nm]] = self.sys.Q1 @ eta + u
+        self.X[self.i_bnd[:nm]] = self.system.Q1 @ eta + u
         for _ in range(nsub):
             self._substep(u)
         self.t = t_end
@@ -111,11 +111,11 @@ class PDEObserver(HyperbolicPlant):
 
     def eta_hat(self):
         """xh_+(1, t), (n_+,)."""
-        return self.X[self.i_out[self.sys.n_minus:]].copy()
+        return self.X[self.i_out[self.system.n_minus:]].copy()
 
     def xm0_hat(self):
         """xh_-(0, t), (n_-,)."""
-        return self.X[self.i_out[:self.sys.n_minus]].copy()
+        return self.X[self.i_out[:self.system.n_minus]].copy()
 
 
 class LinearReferenceObserver:
@@ -339,7 +339,7 @@ class RetardedObserver:
     _state_attrs = ("t", "omega", "Bx", "Bw", "Be", "count", "_rhs")
 
     def __init__(self, system, kernel, f_o, c_o, fbar_o, n_o, dt, tag=None):
-        self.sys = system
+        self.system = system
         self.dt = check_positive("dt", dt)
         self.n_o = int(n_o)
         nm, npl = system.n_minus, system.n_plus
@@ -379,7 +379,7 @@ class RetardedObserver:
         self.reset()
 
     def reset(self):
-        nm, npl = self.sys.n_minus, self.sys.n_plus
+        nm, npl = self.system.n_minus, self.system.n_plus
         self.t = None
         self.count = 0
         self.omega = np.zeros(self.n_o)
@@ -397,8 +397,8 @@ class RetardedObserver:
         t = float(t)
         if self.t is not None and abs(t - self.t - self.dt) > 1e-9 * self.dt:
             raise SbcontrolError(f"samples must be dt={self.dt} apart (got t={t} after {self.t})")
-        e_eta = as_finite_vector("e_eta", e_eta, self.sys.n_plus)
-        xm0_hat = as_finite_vector("xm0_hat", xm0_hat, self.sys.n_minus)
+        e_eta = as_finite_vector("e_eta", e_eta, self.system.n_plus)
+        xm0_hat = as_finite_vector("xm0_hat", xm0_hat, self.system.n_minus)
         for B, val in ((self.Be, e_eta), (self.Bx, xm0_hat)):
             B[1:] = B[:-1].copy()
             B[0] = val

@@ -277,8 +277,8 @@ class StateFeedbackRegulator(SolutionBasedController):
         self._qtilde = make_qtilde(signal.p, signal.q, system.g, kappa,
                                    None if tag is None else tag + "_qt")
         self._Eflow = None
-        super().__init__(system, kernel, kappa, M, dtau, cascaded=cascaded, average=average, tag=tag,
-                         d=None, n_gauss=n_gauss, scheme=scheme)
+        super().__init__(system, kappa, M, kernel=kernel, dtau=dtau, cascaded=cascaded,
+                         average=average, tag=tag, d=None, n_gauss=n_gauss, scheme=scheme)
 
     def _nodes(self, t, v):
         """v_p (27a), q~(v_p) (22) and p(v_p) at the tau nodes."""
@@ -298,7 +298,7 @@ class StateFeedbackRegulator(SolutionBasedController):
 
     def control(self, t, w, x, v=None):
         """u(t) of (31) from w(t), the samples x(z_j, t) and the signal state v(t)."""
-        s = self.sys
+        s = self.system
         t = float(t)
         if not np.isfinite(t):
             raise SbcontrolError(f"t must be finite, got {t}")
@@ -317,9 +317,9 @@ class StateFeedbackRegulator(SolutionBasedController):
     def prediction(self, t, w, x, v=None):
         """(taus, v_p, w_p, x_-(0, t + tau)) on the tau nodes (diagnostics, Corollary 11)."""
         X = np.ascontiguousarray(check_finite("x", x)).ravel()
-        xin = matvec(self._Sin, X).reshape(self.sys.n_minus, -1)
+        xin = matvec(self._Sin, X).reshape(self.system.n_minus, -1)
         VP, QT, D = self._nodes(float(t), self._v(t, v))
-        _, W, XL = self._predict(float(t), as_finite_vector("w", w, self.sys.n_w), xin, self.taus,
+        _, W, XL = self._predict(float(t), as_finite_vector("w", w, self.system.n_w), xin, self.taus,
                                  self.kI, self._A0P, self._HP, D, QT, self.cascaded, self._euler)
         return self.taus.copy(), VP, W, XL
 
@@ -365,13 +365,13 @@ class OutputFeedbackRegulator:
 
     def __init__(self, regulator, pde_observer, ref_observer, ode_observer, c_o, r_of_t=None):
         self.reg, self.pde, self.ref, self.ode = regulator, pde_observer, ref_observer, ode_observer
-        self.sys = regulator.sys
+        self.system = regulator.system
         self.M, self.n_u = regulator.M, regulator.n_u
         self.c_o = c_o
         self.r_of_t = r_of_t
         self.dt = ode_observer.dt
         sig = regulator.signal
-        if ode_observer.n_o != sig.n_vd + self.sys.n_w:
+        if ode_observer.n_o != sig.n_vd + self.system.n_w:
             raise SbcontrolError("w_o = col(v_d, w) must have n_vd + n_w entries")
         self.reset()
 
@@ -381,11 +381,11 @@ class OutputFeedbackRegulator:
         self.ref.reset()
         self.t = None
         self.u = np.zeros(self.n_u)
-        self.eta = np.zeros(self.sys.n_plus)
+        self.eta = np.zeros(self.system.n_plus)
         self.r = np.zeros(self.reg.signal.n_r)
-        self.c_hat = np.zeros(self.sys.n_plus)
+        self.c_hat = np.zeros(self.system.n_plus)
         self.w_o_hat = np.zeros(self.ode.n_o)
-        self.e_eta = np.zeros(self.sys.n_plus)
+        self.e_eta = np.zeros(self.system.n_plus)
 
     def _sample(self, t):
         self.e_eta = self.eta - self.pde.eta_hat()
@@ -407,7 +407,7 @@ class OutputFeedbackRegulator:
     def control_measured(self, t, eta, r):
         """u(t) (59) from eta(t) (n_+,) and r(t) (n_r,)."""
         t = float(t)
-        eta = as_finite_vector("eta", eta, self.sys.n_plus)
+        eta = as_finite_vector("eta", eta, self.system.n_plus)
         r = as_finite_vector("r", r, self.reg.signal.n_r)
         if self.t is not None:
             if abs(t - self.t) <= 1e-12 * max(1.0, abs(t)):
@@ -433,7 +433,7 @@ class OutputFeedbackRegulator:
         if self.r_of_t is None:
             raise SbcontrolError("control(t, w, x) needs r_of_t; use control_measured(t, eta, r)")
         x = check_finite("x", x)
-        return self.control_measured(t, x[self.sys.n_minus:, -1], self.r_of_t(float(t)))
+        return self.control_measured(t, x[self.system.n_minus:, -1], self.r_of_t(float(t)))
 
     def get_state(self):
         import copy
