@@ -20,7 +20,6 @@ import time
 
 import numpy as np
 
-from sbcontrol_core.examples import automatica2023_regulation as ex
 from sbcontrol_core.examples import get_example, resolve_parameters
 
 

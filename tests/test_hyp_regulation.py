@@ -106,3 +106,22 @@ def test_state_feedback_disturbance_step():
     # exponential decay: the error shrinks by > e^(-2) per second late after the step
     a, b = e[(t >= 3.0) & (t < 3.05)].max(), e[(t >= 4.0) & (t < 4.05)].max()
     assert b < np.exp(-2.0) * a
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("feedback,t_end,window,e_max", [("state", 4.0, (3.0, 4.0), 1e-4),
+                                                         ("output", 5.0, (4.0, 5.0), 1e-2)])
+def test_regulation_error_refinement(feedback, t_end, window, e_max):
+    """Halving the sample time (plant sub-step, predictor and observer steps with it) halves
+    the late tracking error e_y: first order (measured 1.18 state, 0.94 output feedback), set
+    by the held input (and, for the observer, the held eta, c_o and the explicit Euler steps
+    of the retarded observer and its predictor, as in the paper)."""
+    errs = []
+    for dt in (2e-3, 1e-3):
+        r = run_closed_loop(EXAMPLE, t_end=t_end, dt=dt, M=100,
+                            params={"feedback": feedback, "plant_h": dt, "dtau": dt,
+                                    "observer_dt": dt})
+        m = (r.time >= window[0]) & (r.time <= window[1])
+        errs.append(r.diagnostics["e_y"][m].max())
+    assert errs[0] < e_max
+    assert 0.8 < np.log2(errs[0] / errs[1]) < 1.5, errs
