@@ -61,7 +61,11 @@ def plot_closed_loop(result, path):
     n_x = result.x.shape[1]
     M = result.x.shape[2] - 1
     z = np.arange(M + 1) / M
-    n_rows = n_x + 3
+    # output-regulation examples: controlled output y against the reference r (linear
+    # panel, paper Fig. 10); the remaining diagnostics (errors) on the log panel
+    track = [n for n in result.diagnostics if n.startswith(("y[", "r["))]
+    errors = {n: c for n, c in result.diagnostics.items() if n not in track}
+    n_rows = n_x + 3 + (1 if track else 0)
     fig, axes = plt.subplots(n_rows, 1, figsize=(7.5, 2.2 * n_rows), sharex=True,
                              constrained_layout=True)
     t = result.time
@@ -84,8 +88,14 @@ def plot_closed_loop(result, path):
         ax.plot(t, result.w[:, i], label=f"w{i + 1}")
     ax.set_ylabel("ODE state")
     ax.legend(loc="upper right", fontsize=8)
-    ax = axes[n_x + 2]
-    for name, col in result.diagnostics.items():
+    if track:
+        ax = axes[n_x + 2]
+        for name in track:
+            ax.plot(t, result.diagnostics[name], "--" if name.startswith("r") else "-", label=name)
+        ax.set_ylabel("output, reference")
+        ax.legend(loc="upper right", fontsize=8)
+    ax = axes[-1]
+    for name, col in errors.items():
         ax.semilogy(t, np.maximum(np.abs(col), 1e-16), label=f"|{name}|")
     ax.set_ylabel("diagnostics")
     ax.legend(loc="upper right", fontsize=8)
