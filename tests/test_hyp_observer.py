@@ -106,6 +106,47 @@ def test_observer_kernel_structure():
         assert np.abs(kd - A[i, j] / (lam[j] - lam[i])).max() < 1e-8
 
 
+def _weak_target_residual(okr):
+    """max_z | int_0^z (L T eb - T Lambda eb') ds | for a smooth eb with eb_-(1) = 0, where
+    T eb = eb - int_z^1 Kb eb (36) and L e = Lambda e_z + A e - P e_+(1) is the error operator
+    of (33): (38) and (35) are exactly the condition L T = T Lambda d_z, i.e. that (36) maps
+    the target (37a) into (33).  Integrated once (by parts for Lambda e_z) so that the jump
+    lines of Kb do not enter through a difference quotient."""
+    from scipy.integrate import cumulative_trapezoid
+    s = ex.system()
+    N, nm = okr.N, s.n_minus
+    z = np.arange(N + 1) / N
+    eb = np.array([(1 - z) * np.sin(1 + z), (1 - z) * np.cos(2 * z), np.cos(2 * z + 1),
+                   np.sin(3 * z) + 0.5])
+    deb = np.array([-np.sin(1 + z) + (1 - z) * np.cos(1 + z),
+                    -np.cos(2 * z) - 2 * (1 - z) * np.sin(2 * z), -2 * np.sin(2 * z + 1),
+                    3 * np.cos(3 * z)])
+    lam, A = s.speeds(z), s.coupling(z)
+    dlam = np.array([[0.5], [0.25], [-0.25], [-0.5]]) * np.ones_like(z)     # Lambda'(z)
+
+    def T(f):
+        out = f.copy()
+        for p in range(N):
+            g = np.einsum("ijq,jq->iq", okr.K[:, :, p, p:], f[:, p:])
+            out[:, p] -= np.trapezoid(g, z[p:], axis=1)
+        return out
+    e = T(eb)
+    P = np.transpose(okr.P, (1, 2, 0))
+    integrand = (-dlam * e + np.einsum("ijp,jp->ip", A, e)
+                 - np.einsum("ilp,l->ip", P, e[nm:, -1]) - T(lam * deb))
+    R = lam * e - (lam * e)[:, :1] + cumulative_trapezoid(integrand, z, axis=1, initial=0)
+    return np.abs(R).max()
+
+
+def test_observer_kernel_target_identity():
+    """The observer kernel makes (36) map the target system (37a) into the error system (33):
+    weak residual ~0.02 at N = 50, shrinking at first order (jump lines not tracked)."""
+    r25 = _weak_target_residual(ex.make_observer_kernel(25))
+    r50 = _weak_target_residual(ex.make_observer_kernel(50))
+    assert r50 < 0.03
+    assert 1.6 < r25 / r50 < 2.6, (r25, r50)
+
+
 @pytest.fixture(scope="module")
 def output_run():
     """Output-feedback regulator (59) on the paper data, 5 s, with the estimates logged."""
