@@ -125,3 +125,22 @@ def test_regulation_error_refinement(feedback, t_end, window, e_max):
         errs.append(r.diagnostics["e_y"][m].max())
     assert errs[0] < e_max
     assert 0.8 < np.log2(errs[0] / errs[1]) < 1.5, errs
+
+
+def test_nonlinear_flow_and_choices():
+    """The RK4 flow of a signal model given by s(v) only matches the closed form of (65);
+    enumeration parameters accept their names and reject others."""
+    from sbcontrol_core.hyperbolic.signal_model import SignalModel
+    from sbcontrol_core.examples import resolve_parameters
+    m = SignalModel(ex.s, ex.p, ex.q, n_vr=2, n_vd=1)
+    taus = np.linspace(0.0, 0.4, 41)
+    v0 = np.array([0.4, 0.0, 0.25])
+    ref = np.array([expm(ex.S_SIGNAL * t) @ v0 for t in taus])
+    assert np.abs(m.flow(v0, taus) - ref).max() < 1e-11          # RK4, h = 1e-3
+    assert np.abs(ex.signal_model().flow(v0, taus) - ref).max() < 1e-13
+    assert resolve_parameters(EXAMPLE, {"feedback": "state"})["feedback"] == 1
+    assert resolve_parameters(EXAMPLE, {"feedback": 0})["feedback"] == 0
+    with pytest.raises(SbcontrolError):
+        resolve_parameters(EXAMPLE, {"feedback": "bogus"})
+    with pytest.raises(SbcontrolError):
+        resolve_parameters(EXAMPLE, {"dtau": "fast"})
