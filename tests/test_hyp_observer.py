@@ -220,7 +220,32 @@ def test_state_roundtrip(output_run):
     u2 = [ctl.control(t0 + DT * (m + 1), None, x) for m in range(5)]
     np.testing.assert_array_equal(np.array(u1), np.array(u2))
     with pytest.raises(SbcontrolError):
-        ctl.control(t0 + 0.5 * DT, None, x)          # not a multiple of the sample time
+        ctl.control(t0, None, x)                     # before the last sample instant
+
+
+def test_any_calling_step():
+    """Called every dt/2, the controller holds u between its samples and equals the one called
+    every dt at the sample instants; a step of 1.5 dt is accepted too."""
+    params = resolve_parameters(EXAMPLE, {"feedback": "output"})
+
+    def meas(t):
+        return np.array([0.1 * np.sin(3 * t), -0.05 * np.cos(2 * t)])
+    x = np.zeros((4, 31))
+    a = EXAMPLE.make_controller(params, 30)
+    b = EXAMPLE.make_controller(params, 30)
+    ua, ub = [], []
+    for k in range(500):
+        t = k * DT / 2
+        x[2:, -1] = meas(t)
+        if k % 2 == 0:
+            ua.append(a.control(t, None, x))
+        ub.append(b.control(t, None, x))
+    np.testing.assert_array_equal(np.array(ua), np.array(ub)[::2])
+    np.testing.assert_array_equal(np.array(ub)[1::2], np.array(ub)[::2])
+    c = EXAMPLE.make_controller(params, 30)
+    for k in range(200):
+        x[2:, -1] = meas(1.5 * k * DT)
+        assert np.all(np.isfinite(c.control(1.5 * k * DT, None, x)))
 
 
 def test_output_feedback_disturbance_step():

@@ -356,9 +356,8 @@ class OutputFeedbackRegulator:
 
     Notes
     -----
-    Every call advances all observers from the previous call's instant to t in steps of
-    the observer sample time dt (t - t_prev must be a positive integer multiple of dt,
-    eta, r and u held over the interval); a repeated call at the same t returns the same u.
+    The observers run on their own sample grid (the sample time dt of ``ode_observer``);
+    see :meth:`control_measured` for calls at other instants.
     """
 
     _state_keys = ("t", "u", "eta", "r", "c_hat", "w_o_hat", "e_eta")
@@ -405,21 +404,29 @@ class OutputFeedbackRegulator:
                 "x_hat": self.pde.outputs(self.M)["x"], "e_eta": self.e_eta.copy()}
 
     def control_measured(self, t, eta, r):
-        """u(t) (59) from eta(t) (n_+,) and r(t) (n_r,)."""
+        """u(t) (59) from eta(t) (n_+,) and r(t) (n_r,), for any calling step.
+
+        The observers run on the sample grid t_0 + m dt (t_0: the first call).  A call
+        advances them to the last grid instant <= t (eta, r and u held over the skipped
+        samples) and samples the measurements there; a call between two grid instants
+        returns the held input unchanged (sample and hold), so any master step works.
+        """
         t = float(t)
         eta = as_finite_vector("eta", eta, self.system.n_plus)
         r = as_finite_vector("r", r, self.reg.signal.n_r)
+        if not np.isfinite(t):
+            raise SbcontrolError(f"t must be finite, got {t}")
         if self.t is not None:
-            if abs(t - self.t) <= 1e-12 * max(1.0, abs(t)):
+            if t < self.t - 1e-9 * self.dt:
+                raise SbcontrolError(f"t = {t} is before the last sample instant {self.t}")
+            nsteps = int(np.floor((t - self.t) / self.dt + 1e-9))
+            if nsteps < 1:
                 return self.u.copy()
-            nsteps = int(round((t - self.t) / self.dt))
-            if nsteps < 1 or abs(nsteps * self.dt - (t - self.t)) > 1e-9 * self.dt:
-                raise SbcontrolError(f"t - t_prev = {t - self.t} must be a positive multiple of "
-                                     f"the observer sample time {self.dt}")
             for m in range(nsteps):
                 self._advance()
                 if m < nsteps - 1:
                     self._sample(self.t + (m + 1) * self.dt)   # eta, r held in between
+            t = self.t + nsteps * self.dt
         self.eta, self.r, self.t = eta, r, t
         self._sample(t)
         nvd = self.reg.signal.n_vd
