@@ -15,9 +15,14 @@ Regulator equations: gamma of (21) is the cubic polynomial of
 :func:`~sbcontrol_core.hyperbolic.regulator.solve_centre_manifold` (exact: residual ~1e-15),
 gamma_1(v) = (5 v1 + v2) / 13.
 
+``feedback=output`` (default): the output-feedback regulator (59)/(60) (Theorem 16) with the
+reference observer (5) (eigenvalues -20, -20), the PDE observer (32) with the observer kernel
+(38), the retarded ODE observer (43) with (67) (L0: -7/2, -4, -9/2, -19) and its predictor
+(55)/(56); it reads only eta = x_+(1) (the samples x[2:, M]) and r(t).
 ``feedback=state``: the state-feedback regulator (31) (Theorem 12) reading w, the PDE
-samples and v(t) (the controller generates v(t) from v(0) and the step parameters, the same
-realisation the plant's disturbance comes from).
+samples and v(t).  The plant generates d(t) = p(v(t)) and the controller r(t) (resp. v(t))
+from its own copy of the signal model (same v(0) and step parameters); splitting the signal
+generator into its own FMU is left to the FMU layer.
 """
 from __future__ import annotations
 
@@ -208,9 +213,9 @@ def bundle_data(core_dir, params):
     return path
 
 
-def make_controller(params, M, dt=2e-3):
+def make_controller(params, M):
     """Output-feedback regulator (59) (``feedback=output``, default) or the state-feedback
-    regulator (31) (``feedback=state``) on M+1 samples; ``dt`` is the observer sample time."""
+    regulator (31) (``feedback=state``) on M+1 samples (observer sample time ``observer_dt``)."""
     feedback = FEEDBACK[int(params.get("feedback", 0))]
     ker = base.make_kernel(params.get("kernel_N", 100))
     src = signal_source(params)
@@ -220,7 +225,7 @@ def make_controller(params, M, dt=2e-3):
                                  tag="automatica2023_regulation")
     if feedback == "state":
         return reg
-    dt = float(params.get("observer_dt", dt))
+    dt = float(params.get("observer_dt", 2e-3))
     okr = make_observer_kernel(params.get("observer_kernel_N", 50))
     pde = PDEObserver(system(), okr, h=dt, sensor_average=bool(params.get("sensor_average", 1)))
     ref = LinearReferenceObserver(S_SIGNAL[:2, :2], np.eye(2), REFERENCE_POLES)

@@ -5,6 +5,8 @@ lost equations (32)-(43) are reconstructed in ``docs/automatica2023_observer.md`
   observer kernel (38) (:mod:`.observer_kernel`), simulated by the method of
   characteristics of :class:`HyperbolicPlant` (same grids, second order).
 * :class:`LinearReferenceObserver` -- Luenberger reference observer (5).
+* :class:`RetardedObserver` -- retarded ODE observer (43) with the output injections C_1 (50),
+  C_2 (53), the prediction (55)/(56) with S_o (B.7) and the buffers of Fig. 5.
 * :func:`observer_gain` -- L with eig(A + L C) = poles (the example's L_0 of (67)).
 """
 from __future__ import annotations

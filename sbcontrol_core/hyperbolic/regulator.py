@@ -26,6 +26,9 @@ disturbance p(v_p) at every node:
 with (30).  The signal prediction (27a) v_p(tau; t) = phi_s(tau, v(t)) is computed first
 (closed form for a linear model), then q~ and p at the nodes (one jitted loop), then the
 GNVIDE (27b), (29), (30) for w_p, and finally (31).
+
+:class:`OutputFeedbackRegulator` is (59)/(60): the same regulator evaluated on the estimates
+of the observers of :mod:`.observer` (Fig. 5), reading only eta = x_+(1) and r.
 """
 from __future__ import annotations
 
