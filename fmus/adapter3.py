@@ -79,7 +79,8 @@ class _Base3(Fmi3SlaveBase):
                                        variability=Fmi3Variability.continuous,
                                        description="simulation time"))
         for g in self.b.groups:
-            self._register(g)
+            if g.size:                  # n_w = 0 (no ODE): no zero-size array variable
+                self._register(g)
 
     def _register(self, g):
         idx = np.arange(g.start, g.start + g.size)

@@ -23,8 +23,8 @@ import numpy as np
 from .base import PlantOutputs, SbcontrolError, check_positive
 from .examples import resolve_parameters
 
-__all__ = ["ClosedLoopResult", "Recorder", "CoreIO", "run_master", "run_closed_loop",
-           "sample_count"]
+__all__ = ["ClosedLoopResult", "ClosedLoopAborted", "Recorder", "CoreIO", "run_master",
+           "run_closed_loop", "sample_count"]
 
 
 @dataclass
@@ -76,6 +76,29 @@ def sample_count(t_end, dt):
     return K
 
 
+class ClosedLoopAborted(SbcontrolError):
+    """A plant or controller call failed mid-run (:func:`run_master`); nothing is lost.
+
+    Attributes
+    ----------
+    recorder : Recorder
+        Holds rows 0..n-1 recorded before the failing call (n may be 0).
+    cause : SbcontrolError
+        The error of the failing call.
+    settings : dict
+        Run settings for :attr:`result` (filled in by the caller of run_master).
+    """
+
+    def __init__(self, message, recorder, cause):
+        super().__init__(message)
+        self.recorder, self.cause, self.settings = recorder, cause, {}
+
+    @property
+    def result(self):
+        """:class:`ClosedLoopResult` of the rows recorded before the failing call."""
+        return self.recorder.result(self.settings)
+
+
 class Recorder:
     """Collects the rows of the master algorithm (shared by the in-process and FMU loops).
 
@@ -100,62 +123,94 @@ class Recorder:
         ``estimates()`` dict), handed to the example's diagnostics as the keyword
         ``estimates`` (so that they can be compared with the plant's true state).
         """
+        extra = {} if estimates is None else {"estimates": estimates}
+        diag = self.example.diagnostics(self.times[k], out, u, self.values, **extra)
         self.u.append(u)
         self.w.append(out["w"])
         self.x_inf.append(out["x_inf"])
         self.x.append(out["x"])
-        extra = {} if estimates is None else {"estimates": estimates}
-        for name, value in self.example.diagnostics(self.times[k], out, u, self.values,
-                                                    **extra).items():
+        for name, value in diag.items():
             self.diag[name].append(value)
         if self._bar is not None:
             self._bar.update(1)
 
     def result(self, settings):
-        """The :class:`ClosedLoopResult` (closes the progress bar)."""
+        """The :class:`ClosedLoopResult` of the rows recorded so far (closes the bar)."""
         wall = _time.perf_counter() - self._wall0
         if self._bar is not None:
             self._bar.close()
-        n = self.times.size
+            self._bar = None
+        n = len(self.u)
         return ClosedLoopResult(
-            example=self.example.name, time=self.times, u=np.array(self.u),
+            example=self.example.name, time=self.times[:n], u=np.array(self.u),
             w=np.array(self.w), x_inf=np.array(self.x_inf, dtype=float),
             diagnostics={k: np.array(v, dtype=float) for k, v in self.diag.items()},
-            x=np.array(self.x), wall_time=wall, controller_time=self.controller_time / n,
-            settings=settings)
+            x=np.array(self.x), wall_time=wall,
+            controller_time=self.controller_time / n if n else float("nan"), settings=settings)
+
+    def aborted(self, exc):
+        """:class:`ClosedLoopAborted` for ``exc``, keeping the rows recorded before it."""
+        n = len(self.u)
+        rows = f"after {n} recorded samples (t = 0..{self.times[n - 1]:g} s)" if n else \
+            "before the first sample"
+        return ClosedLoopAborted(f"closed loop stopped {rows}: {exc}", self, exc)
 
 
 class CoreIO:
-    """I/O strategy of the in-process loop: the core plant and controller themselves."""
+    """I/O strategy of the in-process loop: the core plant and controller themselves.
 
-    def __init__(self, plant, controller, M: int):
+    A controller with an input polynomial (``hold_order`` > 0: parabolic, n_w = 0,
+    see ``SolutionBasedController.control_hold``) hands the plant u_k and its
+    derivatives over the sample period ``dt``, as FMI 2 input derivatives would; the
+    recorded u_k is the value at t_k.
+    """
+
+    def __init__(self, plant, controller, M: int, dt: float | None = None):
         self.plant, self.controller, self.M = plant, controller, int(M)
+        self._hold = getattr(controller, "hold_order", 0) > 0
+        if self._hold and dt is None:
+            raise SbcontrolError("a controller with hold_order > 0 needs the sample period dt")
+        self.dt, self._derivatives = dt, None
 
     def outputs(self) -> PlantOutputs:
         return self.plant.outputs(self.M)
 
     def control(self, t: float, out: PlantOutputs) -> np.ndarray:
+        if self._hold:
+            d = self.controller.control_hold(t, out.w, out.x, self.dt)
+            self._derivatives = d[1:]
+            return d[:1]
         u = np.asarray(self.controller.control(t, out.w, out.x), dtype=float)
         # an observer-based controller reports its estimates for the diagnostics
         self.estimates = self.controller.estimates() if hasattr(self.controller, "estimates") else None
         return u
 
     def step(self, t: float, u, dt: float) -> None:
-        self.plant.step(u, dt)
+        if self._hold:
+            self.plant.step(u, dt, self._derivatives)
+        else:
+            self.plant.step(u, dt)
 
 
 def run_master(io, recorder: Recorder, dt: float) -> Recorder:
-    """The master algorithm (module docstring) over ``recorder.times`` with ``io``."""
+    """The master algorithm (module docstring) over ``recorder.times`` with ``io``.
+
+    Raises :class:`ClosedLoopAborted` (keeping the recorded rows) when a call of ``io``
+    raises :class:`SbcontrolError` mid-run.
+    """
     times = recorder.times
     K = times.size - 1
-    for k in range(K + 1):
-        out = io.outputs()
-        c0 = _time.perf_counter()
-        u = io.control(times[k], out)
-        recorder.controller_time += _time.perf_counter() - c0
-        recorder.record(k, out, u, getattr(io, "estimates", None))
-        if k < K:
-            io.step(times[k], u, dt)
+    try:
+        for k in range(K + 1):
+            out = io.outputs()
+            c0 = _time.perf_counter()
+            u = io.control(times[k], out)
+            recorder.controller_time += _time.perf_counter() - c0
+            recorder.record(k, out, u, getattr(io, "estimates", None))
+            if k < K:
+                io.step(times[k], u, dt)
+    except SbcontrolError as exc:        # keep what was computed (the caller reports it)
+        raise recorder.aborted(exc) from exc
     return recorder
 
 
@@ -174,12 +229,23 @@ def run_closed_loop(example, t_end=None, dt=None, M=30, params=None, progress=No
     progress : callable, optional
         ``progress(total, label)`` returns a bar with ``update(n)`` and ``close()``
         (the command line passes a tqdm factory; the core imports no UI library).
+
+    Raises
+    ------
+    ClosedLoopAborted
+        A plant or controller call raised :class:`SbcontrolError` mid-run; its
+        ``result`` holds the rows recorded before.
     """
     t_end = example.t_end if t_end is None else t_end
     dt = example.dt if dt is None else dt
     K = sample_count(t_end, dt)
     values = resolve_parameters(example, params)
-    io = CoreIO(example.make_plant(values), example.make_controller(values, M), M)
-    rec = run_master(io, Recorder(example, values, K, dt, progress), dt)
-    return rec.result({"t_end": float(t_end), "dt": float(dt), "M": int(M), "params": values,
-                       "mode": "in-process"})
+    settings = {"t_end": float(t_end), "dt": float(dt), "M": int(M), "params": values,
+                "mode": "in-process"}
+    io = CoreIO(example.make_plant(values), example.make_controller(values, M), M, dt)
+    try:
+        rec = run_master(io, Recorder(example, values, K, dt, progress), dt)
+    except ClosedLoopAborted as exc:
+        exc.settings = settings
+        raise
+    return rec.result(settings)

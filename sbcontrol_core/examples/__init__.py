@@ -30,7 +30,9 @@ __all__ = ["Parameter", "Example", "register", "get_example", "example_names",
 class Parameter:
     """A scalar or vector parameter a user tunes at load time.
 
-    ``target`` says who reads it: ``"plant"``, ``"controller"`` or ``"both"``.
+    ``target`` says who reads it: ``"plant"``, ``"controller"`` or ``"both"``;
+    ``"in-process"``: only the in-process loop (no FMU parameter; the FMU loop rejects a
+    non-default value).
     A vector parameter of size s becomes the FMU parameters ``name[1..s]``.
     ``choices`` names the values 0, 1, .. of an integer parameter (an enumeration): the
     name is accepted wherever the number is (e.g. ``--set feedback=state``).
@@ -109,6 +111,9 @@ class Example:
         their own loops from an example's data.
     x0 : callable, optional
         Initial PDE profile z -> x(z, 0).
+    w_reference : callable, optional
+        ``w_reference(params)`` -> None (stabilise w = 0) or a callable t -> w_r(t), shape
+        (n_w,): the planned ODE reference the loop tracks (figures, tracking error).
     module : str
         The module that registered the example (filled in by :func:`register`).
     """
@@ -129,6 +134,7 @@ class Example:
     make_system: Callable | None = None
     make_kappa: Callable | None = None
     x0: Callable | None = None
+    w_reference: Callable | None = None
     module: str = ""
 
     def parameter(self, name: str) -> Parameter:
