@@ -167,7 +167,8 @@ def test_help_is_clean(capsys):
                     "--t-end", "--dt", "--M"):
             assert opt in usage, (opt, usage)
     flat = " ".join(run.split())
-    assert "final time in s (default: 3 for automatica2023; 5 for csl2024" in flat
+    # every registered example appears in the grouped defaults (new examples add groups)
+    assert "final time in s (default: 3 for automatica2023;" in flat and "5 for csl2024" in flat
     assert "sample period in s; T must be a multiple (default: 0.002 for automatica2023" in flat
     assert "the M+1 points z = 0, 1/M, ..., 1" in flat
     assert "Exit status: 0 success; 2 bad input" in flat
