@@ -45,7 +45,12 @@ _SIGNALS = ("y", "y_ref")
 
 
 def _is_signal(name):
-    return name in _SIGNALS or name.startswith("w_ref[")
+    return name in _SIGNALS or name.startswith(("w_ref[", "y[", "r["))
+
+
+def _tracked(result):
+    """Controlled output y[i] and reference r[i] columns of an output-regulation example."""
+    return [n for n in result.diagnostics if n.startswith(("y[", "r["))]
 
 
 def w_reference(result):
@@ -232,8 +237,9 @@ def plot_closed_loop(result, path, status=None):
     n_x = result.x.shape[1]
     M = result.x.shape[2] - 1
     z = np.arange(M + 1) / M
-    n_rows = n_x + 3
-    heights = [1.6 if n_x > 1 else 2.2] * n_x + [1.6, 1.6, 1.8]
+    track = _tracked(result)                 # y against r (paper Fig. 10), if recorded
+    n_rows = n_x + 3 + (1 if track else 0)
+    heights = [1.6 if n_x > 1 else 2.2] * n_x + [1.6, 1.6] + ([1.6] if track else []) + [1.8]
     fig, axes = plt.subplots(n_rows, 1, figsize=(7.5, sum(heights) + 0.6), sharex=True,
                              constrained_layout=True, gridspec_kw={"height_ratios": heights})
     t = result.time
@@ -287,7 +293,14 @@ def plot_closed_loop(result, path, status=None):
                 bbox={"facecolor": "white", "alpha": 0.8, "edgecolor": "none"})
     if ax.lines:
         ax.legend(**_LEGEND, ncol=len(ax.get_lines()))
-    ax = axes[n_x + 2]
+    if track:
+        ax = axes[n_x + 2]
+        for name in track:
+            ax.plot(t, result.diagnostics[name], "--" if name.startswith("r") else "-",
+                    label=f"${name[0]}_{name[2:-1]}$")
+        ax.set_ylabel("output y, reference r")
+        ax.legend(**_LEGEND, ncol=len(ax.get_lines()))
+    ax = axes[-1]
     errors = {n: c for n, c in result.diagnostics.items() if not _is_signal(n)}
     ylabel, labels = _diag_panel(list(errors))
     for (name, col), label in zip(errors.items(), labels):

@@ -4,7 +4,9 @@ Master algorithm (:func:`run_master`): at every sample instant t_k = k * dt, k =
 
 1. read the plant outputs at t_k,
 2. evaluate the controller on them: u_k = control(t_k, w(t_k), x(., t_k)),
-3. record row k = (t_k, u_k, w(t_k), x_inf(t_k), diagnostics(t_k)),
+3. record row k = (t_k, u_k, w(t_k), x_inf(t_k), diagnostics(t_k)) (an observer-based
+   controller with an ``estimates()`` method hands them to the diagnostics as the
+   keyword ``estimates``, so that they can be compared with the plant's true state),
 4. if k < K, advance the plant over [t_k, t_k + dt] with u_k held.
 
 The I/O strategy says how outputs are read, the controller is asked and the plant
@@ -114,9 +116,15 @@ class Recorder:
         self._bar = progress(K + 1, label or example.name) if progress else None
         self._wall0 = _time.perf_counter()
 
-    def record(self, k, out, u):
-        """Store row k from the plant outputs ``out`` (dict of Plant.outputs) and u_k."""
-        diag = self.example.diagnostics(self.times[k], out, u, self.values)
+    def record(self, k, out, u, estimates=None):
+        """Store row k from the plant outputs ``out`` (dict of Plant.outputs) and u_k.
+
+        ``estimates``: the controller's estimates (an observer-based controller's
+        ``estimates()`` dict), handed to the example's diagnostics as the keyword
+        ``estimates`` (so that they can be compared with the plant's true state).
+        """
+        extra = {} if estimates is None else {"estimates": estimates}
+        diag = self.example.diagnostics(self.times[k], out, u, self.values, **extra)
         self.u.append(u)
         self.w.append(out["w"])
         self.x_inf.append(out["x_inf"])
@@ -172,7 +180,10 @@ class CoreIO:
             d = self.controller.control_hold(t, out.w, out.x, self.dt)
             self._derivatives = d[1:]
             return d[:1]
-        return np.asarray(self.controller.control(t, out.w, out.x), dtype=float)
+        u = np.asarray(self.controller.control(t, out.w, out.x), dtype=float)
+        # an observer-based controller reports its estimates for the diagnostics
+        self.estimates = self.controller.estimates() if hasattr(self.controller, "estimates") else None
+        return u
 
     def step(self, t: float, u, dt: float) -> None:
         if self._hold:
@@ -195,7 +206,7 @@ def run_master(io, recorder: Recorder, dt: float) -> Recorder:
             c0 = _time.perf_counter()
             u = io.control(times[k], out)
             recorder.controller_time += _time.perf_counter() - c0
-            recorder.record(k, out, u)
+            recorder.record(k, out, u, getattr(io, "estimates", None))
             if k < K:
                 io.step(times[k], u, dt)
     except SbcontrolError as exc:        # keep what was computed (the caller reports it)

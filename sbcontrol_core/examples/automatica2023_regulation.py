@@ -1,0 +1,305 @@
+"""Example ``automatica2023-regulation``: output regulation, Irscheid, Deutscher, Gehring,
+Rudolph, Automatica 148 (2023), Section 6, with the signal model and the disturbance.
+
+Plant (62)-(64) with d: the data of :mod:`.automatica2023` except
+
+    f(w, x-, d) = (2 x-2 - w1, (1 + w1^2) x-1 - w2 + d, (1 + w1^2) x-1 - 2 w3 + d)   (64)
+    y = x_-(0, t)  (G = I, g = 0 (63)),   eta = x_+(1, t)
+
+signal model (65): v' = [[0, 5, 0], [-5, 0, 0], [0, 0, 0]] v, r = (v1, v2) (harmonic
+reference, |r| = 2/5 for v(0) = (2/5, 0, 1/4) (68b)), d = v3 (constant disturbance; with
+``d_step_time`` > 0 it jumps to ``d_step_value`` there).  k(w) (66) is
+:func:`.automatica2023.kappa`.
+
+Regulator equations: gamma of (21) is the cubic polynomial of
+:func:`~sbcontrol_core.hyperbolic.regulator.solve_centre_manifold` (exact: residual ~1e-15),
+gamma_1(v) = (5 v1 + v2) / 13.
+
+``feedback=output`` (default): the output-feedback regulator (59)/(60) (Theorem 16) with the
+reference observer (5) (eigenvalues -20, -20), the PDE observer (32) with the observer kernel
+(38), the retarded ODE observer (43) with (67) (L0: -7/2, -4, -9/2, -19) and its predictor
+(55)/(56); it reads only eta = x_+(1) (the samples x[2:, M]) and r(t).
+``feedback=state``: the state-feedback regulator (31) (Theorem 12) reading w, the PDE
+samples and v(t).  The plant generates d(t) = p(v(t)) and the controller r(t) (resp. v(t))
+from its own copy of the signal model (same v(0) and step parameters); splitting the signal
+generator into its own FMU is left to the FMU layer.
+"""
+from __future__ import annotations
+
+import os
+
+import numpy as np
+from numba import njit
+
+from ..hyperbolic.observer import (LinearReferenceObserver, PDEObserver, RetardedObserver,
+                                   observer_gain)
+from ..hyperbolic.observer_kernel import load_or_solve_observer_kernel
+from ..hyperbolic.plant import HyperbolicPlant
+from ..hyperbolic.regulator import (OutputFeedbackRegulator, StateFeedbackRegulator,
+                                    solve_centre_manifold)
+from ..hyperbolic.signal_model import SignalModel, SignalSource
+from ..hyperbolic.system import HyperbolicSystem
+from . import Example, Parameter, register
+from . import automatica2023 as base
+from ._hyperbolic import kernel_path
+
+__all__ = ["EXAMPLE", "system", "signal_model", "signal_source", "gamma", "f", "c", "g", "p", "q",
+           "S_SIGNAL", "make_plant", "make_controller", "diagnostics"]
+
+S_SIGNAL = np.array([[0.0, 5.0, 0.0], [-5.0, 0.0, 0.0], [0.0, 0.0, 0.0]])    # (65)
+V0 = (0.4, 0.0, 0.25)                                                        # (68b)
+FEEDBACK = ("output", "state")
+
+
+@njit(cache=True)
+def f(w, xm0, d):
+    """ODE (64) with the disturbance d (1,)."""
+    out = np.empty(3)
+    out[0] = 2.0 * xm0[1] - w[0]
+    out[1] = (1.0 + w[0] ** 2) * xm0[0] - w[1] + d[0]
+    out[2] = (1.0 + w[0] ** 2) * xm0[0] - 2.0 * w[2] + d[0]
+    return out
+
+
+@njit(cache=True)
+def c(w, xm0, d):
+    """Boundary nonlinearity (63) (independent of d and x_-(0))."""
+    out = np.empty(2)
+    out[0] = np.expm1(w[0])
+    out[1] = 2.0 * w[1] + w[2]
+    return out
+
+
+@njit(cache=True)
+def g(w, d):
+    """Output nonlinearity g = 0 (63)."""
+    return np.zeros(2)
+
+
+@njit(cache=True)
+def p(v):
+    """Disturbance d = p(v) = v3 (65)."""
+    out = np.empty(1)
+    out[0] = v[2]
+    return out
+
+
+@njit(cache=True)
+def q(v):
+    """Reference r = q(v) = (v1, v2) (65)."""
+    out = np.empty(2)
+    out[0] = v[0]
+    out[1] = v[1]
+    return out
+
+
+@njit(cache=True)
+def s(v):
+    """Signal model vector field (65)."""
+    out = np.empty(3)
+    out[0] = 5.0 * v[1]
+    out[1] = -5.0 * v[0]
+    out[2] = 0.0
+    return out
+
+
+# ---------------------------------------------------------------- observer (Sec. 4, 6.2)
+# w_o = col(v_d, w) = (v3, w1, w2, w3); ODE observer (67) with error dynamics
+# e' = (A_O + L0 C_O) e, eigenvalues -7/2, -4, -9/2, -19
+A_O = np.array([[0.0, 0, 0, 0], [0, -1, 0, 0], [1, 0, -1, 0], [1, 0, 0, -2]])
+C_O = np.array([[0.0, 1, 0, 0], [0, 0, 2, 1]])
+OBSERVER_POLES = (-3.5, -4.0, -4.5, -19.0)
+L0 = observer_gain(A_O, C_O, OBSERVER_POLES)
+REFERENCE_POLES = (-20.0, -20.0 - 1e-6)       # (5): Luenberger, double eigenvalue -20
+
+
+@njit(cache=True)
+def f_o(wo, xm0):
+    """f_o(w_o, x_-(0)) = col(s_d(v_d), f(w, x_-(0), p_d(v_d)))."""
+    out = np.empty(4)
+    out[0] = 0.0
+    out[1] = 2.0 * xm0[1] - wo[1]
+    out[2] = (1.0 + wo[1] ** 2) * xm0[0] - wo[2] + wo[0]
+    out[3] = (1.0 + wo[1] ** 2) * xm0[0] - 2.0 * wo[3] + wo[0]
+    return out
+
+
+@njit(cache=True)
+def c_o(wo):
+    """c_o(w_o) = c(w, p_d(v_d)) (63)."""
+    out = np.empty(2)
+    out[0] = np.expm1(wo[1])
+    out[1] = 2.0 * wo[2] + wo[3]
+    return out
+
+
+@njit(cache=True)
+def fbar_o(wh, xm0, co):
+    """Nonlinear ODE observer (67) with inputs x_-(0) (estimate) and c_o (estimate).
+
+    ln(1 + c_o,1) = w1 recovers w1 from the first output; its argument is clamped at
+    -0.99 so that an early (large) estimation error cannot produce NaN."""
+    y1 = np.log1p(max(co[0], -0.99))
+    out = f_o(wh, xm0)
+    corr = (y1 * y1 - wh[1] * wh[1]) * xm0[0]
+    out[2] += corr
+    out[3] += corr
+    r0 = wh[1] - y1
+    r1 = 2.0 * wh[2] + wh[3] - co[1]
+    for i in range(4):
+        out[i] += L0[i, 0] * r0 + L0[i, 1] * r1
+    return out
+
+
+_CACHE = {}
+
+
+def system():
+    """The :class:`HyperbolicSystem` (62)-(64) with d (n_d = 1), G = I, g = 0 (built once)."""
+    if "system" not in _CACHE:
+        _CACHE["system"] = HyperbolicSystem(2, 2, base.lam, base.A, -np.eye(2), -np.eye(2), f, c,
+                                            n_w=3, n_d=1, G=np.eye(2), g=g, c_depends_on_xm0=False,
+                                            name="automatica2023-regulation")
+    return _CACHE["system"]
+
+
+def signal_model():
+    """Signal model (65): v_r = (v1, v2), v_d = v3."""
+    if "signal" not in _CACHE:
+        _CACHE["signal"] = SignalModel(s, p, q, n_vr=2, n_vd=1, S=S_SIGNAL)
+    return _CACHE["signal"]
+
+
+def gamma():
+    """gamma(v) of the regulator equations (21), (22) (cubic, exact)."""
+    if "gamma" not in _CACHE:
+        _CACHE["gamma"] = solve_centre_manifold(system(), signal_model(), degree=3, radius=0.5)
+    return _CACHE["gamma"]
+
+
+def signal_source(params):
+    """v(t) from v(0) = ``v0`` with the optional disturbance step."""
+    ts = float(params.get("d_step_time", 0.0))
+    steps = ((ts, (float(params.get("d_step_value", 0.0)),)),) if ts > 0.0 else ()
+    return SignalSource(signal_model(), params.get("v0", V0), steps)
+
+
+def make_plant(params):
+    """MOC plant (62)-(64) with initial data (68) and d(t) = p(v(t))."""
+    src = signal_source(params)
+    return HyperbolicPlant(system(), x0=base.x0_profile(params.get("x0_amplitude", 0.4)),
+                           w0=params.get("w0", (0.0, 0.1, -0.2)), h=params.get("plant_h", 2e-3),
+                           d=src.d, sensor_average=bool(params.get("sensor_average", 1)))
+
+
+def observer_kernel_file(N=50, folder=None):
+    """Shipped observer kernel ``.npz`` (may not exist: then the cache or a solve is used)."""
+    return kernel_path("automatica2023_regulation_observer", N, folder)
+
+
+def make_observer_kernel(N=50):
+    """Observer kernel (38) of the example (shipped, cached on disk or solved, ~10 s at N = 50)."""
+    return load_or_solve_observer_kernel(system(), int(N), shipped=observer_kernel_file(N))
+
+
+def bundle_data(core_dir, params):
+    """Write the controller kernel (2.10) and the observer kernel (38) into the staged package
+    of an FMU (``core_dir``/examples/data)."""
+    folder = os.path.join(core_dir, "examples", "data")
+    os.makedirs(folder, exist_ok=True)
+    base.EXAMPLE.bundle_data(core_dir, {"kernel_N": int(params.get("kernel_N", 100))})
+    path = observer_kernel_file(int(params.get("observer_kernel_N", 50)), folder)
+    make_observer_kernel(int(params.get("observer_kernel_N", 50))).save(path)
+    return path
+
+
+def make_controller(params, M):
+    """Output-feedback regulator (59) (``feedback=output``, default) or the state-feedback
+    regulator (31) (``feedback=state``) on M+1 samples (observer sample time ``observer_dt``)."""
+    feedback = FEEDBACK[int(params.get("feedback", 0))]
+    ker = base.make_kernel(params.get("kernel_N", 100))
+    src = signal_source(params)
+    reg = StateFeedbackRegulator(system(), ker, base.kappa, signal_model(), gamma(), M,
+                                 dtau=params.get("dtau", 2e-3),
+                                 cascaded=bool(params.get("cascaded", 1)), v_of_t=src.v,
+                                 tag="automatica2023_regulation")
+    if feedback == "state":
+        return reg
+    dt = float(params.get("observer_dt", 2e-3))
+    okr = make_observer_kernel(params.get("observer_kernel_N", 50))
+    pde = PDEObserver(system(), okr, h=dt, sensor_average=bool(params.get("sensor_average", 1)))
+    ref = LinearReferenceObserver(S_SIGNAL[:2, :2], np.eye(2), REFERENCE_POLES)
+    ode = RetardedObserver(system(), okr, f_o, c_o, fbar_o, 4, dt, tag="automatica2023_regulation")
+    return OutputFeedbackRegulator(reg, pde, ref, ode, c_o, r_of_t=src.r)
+
+
+_SOURCES = {}
+
+
+def _source_cached(params):
+    key = (tuple(params.get("v0", V0)), float(params.get("d_step_time", 0.0)),
+           float(params.get("d_step_value", 0.0)))
+    if key not in _SOURCES:
+        _SOURCES.clear()
+        _SOURCES[key] = signal_source(params)
+    return _SOURCES[key]
+
+
+def diagnostics(t, outputs, u, params, estimates=None):
+    """y = x_-(0) (G = I, g = 0), r = q(v(t)), e_y = max_i |y_i - r_i|; with the observer's
+    ``estimates`` (``OutputFeedbackRegulator.estimates()``): e_wo = ||w_o - wh_o||
+    (w_o = col(v_d(t), w)) and e_x = max |x - xh| over the samples (NaN without)."""
+    y = np.asarray(outputs["y"], float)
+    src = _source_cached(params)
+    r = src.r(t)
+    est = estimates
+    if est is not None:
+        w_o = np.concatenate([src.v(t)[2:], np.asarray(outputs["w"], float)])
+        e_wo = float(np.linalg.norm(w_o - est["w_o_hat"]))
+        e_x = float(np.max(np.abs(np.asarray(outputs["x"], float) - est["x_hat"])))
+    else:
+        e_wo = e_x = float("nan")
+    return {"y[1]": float(y[0]), "y[2]": float(y[1]), "r[1]": float(r[0]), "r[2]": float(r[1]),
+            "e_y": float(np.max(np.abs(y - r))), "e_wo": e_wo, "e_x": e_x}
+
+
+EXAMPLE = register(Example(
+    name="automatica2023-regulation",
+    description="output regulation of the 4x4 hyperbolic PDE + nonlinear ODE with signal model "
+                "(Automatica 2023, Sec. 6): harmonic reference, constant disturbance",
+    parameters=(
+        Parameter("w0", (0.0, 0.1, -0.2), "initial ODE state w(0) (68b)", target="plant"),
+        Parameter("x0_amplitude", 0.4, "amplitude of the initial profile (68a)", target="plant"),
+        Parameter("v0", V0, "initial signal model state v(0) (68b)", target="both"),
+        Parameter("d_step_time", 0.0, "time of a disturbance step (s); 0: no step", unit="s",
+                  target="both", lower=0.0),
+        Parameter("d_step_value", 0.0, "value of d = v3 after the step", target="both"),
+        Parameter("plant_h", 2e-3, "plant sub-step (s); the sample time must be a multiple",
+                  unit="s", target="plant", lower=1e-5, upper=0.1),
+        Parameter("sensor_average", 1, "1: cell-averaged PDE samples (anti-aliasing sensor)",
+                  target="plant", lower=0, upper=1, integer=True),
+        Parameter("feedback", 0, "regulator: 0 = output feedback (59) from eta and r, "
+                  "1 = state feedback (31) from w, x and v", target="both", lower=0, upper=1,
+                  integer=True, choices=FEEDBACK),
+        Parameter("observer_kernel_N", 50, "observer kernel (38) grid N", target="controller",
+                  lower=8, upper=400, integer=True),
+        Parameter("observer_dt", 2e-3, "observer sample time (s); the loop's sample time must "
+                  "be a multiple", unit="s", target="controller", lower=1e-5, upper=0.05),
+        Parameter("kernel_N", 100, "backstepping kernel grid N", target="controller",
+                  lower=8, upper=2000, integer=True),
+        Parameter("dtau", 2e-3, "predictor step (s)", unit="s", target="controller",
+                  lower=1e-5, upper=0.05),
+        Parameter("cascaded", 1, "1: paper's cascaded decoupling (26a), 0: minimum-time variant",
+                  target="controller", lower=0, upper=1, integer=True),
+    ),
+    make_plant=make_plant,
+    make_controller=make_controller,
+    diagnostics=diagnostics,
+    diagnostic_names=("y[1]", "y[2]", "r[1]", "r[2]", "e_y", "e_wo", "e_x"),
+    t_end=6.0,
+    dt=2e-3,
+    M=400,
+    bundle_data=bundle_data,
+    make_system=lambda params: system(),
+    make_kappa=lambda params: base.kappa,
+))
