@@ -9,6 +9,10 @@ example's parameters of that side, then the interface groups
                 :class:`sbcontrol_core.base.PlantOutputs`
     controller  w, x (inputs), u (output)
 
+or, for an example declaring :class:`~sbcontrol_core.examples.FmuRole` s
+(``Example.fmu_roles``), the role's input ports, the default plant outputs if it asks
+for them, then its output ports (any role name, e.g. ``signals``).
+
 An FMI 2 adapter registers one scalar variable per entry (value reference =
 index), an FMI 3 adapter one array variable per :class:`Group`.  Everything that
 is not "register a variable" lives here: parameter validation, core
@@ -102,7 +106,17 @@ class Binding:
         self.lay = dict(layout)
         self.groups: list[Group] = []
         self._starts: list = []
-        self.parameters = [p for p in self.example.parameters if p.target in (role, "both")]
+        self.spec = self.example.fmu_role(role)          # None: the default interface
+        if self.spec is None and role not in ("plant", "controller"):
+            raise SbcontrolError(f"example {self.example.name} has no FMU role {role!r}")
+        if self.spec is not None:
+            wanted = self.spec.parameter_names(self.example)
+            self.parameters = [p for p in self.example.parameters if p.name in wanted]
+        else:
+            self.parameters = [p for p in self.example.parameters if p.target in (role, "both")]
+        # stepped: doStep advances the core (plants); sampled: outputs evaluated at the
+        # communication points and held (controllers, signal sources)
+        self.stepped = (self.spec.step is not None) if self.spec is not None else role == "plant"
         for p in self.parameters:
             defaults = p.default if p.size else (p.default,)
             rng = (f" [{p.lower:g}, {p.upper:g}]"
@@ -112,7 +126,9 @@ class Binding:
                      for i in range(len(names))]
             self._group(p.name, (p.size,) if p.size else (), "parameter", names, descs,
                         defaults, None if p.integer else p.unit, p.integer, p)
-        if role == "plant":
+        if self.spec is not None:
+            self._custom_groups()
+        elif role == "plant":
             self._plant_groups()
         else:
             self._controller_groups()
@@ -139,7 +155,10 @@ class Binding:
         self._built_key = None
         self._params_now: dict = {}
         self.dirty = True
+        self._snap, self._snap_t = None, None    # core state before the evaluation at _snap_t
         self.build_core()
+        if self.spec is not None and not self.stepped:
+            self._initial_outputs()
 
     # -- variables -------------------------------------------------------------
     def _group(self, name, shape, causality, names, descriptions, starts, unit=None,
@@ -175,9 +194,12 @@ class Binding:
                            self._unit("u"))
 
     def _plant_groups(self):
-        lay, M = self.lay, self.M
         self._u_group("input", "boundary input u(t), held constant over each communication "
                       "step (zero-order hold)")
+        self._plant_output_groups()
+
+    def _plant_output_groups(self):
+        lay, M = self.lay, self.M
         names = PlantOutputs.output_names(lay["n_w"], lay["n_x"], M, lay["n_y"], lay["n_eta"])
         a = lay["n_w"]
         b = a + lay["n_x"] * (M + 1)
@@ -198,6 +220,44 @@ class Binding:
                         [f"measurement eta{i + 1}(t) = x_+(1, t)" for i in range(lay["n_eta"])],
                         lay["eta_start"], self._unit("eta"))
         self.out_slice = slice(self.g_w.start, len(self._starts))
+
+    @staticmethod
+    def _port_names(port, dims):
+        if len(dims) == 2:
+            return [f"{port.name}[{i + 1},{j}]" for i in range(dims[0]) for j in range(dims[1])]
+        if len(dims) == 1:
+            return [f"{port.name}[{i + 1}]" for i in range(dims[0])]
+        return [port.name]
+
+    def _custom_groups(self):
+        """Groups of an :class:`~sbcontrol_core.examples.FmuRole`: input ports, the
+        default plant outputs (``plant_outputs``), output ports."""
+        spec, lay = self.spec, self.lay
+        hold = ("held constant over each communication step" if self.stepped else
+                "sampled at the communication points (sample and hold)")
+        self.in_groups, self.port_out_groups = [], []
+        for port in spec.inputs:
+            dims = port.dims(self.M)
+            names = self._port_names(port, dims)
+            start = np.broadcast_to(np.asarray(lay.get(f"{port.name}_start") or port.start,
+                                               float).ravel(), (len(names),))
+            self.in_groups.append(self._group(
+                port.name, dims, "input", names, [f"{port.description} ({hold})"] * len(names),
+                start, port.unit))
+        if spec.plant_outputs:
+            self._plant_output_groups()
+        for port in spec.outputs:
+            dims = port.dims(self.M)
+            names = self._port_names(port, dims)
+            start = np.broadcast_to(np.asarray(port.start, float).ravel(), (len(names),))
+            self.port_out_groups.append(self._group(
+                port.name, dims, "output", names, [port.description] * len(names), start,
+                port.unit))
+        self.custom_out = np.zeros(len(self._starts), bool)
+        for g in self.port_out_groups:
+            self.custom_out[g.slice] = True
+        if spec.plant_outputs:
+            self.custom_out[self.out_slice] = True
 
     def _controller_groups(self):
         lay, M = self.lay, self.M
@@ -257,21 +317,56 @@ class Binding:
         params = self.parameter_values()
         key = json.dumps(sorted((k, v) for k, v in params.items()))
         if key != self._built_key:
-            self.core = (self.example.make_plant(params) if self.role == "plant"
-                         else self.example.make_controller(params, self.M))
+            if self.spec is not None:
+                self.core = self.spec.make(params, self.M)
+            elif self.role == "plant":
+                self.core = self.example.make_plant(params)
+            else:
+                self.core = self.example.make_controller(params, self.M)
             self._built_key = key
             self._params_now = params
-        if self.role == "plant":
+        if self.stepped:
             self.refresh_outputs()
 
     def refresh_outputs(self) -> None:
-        self.values[self.out_slice] = self.core.outputs(self.M).vector()
+        if self.spec is None or self.spec.plant_outputs:
+            self.values[self.out_slice] = self.core.outputs(self.M).vector()
+        if self.spec is not None and self.spec.evaluate is not None and self.stepped:
+            self._store_outputs(self.spec.evaluate(self.core, self.t, self._inputs()))
+
+    def _inputs(self) -> dict:
+        return {g.name: self.values[g.slice].reshape(g.shape).copy() for g in self.in_groups}
+
+    def _store_outputs(self, out) -> None:
+        for g in self.port_out_groups:
+            vals = np.asarray(out[g.name], dtype=float).ravel()
+            if vals.size != g.size:
+                raise RuntimeError(f"output {g.name} has {vals.size} values, expected {g.size}")
+            self.values[g.slice] = vals
+
+    def _initial_outputs(self) -> None:
+        """Start values of a sampled role's outputs: evaluated at t = 0 on the start
+        inputs, the core state restored afterwards."""
+        state = self._core_state()
+        try:
+            self._store_outputs(self.spec.evaluate(self.core, 0.0, self._inputs()))
+        except Exception:       # start values stay as declared by the ports
+            pass
+        finally:
+            if state is not None:
+                self.core.set_state(state)
+        self.start_values = self.values.copy()
+
+    def _core_state(self):
+        get = getattr(self.core, "get_state", None)
+        return get() if get is not None else None
 
     def reset(self) -> int:
         """Back to the start values and a freshly built core (fmi2Reset)."""
         self.values = self.start_values.copy()
         self._vr_cache.clear()
         self.error, self.initialized, self.t, self.dirty = None, False, 0.0, True
+        self._snap, self._snap_t = None, None
         self._built_key = None
         try:
             self.build_core()
@@ -288,7 +383,7 @@ class Binding:
         try:
             self.build_core()
             self.dirty = True
-            if self.role == "controller":
+            if not self.stepped:
                 self.evaluate(self.t)
         except Exception as exc:       # invalid parameter or failing constructor
             self.fail("exitInitializationMode: parameters rejected, doStep will return "
@@ -322,10 +417,14 @@ class Binding:
         hit = self.lookup(vrs, want_real)
         if hit is None:
             return np.full(len(vrs), np.nan), ERROR
-        if self.role == "controller" and self.dirty and self.initialized and self.error is None:
-            g = self.g_u
-            if ((hit[0] >= g.start) & (hit[0] < g.start + g.size)).any():
-                self.evaluate(self.t)
+        if not self.stepped and self.dirty and self.initialized and self.error is None:
+            if self.spec is not None:
+                if self.custom_out[hit[0]].any():
+                    self.evaluate(self.t)
+            else:
+                g = self.g_u
+                if ((hit[0] >= g.start) & (hit[0] < g.start + g.size)).any():
+                    self.evaluate(self.t)
         return self.values[hit[0]], OK
 
     def set(self, vrs, values, want_real=True) -> int:
@@ -395,9 +494,76 @@ class Binding:
     def do_step(self, current_time: float, step_size: float) -> int:
         if self._in_error("doStep"):
             return DISCARD
+        if self.spec is not None:
+            if self.stepped:
+                return self._custom_step(current_time, step_size)
+            return self._sampled_step(current_time, step_size)
         if self.role == "plant":
             return self._plant_step(current_time, step_size)
         return self._controller_step(current_time, step_size)
+
+    def _custom_step(self, t, h):
+        inputs = self._inputs()
+        bad = [k for k, v in inputs.items() if not np.isfinite(v).all()]
+        if bad:
+            self.log(f"doStep at t = {t}: inputs {bad} are not finite; step discarded, "
+                     f"state unchanged", ERROR)
+            return DISCARD
+        try:
+            self.spec.step(self.core, t, h, inputs)
+        except Exception as exc:
+            return self.fail(f"doStep at t = {t}", exc)
+        self.t = t + h
+        try:
+            self.refresh_outputs()
+        except Exception as exc:
+            return self.fail(f"outputs at t = {self.t}", exc)
+        return OK
+
+    def _evaluate_sampled(self, t: float) -> bool:
+        """Sampled role: outputs = evaluate(core, t, inputs).  A re-evaluation at the same
+        t (inputs set after a read) restarts from the core state before the first one;
+        a failing evaluation leaves the core as before it (outputs NaN, logged)."""
+        inputs = self._inputs()
+        outs = self.custom_out
+        bad = [k for k, v in inputs.items() if not np.isfinite(v).all()]
+        if bad:
+            self.values[outs] = np.nan
+            self.log(f"inputs {bad} at t = {t} are not finite; outputs set to NaN and the "
+                     f"next doStep discarded", ERROR)
+            return False
+        try:
+            if self._snap_t is not None and t == self._snap_t:
+                if self._snap is not None:
+                    self.core.set_state(self._snap)
+            else:
+                self._snap, self._snap_t = self._core_state(), t
+            out = self.spec.evaluate(self.core, t, inputs)
+            self._store_outputs(out)
+            if not np.isfinite(self.values[outs]).all():
+                raise RuntimeError(f"{self.role} returned non-finite outputs at t = {t}")
+        except Exception as exc:
+            self.values[outs] = np.nan
+            if self._snap is not None:
+                try:
+                    self.core.set_state(self._snap)
+                except Exception:
+                    pass
+            self.fail(f"{self.role} at t = {t}", exc, sticky=False)
+            return False
+        self.dirty = False
+        return True
+
+    def _sampled_step(self, t, h):
+        if self.dirty and not self.evaluate(t):
+            return DISCARD
+        if not np.isfinite(self.values[self.custom_out]).all():
+            self.log(f"{self.role} outputs are not finite (invalid inputs); step discarded",
+                     ERROR)
+            return DISCARD
+        self.t = t + h
+        self.dirty = True        # the outputs at the next communication point are new samples
+        return OK
 
     def _plant_step(self, t, h):
         u = self.values[self.g_u.slice]
@@ -418,6 +584,8 @@ class Binding:
 
     def evaluate(self, t: float) -> bool:
         """Controller: u = control(t, w, x) from the current inputs (False: logged)."""
+        if self.spec is not None:
+            return self._evaluate_sampled(t)
         lay = self.lay
         g = self.g_u
         inputs = self.values[self.in_slice].copy()         # w then x, contiguous
@@ -458,7 +626,8 @@ class Binding:
         return {"model": self.model_key(), "values": self.values.copy(), "t": float(self.t),
                 "error": self.error, "initialized": bool(self.initialized),
                 "dirty": bool(self.dirty),
-                "core": self.core.get_state() if self.core is not None else None}
+                "core": self._core_state() if self.core is not None else None,
+                "snap": self._snap, "snap_t": self._snap_t}
 
     def set_state(self, state) -> int:
         """Restore :meth:`get_state`; a state of another model is rejected unchanged."""
@@ -485,6 +654,7 @@ class Binding:
             self.initialized = bool(state["initialized"])
             self.error = state["error"]
             self.dirty = bool(state["dirty"])
+            self._snap, self._snap_t = state.get("snap"), state.get("snap_t")
             self._vr_cache.clear()
         except Exception as exc:
             return self.fail("fmi2SetFMUstate", exc, sticky=False)

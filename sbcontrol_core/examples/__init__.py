@@ -22,7 +22,7 @@ import numpy as np
 
 from ..base import SbcontrolError
 
-__all__ = ["Parameter", "Example", "register", "get_example", "example_names",
+__all__ = ["Parameter", "Port", "FmuRole", "Example", "register", "get_example", "example_names",
            "resolve_parameters"]
 
 
@@ -78,6 +78,77 @@ class Parameter:
 
 
 @dataclass(frozen=True)
+class Port:
+    """One input or output group of an FMU role declared by :class:`FmuRole`.
+
+    ``size`` 0: one scalar variable ``name``; s > 0: ``name[1]``..``name[s]``;
+    ``shape`` (n, m): ``name[i,j]``, i = 1..n, j = 0..m-1 (the x sample naming), with
+    ``m`` = M + 1 when given as None.
+    """
+
+    name: str
+    description: str
+    size: int = 0
+    shape: tuple | None = None
+    unit: str = "1"
+    start: tuple | float = 0.0
+
+    def dims(self, M):
+        """Shape of the values at sample count M: () , (size,) or (n, m)."""
+        if self.shape is not None:
+            n, m = self.shape
+            return (int(n), int(M) + 1 if m is None else int(m))
+        return (self.size,) if self.size else ()
+
+
+@dataclass(frozen=True)
+class FmuRole:
+    """An FMU of an example whose interface differs from the default plant/controller one.
+
+    Each FMU role maps its FMU variables to core calls, nothing else (no FMI here):
+
+    ``make(params, M)`` builds the core object (``get_state``/``set_state`` for FMU
+    states).  A *stepped* role (``step`` given, e.g. a plant) is advanced by
+    ``step(core, t, dt, inputs)`` over each communication step with its inputs held
+    (``inputs``: dict port name -> array), and exposes the standard plant outputs
+    (``plant_outputs``) and/or ``evaluate(core, t, inputs)``.  A *sampled* role
+    (``step`` None, e.g. a controller or a signal source) computes its outputs
+    ``evaluate(core, t_k, inputs) -> {port name: values}`` from the inputs at the
+    communication point t_k and holds them over the step (sample and hold); a
+    re-evaluation at the same t_k (inputs changed after a read) starts again from the
+    core state before the first evaluation at t_k.
+
+    Parameters
+    ----------
+    name : str
+        Role name, also the FMU file suffix (``<example>_<name>.fmu``); "plant" and
+        "controller" replace the default roles, any other name adds an FMU.
+    inputs, outputs : tuple of Port
+    make, evaluate, step : callable
+    plant_outputs : bool
+        Also the default plant output groups w, x, y, x_inf, eta from ``core.outputs(M)``.
+    parameters : tuple of str, optional
+        Names of the example parameters this FMU reads (default: by ``Parameter.target``;
+        a role other than plant/controller reads the ``"both"`` ones).
+    """
+
+    name: str
+    inputs: tuple = ()
+    outputs: tuple = ()
+    make: Callable | None = None
+    evaluate: Callable | None = None
+    step: Callable | None = None
+    plant_outputs: bool = False
+    parameters: tuple | None = None
+
+    def parameter_names(self, example) -> tuple:
+        if self.parameters is not None:
+            return tuple(self.parameters)
+        target = self.name if self.name in ("plant", "controller") else "both"
+        return tuple(p.name for p in example.parameters if p.target in (target, "both"))
+
+
+@dataclass(frozen=True)
 class Example:
     """One paper example.
 
@@ -114,6 +185,10 @@ class Example:
     w_reference : callable, optional
         ``w_reference(params)`` -> None (stabilise w = 0) or a callable t -> w_r(t), shape
         (n_w,): the planned ODE reference the loop tracks (figures, tracking error).
+    fmu_roles : tuple of FmuRole, optional
+        FMUs with their own interface (e.g. a controller reading measurements only and a
+        signal-source FMU); None (default): the plant and controller FMUs of
+        :mod:`fmus.naming`.
     module : str
         The module that registered the example (filled in by :func:`register`).
     """
@@ -135,7 +210,15 @@ class Example:
     make_kappa: Callable | None = None
     x0: Callable | None = None
     w_reference: Callable | None = None
+    fmu_roles: tuple | None = None
     module: str = ""
+
+    def fmu_role(self, name: str):
+        """The :class:`FmuRole` called ``name``, or None (default interface)."""
+        for r in self.fmu_roles or ():
+            if r.name == name:
+                return r
+        return None
 
     def parameter(self, name: str) -> Parameter:
         for p in self.parameters:

@@ -39,7 +39,7 @@ from ..hyperbolic.regulator import (OutputFeedbackRegulator, StateFeedbackRegula
                                     solve_centre_manifold)
 from ..hyperbolic.signal_model import SignalModel, SignalSource
 from ..hyperbolic.system import HyperbolicSystem
-from . import Example, Parameter, register
+from . import Example, FmuRole, Parameter, Port, register
 from . import automatica2023 as base
 from ._hyperbolic import kernel_path
 
@@ -233,6 +233,71 @@ def make_controller(params, M):
     return OutputFeedbackRegulator(reg, pde, ref, ode, c_o, r_of_t=src.r)
 
 
+# ---------------------------------------------------------------- FMU roles
+PLANT_FMU_PARAMETERS = ("w0", "x0_amplitude", "plant_h", "sensor_average")
+CONTROLLER_FMU_PARAMETERS = ("sensor_average", "observer_kernel_N", "observer_dt", "kernel_N",
+                             "dtau", "cascaded")
+SIGNAL_FMU_PARAMETERS = ("v0", "d_step_time", "d_step_value")
+
+
+def _plant_fmu_step(plant, t, dt, inputs):
+    """Plant FMU: u and d held over [t, t + dt]."""
+    plant.step(inputs["u"], dt, d=np.atleast_1d(inputs["d"]))
+
+
+def _make_regulator_fmu(params, M):
+    """Controller FMU core: always the output-feedback regulator (59) (reads eta and r only)."""
+    return make_controller(dict(params, feedback=0), M)
+
+
+def _regulator_fmu_evaluate(reg, t, inputs):
+    """u = control_measured(t, eta, r) (59) and the estimates (monitoring outputs)."""
+    u = reg.control_measured(t, inputs["eta"], inputs["r"])
+    est = reg.estimates()
+    nvd = reg.reg.signal.n_vd
+    return {"u": u, "w_hat": est["w_hat"], "d_hat": est["w_o_hat"][:nvd],
+            "v_hat": est["v_hat"][:reg.reg.signal.n_vr], "x_hat": est["x_hat"]}
+
+
+class _SignalFmuCore:
+    """Signal-source FMU core: the stateless :class:`SignalSource` of the parameters."""
+
+    def __init__(self, params):
+        self.source = signal_source(params)
+
+    def get_state(self):
+        return {}
+
+    def set_state(self, state):
+        pass
+
+
+def _signals_fmu_evaluate(core, t, inputs):
+    return {"r": core.source.r(t), "d": core.source.d(t)}
+
+
+FMU_ROLES = (
+    FmuRole("plant", inputs=(Port("u", "boundary input u(t)", size=2),
+                             Port("d", "disturbance d(t) (64)")),
+            plant_outputs=True, make=lambda params, M: make_plant(params),
+            step=_plant_fmu_step, parameters=PLANT_FMU_PARAMETERS),
+    FmuRole("controller",
+            inputs=(Port("eta", "measurement eta(t) = x_+(1, t)", size=2),
+                    Port("r", "reference r(t)", size=2)),
+            outputs=(Port("u", "control input u(t_k) (59), held over the step", size=2),
+                     Port("w_hat", "ODE state estimate wh(t_k) (43)", size=3),
+                     Port("d_hat", "disturbance model state estimate vh_d(t_k) (43) (d = p(v) = v3)"),
+                     Port("v_hat", "reference model state estimate vh_r(t_k) (5)", size=2),
+                     Port("x_hat", "PDE state estimate xh(z_j, t_k) (32)", shape=(4, None))),
+            make=_make_regulator_fmu, evaluate=_regulator_fmu_evaluate,
+            parameters=CONTROLLER_FMU_PARAMETERS),
+    FmuRole("signals", outputs=(Port("r", "reference r(t) = q(v(t)) (65)", size=2),
+                                Port("d", "disturbance d(t) = p(v(t)) (65)")),
+            make=lambda params, M: _SignalFmuCore(params), evaluate=_signals_fmu_evaluate,
+            parameters=SIGNAL_FMU_PARAMETERS),
+)
+
+
 _SOURCES = {}
 
 
@@ -302,4 +367,5 @@ EXAMPLE = register(Example(
     bundle_data=bundle_data,
     make_system=lambda params: system(),
     make_kappa=lambda params: base.kappa,
+    fmu_roles=FMU_ROLES,
 ))

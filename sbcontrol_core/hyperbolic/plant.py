@@ -91,6 +91,7 @@ class HyperbolicPlant(Plant):
         self.n_x = system.n
         self.n_y = system.n_minus
         self._d = d
+        self._d_held = None
         self._w0 = as_finite_vector("w0", w0, system.n_w)
         if not callable(x0):
             raise SbcontrolError("x0 must be a callable x0(z) -> (n, m)")
@@ -225,6 +226,8 @@ class HyperbolicPlant(Plant):
     def _dist(self, t):
         if self.system.n_d == 0:
             return np.zeros(0)
+        if self._d_held is not None:         # step(u, dt, d=...): d given from outside
+            return self._d_held
         return as_finite_vector("d(t)", self._d(t) if self._d is not None else np.zeros(self.system.n_d),
                                 self.system.n_d)
 
@@ -273,10 +276,15 @@ class HyperbolicPlant(Plant):
         self._set_boundary(Xn, wn, u, t + h)
         self.X, self.w, self.t = Xn, wn, t + h
 
-    def step(self, u, dt):
-        """Advance by ``dt`` (an integer multiple of ``h``) with ``u`` (n_-,) held constant."""
+    def step(self, u, dt, d=None):
+        """Advance by ``dt`` with ``u`` (n_-,) held constant.
+
+        ``d`` (n_d,), optional: the disturbance held constant over the step (fed from
+        outside, e.g. a signal-source FMU) instead of the plant's own ``d(t)``.
+        """
         dt = check_positive("dt", dt)
         u = as_finite_vector("u", u, self.n_u)
+        d_held = None if d is None else as_finite_vector("d", d, self.system.n_d)
         h_sub, nsub = self._substep_for(dt)
         check_substeps(nsub, dt, h_sub)
         t_end = self.t + dt
@@ -287,6 +295,7 @@ class HyperbolicPlant(Plant):
             # time interpolation at the inflow cell then sees the new input only
             nm = self.system.n_minus
             self.X[self.i_bnd[:nm]] = self.system.Q1 @ self.X[self.i_out[nm:]] + u
+            self._d_held = d_held
             for _ in range(nsub):
                 self._substep(u)
             if not (np.all(np.isfinite(self.X)) and np.all(np.isfinite(self.w))):
@@ -298,6 +307,8 @@ class HyperbolicPlant(Plant):
             self._use_substep(saved[3], carry_state=False)
             self.X, self.w, self.t = saved[:3]
             raise
+        finally:
+            self._d_held = None
         self.t = t_end
 
     def component(self, k):
