@@ -25,7 +25,7 @@ from pythonfmu.enums import Fmi2Status
 
 from .binding import OK, Binding, add_bounds, encode_state, reproducible_xml, state_from_bytes
 
-__all__ = ["PlantAdapter", "ControllerAdapter"]
+__all__ = ["PlantAdapter", "ControllerAdapter", "SignalsAdapter"]
 
 _STATUS = {0: Fmi2Status.ok, 1: Fmi2Status.warning, 2: Fmi2Status.discard,
            3: Fmi2Status.error, 4: Fmi2Status.fatal}
@@ -201,7 +201,7 @@ class _Adapter(Fmi2Slave):
                 SubElement(defs, "Unit", {"name": u})
             pos = list(root).index(root.find("CoSimulation")) + 1
             root.insert(pos, defs)
-        if self.ROLE == "plant":
+        if self.b.stepped:
             outputs = root.find("ModelStructure").find("Outputs")
             if outputs is not None:      # plant outputs are states: no direct feedthrough
                 for unknown in outputs:
@@ -220,3 +220,10 @@ class ControllerAdapter(_Adapter):
     """Controller FMU: inputs ``w``, ``x`` (z_j = j/M), output ``u`` (sampled, held)."""
 
     ROLE = "controller"
+
+
+class SignalsAdapter(_Adapter):
+    """Signal-source FMU of an example declaring the role ``signals`` (Example.fmu_roles):
+    outputs evaluated at the communication points, e.g. r(t), d(t)."""
+
+    ROLE = "signals"

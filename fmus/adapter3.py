@@ -23,7 +23,7 @@ from sbcontrol_core.base import ContinuousStatePlant
 
 from .binding import OK, Binding, add_bounds, encode_state, reproducible_xml, state_from_bytes
 
-__all__ = ["PlantCS3", "PlantME3", "ControllerCS3"]
+__all__ = ["PlantCS3", "PlantME3", "ControllerCS3", "SignalsCS3"]
 
 _STATUS = {0: Fmi3Status.ok, 1: Fmi3Status.warning, 2: Fmi3Status.discard,
            3: Fmi3Status.error, 4: Fmi3Status.fatal}
@@ -177,6 +177,10 @@ class PlantCS3(_Base3, CoSimulation):
 
 class ControllerCS3(_Base3, CoSimulation):
     ROLE = "controller"
+
+
+class SignalsCS3(_Base3, CoSimulation):
+    ROLE = "signals"
 
 
 class PlantME3(_Base3, ModelExchange):

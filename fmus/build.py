@@ -39,7 +39,11 @@ KINDS = {
     (3, "plant_me"): ("plant", "PlantME3", "Fmi3SlaveBase", "plant_me"),
     (3, "plant_cs"): ("plant", "PlantCS3", "Fmi3Slave", "plant_cs"),
     (3, "controller_cs"): ("controller", "ControllerCS3", "Fmi3Slave", "controller_cs"),
+    # extra roles an example declares in Example.fmu_roles (e.g. a signal source)
+    (2, "signals"): ("signals", "SignalsAdapter", "Fmi2Slave", "signals"),
+    (3, "signals_cs"): ("signals", "SignalsCS3", "Fmi3Slave", "signals_cs"),
 }
+_DEFAULT_ROLES = ("plant", "controller")
 _ADAPTER = {2: "adapter", 3: "adapter3"}
 # needsExecutionTool = false: the FMU contains its model (Python sources and offline data);
 # it needs a Python runtime with numpy/scipy/numba, not a tool it couples to (FMI 2.0
@@ -141,17 +145,30 @@ def source_hash(extra_files=(), fmi=2):
     return h.hexdigest()[:16]
 
 
-def _kinds(fmi, kinds=None):
+def _kinds(fmi, kinds=None, example=None):
+    """FMU kinds of FMI version ``fmi``: the plant and controller ones, plus those of the
+    extra roles ``example`` declares (``Example.fmu_roles``)."""
     if fmi not in (2, 3):
         raise ValueError(f"fmi must be 2 or 3, got {fmi!r}")
-    all_kinds = [k for (v, k) in KINDS if v == fmi]
+    extra = {r.name for r in (getattr(example, "fmu_roles", None) or ())}
+    all_kinds = [k for (v, k), spec in KINDS.items() if v == fmi
+                 and (spec[0] in _DEFAULT_ROLES or spec[0] in extra)]
     return all_kinds if kinds is None else [k for k in kinds if k in all_kinds]
 
 
-def fmu_paths(name, out_dir, fmi=2, kinds=None):
+def _example_or_none(name, module=None):
+    from sbcontrol_core.examples import get_example
+    try:
+        return get_example(name, module)
+    except Exception:
+        return None
+
+
+def fmu_paths(name, out_dir, fmi=2, kinds=None, module=None):
     """{kind: path} of the FMUs of ``name`` in ``out_dir``."""
     out_dir = Path(out_dir)
-    return {k: out_dir / f"{sanitize(name)}_{KINDS[(fmi, k)][3]}.fmu" for k in _kinds(fmi, kinds)}
+    return {k: out_dir / f"{sanitize(name)}_{KINDS[(fmi, k)][3]}.fmu"
+            for k in _kinds(fmi, kinds, _example_or_none(name, module))}
 
 
 def _stage(tmp, fmi):
@@ -186,7 +203,7 @@ def build_example(name, M=30, out_dir=None, fmi=2, module=None, extra_files=(), 
     plant = example.make_plant(params)
     controller = example.make_controller(params, M)
     layout = layout_from_plant(plant, M, controller).to_dict()
-    kinds = _kinds(fmi, kinds)
+    kinds = _kinds(fmi, kinds, example)
     if fmi == 3 and "plant_me" in kinds and not isinstance(plant, ContinuousStatePlant):
         kinds.remove("plant_me")        # e.g. the hyperbolic plant: no ME variant
         print(f"note: {name}: no model-exchange FMU ({type(plant).__name__} offers no "
@@ -195,7 +212,7 @@ def build_example(name, M=30, out_dir=None, fmi=2, module=None, extra_files=(), 
         out_dir = default_build_dir(M) / ("fmi3" if fmi == 3 else "")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    paths = fmu_paths(name, out_dir, fmi, kinds)
+    paths = {k: out_dir / f"{sanitize(name)}_{KINDS[(fmi, k)][3]}.fmu" for k in kinds}
     with tempfile.TemporaryDirectory(prefix="sbcontrol_fmu_") as tmp:
         stage = Path(tmp) / "stage"
         project = _stage(stage, fmi) + [Path(f).resolve() for f in extra_files]

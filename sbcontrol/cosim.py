@@ -34,8 +34,8 @@ from sbcontrol_core.base import PlantOutputs, SbcontrolError
 from sbcontrol_core.examples import resolve_parameters
 from sbcontrol_core.loop import Recorder, run_master, sample_count
 
-__all__ = ["run_fmu_closed_loop", "ensure_fmus", "FmuInstance", "FmuIO", "write_ssp",
-           "ssp_parameter_set", "parameter_assignments"]
+__all__ = ["run_fmu_closed_loop", "ensure_fmus", "FmuInstance", "FmuIO", "WiredFmuIO",
+           "wiring", "write_ssp", "ssp_parameter_set", "parameter_assignments"]
 
 
 def ensure_fmus(example, M=30, fmu_dir=None, module=None, extra_files=(), rebuild=False):
@@ -44,15 +44,17 @@ def ensure_fmus(example, M=30, fmu_dir=None, module=None, extra_files=(), rebuil
     out_dir = Path(fmu_dir) if fmu_dir is not None else build.default_build_dir(M)
     if rebuild or not build.is_fresh(example.name, out_dir, extra_files):
         build.build_example(example.name, M, out_dir, module=module, extra_files=extra_files)
-    return build.fmu_paths(example.name, out_dir)  # {"plant": ..., "controller": ...}
+    return build.fmu_paths(example.name, out_dir, module=module)  # {"plant": .., "controller": ..}
 
 
 def parameter_assignments(example, values, role):
     """[(fmu variable name, value, is_integer)] for the parameters ``role`` reads."""
     from fmus.naming import parameter_names
     out = []
+    spec = example.fmu_role(role)
+    wanted = spec.parameter_names(example) if spec is not None else None
     for p in example.parameters:
-        if p.target not in (role, "both"):
+        if (p.name not in wanted) if wanted is not None else p.target not in (role, "both"):
             continue
         vals = values[p.name] if p.size else (values[p.name],)
         for name, v in zip(parameter_names(p), vals):
@@ -272,6 +274,142 @@ class FmuIO:
             self.ctrl.call("doStep", currentCommunicationPoint=t, communicationStepSize=dt)
 
 
+def wiring(mds):
+    """Connections of FMUs wired by name: {(role, input): (source role, output)}.
+
+    ``mds``: {role: fmpy model description}.  Every input must be the output of the
+    same name of exactly one other FMU."""
+    outs = {r: {v.name for v in md.modelVariables if v.causality == "output"}
+            for r, md in mds.items()}
+    conn = {}
+    for role, md in mds.items():
+        for v in md.modelVariables:
+            if v.causality != "input":
+                continue
+            src = [r for r in mds if r != role and v.name in outs[r]]
+            if len(src) != 1:
+                raise SbcontrolError(f"input {role}.{v.name} must be the output of exactly one "
+                                     f"other FMU, found {src}")
+            conn[(role, v.name)] = (src[0], v.name)
+    return conn
+
+
+class WiredFmuIO:
+    """I/O strategy of :func:`sbcontrol_core.loop.run_master` through the FMUs of an
+    example with ``fmu_roles`` (e.g. plant, controller, signals), wired by name
+    (:func:`wiring`); Gauss-Seidel like :class:`FmuIO`:
+
+    at t_k read the sampled FMUs without inputs (signal sources) and the stepped ones
+    (plants: no direct feedthrough), set the other sampled FMUs' (controllers') inputs
+    and read their outputs; the step sets the stepped FMUs' inputs from the values of
+    t_k (held over the step) and steps every FMU.  The controller role's ``estimates``
+    hook turns its monitoring outputs into the diagnostics' ``estimates``.
+    """
+
+    def __init__(self, example, instances, M, fast=True):
+        self.example, self.inst, self.M = example, dict(instances), int(M)
+        mds = {r: i.md for r, i in self.inst.items()}
+        self.conn = wiring(mds)
+        self.outs = {r: [v.name for v in md.modelVariables if v.causality == "output"]
+                     for r, md in mds.items()}
+        self.ins = {r: [v.name for v in md.modelVariables if v.causality == "input"]
+                    for r, md in mds.items()}
+        stepped = {r for r in self.inst
+                   if (example.fmu_role(r).step is not None if example.fmu_role(r)
+                       else r == "plant")}
+        self.first = [r for r in self.inst if r in stepped or not self.ins[r]]
+        self.later = [r for r in self.inst if r not in self.first]
+        self.stepped = [r for r in self.inst if r in stepped]
+        pos = {r: {n: k for k, n in enumerate(self.outs[r])} for r in self.inst}
+        # inputs of role r: (source role, index array into its outputs), in input order
+        self.src = {r: [(self.conn[(r, n)][0], pos[self.conn[(r, n)][0]][n]) for n in self.ins[r]]
+                    for r in self.inst}
+        plant_names = self.outs["plant"]
+        count = lambda pred: sum(1 for n in plant_names if pred(n))
+        self.sizes = {"n_w": count(lambda n: n.startswith("w[")),
+                      "n_x": count(lambda n: n.startswith("x[")) // (self.M + 1), "M": self.M,
+                      "n_y": count(lambda n: n == "y" or n.startswith("y[")),
+                      "n_eta": count(lambda n: n == "eta" or n.startswith("eta["))}
+        if plant_names[:len(PlantOutputs.output_names(**self.sizes))] != \
+                PlantOutputs.output_names(**self.sizes):
+            raise SbcontrolError("plant FMU outputs are not in the order of PlantOutputs")
+        self.n_plant = len(PlantOutputs.output_names(**self.sizes))
+        c_outs = self.outs["controller"]
+        self.u_idx = np.array([k for k, n in enumerate(c_outs) if n == "u" or n.startswith("u[")])
+        self.spec_c = example.fmu_role("controller")
+        self.vals = {}
+        self.estimates = None
+        self.fast = fast
+        if fast:
+            self._get = {r: i.fast_getter(self.outs[r]) for r, i in self.inst.items()}
+            self._set = {r: i.fast_setter(self.ins[r]) for r, i in self.inst.items() if self.ins[r]}
+            self._do = {r: (i.raw("fmi2DoStep"), i.fmu.component) for r, i in self.inst.items()}
+        else:
+            self._get = {r: (lambda i=i, vr=i.vrs(self.outs[r]): np.array(i.call("getReal", vr)))
+                         for r, i in self.inst.items()}
+            self._set = {r: (lambda v, i=i, vr=i.vrs(self.ins[r]): i.call("setReal", vr, list(map(float, v))))
+                         for r, i in self.inst.items() if self.ins[r]}
+
+    def _gather(self, r):
+        return np.array([self.vals[src][k] for src, k in self.src[r]], dtype=float)
+
+    def outputs(self):
+        for r in self.first:
+            self.vals[r] = np.array(self._get[r](), dtype=float)
+        return PlantOutputs.from_vector(self.vals["plant"][:self.n_plant], **self.sizes)
+
+    def control(self, t, out):
+        for r in self.later:
+            self._set[r](self._gather(r))
+            self.vals[r] = np.array(self._get[r](), dtype=float)
+        c = self.vals["controller"]
+        u = c[self.u_idx].copy()
+        if not np.all(np.isfinite(u)):
+            raise SbcontrolError(f"controller FMU returned u = {u.tolist()} at t = {t}: "
+                                 f"{self.inst['controller'].messages[-1:]}")
+        if self.spec_c is not None and self.spec_c.estimates is not None:
+            groups = {}
+            for k, n in enumerate(self.outs["controller"]):
+                groups.setdefault(n.split("[")[0], []).append(c[k])
+            self.estimates = self.spec_c.estimates(
+                {g: np.array(v) for g, v in groups.items()}, self.M)
+        return u
+
+    def step(self, t, u, dt):
+        for r in self.stepped:
+            if self.ins[r]:
+                self._set[r](self._gather(r))
+        for r in self.first + self.later:
+            if self.fast:
+                fn, comp = self._do[r]
+                st = fn(comp, t, dt, 1)
+                if st:
+                    raise SbcontrolError(f"{r}: doStep at t = {t} failed ({st}): "
+                                         f"{self.inst[r].messages[-2:]}")
+            else:
+                self.inst[r].call("doStep", currentCommunicationPoint=t,
+                                  communicationStepSize=dt)
+
+
+def _check_fmu_parameters(example, values):
+    """Reject non-default values of parameters no FMU of the loop reads."""
+    read = set()
+    for role in _roles(example):
+        read.update(n for n, _, _ in parameter_assignments(example, values, role))
+    from fmus.naming import parameter_names
+    for p in example.parameters:
+        names = parameter_names(p)
+        unread = p.target == "in-process" or (example.fmu_roles and not set(names) & read)
+        if unread and values[p.name] != p.validate(p.default):
+            raise SbcontrolError(f"parameter {p.name} is not read by the FMUs (in-process "
+                                 f"only); the FMU loop runs with its default {p.default!r}")
+
+
+def _roles(example):
+    extra = [r.name for r in (example.fmu_roles or ()) if r.name not in ("plant", "controller")]
+    return ["plant", "controller"] + extra
+
+
 def run_fmu_closed_loop(example, t_end=None, dt=None, M=30, params=None, progress=None,
                         fmu_dir=None, fast=True, module=None, extra_files=()):
     """Sampled closed loop of ``example`` through its FMUs (see module docstring).
@@ -284,11 +422,10 @@ def run_fmu_closed_loop(example, t_end=None, dt=None, M=30, params=None, progres
     dt = example.dt if dt is None else dt
     K = sample_count(t_end, dt)
     values = resolve_parameters(example, params)
-    for p in example.parameters:     # e.g. hold_order: the FMUs hold u constant
-        if p.target == "in-process" and values[p.name] != p.validate(p.default):
-            raise SbcontrolError(f"parameter {p.name} is in-process only; the FMU loop "
-                                 f"runs with its default {p.default!r}")
+    _check_fmu_parameters(example, values)   # e.g. hold_order: the FMUs hold u constant
     paths = ensure_fmus(example, M, fmu_dir, module=module, extra_files=extra_files)
+    if example.fmu_roles:
+        return _run_wired(example, values, paths, K, dt, M, t_end, progress, fast)
     plant = FmuInstance(paths["plant"], "plant")
     ctrl = None
     try:
@@ -306,6 +443,29 @@ def run_fmu_closed_loop(example, t_end=None, dt=None, M=30, params=None, progres
         plant.close()
         if ctrl is not None:
             ctrl.close()
+    return rec.result({"t_end": float(t_end), "dt": float(dt), "M": int(M), "params": values,
+                       "mode": "fmu", "fmus": {r: str(p) for r, p in paths.items()},
+                       "marshalling": "fast" if fast else "fmpy"})
+
+
+def _run_wired(example, values, paths, K, dt, M, t_end, progress, fast):
+    """run_fmu_closed_loop for an example with ``fmu_roles`` (:class:`WiredFmuIO`)."""
+    inst = {}
+    try:
+        for role in _roles(example):
+            inst[role] = FmuInstance(paths[role], role)
+        for role, i in inst.items():
+            i.initialize(parameter_assignments(example, values, role))
+        io = WiredFmuIO(example, inst, M, fast)
+        rec = run_master(io, Recorder(example, values, K, dt, progress,
+                                      label=f"{example.name} (FMU)"), dt)
+    except SbcontrolError:
+        raise
+    except Exception as exc:
+        raise SbcontrolError(f"FMU closed loop failed: {type(exc).__name__}: {exc}") from exc
+    finally:
+        for i in inst.values():
+            i.close()
     return rec.result({"t_end": float(t_end), "dt": float(dt), "M": int(M), "params": values,
                        "mode": "fmu", "fmus": {r: str(p) for r, p in paths.items()},
                        "marshalling": "fast" if fast else "fmpy"})
@@ -342,7 +502,7 @@ def ssp_parameter_set(example, values):
     """fmpy.ssp ParameterSet of the closed loop (fmpy.ssp ignores SSD ParameterBindings)."""
     from fmpy.ssp.ssd import Parameter, ParameterSet
     ps = ParameterSet(name="parameters")
-    for role in ("plant", "controller"):
+    for role in _roles(example):
         for name, value, is_int in parameter_assignments(example, values, role):
             p = Parameter(name=f"{role}.{name}")
             p.type, p.value = ("Integer" if is_int else "Real"), value
@@ -357,7 +517,9 @@ def write_ssp(example, path, M=30, params=None, fmu_dir=None, t_end=None, dt=Non
     SystemStructure.ssd: components ``plant`` and ``controller``
     (resources/plant.fmu, resources/controller.fmu), connections plant.w/x ->
     controller.w/x and controller.u -> plant.u, one ParameterBinding per
-    component referencing ``resources/<role>.ssv``, DefaultExperiment.
+    component referencing ``resources/<role>.ssv``, DefaultExperiment.  An example with
+    ``fmu_roles`` gets one component per role (e.g. also ``signals``), wired by name
+    (:func:`wiring`).
     """
     values = resolve_parameters(example, params)
     paths = ensure_fmus(example, M, fmu_dir, module=module, extra_files=extra_files)
@@ -371,7 +533,7 @@ def write_ssp(example, path, M=30, params=None, fmu_dir=None, t_end=None, dt=Non
     system = ET.SubElement(root, f"{{{_SSD}}}System",
                            {"name": "closed_loop", "description": example.description})
     elements = ET.SubElement(system, f"{{{_SSD}}}Elements")
-    for role in ("plant", "controller"):
+    for role in _roles(example):
         comp = ET.SubElement(elements, f"{{{_SSD}}}Component",
                              {"name": role, "type": "application/x-fmu-sharedlibrary",
                               "source": f"resources/{role}.fmu"})
@@ -384,11 +546,15 @@ def write_ssp(example, path, M=30, params=None, fmu_dir=None, t_end=None, dt=Non
                               {"unit": v.unit} if getattr(v, "unit", None) else {})
         binds = ET.SubElement(comp, f"{{{_SSD}}}ParameterBindings")
         ET.SubElement(binds, f"{{{_SSD}}}ParameterBinding", {"source": f"resources/{role}.ssv"})
-    c_inputs = [v.name for v in mds["controller"].modelVariables if v.causality == "input"]
-    u_names = [v.name for v in mds["controller"].modelVariables if v.causality == "output"]
+    if example.fmu_roles:     # wired by name (e.g. signals -> plant.d, controller.r)
+        pairs = [(src, (role, name)) for (role, name), src in wiring(mds).items()]
+    else:
+        c_inputs = [v.name for v in mds["controller"].modelVariables if v.causality == "input"]
+        u_names = [v.name for v in mds["controller"].modelVariables if v.causality == "output"]
+        pairs = ([(("plant", n), ("controller", n)) for n in c_inputs]
+                 + [(("controller", n), ("plant", n)) for n in u_names])
     connections = ET.SubElement(system, f"{{{_SSD}}}Connections")
-    for (a, av), (b, bv) in ([(("plant", n), ("controller", n)) for n in c_inputs]
-                             + [(("controller", n), ("plant", n)) for n in u_names]):
+    for (a, av), (b, bv) in pairs:
         ET.SubElement(connections, f"{{{_SSD}}}Connection",
                       {"startElement": a, "startConnector": av, "endElement": b,
                        "endConnector": bv})

@@ -130,6 +130,10 @@ class FmuRole:
     parameters : tuple of str, optional
         Names of the example parameters this FMU reads (default: by ``Parameter.target``;
         a role other than plant/controller reads the ``"both"`` ones).
+    estimates : callable, optional
+        Controller role: ``estimates(outputs, M) -> dict`` maps its output values (dict
+        port name -> flat array) to the ``estimates`` the example's diagnostics take (the
+        dict an observer-based core controller's ``estimates()`` returns in-process).
     """
 
     name: str
@@ -140,6 +144,7 @@ class FmuRole:
     step: Callable | None = None
     plant_outputs: bool = False
     parameters: tuple | None = None
+    estimates: Callable | None = None
 
     def parameter_names(self, example) -> tuple:
         if self.parameters is not None:

@@ -259,6 +259,14 @@ def _regulator_fmu_evaluate(reg, t, inputs):
             "v_hat": est["v_hat"][:reg.reg.signal.n_vr], "x_hat": est["x_hat"]}
 
 
+def _regulator_fmu_estimates(outputs, M):
+    """The controller FMU's monitoring outputs as ``OutputFeedbackRegulator.estimates()``."""
+    return {"w_o_hat": np.concatenate([outputs["d_hat"], outputs["w_hat"]]),
+            "w_hat": np.asarray(outputs["w_hat"], float),
+            "v_hat": np.concatenate([outputs["v_hat"], outputs["d_hat"]]),
+            "x_hat": np.asarray(outputs["x_hat"], float).reshape(4, int(M) + 1)}
+
+
 class _SignalFmuCore:
     """Signal-source FMU core: the stateless :class:`SignalSource` of the parameters."""
 
@@ -290,7 +298,7 @@ FMU_ROLES = (
                      Port("v_hat", "reference model state estimate vh_r(t_k) (5)", size=2),
                      Port("x_hat", "PDE state estimate xh(z_j, t_k) (32)", shape=(4, None))),
             make=_make_regulator_fmu, evaluate=_regulator_fmu_evaluate,
-            parameters=CONTROLLER_FMU_PARAMETERS),
+            parameters=CONTROLLER_FMU_PARAMETERS, estimates=_regulator_fmu_estimates),
     FmuRole("signals", outputs=(Port("r", "reference r(t) = q(v(t)) (65)", size=2),
                                 Port("d", "disturbance d(t) = p(v(t)) (65)")),
             make=lambda params, M: _SignalFmuCore(params), evaluate=_signals_fmu_evaluate,
