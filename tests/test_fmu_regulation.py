@@ -255,3 +255,61 @@ def test_libcosim_runs_the_three_component_ssp():
     assert np.all(np.isfinite(got))
     np.testing.assert_allclose(got, _jacobi_emulation(K), rtol=0, atol=1e-9)
     assert set(paths) == set(infos)
+
+
+def test_fmi3_fmus_close_the_same_loop():
+    """FMI 3.0 co-simulation FMUs (array variables) of the three roles, Gauss-Seidel by
+    hand: the in-process numbers (u, y, w) within 1e-9."""
+    from fmu_support import Instance3, built3
+    from sbcontrol_core.loop import run_closed_loop
+    paths = built3(NAME, M)
+    assert set(paths) == {"plant_cs", "controller_cs", "signals_cs"}
+    K = 40
+    ref = run_closed_loop(example(NAME), t_end=K * DT, dt=DT, M=M)
+    p, c, s = (Instance3(paths[k], k) for k in ("plant_cs", "controller_cs", "signals_cs"))
+    try:
+        assert [v.name for v in c.md.modelVariables if v.causality == "input"] == ["eta", "r"]
+        rows = []
+        for k in range(K + 1):
+            t = k * DT
+            r, d = s.get("r"), s.get("d")
+            c.set("eta", p.get("eta"))
+            c.set("r", r)
+            u = c.get("u")
+            rows.append(np.concatenate([u, p.get("y"), p.get("w")]))
+            if k < K:
+                p.set("u", u)
+                p.set("d", d)
+                for inst in (s, p, c):
+                    inst.fmu.doStep(currentCommunicationPoint=t, communicationStepSize=DT)
+    finally:
+        for inst in (p, c, s):
+            inst.close()
+    got = np.array(rows)
+    want = np.column_stack([ref.u, ref.diagnostics["y[1]"], ref.diagnostics["y[2]"], ref.w])
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-9)
+
+
+def test_plant_step_with_d_from_outside():
+    """step(u, dt, d=...) holds d over the step: bit for bit the plant whose own d(t) is
+    that constant; a bad d is rejected with the state unchanged."""
+    from sbcontrol_core.base import SbcontrolError
+    from sbcontrol_core.examples import automatica2023_regulation as R
+    from sbcontrol_core.examples import resolve_parameters
+    params = resolve_parameters(example(NAME))
+    own = R.make_plant(params)                 # d(t) = v3 = 1/4 from its SignalSource
+    fed = R.make_plant(params)
+    u = np.array([0.1, -0.2])
+    for _ in range(20):
+        own.step(u, DT)
+        fed.step(u, DT, d=np.array([0.25]))
+    assert np.array_equal(own.X, fed.X) and np.array_equal(own.w, fed.w)
+    other = R.make_plant(params)
+    for _ in range(20):
+        other.step(u, DT, d=np.array([-0.2]))
+    assert np.abs(other.w - own.w).max() > 1e-3
+    before = fed.get_state()
+    for bad in (np.array([np.nan]), np.array([0.1, 0.2])):
+        with pytest.raises(SbcontrolError):
+            fed.step(u, DT, d=bad)
+        assert np.array_equal(fed.X, before["X"]) and fed.t == before["t"]
