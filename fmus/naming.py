@@ -14,6 +14,11 @@ Controller FMU
 Parameters      every example parameter read by that side; a vector parameter
                 of size s becomes ``name[1]``..``name[s]``.
 
+An example with ``Example.fmu_roles`` declares its FMUs' inputs and outputs itself
+(e.g. automatica2023-regulation: plant ``u``, ``d`` -> the plant outputs above;
+controller ``eta``, ``r`` -> ``u`` and estimates; signals -> ``r``, ``d``); see
+:class:`sbcontrol_core.examples.FmuRole`.
+
 Pure Python (no FMI import): used by the builder, the fmpy orchestration, the SSP
 writer and the tests; the order itself is defined once, by
 :class:`sbcontrol_core.base.PlantOutputs`.
