@@ -274,7 +274,7 @@ EXAMPLE = register(Example(
         Parameter("d_step_time", 0.0, "time of a disturbance step (s); 0: no step", unit="s",
                   target="both", lower=0.0),
         Parameter("d_step_value", 0.0, "value of d = v3 after the step", target="both"),
-        Parameter("plant_h", 2e-3, "plant sub-step (s); the sample time must be a multiple",
+        Parameter("plant_h", 2e-3, "nominal plant sub-step (s); any step >= plant_h/16 is accepted",
                   unit="s", target="plant", lower=1e-5, upper=0.1),
         Parameter("sensor_average", 1, "1: cell-averaged PDE samples (anti-aliasing sensor)",
                   target="plant", lower=0, upper=1, integer=True),
