@@ -13,6 +13,8 @@ Output (default ``fmus/build/M<M>/``):
     <example>_plant.fmu, <example>_controller.fmu   FMI 2.0 CS
     fmi3/<example>_plant_me.fmu, fmi3/<example>_plant_cs.fmu,
     fmi3/<example>_controller_cs.fmu                 FMI 3.0 (with --fmi3)
+    <example>_<role>.fmu, fmi3/<example>_<role>_cs.fmu  extra roles an example declares
+                                                     (Example.fmu_roles, e.g. signals)
     build_info.json                                  source hash per example
 The modelDescription.xml files are reproducible (no date, content-derived GUID).
 """

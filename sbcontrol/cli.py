@@ -239,8 +239,15 @@ def _show(example):
             rng = "any" + (" integer" if p.integer else "")
         else:
             rng = f"[{lo}, {hi}]" + (" integer" if p.integer else "")
+        reader = readers.get(p.target, p.target)
+        if example.fmu_roles and p.target != "in-process":    # FMUs with their own interface
+            roles = [r for r in ("plant", "controller") if example.fmu_role(r) is None
+                     and p.target in (r, "both")]
+            roles += [r.name for r in example.fmu_roles if p.name in r.parameter_names(example)]
+            reader = (", ".join(f"{r} FMU" for r in roles) if roles else
+                      "in-process only")
         rows.append((p.name + (f"[{p.size}]" if p.size else ""), default, rng, p.unit,
-                     readers.get(p.target, p.target), p.description))
+                     reader, p.description))
     widths = [max(len(r[i]) for r in rows) for i in range(5)]
     for r in rows:
         lines.append("  " + "  ".join(c.ljust(w) for c, w in zip(r, widths)) + "  " + r[5])
