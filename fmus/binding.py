@@ -90,7 +90,8 @@ class Binding:
     ----------
     example, module : str
         Example name and the module that registers it.
-    role : {"plant", "controller"}
+    role : str
+        "plant", "controller", or another role the example declares in ``fmu_roles``.
     M : int
         Sample count of the interface (z_j = j/M).
     layout : dict
