@@ -307,7 +307,10 @@ _SCRIPT = textwrap.dedent("""
 MODES = ("loop", "keep", "ten", "simulate")
 
 
-def test_fresh_fmpy_processes_exit_with_their_own_status():
+@pytest.mark.parametrize("n", [N_PROCESSES, pytest.param(60, marks=pytest.mark.slow)])
+def test_fresh_fmpy_processes_exit_with_their_own_status(n):
+    """n fresh fmpy processes over four host scripts (loop with and without removing the
+    unzip folders, ten FMUs, simulate_fmu) exit with their own status (-m slow: 60)."""
     paths = native_fmus()
     script = tmpdir() / "host.py"
     script.write_text(_SCRIPT)
@@ -320,7 +323,7 @@ def test_fresh_fmpy_processes_exit_with_their_own_status():
         return i, out.returncode, out.stderr[-1500:]
 
     with ThreadPoolExecutor(2) as pool:
-        results = list(pool.map(run, range(N_PROCESSES)))
+        results = list(pool.map(run, range(n)))
     bad = [(i, rc, err) for i, rc, err in results if rc != 10 + i]
     assert not bad, bad
 
