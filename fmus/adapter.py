@@ -15,6 +15,7 @@ and ``doStep`` returns fmi2Discard.
 """
 from __future__ import annotations
 
+import weakref
 from xml.etree.ElementTree import Element, SubElement
 
 import numpy as np
@@ -58,8 +59,15 @@ class _Adapter(Fmi2Slave):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self.modelName = type(self).__name__
-        self.b = Binding(self.EXAMPLE, self.EXAMPLE_MODULE, self.ROLE, self.M, self.LAYOUT,
-                         self._log_status)
+        # no reference cycle through the adapter (getters, setters and the log callback
+        # hold the binding or a weak reference): fmi2FreeInstance frees the core at once
+        me = weakref.ref(self)
+
+        def log(msg, status):
+            adapter = me()
+            if adapter is not None:
+                adapter.log(msg, _STATUS[status])
+        self.b = Binding(self.EXAMPLE, self.EXAMPLE_MODULE, self.ROLE, self.M, self.LAYOUT, log)
         ex = self.b.example
         self.description = f"sbcontrol {ex.name} {self.ROLE} (M = {self.M}): {ex.description}"
         self.default_experiment = DefaultExperiment(start_time=0.0, stop_time=float(ex.t_end),
@@ -76,23 +84,21 @@ class _Adapter(Fmi2Slave):
         else:
             variability, initial = Fmi2Variability.continuous, Fmi2Initial.exact
         causality = getattr(Fmi2Causality, g.causality)
+        b = self.b
         if g.integer:
             var = Integer(name, causality=causality, variability=variability, initial=initial,
                           description=description,
-                          getter=lambda vr=vr: int(self.b.values[vr]),
-                          setter=lambda v, vr=vr: self.b.set([vr], [v], False))
+                          getter=lambda vr=vr: int(b.values[vr]),
+                          setter=lambda v, vr=vr: b.set([vr], [v], False))
         else:
             var = _UnitReal(name, unit=g.unit, causality=causality, variability=variability,
                             initial=initial, description=description,
-                            getter=lambda vr=vr: float(self.b.values[vr]),
-                            setter=lambda v, vr=vr: self.b.set([vr], [v]))
+                            getter=lambda vr=vr: float(b.values[vr]),
+                            setter=lambda v, vr=vr: b.set([vr], [v]))
         self.register_variable(var)
         assert var.value_reference == vr
 
     # -- logging ---------------------------------------------------------------------
-    def _log_status(self, msg, status):
-        self.log(msg, _STATUS[status])
-
     def log(self, msg, status=Fmi2Status.ok, category=None, debug=None):
         # pythonfmu hands the text to the host's logger as the printf *format*
         # (cppfmu Logger::Log): a '%' in a message would read arguments that are not there

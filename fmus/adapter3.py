@@ -12,6 +12,7 @@ values, semantics, errors and the FMU state live in the shared binding.
 """
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
@@ -66,8 +67,15 @@ class _Base3(Fmi3SlaveBase):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self.modelName = type(self).__name__
-        self.b = Binding(self.EXAMPLE, self.EXAMPLE_MODULE, self.ROLE, self.M, self.LAYOUT,
-                         lambda msg, status: self.log(msg, _STATUS[status]))
+        # variables and the log callback hold only weak references to the adapter: no
+        # reference cycle, so freeing the instance frees its core at once
+        self._me = me = weakref.ref(self)
+
+        def log(msg, status):
+            adapter = me()
+            if adapter is not None:
+                adapter.log(msg, _STATUS[status])
+        self.b = Binding(self.EXAMPLE, self.EXAMPLE_MODULE, self.ROLE, self.M, self.LAYOUT, log)
         ex = self.b.example
         self.author, self.license, self.version = "sbcontrol", "MIT", "0.1.0"
         self.description = (f"sbcontrol {ex.name} {self.ROLE} (FMI 3, M = {self.M}): "
@@ -77,7 +85,9 @@ class _Base3(Fmi3SlaveBase):
         self.time = 0.0
         self.register_variable(Float64("time", causality=Fmi3Causality.independent,
                                        variability=Fmi3Variability.continuous,
-                                       description="simulation time"))
+                                       description="simulation time",
+                                       getter=lambda: me().time,
+                                       setter=lambda v: setattr(me(), "time", float(v))))
         for g in self.b.groups:
             if g.size:                  # n_w = 0 (no ODE): no zero-size array variable
                 self._register(g)
@@ -96,16 +106,18 @@ class _Base3(Fmi3SlaveBase):
             caus, var, ini = Fmi3Causality.output, Fmi3Variability.continuous, Fmi3Initial.exact
             desc = g.descriptions[0] if g.size == 1 else g.name + ": " + g.descriptions[0]
 
+        me, b = self._me, self.b
+
         def get():
-            self._before_get()
-            vals, _ = self.b.get(idx, not g.integer)
+            me()._before_get()
+            vals, _ = b.get(idx, not g.integer)
             if g.integer:
                 return [int(v) for v in vals] if is_array else int(vals[0])
             return vals.tolist() if is_array else float(vals[0])
 
         def set_(v):
-            self.b.set(idx, np.ravel(np.asarray(v, dtype=float)), not g.integer)
-            self._after_set()
+            b.set(idx, np.ravel(np.asarray(v, dtype=float)), not g.integer)
+            me()._after_set()
 
         kind = Int32 if g.integer else Float64
         self.register_variable(kind(g.name, causality=caus, variability=var, initial=ini,
@@ -194,6 +206,7 @@ class PlantME3(_Base3, ModelExchange):
         if not isinstance(core, ContinuousStatePlant):
             raise TypeError(f"{type(core).__name__} offers no continuous-state view")
         s0 = np.asarray(core.continuous_state(), dtype=float)
+        me = self._me
         self._n_s = s0.size
         self.s = s0.copy()
         svar = Float64("s", causality=Fmi3Causality.local, variability=Fmi3Variability.continuous,
@@ -201,13 +214,13 @@ class PlantME3(_Base3, ModelExchange):
                        description="continuous state of the semi-discretized PDE-ODE "
                                    "(plant-specific order, e.g. [w, interior nodal values of x])",
                        dimensions=[Dimension(start=str(self._n_s))],
-                       getter=lambda: np.asarray(self.s, dtype=float).tolist(),
-                       setter=self.set_continuous_states)
+                       getter=lambda: np.asarray(me().s, dtype=float).tolist(),
+                       setter=lambda v: me().set_continuous_states(v))
         self.register_variable(svar)
         self.register_variable(_ArrayDerivative(
             "der(s)", causality=Fmi3Causality.local, variability=Fmi3Variability.continuous,
             description="time derivative of s", dimensions=[Dimension(start=str(self._n_s))],
-            derivative=svar.value_reference, getter=lambda: self._derivs().tolist()))
+            derivative=svar.value_reference, getter=lambda: me()._derivs().tolist()))
         self._dirty = True
 
     def _after_init(self):

@@ -1,0 +1,36 @@
+"""Freeing an FMU instance frees its core at once (no reference cycle through the
+adapter): memory stays flat over instantiate/free cycles (measured with the native
+binary and fmpy: 0 kB per cycle for the automatica2023 controller, 412 kB before)."""
+import gc
+import weakref
+
+import pytest
+
+from fmu_support import example
+
+
+@pytest.mark.parametrize("base", ["PlantAdapter", "ControllerAdapter", "PlantCS3",
+                                  "ControllerCS3", "PlantME3"])
+def test_adapter_frees_its_core_without_the_cycle_collector(base):
+    import fmus.adapter as a2
+    from fmus.naming import layout_from_plant
+    from sbcontrol_core.examples import resolve_parameters
+    if base.endswith("3"):
+        a3 = pytest.importorskip("fmus.adapter3")
+        cls = getattr(a3, base)
+    else:
+        cls = getattr(a2, base)
+    ex = example("fmu-dummy")
+    values = resolve_parameters(ex)
+    lay = layout_from_plant(ex.make_plant(values), 10, ex.make_controller(values, 10)).to_dict()
+    slave = type("Slave", (cls,), {"EXAMPLE": "fmu-dummy", "EXAMPLE_MODULE": "fmu_dummy_example",
+                                   "M": 10, "LAYOUT": lay})
+    gc.disable()
+    try:
+        inst = slave(instance_name="x", resources=".", visible=False)
+        core = weakref.ref(inst.b.core)
+        inst.b.log("a message through the weak log callback", 0)
+        del inst
+        assert core() is None
+    finally:
+        gc.enable()
