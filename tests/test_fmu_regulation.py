@@ -83,6 +83,14 @@ def test_three_fmu_loop_equals_the_in_process_loop():
     assert abs(res.diagnostics["e_wo"][0] - np.linalg.norm([0.25, 0.0, 0.1, -0.2])) < 1e-12
 
 
+def test_three_fmu_loop_equals_the_in_process_loop_across_a_disturbance_step():
+    """The in-process plant samples and holds d like the FMU master delivers it, so a
+    piecewise-constant disturbance with a step gives the same numbers through the FMUs."""
+    _, res, diffs = _run_both(t_end=0.2, dt=DT, params={"d_step_time": 0.1,
+                                                         "d_step_value": -0.2})
+    assert max(diffs.values()) <= 1e-9, diffs
+
+
 def test_master_step_1ms_accepted_by_all_three():
     """dt = 1e-3 (half the observer sample time and the plant sub-step): accepted, and
     still the in-process numbers (the controller holds u between its samples)."""

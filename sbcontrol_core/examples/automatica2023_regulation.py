@@ -189,7 +189,8 @@ def make_plant(params):
     src = signal_source(params)
     return HyperbolicPlant(system(), x0=base.x0_profile(params.get("x0_amplitude", 0.4)),
                            w0=params.get("w0", (0.0, 0.1, -0.2)), h=params.get("plant_h", 2e-3),
-                           d=src.d, sensor_average=bool(params.get("sensor_average", 1)))
+                           d=src.d, d_hold=True,         # d sampled and held, as an FMU master
+                           sensor_average=bool(params.get("sensor_average", 1)))
 
 
 def observer_kernel_file(N=50, folder=None):

@@ -64,6 +64,10 @@ class HyperbolicPlant(Plant):
         down to h / 16.
     d : callable, optional
         Disturbance ``d(t)`` -> (n_d,) (default zero).
+    d_hold : bool
+        Hold ``d(t)`` at its value at the start of every ``step`` (the disturbance reaches
+        the plant sampled and held, as a signal-source FMU delivers it) instead of
+        evaluating it at every sub-step.
     cubic_outputs : bool
         Sample ``outputs(M)["x"]`` by cubic splines through the grid nodes (default) or
         linearly.
@@ -79,7 +83,8 @@ class HyperbolicPlant(Plant):
     _GRID_ATTRS = ("z_nodes", "alpha", "off", "L", "i_bnd", "i_out", "i_K", "i_Km1", "i_tgt",
                    "i_src", "_cT", "_cC", "_cI0", "i_foot", "w_foot")
 
-    def __init__(self, system, w0, x0, h, d=None, cubic_outputs=True, sensor_average=False):
+    def __init__(self, system, w0, x0, h, d=None, cubic_outputs=True, sensor_average=False,
+                 d_hold=False):
         self.system = system
         self.cubic_outputs = bool(cubic_outputs)
         self.sensor_average = bool(sensor_average)
@@ -91,6 +96,7 @@ class HyperbolicPlant(Plant):
         self.n_x = system.n
         self.n_y = system.n_minus
         self._d = d
+        self.d_hold = bool(d_hold)
         self._d_held = None
         self._w0 = as_finite_vector("w0", w0, system.n_w)
         if not callable(x0):
@@ -284,6 +290,8 @@ class HyperbolicPlant(Plant):
         """
         dt = check_positive("dt", dt)
         u = as_finite_vector("u", u, self.n_u)
+        if d is None and self.d_hold and self._d is not None:
+            d = self._d(self.t)                       # sampled and held over the step
         d_held = None if d is None else as_finite_vector("d", d, self.system.n_d)
         h_sub, nsub = self._substep_for(dt)
         check_substeps(nsub, dt, h_sub)
