@@ -51,9 +51,17 @@ def test_fmpy_marshalling_and_fast_path_agree():
     assert max(_max_diff(a, b).values()) <= 1e-9
 
 
-@pytest.mark.parametrize("name", ["fmu-dummy", "thesis-neumann", "parabolic-linear",
-                                  "automatica2023"])
+def _every_example():
+    """Every registered example with the plant/controller pair (the three-FMU regulation
+    loop has its own tests in test_fmu_regulation.py), and the test dummy."""
+    from sbcontrol_core.examples import example_names, get_example
+    return ["fmu-dummy"] + [n for n in example_names()
+                            if n != REAL and not get_example(n).fmu_roles]
+
+
+@pytest.mark.parametrize("name", _every_example())
 def test_other_examples_agree(name):
+    """FMI 2: every example's FMUs validate and close the loop as in-process (<= 1e-9)."""
     if name != "fmu-dummy" and not has_example(name):
         pytest.skip(f"{name} not written yet")
     ex = example(name)

@@ -12,7 +12,21 @@ CASES = [("fmu-dummy", 10)] + ([(REAL, 30)] if has_example(REAL) else []) + \
     ([("automatica2023", 20)] if has_example("automatica2023") else [])   # hyperbolic pair
 
 
-@pytest.mark.parametrize("name,M", CASES, ids=[c[0] for c in CASES])
+def _every_example():
+    """FMI 3: every registered example with the plant/controller pair (the regulation
+    example's three FMUs have their own FMI 3 test in test_fmu_regulation.py)."""
+    from sbcontrol_core.examples import example_names, get_example
+    out = []
+    for n in example_names():
+        if n not in dict(CASES) and not get_example(n).fmu_roles:
+            out.append((n, 20 if n.startswith("automatica") else 30))
+    return CASES + out
+
+
+ALL = _every_example()
+
+
+@pytest.mark.parametrize("name,M", ALL, ids=[c[0] for c in ALL])
 def test_fmi3_fmus_validate(name, M):
     from fmpy.validation import validate_fmu
     for kind, path in built3(name, M).items():
@@ -63,7 +77,7 @@ def test_model_exchange_rejects_structural_parameter_change():
     fmu.freeInstance()
 
 
-@pytest.mark.parametrize("name,M", CASES, ids=[c[0] for c in CASES])
+@pytest.mark.parametrize("name,M", ALL, ids=[c[0] for c in ALL])
 def test_fmi3_cs_closed_loop_agrees_with_in_process(name, M):
     from sbcontrol_core.loop import run_closed_loop
     ex = example(name)
@@ -74,8 +88,10 @@ def test_fmi3_cs_closed_loop_agrees_with_in_process(name, M):
     try:
         us, ws = [], []
         for k in range(K + 1):
-            w, x = p.get("w"), p.get("x")
-            c.set("w", w)
+            has_w = "w" in p.var                 # n_w = 0: no (empty) w variable
+            w, x = (p.get("w") if has_w else np.zeros(0)), p.get("x")
+            if has_w:
+                c.set("w", w)
             c.set("x", x)
             u = c.get("u")
             us.append(u)
@@ -85,7 +101,7 @@ def test_fmi3_cs_closed_loop_agrees_with_in_process(name, M):
                 p.fmu.doStep(k * ex.dt, ex.dt)
                 c.fmu.doStep(k * ex.dt, ex.dt)
         np.testing.assert_allclose(np.array(us).reshape(ref.u.shape), ref.u, rtol=0, atol=1e-9)
-        np.testing.assert_allclose(np.array(ws), ref.w, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(np.array(ws).reshape(ref.w.shape), ref.w, rtol=0, atol=1e-9)
         # whole-state snapshot of the FMI 3 plant: restore reproduces bit for bit
         st = p.fmu.getFMUState()
         u_test = [0.2] * ref.u.shape[1]
