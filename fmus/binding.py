@@ -510,8 +510,12 @@ class Binding:
             self.log(f"doStep at t = {t}: inputs {bad} are not finite; step discarded, "
                      f"state unchanged", ERROR)
             return DISCARD
+        return self._advance(t, h, lambda: self.spec.step(self.core, t, h, inputs))
+
+    def _advance(self, t, h, step):
+        """Run ``step()`` (the core's step over [t, t + h]), then refresh the outputs."""
         try:
-            self.spec.step(self.core, t, h, inputs)
+            step()
         except Exception as exc:
             return self.fail(f"doStep at t = {t}", exc)
         self.t = t + h
@@ -572,16 +576,7 @@ class Binding:
             self.log(f"doStep at t = {t}: input u = {u.tolist()} is not finite; step "
                      f"discarded, state unchanged", ERROR)
             return DISCARD
-        try:
-            self.core.step(u.copy(), h)
-        except Exception as exc:
-            return self.fail(f"doStep at t = {t}", exc)
-        self.t = t + h
-        try:
-            self.refresh_outputs()
-        except Exception as exc:
-            return self.fail(f"outputs at t = {self.t}", exc)
-        return OK
+        return self._advance(t, h, lambda: self.core.step(u.copy(), h))
 
     def evaluate(self, t: float) -> bool:
         """Controller: u = control(t, w, x) from the current inputs (False: logged)."""

@@ -167,14 +167,18 @@ class FmuInstance:
         """The ctypes function (argtypes set by fmpy): no status check, no call logging."""
         return self.fmu._functions[fname]
 
-    def fast_getter(self, names):
-        """Callable returning a numpy view of the values of ``names`` (one FMI call)."""
+    def _marshal(self, names, fname):
+        """(value references, count, ctypes buffer, numpy view of it, raw function)."""
         from fmpy.fmi2 import fmi2Real, fmi2ValueReference
         n = len(names)
         vr = (fmi2ValueReference * n)(*self.vrs(names))
         buf = (fmi2Real * n)()
-        arr = np.ctypeslib.as_array(buf)
-        get, comp = self.raw("fmi2GetReal"), self.fmu.component
+        return vr, n, buf, np.ctypeslib.as_array(buf), self.raw(fname)
+
+    def fast_getter(self, names):
+        """Callable returning a numpy view of the values of ``names`` (one FMI call)."""
+        vr, n, buf, arr, get = self._marshal(names, "fmi2GetReal")
+        comp = self.fmu.component
 
         def getter():
             get(comp, vr, n, buf)
@@ -183,12 +187,9 @@ class FmuInstance:
         return getter
 
     def fast_setter(self, names):
-        from fmpy.fmi2 import fmi2Real, fmi2ValueReference
-        n = len(names)
-        vr = (fmi2ValueReference * n)(*self.vrs(names))
-        buf = (fmi2Real * n)()
-        arr = np.ctypeslib.as_array(buf)
-        set_, comp = self.raw("fmi2SetReal"), self.fmu.component
+        """Callable setting the values of ``names`` from an array (one FMI call)."""
+        vr, n, buf, arr, set_ = self._marshal(names, "fmi2SetReal")
+        comp = self.fmu.component
 
         def setter(values):
             arr[:] = values

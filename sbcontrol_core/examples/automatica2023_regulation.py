@@ -357,8 +357,9 @@ EXAMPLE = register(Example(
                   integer=True, choices=FEEDBACK),
         Parameter("observer_kernel_N", 50, "observer kernel (38) grid N", target="controller",
                   lower=8, upper=400, integer=True),
-        Parameter("observer_dt", 2e-3, "observer sample time (s); the loop's sample time must "
-                  "be a multiple", unit="s", target="controller", lower=1e-5, upper=0.05),
+        Parameter("observer_dt", 2e-3, "observer sample time (s); any loop step is accepted "
+                  "(u is held between observer samples)", unit="s", target="controller",
+                  lower=1e-5, upper=0.05),
         Parameter("kernel_N", 100, "backstepping kernel grid N", target="controller",
                   lower=8, upper=2000, integer=True),
         Parameter("dtau", 2e-3, "predictor step (s)", unit="s", target="controller",

@@ -30,21 +30,11 @@ from numba import njit
 import os
 
 from ..base import SbcontrolError
-from .kernel import _herm, _lin, cache_dir
+from .kernel import _herm, _lin, _phi as _phi_, _psi as _psi_, cache_dir
 
 __all__ = ["ObserverKernel", "solve_observer_kernel", "load_or_solve_observer_kernel"]
 
 _FINE = 4097
-
-
-@njit(cache=True)
-def _phi_(k, z, ph, dph, hz):
-    return _herm(ph[k], dph[k], 0.0, hz, z)
-
-
-@njit(cache=True)
-def _psi_(k, s, ps, dps, s0, hs):
-    return _herm(ps[k], dps[k], s0[k], hs[k], s)
 
 
 @njit(cache=True)
