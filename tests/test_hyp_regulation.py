@@ -144,3 +144,20 @@ def test_nonlinear_flow_and_choices():
         resolve_parameters(EXAMPLE, {"feedback": "bogus"})
     with pytest.raises(SbcontrolError):
         resolve_parameters(EXAMPLE, {"dtau": "fast"})
+
+
+def test_estimates_reuse_the_pde_estimate_of_the_last_control_call():
+    """estimates()["x_hat"] (the FMU's monitoring output) is the PDE observer's current
+    estimate, also when it reuses the samples computed by control_measured."""
+    from sbcontrol_core.examples import get_example, resolve_parameters
+    ex = get_example("automatica2023-regulation")
+    p = resolve_parameters(ex)
+    plant, c = ex.make_plant(p), ex.make_controller(p, 40)
+    for k in range(60):
+        o = plant.outputs(40)
+        u = c.control(k * 2e-3, o.w, o.x)
+        np.testing.assert_array_equal(c.estimates()["x_hat"], c.pde.outputs(40)["x"])
+        plant.step(u, 2e-3)
+    state = c.get_state()
+    c.set_state(state)
+    np.testing.assert_array_equal(c.estimates()["x_hat"], c.pde.outputs(40)["x"])

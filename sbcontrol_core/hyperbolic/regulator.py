@@ -388,6 +388,7 @@ class OutputFeedbackRegulator:
         self.c_hat = np.zeros(self.system.n_plus)
         self.w_o_hat = np.zeros(self.ode.n_o)
         self.e_eta = np.zeros(self.system.n_plus)
+        self._x_hat = None          # PDE estimate samples of the last control_measured
 
     def _sample(self, t):
         self.e_eta = self.eta - self.pde.eta_hat()
@@ -395,6 +396,7 @@ class OutputFeedbackRegulator:
         self.c_hat = np.asarray(self.c_o(self.w_o_hat), float)
 
     def _advance(self):
+        self._x_hat = None
         self.pde.update(self.eta, self.u, self.c_hat, self.dt)
         self.ode.advance()
         self.ref.step(self.r, self.dt)
@@ -404,7 +406,9 @@ class OutputFeedbackRegulator:
         nvd = self.reg.signal.n_vd
         return {"w_o_hat": self.w_o_hat.copy(), "w_hat": self.w_o_hat[nvd:].copy(),
                 "v_hat": np.concatenate([self.ref.v, self.w_o_hat[:nvd]]),
-                "x_hat": self.pde.outputs(self.M)["x"], "e_eta": self.e_eta.copy()}
+                "x_hat": (self._x_hat if self._x_hat is not None
+                          else self.pde.outputs(self.M)["x"]).copy(),
+                "e_eta": self.e_eta.copy()}
 
     def control_measured(self, t, eta, r):
         """u(t) (59) from eta(t) (n_+,) and r(t) (n_r,), for any calling step.
@@ -435,6 +439,7 @@ class OutputFeedbackRegulator:
         nvd = self.reg.signal.n_vd
         v_hat = np.concatenate([self.ref.v, self.w_o_hat[:nvd]])
         x_hat = self.pde.outputs(self.M)["x"]
+        self._x_hat = x_hat                    # estimates() reuses it until the next advance
         self.u = np.asarray(self.reg.control(t, self.w_o_hat[nvd:], x_hat, v_hat), float)
         return self.u.copy()
 
@@ -458,3 +463,4 @@ class OutputFeedbackRegulator:
         self.pde.set_state(state["pde"])
         self.ode.set_state(state["ode"])
         self.ref.set_state(state["ref"])
+        self._x_hat = None
