@@ -66,8 +66,9 @@ def hyperbolic_example(name: str, description: str, system: Callable, kappa: Cal
         Parameter("sensor_average", 1, "1: the plant reports x averaged over the sample cells "
                   "(anti-aliasing sensor, robust for any M), 0: point samples (needs M >= ~200)",
                   target="plant", lower=0, upper=1, integer=True),
-        Parameter("kernel_N", kernel_N, "backstepping kernel grid N", target="controller",
-                  lower=8, upper=2000, integer=True),
+        Parameter("kernel_N", kernel_N, "backstepping kernel grid N (solve ~1.3 s at 100, "
+                  "~8 s at 200, growing ~N^3)", target="controller", lower=8, upper=400,
+                  integer=True),
         Parameter("dtau", dtau, "predictor step (s)", unit="s", target="controller",
                   lower=1e-5, upper=0.05),
         Parameter("cascaded", 0, "1: paper's cascaded variant (15), 0: thesis minimum-time "

@@ -360,8 +360,9 @@ EXAMPLE = register(Example(
         Parameter("observer_dt", 2e-3, "observer sample time (s); any loop step is accepted "
                   "(u is held between observer samples)", unit="s", target="controller",
                   lower=1e-5, upper=0.05),
-        Parameter("kernel_N", 100, "backstepping kernel grid N", target="controller",
-                  lower=8, upper=2000, integer=True),
+        Parameter("kernel_N", 100, "backstepping kernel grid N (solve ~1.3 s at 100, "
+                  "~8 s at 200, growing ~N^3)", target="controller", lower=8, upper=400,
+                  integer=True),
         Parameter("dtau", 2e-3, "predictor step (s)", unit="s", target="controller",
                   lower=1e-5, upper=0.05),
         Parameter("cascaded", 1, "1: paper's cascaded decoupling (26a), 0: minimum-time variant",
