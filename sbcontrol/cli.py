@@ -260,7 +260,10 @@ def _summary_line(info, out):
     changed = "".join(f", {c}" for c in info.get("changed_parameters", ()))
     head = (f"{info['example']} ({s['mode']}, dt = {dt * 1e3:g} ms, M = {s['M']}{changed}): "
             f"t = 0..{info['t_end']:g} s")
-    if "final_tracking_error" in info:
+    errors = [k for k in ("e_y", "e_exact") if f"final_{k}" in info]
+    if errors:                           # the example's own error diagnostic says most
+        state = f"|{errors[0]}(T)| = {info['final_' + errors[0]]:.3e}"
+    elif "final_tracking_error" in info:
         state = f"|w(T) - w_r(T)| = {info['final_tracking_error']:.3e}"
     else:
         state = f"|w(T)| = {info['final_w_norm']:.3e}"

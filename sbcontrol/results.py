@@ -118,6 +118,9 @@ def summary(result, stopped=None):
     if ref is not None:
         err = np.linalg.norm(result.w - ref, axis=1)
         out["final_tracking_error"] = float(err[-1])      # |w(T) - w_r(T)|
+    for name in ("e_y", "e_exact"):      # output tracking error / error to the exact solution
+        if name in result.diagnostics:
+            out[f"final_{name}"] = float(np.abs(result.diagnostics[name][-1]))
     if mode == "fmu":
         # fmi2SetReal of the controller inputs + fmi2GetReal of u (which evaluates the law)
         out["controller_fmu_set_get_time_per_step_s"] = float(result.controller_time)
