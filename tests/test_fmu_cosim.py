@@ -116,9 +116,23 @@ def test_ssp_file_runs_with_fmpy_ssp():
                        parameter_set=ssp_parameter_set(ex, values))
     ref = run_closed_loop(ex, t_end=t_end)
     assert len(res) == len(ref.time) - 1
-    # fmpy.ssp is a Jacobi master starting from zero connector values: u lags one
-    # step, so the trajectories agree to O(dt), not to rounding
-    assert np.all(np.isfinite(res["plant.w[1]"]))
+    # fmpy.ssp is a Jacobi master: every connector starts at 0; in step k each FMU gets
+    # the connector values, steps from t_k and publishes its outputs, then the
+    # connections are applied; row k holds the values after step k.  The same master on
+    # the core objects (the controller sees the plant one step late, zeros at first):
+    plant, ctrl = ex.make_plant(values), ex.make_controller(values, 30)
+    w_c, x_c, u_c = np.zeros(2), np.zeros((1, 31)), np.zeros(1)
+    w_rows, u_rows = [], []
+    for k in range(len(res)):
+        plant.step(u_c, ex.dt)
+        u_new = np.asarray(ctrl.control(k * ex.dt, w_c, x_c), dtype=float)
+        out = plant.outputs(30)
+        w_c, x_c, u_c = out.w, out.x, u_new
+        w_rows.append(out.w.copy())
+        u_rows.append(u_new[0])
+    w_rows = np.array(w_rows)
+    np.testing.assert_allclose(res["plant.w[1]"], w_rows[:, 0], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(res["plant.w[2]"], w_rows[:, 1], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(res["controller.u"], u_rows, rtol=0, atol=1e-9)
+    # and the lag costs only O(dt) against the Gauss-Seidel loop
     np.testing.assert_allclose(res["plant.w[1]"], ref.w[1:, 0], atol=5e-3)
-    np.testing.assert_allclose(res["plant.w[2]"], ref.w[1:, 1], atol=5e-3)
-    np.testing.assert_allclose(res["controller.u"][50:], ref.u[50:-1, 0], atol=0.05)
