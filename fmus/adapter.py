@@ -15,7 +15,6 @@ and ``doStep`` returns fmi2Discard.
 """
 from __future__ import annotations
 
-import weakref
 from xml.etree.ElementTree import Element, SubElement
 
 import numpy as np
@@ -24,7 +23,8 @@ from pythonfmu import DefaultExperiment, Fmi2Causality, Fmi2Initial, Fmi2Slave, 
 from pythonfmu import Integer, Real
 from pythonfmu.enums import Fmi2Status
 
-from .binding import OK, Binding, add_bounds, encode_state, reproducible_xml, state_from_bytes
+from .binding import (OK, Binding, add_bounds, encode_state, reproducible_xml, state_from_bytes,
+                      weak_logger)
 
 __all__ = ["PlantAdapter", "ControllerAdapter", "SignalsAdapter"]
 
@@ -61,13 +61,8 @@ class _Adapter(Fmi2Slave):
         self.modelName = type(self).__name__
         # no reference cycle through the adapter (getters, setters and the log callback
         # hold the binding or a weak reference): fmi2FreeInstance frees the core at once
-        me = weakref.ref(self)
-
-        def log(msg, status):
-            adapter = me()
-            if adapter is not None:
-                adapter.log(msg, _STATUS[status])
-        self.b = Binding(self.EXAMPLE, self.EXAMPLE_MODULE, self.ROLE, self.M, self.LAYOUT, log)
+        self.b = Binding(self.EXAMPLE, self.EXAMPLE_MODULE, self.ROLE, self.M, self.LAYOUT,
+                         weak_logger(self, _STATUS))
         ex = self.b.example
         self.description = f"sbcontrol {ex.name} {self.ROLE} (M = {self.M}): {ex.description}"
         self.default_experiment = DefaultExperiment(start_time=0.0, stop_time=float(ex.t_end),

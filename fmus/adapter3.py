@@ -22,7 +22,8 @@ from pythonfmu3 import (CoSimulation, DefaultExperiment, Dimension, Fmi3Causalit
 
 from sbcontrol_core.base import ContinuousStatePlant
 
-from .binding import OK, Binding, add_bounds, encode_state, reproducible_xml, state_from_bytes
+from .binding import (OK, Binding, add_bounds, encode_state, reproducible_xml, state_from_bytes,
+                      weak_logger)
 
 __all__ = ["PlantCS3", "PlantME3", "ControllerCS3", "SignalsCS3"]
 
@@ -70,12 +71,8 @@ class _Base3(Fmi3SlaveBase):
         # variables and the log callback hold only weak references to the adapter: no
         # reference cycle, so freeing the instance frees its core at once
         self._me = me = weakref.ref(self)
-
-        def log(msg, status):
-            adapter = me()
-            if adapter is not None:
-                adapter.log(msg, _STATUS[status])
-        self.b = Binding(self.EXAMPLE, self.EXAMPLE_MODULE, self.ROLE, self.M, self.LAYOUT, log)
+        self.b = Binding(self.EXAMPLE, self.EXAMPLE_MODULE, self.ROLE, self.M, self.LAYOUT,
+                         weak_logger(self, _STATUS))
         ex = self.b.example
         self.author, self.license, self.version = "sbcontrol", "MIT", "0.1.0"
         self.description = (f"sbcontrol {ex.name} {self.ROLE} (FMI 3, M = {self.M}): "

@@ -45,11 +45,25 @@ from sbcontrol_core.base import PlantOutputs, SbcontrolError, vector_names
 from sbcontrol_core.examples import Parameter, get_example
 
 __all__ = ["Binding", "Group", "OK", "WARNING", "DISCARD", "ERROR", "FATAL", "STATE_FORMAT",
-           "encode_state", "decode_state", "state_from_bytes", "parameter_names", "reproducible_xml", "add_bounds"]
+           "encode_state", "decode_state", "state_from_bytes", "parameter_names", "reproducible_xml", "add_bounds", "weak_logger"]
 
 OK, WARNING, DISCARD, ERROR, FATAL = range(5)    # fmi2Status / fmi3Status values
 STATE_FORMAT = 2            # version of the serialized FMU state (data only, no pickle)
 _STATE_MAGIC = "sbcontrol-fmu-state"
+
+
+def weak_logger(adapter, status_map) -> Callable[[str, int], None]:
+    """``log(message, status)`` forwarding to ``adapter.log(message, status_map[status])``
+    through a weak reference: the binding never keeps its adapter alive (no reference
+    cycle, so freeing an FMU instance frees its core at once)."""
+    import weakref
+    me = weakref.ref(adapter)
+
+    def log(msg, status):
+        a = me()
+        if a is not None:
+            a.log(msg, status_map[status])
+    return log
 
 
 def parameter_names(parameter: Parameter) -> list:

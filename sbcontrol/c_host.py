@@ -12,21 +12,11 @@ import argparse
 import os
 import site
 import sys
-import sysconfig
 from pathlib import Path
 
+from fmus.native import libpython
+
 __all__ = ["libpython", "host_environment", "write_host_config"]
-
-
-def libpython():
-    """Path of the shared libpython of this interpreter (None if static)."""
-    name = sysconfig.get_config_var("LDLIBRARY") or ""
-    if not (name.endswith(".so") or ".so." in name):
-        return None
-    for d in (sysconfig.get_config_var("LIBDIR"), sysconfig.get_config_var("LIBPL")):
-        if d and (Path(d) / name).exists():
-            return str(Path(d) / name)
-    return None
 
 
 def host_environment():

@@ -426,40 +426,18 @@ def run_fmu_closed_loop(example, t_end=None, dt=None, M=30, params=None, progres
     _check_fmu_parameters(example, values)   # e.g. hold_order: the FMUs hold u constant
     paths = ensure_fmus(example, M, fmu_dir, module=module, extra_files=extra_files)
     if example.fmu_roles:
-        return _run_wired(example, values, paths, K, dt, M, t_end, progress, fast)
-    plant = FmuInstance(paths["plant"], "plant")
-    ctrl = None
-    try:
-        ctrl = FmuInstance(paths["controller"], "controller")
-        plant.initialize(parameter_assignments(example, values, "plant"))
-        ctrl.initialize(parameter_assignments(example, values, "controller"))
-        io = FmuIO(plant, ctrl, M, fast)
-        rec = run_master(io, Recorder(example, values, K, dt, progress,
-                                      label=f"{example.name} (FMU)"), dt)
-    except SbcontrolError:
-        raise
-    except Exception as exc:
-        raise SbcontrolError(f"FMU closed loop failed: {type(exc).__name__}: {exc}") from exc
-    finally:
-        plant.close()
-        if ctrl is not None:
-            ctrl.close()
-    return rec.result({"t_end": float(t_end), "dt": float(dt), "M": int(M), "params": values,
-                       "mode": "fmu", "fmus": {r: str(p) for r, p in paths.items()},
-                       "marshalling": "fast" if fast else "fmpy"})
-
-
-def _run_wired(example, values, paths, K, dt, M, t_end, progress, fast):
-    """run_fmu_closed_loop for an example with ``fmu_roles`` (:class:`WiredFmuIO`)."""
+        roles, make_io = _roles(example), (lambda inst: WiredFmuIO(example, inst, M, fast))
+    else:
+        roles = ["plant", "controller"]
+        make_io = lambda inst: FmuIO(inst["plant"], inst["controller"], M, fast)  # noqa: E731
     inst = {}
     try:
-        for role in _roles(example):
+        for role in roles:
             inst[role] = FmuInstance(paths[role], role)
         for role, i in inst.items():
             i.initialize(parameter_assignments(example, values, role))
-        io = WiredFmuIO(example, inst, M, fast)
-        rec = run_master(io, Recorder(example, values, K, dt, progress,
-                                      label=f"{example.name} (FMU)"), dt)
+        rec = run_master(make_io(inst), Recorder(example, values, K, dt, progress,
+                                                 label=f"{example.name} (FMU)"), dt)
     except SbcontrolError:
         raise
     except Exception as exc:

@@ -61,13 +61,7 @@ def f(w, xm0, d):
     return out
 
 
-@njit(cache=True)
-def c(w, xm0, d):
-    """Boundary nonlinearity (63) (independent of d and x_-(0))."""
-    out = np.empty(2)
-    out[0] = np.expm1(w[0])
-    out[1] = 2.0 * w[1] + w[2]
-    return out
+c = base.c          # boundary nonlinearity (63), independent of d and x_-(0)
 
 
 @njit(cache=True)

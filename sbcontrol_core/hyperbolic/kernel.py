@@ -468,28 +468,32 @@ def load_or_solve_kernel(system, N, shipped=None, use_cache=True):
         Read/write ``cache_dir()/kernel-<key>.npz``.
     """
     key = system.key((int(N),))
-    if shipped is not None and os.path.exists(shipped):
-        ker = BacksteppingKernel.load(shipped)
-        if ker.key == key:
-            return ker
-    path = os.path.join(cache_dir(), f"kernel-{key}.npz")
-    if use_cache and os.path.exists(path):
-        try:
-            ker = BacksteppingKernel.load(path)
-            if ker.key == key:
-                return ker
-        except (OSError, ValueError, KeyError):
-            pass
-    ker = solve_kernel(system, N)
+    return load_or_solve(key, "kernel", BacksteppingKernel.load, lambda: solve_kernel(system, N),
+                         shipped, use_cache)
+
+
+def load_or_solve(key, prefix, load, solve, shipped=None, use_cache=True):
+    """The first of ``shipped`` and ``cache_dir()/<prefix>-<key>.npz`` that loads (``load``)
+    with a matching ``key``; else ``solve()``, written to the cache atomically."""
+    path = os.path.join(cache_dir(), f"{prefix}-{key}.npz")
+    for candidate in ([shipped] if shipped else []) + ([path] if use_cache else []):
+        if os.path.exists(candidate):
+            try:
+                obj = load(candidate)
+                if obj.key == key:
+                    return obj
+            except (OSError, ValueError, KeyError):
+                pass
+    obj = solve()
     if use_cache:
         try:
             os.makedirs(os.path.dirname(path), exist_ok=True)
             tmp = path + f".{os.getpid()}.tmp.npz"
-            ker.save(tmp)
+            obj.save(tmp)
             os.replace(tmp, path)
         except OSError:
             pass
-    return ker
+    return obj
 
 
 def characteristic_residual(kernel, system, margin=2):

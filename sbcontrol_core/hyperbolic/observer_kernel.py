@@ -27,10 +27,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-import os
 
 from ..base import SbcontrolError
-from .kernel import _herm, _lin, _phi as _phi_, _psi as _psi_, cache_dir
+from .kernel import _herm, _lin, _phi as _phi_, _psi as _psi_, load_or_solve
 
 __all__ = ["ObserverKernel", "solve_observer_kernel", "load_or_solve_observer_kernel"]
 
@@ -296,24 +295,5 @@ def solve_observer_kernel(system, N=50, tol=1e-12, max_iter=100):
 
 def load_or_solve_observer_kernel(system, N=50, shipped=None, use_cache=True):
     """Observer kernel from a shipped ``.npz``, the disk cache (``cache_dir()``) or solved."""
-    key = system.key((-1.0, int(N)))
-    for path in ([shipped] if shipped else []) + (
-            [os.path.join(cache_dir(), f"obskernel-{key}.npz")] if use_cache else []):
-        if path and os.path.exists(path):
-            try:
-                ker = ObserverKernel.load(path)
-                if ker.key == key:
-                    return ker
-            except (OSError, ValueError, KeyError):
-                pass
-    ker = solve_observer_kernel(system, N)
-    if use_cache:
-        path = os.path.join(cache_dir(), f"obskernel-{key}.npz")
-        try:
-            os.makedirs(os.path.dirname(path), exist_ok=True)
-            tmp = path + f".{os.getpid()}.tmp.npz"
-            ker.save(tmp)
-            os.replace(tmp, path)
-        except OSError:
-            pass
-    return ker
+    return load_or_solve(system.key((-1.0, int(N))), "obskernel", ObserverKernel.load,
+                         lambda: solve_observer_kernel(system, N), shipped, use_cache)
