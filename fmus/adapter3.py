@@ -22,8 +22,8 @@ from pythonfmu3 import (CoSimulation, DefaultExperiment, Dimension, Fmi3Causalit
 
 from sbcontrol_core.base import ContinuousStatePlant
 
-from .binding import (OK, Binding, add_bounds, encode_state, reproducible_xml, state_from_bytes,
-                      weak_logger)
+from .binding import (DISCARD, ERROR, OK, Binding, add_bounds, encode_state, reproducible_xml,
+                      state_from_bytes, weak_logger)
 
 __all__ = ["PlantCS3", "PlantME3", "ControllerCS3", "SignalsCS3"]
 
@@ -80,6 +80,7 @@ class _Base3(Fmi3SlaveBase):
         self.default_experiment = DefaultExperiment(start_time=0.0, stop_time=float(ex.t_end),
                                                     step_size=float(ex.dt))
         self.time = 0.0
+        self._vr_idx = {}               # value reference -> binding indices (fast protocol)
         self.register_variable(Float64("time", causality=Fmi3Causality.independent,
                                        variability=Fmi3Variability.continuous,
                                        description="simulation time",
@@ -117,8 +118,10 @@ class _Base3(Fmi3SlaveBase):
             me()._after_set()
 
         kind = Int32 if g.integer else Float64
-        self.register_variable(kind(g.name, causality=caus, variability=var, initial=ini,
-                                    description=desc, getter=get, setter=set_, **dims))
+        v = kind(g.name, causality=caus, variability=var, initial=ini, description=desc,
+                 getter=get, setter=set_, **dims)
+        self.register_variable(v)
+        self._vr_idx[v.value_reference] = idx
 
     def _before_get(self):
         pass
@@ -132,11 +135,11 @@ class _Base3(Fmi3SlaveBase):
         self.b.setup_experiment(start_time)
 
     def exit_initialization_mode(self):
-        self.b.exit_initialization()
-        self._after_init()
+        status = self.b.exit_initialization()
+        return max(status, self._after_init() or OK)
 
     def _after_init(self):
-        pass
+        return OK
 
     def do_step(self, current_time, step_size):
         try:
@@ -152,12 +155,17 @@ class _Base3(Fmi3SlaveBase):
         return {"binding": self.b.get_state(), "time": float(self.time), "extra": self._extra()}
 
     def _set_fmu_state(self, state):
+        # the status is the native binary's (pythonfmu3's stock binary ignores it); a
+        # rejected state is an error: the call failed
         try:
-            if self.b.set_state(state.get("binding", state)) == OK:
+            status = self.b.set_state(state.get("binding", state))
+            if status == OK:
                 self.time = float(state["time"])
                 self._set_extra(state["extra"])
+            return ERROR if status == DISCARD else status
         except Exception as exc:
             self.b.fail("SetFMUState", exc, sticky=False)
+            return ERROR
 
     def _extra(self):
         return None
@@ -173,6 +181,65 @@ class _Base3(Fmi3SlaveBase):
     @staticmethod
     def _fmu_state_from_bytes(data):
         return state_from_bytes(data, "DeserializeFMUState")
+
+    # -- fast array protocol of the native binary (fmus/native/fmi3.c) --------------
+    # vrs / values are memoryviews over the host's C arrays (uint32 / float64 or int32),
+    # valid during the call only: nothing may keep them.  Results are statuses.
+    def _plan(self, vrs):
+        """(binding indices of the variables or None, value references) of a vrs view."""
+        cache = self.__dict__.setdefault("_plan_cache", {})
+        key = bytes(vrs)
+        hit = cache.get(key)
+        if hit is None:
+            refs = memoryview(key).cast("I").tolist()
+            parts = [self._vr_idx.get(r) for r in refs]
+            idx = (np.concatenate(parts) if parts and all(p is not None for p in parts)
+                   else None)
+            hit = (idx, refs)
+            if len(cache) < 256:
+                cache[key] = hit
+        return hit
+
+    def _get_into(self, vrs, values, real):
+        try:
+            idx, refs = self._plan(vrs)
+            if idx is None:             # time, s, der(s): the pythonfmu3 getters
+                out, status = (self.get_float64(refs) if real else self.get_int32(refs)), OK
+            else:
+                self._before_get()
+                out, status = self.b.get(idx, real)
+            if real:
+                np.frombuffer(values, dtype=np.float64)[:] = out
+            else:
+                np.frombuffer(values, dtype=np.int32)[:] = np.nan_to_num(np.asarray(out, float))
+            return status
+        except Exception as exc:
+            return self.b.fail("fmi3Get" + ("Float64" if real else "Int32"), exc, sticky=False)
+
+    def _set_from(self, vrs, values, real):
+        try:
+            idx, refs = self._plan(vrs)
+            vals = np.frombuffer(values, dtype=np.float64 if real else np.int32)
+            if idx is None:
+                (self.set_float64 if real else self.set_int32)(refs, vals.tolist())
+                return OK
+            status = self.b.set(idx, vals.astype(float), real)
+            self._after_set()
+            return status
+        except Exception as exc:
+            return self.b.fail("fmi3Set" + ("Float64" if real else "Int32"), exc, sticky=False)
+
+    def fmi3_get_float64_into(self, vrs, values):
+        return self._get_into(vrs, values, True)
+
+    def fmi3_get_int32_into(self, vrs, values):
+        return self._get_into(vrs, values, False)
+
+    def fmi3_set_float64_from(self, vrs, values):
+        return self._set_from(vrs, values, True)
+
+    def fmi3_set_int32_from(self, vrs, values):
+        return self._set_from(vrs, values, False)
 
     def to_xml(self, model_options=dict()):
         root = super().to_xml(model_options)
@@ -221,15 +288,17 @@ class PlantME3(_Base3, ModelExchange):
         self._dirty = True
 
     def _after_init(self):
+        if self.b.error is not None:
+            return ERROR
         s = np.asarray(self.b.core.continuous_state(), dtype=float).copy()
         if s.size != self._n_s:
-            self.b.fail("exitInitializationMode", RuntimeError(
+            return self.b.fail("exitInitializationMode", RuntimeError(
                 f"these parameters give {s.size} continuous states, the FMU declares "
                 f"{self._n_s}: resolution parameters are structural in model exchange "
                 f"(rebuild with other defaults)"), sticky=True)
-            return
         self.s = s
         self._dirty = True
+        return OK
 
     def update_discrete_states(self):
         return _DiscreteStatesResult()
@@ -255,18 +324,37 @@ class PlantME3(_Base3, ModelExchange):
         except Exception as exc:
             self.b.fail("output evaluation", exc, sticky=False)
 
+    def _derivs_or_raise(self):
+        if self.b.error is not None:
+            raise RuntimeError(self.b.error.splitlines()[0])
+        self._sync()
+        d = np.asarray(self.b.core.state_derivative(self._u()), dtype=float)
+        if not np.all(np.isfinite(d)):
+            raise RuntimeError("non-finite derivatives")
+        return d
+
     def _derivs(self):
         try:
-            if self.b.error is not None:
-                raise RuntimeError(self.b.error.splitlines()[0])
-            self._sync()
-            d = np.asarray(self.b.core.state_derivative(self._u()), dtype=float)
-            if not np.all(np.isfinite(d)):
-                raise RuntimeError("non-finite derivatives")
-            return d
+            return self._derivs_or_raise()
         except Exception as exc:
             self.b.fail("derivatives", exc, sticky=False)
             return np.full(self._n_s, np.nan)
+
+    # fast protocol of the native binary: values is a memoryview over the host's array
+    def fmi3_get_continuous_state_derivatives_into(self, values):
+        try:
+            np.frombuffer(values, dtype=np.float64)[:] = self._derivs_or_raise()
+            return OK
+        except Exception as exc:
+            return self.b.fail("fmi3GetContinuousStateDerivatives", exc, sticky=False)
+
+    def fmi3_get_continuous_states_into(self, values):
+        np.frombuffer(values, dtype=np.float64)[:] = self.s
+        return OK
+
+    def fmi3_set_continuous_states_from(self, values):
+        self.set_continuous_states(np.frombuffer(values, dtype=np.float64))
+        return OK
 
     def get_continuous_state_derivatives(self):
         return self._derivs().tolist()

@@ -1,9 +1,9 @@
 """Build the plant and controller FMUs of an example (FMI 2.0 with pythonfmu, FMI 3.0
 with pythonfmu3): ``build_example(name, M, fmi=2|3)``.
 
-FMI 2 FMUs carry the project's own FMI 2.0 binary (:mod:`fmus.native`, compiled with
-the platform C compiler; pythonfmu's stock binary is the fallback without a compiler or
-with ``SBCONTROL_STOCK_BINARY=1``).
+FMI 2 and FMI 3 FMUs carry the project's own FMI binary (:mod:`fmus.native`, compiled
+with the platform C compiler; pythonfmu's / pythonfmu3's stock binary is the fallback
+without a compiler or with ``SBCONTROL_STOCK_BINARY=1``).
 
 An FMU bundles what runs inside it and nothing else (``resources/``): the generated
 slave module, ``sbcontrol_core`` (the numerics, plus offline data such as kernels),
@@ -112,9 +112,10 @@ def default_build_dir(M=30):
 
 
 def native_binary_wanted(fmi=2):
-    """FMI 2 FMUs carry our native binary (fmus/native) unless SBCONTROL_STOCK_BINARY=1
-    (or no C compiler is found: then pythonfmu's stock binary, with a warning)."""
-    return fmi == 2 and os.environ.get("SBCONTROL_STOCK_BINARY", "") not in ("1", "true")
+    """FMI 2 and 3 FMUs carry our native binary (fmus/native) unless
+    SBCONTROL_STOCK_BINARY=1 (or no C compiler is found: then the stock pythonfmu(3)
+    binary, with a warning)."""
+    return fmi in (2, 3) and os.environ.get("SBCONTROL_STOCK_BINARY", "") not in ("1", "true")
 
 
 def runtime_files(fmi=2):
@@ -138,8 +139,8 @@ def source_hash(extra_files=(), fmi=2):
         h.update(str(rel).encode())
         h.update(src.read_bytes())
     if native_binary_wanted(fmi):
-        from .native import SOURCE
-        h.update(b"native:" + SOURCE.read_bytes())
+        from .native import source_bytes
+        h.update(b"native:" + source_bytes(fmi))
     for f in extra_files:
         h.update(Path(f).read_bytes())
     return h.hexdigest()[:16]

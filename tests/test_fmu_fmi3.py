@@ -60,6 +60,7 @@ def test_model_exchange_plant_with_fmpy_integrator_matches_core():
 @pytest.mark.skipif(not has_example(REAL), reason="csl2024 not written yet")
 def test_model_exchange_rejects_structural_parameter_change():
     from fmpy import read_model_description, extract
+    from fmpy.fmi1 import FMICallException
     from fmpy.fmi3 import FMU3Model
     path = built3(REAL, 30)["plant_me"]
     md = read_model_description(str(path))
@@ -70,10 +71,13 @@ def test_model_exchange_rejects_structural_parameter_change():
     vr = {v.name: v.valueReference for v in md.modelVariables}
     fmu.enterInitializationMode()
     fmu.setInt32([vr["N_plant"]], [12])
-    fmu.exitInitializationMode()          # logged, no crash
+    try:                                  # fmi3Error (native binary) or logged only (stock)
+        fmu.exitInitializationMode()
+        fmu.terminate()
+    except FMICallException:
+        pass
     assert any(b"continuous states" in (m[-1] if isinstance(m[-1], bytes) else
                                         str(m[-1]).encode()) for m in msgs), msgs
-    fmu.terminate()
     fmu.freeInstance()
 
 

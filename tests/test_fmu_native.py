@@ -626,11 +626,11 @@ def test_status_ints_returned_by_python_methods_are_the_fmi_status(plant, plant_
     assert plant.set(["u"], [0.0]) == ERROR and plant.logged("not an fmi2Status")
 
 
-def test_install_refuses_a_non_fmi2_fmu(tmp_path):
+def test_install_refuses_an_fmu_of_another_fmi_version(tmp_path):
     from fmus.native import install_into_fmu
     fmu = tmp_path / "x.fmu"
-    with zipfile.ZipFile(fmu, "w") as z:
-        z.writestr("modelDescription.xml", '<fmiModelDescription fmiVersion="3.0"><CoSimulation'
+    with zipfile.ZipFile(fmu, "w") as z:        # FMI 3.0 is served too (fmi3.c)
+        z.writestr("modelDescription.xml", '<fmiModelDescription fmiVersion="1.0"><CoSimulation'
                                            ' modelIdentifier="x"/></fmiModelDescription>')
     before = fmu.read_bytes()
     with pytest.raises(ValueError, match="FMI 2.0"):

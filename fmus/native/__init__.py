@@ -1,18 +1,21 @@
-"""Native FMI 2.0 co-simulation binary (``fmi2_cs.c``) for the pythonfmu FMUs.
+"""Native FMI binaries for the pythonfmu / pythonfmu3 FMUs: ``fmi2_cs.c`` (FMI 2.0
+co-simulation) and ``fmi3.c`` (FMI 3.0 co-simulation and model exchange), both
+built on ``sbc_native.c`` (what they share).
 
-pythonfmu stays the authoring layer (slave module, class, variables,
-modelDescription); :func:`install_into_fmu` replaces the stock pythonfmu
-binary ``binaries/linux64/<modelIdentifier>.so`` of a built FMU by ours,
-compiled with the platform C compiler by :func:`compile_binary`.  Where no
-compiler is found, ``compile_binary`` returns False with a warning and the FMU
-keeps the stock pythonfmu binary (the documented fallback).
+pythonfmu(3) stays the authoring layer (slave module, class, variables,
+modelDescription); :func:`install_into_fmu` replaces the stock binary of a built
+FMU (FMI 2: ``binaries/linux64/<modelIdentifier>.so``; FMI 3:
+``binaries/x86_64-linux/<modelIdentifier>.so`` for the CoSimulation and the
+ModelExchange identifier) by ours, compiled with the platform C compiler by
+:func:`compile_binary`.  Where no compiler is found, ``compile_binary`` returns
+False with a warning and the FMU keeps the stock binary (the documented fallback).
 
 The binary records the libpython, PYTHONHOME and site directories of the
 Python that compiles it, so a native host needs neither LD_PRELOAD nor
 environment variables; ``SBCONTROL_LIBPYTHON`` / ``PYTHONHOME`` override them.
 Semantics (state machine, statuses, logging, FMU-state bytes, the fast array
-protocol ``fmi2_get_real_into``/``fmi2_set_real_from``): the header comment
-of ``fmi2_cs.c``.
+protocol ``fmi2_get_real_into``/``fmi2_set_real_from``, FMI 3:
+``fmi3_get_float64_into``/...): the header comments of ``fmi2_cs.c`` and ``fmi3.c``.
 """
 from __future__ import annotations
 
@@ -30,12 +33,15 @@ import zipfile
 from pathlib import Path
 from xml.etree import ElementTree
 
-__all__ = ["SOURCE", "VERSION_SYMBOL", "compile_binary", "find_compiler", "install_into_fmu",
-           "is_native", "libpython"]
+__all__ = ["SOURCES", "VERSION_SYMBOLS", "compile_binary", "find_compiler", "install_into_fmu",
+           "is_native", "libpython", "source_bytes"]
 
-SOURCE = Path(__file__).resolve().parent / "fmi2_cs.c"
-VERSION_SYMBOL = b"sbcontrol-fmi2-native"      # text of sbcontrol_fmi2_native_version
-PLATFORM_DIR = "linux64"
+_HERE = Path(__file__).resolve().parent
+COMMON = (_HERE / "sbc_native.h", _HERE / "sbc_native.c")
+SOURCES = {2: _HERE / "fmi2_cs.c", 3: _HERE / "fmi3.c"}
+# text of sbcontrol_fmi<v>_native_version in the binary
+VERSION_SYMBOLS = {2: b"sbcontrol-fmi2-native", 3: b"sbcontrol-fmi3-native"}
+PLATFORM_DIRS = {2: "linux64", 3: "x86_64-linux"}
 # the binary reads GUID, variables and log categories from this copy (fmpy unzips only
 # resources/ and binaries/)
 MD_COPY = "resources/sbcontrol_native/modelDescription.xml"
@@ -74,8 +80,13 @@ def _defines():
             "SBC_PYTHONHOME": sys.base_prefix, "SBC_SITE_DIRS": os.pathsep.join(sites)}
 
 
-def compile_binary(out_path, cc=None, extra_flags=()):
-    """Compile ``fmi2_cs.c`` into the shared library ``out_path``.
+def source_bytes(fmi=2):
+    """The C sources (and header) the FMI ``fmi`` binary is compiled from, concatenated."""
+    return b"".join(p.read_bytes() for p in (SOURCES[fmi], *COMMON))
+
+
+def compile_binary(out_path, cc=None, extra_flags=(), fmi=2):
+    """Compile the FMI ``fmi`` (2 or 3) binary into the shared library ``out_path``.
 
     Returns True on success; False with a :class:`RuntimeWarning` when no C
     compiler is found or the compilation fails (keep the stock pythonfmu
@@ -94,7 +105,7 @@ def compile_binary(out_path, cc=None, extra_flags=()):
     out_path.parent.mkdir(parents=True, exist_ok=True)
     cmd = [cc, "-O2", "-std=c99", "-fPIC", "-shared", "-fvisibility=hidden",
            *[f"-D{k}={_c_string(v)}" for k, v in _defines().items()], *extra_flags,
-           "-o", str(out_path), str(SOURCE), "-ldl", "-lpthread", "-lm"]
+           "-o", str(out_path), str(SOURCES[fmi]), str(COMMON[1]), "-ldl", "-lpthread", "-lm"]
     try:
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     except (OSError, subprocess.SubprocessError) as exc:
@@ -109,63 +120,78 @@ def compile_binary(out_path, cc=None, extra_flags=()):
 
 
 @functools.lru_cache(maxsize=None)
-def _cached_binary(key):
+def _cached_binary(key, fmi):
     """One compiled binary per source/configuration and process."""
     folder = Path(tempfile.mkdtemp(prefix="sbcontrol_native_"))
-    path = folder / "fmi2_cs.so"
-    return path if compile_binary(path) else None
+    path = folder / f"fmi{fmi}.so"
+    return path if compile_binary(path, fmi=fmi) else None
 
 
-def _binary():
-    key = hashlib.sha256(SOURCE.read_bytes() + repr(sorted(_defines().items())).encode())
-    return _cached_binary(key.hexdigest())
+def _binary(fmi):
+    key = hashlib.sha256(source_bytes(fmi) + repr(sorted(_defines().items())).encode())
+    return _cached_binary(key.hexdigest(), fmi)
 
 
-def _model_identifier(zf):
+def _identifiers(zf):
+    """(FMI version, [modelIdentifier of each interface the binary must serve])."""
     root = ElementTree.fromstring(zf.read("modelDescription.xml"))
-    if root.get("fmiVersion") != "2.0":
-        raise ValueError(f"the native binary implements FMI 2.0; this FMU is FMI "
-                         f"{root.get('fmiVersion')}")
-    cs = root.find("CoSimulation")
-    if cs is None:
-        raise ValueError("the FMU has no CoSimulation interface")
-    return cs.get("modelIdentifier")
+    version = root.get("fmiVersion")
+    if version == "2.0":
+        cs = root.find("CoSimulation")
+        if cs is None:
+            raise ValueError("the native FMI 2.0 binary implements co-simulation; this FMU "
+                             "has no CoSimulation interface")
+        return 2, [cs.get("modelIdentifier")]
+    if version == "3.0":
+        ids = [e.get("modelIdentifier") for e in (root.find("CoSimulation"),
+                                                   root.find("ModelExchange")) if e is not None]
+        if not ids:
+            raise ValueError("the FMU has neither a CoSimulation nor a ModelExchange interface")
+        return 3, sorted(set(ids))
+    raise ValueError(f"the native binaries implement FMI 2.0 and FMI 3.0; this FMU is FMI "
+                     f"{version}")
+
+
+def _targets(zf):
+    fmi, ids = _identifiers(zf)
+    return fmi, [f"binaries/{PLATFORM_DIRS[fmi]}/{i}.so" for i in ids]
 
 
 def is_native(fmu_path):
-    """True if the FMU's linux64 binary is the sbcontrol native one."""
+    """True if every binary of the FMU's platform folder is the sbcontrol native one."""
     with zipfile.ZipFile(fmu_path) as zf:
-        ident = _model_identifier(zf)
-        name = f"binaries/{PLATFORM_DIR}/{ident}.so"
-        return name in zf.namelist() and VERSION_SYMBOL in zf.read(name)
+        fmi, targets = _targets(zf)
+        names = zf.namelist()
+        return all(t in names and VERSION_SYMBOLS[fmi] in zf.read(t) for t in targets)
 
 
 def install_into_fmu(fmu_path):
-    """Replace the stock linux64 binary of the built FMU ``fmu_path`` by the native one.
+    """Replace the stock binary (or binaries) of the built FMU ``fmu_path`` by the native one.
 
     Returns True if the FMU now carries the native binary, False (FMU
     unchanged, warning issued) if it could not be compiled.  Raises ValueError
-    for an FMU that is not FMI 2.0 co-simulation.
+    for an FMU that is neither FMI 2.0 co-simulation nor FMI 3.0.
     """
     fmu_path = Path(fmu_path)
-    binary = _binary()
+    with zipfile.ZipFile(fmu_path) as zf:
+        fmi, targets = _targets(zf)
+    binary = _binary(fmi)
     if binary is None:
         return False
     data = binary.read_bytes()
     with zipfile.ZipFile(fmu_path) as zf:
-        ident = _model_identifier(zf)
-        target = f"binaries/{PLATFORM_DIR}/{ident}.so"
         md = zf.read("modelDescription.xml")
         entries = [(info, zf.read(info.filename)) for info in zf.infolist()
-                   if info.filename not in (target, MD_COPY)]
+                   if info.filename not in (*targets, MD_COPY)]
     tmp = fmu_path.with_name(fmu_path.name + ".native.tmp")
     with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as out:
         for info, content in entries:
             out.writestr(info, content)
-        info = zipfile.ZipInfo(target, date_time=(1980, 1, 1, 0, 0, 0))
-        info.external_attr = 0o755 << 16
-        info.compress_type = zipfile.ZIP_DEFLATED
-        out.writestr(info, data)
+        for target in targets:
+            info = zipfile.ZipInfo(target, date_time=(1980, 1, 1, 0, 0, 0))
+            info.external_attr = 0o755 << 16
+            info.compress_type = zipfile.ZIP_DEFLATED
+            out.writestr(info, data)
         out.writestr(zipfile.ZipInfo(MD_COPY, date_time=(1980, 1, 1, 0, 0, 0)), md,
                      zipfile.ZIP_DEFLATED)
     os.replace(tmp, fmu_path)

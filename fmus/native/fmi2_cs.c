@@ -95,24 +95,19 @@
  * file://localhost/p, percent escapes; '+' is literal); failures return NULL
  * with a logged message.
  *
- * Build: cc -O2 -fPIC -shared -fvisibility=hidden -o X.so fmi2_cs.c -ldl -lpthread
+ * What this binary shares with the FMI 3 one (Python loading, helpers, logging,
+ * slave construction, URI decoding, state-byte header): sbc_native.h / .c.
+ *
+ * Build: cc -O2 -fPIC -shared -fvisibility=hidden -o X.so fmi2_cs.c sbc_native.c -ldl -lpthread
  * (fmus/native/__init__.py: compile_binary / install_into_fmu).
  */
 #define _GNU_SOURCE
-#include <dlfcn.h>
-#include <errno.h>
 #include <math.h>
-#include <pthread.h>
-#include <stdarg.h>
-#include <stddef.h>
-#include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <strings.h>
-#include <sys/stat.h>
-#include <sys/types.h>
-#include <wchar.h>
+
+#include "sbc_native.h"
 
 /* ------------------------------------------------------------ FMI 2.0 types */
 typedef void *fmi2Component;
@@ -140,162 +135,26 @@ typedef struct {
     fmi2ComponentEnvironment componentEnvironment;
 } fmi2CallbackFunctions;
 
-#define EXPORT __attribute__((visibility("default")))
 
-#ifndef SBC_LIBPYTHON
-#define SBC_LIBPYTHON ""
-#endif
-#ifndef SBC_LIBPYTHON_SONAME
-#define SBC_LIBPYTHON_SONAME ""
-#endif
-#ifndef SBC_PYTHONHOME
-#define SBC_PYTHONHOME ""
-#endif
-#ifndef SBC_SITE_DIRS
-#define SBC_SITE_DIRS ""
-#endif
-#define SBC_VERSION "sbcontrol-fmi2-native 1"
+#define EXPORT SBC_EXPORT
+#define SBC_VERSION "sbcontrol-fmi2-native 2"
 
 EXPORT const char sbcontrol_fmi2_native_version[] = SBC_VERSION;
 
-/* --------------------------------------------------- Python C API via dlsym */
-typedef struct _object PyObject;
-typedef ssize_t Py_ssize_t;
-typedef int PyGILState_STATE;
-#define PY_FILE_INPUT 257
-#define PYBUF_READ 0x100
-#define PYBUF_WRITE 0x200
-
-static struct {
-    int (*Py_IsInitialized)(void);
-    void (*Py_InitializeEx)(int);
-    void *(*PyEval_SaveThread)(void);
-    PyGILState_STATE (*PyGILState_Ensure)(void);
-    void (*PyGILState_Release)(PyGILState_STATE);
-    void (*Py_IncRef)(PyObject *);
-    void (*Py_DecRef)(PyObject *);
-    PyObject *(*PyErr_Occurred)(void);
-    void (*PyErr_Fetch)(PyObject **, PyObject **, PyObject **);
-    void (*PyErr_NormalizeException)(PyObject **, PyObject **, PyObject **);
-    void (*PyErr_Clear)(void);
-    PyObject *(*PyImport_ImportModule)(const char *);
-    PyObject *(*PyImport_AddModule)(const char *);
-    PyObject *(*PyModule_GetDict)(PyObject *);
-    PyObject *(*PyObject_GetAttrString)(PyObject *, const char *);
-    int (*PyObject_HasAttrString)(PyObject *, const char *);
-    PyObject *(*PyObject_Call)(PyObject *, PyObject *, PyObject *);
-    PyObject *(*PyObject_CallMethodObjArgs)(PyObject *, PyObject *, ...);
-    PyObject *(*PyObject_CallFunctionObjArgs)(PyObject *, ...);
-    PyObject *(*PyObject_Str)(PyObject *);
-    int (*PyObject_IsTrue)(PyObject *);
-    PyObject *(*PyUnicode_FromString)(const char *);
-    PyObject *(*PyUnicode_InternFromString)(const char *);
-    const char *(*PyUnicode_AsUTF8AndSize)(PyObject *, Py_ssize_t *);
-    PyObject *(*PyFloat_FromDouble)(double);
-    double (*PyFloat_AsDouble)(PyObject *);
-    PyObject *(*PyLong_FromLong)(long);
-    PyObject *(*PyLong_FromUnsignedLong)(unsigned long);
-    long (*PyLong_AsLong)(PyObject *);
-    PyObject *(*PyNumber_Index)(PyObject *);
-    PyObject *(*PyList_New)(Py_ssize_t);
-    int (*PyList_SetItem)(PyObject *, Py_ssize_t, PyObject *);
-    Py_ssize_t (*PySequence_Size)(PyObject *);
-    PyObject *(*PySequence_GetItem)(PyObject *, Py_ssize_t);
-    int (*PySequence_DelSlice)(PyObject *, Py_ssize_t, Py_ssize_t);
-    PyObject *(*PyTuple_New)(Py_ssize_t);
-    PyObject *(*PyDict_New)(void);
-    int (*PyDict_SetItemString)(PyObject *, const char *, PyObject *);
-    PyObject *(*PyDict_GetItemString)(PyObject *, const char *);
-    PyObject *(*PyBytes_FromStringAndSize)(const char *, Py_ssize_t);
-    int (*PyBytes_AsStringAndSize)(PyObject *, char **, Py_ssize_t *);
-    PyObject *(*PyMemoryView_FromMemory)(char *, Py_ssize_t, int);
-    PyObject *(*Py_CompileString)(const char *, const char *, int);
-    PyObject *(*PyEval_EvalCode)(PyObject *, PyObject *, PyObject *);
-    int (*Py_IsFinalizing)(void);                        /* optional (3.13: public name) */
-    void (*Py_SetPythonHome)(const wchar_t *);          /* optional */
-    wchar_t *(*Py_DecodeLocale)(const char *, size_t *); /* optional */
-    PyObject *None, *True, *False;
-} py;
-
-/* helper functions (Python, below) and interned method names; process lifetime */
-static PyObject *h_describe, *h_load, *h_format, *h_add_site;
+/* interned method names; process lifetime */
 enum {
-    N_SETUP, N_ENTER, N_EXIT, N_DOSTEP, N_TERMINATE, N_GETQ, N_GETSTATE, N_SETSTATE, N_TOBYTES,
-    N_FROMBYTES, N_RELEASE, N_GET0, N_SET0 = N_GET0 + 4, N_FGET0 = N_SET0 + 4, N_FSET0 = N_FGET0 + 2,
+    N_SETUP, N_ENTER, N_EXIT, N_DOSTEP, N_TERMINATE, N_GETSTATE, N_SETSTATE, N_TOBYTES,
+    N_FROMBYTES, N_GET0, N_SET0 = N_GET0 + 4, N_FGET0 = N_SET0 + 4, N_FSET0 = N_FGET0 + 2,
     N_COUNT = N_FSET0 + 2
 };
 static const char *const method_names[N_COUNT] = {
     "setup_experiment", "enter_initialization_mode", "exit_initialization_mode", "do_step",
-    "terminate", "_get_log_queue", "_get_fmu_state", "_set_fmu_state", "_fmu_state_to_bytes",
-    "_fmu_state_from_bytes", "release",
+    "terminate", "_get_fmu_state", "_set_fmu_state", "_fmu_state_to_bytes",
+    "_fmu_state_from_bytes",
     "get_real", "get_integer", "get_boolean", "get_string",
     "set_real", "set_integer", "set_boolean", "set_string",
     "fmi2_get_real_into", "fmi2_get_integer_into", "fmi2_set_real_from", "fmi2_set_integer_from"};
 static PyObject *names[N_COUNT];
-
-static pthread_mutex_t g_lock = PTHREAD_MUTEX_INITIALIZER;
-static int g_ready;          /* Python usable and helpers loaded */
-static int g_owned;          /* we initialized the interpreter (never finalized anyway) */
-
-static const char HELPER_SOURCE[] =
-    "import os, re, sys, traceback\n"
-    "_ADDED = []\n"
-    "_CAUS = {'parameter': 0, 'calculatedParameter': 1, 'input': 2, 'output': 3, 'local': 4,\n"
-    "         'independent': 5}\n"
-    "_VARI = {'constant': 0, 'fixed': 1, 'tunable': 2, 'discrete': 3, 'continuous': 4}\n"
-    "_INIT = {None: 0, 'exact': 1, 'approx': 2, 'calculated': 3}\n"
-    "_TYPES = {'Real': 0, 'Integer': 1, 'Enumeration': 1, 'Boolean': 2, 'String': 3}\n"
-    "def describe(resources):\n"
-    "    import xml.etree.ElementTree as ET\n"
-    "    path = os.path.join(resources, 'sbcontrol_native', 'modelDescription.xml')\n"
-    "    if not os.path.isfile(path):\n"
-    "        path = os.path.join(os.path.dirname(resources), 'modelDescription.xml')\n"
-    "    root = ET.parse(path).getroot()\n"
-    "    rows = []\n"
-    "    for sv in root.iter('ScalarVariable'):\n"
-    "        kind = [_TYPES[c.tag] for c in sv if c.tag in _TYPES]\n"
-    "        if not kind:\n"
-    "            raise ValueError(f\"{path}: variable {sv.get('name')!r} has no type\")\n"
-    "        rows.append((int(sv.get('valueReference')), kind[0],\n"
-    "                     _CAUS[sv.get('causality', 'local')],\n"
-    "                     _VARI[sv.get('variability', 'continuous')], _INIT[sv.get('initial')],\n"
-    "                     str(sv.get('name'))))\n"
-    "    cats = [str(c.get('name')) for c in root.iter('Category')]\n"
-    "    return (str(root.get('guid') or ''), root.find('CoSimulation') is not None, rows, cats)\n"
-    "def load(resources, module):\n"
-    "    for d in [d for d in _ADDED if not os.path.isdir(d)]:\n"
-    "        _ADDED.remove(d)\n"
-    "        while d in sys.path:\n"
-    "            sys.path.remove(d)\n"
-    "    if resources not in sys.path:\n"
-    "        sys.path.insert(0, resources)\n"
-    "        _ADDED.append(resources)\n"
-    "    path = os.path.join(resources, module + '.py')\n"
-    "    with open(path, encoding='utf-8') as f:\n"
-    "        text = f.read()\n"
-    "    m = re.search(r'^class\\s+(\\w+)\\s*\\(\\s*Fmi2Slave\\s*\\)\\s*:', text, re.M)\n"
-    "    if m is None:\n"
-    "        raise LookupError(f\"{path} defines no 'class <Name>(Fmi2Slave):'\")\n"
-    "    mod = sys.modules.get(module)\n"
-    "    if mod is None or os.path.realpath(getattr(mod, '__file__', None) or '') != \\\n"
-    "            os.path.realpath(path):\n"
-    "        import importlib.util\n"
-    "        spec = importlib.util.spec_from_file_location(module, path)\n"
-    "        mod = importlib.util.module_from_spec(spec)\n"
-    "        sys.modules[module] = mod\n"
-    "        try:\n"
-    "            spec.loader.exec_module(mod)\n"
-    "        except BaseException:\n"
-    "            sys.modules.pop(module, None)\n"
-    "            raise\n"
-    "    return getattr(mod, m.group(1))\n"
-    "def format_exception(t, v, tb):\n"
-    "    return ''.join(traceback.format_exception(t, v, tb))\n"
-    "def add_site_dirs(dirs):\n"
-    "    import site\n"
-    "    for d in dirs.split(os.pathsep):\n"
-    "        if d and os.path.isdir(d) and d not in sys.path:\n"
-    "            site.addsitedir(d)\n";
 
 /* ----------------------------------------------------------------- instance */
 enum { PH_INSTANTIATED = 1, PH_INIT = 2, PH_STEP_COMPLETE = 4, PH_STEP_FAILED = 8,
@@ -317,20 +176,13 @@ typedef struct {
     char *name;
 } VarInfo;
 
+
 #define INSTANCE_MAGIC 0x53424349u /* "SBCI" */
 #define STATE_MAGIC 0x53424353u    /* "SBCS" */
-#define MAX_CATEGORIES 32
 
 typedef struct {
     uint32_t magic;
-    char *name, *resources;
-    uint64_t guid_hash;
-    fmi2CallbackLogger logger;
-    fmi2ComponentEnvironment env;
-    int logging_on, ncats, cat_on[MAX_CATEGORIES];
-    char *cats[MAX_CATEGORIES];
-    int visible;
-    PyObject *cls, *obj, *queue, *str_hold;
+    SbcSlave s;                   /* name, resources, logging, Python objects */
     int fast_get[2], fast_set[2]; /* Real, Integer */
     int phase, terminated, gave_up; /* gave_up: the same step was discarded twice */
     fmi2Status last_step;
@@ -348,101 +200,21 @@ typedef struct {
     fmi2Status last_step;
 } State;
 
-/* ---------------------------------------------------------------- utilities */
-static uint64_t fnv1a(const void *data, size_t n) {
-    const unsigned char *p = data;
-    uint64_t h = 1469598103934665603ull;
-    size_t i;
-    for (i = 0; i < n; i++) {
-        h ^= p[i];
-        h *= 1099511628211ull;
-    }
-    return h;
-}
 
-static char *dupstr(const char *s) {
-    size_t n = strlen(s) + 1;
-    char *d = malloc(n);
-    if (d) memcpy(d, s, n);
-    return d;
-}
+#define logf_(I, ...) sbc_log(&(I)->s, __VA_ARGS__)
+#define finish(I, fn, res, kind) ((fmi2Status)sbc_finish(&(I)->s, fn, res, kind))
+#define call0(I, fn, name) ((fmi2Status)sbc_call0(&(I)->s, fn, names[name]))
+#define drain_log(I) sbc_drain_log(&(I)->s)
+#define R_PLAIN SBC_R_PLAIN
+#define R_DOSTEP SBC_R_DOSTEP
+#define R_VALUE SBC_R_VALUE
 
-/* printf-safe copy: "%%" -> '%', then every '%' -> "%%" */
-static char *escape_percent(const char *msg) {
-    size_t n = 0, i;
-    const char *p;
-    char *out, *q;
-    for (p = msg; *p; p++) n += (*p == '%') ? 2 : 1;
-    out = malloc(n + 1);
-    if (!out) return NULL;
-    for (p = msg, q = out; *p; p++) {
-        if (*p == '%') {
-            *q++ = '%';
-            *q++ = '%';
-            if (p[1] == '%') p++;
-        } else {
-            *q++ = *p;
-        }
-    }
-    *q = '\0';
-    (void)i;
-    return out;
-}
-
-static void emit(fmi2CallbackLogger logger, fmi2ComponentEnvironment env, const char *name,
-                 fmi2Status status, const char *category, const char *msg) {
-    char *safe;
-    if (!logger) return;
-    safe = escape_percent(msg);
-    logger(env, name ? name : "", status, category ? category : "", safe ? safe : "(no memory)");
+/* host logger: the message is passed as the printf format, '%' escaped */
+static void emit2(const SbcSlave *s, int status, const char *category, const char *msg) {
+    char *safe = sbc_escape_percent(msg);
+    ((fmi2CallbackLogger)s->logger)(s->env, s->name ? s->name : "", (fmi2Status)status, category,
+                                    safe ? safe : "(no memory)");
     free(safe);
-}
-
-static const char *status_category(fmi2Status s) {
-    switch (s) {
-    case fmi2OK: return "logAll";
-    case fmi2Warning: return "logStatusWarning";
-    case fmi2Discard: return "logStatusDiscard";
-    case fmi2Error: return "logStatusError";
-    default: return "logStatusFatal";
-    }
-}
-
-static int category_enabled(const Instance *I, const char *category) {
-    int i, all = -1;
-    if (!I->logging_on) return 0;
-    if (I->ncats == 0) return 1;
-    for (i = 0; i < I->ncats; i++) {
-        if (category && strcmp(I->cats[i], category) == 0) return I->cat_on[i];
-        if (strcmp(I->cats[i], "logAll") == 0) all = I->cat_on[i];
-    }
-    return all != 0;
-}
-
-static void vlogf(const Instance *I, fmi2Status status, const char *category, const char *fmt,
-                  va_list ap) {
-    char small[1024], *buf = small;
-    int n;
-    va_list ap2;
-    if (!I->logger) return;
-    if (status == fmi2OK && !category_enabled(I, category)) return;
-    va_copy(ap2, ap);
-    n = vsnprintf(small, sizeof small, fmt, ap);
-    if (n >= (int)sizeof small && (buf = malloc((size_t)n + 1)) != NULL)
-        vsnprintf(buf, (size_t)n + 1, fmt, ap2);
-    else if (n >= (int)sizeof small)
-        buf = small;
-    va_end(ap2);
-    emit(I->logger, I->env, I->name, status, category ? category : status_category(status), buf);
-    if (buf != small) free(buf);
-}
-
-__attribute__((format(printf, 3, 4)))
-static void logf_(const Instance *I, fmi2Status status, const char *fmt, ...) {
-    va_list ap;
-    va_start(ap, fmt);
-    vlogf(I, status, NULL, fmt, ap);
-    va_end(ap);
 }
 
 static const char *phase_name(int ph) {
@@ -488,370 +260,16 @@ static fmi2Status allowed(Instance *I, const char *fn, int mask) {
 }
 
 /* the interpreter can still run code (a Python host may be shutting down) */
-static int python_alive(void) {
-    return py.Py_IsInitialized() && !(py.Py_IsFinalizing && py.Py_IsFinalizing());
-}
-
 #define BEGIN(fn, mask)                                                          \
     Instance *I = as_instance(c);                                                \
     fmi2Status st_;                                                              \
     if (!I) return fmi2Error;                                                    \
-    if (!python_alive()) {                                                       \
+    if (!sbc_python_alive()) {                                                       \
         logf_(I, fmi2Error, "%s: the Python interpreter is shutting down", fn);  \
         return fmi2Error;                                                        \
     }                                                                            \
     if ((st_ = allowed(I, fn, mask)) != fmi2OK) return st_;
 
-/* ------------------------------------------------------------ Python loading */
-static void *resolve(void *h, const char *name, char *err, size_t n) {
-    void *p = dlsym(h, name);
-    if (!p && err[0] == '\0') snprintf(err, n, "libpython has no symbol %s", name);
-    return p;
-}
-
-static int load_helpers(char *err, size_t n) {
-    PyObject *mod, *dict, *code, *res, *builtins;
-    mod = py.PyImport_AddModule("_sbcontrol_fmi2_native"); /* borrowed; shared by reloads */
-    if (!mod) goto fail;
-    dict = py.PyModule_GetDict(mod);
-    if (!py.PyDict_GetItemString(dict, "load")) {
-        builtins = py.PyImport_ImportModule("builtins");
-        if (!builtins || py.PyDict_SetItemString(dict, "__builtins__", builtins) != 0) goto fail;
-        py.Py_DecRef(builtins);
-        code = py.Py_CompileString(HELPER_SOURCE, "<sbcontrol fmi2_cs helpers>", PY_FILE_INPUT);
-        if (!code) goto fail;
-        res = py.PyEval_EvalCode(code, dict, dict);
-        py.Py_DecRef(code);
-        if (!res) goto fail;
-        py.Py_DecRef(res);
-    }
-    h_describe = py.PyDict_GetItemString(dict, "describe");
-    h_load = py.PyDict_GetItemString(dict, "load");
-    h_format = py.PyDict_GetItemString(dict, "format_exception");
-    h_add_site = py.PyDict_GetItemString(dict, "add_site_dirs");
-    if (!h_describe || !h_load || !h_format || !h_add_site) goto fail;
-    py.Py_IncRef(h_describe);
-    py.Py_IncRef(h_load);
-    py.Py_IncRef(h_format);
-    py.Py_IncRef(h_add_site);
-    return 0;
-fail:
-    if (py.PyErr_Occurred()) py.PyErr_Clear();
-    snprintf(err, n, "cannot set up the Python helpers of the native FMU binary");
-    return -1;
-}
-
-/* make the Python C API usable: 0 or -1 with err */
-static int ensure_python(char *err, size_t n) {
-    void *h = NULL;
-    int rc = -1, i;
-    PyGILState_STATE g;
-    pthread_mutex_lock(&g_lock);
-    if (g_ready) {
-        pthread_mutex_unlock(&g_lock);
-        return 0;
-    }
-    err[0] = '\0';
-    if (dlsym(RTLD_DEFAULT, "Py_IsInitialized") && dlsym(RTLD_DEFAULT, "PyGILState_Ensure")) {
-        h = RTLD_DEFAULT;
-    } else {
-        const char *cands[3];
-        cands[0] = getenv("SBCONTROL_LIBPYTHON");
-        cands[1] = SBC_LIBPYTHON;
-        cands[2] = SBC_LIBPYTHON_SONAME;
-        for (i = 0; i < 3 && !h; i++)
-            if (cands[i] && cands[i][0]) h = dlopen(cands[i], RTLD_NOW | RTLD_GLOBAL);
-        if (!h) {
-            snprintf(err, n, "cannot load libpython (tried $SBCONTROL_LIBPYTHON, '%s', '%s'): %s",
-                     SBC_LIBPYTHON, SBC_LIBPYTHON_SONAME, dlerror());
-            goto out;
-        }
-    }
-#define SYM(name) (*(void **)&py.name = resolve(h, #name, err, n))
-    SYM(Py_IsInitialized); SYM(Py_InitializeEx); SYM(PyEval_SaveThread);
-    SYM(PyGILState_Ensure); SYM(PyGILState_Release); SYM(Py_IncRef); SYM(Py_DecRef);
-    SYM(PyErr_Occurred); SYM(PyErr_Fetch); SYM(PyErr_NormalizeException); SYM(PyErr_Clear);
-    SYM(PyImport_ImportModule); SYM(PyImport_AddModule); SYM(PyModule_GetDict);
-    SYM(PyObject_GetAttrString); SYM(PyObject_HasAttrString); SYM(PyObject_Call);
-    SYM(PyObject_CallMethodObjArgs); SYM(PyObject_CallFunctionObjArgs); SYM(PyObject_Str);
-    SYM(PyObject_IsTrue); SYM(PyUnicode_FromString); SYM(PyUnicode_InternFromString);
-    SYM(PyUnicode_AsUTF8AndSize); SYM(PyFloat_FromDouble); SYM(PyFloat_AsDouble);
-    SYM(PyLong_FromLong); SYM(PyLong_FromUnsignedLong); SYM(PyLong_AsLong); SYM(PyNumber_Index);
-    SYM(PyList_New); SYM(PyList_SetItem); SYM(PySequence_Size); SYM(PySequence_GetItem);
-    SYM(PySequence_DelSlice); SYM(PyTuple_New); SYM(PyDict_New); SYM(PyDict_SetItemString);
-    SYM(PyDict_GetItemString); SYM(PyBytes_FromStringAndSize); SYM(PyBytes_AsStringAndSize);
-    SYM(PyMemoryView_FromMemory); SYM(Py_CompileString); SYM(PyEval_EvalCode);
-#undef SYM
-    py.None = dlsym(h, "_Py_NoneStruct");
-    py.True = dlsym(h, "_Py_TrueStruct");
-    py.False = dlsym(h, "_Py_FalseStruct");
-    *(void **)&py.Py_IsFinalizing = dlsym(h, "Py_IsFinalizing");
-    if (!py.Py_IsFinalizing) *(void **)&py.Py_IsFinalizing = dlsym(h, "_Py_IsFinalizing");
-    *(void **)&py.Py_SetPythonHome = dlsym(h, "Py_SetPythonHome");
-    *(void **)&py.Py_DecodeLocale = dlsym(h, "Py_DecodeLocale");
-    if (err[0]) goto out;
-    if (!py.None || !py.True || !py.False) {
-        snprintf(err, n, "libpython has no _Py_NoneStruct/_Py_TrueStruct/_Py_FalseStruct");
-        goto out;
-    }
-    if (!py.Py_IsInitialized()) {
-        const char *home = getenv("PYTHONHOME");
-        if ((!home || !home[0]) && SBC_PYTHONHOME[0] && py.Py_SetPythonHome && py.Py_DecodeLocale) {
-            wchar_t *w = py.Py_DecodeLocale(SBC_PYTHONHOME, NULL); /* kept: Python keeps the pointer */
-            if (w) py.Py_SetPythonHome(w);
-        }
-        py.Py_InitializeEx(0); /* no signal handlers: they belong to the host */
-        if (!py.Py_IsInitialized()) {
-            snprintf(err, n, "Py_InitializeEx failed");
-            goto out;
-        }
-        g_owned = 1;
-        (void)py.PyEval_SaveThread(); /* release the GIL; calls take it with PyGILState_Ensure */
-    }
-    g = py.PyGILState_Ensure();
-    rc = load_helpers(err, n);
-    for (i = 0; rc == 0 && i < N_COUNT; i++)
-        if (!(names[i] = py.PyUnicode_InternFromString(method_names[i]))) rc = -1;
-    if (rc == 0 && g_owned && SBC_SITE_DIRS[0]) {
-        PyObject *dirs = py.PyUnicode_FromString(SBC_SITE_DIRS), *r = NULL;
-        if (dirs) r = py.PyObject_CallFunctionObjArgs(h_add_site, dirs, NULL);
-        if (!r) py.PyErr_Clear();
-        if (r) py.Py_DecRef(r);
-        if (dirs) py.Py_DecRef(dirs);
-    }
-    if (py.PyErr_Occurred()) py.PyErr_Clear();
-    py.PyGILState_Release(g);
-    if (rc == 0) g_ready = 1;
-out:
-    pthread_mutex_unlock(&g_lock);
-    return rc;
-}
-
-/* ------------------------------------------------------ Python call plumbing */
-static char *utf8_copy(PyObject *o) {
-    Py_ssize_t n = 0;
-    const char *s;
-    PyObject *str;
-    char *out;
-    if (!o) return dupstr("");
-    str = py.PyObject_Str(o);
-    if (!str) {
-        py.PyErr_Clear();
-        return dupstr("(unprintable)");
-    }
-    s = py.PyUnicode_AsUTF8AndSize(str, &n);
-    if (!s) {
-        py.PyErr_Clear();
-        py.Py_DecRef(str);
-        return dupstr("(undecodable)");
-    }
-    out = malloc((size_t)n + 1);
-    if (out) {
-        memcpy(out, s, (size_t)n);
-        out[n] = '\0';
-    }
-    py.Py_DecRef(str);
-    return out;
-}
-
-/* forward the slave's queued LogMsg objects to the host (GIL held) */
-static void drain_log(Instance *I) {
-    Py_ssize_t n, i;
-    if (!I->queue) return;
-    n = py.PySequence_Size(I->queue);
-    if (n <= 0) {
-        if (n < 0) py.PyErr_Clear();
-        return;
-    }
-    for (i = 0; i < n; i++) {
-        PyObject *item = py.PySequence_GetItem(I->queue, i), *st, *cat, *msg, *idx;
-        long status = fmi2OK;
-        char *ctext = NULL, *mtext;
-        if (!item) {
-            py.PyErr_Clear();
-            continue;
-        }
-        st = py.PyObject_GetAttrString(item, "status");
-        idx = st ? py.PyNumber_Index(st) : NULL;
-        if (idx) status = py.PyLong_AsLong(idx);
-        if (py.PyErr_Occurred()) py.PyErr_Clear();
-        cat = py.PyObject_GetAttrString(item, "category");
-        if (!cat) py.PyErr_Clear();
-        else if (cat != py.None) ctext = utf8_copy(cat);
-        msg = py.PyObject_GetAttrString(item, "msg");
-        if (!msg) py.PyErr_Clear();
-        mtext = utf8_copy(msg);
-        if (status < fmi2OK || status > fmi2Pending) status = fmi2Error;
-        if (status != fmi2OK || category_enabled(I, ctext))
-            emit(I->logger, I->env, I->name, (fmi2Status)status,
-                 ctext ? ctext : status_category((fmi2Status)status), mtext ? mtext : "");
-        free(ctext);
-        free(mtext);
-        if (st) py.Py_DecRef(st);
-        if (idx) py.Py_DecRef(idx);
-        if (cat) py.Py_DecRef(cat);
-        if (msg) py.Py_DecRef(msg);
-        py.Py_DecRef(item);
-    }
-    if (py.PySequence_DelSlice(I->queue, 0, n) != 0) py.PyErr_Clear();
-}
-
-/* log the pending Python exception (fetched) with its traceback; GIL held */
-static void log_exception(const Instance *I, const char *fn, PyObject *t, PyObject *v,
-                          PyObject *tb) {
-    char *text = NULL;
-    if (t) {
-        PyObject *s;
-        py.PyErr_NormalizeException(&t, &v, &tb);
-        s = py.PyObject_CallFunctionObjArgs(h_format, t, v ? v : py.None, tb ? tb : py.None, NULL);
-        if (s) {
-            text = utf8_copy(s);
-            py.Py_DecRef(s);
-        } else {
-            py.PyErr_Clear();
-            text = utf8_copy(v);
-        }
-    }
-    logf_(I, fmi2Error, "%s: Python exception (fmi2Error):\n%s", fn, text ? text : "unknown");
-    free(text);
-    if (t) py.Py_DecRef(t);
-    if (v) py.Py_DecRef(v);
-    if (tb) py.Py_DecRef(tb);
-}
-
-enum { R_PLAIN, R_DOSTEP, R_VALUE }; /* R_VALUE: the result is data, not a status */
-
-/* map a method result (new reference or NULL) to a status, drain the log; GIL held */
-static fmi2Status finish(Instance *I, const char *fn, PyObject *res, int kind) {
-    fmi2Status s = fmi2OK;
-    PyObject *t = NULL, *v = NULL, *tb = NULL;
-    if (!res) py.PyErr_Fetch(&t, &v, &tb);
-    drain_log(I);
-    if (!res) {
-        log_exception(I, fn, t, v, tb);
-        return fmi2Error;
-    }
-    if (kind == R_VALUE) {
-        s = fmi2OK;
-    } else if (res == py.None || res == py.True) {
-        s = fmi2OK;
-    } else if (res == py.False) {
-        s = kind == R_DOSTEP ? fmi2Discard : fmi2OK;
-    } else {
-        PyObject *idx = py.PyNumber_Index(res);
-        if (idx) {
-            long code = py.PyLong_AsLong(idx);
-            py.Py_DecRef(idx);
-            if (py.PyErr_Occurred()) py.PyErr_Clear();
-            if (code >= fmi2OK && code <= fmi2Fatal) {
-                s = (fmi2Status)code;
-            } else {
-                logf_(I, fmi2Error, "%s: the slave returned %ld, not an fmi2Status 0..4", fn, code);
-                s = fmi2Error;
-            }
-        } else {
-            py.PyErr_Clear();
-            if (kind == R_DOSTEP) {
-                int truth = py.PyObject_IsTrue(res);
-                if (truth < 0) {
-                    py.PyErr_Clear();
-                    logf_(I, fmi2Error, "%s: result has no truth value", fn);
-                    s = fmi2Error;
-                } else {
-                    s = truth ? fmi2OK : fmi2Discard;
-                }
-            }
-        }
-    }
-    py.Py_DecRef(res);
-    return s;
-}
-
-static fmi2Status call0(Instance *I, const char *fn, int name) {
-    PyGILState_STATE g = py.PyGILState_Ensure();
-    PyObject *res = py.PyObject_CallMethodObjArgs(I->obj, names[name], NULL);
-    fmi2Status s = finish(I, fn, res, R_PLAIN);
-    py.PyGILState_Release(g);
-    return s;
-}
-
-/* ------------------------------------------------------------ URI decoding */
-static int hexval(int ch) {
-    if (ch >= '0' && ch <= '9') return ch - '0';
-    if (ch >= 'a' && ch <= 'f') return ch - 'a' + 10;
-    if (ch >= 'A' && ch <= 'F') return ch - 'A' + 10;
-    return -1;
-}
-
-/* RFC 8089 file URI -> absolute path (malloc'ed, no trailing '/'); NULL + why */
-static char *uri_to_path(const char *uri, const char **why) {
-    const char *p, *end;
-    char *out, *q;
-    if (!uri || !uri[0]) {
-        *why = "fmuResourceLocation is empty";
-        return NULL;
-    }
-    if (strncasecmp(uri, "file:", 5) != 0) {
-        *why = "fmuResourceLocation is not a file: URI";
-        return NULL;
-    }
-    p = uri + 5;
-    if (p[0] == '/' && p[1] == '/') {
-        const char *auth = p + 2, *slash = strchr(auth, '/');
-        size_t alen = slash ? (size_t)(slash - auth) : strlen(auth);
-        if (!(alen == 0 || (alen == 9 && strncasecmp(auth, "localhost", 9) == 0))) {
-            *why = "fmuResourceLocation names a remote host (only file:///path, "
-                   "file:/path and file://localhost/path are supported)";
-            return NULL;
-        }
-        if (!slash) {
-            *why = "fmuResourceLocation has no path";
-            return NULL;
-        }
-        p = slash;
-    }
-    if (p[0] != '/') {
-        *why = "fmuResourceLocation is not an absolute file URI";
-        return NULL;
-    }
-    end = p + strcspn(p, "?#");
-    out = malloc((size_t)(end - p) + 2);
-    if (!out) {
-        *why = "out of memory";
-        return NULL;
-    }
-    for (q = out; p < end; p++) {
-        if (*p == '%') {
-            int hi = p + 1 < end ? hexval((unsigned char)p[1]) : -1;
-            int lo = p + 2 < end ? hexval((unsigned char)p[2]) : -1;
-            if (hi < 0 || lo < 0 || (hi == 0 && lo == 0)) {
-                free(out);
-                *why = "fmuResourceLocation has an invalid percent escape";
-                return NULL;
-            }
-            *q++ = (char)(hi * 16 + lo);
-            p += 2;
-        } else {
-            *q++ = *p;
-        }
-    }
-    *q = '\0';
-    while (q - out > 1 && q[-1] == '/') *--q = '\0';
-    return out;
-}
-
-static char *read_first_line(const char *path) {
-    FILE *f = fopen(path, "r");
-    char buf[1024];
-    size_t n;
-    if (!f) return NULL;
-    if (!fgets(buf, sizeof buf, f)) buf[0] = '\0';
-    fclose(f);
-    n = strcspn(buf, "\r\n");
-    buf[n] = '\0';
-    while (n > 0 && (buf[n - 1] == ' ' || buf[n - 1] == '\t')) buf[--n] = '\0';
-    return dupstr(buf);
-}
 
 /* ------------------------------------------------------ instance lifecycle */
 static void free_vars(Instance *I) {
@@ -865,89 +283,52 @@ static void free_vars(Instance *I) {
     }
 }
 
-/* variable table and categories from describe()'s result; GIL held; 0 or -1 */
-static int take_description(Instance *I, PyObject *desc, const char *guid, char *err, size_t n) {
-    PyObject *g = py.PySequence_GetItem(desc, 0), *cs = py.PySequence_GetItem(desc, 1);
-    PyObject *rows = py.PySequence_GetItem(desc, 2), *cats = py.PySequence_GetItem(desc, 3);
-    Py_ssize_t nrows, i, ncat;
+/* describe2() = (guid, rows, categories, has CoSimulation); GIL held; 0 or -1 */
+static int take_description(void *inst, PyObject *desc, const char *guid, char *err, size_t n) {
+    Instance *I = inst;
+    PyObject *g = py.PySequence_GetItem(desc, 0), *rows = py.PySequence_GetItem(desc, 1);
+    PyObject *cats = py.PySequence_GetItem(desc, 2), *cs = py.PySequence_GetItem(desc, 3);
+    SbcRow *r = NULL;
+    long nrows = -1, i;
     int rc = -1, t;
     size_t maxvr[T_COUNT] = {0, 0, 0, 0};
-    int used[T_COUNT] = {0, 0, 0, 0};
-    char *md_guid = NULL;
     if (!g || !cs || !rows || !cats) goto done;
-    md_guid = utf8_copy(g);
-    if (!md_guid || !guid || strcmp(md_guid, guid) != 0) {
-        snprintf(err, n, "fmuGUID '%s' does not match the modelDescription's guid '%s'",
-                 guid ? guid : "(null)", md_guid ? md_guid : "?");
-        goto done;
-    }
-    I->guid_hash = fnv1a(guid, strlen(guid));
+    if (sbc_take_identity(&I->s, g, cats, guid, "fmuGUID", err, n) != 0) goto done;
     if (py.PyObject_IsTrue(cs) != 1) {
         snprintf(err, n, "the modelDescription declares no CoSimulation interface");
         goto done;
     }
-    nrows = py.PySequence_Size(rows);
-    if (nrows < 0) goto done;
+    if ((nrows = sbc_rows(rows, &r)) < 0) goto done;
     for (i = 0; i < nrows; i++) { /* pass 1: sizes */
-        PyObject *r = py.PySequence_GetItem(rows, i), *a, *b;
-        long vr, ty;
-        if (!r) goto done;
-        a = py.PySequence_GetItem(r, 0);
-        b = py.PySequence_GetItem(r, 1);
-        vr = a ? py.PyLong_AsLong(a) : -1;
-        ty = b ? py.PyLong_AsLong(b) : -1;
-        if (a) py.Py_DecRef(a);
-        if (b) py.Py_DecRef(b);
-        py.Py_DecRef(r);
-        if (vr < 0 || vr > (1L << 22) || ty < 0 || ty >= T_COUNT) {
-            snprintf(err, n, "unsupported valueReference %ld or type %ld in modelDescription", vr, ty);
+        if (r[i].type < 0 || r[i].type >= T_COUNT) {
+            snprintf(err, n, "unsupported type %ld in modelDescription", r[i].type);
             goto done;
         }
-        used[ty] = 1;
-        if ((size_t)vr + 1 > maxvr[ty]) maxvr[ty] = (size_t)vr + 1;
+        if ((size_t)r[i].vr + 1 > maxvr[r[i].type]) maxvr[r[i].type] = (size_t)r[i].vr + 1;
     }
     for (t = 0; t < T_COUNT; t++) {
-        if (!used[t]) continue;
-        I->vars[t] = calloc(maxvr[t], sizeof(VarInfo));
-        if (!I->vars[t]) goto done;
+        if (!maxvr[t]) continue;
+        if (!(I->vars[t] = calloc(maxvr[t], sizeof(VarInfo)))) goto done;
         I->nvars[t] = maxvr[t];
     }
     for (i = 0; i < nrows; i++) { /* pass 2: fill */
-        PyObject *r = py.PySequence_GetItem(rows, i), *f[6];
-        long v[5];
-        int k;
-        VarInfo *vi;
-        if (!r) goto done;
-        for (k = 0; k < 6; k++) f[k] = py.PySequence_GetItem(r, k);
-        for (k = 0; k < 5; k++) v[k] = f[k] ? py.PyLong_AsLong(f[k]) : 0;
-        vi = &I->vars[v[1]][v[0]];
+        VarInfo *vi = &I->vars[r[i].type][r[i].vr];
         if (!vi->defined) {
             vi->defined = 1;
-            vi->causality = (unsigned char)v[2];
-            vi->variability = (unsigned char)v[3];
-            vi->name = utf8_copy(f[5]);
-        } else if (v[2] == C_INPUT || v[2] == C_PARAMETER) { /* alias: settable if any is */
-            vi->causality = (unsigned char)v[2];
-            vi->variability = (unsigned char)v[3];
+            vi->causality = (unsigned char)r[i].causality;
+            vi->variability = (unsigned char)r[i].variability;
+            vi->name = r[i].name;
+            r[i].name = NULL;
+        } else if (r[i].causality == C_INPUT || r[i].causality == C_PARAMETER) {
+            vi->causality = (unsigned char)r[i].causality; /* alias: settable if any is */
+            vi->variability = (unsigned char)r[i].variability;
         }
-        for (k = 0; k < 6; k++)
-            if (f[k]) py.Py_DecRef(f[k]);
-        py.Py_DecRef(r);
     }
-    ncat = py.PySequence_Size(cats);
-    for (i = 0; i < ncat && I->ncats < MAX_CATEGORIES; i++) {
-        PyObject *cname = py.PySequence_GetItem(cats, i);
-        if (!cname) break;
-        I->cats[I->ncats] = utf8_copy(cname);
-        I->cat_on[I->ncats] = 1;
-        if (I->cats[I->ncats]) I->ncats++;
-        py.Py_DecRef(cname);
-    }
-    rc = py.PyErr_Occurred() ? -1 : 0;
+    rc = 0;
 done:
     if (rc != 0 && err[0] == '\0') snprintf(err, n, "cannot read the modelDescription's variables");
     if (py.PyErr_Occurred()) py.PyErr_Clear();
-    free(md_guid);
+    sbc_free_rows(r, nrows);
     if (g) py.Py_DecRef(g);
     if (cs) py.Py_DecRef(cs);
     if (rows) py.Py_DecRef(rows);
@@ -955,53 +336,22 @@ done:
     return rc;
 }
 
-/* a new Python slave object (cls(instance_name=, resources=, visible=)); GIL held */
-static PyObject *make_slave(Instance *I, const char *fn) {
-    PyObject *args = py.PyTuple_New(0), *kw = py.PyDict_New(), *a, *b, *res = NULL;
-    a = py.PyUnicode_FromString(I->name);
-    b = py.PyUnicode_FromString(I->resources);
-    if (args && kw && a && b && py.PyDict_SetItemString(kw, "instance_name", a) == 0 &&
-        py.PyDict_SetItemString(kw, "resources", b) == 0 &&
-        py.PyDict_SetItemString(kw, "visible", I->visible ? py.True : py.False) == 0)
-        res = py.PyObject_Call(I->cls, args, kw);
-    if (a) py.Py_DecRef(a);
-    if (b) py.Py_DecRef(b);
-    if (args) py.Py_DecRef(args);
-    if (kw) py.Py_DecRef(kw);
-    if (!res) {
-        PyObject *t = NULL, *v = NULL, *tb = NULL;
-        py.PyErr_Fetch(&t, &v, &tb);
-        log_exception(I, fn, t, v, tb);
-    }
-    return res;
-}
-
-/* install obj as the instance's slave (steals obj); GIL held */
-static void adopt_slave(Instance *I, PyObject *obj) {
-    PyObject *old = I->obj, *oldq = I->queue, *q;
+/* the slave object was (re)installed: fast protocol, phase, clock; GIL held */
+static void adopted(Instance *I) {
     int k;
-    I->obj = obj;
-    q = py.PyObject_CallMethodObjArgs(obj, names[N_GETQ], NULL);
-    if (!q) py.PyErr_Clear();
-    I->queue = q;
     for (k = 0; k < 2; k++) {
-        I->fast_get[k] = py.PyObject_HasAttrString(obj, method_names[N_FGET0 + k]);
-        I->fast_set[k] = py.PyObject_HasAttrString(obj, method_names[N_FSET0 + k]);
+        I->fast_get[k] = py.PyObject_HasAttrString(I->s.obj, method_names[N_FGET0 + k]);
+        I->fast_set[k] = py.PyObject_HasAttrString(I->s.obj, method_names[N_FSET0 + k]);
     }
     I->phase = PH_INSTANTIATED;
     I->terminated = I->gave_up = 0;
     I->last_step = fmi2OK;
     I->time = I->last_ok = 0.0;
-    if (oldq) py.Py_DecRef(oldq);
-    if (old) py.Py_DecRef(old);
 }
 
 static void free_instance_memory(Instance *I) {
-    int i;
     free_vars(I);
-    for (i = 0; i < I->ncats; i++) free(I->cats[i]);
-    free(I->name);
-    free(I->resources);
+    sbc_free_memory(&I->s);
     I->magic = 0;
     free(I);
 }
@@ -1010,121 +360,62 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, 
                                      fmi2String fmuResourceLocation,
                                      const fmi2CallbackFunctions *functions, fmi2Boolean visible,
                                      fmi2Boolean loggingOn) {
-    fmi2CallbackLogger logger = functions ? functions->logger : NULL;
-    fmi2ComponentEnvironment env = functions ? functions->componentEnvironment : NULL;
-    const char *name = instanceName ? instanceName : "";
+    SbcSlave pre; /* logs before the instance exists */
     const char *why = NULL;
-    char err[1024], *path = NULL, *modfile = NULL, *module = NULL, *txt;
-    struct stat sb;
+    char err[1024], *path = NULL, *module = NULL;
     Instance *I = NULL;
     PyGILState_STATE g;
-    PyObject *res = NULL, *desc = NULL, *cls = NULL, *obj = NULL, *a, *b;
+    int rc;
+    memset(&pre, 0, sizeof pre);
+    pre.name = (char *)(instanceName ? instanceName : "");
+    pre.logger = functions ? (void *)functions->logger : NULL;
+    pre.env = functions ? functions->componentEnvironment : NULL;
+    pre.emit = emit2;
+    pre.fmi = 2;
     err[0] = '\0';
     if (!instanceName || !instanceName[0]) {
-        emit(logger, env, name, fmi2Error, "logStatusError",
-             "fmi2Instantiate: instanceName must be a non-empty string");
-        return NULL;
-    }
-    if (fmuType != fmi2CoSimulation) {
-        emit(logger, env, name, fmi2Error, "logStatusError",
-             "fmi2Instantiate: this FMU supports fmi2CoSimulation only (fmuType is not "
-             "fmi2CoSimulation)");
-        return NULL;
-    }
-    path = uri_to_path(fmuResourceLocation, &why);
-    if (!path) {
+        snprintf(err, sizeof err, "fmi2Instantiate: instanceName must be a non-empty string");
+    } else if (fmuType != fmi2CoSimulation) {
+        snprintf(err, sizeof err, "fmi2Instantiate: this FMU supports fmi2CoSimulation only "
+                 "(fmuType is not fmi2CoSimulation)");
+    } else if (!(path = sbc_uri_to_path(fmuResourceLocation, &why))) {
         snprintf(err, sizeof err, "fmi2Instantiate: %s: '%s'", why,
                  fmuResourceLocation ? fmuResourceLocation : "(null)");
-        emit(logger, env, name, fmi2Error, "logStatusError", err);
+    } else if ((module = sbc_slave_module(path, "fmi2Instantiate", err, sizeof err)) != NULL &&
+               sbc_ensure_python(method_names, N_COUNT, names, err, sizeof err) == 0 &&
+               (I = calloc(1, sizeof *I)) == NULL) {
+        snprintf(err, sizeof err, "fmi2Instantiate: out of memory");
+    }
+    if (!I) {
+        sbc_log(&pre, fmi2Error, "%s", err[0] ? err : "fmi2Instantiate: failed");
+        free(path);
+        free(module);
         return NULL;
     }
-    if (stat(path, &sb) != 0 || !S_ISDIR(sb.st_mode)) {
-        snprintf(err, sizeof err, "fmi2Instantiate: the resources folder '%s' (from '%s') does "
-                 "not exist", path, fmuResourceLocation);
-        goto fail_early;
-    }
-    modfile = malloc(strlen(path) + 32);
-    if (!modfile) goto fail_early;
-    sprintf(modfile, "%s/slavemodule.txt", path);
-    module = read_first_line(modfile);
-    if (!module || !module[0]) {
-        snprintf(err, sizeof err, "fmi2Instantiate: cannot read the slave module name from '%s'",
-                 modfile);
-        goto fail_early;
-    }
-    if (ensure_python(err, sizeof err) != 0) goto fail_early;
-    I = calloc(1, sizeof *I);
-    if (!I) goto fail_early;
     I->magic = INSTANCE_MAGIC;
-    I->name = dupstr(name);
-    I->resources = path;
-    path = NULL;
-    I->logger = logger;
-    I->env = env;
-    I->logging_on = loggingOn != fmi2False;
-    I->visible = visible != fmi2False;
+    I->s = pre;
+    I->s.name = sbc_dupstr(pre.name);
+    I->s.resources = path;
+    I->s.logging_on = loggingOn != fmi2False;
+    I->s.visible = visible != fmi2False;
     g = py.PyGILState_Ensure();
-    a = py.PyUnicode_FromString(I->resources);
-    b = py.PyUnicode_FromString(module);
-    if (a) desc = py.PyObject_CallFunctionObjArgs(h_describe, a, NULL);
-    if (!desc) {
-        PyObject *t = NULL, *v = NULL, *tb = NULL;
-        py.PyErr_Fetch(&t, &v, &tb);
-        log_exception(I, "fmi2Instantiate (reading the modelDescription.xml)", t, v, tb);
-    } else if (take_description(I, desc, fmuGUID, err, sizeof err) != 0) {
-        logf_(I, fmi2Error, "fmi2Instantiate: %s", err);
-    } else if (a && b && !(cls = py.PyObject_CallFunctionObjArgs(h_load, a, b, NULL))) {
-        PyObject *t = NULL, *v = NULL, *tb = NULL;
-        py.PyErr_Fetch(&t, &v, &tb);
-        log_exception(I, "fmi2Instantiate (importing the slave module)", t, v, tb);
-    } else if (cls) {
-        I->cls = cls;
-        obj = make_slave(I, "fmi2Instantiate (constructing the slave)");
-        if (obj) adopt_slave(I, obj);
-    }
-    if (py.PyErr_Occurred()) py.PyErr_Clear();
-    if (I->obj) drain_log(I);
-    if (desc) py.Py_DecRef(desc);
-    if (a) py.Py_DecRef(a);
-    if (b) py.Py_DecRef(b);
-    res = I->obj;
-    if (!res && I->cls) {
-        py.Py_DecRef(I->cls);
-        I->cls = NULL;
-    }
+    rc = sbc_open(&I->s, "fmi2Instantiate", sbc_h_describe2,
+                  "^class\\s+(\\w+)\\s*\\(\\s*Fmi2Slave\\s*\\)\\s*:", module, fmuGUID,
+                  take_description, I);
+    if (rc == 0) adopted(I);
     py.PyGILState_Release(g);
-    free(modfile);
     free(module);
-    if (!res) {
+    if (rc != 0) {
         free_instance_memory(I);
         return NULL;
     }
     return I;
-fail_early:
-    txt = err[0] ? err : "fmi2Instantiate: out of memory";
-    emit(logger, env, name, fmi2Error, "logStatusError", txt);
-    free(path);
-    free(modfile);
-    free(module);
-    return NULL;
 }
 
 EXPORT void fmi2FreeInstance(fmi2Component c) {
     Instance *I = as_instance(c);
-    PyGILState_STATE g;
     if (!I) return;
-    if (!python_alive()) { /* host's interpreter is gone or going: leave its objects alone */
-        free_instance_memory(I);
-        return;
-    }
-    g = py.PyGILState_Ensure();
-    drain_log(I);
-    if (I->str_hold) py.Py_DecRef(I->str_hold);
-    if (I->queue) py.Py_DecRef(I->queue);
-    if (I->obj) py.Py_DecRef(I->obj);
-    if (I->cls) py.Py_DecRef(I->cls);
-    if (py.PyErr_Occurred()) py.PyErr_Clear();
-    py.PyGILState_Release(g);
+    sbc_release(&I->s);
     free_instance_memory(I);
 }
 
@@ -1133,34 +424,10 @@ EXPORT const char *fmi2GetVersion(void) { return "2.0"; }
 
 EXPORT fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nCategories,
                                       const fmi2String categories[]) {
-    size_t k;
-    int i, found;
-    fmi2Status s = fmi2OK;
     BEGIN("fmi2SetDebugLogging", PH_ANY_BUT_FATAL);
-    I->logging_on = loggingOn != fmi2False;
-    if (nCategories == 0) {
-        for (i = 0; i < I->ncats; i++) I->cat_on[i] = I->logging_on;
-        return fmi2OK;
-    }
-    if (!categories) {
-        logf_(I, fmi2Error, "fmi2SetDebugLogging: categories is NULL");
-        return settle(I, fmi2Error);
-    }
-    for (k = 0; k < nCategories; k++) {
-        found = 0;
-        for (i = 0; i < I->ncats; i++)
-            if (categories[k] && strcmp(categories[k], I->cats[i]) == 0) {
-                I->cat_on[i] = loggingOn != fmi2False;
-                found = 1;
-            }
-        if (!found) {
-            logf_(I, fmi2Warning, "fmi2SetDebugLogging: unknown log category '%s' ignored",
-                  categories[k] ? categories[k] : "(null)");
-            s = fmi2Warning;
-        }
-    }
-    if (loggingOn) I->logging_on = 1;
-    return s;
+    return settle(I, (fmi2Status)sbc_set_debug_logging(&I->s, "fmi2SetDebugLogging",
+                                                       loggingOn != fmi2False, nCategories,
+                                                       categories));
 }
 
 EXPORT fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined,
@@ -1179,7 +446,7 @@ EXPORT fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefi
     a = py.PyFloat_FromDouble(startTime);
     b = stopTimeDefined ? py.PyFloat_FromDouble(stopTime) : (py.Py_IncRef(py.None), py.None);
     t = toleranceDefined ? py.PyFloat_FromDouble(tolerance) : (py.Py_IncRef(py.None), py.None);
-    if (a && b && t) res = py.PyObject_CallMethodObjArgs(I->obj, names[N_SETUP], a, b, t, NULL);
+    if (a && b && t) res = py.PyObject_CallMethodObjArgs(I->s.obj, names[N_SETUP], a, b, t, NULL);
     s = finish(I, "fmi2SetupExperiment", res, R_PLAIN);
     if (a) py.Py_DecRef(a);
     if (b) py.Py_DecRef(b);
@@ -1222,8 +489,11 @@ EXPORT fmi2Status fmi2Reset(fmi2Component c) {
     BEGIN("fmi2Reset", PH_ANY_BUT_FATAL);
     g = py.PyGILState_Ensure();
     drain_log(I);
-    obj = make_slave(I, "fmi2Reset (constructing a new slave)");
-    if (obj) adopt_slave(I, obj); /* the old slave is released only after the new one exists */
+    obj = sbc_make_slave(&I->s, "fmi2Reset (constructing a new slave)");
+    if (obj) { /* the old slave is released only after the new one exists */
+        sbc_adopt(&I->s, obj);
+        adopted(I);
+    }
     drain_log(I);
     py.PyGILState_Release(g);
     return obj ? fmi2OK : settle(I, fmi2Error);
@@ -1265,54 +535,11 @@ static fmi2Status check_refs(Instance *I, const char *fn, int type, const fmi2Va
     return fmi2OK;
 }
 
-static PyObject *vr_list(const fmi2ValueReference vr[], size_t nvr) {
-    PyObject *l = py.PyList_New((Py_ssize_t)nvr);
-    size_t i;
-    if (!l) return NULL;
-    for (i = 0; i < nvr; i++) {
-        PyObject *x = py.PyLong_FromUnsignedLong(vr[i]);
-        if (!x || py.PyList_SetItem(l, (Py_ssize_t)i, x) != 0) {
-            py.Py_DecRef(l);
-            return NULL;
-        }
-    }
-    return l;
-}
-
-/* drop a memoryview handed to the slave; -1 if the slave still exports it.  A view
- * only we reference dies with our reference (ob_refcnt is the first field of every
- * object in the non-free-threaded CPython ABI); one the slave kept is released. */
-static int release_view(Instance *I, const char *fn, PyObject *mv) {
-    PyObject *r;
-    if (*(const Py_ssize_t *)mv == 1) {
-        py.Py_DecRef(mv);
-        return 0;
-    }
-    r = py.PyObject_CallMethodObjArgs(mv, names[N_RELEASE], NULL);
-    py.Py_DecRef(mv);
-    if (r) {
-        py.Py_DecRef(r);
-        return 0;
-    }
-    py.PyErr_Clear();
-    logf_(I, fmi2Error, "%s: the slave kept a view of the host's buffer after the call "
-                        "(fast array protocol violated)", fn);
-    return -1;
-}
-
 /* fast protocol call: method(vrs_view, values_view); GIL held */
 static fmi2Status fast_call(Instance *I, const char *fn, int name, const fmi2ValueReference vr[],
                             size_t nvr, void *values, size_t width, int writable) {
-    PyObject *mv = py.PyMemoryView_FromMemory((char *)vr, (Py_ssize_t)(nvr * sizeof *vr), PYBUF_READ);
-    PyObject *mval = py.PyMemoryView_FromMemory((char *)values, (Py_ssize_t)(nvr * width),
-                                                writable ? PYBUF_WRITE : PYBUF_READ);
-    PyObject *res = NULL;
-    fmi2Status s;
-    if (mv && mval) res = py.PyObject_CallMethodObjArgs(I->obj, names[name], mv, mval, NULL);
-    s = finish(I, fn, res, R_PLAIN);
-    if (mv && release_view(I, fn, mv) != 0) s = fmi2Error;
-    if (mval && release_view(I, fn, mval) != 0) s = fmi2Error;
-    return s;
+    return (fmi2Status)sbc_fast_call(&I->s, fn, names[name], vr, nvr * sizeof *vr, values,
+                                     nvr * width, writable);
 }
 
 static fmi2Status get_values(fmi2Component c, const char *fn, int type,
@@ -1331,8 +558,8 @@ static fmi2Status get_values(fmi2Component c, const char *fn, int type,
         py.PyGILState_Release(g);
         return settle(I, s);
     }
-    vrs = vr_list(vr, nvr);
-    if (vrs) res = py.PyObject_CallMethodObjArgs(I->obj, names[N_GET0 + type], vrs, NULL);
+    vrs = sbc_uint_list(vr, nvr);
+    if (vrs) res = py.PyObject_CallMethodObjArgs(I->s.obj, names[N_GET0 + type], vrs, NULL);
     if (vrs) py.Py_DecRef(vrs);
     if (res) {
         Py_ssize_t n = py.PySequence_Size(res);
@@ -1346,8 +573,8 @@ static fmi2Status get_values(fmi2Component c, const char *fn, int type,
             return settle(I, fmi2Error);
         }
         if (type == T_STRING) {
-            if (I->str_hold) py.Py_DecRef(I->str_hold); /* strings of the previous call */
-            I->str_hold = res;
+            if (I->s.str_hold) py.Py_DecRef(I->s.str_hold); /* strings of the previous call */
+            I->s.str_hold = res;
             py.Py_IncRef(res);
         }
         for (i = 0; i < nvr; i++) {
@@ -1401,7 +628,7 @@ static fmi2Status set_values(fmi2Component c, const char *fn, int type,
         py.PyGILState_Release(g);
         return settle(I, s);
     }
-    vrs = vr_list(vr, nvr);
+    vrs = sbc_uint_list(vr, nvr);
     if (vrs) vals = py.PyList_New((Py_ssize_t)nvr);
     for (i = 0; vals && i < nvr; i++) {
         PyObject *x;
@@ -1416,7 +643,7 @@ static fmi2Status set_values(fmi2Component c, const char *fn, int type,
             vals = NULL;
         }
     }
-    if (vrs && vals) res = py.PyObject_CallMethodObjArgs(I->obj, names[N_SET0 + type], vrs, vals, NULL);
+    if (vrs && vals) res = py.PyObject_CallMethodObjArgs(I->s.obj, names[N_SET0 + type], vrs, vals, NULL);
     if (vrs) py.Py_DecRef(vrs);
     if (vals) py.Py_DecRef(vals);
     s = finish(I, fn, res, R_PLAIN);
@@ -1479,7 +706,7 @@ EXPORT fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
         return settle(I, fmi2Error);
     }
     g = py.PyGILState_Ensure();
-    res = py.PyObject_CallMethodObjArgs(I->obj, names[N_GETSTATE], NULL);
+    res = py.PyObject_CallMethodObjArgs(I->s.obj, names[N_GETSTATE], NULL);
     if (res) py.Py_IncRef(res); /* finish() drops one reference */
     s = finish(I, "fmi2GetFMUstate", res, R_VALUE);
     if (s > fmi2Warning) {
@@ -1498,7 +725,7 @@ EXPORT fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
     if (S->bytes) py.Py_DecRef(S->bytes);
     py.PyGILState_Release(g);
     S->magic = STATE_MAGIC;
-    S->guid_hash = I->guid_hash;
+    S->guid_hash = I->s.guid_hash;
     S->py = res;
     S->bytes = NULL;
     S->time = I->time;
@@ -1516,7 +743,7 @@ static fmi2Status check_state(Instance *I, const char *fn, fmi2FMUstate st, Stat
         logf_(I, fmi2Error, "%s: not an FMU state of this binary (NULL or freed)", fn);
         return fmi2Error;
     }
-    if (S->guid_hash != I->guid_hash) {
+    if (S->guid_hash != I->s.guid_hash) {
         logf_(I, fmi2Error, "%s: the FMU state belongs to another FMU (GUID differs)", fn);
         return fmi2Error;
     }
@@ -1532,7 +759,7 @@ EXPORT fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate) {
     BEGIN("fmi2SetFMUstate", PH_ANY_BUT_FATAL);
     if ((s = check_state(I, "fmi2SetFMUstate", FMUstate, &S)) != fmi2OK) return settle(I, s);
     g = py.PyGILState_Ensure();
-    res = py.PyObject_CallMethodObjArgs(I->obj, names[N_SETSTATE], S->py, NULL);
+    res = py.PyObject_CallMethodObjArgs(I->s.obj, names[N_SETSTATE], S->py, NULL);
     s = finish(I, "fmi2SetFMUstate", res, R_PLAIN);
     py.PyGILState_Release(g);
     if (s <= fmi2Warning) {
@@ -1556,7 +783,7 @@ EXPORT fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
         logf_(I, fmi2Error, "fmi2FreeFMUstate: not an FMU state of this binary (already freed?)");
         return settle(I, fmi2Error);
     }
-    if (python_alive()) {
+    if (sbc_python_alive()) {
         g = py.PyGILState_Ensure();
         if (S->py) py.Py_DecRef(S->py);
         if (S->bytes) py.Py_DecRef(S->bytes);
@@ -1570,11 +797,12 @@ EXPORT fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
 
 #define HDR 72u
 #define SER_VERSION 1u
+#define STATE_TAG "SBCFMU2"  /* with its NUL: 8 bytes */
 
 /* the state's payload bytes (cached); GIL held; fmi2OK or error status */
 static fmi2Status state_bytes(Instance *I, const char *fn, State *S, char **data, Py_ssize_t *n) {
     if (!S->bytes) {
-        PyObject *res = py.PyObject_CallMethodObjArgs(I->obj, names[N_TOBYTES], S->py, NULL);
+        PyObject *res = py.PyObject_CallMethodObjArgs(I->s.obj, names[N_TOBYTES], S->py, NULL);
         fmi2Status s;
         if (res) py.Py_IncRef(res);
         s = finish(I, fn, res, R_VALUE);
@@ -1614,13 +842,6 @@ EXPORT fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUst
     return settle(I, s);
 }
 
-static void put32(char *p, uint32_t v) { memcpy(p, &v, 4); }
-static void put64(char *p, uint64_t v) { memcpy(p, &v, 8); }
-static void putd(char *p, double v) { memcpy(p, &v, 8); }
-static uint32_t get32(const char *p) { uint32_t v; memcpy(&v, p, 4); return v; }
-static uint64_t get64(const char *p) { uint64_t v; memcpy(&v, p, 8); return v; }
-static double getd(const char *p) { double v; memcpy(&v, p, 8); return v; }
-
 EXPORT fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate,
                                         fmi2Byte serializedState[], size_t size) {
     PyGILState_STATE g;
@@ -1644,18 +865,12 @@ EXPORT fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate,
     if (s == fmi2OK) {
         char *p = serializedState;
         memset(p, 0, HDR);
-        memcpy(p, "SBCFMU2", 8);
-        put32(p + 8, SER_VERSION);
-        put32(p + 12, HDR);
-        put64(p + 16, S->guid_hash);
-        putd(p + 24, S->time);
-        putd(p + 32, S->last_ok);
-        put32(p + 40, (uint32_t)S->phase);
-        put32(p + 44, (uint32_t)S->terminated);
-        put32(p + 48, (uint32_t)S->last_step);
-        put64(p + 56, (uint64_t)n);
-        put64(p + 64, fnv1a(data, (size_t)n));
-        memcpy(p + HDR, data, (size_t)n);
+        sbc_putd(p + 24, S->time);
+        sbc_putd(p + 32, S->last_ok);
+        sbc_put32(p + 40, (uint32_t)S->phase);
+        sbc_put32(p + 44, (uint32_t)S->terminated);
+        sbc_put32(p + 48, (uint32_t)S->last_step);
+        sbc_state_header(p, STATE_TAG, SER_VERSION, HDR, S->guid_hash, data, (size_t)n);
     }
     py.PyGILState_Release(g);
     return settle(I, s);
@@ -1670,18 +885,13 @@ EXPORT fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serial
     fmi2Status s;
     uint32_t phase, term, last;
     BEGIN("fmi2DeSerializeFMUstate", PH_ANY_BUT_FATAL);
-    if (!FMUstate || (!serializedState && size)) why = "NULL argument";
-    else if (size < HDR) why = "shorter than the header (truncated)";
-    else if (memcmp(p, "SBCFMU2", 8) != 0) why = "not an sbcontrol FMI 2 state (magic)";
-    else if (get32(p + 8) != SER_VERSION || get32(p + 12) != HDR) why = "unsupported format version";
-    else if (get64(p + 16) != I->guid_hash) why = "state of another FMU (GUID differs)";
-    else if (get64(p + 56) != (uint64_t)(size - HDR)) why = "payload size does not match (truncated or padded)";
-    else if (get64(p + 64) != fnv1a(p + HDR, size - HDR)) why = "checksum mismatch (corrupted)";
-    phase = size >= HDR ? get32(p + 40) : 0;
-    term = size >= HDR ? get32(p + 44) : 0;
-    last = size >= HDR ? get32(p + 48) : 0;
+    if (!FMUstate) why = "NULL argument";
+    else why = sbc_state_check(p, size, STATE_TAG, SER_VERSION, HDR, I->s.guid_hash);
+    phase = !why ? sbc_get32(p + 40) : 0;
+    term = !why ? sbc_get32(p + 44) : 0;
+    last = !why ? sbc_get32(p + 48) : 0;
     if (!why && (!(phase & PH_ANY_BUT_FATAL) || (phase & (phase - 1)) || term > 1 || last > fmi2Fatal ||
-                 !isfinite(getd(p + 24)) || !isfinite(getd(p + 32))))
+                 !isfinite(sbc_getd(p + 24)) || !isfinite(sbc_getd(p + 32))))
         why = "invalid header fields";
     if (why) {
         logf_(I, fmi2Error, "fmi2DeSerializeFMUstate: rejected %zu bytes: %s", size, why);
@@ -1689,7 +899,7 @@ EXPORT fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serial
     }
     g = py.PyGILState_Ensure();
     b = py.PyBytes_FromStringAndSize(p + HDR, (Py_ssize_t)(size - HDR));
-    if (b) res = py.PyObject_CallMethodObjArgs(I->obj, names[N_FROMBYTES], b, NULL);
+    if (b) res = py.PyObject_CallMethodObjArgs(I->s.obj, names[N_FROMBYTES], b, NULL);
     if (res) py.Py_IncRef(res);
     s = finish(I, "fmi2DeSerializeFMUstate", res, R_VALUE);
     if (s > fmi2Warning || !(S = calloc(1, sizeof *S))) {
@@ -1699,11 +909,11 @@ EXPORT fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serial
         return settle(I, s > fmi2Warning ? s : fmi2Error);
     }
     S->magic = STATE_MAGIC;
-    S->guid_hash = I->guid_hash;
+    S->guid_hash = I->s.guid_hash;
     S->py = res;
     S->bytes = b; /* the payload it was made from */
-    S->time = getd(p + 24);
-    S->last_ok = getd(p + 32);
+    S->time = sbc_getd(p + 24);
+    S->last_ok = sbc_getd(p + 32);
     S->phase = (int)phase;
     S->terminated = (int)term;
     S->last_step = (fmi2Status)last;
@@ -1765,7 +975,7 @@ EXPORT fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint
     g = py.PyGILState_Ensure();
     a = py.PyFloat_FromDouble(t);
     b = py.PyFloat_FromDouble(h);
-    if (a && b) res = py.PyObject_CallMethodObjArgs(I->obj, names[N_DOSTEP], a, b, NULL);
+    if (a && b) res = py.PyObject_CallMethodObjArgs(I->s.obj, names[N_DOSTEP], a, b, NULL);
     s = finish(I, "fmi2DoStep", res, R_DOSTEP);
     if (a) py.Py_DecRef(a);
     if (b) py.Py_DecRef(b);

@@ -1,0 +1,683 @@
+"""The native FMI 3.0 binary (fmus/native/fmi3.c) in place of pythonfmu3's.
+
+Same numbers as the stock binary (fmpy FMU3Slave loop, simulate_fmu of the
+model-exchange plant), fresh fmpy processes exit with their own status, and the
+state machine, resource paths, FMU-state bytes and Python exceptions give the
+statuses FMI 3.0 prescribes (raw C API through ctypes).
+"""
+from __future__ import annotations
+
+import ctypes as C
+import shutil
+import struct
+import subprocess
+import sys
+import textwrap
+import zipfile
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fmu_support import fmu_exit_guard  # noqa: F401 (session fixture)
+from fmu_support import REAL, Instance3, build_kwargs, built3, example, has_example, tmpdir
+
+pytest.importorskip("pythonfmu3", reason="pythonfmu3 not installable here (extra 'hosts')")
+pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="x86_64-linux only")
+
+OK, WARNING, DISCARD, ERROR, FATAL = range(5)
+DUMMY = "fmu-dummy"
+N_PROCESSES = 10
+
+
+def _need_compiler():
+    from fmus.native import find_compiler
+    if find_compiler() is None:
+        pytest.skip("no C compiler: the FMUs keep the stock pythonfmu3 binary")
+
+
+_STOCK = {}
+
+
+def native3(name=DUMMY, M=10):
+    """{kind: path} of the FMI 3 FMUs as the builder makes them (native binary)."""
+    _need_compiler()
+    from fmus.build import native_binary_wanted
+    assert native_binary_wanted(3), "SBCONTROL_STOCK_BINARY is set"
+    return built3(name, M)
+
+
+def stock3(name=DUMMY, M=10):
+    """The same FMUs with pythonfmu3's stock binary (SBCONTROL_STOCK_BINARY=1)."""
+    if (name, M) not in _STOCK:
+        import os
+        from fmus.build import build_example
+        old = os.environ.get("SBCONTROL_STOCK_BINARY")
+        os.environ["SBCONTROL_STOCK_BINARY"] = "1"
+        try:
+            _STOCK[(name, M)] = build_example(name, M, tmpdir() / "stock3", fmi=3,
+                                              **build_kwargs(name))
+        finally:
+            if old is None:
+                del os.environ["SBCONTROL_STOCK_BINARY"]
+            else:
+                os.environ["SBCONTROL_STOCK_BINARY"] = old
+    return dict(_STOCK[(name, M)])
+
+
+def unzip(path):
+    out = tmpdir() / Path(path).stem
+    with zipfile.ZipFile(path) as z:
+        z.extractall(out)
+    return out
+
+
+# ------------------------------------------------------------------- raw C API
+LOG3 = C.CFUNCTYPE(None, C.c_void_p, C.c_int, C.c_char_p, C.c_char_p)
+vp, sz, B, D, U = C.c_void_p, C.c_size_t, C.c_bool, C.c_double, C.c_uint32
+
+
+def _protos(L):
+    L.fmi3InstantiateCoSimulation.restype = vp
+    L.fmi3InstantiateCoSimulation.argtypes = [C.c_char_p] * 3 + [B] * 4 + [
+        C.POINTER(U), sz, vp, LOG3, vp]
+    L.fmi3InstantiateModelExchange.restype = vp
+    L.fmi3InstantiateModelExchange.argtypes = [C.c_char_p] * 3 + [B, B, vp, LOG3]
+    L.fmi3FreeInstance.argtypes = [vp]
+    L.fmi3FreeInstance.restype = None
+    for f in ("ExitInitializationMode", "EnterEventMode", "Terminate", "Reset",
+              "EnterContinuousTimeMode", "EnterStepMode", "EnterConfigurationMode"):
+        getattr(L, "fmi3" + f).argtypes = [vp]
+    L.fmi3EnterInitializationMode.argtypes = [vp, B, D, D, B, D]
+    for f, t in (("Float64", D), ("Int32", C.c_int32)):
+        getattr(L, f"fmi3Get{f}").argtypes = [vp, C.POINTER(U), sz, C.POINTER(t), sz]
+        getattr(L, f"fmi3Set{f}").argtypes = [vp, C.POINTER(U), sz, C.POINTER(t), sz]
+    L.fmi3DoStep.argtypes = [vp, D, D, B, C.POINTER(B), C.POINTER(B), C.POINTER(B),
+                             C.POINTER(D)]
+    L.fmi3GetFMUState.argtypes = [vp, C.POINTER(vp)]
+    L.fmi3SetFMUState.argtypes = [vp, vp]
+    L.fmi3FreeFMUState.argtypes = [vp, C.POINTER(vp)]
+    L.fmi3SerializedFMUStateSize.argtypes = [vp, vp, C.POINTER(sz)]
+    L.fmi3SerializeFMUState.argtypes = [vp, vp, C.c_char_p, sz]
+    L.fmi3DeserializeFMUState.argtypes = [vp, C.c_char_p, sz, C.POINTER(vp)]
+    L.fmi3UpdateDiscreteStates.argtypes = [vp] + [C.POINTER(B)] * 5 + [C.POINTER(D)]
+    L.fmi3CompletedIntegratorStep.argtypes = [vp, B, C.POINTER(B), C.POINTER(B)]
+    L.fmi3SetTime.argtypes = [vp, D]
+    for f in ("SetContinuousStates", "GetContinuousStates", "GetContinuousStateDerivatives",
+              "GetNominalsOfContinuousStates", "GetEventIndicators"):
+        getattr(L, "fmi3" + f).argtypes = [vp, C.POINTER(D), sz]
+    L.fmi3GetNumberOfContinuousStates.argtypes = [vp, C.POINTER(sz)]
+    L.fmi3GetNumberOfEventIndicators.argtypes = [vp, C.POINTER(sz)]
+
+
+class Raw3:
+    """One instance of an unzipped native FMI 3 FMU, called through ctypes (statuses as ints)."""
+
+    def __init__(self, folder, me=False, token=None, path=None, name="raw3", event_mode=False,
+                 n_required=0):
+        from fmpy import read_model_description
+        self.folder = Path(folder)
+        self.md = read_model_description(str(self.folder / "modelDescription.xml"))
+        self.var = {v.name: v for v in self.md.modelVariables}
+        iface = self.md.modelExchange if me else self.md.coSimulation
+        ident = (iface or self.md.coSimulation or self.md.modelExchange).modelIdentifier
+        self.lib = C.CDLL(str(self.folder / "binaries" / "x86_64-linux" / f"{ident}.so"))
+        _protos(self.lib)
+        self.messages = []
+        self._log = LOG3(lambda env, status, cat, msg: self.messages.append(
+            (status, (cat or b"").decode(), (msg or b"").decode())))
+        path = path if path is not None else str(self.folder / "resources") + "/"
+        args = (name.encode(), (token or self.md.guid).encode(),
+                path.encode() if isinstance(path, str) else path)
+        if me:
+            self.c = self.lib.fmi3InstantiateModelExchange(*args, False, False, None, self._log)
+        else:
+            req = (U * max(n_required, 1))()
+            self.c = self.lib.fmi3InstantiateCoSimulation(*args, False, False, event_mode, False,
+                                                          req, n_required, None, self._log, None)
+
+    def size(self, name):
+        v = self.var[name]
+        return int(np.prod([int(d.start) for d in v.dimensions])) if v.dimensions else 1
+
+    def init(self, start=0.0, exit=True):
+        assert self.lib.fmi3EnterInitializationMode(self.c, False, 0.0, start, False, 0.0) == OK
+        if exit:
+            assert self.lib.fmi3ExitInitializationMode(self.c) == OK, self.messages
+
+    def get(self, names, n=None, ctype=D, fn="fmi3GetFloat64"):
+        names = [names] if isinstance(names, (str, int)) else names
+        refs = [self.var[x].valueReference if isinstance(x, str) else x for x in names]
+        n = n if n is not None else sum(self.size(x) if isinstance(x, str) else 1 for x in names)
+        vals = (ctype * max(n, 1))()
+        st = getattr(self.lib, fn)(self.c, (U * len(refs))(*refs), len(refs), vals, n)
+        return st, np.array(vals[:n])
+
+    def set(self, names, values, ctype=D, fn="fmi3SetFloat64", n=None):
+        names = [names] if isinstance(names, (str, int)) else names
+        refs = [self.var[x].valueReference if isinstance(x, str) else x for x in names]
+        values = [v.item() if hasattr(v, "item") else v for v in np.ravel(values)]
+        n = n if n is not None else len(values)
+        return getattr(self.lib, fn)(self.c, (U * len(refs))(*refs), len(refs),
+                                     (ctype * max(len(values), 1))(*values), n)
+
+    def step(self, t, h):
+        ev, term, early, last = B(True), B(True), B(True), D(np.nan)
+        st = self.lib.fmi3DoStep(self.c, t, h, True, C.byref(ev), C.byref(term), C.byref(early),
+                                 C.byref(last))
+        return st, bool(term.value), last.value, bool(ev.value), bool(early.value)
+
+    def get_state(self, state=None):
+        state = state if state is not None else vp()
+        return self.lib.fmi3GetFMUState(self.c, C.byref(state)), state
+
+    def serialize(self, state):
+        n = sz(0)
+        assert self.lib.fmi3SerializedFMUStateSize(self.c, state, C.byref(n)) == OK
+        buf = C.create_string_buffer(n.value)
+        assert self.lib.fmi3SerializeFMUState(self.c, state, buf, n.value) == OK
+        return buf.raw
+
+    def deserialize(self, data):
+        state = vp()
+        return self.lib.fmi3DeserializeFMUState(self.c, data, len(data), C.byref(state)), state
+
+    def logged(self, text):
+        return any(text in m for _, _, m in self.messages)
+
+    def free(self):
+        if self.c:
+            self.lib.fmi3FreeInstance(self.c)
+            self.c = None
+
+
+@pytest.fixture(scope="module")
+def cs_dir():
+    return unzip(native3()["plant_cs"])
+
+
+@pytest.fixture(scope="module")
+def ctrl_dir():
+    return unzip(native3()["controller_cs"])
+
+
+@pytest.fixture(scope="module")
+def me_dir():
+    return unzip(native3()["plant_me"])
+
+
+@pytest.fixture
+def plant(cs_dir):
+    p = Raw3(cs_dir)
+    assert p.c, p.messages
+    yield p
+    p.free()
+
+
+@pytest.fixture
+def me(me_dir):
+    p = Raw3(me_dir, me=True)
+    assert p.c, p.messages
+    yield p
+    p.free()
+
+
+# ------------------------------------------------------------------ same numbers
+def test_every_fmi3_fmu_carries_the_native_binary_and_nothing_else_changes():
+    from fmus.native import MD_COPY, is_native
+    native, stock = native3(), stock3()
+    for kind in native:
+        assert is_native(native[kind]) and not is_native(stock[kind]), kind
+        with zipfile.ZipFile(native[kind]) as a, zipfile.ZipFile(stock[kind]) as b:
+            assert set(a.namelist()) - set(b.namelist()) == {MD_COPY}
+            assert a.read(MD_COPY) == a.read("modelDescription.xml")
+
+
+def _cs_loop(paths, K, ex):
+    p, c = Instance3(paths["plant_cs"], "p3"), Instance3(paths["controller_cs"], "c3")
+    try:
+        out = []
+        for k in range(K):
+            w, x = p.get("w"), p.get("x")
+            c.set("w", w)
+            c.set("x", x)
+            u = c.get("u")
+            p.set("u", u)
+            p.fmu.doStep(k * ex.dt, ex.dt)
+            c.fmu.doStep(k * ex.dt, ex.dt)
+            out.append(np.concatenate([u, w, x, p.get("x_inf")]))
+        return np.array(out)
+    finally:
+        p.close()
+        c.close()
+
+
+@pytest.mark.parametrize("name,M", [(DUMMY, 10)] + ([(REAL, 30)] if has_example(REAL) else []))
+def test_cs_loop_gives_the_stock_binary_numbers(name, M):
+    ex = example(name)
+    native = _cs_loop(native3(name, M), 30, ex)
+    stock = _cs_loop(stock3(name, M), 30, ex)
+    np.testing.assert_array_equal(native, stock)
+    assert np.ptp(native[:, 0]) > 0 and np.all(np.isfinite(native))
+
+
+def test_me_simulate_gives_the_stock_binary_numbers():
+    from fmpy import simulate_fmu
+    runs = [simulate_fmu(str(p["plant_me"]), stop_time=0.05, output_interval=0.01,
+                         start_values={"u": 0.4}, relative_tolerance=1e-8,
+                         output=["w", "x", "x_inf"])
+            for p in (stock3(), native3())]
+    assert len(runs[0]) == len(runs[1]) == 6
+    for n in ("w", "x", "x_inf"):
+        np.testing.assert_array_equal(runs[1][n], runs[0][n], err_msg=n)
+    assert np.ptp(runs[1]["x_inf"]) > 0
+
+
+# -------------------------------------------------------------- fresh processes
+_SCRIPT = textwrap.dedent("""
+    import shutil, sys, tempfile
+    import numpy as np
+    from fmpy import extract, read_model_description, simulate_fmu
+    from fmpy.fmi3 import FMU3Slave
+    plant, ctrl, me, mode, status = sys.argv[1:5] + [int(sys.argv[5])]
+    if mode == "simulate_me":
+        r = simulate_fmu(me, stop_time=0.03, output_interval=0.01, start_values={"u": 0.3})
+        assert np.isfinite(r["x_inf"]).all()
+        sys.exit(status)
+    if mode == "simulate_cs":
+        r = simulate_fmu(plant, stop_time=0.03, output_interval=0.01)
+        assert np.isfinite(r["x_inf"]).all()
+        sys.exit(status)
+
+    def open_fmu(path, name):
+        md = read_model_description(path)
+        d = extract(path, unzipdir=tempfile.mkdtemp())
+        f = FMU3Slave(guid=md.guid, unzipDirectory=d,
+                      modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+        f.instantiate()
+        f.enterInitializationMode(startTime=0.0)
+        f.exitInitializationMode()
+        return f, d, {v.name: v.valueReference for v in md.modelVariables}
+
+    pairs = 5 if mode == "ten" else 1
+    fmus = [open_fmu(path, f"{name}{i}") for i in range(pairs)
+            for path, name in ((plant, "plant"), (ctrl, "controller"))]
+    for i in range(pairs):
+        (p, _, pvr), (c, _, cvr) = fmus[2 * i], fmus[2 * i + 1]
+        for k in range(20 if pairs == 1 else 4):
+            c.setFloat64([cvr["w"]], p.getFloat64([pvr["w"]], 2))
+            c.setFloat64([cvr["x"]], p.getFloat64([pvr["x"]], 11))
+            p.setFloat64([pvr["u"]], c.getFloat64([cvr["u"]]))
+            p.doStep(k * 0.01, 0.01)
+            c.doStep(k * 0.01, 0.01)
+    for f, d, _ in fmus:
+        f.terminate()
+        f.freeInstance()
+        if mode != "keep":
+            shutil.rmtree(d)
+    sys.exit(status)
+""")
+MODES = ("loop", "keep", "ten", "simulate_me", "simulate_cs")
+
+
+@pytest.mark.parametrize("n", [N_PROCESSES, pytest.param(40, marks=pytest.mark.slow)])
+def test_fresh_fmpy_processes_exit_with_their_own_status(n):
+    """n fresh fmpy processes over five host scripts (FMU3Slave loop with and without
+    removing the unzip folders, ten FMUs, simulate_fmu of the ME and the CS plant) exit
+    with their own status (-m slow: 40)."""
+    paths = native3()
+    script = tmpdir() / "host3.py"
+    script.write_text(_SCRIPT)
+
+    def run(i):
+        out = subprocess.run([sys.executable, str(script), str(paths["plant_cs"]),
+                              str(paths["controller_cs"]), str(paths["plant_me"]),
+                              MODES[i % len(MODES)], str(10 + i)],
+                             capture_output=True, text=True, timeout=600)
+        return i, out.returncode, out.stderr[-1500:]
+
+    with ThreadPoolExecutor(2) as pool:
+        results = list(pool.map(run, range(n)))
+    bad = [(i, rc, err) for i, rc, err in results if rc != 10 + i]
+    assert not bad, bad
+
+
+# ---------------------------------------------------------------- instantiate
+def test_every_fmi3_function_is_exported_and_unsupported_ones_are_errors(plant):
+    import pythonfmu3
+    header = (Path(pythonfmu3.__file__).parent / "pythonfmu-export" / "src" / "fmi" /
+              "fmi3Functions.h")
+    if header.exists():
+        import re
+        names = set(re.findall(r"^#define (fmi3\w+)\s+fmi3FullName", header.read_text(), re.M))
+        assert len(names) == 75
+        missing = [f for f in sorted(names) if not hasattr(plant.lib, f)]
+        assert not missing
+    assert plant.lib.fmi3EnterConfigurationMode(plant.c) == ERROR
+    assert plant.logged("not supported") and plant.logged("structural parameters")
+    assert plant.lib.fmi3Reset(plant.c) == OK
+
+
+def test_instantiate_checks_token_interface_and_options(cs_dir, me_dir):
+    wrong = Raw3(cs_dir, token="{00000000-0000-0000-0000-000000000000}")
+    assert not wrong.c and wrong.logged("does not match")
+    no_me = Raw3(cs_dir, me=True)
+    assert not no_me.c and no_me.logged("no ModelExchange interface")
+    no_cs = Raw3(me_dir, me=False)
+    assert not no_cs.c and no_cs.logged("no CoSimulation interface")
+    ev = Raw3(cs_dir, event_mode=True)
+    assert not ev.c and ev.logged("hasEventMode is false")
+    inter = Raw3(cs_dir, n_required=1)
+    assert not inter.c and inter.logged("intermediate update")
+
+
+@pytest.mark.parametrize("folder", ["jürgen", "a+b", "with space", "pct%41"])
+def test_resource_paths_are_plain_native_paths(cs_dir, folder):
+    base = tmpdir() / folder
+    shutil.copytree(cs_dir, base)
+    for path in (str(base / "resources") + "/", str(base / "resources"),
+                 (base / "resources").as_uri()):
+        raw = Raw3(base, path=path)
+        assert raw.c, (path, raw.messages)
+        raw.init()
+        assert raw.get("x_inf")[0] == OK
+        raw.free()
+
+
+@pytest.mark.parametrize("path, why", [
+    (None, "NULL or empty"), ("", "NULL or empty"), ("relative/resources", "not an absolute"),
+    ("/nonexistent/sbcontrol/resources/", "does not exist"),
+    ("file://otherhost/tmp/x", "cannot be decoded")])
+def test_bad_resource_path_returns_null_with_a_message(cs_dir, path, why):
+    raw = Raw3(cs_dir, path=path if path is not None else C.c_char_p())
+    assert not raw.c
+    assert raw.messages and raw.messages[0][0] == ERROR and raw.logged(why), raw.messages
+
+
+def test_sys_path_does_not_grow_per_instantiation(cs_dir):
+    Raw3(cs_dir).free()
+    n = len(sys.path)
+    for _ in range(5):
+        r = Raw3(cs_dir)
+        assert r.c
+        r.free()
+    assert len(sys.path) == n
+
+
+# --------------------------------------------------------------- state machine
+def test_cs_calls_outside_their_states_are_errors(plant):
+    assert plant.step(0.0, 0.01)[0] == ERROR and plant.logged("not allowed in Instantiated")
+    assert plant.lib.fmi3Reset(plant.c) == OK
+    assert plant.get("x_inf")[0] == ERROR                      # no getter before init mode
+    assert plant.lib.fmi3Reset(plant.c) == OK
+    assert plant.lib.fmi3ExitInitializationMode(plant.c) == ERROR
+    assert plant.lib.fmi3Reset(plant.c) == OK
+    plant.init(exit=False)
+    assert plant.step(0.0, 0.01)[0] == ERROR                   # inside initialization mode
+    assert plant.lib.fmi3Reset(plant.c) == OK
+    plant.init()
+    for f in ("EnterEventMode", "EnterContinuousTimeMode", "EnterStepMode"):
+        assert getattr(plant.lib, "fmi3" + f)(plant.c) == ERROR, f
+        assert plant.lib.fmi3Reset(plant.c) == OK
+        plant.init()
+    assert plant.lib.fmi3SetTime(plant.c, 0.0) == ERROR and plant.logged("model-exchange function")
+    assert plant.lib.fmi3Reset(plant.c) == OK
+    plant.init()
+    assert plant.lib.fmi3Terminate(plant.c) == OK
+    assert plant.step(0.0, 0.01)[0] == ERROR and plant.logged("not allowed in Terminated")
+
+
+def test_me_state_machine(me):
+    nx = C.c_size_t(0)
+    assert me.lib.fmi3GetNumberOfContinuousStates(me.c, C.byref(nx)) == OK
+    n = sum(me.size(v.name) for v in me.md.modelVariables if v.name == "s")
+    assert nx.value == n > 0
+    x = (D * n)()
+    assert me.lib.fmi3SetContinuousStates(me.c, x, n) == ERROR         # Instantiated
+    assert me.lib.fmi3Reset(me.c) == OK
+    me.init()                                                          # -> Event Mode
+    assert me.step(0.0, 0.01)[0] == ERROR and me.logged("not allowed in Event Mode")
+    assert me.lib.fmi3Reset(me.c) == OK
+    me.init()
+    assert me.lib.fmi3SetContinuousStates(me.c, x, n) == ERROR         # Event Mode
+    assert me.lib.fmi3Reset(me.c) == OK
+    me.init()
+    assert me.lib.fmi3EnterContinuousTimeMode(me.c) == OK
+    assert me.lib.fmi3GetContinuousStates(me.c, x, n) == OK
+    assert me.lib.fmi3GetContinuousStates(me.c, x, n - 1) == ERROR and me.logged("the FMU has")
+    assert me.lib.fmi3Reset(me.c) == OK
+    me.init()
+    assert me.lib.fmi3EnterContinuousTimeMode(me.c) == OK
+    flags = [B(True) for _ in range(5)]
+    t_next = D(7.0)
+    assert me.lib.fmi3UpdateDiscreteStates(me.c, *map(C.byref, flags), C.byref(t_next)) == ERROR
+    assert me.lib.fmi3Reset(me.c) == OK
+    me.init()
+    assert me.lib.fmi3EnterContinuousTimeMode(me.c) == OK
+    assert me.lib.fmi3GetContinuousStates(me.c, x, n) == OK
+    dx = (D * n)()
+    assert me.lib.fmi3SetTime(me.c, 0.001) == OK
+    assert me.lib.fmi3SetContinuousStates(me.c, x, n) == OK
+    assert me.lib.fmi3GetContinuousStateDerivatives(me.c, dx, n) == OK
+    assert np.all(np.isfinite(dx[:])) and np.any(np.array(dx[:]) != 0)
+    enter, term = B(True), B(True)
+    assert me.lib.fmi3CompletedIntegratorStep(me.c, True, C.byref(enter), C.byref(term)) == OK
+    assert not enter.value and not term.value
+    assert me.lib.fmi3EnterEventMode(me.c) == OK
+    assert me.lib.fmi3UpdateDiscreteStates(me.c, *map(C.byref, flags), C.byref(t_next)) == OK
+    assert [f.value for f in flags] == [False] * 5 and t_next.value == 0.0
+    assert me.lib.fmi3EnterContinuousTimeMode(me.c) == OK
+    assert me.lib.fmi3Terminate(me.c) == OK
+
+
+def test_me_derivatives_match_the_core(me):
+    """fmi3GetContinuousStateDerivatives = the core's state_derivative at the set state."""
+    from sbcontrol_core.examples import resolve_parameters
+    ex = example(DUMMY)
+    core = ex.make_plant(resolve_parameters(ex))
+    me.init()
+    assert me.set("u", [0.4]) == OK
+    assert me.lib.fmi3EnterContinuousTimeMode(me.c) == OK
+    n = len(core.continuous_state())
+    s = np.linspace(0.3, -0.2, n)
+    assert me.lib.fmi3SetContinuousStates(me.c, (D * n)(*s), n) == OK
+    dx = (D * n)()
+    assert me.lib.fmi3GetContinuousStateDerivatives(me.c, dx, n) == OK
+    core.set_continuous_state(s, [0.4])
+    np.testing.assert_array_equal(np.array(dx[:]), core.state_derivative([0.4]))
+
+
+def test_set_rules_sizes_and_unknown_references(plant):
+    assert plant.set("x0", [0.5]) == OK                        # parameter before init
+    # an output with initial="exact" passes FMI 3's check before initialization; the
+    # binding still refuses outputs (an error, logged)
+    assert plant.set("x_inf", [1.0]) == ERROR and plant.logged("outputs never")
+    assert plant.lib.fmi3Reset(plant.c) == OK
+    assert plant.set([10_000], [1.0]) == ERROR and plant.logged("not the value reference")
+    assert plant.lib.fmi3Reset(plant.c) == OK
+    assert plant.set("N", [12.0]) == ERROR                     # Float64 access to an Int32
+    assert plant.logged("not the value reference of a Float64")
+    assert plant.lib.fmi3Reset(plant.c) == OK
+    assert plant.set("w0", [1.0, 2.0, 3.0]) == ERROR and plant.logged("nValues is 3")
+    assert plant.lib.fmi3Reset(plant.c) == OK
+    assert plant.set("time", [1.0]) == ERROR and plant.logged("causality independent")
+    assert plant.lib.fmi3Reset(plant.c) == OK
+    assert plant.set("N", [12], ctype=C.c_int32, fn="fmi3SetInt32") == OK
+    plant.init()
+    st, n = plant.get("N", ctype=C.c_int32, fn="fmi3GetInt32")
+    assert st == OK and n.tolist() == [12]
+    assert plant.set("u", [0.1]) == OK                         # input after init
+    assert plant.set("x0", [0.5]) == ERROR and plant.logged("variability fixed")
+    assert plant.lib.fmi3Reset(plant.c) == OK
+    plant.init()
+    assert plant.set("x_inf", [1.0]) == ERROR and plant.logged("causality output")
+    assert plant.lib.fmi3Reset(plant.c) == OK
+    plant.init()
+    st, vals = plant.get(["w", "x_inf", "time"])
+    assert st == OK and len(vals) == 4 and vals[3] == 0.0
+
+
+def test_rejected_parameter_is_an_error_not_a_silent_ok(plant):
+    assert plant.set("N", [1], ctype=C.c_int32, fn="fmi3SetInt32") == ERROR   # below min 3
+    assert plant.logged("outside")
+
+
+def test_an_error_is_sticky_until_reset_or_restore(plant):
+    plant.init()
+    status, state = plant.get_state()
+    assert status == OK
+    assert plant.get([10_000], n=1)[0] == ERROR
+    assert plant.step(0.0, 0.01)[0] == ERROR and plant.logged("error state")
+    assert plant.get("x_inf")[0] == OK                         # getters stay usable (debug)
+    assert plant.lib.fmi3SetFMUState(plant.c, state) == OK
+    assert plant.step(0.0, 0.01)[0] == OK
+    assert plant.lib.fmi3FreeFMUState(plant.c, C.byref(state)) == OK and not state.value
+
+
+def test_do_step_follows_the_fmu_clock_and_reports_last_successful_time(plant):
+    plant.init(start=0.5)
+    assert plant.step(0.0, 0.01)[0] == ERROR and plant.logged("differs from the FMU's time")
+    assert plant.lib.fmi3Reset(plant.c) == OK
+    plant.init(start=0.5)
+    st, term, last, ev, early = plant.step(0.5, 0.01)
+    assert (st, term, ev, early) == (OK, False, False, False) and last == pytest.approx(0.51)
+    assert plant.step(0.51, 0.0)[0] == ERROR                   # h must be > 0
+
+
+def test_discard_is_not_termination_and_the_step_can_be_retried(plant):
+    plant.init()
+    assert plant.step(0.0, 0.01)[0] == OK
+    assert plant.set("u", [float("nan")]) == WARNING
+    st, term, last, _, _ = plant.step(0.01, 0.01)
+    assert st == DISCARD and not term and last == pytest.approx(0.01)
+    st, term, last, _, _ = plant.step(0.01, 0.01)               # same step again: give up
+    assert st == DISCARD and term and plant.logged("discarded twice")
+    assert plant.set("u", [0.2]) == OK
+    st, term, last, _, _ = plant.step(0.01, 0.01)
+    assert st == OK and not term and last == pytest.approx(0.02)
+
+
+def test_python_exception_is_an_error_with_traceback_and_the_instance_recovers(
+        plant, cs_dir, monkeypatch):
+    import re
+    plant.init()
+    _, state = plant.get_state()
+    res = Path(cs_dir) / "resources"
+    module = (res / "slavemodule.txt").read_text().split()[0]
+    name = re.search(r"^class\s+(\w+)\s*\(", (res / f"{module}.py").read_text(), re.M).group(1)
+    cls = getattr(sys.modules[module], name)
+
+    def broken(self, t, h):
+        raise ZeroDivisionError("injected bug")
+    monkeypatch.setattr(cls, "do_step", broken)
+    assert plant.step(0.0, 0.01)[0] == ERROR
+    assert plant.logged("Traceback (most recent call last)") and plant.logged("injected bug")
+    assert plant.get("x_inf")[0] == OK                         # objects alive, getters work
+    monkeypatch.undo()
+    assert plant.step(0.0, 0.01)[0] == ERROR                   # error state until restore
+    assert plant.lib.fmi3SetFMUState(plant.c, state) == OK
+    assert plant.step(0.0, 0.01)[0] == OK
+    assert plant.lib.fmi3FreeFMUState(plant.c, C.byref(state)) == OK
+
+
+# --------------------------------------------------------------- FMU state bytes
+def test_state_pointer_rules(plant):
+    plant.init()
+    st, s = plant.get_state()
+    first = s.value
+    assert st == OK and first
+    assert plant.get_state(s)[0] == OK and s.value == first          # reused, not leaked
+    assert plant.lib.fmi3FreeFMUState(plant.c, C.byref(s)) == OK and s.value is None
+    assert plant.lib.fmi3FreeFMUState(plant.c, C.byref(s)) == OK     # NULL: nothing to do
+
+
+def test_state_round_trip_restores_values_and_clock(plant):
+    plant.init()
+    assert plant.set("u", [0.3]) == OK
+    assert plant.step(0.0, 0.01)[0] == OK
+    _, state = plant.get_state()
+    data = plant.serialize(state)
+    assert data[:8] == b"SBCFMU3\0" and b"pickle" not in data
+    x_saved = plant.get("x")[1]
+    assert plant.step(0.01, 0.01)[0] == OK and plant.step(0.02, 0.01)[0] == OK
+    st, restored = plant.deserialize(data)
+    assert st == OK
+    assert plant.lib.fmi3SetFMUState(plant.c, restored) == OK
+    np.testing.assert_array_equal(plant.get("x")[1], x_saved)
+    assert plant.step(0.01, 0.01)[0] == OK                     # clock restored to 0.01
+    for s in (state, restored):
+        assert plant.lib.fmi3FreeFMUState(plant.c, C.byref(s)) == OK
+
+
+def _fnv1a(data):
+    h = 1469598103934665603
+    for b in data:
+        h = ((h ^ b) * 1099511628211) & 0xFFFFFFFFFFFFFFFF
+    return h
+
+
+def test_truncated_corrupted_foreign_and_crafted_state_bytes_are_errors(plant, ctrl_dir, me_dir):
+    plant.init()
+    _, state = plant.get_state()
+    data = plant.serialize(state)
+    for n in (0, 8, 71, 72, len(data) - 1):
+        assert plant.deserialize(data[:n])[0] == ERROR, n
+        assert plant.lib.fmi3Reset(plant.c) == OK
+        plant.init()
+    flipped = bytearray(data)
+    flipped[-3] ^= 0xFF
+    assert plant.deserialize(bytes(flipped))[0] == ERROR and plant.logged("checksum")
+    assert plant.lib.fmi3SetFMUState(plant.c, state) == OK     # restore leaves the error state
+    ctrl = Raw3(ctrl_dir)
+    ctrl.init()
+    _, cstate = ctrl.get_state()
+    assert plant.lib.fmi3SetFMUState(plant.c, cstate) == ERROR and plant.logged("another FMU")
+    assert plant.deserialize(ctrl.serialize(cstate))[0] == ERROR
+    assert ctrl.lib.fmi3FreeFMUState(ctrl.c, C.byref(cstate)) == OK
+    ctrl.free()
+    assert plant.lib.fmi3SetFMUState(plant.c, state) == OK
+    payload = b"not a state"                                    # valid header, bad payload
+    header = bytearray(data[:72])
+    header[56:72] = struct.pack("=QQ", len(payload), _fnv1a(payload))
+    status, crafted = plant.deserialize(bytes(header) + payload)
+    if status == OK:                          # the slave may defer the rejection to set
+        assert plant.lib.fmi3SetFMUState(plant.c, crafted) == ERROR
+        assert plant.lib.fmi3FreeFMUState(plant.c, C.byref(crafted)) == OK
+    else:
+        assert status == ERROR
+    assert plant.step(0.0, 0.01)[0] == ERROR                    # error state ...
+    assert plant.lib.fmi3SetFMUState(plant.c, state) == OK      # ... left by a restore
+    assert plant.step(0.0, 0.01)[0] == OK
+    assert plant.lib.fmi3FreeFMUState(plant.c, C.byref(state)) == OK
+
+
+def test_fmpy_master_with_discrete_update_flags_at_true_completes(me_dir):
+    """A master that starts every output of fmi3UpdateDiscreteStates at true (fmusim)
+    runs the event iteration once and integrates to the end."""
+    me = Raw3(me_dir, me=True)
+    try:
+        me.init()
+        flags = [B(True) for _ in range(5)]
+        t_next = D(1.0)
+        for _ in range(3):            # the master loops while discreteStatesNeedUpdate
+            assert me.lib.fmi3UpdateDiscreteStates(me.c, *map(C.byref, flags),
+                                                   C.byref(t_next)) == OK
+            if not flags[0].value:
+                break
+        assert [f.value for f in flags] == [False] * 5
+        assert me.lib.fmi3EnterContinuousTimeMode(me.c) == OK
+        n = C.c_size_t()
+        me.lib.fmi3GetNumberOfContinuousStates(me.c, C.byref(n))
+        x, dx = (D * n.value)(), (D * n.value)()
+        h = 1e-4
+        for k in range(1, 51):        # explicit Euler to t = 5 ms
+            assert me.lib.fmi3GetContinuousStates(me.c, x, n.value) == OK
+            assert me.lib.fmi3GetContinuousStateDerivatives(me.c, dx, n.value) == OK
+            assert me.lib.fmi3SetTime(me.c, k * h) == OK
+            xs = (D * n.value)(*(np.array(x[:]) + h * np.array(dx[:])))
+            assert me.lib.fmi3SetContinuousStates(me.c, xs, n.value) == OK
+        assert me.lib.fmi3Terminate(me.c) == OK
+        assert np.all(np.isfinite(x[:]))
+    finally:
+        me.free()
