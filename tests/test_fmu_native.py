@@ -10,7 +10,6 @@ from __future__ import annotations
 import ctypes as C
 import os
 import shutil
-import struct
 import subprocess
 import sys
 import textwrap
@@ -23,6 +22,8 @@ import pytest
 
 from fmu_support import fmu_exit_guard  # noqa: F401 (session fixture)
 from fmu_support import REAL, TESTS, example, has_example, tmpdir
+from native_support import (HOST_SCRIPT, RawCalls, check_state_bytes_rejected, check_sys_path_stable,
+                            need_compiler, run_fresh_processes, slave_class, stock_build, unzip)
 
 pytestmark = [pytest.mark.skipif(not has_example(REAL), reason="csl2024 not written yet"),
               pytest.mark.skipif(not sys.platform.startswith("linux"), reason="linux64 only")]
@@ -33,12 +34,6 @@ CO_SIMULATION, MODEL_EXCHANGE = 1, 0
 N_PROCESSES = 20
 
 
-def _need_compiler():
-    from fmus.native import find_compiler
-    if find_compiler() is None:
-        pytest.skip("no C compiler: the FMUs keep the stock pythonfmu binary")
-
-
 _NATIVE = {}
 _STOCK = {}
 
@@ -47,36 +42,19 @@ def stock_fmus():
     """{role: path} of csl2024 FMUs with pythonfmu's stock binary (SBCONTROL_STOCK_BINARY=1:
     the builder otherwise installs the native one), built once into their own folder."""
     if not _STOCK:
-        import os
-        from fmus.build import build_example
-        old = os.environ.get("SBCONTROL_STOCK_BINARY")
-        os.environ["SBCONTROL_STOCK_BINARY"] = "1"
-        try:
-            _STOCK.update(build_example(REAL, 30, tmpdir() / "stock"))
-        finally:
-            if old is None:
-                del os.environ["SBCONTROL_STOCK_BINARY"]
-            else:
-                os.environ["SBCONTROL_STOCK_BINARY"] = old
+        _STOCK.update(stock_build(REAL, 30, tmpdir() / "stock"))
     return dict(_STOCK)
 
 
 def native_fmus():
     """{role: path} of csl2024 FMUs as the builder makes them (native binary installed by
     fmus.build.build_example), in their own folder with build_info.json."""
-    _need_compiler()
+    need_compiler()
     if not _NATIVE:
         from fmus.build import build_example, native_binary_wanted
         assert native_binary_wanted(2), "SBCONTROL_STOCK_BINARY is set"
         _NATIVE.update(build_example(REAL, 30, tmpdir() / "native"))  # installs the binary
     return dict(_NATIVE)
-
-
-def unzip(path):
-    out = tmpdir() / Path(path).stem
-    with zipfile.ZipFile(path) as z:
-        z.extractall(out)
-    return out
 
 
 # ------------------------------------------------------------------- raw C API
@@ -88,8 +66,13 @@ class Callbacks(C.Structure):
                 ("stepFinished", C.c_void_p), ("componentEnvironment", C.c_void_p)]
 
 
-class Raw:
+class Raw(RawCalls):
     """One instance of an unzipped native FMU, called through ctypes (statuses as ints)."""
+
+    API = {"reset": "fmi2Reset", "get_state": "fmi2GetFMUstate", "set_state": "fmi2SetFMUstate",
+           "free_state": "fmi2FreeFMUstate", "size": "fmi2SerializedFMUstateSize",
+           "serialize": "fmi2SerializeFMUstate", "deserialize": "fmi2DeSerializeFMUstate",
+           "free": "fmi2FreeInstance"}
 
     def __init__(self, folder, guid=None, uri=None, fmu_type=CO_SIMULATION, name="raw"):
         from fmpy import read_model_description
@@ -128,12 +111,7 @@ class Raw:
         L.fmi2GetStatus.argtypes = [vp, C.c_int, C.POINTER(C.c_int)]
         L.fmi2GetRealStatus.argtypes = [vp, C.c_int, C.POINTER(C.c_double)]
         L.fmi2GetBooleanStatus.argtypes = [vp, C.c_int, C.POINTER(C.c_int)]
-        L.fmi2GetFMUstate.argtypes = [vp, C.POINTER(vp)]
-        L.fmi2SetFMUstate.argtypes = [vp, vp]
-        L.fmi2FreeFMUstate.argtypes = [vp, C.POINTER(vp)]
-        L.fmi2SerializedFMUstateSize.argtypes = [vp, vp, C.POINTER(sz)]
-        L.fmi2SerializeFMUstate.argtypes = [vp, vp, C.c_char_p, sz]
-        L.fmi2DeSerializeFMUstate.argtypes = [vp, C.c_char_p, sz, C.POINTER(vp)]
+        self.declare_state_api()
 
     # --- calls (status ints) ---
     def init(self, start=0.0):
@@ -172,29 +150,6 @@ class Raw:
     def step_status(self):
         v = C.c_int(-1)
         return self.lib.fmi2GetStatus(self.c, DO_STEP_STATUS, C.byref(v)), v.value
-
-    def get_state(self, state=None):
-        state = state if state is not None else C.c_void_p()
-        return self.lib.fmi2GetFMUstate(self.c, C.byref(state)), state
-
-    def serialize(self, state):
-        n = C.c_size_t(0)
-        assert self.lib.fmi2SerializedFMUstateSize(self.c, state, C.byref(n)) == OK
-        buf = C.create_string_buffer(n.value)
-        assert self.lib.fmi2SerializeFMUstate(self.c, state, buf, n.value) == OK
-        return buf.raw
-
-    def deserialize(self, data):
-        state = C.c_void_p()
-        return self.lib.fmi2DeSerializeFMUstate(self.c, data, len(data), C.byref(state)), state
-
-    def logged(self, text):
-        return any(text in m for _, _, m in self.messages)
-
-    def free(self):
-        if self.c:
-            self.lib.fmi2FreeInstance(self.c)
-            self.c = None
 
 
 @pytest.fixture(scope="module")
@@ -262,48 +217,6 @@ def test_closed_fmu_loop_gives_the_stock_binary_numbers(fast, monkeypatch):
 
 
 # -------------------------------------------------------------- fresh processes
-_SCRIPT = textwrap.dedent("""
-    import shutil, sys, tempfile
-    import numpy as np
-    from fmpy import extract, read_model_description, simulate_fmu
-    from fmpy.fmi2 import FMU2Slave
-    plant, ctrl, mode, status = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4])
-    if mode == "simulate":
-        r = simulate_fmu(plant, stop_time=0.03, step_size=1e-3)
-        assert np.isfinite(r["w[1]"]).all()
-        sys.exit(status)
-
-    def open_fmu(path, name):
-        md = read_model_description(path)
-        d = extract(path, unzipdir=tempfile.mkdtemp())
-        f = FMU2Slave(guid=md.guid, unzipDirectory=d,
-                      modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
-        f.instantiate()
-        f.setupExperiment(startTime=0.0)
-        f.enterInitializationMode()
-        f.exitInitializationMode()
-        return f, d, {v.name: v.valueReference for v in md.modelVariables}, md
-
-    pairs = 5 if mode == "ten" else 1               # "ten": 5 plants + 5 controllers
-    fmus = [open_fmu(path, f"{name}{i}") for i in range(pairs)
-            for path, name in ((plant, "plant"), (ctrl, "controller"))]
-    for i in range(pairs):
-        (p, pd, pvr, pmd), (c, cd, cvr, cmd) = fmus[2 * i], fmus[2 * i + 1]
-        cin = [v.name for v in cmd.modelVariables if v.causality == "input"]
-        for k in range(30 if pairs == 1 else 5):
-            y = p.getReal([pvr[n] for n in cin])
-            c.setReal([cvr[n] for n in cin], y)
-            u = c.getReal([cvr["u"]])
-            p.setReal([pvr["u"]], u)
-            p.doStep(k * 1e-3, 1e-3)
-            c.doStep(k * 1e-3, 1e-3)
-    for f, d, _, _ in fmus:
-        f.terminate()
-        f.freeInstance()
-        if mode != "keep":                          # "keep": leave the unzip folders
-            shutil.rmtree(d)
-    sys.exit(status)
-""")
 MODES = ("loop", "keep", "ten", "simulate")
 
 
@@ -312,19 +225,9 @@ def test_fresh_fmpy_processes_exit_with_their_own_status(n):
     """n fresh fmpy processes over four host scripts (loop with and without removing the
     unzip folders, ten FMUs, simulate_fmu) exit with their own status (-m slow: 60)."""
     paths = native_fmus()
-    script = tmpdir() / "host.py"
-    script.write_text(_SCRIPT)
-
-    def run(i):
-        mode = MODES[i % len(MODES)]
-        out = subprocess.run([sys.executable, str(script), str(paths["plant"]),
-                              str(paths["controller"]), mode, str(10 + i)],
-                             capture_output=True, text=True, timeout=600)
-        return i, out.returncode, out.stderr[-1500:]
-
-    with ThreadPoolExecutor(2) as pool:
-        results = list(pool.map(run, range(n)))
-    bad = [(i, rc, err) for i, rc, err in results if rc != 10 + i]
+    bad = run_fresh_processes(HOST_SCRIPT, lambda i: (2, paths["plant"], paths["controller"],
+                                                      "-", 1e-3, MODES[i % len(MODES)], 10 + i),
+                              n)
     assert not bad, bad
 
 
@@ -411,14 +314,7 @@ def test_missing_slave_module_name_returns_null(plant_dir):
 
 
 def test_sys_path_does_not_grow_per_instantiation(plant_dir):
-    import sys as _sys
-    Raw(plant_dir).free()
-    n = len(_sys.path)
-    for _ in range(5):
-        r = Raw(plant_dir)
-        assert r.c
-        r.free()
-    assert len(_sys.path) == n
+    check_sys_path_stable(lambda: Raw(plant_dir))
 
 
 # --------------------------------------------------------------- state machine
@@ -540,61 +436,14 @@ def test_state_round_trip_restores_values_and_clock(plant):
         assert plant.lib.fmi2FreeFMUstate(plant.c, C.byref(s)) == OK
 
 
-def test_truncated_corrupted_and_foreign_state_bytes_are_errors(plant, ctrl_dir):
+def test_truncated_corrupted_foreign_and_crafted_state_bytes_are_errors(plant, ctrl_dir):
     plant.init()
-    _, state = plant.get_state()
-    data = plant.serialize(state)
-    for n in (0, 8, 71, 72, len(data) - 1):
-        assert plant.deserialize(data[:n])[0] == ERROR, n
-        assert plant.lib.fmi2Reset(plant.c) == OK
-        plant.init()
-    flipped = bytearray(data)
-    flipped[-3] ^= 0xFF
-    assert plant.deserialize(bytes(flipped))[0] == ERROR and plant.logged("checksum")
-    assert plant.lib.fmi2SetFMUstate(plant.c, state) == OK     # restore leaves the error state
     ctrl = Raw(ctrl_dir)
-    ctrl.init()
-    _, cstate = ctrl.get_state()
-    assert plant.lib.fmi2SetFMUstate(plant.c, cstate) == ERROR and plant.logged("another FMU")
-    assert plant.deserialize(ctrl.serialize(cstate))[0] == ERROR
-    assert ctrl.lib.fmi2FreeFMUstate(ctrl.c, C.byref(cstate)) == OK
-    ctrl.free()
-    assert plant.lib.fmi2FreeFMUstate(plant.c, C.byref(state)) == OK
-
-
-def _fnv1a(data):
-    h = 1469598103934665603
-    for b in data:
-        h = ((h ^ b) * 1099511628211) & 0xFFFFFFFFFFFFFFFF
-    return h
-
-
-def test_crafted_payload_behind_a_valid_header_is_an_error(plant):
-    plant.init()
-    _, state = plant.get_state()
-    data = plant.serialize(state)
-    payload = b"not a state"                                   # valid header, bad payload
-    header = bytearray(data[:72])
-    header[56:72] = struct.pack("=QQ", len(payload), _fnv1a(payload))
-    status, crafted = plant.deserialize(bytes(header) + payload)
-    if status == OK:                          # the slave may defer the rejection to set
-        assert plant.lib.fmi2SetFMUstate(plant.c, crafted) == ERROR
-        assert plant.lib.fmi2FreeFMUstate(plant.c, C.byref(crafted)) == OK
-    else:
-        assert status == ERROR
-    assert plant.step(0.0, 1e-3) == ERROR                      # error state ...
-    assert plant.lib.fmi2SetFMUstate(plant.c, state) == OK     # ... left by a restore
-    assert plant.step(0.0, 1e-3) == OK
-    assert plant.lib.fmi2FreeFMUstate(plant.c, C.byref(state)) == OK
-
-
-def _slave_class(folder):
-    import re
-    res = Path(folder) / "resources"
-    module = (res / "slavemodule.txt").read_text().split()[0]
-    name = re.search(r"^class\s+(\w+)\s*\(\s*Fmi2Slave\s*\)\s*:",
-                     (res / f"{module}.py").read_text(), re.M).group(1)
-    return getattr(sys.modules[module], name)
+    try:
+        ctrl.init()
+        check_state_bytes_rejected(plant, ctrl, lambda: plant.step(0.0, 1e-3))
+    finally:
+        ctrl.free()
 
 
 def test_python_exception_is_an_error_with_traceback_and_the_instance_recovers(
@@ -604,7 +453,7 @@ def test_python_exception_is_an_error_with_traceback_and_the_instance_recovers(
 
     def broken(self, t, h):
         raise ZeroDivisionError("injected bug")
-    monkeypatch.setattr(_slave_class(plant_dir), "do_step", broken)
+    monkeypatch.setattr(slave_class(plant_dir), "do_step", broken)
     assert plant.step(0.0, 1e-3) == ERROR
     assert plant.logged("Traceback (most recent call last)") and plant.logged("injected bug")
     assert plant.get(["w[1]"])[0] == OK                        # objects alive, getters work
@@ -618,7 +467,7 @@ def test_python_exception_is_an_error_with_traceback_and_the_instance_recovers(
 def test_status_ints_returned_by_python_methods_are_the_fmi_status(plant, plant_dir,
                                                                   monkeypatch):
     plant.init()
-    cls = _slave_class(plant_dir)
+    cls = slave_class(plant_dir)
     for code in (OK, WARNING, DISCARD):
         monkeypatch.setattr(cls, "fmi2_set_real_from", lambda self, v, x, code=code: code)
         assert plant.set(["u"], [0.0]) == code
@@ -682,7 +531,7 @@ class PlainSlave(Fmi2Slave):
 
 @pytest.fixture(scope="module")
 def plain_dir():
-    _need_compiler()
+    need_compiler()
     from pythonfmu import FmuBuilder
 
     from fmus.native import install_into_fmu

@@ -9,12 +9,8 @@ from __future__ import annotations
 
 import ctypes as C
 import shutil
-import struct
-import subprocess
 import sys
-import textwrap
 import zipfile
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +18,8 @@ import pytest
 
 from fmu_support import fmu_exit_guard  # noqa: F401 (session fixture)
 from fmu_support import REAL, Instance3, build_kwargs, built3, example, has_example, tmpdir
+from native_support import (HOST_SCRIPT, RawCalls, check_state_bytes_rejected, check_sys_path_stable,
+                            need_compiler, run_fresh_processes, slave_class, stock_build, unzip)
 
 pytest.importorskip("pythonfmu3", reason="pythonfmu3 not installable here (extra 'hosts')")
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="x86_64-linux only")
@@ -31,18 +29,12 @@ DUMMY = "fmu-dummy"
 N_PROCESSES = 10
 
 
-def _need_compiler():
-    from fmus.native import find_compiler
-    if find_compiler() is None:
-        pytest.skip("no C compiler: the FMUs keep the stock pythonfmu3 binary")
-
-
 _STOCK = {}
 
 
 def native3(name=DUMMY, M=10):
     """{kind: path} of the FMI 3 FMUs as the builder makes them (native binary)."""
-    _need_compiler()
+    need_compiler()
     from fmus.build import native_binary_wanted
     assert native_binary_wanted(3), "SBCONTROL_STOCK_BINARY is set"
     return built3(name, M)
@@ -51,26 +43,8 @@ def native3(name=DUMMY, M=10):
 def stock3(name=DUMMY, M=10):
     """The same FMUs with pythonfmu3's stock binary (SBCONTROL_STOCK_BINARY=1)."""
     if (name, M) not in _STOCK:
-        import os
-        from fmus.build import build_example
-        old = os.environ.get("SBCONTROL_STOCK_BINARY")
-        os.environ["SBCONTROL_STOCK_BINARY"] = "1"
-        try:
-            _STOCK[(name, M)] = build_example(name, M, tmpdir() / "stock3", fmi=3,
-                                              **build_kwargs(name))
-        finally:
-            if old is None:
-                del os.environ["SBCONTROL_STOCK_BINARY"]
-            else:
-                os.environ["SBCONTROL_STOCK_BINARY"] = old
+        _STOCK[(name, M)] = stock_build(name, M, tmpdir() / "stock3", fmi=3, **build_kwargs(name))
     return dict(_STOCK[(name, M)])
-
-
-def unzip(path):
-    out = tmpdir() / Path(path).stem
-    with zipfile.ZipFile(path) as z:
-        z.extractall(out)
-    return out
 
 
 # ------------------------------------------------------------------- raw C API
@@ -95,12 +69,6 @@ def _protos(L):
         getattr(L, f"fmi3Set{f}").argtypes = [vp, C.POINTER(U), sz, C.POINTER(t), sz]
     L.fmi3DoStep.argtypes = [vp, D, D, B, C.POINTER(B), C.POINTER(B), C.POINTER(B),
                              C.POINTER(D)]
-    L.fmi3GetFMUState.argtypes = [vp, C.POINTER(vp)]
-    L.fmi3SetFMUState.argtypes = [vp, vp]
-    L.fmi3FreeFMUState.argtypes = [vp, C.POINTER(vp)]
-    L.fmi3SerializedFMUStateSize.argtypes = [vp, vp, C.POINTER(sz)]
-    L.fmi3SerializeFMUState.argtypes = [vp, vp, C.c_char_p, sz]
-    L.fmi3DeserializeFMUState.argtypes = [vp, C.c_char_p, sz, C.POINTER(vp)]
     L.fmi3UpdateDiscreteStates.argtypes = [vp] + [C.POINTER(B)] * 5 + [C.POINTER(D)]
     L.fmi3CompletedIntegratorStep.argtypes = [vp, B, C.POINTER(B), C.POINTER(B)]
     L.fmi3SetTime.argtypes = [vp, D]
@@ -111,8 +79,13 @@ def _protos(L):
     L.fmi3GetNumberOfEventIndicators.argtypes = [vp, C.POINTER(sz)]
 
 
-class Raw3:
+class Raw3(RawCalls):
     """One instance of an unzipped native FMI 3 FMU, called through ctypes (statuses as ints)."""
+
+    API = {"reset": "fmi3Reset", "get_state": "fmi3GetFMUState", "set_state": "fmi3SetFMUState",
+           "free_state": "fmi3FreeFMUState", "size": "fmi3SerializedFMUStateSize",
+           "serialize": "fmi3SerializeFMUState", "deserialize": "fmi3DeserializeFMUState",
+           "free": "fmi3FreeInstance"}
 
     def __init__(self, folder, me=False, token=None, path=None, name="raw3", event_mode=False,
                  n_required=0):
@@ -124,6 +97,7 @@ class Raw3:
         ident = (iface or self.md.coSimulation or self.md.modelExchange).modelIdentifier
         self.lib = C.CDLL(str(self.folder / "binaries" / "x86_64-linux" / f"{ident}.so"))
         _protos(self.lib)
+        self.declare_state_api()
         self.messages = []
         self._log = LOG3(lambda env, status, cat, msg: self.messages.append(
             (status, (cat or b"").decode(), (msg or b"").decode())))
@@ -168,59 +142,22 @@ class Raw3:
                                  C.byref(last))
         return st, bool(term.value), last.value, bool(ev.value), bool(early.value)
 
-    def get_state(self, state=None):
-        state = state if state is not None else vp()
-        return self.lib.fmi3GetFMUState(self.c, C.byref(state)), state
 
-    def serialize(self, state):
-        n = sz(0)
-        assert self.lib.fmi3SerializedFMUStateSize(self.c, state, C.byref(n)) == OK
-        buf = C.create_string_buffer(n.value)
-        assert self.lib.fmi3SerializeFMUState(self.c, state, buf, n.value) == OK
-        return buf.raw
-
-    def deserialize(self, data):
-        state = vp()
-        return self.lib.fmi3DeserializeFMUState(self.c, data, len(data), C.byref(state)), state
-
-    def logged(self, text):
-        return any(text in m for _, _, m in self.messages)
-
-    def free(self):
-        if self.c:
-            self.lib.fmi3FreeInstance(self.c)
-            self.c = None
+def _folder(kind):
+    return pytest.fixture(scope="module")(lambda: unzip(native3()[kind]))
 
 
-@pytest.fixture(scope="module")
-def cs_dir():
-    return unzip(native3()["plant_cs"])
+def _instance(folder, me):
+    def make(request):
+        p = Raw3(request.getfixturevalue(folder), me=me)
+        assert p.c, p.messages
+        yield p
+        p.free()
+    return pytest.fixture(make)
 
 
-@pytest.fixture(scope="module")
-def ctrl_dir():
-    return unzip(native3()["controller_cs"])
-
-
-@pytest.fixture(scope="module")
-def me_dir():
-    return unzip(native3()["plant_me"])
-
-
-@pytest.fixture
-def plant(cs_dir):
-    p = Raw3(cs_dir)
-    assert p.c, p.messages
-    yield p
-    p.free()
-
-
-@pytest.fixture
-def me(me_dir):
-    p = Raw3(me_dir, me=True)
-    assert p.c, p.messages
-    yield p
-    p.free()
+cs_dir, ctrl_dir, me_dir = _folder("plant_cs"), _folder("controller_cs"), _folder("plant_me")
+plant, me = _instance("cs_dir", False), _instance("me_dir", True)
 
 
 # ------------------------------------------------------------------ same numbers
@@ -275,50 +212,7 @@ def test_me_simulate_gives_the_stock_binary_numbers():
 
 
 # -------------------------------------------------------------- fresh processes
-_SCRIPT = textwrap.dedent("""
-    import shutil, sys, tempfile
-    import numpy as np
-    from fmpy import extract, read_model_description, simulate_fmu
-    from fmpy.fmi3 import FMU3Slave
-    plant, ctrl, me, mode, status = sys.argv[1:5] + [int(sys.argv[5])]
-    if mode == "simulate_me":
-        r = simulate_fmu(me, stop_time=0.03, output_interval=0.01, start_values={"u": 0.3})
-        assert np.isfinite(r["x_inf"]).all()
-        sys.exit(status)
-    if mode == "simulate_cs":
-        r = simulate_fmu(plant, stop_time=0.03, output_interval=0.01)
-        assert np.isfinite(r["x_inf"]).all()
-        sys.exit(status)
-
-    def open_fmu(path, name):
-        md = read_model_description(path)
-        d = extract(path, unzipdir=tempfile.mkdtemp())
-        f = FMU3Slave(guid=md.guid, unzipDirectory=d,
-                      modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
-        f.instantiate()
-        f.enterInitializationMode(startTime=0.0)
-        f.exitInitializationMode()
-        return f, d, {v.name: v.valueReference for v in md.modelVariables}
-
-    pairs = 5 if mode == "ten" else 1
-    fmus = [open_fmu(path, f"{name}{i}") for i in range(pairs)
-            for path, name in ((plant, "plant"), (ctrl, "controller"))]
-    for i in range(pairs):
-        (p, _, pvr), (c, _, cvr) = fmus[2 * i], fmus[2 * i + 1]
-        for k in range(20 if pairs == 1 else 4):
-            c.setFloat64([cvr["w"]], p.getFloat64([pvr["w"]], 2))
-            c.setFloat64([cvr["x"]], p.getFloat64([pvr["x"]], 11))
-            p.setFloat64([pvr["u"]], c.getFloat64([cvr["u"]]))
-            p.doStep(k * 0.01, 0.01)
-            c.doStep(k * 0.01, 0.01)
-    for f, d, _ in fmus:
-        f.terminate()
-        f.freeInstance()
-        if mode != "keep":
-            shutil.rmtree(d)
-    sys.exit(status)
-""")
-MODES = ("loop", "keep", "ten", "simulate_me", "simulate_cs")
+MODES = ("loop", "keep", "ten", "simulate_me", "simulate")
 
 
 @pytest.mark.parametrize("n", [N_PROCESSES, pytest.param(40, marks=pytest.mark.slow)])
@@ -327,19 +221,9 @@ def test_fresh_fmpy_processes_exit_with_their_own_status(n):
     removing the unzip folders, ten FMUs, simulate_fmu of the ME and the CS plant) exit
     with their own status (-m slow: 40)."""
     paths = native3()
-    script = tmpdir() / "host3.py"
-    script.write_text(_SCRIPT)
-
-    def run(i):
-        out = subprocess.run([sys.executable, str(script), str(paths["plant_cs"]),
-                              str(paths["controller_cs"]), str(paths["plant_me"]),
-                              MODES[i % len(MODES)], str(10 + i)],
-                             capture_output=True, text=True, timeout=600)
-        return i, out.returncode, out.stderr[-1500:]
-
-    with ThreadPoolExecutor(2) as pool:
-        results = list(pool.map(run, range(n)))
-    bad = [(i, rc, err) for i, rc, err in results if rc != 10 + i]
+    bad = run_fresh_processes(HOST_SCRIPT, lambda i: (3, paths["plant_cs"], paths["controller_cs"],
+                                                      paths["plant_me"], 0.01,
+                                                      MODES[i % len(MODES)], 10 + i), n)
     assert not bad, bad
 
 
@@ -396,13 +280,7 @@ def test_bad_resource_path_returns_null_with_a_message(cs_dir, path, why):
 
 
 def test_sys_path_does_not_grow_per_instantiation(cs_dir):
-    Raw3(cs_dir).free()
-    n = len(sys.path)
-    for _ in range(5):
-        r = Raw3(cs_dir)
-        assert r.c
-        r.free()
-    assert len(sys.path) == n
+    check_sys_path_stable(lambda: Raw3(cs_dir))
 
 
 # --------------------------------------------------------------- state machine
@@ -560,13 +438,9 @@ def test_discard_is_not_termination_and_the_step_can_be_retried(plant):
 
 def test_python_exception_is_an_error_with_traceback_and_the_instance_recovers(
         plant, cs_dir, monkeypatch):
-    import re
     plant.init()
     _, state = plant.get_state()
-    res = Path(cs_dir) / "resources"
-    module = (res / "slavemodule.txt").read_text().split()[0]
-    name = re.search(r"^class\s+(\w+)\s*\(", (res / f"{module}.py").read_text(), re.M).group(1)
-    cls = getattr(sys.modules[module], name)
+    cls = slave_class(cs_dir)
 
     def broken(self, t, h):
         raise ZeroDivisionError("injected bug")
@@ -610,46 +484,18 @@ def test_state_round_trip_restores_values_and_clock(plant):
         assert plant.lib.fmi3FreeFMUState(plant.c, C.byref(s)) == OK
 
 
-def _fnv1a(data):
-    h = 1469598103934665603
-    for b in data:
-        h = ((h ^ b) * 1099511628211) & 0xFFFFFFFFFFFFFFFF
-    return h
-
-
-def test_truncated_corrupted_foreign_and_crafted_state_bytes_are_errors(plant, ctrl_dir, me_dir):
+def test_truncated_corrupted_foreign_and_crafted_state_bytes_are_errors(plant, ctrl_dir, me):
     plant.init()
-    _, state = plant.get_state()
-    data = plant.serialize(state)
-    for n in (0, 8, 71, 72, len(data) - 1):
-        assert plant.deserialize(data[:n])[0] == ERROR, n
-        assert plant.lib.fmi3Reset(plant.c) == OK
-        plant.init()
-    flipped = bytearray(data)
-    flipped[-3] ^= 0xFF
-    assert plant.deserialize(bytes(flipped))[0] == ERROR and plant.logged("checksum")
-    assert plant.lib.fmi3SetFMUState(plant.c, state) == OK     # restore leaves the error state
     ctrl = Raw3(ctrl_dir)
-    ctrl.init()
-    _, cstate = ctrl.get_state()
-    assert plant.lib.fmi3SetFMUState(plant.c, cstate) == ERROR and plant.logged("another FMU")
-    assert plant.deserialize(ctrl.serialize(cstate))[0] == ERROR
-    assert ctrl.lib.fmi3FreeFMUState(ctrl.c, C.byref(cstate)) == OK
-    ctrl.free()
-    assert plant.lib.fmi3SetFMUState(plant.c, state) == OK
-    payload = b"not a state"                                    # valid header, bad payload
-    header = bytearray(data[:72])
-    header[56:72] = struct.pack("=QQ", len(payload), _fnv1a(payload))
-    status, crafted = plant.deserialize(bytes(header) + payload)
-    if status == OK:                          # the slave may defer the rejection to set
-        assert plant.lib.fmi3SetFMUState(plant.c, crafted) == ERROR
-        assert plant.lib.fmi3FreeFMUState(plant.c, C.byref(crafted)) == OK
-    else:
-        assert status == ERROR
-    assert plant.step(0.0, 0.01)[0] == ERROR                    # error state ...
-    assert plant.lib.fmi3SetFMUState(plant.c, state) == OK      # ... left by a restore
-    assert plant.step(0.0, 0.01)[0] == OK
-    assert plant.lib.fmi3FreeFMUState(plant.c, C.byref(state)) == OK
+    try:
+        ctrl.init()
+        check_state_bytes_rejected(plant, ctrl, lambda: plant.step(0.0, 0.01)[0])
+    finally:
+        ctrl.free()
+    me.init()                                  # same FMU family, other interface and token
+    _, mstate = me.get_state()
+    assert plant.deserialize(me.serialize(mstate))[0] == ERROR
+    assert me.free_state(mstate) == OK
 
 
 def test_fmpy_master_with_discrete_update_flags_at_true_completes(me_dir):

@@ -158,7 +158,7 @@ static PyObject *names[N_COUNT];
 
 /* ----------------------------------------------------------------- instance */
 enum { PH_INSTANTIATED = 1, PH_INIT = 2, PH_STEP_COMPLETE = 4, PH_STEP_FAILED = 8,
-       PH_TERMINATED = 16, PH_ERROR = 32, PH_FATAL = 64 };
+       PH_TERMINATED = 16, PH_ERROR = SBC_PH_ERROR, PH_FATAL = SBC_PH_FATAL };
 #define PH_ANY_BUT_FATAL (PH_INSTANTIATED | PH_INIT | PH_STEP_COMPLETE | PH_STEP_FAILED | \
                           PH_TERMINATED | PH_ERROR)
 #define PH_GETTABLE (PH_INIT | PH_STEP_COMPLETE | PH_STEP_FAILED | PH_TERMINATED | PH_ERROR)
@@ -178,27 +178,17 @@ typedef struct {
 
 
 #define INSTANCE_MAGIC 0x53424349u /* "SBCI" */
-#define STATE_MAGIC 0x53424353u    /* "SBCS" */
 
 typedef struct {
     uint32_t magic;
     SbcSlave s;                   /* name, resources, logging, Python objects */
-    int fast_get[2], fast_set[2]; /* Real, Integer */
-    int phase, terminated, gave_up; /* gave_up: the same step was discarded twice */
-    fmi2Status last_step;
-    double time, last_ok, discard_t, discard_h;
+    int fast[4];                  /* fast protocol: get Real, Integer; set Real, Integer */
+    int phase, terminated;
+    SbcClock k;                   /* time, last successful time, discarded steps */
     VarInfo *vars[T_COUNT];
     size_t nvars[T_COUNT];
 } Instance;
 
-typedef struct {
-    uint32_t magic;
-    uint64_t guid_hash;
-    PyObject *py, *bytes;
-    double time, last_ok;
-    int phase, terminated;
-    fmi2Status last_step;
-} State;
 
 
 #define logf_(I, ...) sbc_log(&(I)->s, __VA_ARGS__)
@@ -217,59 +207,14 @@ static void emit2(const SbcSlave *s, int status, const char *category, const cha
     free(safe);
 }
 
-static const char *phase_name(int ph) {
-    switch (ph) {
-    case PH_INSTANTIATED: return "instantiated";
-    case PH_INIT: return "initialization mode";
-    case PH_STEP_COMPLETE: return "stepComplete";
-    case PH_STEP_FAILED: return "stepFailed";
-    case PH_TERMINATED: return "terminated";
-    case PH_ERROR: return "error";
-    default: return "fatal";
-    }
-}
-
-/* status bookkeeping: fmi2Error -> error phase, fmi2Fatal -> fatal phase */
-static fmi2Status settle(Instance *I, fmi2Status s) {
-    if (s == fmi2Fatal) I->phase = PH_FATAL;
-    else if (s == fmi2Error && I->phase != PH_FATAL) I->phase = PH_ERROR;
-    return s;
-}
-
-static Instance *as_instance(fmi2Component c) {
-    Instance *I = c;
-    if (!I || I->magic != INSTANCE_MAGIC) return NULL;
-    return I;
-}
-
-/* phase check: fmi2OK, or the status to return (logged) */
-static fmi2Status allowed(Instance *I, const char *fn, int mask) {
-    if (I->phase & mask) return fmi2OK;
-    if (I->phase == PH_FATAL) {
-        logf_(I, fmi2Fatal, "%s: the instance is in the fatal state; only fmi2FreeInstance is "
-                            "allowed", fn);
-        return fmi2Fatal;
-    }
-    if (I->phase == PH_ERROR)
-        logf_(I, fmi2Error, "%s: not allowed in the error state (call fmi2Reset or restore an "
-                            "FMU state with fmi2SetFMUstate)", fn);
-    else
-        logf_(I, fmi2Error, "%s: not allowed in state %s (FMI 2.0 co-simulation state machine)",
-              fn, phase_name(I->phase));
-    return settle(I, fmi2Error);
-}
-
-/* the interpreter can still run code (a Python host may be shutting down) */
-#define BEGIN(fn, mask)                                                          \
-    Instance *I = as_instance(c);                                                \
-    fmi2Status st_;                                                              \
-    if (!I) return fmi2Error;                                                    \
-    if (!sbc_python_alive()) {                                                       \
-        logf_(I, fmi2Error, "%s: the Python interpreter is shutting down", fn);  \
-        return fmi2Error;                                                        \
-    }                                                                            \
-    if ((st_ = allowed(I, fn, mask)) != fmi2OK) return st_;
-
+/* names of the states PH_* by bit */
+static const char *const phase_names[] = {"state instantiated", "initialization mode",
+                                          "state stepComplete", "state stepFailed",
+                                          "state terminated"};
+#define phase_name(ph) sbc_phase_name(phase_names, 5, ph)
+#define settle(I, st) ((fmi2Status)sbc_settle(&(I)->phase, (int)(st)))
+#define as_instance(c) ((Instance *)sbc_instance(c, INSTANCE_MAGIC))
+#define BEGIN(fn, mask) SBC_BEGIN(fmi2Status, fn, mask, "co-simulation")
 
 /* ------------------------------------------------------ instance lifecycle */
 static void free_vars(Instance *I) {
@@ -337,16 +282,13 @@ done:
 }
 
 /* the slave object was (re)installed: fast protocol, phase, clock; GIL held */
-static void adopted(Instance *I) {
-    int k;
-    for (k = 0; k < 2; k++) {
-        I->fast_get[k] = py.PyObject_HasAttrString(I->s.obj, method_names[N_FGET0 + k]);
-        I->fast_set[k] = py.PyObject_HasAttrString(I->s.obj, method_names[N_FSET0 + k]);
-    }
+static void adopted(void *inst) {
+    Instance *I = inst;
+    sbc_has_methods(I->s.obj, method_names + N_FGET0, 4, I->fast);
     I->phase = PH_INSTANTIATED;
-    I->terminated = I->gave_up = 0;
-    I->last_step = fmi2OK;
-    I->time = I->last_ok = 0.0;
+    I->terminated = I->k.gave_up = 0;
+    I->k.last_step = fmi2OK;
+    I->k.time = I->k.last_ok = 0.0;
 }
 
 static void free_instance_memory(Instance *I) {
@@ -356,56 +298,26 @@ static void free_instance_memory(Instance *I) {
     free(I);
 }
 
+static const SbcStart START = {
+    "fmi2Instantiate", NULL, NULL, sbc_uri_to_path, NULL, &sbc_h_describe2,
+    "^class\\s+(\\w+)\\s*\\(\\s*Fmi2Slave\\s*\\)\\s*:", method_names, N_COUNT, names,
+    take_description, adopted};
+
 EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
                                      fmi2String fmuResourceLocation,
                                      const fmi2CallbackFunctions *functions, fmi2Boolean visible,
                                      fmi2Boolean loggingOn) {
-    SbcSlave pre; /* logs before the instance exists */
-    const char *why = NULL;
-    char err[1024], *path = NULL, *module = NULL;
-    Instance *I = NULL;
-    PyGILState_STATE g;
-    int rc;
-    memset(&pre, 0, sizeof pre);
-    pre.name = (char *)(instanceName ? instanceName : "");
-    pre.logger = functions ? (void *)functions->logger : NULL;
-    pre.env = functions ? functions->componentEnvironment : NULL;
-    pre.emit = emit2;
-    pre.fmi = 2;
-    err[0] = '\0';
-    if (!instanceName || !instanceName[0]) {
-        snprintf(err, sizeof err, "fmi2Instantiate: instanceName must be a non-empty string");
-    } else if (fmuType != fmi2CoSimulation) {
-        snprintf(err, sizeof err, "fmi2Instantiate: this FMU supports fmi2CoSimulation only "
-                 "(fmuType is not fmi2CoSimulation)");
-    } else if (!(path = sbc_uri_to_path(fmuResourceLocation, &why))) {
-        snprintf(err, sizeof err, "fmi2Instantiate: %s: '%s'", why,
-                 fmuResourceLocation ? fmuResourceLocation : "(null)");
-    } else if ((module = sbc_slave_module(path, "fmi2Instantiate", err, sizeof err)) != NULL &&
-               sbc_ensure_python(method_names, N_COUNT, names, err, sizeof err) == 0 &&
-               (I = calloc(1, sizeof *I)) == NULL) {
-        snprintf(err, sizeof err, "fmi2Instantiate: out of memory");
-    }
-    if (!I) {
-        sbc_log(&pre, fmi2Error, "%s", err[0] ? err : "fmi2Instantiate: failed");
-        free(path);
-        free(module);
-        return NULL;
-    }
+    SbcStart spec = START;
+    Instance *I = calloc(1, sizeof *I);
+    if (!I) return NULL;
     I->magic = INSTANCE_MAGIC;
-    I->s = pre;
-    I->s.name = sbc_dupstr(pre.name);
-    I->s.resources = path;
-    I->s.logging_on = loggingOn != fmi2False;
-    I->s.visible = visible != fmi2False;
-    g = py.PyGILState_Ensure();
-    rc = sbc_open(&I->s, "fmi2Instantiate", sbc_h_describe2,
-                  "^class\\s+(\\w+)\\s*\\(\\s*Fmi2Slave\\s*\\)\\s*:", module, fmuGUID,
-                  take_description, I);
-    if (rc == 0) adopted(I);
-    py.PyGILState_Release(g);
-    free(module);
-    if (rc != 0) {
+    spec.location = fmuResourceLocation;
+    spec.token = fmuGUID;
+    if (fmuType != fmi2CoSimulation)
+        spec.refuse = "this FMU supports fmi2CoSimulation only (fmuType is not fmi2CoSimulation)";
+    if (sbc_start(&I->s, I, &spec, instanceName, functions ? (void *)functions->logger : NULL,
+                  functions ? functions->componentEnvironment : NULL, emit2, 2,
+                  loggingOn != fmi2False, visible != fmi2False) != 0) {
         free_instance_memory(I);
         return NULL;
     }
@@ -452,7 +364,7 @@ EXPORT fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefi
     if (b) py.Py_DecRef(b);
     if (t) py.Py_DecRef(t);
     py.PyGILState_Release(g);
-    if (s <= fmi2Warning) I->time = I->last_ok = startTime;
+    if (s <= fmi2Warning) I->k.time = I->k.last_ok = startTime;
     return settle(I, s);
 }
 
@@ -484,19 +396,8 @@ EXPORT fmi2Status fmi2Terminate(fmi2Component c) {
 }
 
 EXPORT fmi2Status fmi2Reset(fmi2Component c) {
-    PyGILState_STATE g;
-    PyObject *obj;
     BEGIN("fmi2Reset", PH_ANY_BUT_FATAL);
-    g = py.PyGILState_Ensure();
-    drain_log(I);
-    obj = sbc_make_slave(&I->s, "fmi2Reset (constructing a new slave)");
-    if (obj) { /* the old slave is released only after the new one exists */
-        sbc_adopt(&I->s, obj);
-        adopted(I);
-    }
-    drain_log(I);
-    py.PyGILState_Release(g);
-    return obj ? fmi2OK : settle(I, fmi2Error);
+    return settle(I, (fmi2Status)sbc_reset(&I->s, "fmi2Reset", adopted, I));
 }
 
 /* ------------------------------------------------------------ get and set */
@@ -524,7 +425,7 @@ static fmi2Status check_refs(Instance *I, const char *fn, int type, const fmi2Va
                 ok = v->causality == C_INPUT ||
                      (v->causality == C_PARAMETER && v->variability == V_TUNABLE);
             if (!ok) {
-                logf_(I, fmi2Error, "%s: variable '%s' (causality %s%s) cannot be set in state "
+                logf_(I, fmi2Error, "%s: variable '%s' (causality %s%s) cannot be set in "
                       "%s", fn, v->name ? v->name : "?", causality_names[v->causality],
                       v->variability == V_FIXED ? ", variability fixed" :
                       v->variability == V_CONSTANT ? ", constant" : "", phase_name(I->phase));
@@ -552,7 +453,7 @@ static fmi2Status get_values(fmi2Component c, const char *fn, int type,
     if ((s = check_refs(I, fn, type, vr, nvr, value, 0)) != fmi2OK) return settle(I, s);
     if (nvr == 0) return fmi2OK;
     g = py.PyGILState_Ensure();
-    if (type <= T_INTEGER && I->fast_get[type]) {
+    if (type <= T_INTEGER && I->fast[type]) {
         s = fast_call(I, fn, N_FGET0 + type, vr, nvr, value,
                       type == T_REAL ? sizeof(fmi2Real) : sizeof(fmi2Integer), 1);
         py.PyGILState_Release(g);
@@ -622,7 +523,7 @@ static fmi2Status set_values(fmi2Component c, const char *fn, int type,
                 return settle(I, fmi2Error);
             }
     g = py.PyGILState_Ensure();
-    if (type <= T_INTEGER && I->fast_set[type]) {
+    if (type <= T_INTEGER && I->fast[2 + type]) {
         s = fast_call(I, fn, N_FSET0 + type, vr, nvr, (void *)value,
                       type == T_REAL ? sizeof(fmi2Real) : sizeof(fmi2Integer), 0);
         py.PyGILState_Release(g);
@@ -685,242 +586,32 @@ EXPORT fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], 
 }
 
 /* -------------------------------------------------------------- FMU state */
-static State *as_state(fmi2FMUstate s) {
-    State *S = s;
-    if (!S || S->magic != STATE_MAGIC) return NULL;
-    return S;
+/* SbcState fields: phase, terminated, last doStep status */
+#define STATE_TAG "SBCFMU2" /* with its NUL: 8 bytes */
+
+static void state_fields(const Instance *I, uint32_t f[3]) {
+    f[0] = (uint32_t)I->phase;
+    f[1] = (uint32_t)I->terminated;
+    f[2] = (uint32_t)I->k.last_step;
 }
 
-EXPORT fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
-    PyGILState_STATE g;
-    PyObject *res;
-    State *S;
-    fmi2Status s;
-    BEGIN("fmi2GetFMUstate", PH_ANY_BUT_FATAL);
-    if (!FMUstate) {
-        logf_(I, fmi2Error, "fmi2GetFMUstate: FMUstate is NULL");
-        return settle(I, fmi2Error);
-    }
-    if (*FMUstate && !(S = as_state(*FMUstate))) {
-        logf_(I, fmi2Error, "fmi2GetFMUstate: *FMUstate is neither NULL nor a state of this FMU");
-        return settle(I, fmi2Error);
-    }
-    g = py.PyGILState_Ensure();
-    res = py.PyObject_CallMethodObjArgs(I->s.obj, names[N_GETSTATE], NULL);
-    if (res) py.Py_IncRef(res); /* finish() drops one reference */
-    s = finish(I, "fmi2GetFMUstate", res, R_VALUE);
-    if (s > fmi2Warning) {
-        if (res) py.Py_DecRef(res);
-        py.PyGILState_Release(g);
-        return settle(I, s);
-    }
-    S = *FMUstate ? (State *)*FMUstate : calloc(1, sizeof *S);
-    if (!S) {
-        py.Py_DecRef(res);
-        py.PyGILState_Release(g);
-        logf_(I, fmi2Error, "fmi2GetFMUstate: out of memory");
-        return settle(I, fmi2Error);
-    }
-    if (S->py) py.Py_DecRef(S->py); /* reuse: replace the previous content */
-    if (S->bytes) py.Py_DecRef(S->bytes);
-    py.PyGILState_Release(g);
-    S->magic = STATE_MAGIC;
-    S->guid_hash = I->s.guid_hash;
-    S->py = res;
-    S->bytes = NULL;
-    S->time = I->time;
-    S->last_ok = I->last_ok;
-    S->phase = I->phase;
-    S->terminated = I->terminated;
-    S->last_step = I->last_step;
-    *FMUstate = S;
-    return s;
+static void restore_fields(Instance *I, const SbcState *S) {
+    I->phase = (int)S->f[0];
+    I->terminated = (int)S->f[1];
+    I->k.last_step = (int)S->f[2];
+    I->k.gave_up = 0;
 }
 
-static fmi2Status check_state(Instance *I, const char *fn, fmi2FMUstate st, State **out) {
-    State *S = as_state(st);
-    if (!S) {
-        logf_(I, fmi2Error, "%s: not an FMU state of this binary (NULL or freed)", fn);
-        return fmi2Error;
-    }
-    if (S->guid_hash != I->s.guid_hash) {
-        logf_(I, fmi2Error, "%s: the FMU state belongs to another FMU (GUID differs)", fn);
-        return fmi2Error;
-    }
-    *out = S;
-    return fmi2OK;
+static const char *fields_problem(const void *inst, const uint32_t f[3]) {
+    (void)inst;
+    if (!(f[0] & PH_ANY_BUT_FATAL) || (f[0] & (f[0] - 1)) || f[1] > 1 || f[2] > fmi2Fatal)
+        return "invalid header fields";
+    return NULL;
 }
 
-EXPORT fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate) {
-    PyGILState_STATE g;
-    PyObject *res;
-    State *S;
-    fmi2Status s;
-    BEGIN("fmi2SetFMUstate", PH_ANY_BUT_FATAL);
-    if ((s = check_state(I, "fmi2SetFMUstate", FMUstate, &S)) != fmi2OK) return settle(I, s);
-    g = py.PyGILState_Ensure();
-    res = py.PyObject_CallMethodObjArgs(I->s.obj, names[N_SETSTATE], S->py, NULL);
-    s = finish(I, "fmi2SetFMUstate", res, R_PLAIN);
-    py.PyGILState_Release(g);
-    if (s <= fmi2Warning) {
-        I->time = S->time;
-        I->last_ok = S->last_ok;
-        I->phase = S->phase;
-        I->terminated = S->terminated;
-        I->last_step = S->last_step;
-        I->gave_up = 0;
-    }
-    return settle(I, s);
-}
-
-EXPORT fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
-    Instance *I = as_instance(c);
-    State *S;
-    PyGILState_STATE g;
-    if (!I) return fmi2Error;
-    if (!FMUstate || !*FMUstate) return fmi2OK;
-    if (!(S = as_state(*FMUstate))) {
-        logf_(I, fmi2Error, "fmi2FreeFMUstate: not an FMU state of this binary (already freed?)");
-        return settle(I, fmi2Error);
-    }
-    if (sbc_python_alive()) {
-        g = py.PyGILState_Ensure();
-        if (S->py) py.Py_DecRef(S->py);
-        if (S->bytes) py.Py_DecRef(S->bytes);
-        py.PyGILState_Release(g);
-    }
-    S->magic = 0;
-    free(S);
-    *FMUstate = NULL;
-    return fmi2OK;
-}
-
-#define HDR 72u
-#define SER_VERSION 1u
-#define STATE_TAG "SBCFMU2"  /* with its NUL: 8 bytes */
-
-/* the state's payload bytes (cached); GIL held; fmi2OK or error status */
-static fmi2Status state_bytes(Instance *I, const char *fn, State *S, char **data, Py_ssize_t *n) {
-    if (!S->bytes) {
-        PyObject *res = py.PyObject_CallMethodObjArgs(I->s.obj, names[N_TOBYTES], S->py, NULL);
-        fmi2Status s;
-        if (res) py.Py_IncRef(res);
-        s = finish(I, fn, res, R_VALUE);
-        if (s > fmi2Warning) {
-            if (res) py.Py_DecRef(res);
-            return s;
-        }
-        S->bytes = res;
-    }
-    if (py.PyBytes_AsStringAndSize(S->bytes, data, n) != 0) {
-        py.PyErr_Clear();
-        py.Py_DecRef(S->bytes);
-        S->bytes = NULL;
-        logf_(I, fmi2Error, "%s: _fmu_state_to_bytes did not return bytes", fn);
-        return fmi2Error;
-    }
-    return fmi2OK;
-}
-
-EXPORT fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, size_t *size) {
-    PyGILState_STATE g;
-    State *S;
-    char *data;
-    Py_ssize_t n = 0;
-    fmi2Status s;
-    BEGIN("fmi2SerializedFMUstateSize", PH_ANY_BUT_FATAL);
-    if (!size) {
-        logf_(I, fmi2Error, "fmi2SerializedFMUstateSize: size is NULL");
-        return settle(I, fmi2Error);
-    }
-    if ((s = check_state(I, "fmi2SerializedFMUstateSize", FMUstate, &S)) != fmi2OK)
-        return settle(I, s);
-    g = py.PyGILState_Ensure();
-    s = state_bytes(I, "fmi2SerializedFMUstateSize", S, &data, &n);
-    py.PyGILState_Release(g);
-    if (s == fmi2OK) *size = HDR + (size_t)n;
-    return settle(I, s);
-}
-
-EXPORT fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate,
-                                        fmi2Byte serializedState[], size_t size) {
-    PyGILState_STATE g;
-    State *S;
-    char *data;
-    Py_ssize_t n = 0;
-    fmi2Status s;
-    BEGIN("fmi2SerializeFMUstate", PH_ANY_BUT_FATAL);
-    if ((s = check_state(I, "fmi2SerializeFMUstate", FMUstate, &S)) != fmi2OK) return settle(I, s);
-    if (!serializedState) {
-        logf_(I, fmi2Error, "fmi2SerializeFMUstate: serializedState is NULL");
-        return settle(I, fmi2Error);
-    }
-    g = py.PyGILState_Ensure();
-    s = state_bytes(I, "fmi2SerializeFMUstate", S, &data, &n);
-    if (s == fmi2OK && size < HDR + (size_t)n) {
-        logf_(I, fmi2Error, "fmi2SerializeFMUstate: size %zu is smaller than the serialized "
-              "state (%zu bytes, see fmi2SerializedFMUstateSize)", size, HDR + (size_t)n);
-        s = fmi2Error;
-    }
-    if (s == fmi2OK) {
-        char *p = serializedState;
-        memset(p, 0, HDR);
-        sbc_putd(p + 24, S->time);
-        sbc_putd(p + 32, S->last_ok);
-        sbc_put32(p + 40, (uint32_t)S->phase);
-        sbc_put32(p + 44, (uint32_t)S->terminated);
-        sbc_put32(p + 48, (uint32_t)S->last_step);
-        sbc_state_header(p, STATE_TAG, SER_VERSION, HDR, S->guid_hash, data, (size_t)n);
-    }
-    py.PyGILState_Release(g);
-    return settle(I, s);
-}
-
-EXPORT fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedState[],
-                                          size_t size, fmi2FMUstate *FMUstate) {
-    PyGILState_STATE g;
-    const char *p = serializedState, *why = NULL;
-    PyObject *b, *res = NULL;
-    State *S;
-    fmi2Status s;
-    uint32_t phase, term, last;
-    BEGIN("fmi2DeSerializeFMUstate", PH_ANY_BUT_FATAL);
-    if (!FMUstate) why = "NULL argument";
-    else why = sbc_state_check(p, size, STATE_TAG, SER_VERSION, HDR, I->s.guid_hash);
-    phase = !why ? sbc_get32(p + 40) : 0;
-    term = !why ? sbc_get32(p + 44) : 0;
-    last = !why ? sbc_get32(p + 48) : 0;
-    if (!why && (!(phase & PH_ANY_BUT_FATAL) || (phase & (phase - 1)) || term > 1 || last > fmi2Fatal ||
-                 !isfinite(sbc_getd(p + 24)) || !isfinite(sbc_getd(p + 32))))
-        why = "invalid header fields";
-    if (why) {
-        logf_(I, fmi2Error, "fmi2DeSerializeFMUstate: rejected %zu bytes: %s", size, why);
-        return settle(I, fmi2Error);
-    }
-    g = py.PyGILState_Ensure();
-    b = py.PyBytes_FromStringAndSize(p + HDR, (Py_ssize_t)(size - HDR));
-    if (b) res = py.PyObject_CallMethodObjArgs(I->s.obj, names[N_FROMBYTES], b, NULL);
-    if (res) py.Py_IncRef(res);
-    s = finish(I, "fmi2DeSerializeFMUstate", res, R_VALUE);
-    if (s > fmi2Warning || !(S = calloc(1, sizeof *S))) {
-        if (res) py.Py_DecRef(res);
-        if (b) py.Py_DecRef(b);
-        py.PyGILState_Release(g);
-        return settle(I, s > fmi2Warning ? s : fmi2Error);
-    }
-    S->magic = STATE_MAGIC;
-    S->guid_hash = I->s.guid_hash;
-    S->py = res;
-    S->bytes = b; /* the payload it was made from */
-    S->time = sbc_getd(p + 24);
-    S->last_ok = sbc_getd(p + 32);
-    S->phase = (int)phase;
-    S->terminated = (int)term;
-    S->last_step = (fmi2Status)last;
-    py.PyGILState_Release(g);
-    *FMUstate = S;
-    return s;
-}
+SBC_STATE_FUNCTIONS(fmi2Status, fmi2Component, fmi2Byte, fmi2GetFMUstate, fmi2SetFMUstate,
+                    fmi2FreeFMUstate, fmi2SerializedFMUstateSize, fmi2SerializeFMUstate,
+                    fmi2DeSerializeFMUstate, PH_ANY_BUT_FATAL, STATE_TAG)
 
 EXPORT fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference vUnknown[],
                                                size_t nUnknown, const fmi2ValueReference vKnown[],
@@ -956,47 +647,15 @@ EXPORT fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueR
 EXPORT fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
                              fmi2Real communicationStepSize,
                              fmi2Boolean noSetFMUStatePriorToCurrentPoint) {
-    PyGILState_STATE g;
-    PyObject *a, *b, *res = NULL;
     fmi2Status s;
-    double t = currentCommunicationPoint, h = communicationStepSize;
+    int term;
     BEGIN("fmi2DoStep", PH_STEP_COMPLETE | PH_STEP_FAILED);
     (void)noSetFMUStatePriorToCurrentPoint;
-    if (!isfinite(t) || !isfinite(h) || !(h > 0.0)) {
-        logf_(I, fmi2Error, "fmi2DoStep: currentCommunicationPoint %.17g and "
-              "communicationStepSize %.17g must be finite with a step > 0", t, h);
-        return settle(I, fmi2Error);
-    }
-    if (fabs(t - I->time) > 1e-9 * fmax(1.0, fabs(I->time))) {
-        logf_(I, fmi2Error, "fmi2DoStep: currentCommunicationPoint %.17g differs from the FMU's "
-              "time %.17g (start time plus the accepted steps)", t, I->time);
-        return settle(I, fmi2Error);
-    }
-    g = py.PyGILState_Ensure();
-    a = py.PyFloat_FromDouble(t);
-    b = py.PyFloat_FromDouble(h);
-    if (a && b) res = py.PyObject_CallMethodObjArgs(I->s.obj, names[N_DOSTEP], a, b, NULL);
-    s = finish(I, "fmi2DoStep", res, R_DOSTEP);
-    if (a) py.Py_DecRef(a);
-    if (b) py.Py_DecRef(b);
-    py.PyGILState_Release(g);
-    if (s <= fmi2Warning) {
-        I->time = I->last_ok = t + h;
-        I->phase = PH_STEP_COMPLETE;
-        I->gave_up = 0;
-    } else if (s == fmi2Discard) {
-        if (I->last_step == fmi2Discard && t == I->discard_t && h == I->discard_h && !I->gave_up) {
-            I->gave_up = 1;
-            logf_(I, fmi2Warning, "fmi2DoStep: the step from t = %.17g with h = %.17g was "
-                  "discarded twice; fmi2Terminated is true until a step succeeds (set other "
-                  "inputs, change the step, restore an FMU state or reset)", t, h);
-        }
-        I->discard_t = t;
-        I->discard_h = h;
-        I->last_ok = I->time;
-        I->phase = PH_STEP_FAILED;
-    }
-    I->last_step = s;
+    s = (fmi2Status)sbc_do_step(&I->s, &I->k, "fmi2DoStep", names[N_DOSTEP],
+                                currentCommunicationPoint, communicationStepSize, "fmi2Terminated",
+                                &term);
+    if (s <= fmi2Warning) I->phase = PH_STEP_COMPLETE;
+    else if (s == fmi2Discard) I->phase = PH_STEP_FAILED;
     return settle(I, s);
 }
 
@@ -1013,7 +672,7 @@ EXPORT fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Sta
     BEGIN("fmi2GetStatus", STATUS_PHASES);
     if (!value) return settle(I, fmi2Error);
     if (s == fmi2DoStepStatus) {
-        *value = I->last_step;
+        *value = I->k.last_step;
         return fmi2OK;
     }
     logf_(I, fmi2Discard, "fmi2GetStatus: status kind %d is not available (no pending step)", (int)s);
@@ -1024,7 +683,7 @@ EXPORT fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi
     BEGIN("fmi2GetRealStatus", STATUS_PHASES);
     if (!value) return settle(I, fmi2Error);
     if (s == fmi2LastSuccessfulTime) {
-        *value = I->last_ok;
+        *value = I->k.last_ok;
         return fmi2OK;
     }
     logf_(I, fmi2Discard, "fmi2GetRealStatus: status kind %d is not a Real status", (int)s);
@@ -1042,7 +701,7 @@ EXPORT fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, 
     BEGIN("fmi2GetBooleanStatus", STATUS_PHASES);
     if (!value) return settle(I, fmi2Error);
     if (s == fmi2Terminated) {
-        *value = (I->terminated || I->gave_up) ? fmi2True : fmi2False;
+        *value = (I->terminated || I->k.gave_up) ? fmi2True : fmi2False;
         return fmi2OK;
     }
     logf_(I, fmi2Discard, "fmi2GetBooleanStatus: status kind %d is not a Boolean status", (int)s);

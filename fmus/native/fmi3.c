@@ -63,7 +63,7 @@
  * the Python state).  Serialized (native byte order), 72-byte header:
  *   0 "SBCFMU3\0"  8 u32 version=1  12 u32 header size=72  16 u64 FNV-1a(token)
  *   24 f64 time  32 f64 last successful time  40 u32 state  44 u32 flags (1 ME,
- *   2 gave up, 4 step discarded)  48 u32 last doStep status  52 u32 0
+ *   2 gave up)  48 u32 last doStep status  52 u32 0
  *   56 u64 payload size  64 u64 FNV-1a(payload)  72 payload = _fmu_state_to_bytes
  * Truncated, foreign or corrupted bytes are rejected with fmi3Error before Python
  * sees the payload.
@@ -155,7 +155,7 @@ static PyObject *names[N_COUNT];
 
 /* ----------------------------------------------------------------- instance */
 enum { P_INSTANTIATED = 1, P_INIT = 2, P_EVENT = 4, P_STEP = 8, P_CONTINUOUS = 16,
-       P_TERMINATED = 32, P_ERROR = 64, P_FATAL = 128 };
+       P_TERMINATED = 32, P_ERROR = SBC_PH_ERROR, P_FATAL = SBC_PH_FATAL };
 #define P_ANY_BUT_FATAL (P_INSTANTIATED | P_INIT | P_EVENT | P_STEP | P_CONTINUOUS | \
                          P_TERMINATED | P_ERROR)
 #define P_GETTABLE (P_INIT | P_EVENT | P_STEP | P_CONTINUOUS | P_TERMINATED | P_ERROR)
@@ -169,29 +169,19 @@ typedef struct {
 } Var;
 
 #define INSTANCE_MAGIC 0x53424933u /* "SBI3" */
-#define STATE_MAGIC 0x53425333u    /* "SBS3" */
-enum { F_ME = 1, F_GAVE_UP = 2, F_DISCARDED = 4 };
+enum { F_ME = 1, F_GAVE_UP = 2 };
 
 typedef struct {
     uint32_t magic;
     SbcSlave s;
     int me, event_mode_used;         /* the interface this instance serves */
-    int phase, gave_up, discarded;   /* gave_up: the same step was discarded twice */
-    int fast_get[2], fast_set[2], fast_x[3]; /* Float64, Int32; states, set states, derivatives */
-    fmi3Status last_step;
-    double time, last_ok, discard_t, discard_h;
+    int phase;
+    int fast[7]; /* fast protocol: get F64, I32; set F64, I32; states, set states, derivatives */
+    SbcClock k;                      /* time, last successful time, discarded steps */
     Var *vars;
     size_t nvars, n_states, n_indicators;
 } Instance;
 
-typedef struct {
-    uint32_t magic;
-    uint64_t guid_hash;
-    PyObject *py, *bytes;
-    double time, last_ok;
-    int phase, flags;
-    fmi3Status last_step;
-} State;
 
 #define logf_(I, ...) sbc_log(&(I)->s, __VA_ARGS__)
 #define finish(I, fn, res, kind) ((fmi3Status)sbc_finish(&(I)->s, fn, res, kind))
@@ -200,56 +190,14 @@ static void emit3(const SbcSlave *s, int status, const char *category, const cha
     ((fmi3LogMessageCallback)s->logger)(s->env, (fmi3Status)status, category, msg);
 }
 
-static const char *phase_name(int ph) {
-    switch (ph) {
-    case P_INSTANTIATED: return "Instantiated";
-    case P_INIT: return "Initialization Mode";
-    case P_EVENT: return "Event Mode";
-    case P_STEP: return "Step Mode";
-    case P_CONTINUOUS: return "Continuous-Time Mode";
-    case P_TERMINATED: return "Terminated";
-    case P_ERROR: return "error";
-    default: return "fatal";
-    }
-}
-
-/* fmi3Error -> error state, fmi3Fatal -> fatal state */
-static fmi3Status settle(Instance *I, fmi3Status s) {
-    if (s == fmi3Fatal) I->phase = P_FATAL;
-    else if (s == fmi3Error && I->phase != P_FATAL) I->phase = P_ERROR;
-    return s;
-}
-
-static Instance *as_instance(fmi3Instance c) {
-    Instance *I = c;
-    return (I && I->magic == INSTANCE_MAGIC) ? I : NULL;
-}
-
-static fmi3Status allowed(Instance *I, const char *fn, int mask) {
-    if (I->phase & mask) return fmi3OK;
-    if (I->phase == P_FATAL) {
-        logf_(I, fmi3Fatal, "%s: the instance is in the fatal state; only fmi3FreeInstance is "
-                            "allowed", fn);
-        return fmi3Fatal;
-    }
-    if (I->phase == P_ERROR)
-        logf_(I, fmi3Error, "%s: not allowed in the error state (call fmi3Reset or restore an "
-                            "FMU state with fmi3SetFMUState)", fn);
-    else
-        logf_(I, fmi3Error, "%s: not allowed in %s (FMI 3.0 %s state machine)", fn,
-              phase_name(I->phase), I->me ? "model-exchange" : "co-simulation");
-    return settle(I, fmi3Error);
-}
-
-#define BEGIN(fn, mask)                                                          \
-    Instance *I = as_instance(c);                                                \
-    fmi3Status st_;                                                              \
-    if (!I) return fmi3Error;                                                    \
-    if (!sbc_python_alive()) {                                                   \
-        logf_(I, fmi3Error, "%s: the Python interpreter is shutting down", fn);  \
-        return fmi3Error;                                                        \
-    }                                                                            \
-    if ((st_ = allowed(I, fn, mask)) != fmi3OK) return st_;
+/* names of the states P_* by bit */
+static const char *const phase_names[] = {"Instantiated", "Initialization Mode", "Event Mode",
+                                          "Step Mode", "Continuous-Time Mode", "Terminated"};
+#define phase_name(ph) sbc_phase_name(phase_names, 6, ph)
+#define settle(I, st) ((fmi3Status)sbc_settle(&(I)->phase, (int)(st)))
+#define as_instance(c) ((Instance *)sbc_instance(c, INSTANCE_MAGIC))
+#define BEGIN(fn, mask) \
+    SBC_BEGIN(fmi3Status, fn, mask, I->me ? "model-exchange" : "co-simulation")
 
 /* the interface check of model-exchange-only and co-simulation-only functions */
 static fmi3Status need_interface(Instance *I, const char *fn, int me) {
@@ -328,18 +276,13 @@ done:
 }
 
 /* the slave object was (re)installed; GIL held */
-static void adopted(Instance *I) {
-    int k;
-    for (k = 0; k < 2; k++) {
-        I->fast_get[k] = py.PyObject_HasAttrString(I->s.obj, method_names[N_FGET_F64 + k]);
-        I->fast_set[k] = py.PyObject_HasAttrString(I->s.obj, method_names[N_FSET_F64 + k]);
-    }
-    for (k = 0; k < 3; k++)
-        I->fast_x[k] = py.PyObject_HasAttrString(I->s.obj, method_names[N_FGETX + k]);
+static void adopted(void *inst) {
+    Instance *I = inst;
+    sbc_has_methods(I->s.obj, method_names + N_FGET_F64, 7, I->fast);
     I->phase = P_INSTANTIATED;
-    I->gave_up = I->discarded = 0;
-    I->last_step = fmi3OK;
-    I->time = I->last_ok = 0.0;
+    I->k.gave_up = 0;
+    I->k.last_step = fmi3OK;
+    I->k.time = I->k.last_ok = 0.0;
 }
 
 static void free_instance_memory(Instance *I) {
@@ -355,52 +298,17 @@ static Instance *instantiate(const char *fn, int me, fmi3String instanceName, fm
                              fmi3String resourcePath, fmi3Boolean visible, fmi3Boolean loggingOn,
                              fmi3InstanceEnvironment env, fmi3LogMessageCallback logMessage,
                              int event_mode_used, const char *refuse) {
-    SbcSlave pre; /* logs before the instance exists */
-    const char *why = NULL;
-    char err[1024], *path = NULL, *module = NULL;
-    Instance *I = NULL;
-    PyGILState_STATE g;
-    int rc;
-    memset(&pre, 0, sizeof pre);
-    pre.name = (char *)(instanceName ? instanceName : "");
-    pre.logger = (void *)logMessage;
-    pre.env = env;
-    pre.emit = emit3;
-    pre.fmi = 3;
-    err[0] = '\0';
-    if (!instanceName || !instanceName[0]) {
-        snprintf(err, sizeof err, "%s: instanceName must be a non-empty string", fn);
-    } else if (refuse) {
-        snprintf(err, sizeof err, "%s: %s", fn, refuse);
-    } else if (!(path = sbc_native_path(resourcePath, &why))) {
-        snprintf(err, sizeof err, "%s: %s: '%s'", fn, why, resourcePath ? resourcePath : "(null)");
-    } else if ((module = sbc_slave_module(path, fn, err, sizeof err)) != NULL &&
-               sbc_ensure_python(method_names, N_COUNT, names, err, sizeof err) == 0 &&
-               (I = calloc(1, sizeof *I)) == NULL) {
-        snprintf(err, sizeof err, "%s: out of memory", fn);
-    }
-    if (!I) {
-        sbc_log(&pre, fmi3Error, "%s", err[0] ? err : "instantiation failed");
-        free(path);
-        free(module);
-        return NULL;
-    }
+    SbcStart spec = {
+        fn, refuse, resourcePath, sbc_native_path, token, &sbc_h_describe3,
+        "^class\\s+(\\w+)\\s*\\(([^)]*\\bFmi3Slave(?:Base)?\\b[^)]*)\\)\\s*:", method_names,
+        N_COUNT, names, take_description, adopted};
+    Instance *I = calloc(1, sizeof *I);
+    if (!I) return NULL;
     I->magic = INSTANCE_MAGIC;
-    I->s = pre;
-    I->s.name = sbc_dupstr(pre.name);
-    I->s.resources = path;
-    I->s.logging_on = loggingOn;
-    I->s.visible = visible;
     I->me = me;
     I->event_mode_used = event_mode_used;
-    g = py.PyGILState_Ensure();
-    rc = sbc_open(&I->s, fn, sbc_h_describe3,
-                  "^class\\s+(\\w+)\\s*\\(([^)]*\\bFmi3Slave(?:Base)?\\b[^)]*)\\)\\s*:", module,
-                  token, take_description, I);
-    if (rc == 0) adopted(I);
-    py.PyGILState_Release(g);
-    free(module);
-    if (rc != 0) {
+    if (sbc_start(&I->s, I, &spec, instanceName, (void *)logMessage, env, emit3, 3, loggingOn,
+                  visible) != 0) {
         free_instance_memory(I);
         return NULL;
     }
@@ -463,11 +371,21 @@ EXPORT fmi3Status fmi3SetDebugLogging(fmi3Instance c, fmi3Boolean loggingOn, siz
                                                        nCategories, categories));
 }
 
+/* obj.<name>(x) -> status; GIL taken */
+static fmi3Status call_with_float(Instance *I, const char *fn, int name, double x) {
+    PyGILState_STATE g = py.PyGILState_Ensure();
+    PyObject *a = py.PyFloat_FromDouble(x), *res = NULL;
+    fmi3Status s;
+    if (a) res = py.PyObject_CallMethodObjArgs(I->s.obj, names[name], a, NULL);
+    s = finish(I, fn, res, SBC_R_PLAIN);
+    if (a) py.Py_DecRef(a);
+    py.PyGILState_Release(g);
+    return s;
+}
+
 EXPORT fmi3Status fmi3EnterInitializationMode(fmi3Instance c, fmi3Boolean toleranceDefined,
                                               fmi3Float64 tolerance, fmi3Float64 startTime,
                                               fmi3Boolean stopTimeDefined, fmi3Float64 stopTime) {
-    PyGILState_STATE g;
-    PyObject *a, *res = NULL;
     fmi3Status s;
     BEGIN("fmi3EnterInitializationMode", P_INSTANTIATED);
     if (!isfinite(startTime) || (stopTimeDefined && !(stopTime >= startTime)) ||
@@ -476,19 +394,14 @@ EXPORT fmi3Status fmi3EnterInitializationMode(fmi3Instance c, fmi3Boolean tolera
               "%.17g or tolerance %.17g", startTime, stopTime, tolerance);
         return settle(I, fmi3Error);
     }
-    g = py.PyGILState_Ensure();
-    a = py.PyFloat_FromDouble(startTime);
-    if (a) res = py.PyObject_CallMethodObjArgs(I->s.obj, names[N_SETUP], a, NULL);
-    s = finish(I, "fmi3EnterInitializationMode (setup_experiment)", res, SBC_R_PLAIN);
-    if (a) py.Py_DecRef(a);
-    py.PyGILState_Release(g);
+    s = call_with_float(I, "fmi3EnterInitializationMode (setup_experiment)", N_SETUP, startTime);
     if (s <= fmi3Warning) {
         fmi3Status s2 = (fmi3Status)sbc_call0(&I->s, "fmi3EnterInitializationMode", names[N_ENTER]);
         s = s2 > s ? s2 : s;
     }
     if (s <= fmi3Warning) {
         I->phase = P_INIT;
-        I->time = I->last_ok = startTime;
+        I->k.time = I->k.last_ok = startTime;
     }
     return settle(I, s);
 }
@@ -518,19 +431,8 @@ EXPORT fmi3Status fmi3Terminate(fmi3Instance c) {
 }
 
 EXPORT fmi3Status fmi3Reset(fmi3Instance c) {
-    PyGILState_STATE g;
-    PyObject *obj;
     BEGIN("fmi3Reset", P_ANY_BUT_FATAL);
-    g = py.PyGILState_Ensure();
-    sbc_drain_log(&I->s);
-    obj = sbc_make_slave(&I->s, "fmi3Reset (constructing a new slave)");
-    if (obj) { /* the old slave is released only after the new one exists */
-        sbc_adopt(&I->s, obj);
-        adopted(I);
-    }
-    sbc_drain_log(&I->s);
-    py.PyGILState_Release(g);
-    return obj ? fmi3OK : settle(I, fmi3Error);
+    return settle(I, (fmi3Status)sbc_reset(&I->s, "fmi3Reset", adopted, I));
 }
 
 /* ------------------------------------------------------------ get and set */
@@ -576,6 +478,15 @@ static fmi3Status check_refs(Instance *I, const char *fn, int type, const fmi3Va
               nValues, nvr, total);
         return fmi3Error;
     }
+    if (nvr && accessor[type] < 0) {
+        logf_(I, fmi3Error, "%s: pythonfmu3 slaves have no %s accessor", fn, type_names[type]);
+        return fmi3Error;
+    }
+    for (i = 0; setting && (type == T_STR || type == T_BIN) && i < nValues; i++)
+        if (!((const void *const *)values)[i]) {
+            logf_(I, fmi3Error, "%s: values[%zu] is NULL", fn, i);
+            return fmi3Error;
+        }
     return fmi3OK;
 }
 
@@ -638,100 +549,68 @@ static PyObject *load(int type, const void *values, size_t i) {
     }
 }
 
-static fmi3Status get_values(fmi3Instance c, const char *fn, int type, const fmi3ValueReference vr[],
-                             size_t nvr, void *values, size_t nValues) {
-    PyGILState_STATE g;
-    PyObject *vrs, *res = NULL;
-    Py_ssize_t n;
-    fmi3Status s;
-    size_t i;
-    int fast = type == T_F64 ? 0 : type == T_I32 ? 1 : -1;
-    BEGIN(fn, P_GETTABLE);
-    if ((s = check_refs(I, fn, type, vr, nvr, values, nValues, 0)) != fmi3OK) return settle(I, s);
-    if (nvr == 0) return fmi3OK;
-    if (accessor[type] < 0) {
-        logf_(I, fmi3Error, "%s: pythonfmu3 slaves have no %s accessor", fn, type_names[type]);
-        return settle(I, fmi3Error);
-    }
-    g = py.PyGILState_Ensure();
-    if (fast >= 0 && I->fast_get[fast]) {
-        s = (fmi3Status)sbc_fast_call(&I->s, fn, names[N_FGET_F64 + fast], vr, nvr * sizeof *vr,
-                                      values, nValues * width(type), 1);
-        py.PyGILState_Release(g);
-        return settle(I, s);
-    }
-    vrs = sbc_uint_list(vr, nvr);
-    if (vrs) res = py.PyObject_CallMethodObjArgs(I->s.obj, names[N_GET0 + accessor[type]], vrs, NULL);
-    if (vrs) py.Py_DecRef(vrs);
-    if (res && (n = py.PySequence_Size(res)) != (Py_ssize_t)nValues) {
-        if (n < 0) py.PyErr_Clear();
-        py.Py_DecRef(res);
-        sbc_drain_log(&I->s);
-        logf_(I, fmi3Error, "%s: the slave returned %zd values for %zu elements", fn, (ssize_t)n,
-              nValues);
-        py.PyGILState_Release(g);
-        return settle(I, fmi3Error);
-    }
-    if (res && type == T_STR) {
-        if (I->s.str_hold) py.Py_DecRef(I->s.str_hold); /* strings of the previous call */
-        I->s.str_hold = res;
-        py.Py_IncRef(res);
-    }
-    for (i = 0; res && i < nValues; i++) {
-        PyObject *x = py.PySequence_GetItem(res, (Py_ssize_t)i);
-        int bad = !x || store(type, x, values, i) != 0;
-        if (x) py.Py_DecRef(x);
-        if (bad) {
-            py.Py_DecRef(res);
-            res = NULL; /* -> exception path in finish */
-        }
-    }
-    s = finish(I, fn, res, SBC_R_VALUE);
-    py.PyGILState_Release(g);
-    return settle(I, s);
-}
-
-static fmi3Status set_values(fmi3Instance c, const char *fn, int type, const fmi3ValueReference vr[],
-                             size_t nvr, const void *values, size_t nValues) {
+/* fmi3Get<Type> (setting = 0) and fmi3Set<Type> (setting = 1) */
+static fmi3Status access(fmi3Instance c, const char *fn, int type, const fmi3ValueReference vr[],
+                         size_t nvr, void *values, size_t nValues, int setting) {
     PyGILState_STATE g;
     PyObject *vrs, *vals = NULL, *res = NULL;
+    Py_ssize_t n = 0;
     fmi3Status s;
     size_t i;
     int fast = type == T_F64 ? 0 : type == T_I32 ? 1 : -1;
-    BEGIN(fn, P_SETTABLE);
-    if ((s = check_refs(I, fn, type, vr, nvr, values, nValues, 1)) != fmi3OK) return settle(I, s);
-    if (nvr == 0) return fmi3OK;
-    if (accessor[type] < 0) {
-        logf_(I, fmi3Error, "%s: pythonfmu3 slaves have no %s accessor", fn, type_names[type]);
-        return settle(I, fmi3Error);
-    }
-    if (type == T_STR)
-        for (i = 0; i < nValues; i++)
-            if (!((const fmi3String *)values)[i]) {
-                logf_(I, fmi3Error, "%s: values[%zu] is NULL", fn, i);
-                return settle(I, fmi3Error);
-            }
+    BEGIN(fn, setting ? P_SETTABLE : P_GETTABLE);
+    if ((s = check_refs(I, fn, type, vr, nvr, values, nValues, setting)) != fmi3OK || nvr == 0)
+        return settle(I, s);
     g = py.PyGILState_Ensure();
-    if (fast >= 0 && I->fast_set[fast]) {
-        s = (fmi3Status)sbc_fast_call(&I->s, fn, names[N_FSET_F64 + fast], vr, nvr * sizeof *vr,
-                                      (void *)values, nValues * width(type), 0);
+    if (fast >= 0 && I->fast[(setting ? 2 : 0) + fast]) {
+        s = (fmi3Status)sbc_fast_call(&I->s, fn, names[(setting ? N_FSET_F64 : N_FGET_F64) + fast],
+                                      vr, nvr * sizeof *vr, values, nValues * width(type),
+                                      !setting);
         py.PyGILState_Release(g);
         return settle(I, s);
     }
     vrs = sbc_uint_list(vr, nvr);
-    if (vrs) vals = py.PyList_New((Py_ssize_t)nValues);
-    for (i = 0; vals && i < nValues; i++) {
-        PyObject *x = load(type, values, i);
-        if (!x || py.PyList_SetItem(vals, (Py_ssize_t)i, x) != 0) {
-            py.Py_DecRef(vals);
-            vals = NULL;
+    if (setting && vrs) { /* set_<type>(vrs, values) */
+        vals = py.PyList_New((Py_ssize_t)nValues);
+        for (i = 0; vals && i < nValues; i++) {
+            PyObject *x = load(type, values, i);
+            if (!x || py.PyList_SetItem(vals, (Py_ssize_t)i, x) != 0) {
+                py.Py_DecRef(vals);
+                vals = NULL;
+            }
+        }
+        if (vals)
+            res = py.PyObject_CallMethodObjArgs(I->s.obj, names[N_SET0 + accessor[type]], vrs,
+                                                vals, NULL);
+    } else if (vrs) { /* values = get_<type>(vrs) */
+        res = py.PyObject_CallMethodObjArgs(I->s.obj, names[N_GET0 + accessor[type]], vrs, NULL);
+        if (res && (n = py.PySequence_Size(res)) != (Py_ssize_t)nValues) {
+            if (n < 0) py.PyErr_Clear();
+            py.Py_DecRef(res);
+            res = NULL;
+            sbc_drain_log(&I->s);
+            logf_(I, fmi3Error, "%s: the slave returned %zd values for %zu elements", fn,
+                  (ssize_t)n, nValues);
+            s = fmi3Error;
+        }
+        if (res && type == T_STR) { /* strings valid until the next fmi3GetString */
+            if (I->s.str_hold) py.Py_DecRef(I->s.str_hold);
+            I->s.str_hold = res;
+            py.Py_IncRef(res);
+        }
+        for (i = 0; res && i < nValues; i++) {
+            PyObject *x = py.PySequence_GetItem(res, (Py_ssize_t)i);
+            int bad = !x || store(type, x, values, i) != 0;
+            if (x) py.Py_DecRef(x);
+            if (bad) {
+                py.Py_DecRef(res);
+                res = NULL; /* -> exception path in finish */
+            }
         }
     }
-    if (vrs && vals)
-        res = py.PyObject_CallMethodObjArgs(I->s.obj, names[N_SET0 + accessor[type]], vrs, vals, NULL);
     if (vrs) py.Py_DecRef(vrs);
     if (vals) py.Py_DecRef(vals);
-    s = finish(I, fn, res, SBC_R_PLAIN);
+    if (s == fmi3OK) s = finish(I, fn, res, setting ? SBC_R_PLAIN : SBC_R_VALUE);
     py.PyGILState_Release(g);
     return settle(I, s);
 }
@@ -739,106 +618,35 @@ static fmi3Status set_values(fmi3Instance c, const char *fn, int type, const fmi
 #define ACCESSORS(Name, code, ctype)                                                          \
     EXPORT fmi3Status fmi3Get##Name(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, \
                                     ctype values[], size_t nValues) {                          \
-        return get_values(c, "fmi3Get" #Name, code, vr, nvr, (void *)values, nValues);         \
+        return access(c, "fmi3Get" #Name, code, vr, nvr, (void *)values, nValues, 0);        \
     }                                                                                          \
     EXPORT fmi3Status fmi3Set##Name(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, \
                                     const ctype values[], size_t nValues) {                    \
-        return set_values(c, "fmi3Set" #Name, code, vr, nvr, values, nValues);                 \
+        return access(c, "fmi3Set" #Name, code, vr, nvr, (void *)values, nValues, 1);        \
     }
-ACCESSORS(Float32, T_F32, fmi3Float32)
-ACCESSORS(Float64, T_F64, fmi3Float64)
-ACCESSORS(Int8, T_I8, fmi3Int8)
-ACCESSORS(UInt8, T_U8, fmi3UInt8)
-ACCESSORS(Int16, T_I16, fmi3Int16)
-ACCESSORS(UInt16, T_U16, fmi3UInt16)
-ACCESSORS(Int32, T_I32, fmi3Int32)
-ACCESSORS(UInt32, T_U32, fmi3UInt32)
-ACCESSORS(Int64, T_I64, fmi3Int64)
-ACCESSORS(UInt64, T_U64, fmi3UInt64)
-ACCESSORS(Boolean, T_BOOL, fmi3Boolean)
-ACCESSORS(String, T_STR, fmi3String)
+#define TYPES(X)                                                                          \
+    X(Float32, T_F32, fmi3Float32) X(Float64, T_F64, fmi3Float64) X(Int8, T_I8, fmi3Int8)       \
+    X(UInt8, T_U8, fmi3UInt8) X(Int16, T_I16, fmi3Int16) X(UInt16, T_U16, fmi3UInt16)           \
+    X(Int32, T_I32, fmi3Int32) X(UInt32, T_U32, fmi3UInt32) X(Int64, T_I64, fmi3Int64)          \
+    X(UInt64, T_U64, fmi3UInt64) X(Boolean, T_BOOL, fmi3Boolean) X(String, T_STR, fmi3String)
+TYPES(ACCESSORS)
 
 EXPORT fmi3Status fmi3GetBinary(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr,
                                 size_t valueSizes[], fmi3Binary values[], size_t nValues) {
-    fmi3Status s;
     BEGIN("fmi3GetBinary", P_GETTABLE);
     (void)valueSizes;
-    if ((s = check_refs(I, "fmi3GetBinary", T_BIN, vr, nvr, values, nValues, 0)) != fmi3OK ||
-        nvr == 0)
-        return settle(I, s);
-    logf_(I, fmi3Error, "fmi3GetBinary: pythonfmu3 slaves have no Binary accessor");
-    return settle(I, fmi3Error);
+    return settle(I, check_refs(I, "fmi3GetBinary", T_BIN, vr, nvr, values, nValues, 0));
 }
 
 EXPORT fmi3Status fmi3SetBinary(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr,
                                 const size_t valueSizes[], const fmi3Binary values[],
                                 size_t nValues) {
-    fmi3Status s;
     BEGIN("fmi3SetBinary", P_SETTABLE);
     (void)valueSizes;
-    if ((s = check_refs(I, "fmi3SetBinary", T_BIN, vr, nvr, values, nValues, 1)) != fmi3OK ||
-        nvr == 0)
-        return settle(I, s);
-    logf_(I, fmi3Error, "fmi3SetBinary: pythonfmu3 slaves have no Binary accessor");
-    return settle(I, fmi3Error);
-}
-
-EXPORT fmi3Status fmi3GetClock(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr,
-                               fmi3Clock values[]) {
-    (void)vr; (void)nvr; (void)values;
-    return unsupported(c, "fmi3GetClock", "the FMU has no clocks");
-}
-
-EXPORT fmi3Status fmi3SetClock(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr,
-                               const fmi3Clock values[]) {
-    (void)vr; (void)nvr; (void)values;
-    return unsupported(c, "fmi3SetClock", "the FMU has no clocks");
+    return settle(I, check_refs(I, "fmi3SetBinary", T_BIN, vr, nvr, values, nValues, 1));
 }
 
 /* ------------------------------------------------------------ model exchange */
-/* a float64 array method of the slave: fast view protocol, else list in / list out */
-static fmi3Status x_call(Instance *I, const char *fn, int fast, int fast_name, int name,
-                         double *values, size_t n, int writing, PyObject *arg) {
-    PyGILState_STATE g = py.PyGILState_Ensure();
-    PyObject *res = NULL, *list = NULL;
-    fmi3Status s;
-    size_t i;
-    if (fast) {
-        s = (fmi3Status)sbc_fast_call(&I->s, fn, names[fast_name], NULL, 0, values, n * 8,
-                                      !writing);
-    } else if (writing) {
-        list = py.PyList_New((Py_ssize_t)n);
-        for (i = 0; list && i < n; i++) {
-            PyObject *x = py.PyFloat_FromDouble(values[i]);
-            if (!x || py.PyList_SetItem(list, (Py_ssize_t)i, x) != 0) {
-                py.Py_DecRef(list);
-                list = NULL;
-            }
-        }
-        if (list) res = py.PyObject_CallMethodObjArgs(I->s.obj, names[name], list, NULL);
-        if (list) py.Py_DecRef(list);
-        s = finish(I, fn, res, SBC_R_PLAIN);
-    } else {
-        res = py.PyObject_CallMethodObjArgs(I->s.obj, names[name], arg, NULL);
-        s = (fmi3Status)sbc_read_doubles(&I->s, fn, res, values, n);
-    }
-    py.PyGILState_Release(g);
-    return s;
-}
-
-static fmi3Status check_n(Instance *I, const char *fn, const void *p, size_t n, size_t expected,
-                          const char *what) {
-    if (n != expected) {
-        logf_(I, fmi3Error, "%s: %s is %zu, the FMU has %zu", fn, what, n, expected);
-        return fmi3Error;
-    }
-    if (n && !p) {
-        logf_(I, fmi3Error, "%s: the array is NULL", fn);
-        return fmi3Error;
-    }
-    return fmi3OK;
-}
-
 #define ME_BEGIN(fn, mask)                                                             \
     BEGIN(fn, mask);                                                                   \
     if ((st_ = need_interface(I, fn, 1)) != fmi3OK) return st_;
@@ -865,92 +673,70 @@ EXPORT fmi3Status fmi3CompletedIntegratorStep(fmi3Instance c,
 }
 
 EXPORT fmi3Status fmi3SetTime(fmi3Instance c, fmi3Float64 time) {
-    PyGILState_STATE g;
-    PyObject *a, *res = NULL;
     fmi3Status s;
     ME_BEGIN("fmi3SetTime", P_EVENT | P_CONTINUOUS);
     if (!isfinite(time)) {
         logf_(I, fmi3Error, "fmi3SetTime: time %.17g is not finite", time);
         return settle(I, fmi3Error);
     }
-    g = py.PyGILState_Ensure();
-    a = py.PyFloat_FromDouble(time);
-    if (a) res = py.PyObject_CallMethodObjArgs(I->s.obj, names[N_SETTIME], a, NULL);
-    s = finish(I, "fmi3SetTime", res, SBC_R_PLAIN);
-    if (a) py.Py_DecRef(a);
-    py.PyGILState_Release(g);
-    if (s <= fmi3Warning) I->time = time;
+    s = call_with_float(I, "fmi3SetTime", N_SETTIME, time);
+    if (s <= fmi3Warning) I->k.time = time;
     return settle(I, s);
 }
 
-EXPORT fmi3Status fmi3SetContinuousStates(fmi3Instance c, const fmi3Float64 continuousStates[],
-                                          size_t nContinuousStates) {
-    fmi3Status s;
-    ME_BEGIN("fmi3SetContinuousStates", P_CONTINUOUS);
-    if ((s = check_n(I, "fmi3SetContinuousStates", continuousStates, nContinuousStates,
-                     I->n_states, "nContinuousStates")) != fmi3OK)
-        return settle(I, s);
-    if (!nContinuousStates) return fmi3OK;
-    return settle(I, x_call(I, "fmi3SetContinuousStates", I->fast_x[1], N_FSETX, N_SETX,
-                            (double *)continuousStates, nContinuousStates, 1, NULL));
-}
-
-EXPORT fmi3Status fmi3GetContinuousStates(fmi3Instance c, fmi3Float64 continuousStates[],
-                                          size_t nContinuousStates) {
-    fmi3Status s;
-    ME_BEGIN("fmi3GetContinuousStates", P_EVALUATE);
-    if ((s = check_n(I, "fmi3GetContinuousStates", continuousStates, nContinuousStates,
-                     I->n_states, "nContinuousStates")) != fmi3OK)
-        return settle(I, s);
-    if (!nContinuousStates) return fmi3OK;
-    return settle(I, x_call(I, "fmi3GetContinuousStates", I->fast_x[0], N_FGETX, N_GETX,
-                            continuousStates, nContinuousStates, 0, NULL));
-}
-
-EXPORT fmi3Status fmi3GetContinuousStateDerivatives(fmi3Instance c, fmi3Float64 derivatives[],
-                                                    size_t nContinuousStates) {
-    fmi3Status s;
-    ME_BEGIN("fmi3GetContinuousStateDerivatives", P_EVALUATE);
-    if ((s = check_n(I, "fmi3GetContinuousStateDerivatives", derivatives, nContinuousStates,
-                     I->n_states, "nContinuousStates")) != fmi3OK)
-        return settle(I, s);
-    if (!nContinuousStates) return fmi3OK;
-    return settle(I, x_call(I, "fmi3GetContinuousStateDerivatives", I->fast_x[2], N_FDERIV,
-                            N_DERIV, derivatives, nContinuousStates, 0, NULL));
-}
-
-EXPORT fmi3Status fmi3GetEventIndicators(fmi3Instance c, fmi3Float64 eventIndicators[],
-                                         size_t nEventIndicators) {
-    fmi3Status s;
-    ME_BEGIN("fmi3GetEventIndicators", P_EVALUATE);
-    if ((s = check_n(I, "fmi3GetEventIndicators", eventIndicators, nEventIndicators,
-                     I->n_indicators, "nEventIndicators")) != fmi3OK)
-        return settle(I, s);
-    if (!nEventIndicators) return fmi3OK;
-    return settle(I, x_call(I, "fmi3GetEventIndicators", 0, 0, N_INDICATORS, eventIndicators,
-                            nEventIndicators, 0, NULL));
-}
-
-EXPORT fmi3Status fmi3GetNominalsOfContinuousStates(fmi3Instance c, fmi3Float64 nominals[],
-                                                    size_t nContinuousStates) {
+/* the model-exchange array functions: a float64 array method of the slave (fast view
+ * protocol where the slave has it, else list in / list out) */
+enum { A_GETX, A_SETX, A_DERIV, A_INDICATORS, A_NOMINALS };
+static fmi3Status me_array(fmi3Instance c, const char *fn, int what, double *values, size_t n) {
+    static const int masks[] = {P_EVALUATE, P_CONTINUOUS, P_EVALUATE, P_EVALUATE, P_EVALUATE};
+    static const int fast_names[] = {N_FGETX, N_FSETX, N_FDERIV, 0, 0};
+    static const int slow_names[] = {N_GETX, N_SETX, N_DERIV, N_INDICATORS, N_NOMINALS};
     PyGILState_STATE g;
-    PyObject *n;
-    fmi3Status s;
-    ME_BEGIN("fmi3GetNominalsOfContinuousStates", P_EVALUATE);
-    if ((s = check_n(I, "fmi3GetNominalsOfContinuousStates", nominals, nContinuousStates,
-                     I->n_states, "nContinuousStates")) != fmi3OK)
-        return settle(I, s);
-    if (!nContinuousStates) return fmi3OK;
+    PyObject *res = NULL, *arg = NULL;
+    size_t expected, i;
+    ME_BEGIN(fn, masks[what]);
+    expected = what == A_INDICATORS ? I->n_indicators : I->n_states;
+    if (n != expected || (n && !values)) {
+        logf_(I, fmi3Error, "%s: the array has %zu elements%s, the FMU has %zu", fn, n,
+              values ? "" : " at NULL", expected);
+        return settle(I, fmi3Error);
+    }
+    if (!n) return fmi3OK;
     g = py.PyGILState_Ensure();
-    n = py.PyLong_FromUnsignedLong((unsigned long)nContinuousStates);
+    if (what <= A_DERIV && I->fast[4 + what]) {
+        st_ = (fmi3Status)sbc_fast_call(&I->s, fn, names[fast_names[what]], NULL, 0, values,
+                                        n * 8, what != A_SETX);
+    } else if (what == A_SETX) {
+        arg = py.PyList_New((Py_ssize_t)n);
+        for (i = 0; arg && i < n; i++) {
+            PyObject *x = py.PyFloat_FromDouble(values[i]);
+            if (!x || py.PyList_SetItem(arg, (Py_ssize_t)i, x) != 0) {
+                py.Py_DecRef(arg);
+                arg = NULL;
+            }
+        }
+        if (arg) res = py.PyObject_CallMethodObjArgs(I->s.obj, names[N_SETX], arg, NULL);
+        st_ = finish(I, fn, res, SBC_R_PLAIN);
+    } else {
+        if (what == A_NOMINALS) arg = py.PyLong_FromUnsignedLong((unsigned long)n);
+        if (what != A_NOMINALS || arg)
+            res = py.PyObject_CallMethodObjArgs(I->s.obj, names[slow_names[what]], arg, NULL);
+        st_ = (fmi3Status)sbc_read_doubles(&I->s, fn, res, values, n);
+    }
+    if (arg) py.Py_DecRef(arg);
     py.PyGILState_Release(g);
-    s = x_call(I, "fmi3GetNominalsOfContinuousStates", 0, 0, N_NOMINALS, nominals,
-               nContinuousStates, 0, n);
-    g = py.PyGILState_Ensure();
-    if (n) py.Py_DecRef(n);
-    py.PyGILState_Release(g);
-    return settle(I, s);
+    return settle(I, st_);
 }
+
+#define ME_ARRAY(Name, what, qualifier)                                                   \
+    EXPORT fmi3Status fmi3##Name(fmi3Instance c, qualifier fmi3Float64 values[], size_t n) { \
+        return me_array(c, "fmi3" #Name, what, (double *)values, n);                       \
+    }
+ME_ARRAY(SetContinuousStates, A_SETX, const)
+ME_ARRAY(GetContinuousStates, A_GETX, )
+ME_ARRAY(GetContinuousStateDerivatives, A_DERIV, )
+ME_ARRAY(GetEventIndicators, A_INDICATORS, )
+ME_ARRAY(GetNominalsOfContinuousStates, A_NOMINALS, )
 
 EXPORT fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance c, size_t *nEventIndicators) {
     BEGIN("fmi3GetNumberOfEventIndicators", P_ANY_BUT_FATAL);
@@ -1023,9 +809,9 @@ EXPORT fmi3Status fmi3UpdateDiscreteStates(fmi3Instance c, fmi3Boolean *discrete
     }
     s = finish(I, "fmi3UpdateDiscreteStates", res, SBC_R_VALUE);
     py.PyGILState_Release(g);
-    if (s <= fmi3Warning && f[4] && !(isfinite(next) && next >= I->time)) {
+    if (s <= fmi3Warning && f[4] && !(isfinite(next) && next >= I->k.time)) {
         logf_(I, fmi3Error, "fmi3UpdateDiscreteStates: nextEventTime %.17g is not a finite time "
-              ">= %.17g", next, I->time);
+              ">= %.17g", next, I->k.time);
         s = fmi3Error;
     }
     /* every flag written, also on failure (a master may have started them at true) */
@@ -1050,10 +836,7 @@ EXPORT fmi3Status fmi3DoStep(fmi3Instance c, fmi3Float64 currentCommunicationPoi
                              fmi3Boolean noSetFMUStatePriorToCurrentPoint,
                              fmi3Boolean *eventHandlingNeeded, fmi3Boolean *terminateSimulation,
                              fmi3Boolean *earlyReturn, fmi3Float64 *lastSuccessfulTime) {
-    PyGILState_STATE g;
-    PyObject *a, *b, *res = NULL;
     fmi3Status s;
-    double t = currentCommunicationPoint, h = communicationStepSize;
     int term = 0;
     BEGIN("fmi3DoStep", P_STEP);
     (void)noSetFMUStatePriorToCurrentPoint;
@@ -1061,353 +844,88 @@ EXPORT fmi3Status fmi3DoStep(fmi3Instance c, fmi3Float64 currentCommunicationPoi
         logf_(I, fmi3Error, "fmi3DoStep: an output argument is NULL");
         return settle(I, fmi3Error);
     }
-    *eventHandlingNeeded = *terminateSimulation = *earlyReturn = false;
-    *lastSuccessfulTime = I->time;
-    if (!isfinite(t) || !isfinite(h) || !(h > 0.0)) {
-        logf_(I, fmi3Error, "fmi3DoStep: currentCommunicationPoint %.17g and "
-              "communicationStepSize %.17g must be finite with a step > 0", t, h);
-        return settle(I, fmi3Error);
-    }
-    if (fabs(t - I->time) > 1e-9 * fmax(1.0, fabs(I->time))) {
-        logf_(I, fmi3Error, "fmi3DoStep: currentCommunicationPoint %.17g differs from the FMU's "
-              "time %.17g (start time plus the accepted steps)", t, I->time);
-        return settle(I, fmi3Error);
-    }
-    g = py.PyGILState_Ensure();
-    a = py.PyFloat_FromDouble(t);
-    b = py.PyFloat_FromDouble(h);
-    if (a && b) res = py.PyObject_CallMethodObjArgs(I->s.obj, names[N_DOSTEP], a, b, NULL);
-    if (res && py.PyObject_HasAttrString(res, "status")) { /* Fmi3StepResult */
-        PyObject *st = py.PyObject_GetAttrString(res, "status");
-        if (flag(res, "terminateSimulation", NULL, &term) != 0 && st) {
-            py.Py_DecRef(st);
-            st = NULL;
-        }
-        py.Py_DecRef(res);
-        res = st;
-    }
-    s = finish(I, "fmi3DoStep", res, SBC_R_DOSTEP);
-    if (a) py.Py_DecRef(a);
-    if (b) py.Py_DecRef(b);
-    py.PyGILState_Release(g);
-    if (s <= fmi3Warning) {
-        I->time = I->last_ok = t + h;
-        I->gave_up = I->discarded = 0;
-    } else if (s == fmi3Discard) {
-        if (I->discarded && t == I->discard_t && h == I->discard_h && !I->gave_up) {
-            I->gave_up = 1;
-            logf_(I, fmi3Warning, "fmi3DoStep: the step from t = %.17g with h = %.17g was "
-                  "discarded twice; terminateSimulation is true until a step succeeds (set "
-                  "other inputs, change the step, restore an FMU state or reset)", t, h);
-        }
-        I->discarded = 1;
-        I->discard_t = t;
-        I->discard_h = h;
-        I->last_ok = I->time;
-    }
-    I->last_step = s;
-    *lastSuccessfulTime = I->last_ok;
-    *terminateSimulation = (s == fmi3Discard && I->gave_up) || term;
+    s = (fmi3Status)sbc_do_step(&I->s, &I->k, "fmi3DoStep", names[N_DOSTEP],
+                                currentCommunicationPoint, communicationStepSize,
+                                "terminateSimulation", &term);
+    *eventHandlingNeeded = *earlyReturn = false; /* no event mode, never early */
+    *lastSuccessfulTime = I->k.last_ok;
+    *terminateSimulation = (s == fmi3Discard && I->k.gave_up) || term > 0;
     return settle(I, s);
-}
-
-EXPORT fmi3Status fmi3GetOutputDerivatives(fmi3Instance c, const fmi3ValueReference vr[],
-                                           size_t nvr, const fmi3Int32 orders[],
-                                           fmi3Float64 values[], size_t nValues) {
-    (void)vr; (void)nvr; (void)orders; (void)values; (void)nValues;
-    return unsupported(c, "fmi3GetOutputDerivatives", "maxOutputDerivativeOrder is 0");
-}
-
-EXPORT fmi3Status fmi3ActivateModelPartition(fmi3Instance c, fmi3ValueReference clockReference,
-                                             fmi3Float64 activationTime) {
-    (void)clockReference; (void)activationTime;
-    return unsupported(c, "fmi3ActivateModelPartition", "no scheduled execution");
 }
 
 /* ------------------------------------------------------------ FMU state */
-static State *as_state(fmi3FMUState st) {
-    State *S = st;
-    return (S && S->magic == STATE_MAGIC) ? S : NULL;
-}
-
-static int flags_of(const Instance *I) {
-    return (I->me ? F_ME : 0) | (I->gave_up ? F_GAVE_UP : 0) | (I->discarded ? F_DISCARDED : 0);
-}
-
-EXPORT fmi3Status fmi3GetFMUState(fmi3Instance c, fmi3FMUState *FMUState) {
-    PyGILState_STATE g;
-    PyObject *res;
-    State *S;
-    fmi3Status s;
-    BEGIN("fmi3GetFMUState", P_ANY_BUT_FATAL);
-    if (!FMUState) {
-        logf_(I, fmi3Error, "fmi3GetFMUState: FMUState is NULL");
-        return settle(I, fmi3Error);
-    }
-    if (*FMUState && !as_state(*FMUState)) {
-        logf_(I, fmi3Error, "fmi3GetFMUState: *FMUState is neither NULL nor a state of this FMU");
-        return settle(I, fmi3Error);
-    }
-    g = py.PyGILState_Ensure();
-    res = py.PyObject_CallMethodObjArgs(I->s.obj, names[N_GETSTATE], NULL);
-    if (res) py.Py_IncRef(res); /* finish() drops one reference */
-    s = finish(I, "fmi3GetFMUState", res, SBC_R_VALUE);
-    if (s > fmi3Warning || !(S = *FMUState ? (State *)*FMUState : calloc(1, sizeof *S))) {
-        if (res) py.Py_DecRef(res);
-        py.PyGILState_Release(g);
-        if (s <= fmi3Warning) logf_(I, fmi3Error, "fmi3GetFMUState: out of memory");
-        return settle(I, s > fmi3Warning ? s : fmi3Error);
-    }
-    if (S->py) py.Py_DecRef(S->py); /* reuse: replace the previous content */
-    if (S->bytes) py.Py_DecRef(S->bytes);
-    py.PyGILState_Release(g);
-    S->magic = STATE_MAGIC;
-    S->guid_hash = I->s.guid_hash;
-    S->py = res;
-    S->bytes = NULL;
-    S->time = I->time;
-    S->last_ok = I->last_ok;
-    S->phase = I->phase;
-    S->flags = flags_of(I);
-    S->last_step = I->last_step;
-    *FMUState = S;
-    return s;
-}
-
-static fmi3Status check_state(Instance *I, const char *fn, fmi3FMUState st, State **out) {
-    State *S = as_state(st);
-    if (!S) {
-        logf_(I, fmi3Error, "%s: not an FMU state of this binary (NULL or freed)", fn);
-        return fmi3Error;
-    }
-    if (S->guid_hash != I->s.guid_hash) {
-        logf_(I, fmi3Error, "%s: the FMU state belongs to another FMU (instantiationToken "
-              "differs)", fn);
-        return fmi3Error;
-    }
-    if (((S->flags & F_ME) != 0) != (I->me != 0)) {
-        logf_(I, fmi3Error, "%s: the FMU state is one of a %s instance", fn,
-              (S->flags & F_ME) ? "model-exchange" : "co-simulation");
-        return fmi3Error;
-    }
-    *out = S;
-    return fmi3OK;
-}
-
-EXPORT fmi3Status fmi3SetFMUState(fmi3Instance c, fmi3FMUState FMUState) {
-    PyGILState_STATE g;
-    PyObject *res;
-    State *S;
-    fmi3Status s;
-    BEGIN("fmi3SetFMUState", P_ANY_BUT_FATAL);
-    if ((s = check_state(I, "fmi3SetFMUState", FMUState, &S)) != fmi3OK) return settle(I, s);
-    g = py.PyGILState_Ensure();
-    res = py.PyObject_CallMethodObjArgs(I->s.obj, names[N_SETSTATE], S->py, NULL);
-    s = finish(I, "fmi3SetFMUState", res, SBC_R_PLAIN);
-    py.PyGILState_Release(g);
-    if (s == fmi3Discard) s = fmi3Error; /* a rejected state: the call failed */
-    if (s <= fmi3Warning) {
-        I->time = S->time;
-        I->last_ok = S->last_ok;
-        I->phase = S->phase;
-        I->gave_up = (S->flags & F_GAVE_UP) != 0;
-        I->discarded = (S->flags & F_DISCARDED) != 0;
-        I->last_step = S->last_step;
-    }
-    return settle(I, s);
-}
-
-EXPORT fmi3Status fmi3FreeFMUState(fmi3Instance c, fmi3FMUState *FMUState) {
-    Instance *I = as_instance(c);
-    State *S;
-    PyGILState_STATE g;
-    if (!I) return fmi3Error;
-    if (!FMUState || !*FMUState) return fmi3OK;
-    if (!(S = as_state(*FMUState))) {
-        logf_(I, fmi3Error, "fmi3FreeFMUState: not an FMU state of this binary (already freed?)");
-        return settle(I, fmi3Error);
-    }
-    if (sbc_python_alive()) {
-        g = py.PyGILState_Ensure();
-        if (S->py) py.Py_DecRef(S->py);
-        if (S->bytes) py.Py_DecRef(S->bytes);
-        py.PyGILState_Release(g);
-    }
-    S->magic = 0;
-    free(S);
-    *FMUState = NULL;
-    return fmi3OK;
-}
-
-#define HDR 72u
-#define SER_VERSION 1u
+/* SbcState fields: state-machine state, flags (F_*), last doStep status */
 #define STATE_TAG "SBCFMU3" /* with its NUL: 8 bytes */
 
-/* the state's payload bytes (cached); GIL held */
-static fmi3Status state_bytes(Instance *I, const char *fn, State *S, char **data, Py_ssize_t *n) {
-    if (!S->bytes) {
-        PyObject *res = py.PyObject_CallMethodObjArgs(I->s.obj, names[N_TOBYTES], S->py, NULL);
-        fmi3Status s;
-        if (res) py.Py_IncRef(res);
-        s = finish(I, fn, res, SBC_R_VALUE);
-        if (s > fmi3Warning) {
-            if (res) py.Py_DecRef(res);
-            return s;
-        }
-        S->bytes = res;
-    }
-    if (py.PyBytes_AsStringAndSize(S->bytes, data, n) != 0) {
-        py.PyErr_Clear();
-        py.Py_DecRef(S->bytes);
-        S->bytes = NULL;
-        logf_(I, fmi3Error, "%s: _fmu_state_to_bytes did not return bytes", fn);
-        return fmi3Error;
-    }
-    return fmi3OK;
+static void state_fields(const Instance *I, uint32_t f[3]) {
+    f[0] = (uint32_t)I->phase;
+    f[1] = (uint32_t)((I->me ? F_ME : 0) | (I->k.gave_up ? F_GAVE_UP : 0));
+    f[2] = (uint32_t)I->k.last_step;
 }
 
-EXPORT fmi3Status fmi3SerializedFMUStateSize(fmi3Instance c, fmi3FMUState FMUState, size_t *size) {
-    PyGILState_STATE g;
-    State *S;
-    char *data;
-    Py_ssize_t n = 0;
-    fmi3Status s;
-    BEGIN("fmi3SerializedFMUStateSize", P_ANY_BUT_FATAL);
-    if (!size) {
-        logf_(I, fmi3Error, "fmi3SerializedFMUStateSize: size is NULL");
-        return settle(I, fmi3Error);
-    }
-    if ((s = check_state(I, "fmi3SerializedFMUStateSize", FMUState, &S)) != fmi3OK)
-        return settle(I, s);
-    g = py.PyGILState_Ensure();
-    s = state_bytes(I, "fmi3SerializedFMUStateSize", S, &data, &n);
-    py.PyGILState_Release(g);
-    if (s == fmi3OK) *size = HDR + (size_t)n;
-    return settle(I, s);
+static void restore_fields(Instance *I, const SbcState *S) {
+    I->phase = (int)S->f[0];
+    I->k.gave_up = (S->f[1] & F_GAVE_UP) != 0;
+    I->k.last_step = (int)S->f[2];
 }
 
-EXPORT fmi3Status fmi3SerializeFMUState(fmi3Instance c, fmi3FMUState FMUState,
-                                        fmi3Byte serializedState[], size_t size) {
-    PyGILState_STATE g;
-    State *S;
-    char *data, *p = (char *)serializedState;
-    Py_ssize_t n = 0;
-    fmi3Status s;
-    BEGIN("fmi3SerializeFMUState", P_ANY_BUT_FATAL);
-    if ((s = check_state(I, "fmi3SerializeFMUState", FMUState, &S)) != fmi3OK) return settle(I, s);
-    if (!p) {
-        logf_(I, fmi3Error, "fmi3SerializeFMUState: serializedState is NULL");
-        return settle(I, fmi3Error);
-    }
-    g = py.PyGILState_Ensure();
-    s = state_bytes(I, "fmi3SerializeFMUState", S, &data, &n);
-    if (s == fmi3OK && size < HDR + (size_t)n) {
-        logf_(I, fmi3Error, "fmi3SerializeFMUState: size %zu is smaller than the serialized "
-              "state (%zu bytes, see fmi3SerializedFMUStateSize)", size, HDR + (size_t)n);
-        s = fmi3Error;
-    }
-    if (s == fmi3OK) {
-        memset(p, 0, HDR);
-        sbc_putd(p + 24, S->time);
-        sbc_putd(p + 32, S->last_ok);
-        sbc_put32(p + 40, (uint32_t)S->phase);
-        sbc_put32(p + 44, (uint32_t)S->flags);
-        sbc_put32(p + 48, (uint32_t)S->last_step);
-        sbc_state_header(p, STATE_TAG, SER_VERSION, HDR, S->guid_hash, data, (size_t)n);
-    }
-    py.PyGILState_Release(g);
-    return settle(I, s);
+static const char *fields_problem(const void *inst, const uint32_t f[3]) {
+    const Instance *I = inst;
+    if (!(f[0] & P_ANY_BUT_FATAL) || (f[0] & (f[0] - 1)) || f[1] > 3 || f[2] > fmi3Fatal)
+        return "invalid header fields";
+    if (((f[1] & F_ME) != 0) != (I->me != 0))
+        return "a state of the other interface (model exchange / co-simulation)";
+    return NULL;
 }
 
-EXPORT fmi3Status fmi3DeserializeFMUState(fmi3Instance c, const fmi3Byte serializedState[],
-                                          size_t size, fmi3FMUState *FMUState) {
-    PyGILState_STATE g;
-    const char *p = (const char *)serializedState, *why;
-    PyObject *b, *res = NULL;
-    State *S;
-    fmi3Status s;
-    uint32_t phase = 0, flags = 0, last = 0;
-    BEGIN("fmi3DeserializeFMUState", P_ANY_BUT_FATAL);
-    why = !FMUState ? "NULL argument"
-                    : sbc_state_check(p, size, STATE_TAG, SER_VERSION, HDR, I->s.guid_hash);
-    if (!why) {
-        phase = sbc_get32(p + 40);
-        flags = sbc_get32(p + 44);
-        last = sbc_get32(p + 48);
-        if (!(phase & P_ANY_BUT_FATAL) || (phase & (phase - 1)) || flags > 7 ||
-            last > fmi3Fatal || !isfinite(sbc_getd(p + 24)) || !isfinite(sbc_getd(p + 32)))
-            why = "invalid header fields";
-        else if (((flags & F_ME) != 0) != (I->me != 0))
-            why = "state of the other interface (model exchange / co-simulation)";
-    }
-    if (why) {
-        logf_(I, fmi3Error, "fmi3DeserializeFMUState: rejected %zu bytes: %s", size, why);
-        return settle(I, fmi3Error);
-    }
-    g = py.PyGILState_Ensure();
-    b = py.PyBytes_FromStringAndSize(p + HDR, (Py_ssize_t)(size - HDR));
-    if (b) res = py.PyObject_CallMethodObjArgs(I->s.obj, names[N_FROMBYTES], b, NULL);
-    if (res) py.Py_IncRef(res);
-    s = finish(I, "fmi3DeserializeFMUState", res, SBC_R_VALUE);
-    if (s > fmi3Warning || !(S = calloc(1, sizeof *S))) {
-        if (res) py.Py_DecRef(res);
-        if (b) py.Py_DecRef(b);
-        py.PyGILState_Release(g);
-        return settle(I, s > fmi3Warning ? s : fmi3Error);
-    }
-    S->magic = STATE_MAGIC;
-    S->guid_hash = I->s.guid_hash;
-    S->py = res;
-    S->bytes = b; /* the payload it was made from */
-    S->time = sbc_getd(p + 24);
-    S->last_ok = sbc_getd(p + 32);
-    S->phase = (int)phase;
-    S->flags = (int)flags;
-    S->last_step = (fmi3Status)last;
-    py.PyGILState_Release(g);
-    *FMUState = S;
-    return s;
-}
+SBC_STATE_FUNCTIONS(fmi3Status, fmi3Instance, fmi3Byte, fmi3GetFMUState, fmi3SetFMUState,
+                    fmi3FreeFMUState, fmi3SerializedFMUStateSize, fmi3SerializeFMUState,
+                    fmi3DeserializeFMUState, P_ANY_BUT_FATAL, STATE_TAG)
 
 /* ------------------------------------------------------- not provided */
-EXPORT fmi3Status fmi3GetNumberOfVariableDependencies(fmi3Instance c,
-                                                      fmi3ValueReference valueReference,
-                                                      size_t *nDependencies) {
-    (void)valueReference; (void)nDependencies;
-    return unsupported(c, "fmi3GetNumberOfVariableDependencies",
-                       "dependencies are in the modelDescription's ModelStructure");
-}
-
-EXPORT fmi3Status fmi3GetVariableDependencies(fmi3Instance c, fmi3ValueReference dependent,
-                                              size_t elementIndicesOfDependent[],
-                                              fmi3ValueReference independents[],
-                                              size_t elementIndicesOfIndependents[],
-                                              fmi3DependencyKind dependencyKinds[],
-                                              size_t nDependencies) {
-    (void)dependent; (void)elementIndicesOfDependent; (void)independents;
-    (void)elementIndicesOfIndependents; (void)dependencyKinds; (void)nDependencies;
-    return unsupported(c, "fmi3GetVariableDependencies",
-                       "dependencies are in the modelDescription's ModelStructure");
-}
-
-EXPORT fmi3Status fmi3GetDirectionalDerivative(fmi3Instance c, const fmi3ValueReference unknowns[],
-                                               size_t nUnknowns, const fmi3ValueReference knowns[],
-                                               size_t nKnowns, const fmi3Float64 seed[],
-                                               size_t nSeed, fmi3Float64 sensitivity[],
-                                               size_t nSensitivity) {
-    (void)unknowns; (void)nUnknowns; (void)knowns; (void)nKnowns; (void)seed; (void)nSeed;
-    (void)sensitivity; (void)nSensitivity;
-    return unsupported(c, "fmi3GetDirectionalDerivative", "providesDirectionalDerivatives is false");
-}
-
-EXPORT fmi3Status fmi3GetAdjointDerivative(fmi3Instance c, const fmi3ValueReference unknowns[],
-                                           size_t nUnknowns, const fmi3ValueReference knowns[],
-                                           size_t nKnowns, const fmi3Float64 seed[], size_t nSeed,
-                                           fmi3Float64 sensitivity[], size_t nSensitivity) {
-    (void)unknowns; (void)nUnknowns; (void)knowns; (void)nKnowns; (void)seed; (void)nSeed;
-    (void)sensitivity; (void)nSensitivity;
-    return unsupported(c, "fmi3GetAdjointDerivative", "providesAdjointDerivatives is false");
-}
+#define NOT_PROVIDED(Name, why, ...)                              \
+    EXPORT fmi3Status fmi3##Name(fmi3Instance c, __VA_ARGS__) {    \
+        return unsupported(c, "fmi3" #Name, why);                 \
+    }
+#define NO_DEPENDENCIES "dependencies are in the modelDescription's ModelStructure"
+#define NO_CLOCKS "the FMU has no clocks"
+NOT_PROVIDED(GetNumberOfVariableDependencies, NO_DEPENDENCIES, fmi3ValueReference valueReference,
+             size_t *nDependencies)
+NOT_PROVIDED(GetVariableDependencies, NO_DEPENDENCIES, fmi3ValueReference dependent,
+             size_t elementIndicesOfDependent[], fmi3ValueReference independents[],
+             size_t elementIndicesOfIndependents[], fmi3DependencyKind dependencyKinds[],
+             size_t nDependencies)
+NOT_PROVIDED(GetDirectionalDerivative, "providesDirectionalDerivatives is false",
+             const fmi3ValueReference unknowns[], size_t nUnknowns,
+             const fmi3ValueReference knowns[], size_t nKnowns, const fmi3Float64 seed[],
+             size_t nSeed, fmi3Float64 sensitivity[], size_t nSensitivity)
+NOT_PROVIDED(GetAdjointDerivative, "providesAdjointDerivatives is false",
+             const fmi3ValueReference unknowns[], size_t nUnknowns,
+             const fmi3ValueReference knowns[], size_t nKnowns, const fmi3Float64 seed[],
+             size_t nSeed, fmi3Float64 sensitivity[], size_t nSensitivity)
+NOT_PROVIDED(GetOutputDerivatives, "maxOutputDerivativeOrder is 0", const fmi3ValueReference vr[],
+             size_t nvr, const fmi3Int32 orders[], fmi3Float64 values[], size_t nValues)
+NOT_PROVIDED(ActivateModelPartition, "no scheduled execution", fmi3ValueReference clockReference,
+             fmi3Float64 activationTime)
+NOT_PROVIDED(GetClock, NO_CLOCKS, const fmi3ValueReference vr[], size_t nvr, fmi3Clock values[])
+NOT_PROVIDED(SetClock, NO_CLOCKS, const fmi3ValueReference vr[], size_t nvr,
+             const fmi3Clock values[])
+NOT_PROVIDED(GetIntervalDecimal, NO_CLOCKS, const fmi3ValueReference vr[], size_t nvr,
+             fmi3Float64 intervals[], fmi3IntervalQualifier qualifiers[])
+NOT_PROVIDED(GetIntervalFraction, NO_CLOCKS, const fmi3ValueReference vr[], size_t nvr,
+             fmi3UInt64 counters[], fmi3UInt64 resolutions[], fmi3IntervalQualifier qualifiers[])
+NOT_PROVIDED(GetShiftDecimal, NO_CLOCKS, const fmi3ValueReference vr[], size_t nvr,
+             fmi3Float64 shifts[])
+NOT_PROVIDED(GetShiftFraction, NO_CLOCKS, const fmi3ValueReference vr[], size_t nvr,
+             fmi3UInt64 counters[], fmi3UInt64 resolutions[])
+NOT_PROVIDED(SetIntervalDecimal, NO_CLOCKS, const fmi3ValueReference vr[], size_t nvr,
+             const fmi3Float64 intervals[])
+NOT_PROVIDED(SetIntervalFraction, NO_CLOCKS, const fmi3ValueReference vr[], size_t nvr,
+             const fmi3UInt64 counters[], const fmi3UInt64 resolutions[])
+NOT_PROVIDED(SetShiftDecimal, NO_CLOCKS, const fmi3ValueReference vr[], size_t nvr,
+             const fmi3Float64 shifts[])
+NOT_PROVIDED(SetShiftFraction, NO_CLOCKS, const fmi3ValueReference vr[], size_t nvr,
+             const fmi3UInt64 counters[], const fmi3UInt64 resolutions[])
 
 EXPORT fmi3Status fmi3EnterConfigurationMode(fmi3Instance c) {
     return unsupported(c, "fmi3EnterConfigurationMode", "the FMU has no structural parameters");
@@ -1417,58 +935,6 @@ EXPORT fmi3Status fmi3ExitConfigurationMode(fmi3Instance c) {
     return unsupported(c, "fmi3ExitConfigurationMode", "the FMU has no structural parameters");
 }
 
-EXPORT fmi3Status fmi3GetIntervalDecimal(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr,
-                                         fmi3Float64 intervals[],
-                                         fmi3IntervalQualifier qualifiers[]) {
-    (void)vr; (void)nvr; (void)intervals; (void)qualifiers;
-    return unsupported(c, "fmi3GetIntervalDecimal", "the FMU has no clocks");
-}
-
-EXPORT fmi3Status fmi3GetIntervalFraction(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr,
-                                          fmi3UInt64 counters[], fmi3UInt64 resolutions[],
-                                          fmi3IntervalQualifier qualifiers[]) {
-    (void)vr; (void)nvr; (void)counters; (void)resolutions; (void)qualifiers;
-    return unsupported(c, "fmi3GetIntervalFraction", "the FMU has no clocks");
-}
-
-EXPORT fmi3Status fmi3GetShiftDecimal(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr,
-                                      fmi3Float64 shifts[]) {
-    (void)vr; (void)nvr; (void)shifts;
-    return unsupported(c, "fmi3GetShiftDecimal", "the FMU has no clocks");
-}
-
-EXPORT fmi3Status fmi3GetShiftFraction(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr,
-                                       fmi3UInt64 counters[], fmi3UInt64 resolutions[]) {
-    (void)vr; (void)nvr; (void)counters; (void)resolutions;
-    return unsupported(c, "fmi3GetShiftFraction", "the FMU has no clocks");
-}
-
-EXPORT fmi3Status fmi3SetIntervalDecimal(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr,
-                                         const fmi3Float64 intervals[]) {
-    (void)vr; (void)nvr; (void)intervals;
-    return unsupported(c, "fmi3SetIntervalDecimal", "the FMU has no clocks");
-}
-
-EXPORT fmi3Status fmi3SetIntervalFraction(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr,
-                                          const fmi3UInt64 counters[],
-                                          const fmi3UInt64 resolutions[]) {
-    (void)vr; (void)nvr; (void)counters; (void)resolutions;
-    return unsupported(c, "fmi3SetIntervalFraction", "the FMU has no clocks");
-}
-
-EXPORT fmi3Status fmi3SetShiftDecimal(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr,
-                                      const fmi3Float64 shifts[]) {
-    (void)vr; (void)nvr; (void)shifts;
-    return unsupported(c, "fmi3SetShiftDecimal", "the FMU has no clocks");
-}
-
-EXPORT fmi3Status fmi3SetShiftFraction(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr,
-                                       const fmi3UInt64 counters[],
-                                       const fmi3UInt64 resolutions[]) {
-    (void)vr; (void)nvr; (void)counters; (void)resolutions;
-    return unsupported(c, "fmi3SetShiftFraction", "the FMU has no clocks");
-}
-
 EXPORT fmi3Status fmi3EvaluateDiscreteStates(fmi3Instance c) {
-    return unsupported(c, "fmi3EvaluateDiscreteStates", "the FMU has no clocks");
+    return unsupported(c, "fmi3EvaluateDiscreteStates", NO_CLOCKS);
 }

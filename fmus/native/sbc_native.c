@@ -5,6 +5,7 @@
 #include "sbc_native.h"
 
 #include <dlfcn.h>
+#include <math.h>
 #include <pthread.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -336,30 +337,6 @@ char *sbc_utf8_copy(PyObject *o) {
     return out;
 }
 
-void sbc_state_header(char *p, const char magic[8], uint32_t version, uint32_t hdr,
-                      uint64_t guid_hash, const char *payload, size_t n) {
-    memcpy(p, magic, 8);
-    sbc_put32(p + 8, version);
-    sbc_put32(p + 12, hdr);
-    sbc_put64(p + 16, guid_hash);
-    sbc_put64(p + hdr - 16, (uint64_t)n);
-    sbc_put64(p + hdr - 8, sbc_fnv1a(payload, n));
-    memcpy(p + hdr, payload, n);
-}
-
-const char *sbc_state_check(const char *p, size_t size, const char magic[8], uint32_t version,
-                            uint32_t hdr, uint64_t guid_hash) {
-    if (!p && size) return "NULL argument";
-    if (size < hdr) return "shorter than the header (truncated)";
-    if (memcmp(p, magic, 8) != 0) return "not an sbcontrol state of this FMI version (magic)";
-    if (sbc_get32(p + 8) != version || sbc_get32(p + 12) != hdr) return "unsupported format version";
-    if (sbc_get64(p + 16) != guid_hash) return "state of another FMU (GUID differs)";
-    if (sbc_get64(p + hdr - 16) != (uint64_t)(size - hdr))
-        return "payload size does not match (truncated or padded)";
-    if (sbc_get64(p + hdr - 8) != sbc_fnv1a(p + hdr, size - hdr)) return "checksum mismatch (corrupted)";
-    return NULL;
-}
-
 /* ------------------------------------------------------------ Python loading */
 static void *resolve(void *h, const char *name, char *err, size_t n) {
     void *p = dlsym(h, name);
@@ -503,6 +480,99 @@ out:
 
 int sbc_python_alive(void) {
     return py.Py_IsInitialized() && !(py.Py_IsFinalizing && py.Py_IsFinalizing());
+}
+
+/* ------------------------------------------------------------ state machine */
+int sbc_settle(int *phase, int status) {
+    if (status == SBC_FATAL) *phase = SBC_PH_FATAL;
+    else if (status == SBC_ERROR && *phase != SBC_PH_FATAL) *phase = SBC_PH_ERROR;
+    return status;
+}
+
+const char *sbc_phase_name(const char *const *names, int n, int phase) {
+    int i;
+    if (phase == SBC_PH_ERROR) return "the error state";
+    if (phase == SBC_PH_FATAL) return "the fatal state";
+    for (i = 0; i < n; i++)
+        if (phase == 1 << i) return names[i];
+    return "an unknown state";
+}
+
+void *sbc_instance(void *handle, uint32_t magic) {
+    return (handle && *(const uint32_t *)handle == magic) ? handle : NULL;
+}
+
+int sbc_allowed(const SbcSlave *s, int *phase, const char *fn, int mask,
+                const char *const *names, int n, const char *machine) {
+    if (*phase & mask) return SBC_OK;
+    if (*phase == SBC_PH_FATAL) {
+        sbc_log(s, SBC_FATAL, "%s: the instance is in the fatal state; only fmi%dFreeInstance is "
+                "allowed", fn, s->fmi);
+        return SBC_FATAL;
+    }
+    if (*phase == SBC_PH_ERROR)
+        sbc_log(s, SBC_ERROR, "%s: not allowed in the error state (call fmi%dReset or restore an "
+                "FMU state with fmi%dSetFMU%ctate)", fn, s->fmi, s->fmi, s->fmi == 2 ? 's' : 'S');
+    else
+        sbc_log(s, SBC_ERROR, "%s: not allowed in %s (FMI %d.0 %s state machine)", fn,
+                sbc_phase_name(names, n, *phase), s->fmi, machine);
+    return sbc_settle(phase, SBC_ERROR);
+}
+
+int sbc_do_step(const SbcSlave *s, SbcClock *k, const char *fn, PyObject *method, double t,
+                double h, const char *flag, int *terminate) {
+    PyGILState_STATE g;
+    PyObject *a, *b, *res = NULL, *v;
+    int st;
+    *terminate = 0;
+    if (!isfinite(t) || !isfinite(h) || !(h > 0.0)) {
+        sbc_log(s, SBC_ERROR, "%s: currentCommunicationPoint %.17g and communicationStepSize "
+                "%.17g must be finite with a step > 0", fn, t, h);
+        return SBC_ERROR;
+    }
+    if (fabs(t - k->time) > 1e-9 * fmax(1.0, fabs(k->time))) {
+        sbc_log(s, SBC_ERROR, "%s: currentCommunicationPoint %.17g differs from the FMU's time "
+                "%.17g (start time plus the accepted steps)", fn, t, k->time);
+        return SBC_ERROR;
+    }
+    g = py.PyGILState_Ensure();
+    a = py.PyFloat_FromDouble(t);
+    b = py.PyFloat_FromDouble(h);
+    if (a && b) res = py.PyObject_CallMethodObjArgs(s->obj, method, a, b, NULL);
+    if (res && py.PyObject_HasAttrString(res, "status")) { /* pythonfmu3's Fmi3StepResult */
+        PyObject *status = py.PyObject_GetAttrString(res, "status");
+        if (py.PyObject_HasAttrString(res, "terminateSimulation")) {
+            v = py.PyObject_GetAttrString(res, "terminateSimulation");
+            *terminate = v ? py.PyObject_IsTrue(v) : -1;
+            if (v) py.Py_DecRef(v);
+            if (*terminate < 0 && status) {
+                py.Py_DecRef(status);
+                status = NULL;
+            }
+        }
+        py.Py_DecRef(res);
+        res = status;
+    }
+    st = sbc_finish(s, fn, res, SBC_R_DOSTEP);
+    if (a) py.Py_DecRef(a);
+    if (b) py.Py_DecRef(b);
+    py.PyGILState_Release(g);
+    if (st <= SBC_WARNING) {
+        k->time = k->last_ok = t + h;
+        k->gave_up = 0;
+    } else if (st == SBC_DISCARD) {
+        if (k->last_step == SBC_DISCARD && t == k->discard_t && h == k->discard_h && !k->gave_up) {
+            k->gave_up = 1;
+            sbc_log(s, SBC_WARNING, "%s: the step from t = %.17g with h = %.17g was discarded "
+                    "twice; %s is true until a step succeeds (set other inputs, change the step, "
+                    "restore an FMU state or reset)", fn, t, h, flag);
+        }
+        k->discard_t = t;
+        k->discard_h = h;
+        k->last_ok = k->time;
+    }
+    k->last_step = st;
+    return st;
 }
 
 /* ------------------------------------------------------------------ logging */
@@ -829,6 +899,59 @@ int sbc_open(SbcSlave *s, const char *fn, PyObject *describe, const char *patter
     return rc;
 }
 
+int sbc_start(SbcSlave *s, void *inst, const SbcStart *spec, const char *name, void *logger,
+              void *env, sbc_emit_fn emit, int fmi, int logging_on, int visible) {
+    const char *why = NULL;
+    char err[1024], *module = NULL;
+    PyGILState_STATE g;
+    int rc;
+    s->name = sbc_dupstr(name ? name : "");
+    s->logger = logger;
+    s->env = env;
+    s->emit = emit;
+    s->fmi = fmi;
+    s->logging_on = logging_on;
+    s->visible = visible;
+    err[0] = '\0';
+    if (!s->name) return -1;
+    if (!name || !name[0])
+        snprintf(err, sizeof err, "%s: instanceName must be a non-empty string", spec->fn);
+    else if (spec->refuse)
+        snprintf(err, sizeof err, "%s: %s", spec->fn, spec->refuse);
+    else if (!(s->resources = spec->decode(spec->location, &why)))
+        snprintf(err, sizeof err, "%s: %s: '%s'", spec->fn, why,
+                 spec->location ? spec->location : "(null)");
+    else if ((module = sbc_slave_module(s->resources, spec->fn, err, sizeof err)) != NULL)
+        sbc_ensure_python(spec->method_names, spec->n_methods, spec->names, err, sizeof err);
+    if (err[0]) {
+        sbc_log(s, SBC_ERROR, "%s", err);
+        free(module);
+        return -1;
+    }
+    g = py.PyGILState_Ensure();
+    rc = sbc_open(s, spec->fn, *spec->describe, spec->pattern, module, spec->token, spec->take,
+                  inst);
+    if (rc == 0) spec->adopted(inst);
+    py.PyGILState_Release(g);
+    free(module);
+    return rc;
+}
+
+int sbc_reset(SbcSlave *s, const char *fn, void (*adopted)(void *inst), void *inst) {
+    PyGILState_STATE g = py.PyGILState_Ensure();
+    char what[256];
+    PyObject *obj;
+    sbc_drain_log(s);
+    snprintf(what, sizeof what, "%s (constructing a new slave)", fn);
+    if ((obj = sbc_make_slave(s, what)) != NULL) {
+        sbc_adopt(s, obj);
+        adopted(inst);
+    }
+    sbc_drain_log(s);
+    py.PyGILState_Release(g);
+    return obj ? SBC_OK : SBC_ERROR;
+}
+
 void sbc_release(SbcSlave *s) {
     PyGILState_STATE g;
     if (!sbc_python_alive()) return; /* host's interpreter is gone or going: leave it alone */
@@ -891,6 +1014,11 @@ int sbc_fast_call(const SbcSlave *s, const char *fn, PyObject *name, const void 
     return st;
 }
 
+void sbc_has_methods(PyObject *obj, const char *const *names, int n, int *has) {
+    int i;
+    for (i = 0; i < n; i++) has[i] = py.PyObject_HasAttrString(obj, names[i]);
+}
+
 PyObject *sbc_uint_list(const uint32_t *v, size_t n) {
     PyObject *l = py.PyList_New((Py_ssize_t)n);
     size_t i;
@@ -929,4 +1057,227 @@ int sbc_read_doubles(const SbcSlave *s, const char *fn, PyObject *res, double *o
         res = NULL; /* -> exception path */
     }
     return sbc_finish(s, fn, res, SBC_R_VALUE);
+}
+
+/* ------------------------------------------------------------- FMU states */
+#define STATE_MAGIC 0x53424353u /* "SBCS" */
+#define STATE_VERSION 1u
+
+SbcState *sbc_state_of(const SbcSlave *s, const char *fn, void *st) {
+    SbcState *S = st;
+    if (!S || S->magic != STATE_MAGIC) {
+        sbc_log(s, SBC_ERROR, "%s: not an FMU state of this binary (NULL or freed)", fn);
+        return NULL;
+    }
+    if (S->guid_hash != s->guid_hash) {
+        sbc_log(s, SBC_ERROR, "%s: the FMU state belongs to another FMU (GUID / "
+                "instantiationToken differs)", fn);
+        return NULL;
+    }
+    return S;
+}
+
+int sbc_state_get(const SbcSlave *s, const char *fn, PyObject *method, void **FMUstate,
+                  double time, double last_ok, const uint32_t f[3]) {
+    PyGILState_STATE g;
+    PyObject *res;
+    SbcState *S;
+    int st;
+    if (!FMUstate) {
+        sbc_log(s, SBC_ERROR, "%s: the FMU state pointer is NULL", fn);
+        return SBC_ERROR;
+    }
+    if (*FMUstate && ((SbcState *)*FMUstate)->magic != STATE_MAGIC) {
+        sbc_log(s, SBC_ERROR, "%s: *FMUstate is neither NULL nor a state of this FMU", fn);
+        return SBC_ERROR;
+    }
+    g = py.PyGILState_Ensure();
+    res = py.PyObject_CallMethodObjArgs(s->obj, method, NULL);
+    if (res) py.Py_IncRef(res); /* sbc_finish drops one reference */
+    st = sbc_finish(s, fn, res, SBC_R_VALUE);
+    if (st > SBC_WARNING || !(S = *FMUstate ? (SbcState *)*FMUstate : calloc(1, sizeof *S))) {
+        if (res) py.Py_DecRef(res);
+        py.PyGILState_Release(g);
+        if (st <= SBC_WARNING) sbc_log(s, SBC_ERROR, "%s: out of memory", fn);
+        return st > SBC_WARNING ? st : SBC_ERROR;
+    }
+    if (S->py) py.Py_DecRef(S->py); /* reuse: replace the previous content */
+    if (S->bytes) py.Py_DecRef(S->bytes);
+    py.PyGILState_Release(g);
+    S->magic = STATE_MAGIC;
+    S->guid_hash = s->guid_hash;
+    S->py = res;
+    S->bytes = NULL;
+    S->time = time;
+    S->last_ok = last_ok;
+    memcpy(S->f, f, sizeof S->f);
+    *FMUstate = S;
+    return st;
+}
+
+int sbc_state_restore(const SbcSlave *s, const char *fn, PyObject *method, const SbcState *S) {
+    PyGILState_STATE g = py.PyGILState_Ensure();
+    PyObject *res = py.PyObject_CallMethodObjArgs(s->obj, method, S->py, NULL);
+    int st = sbc_finish(s, fn, res, SBC_R_PLAIN);
+    py.PyGILState_Release(g);
+    return st == SBC_DISCARD ? SBC_ERROR : st; /* a rejected state: the call failed */
+}
+
+int sbc_state_free(const SbcSlave *s, const char *fn, void **FMUstate) {
+    SbcState *S;
+    PyGILState_STATE g;
+    if (!FMUstate || !*FMUstate) return SBC_OK;
+    S = *FMUstate;
+    if (S->magic != STATE_MAGIC) {
+        sbc_log(s, SBC_ERROR, "%s: not an FMU state of this binary (already freed?)", fn);
+        return SBC_ERROR;
+    }
+    if (sbc_python_alive()) {
+        g = py.PyGILState_Ensure();
+        if (S->py) py.Py_DecRef(S->py);
+        if (S->bytes) py.Py_DecRef(S->bytes);
+        py.PyGILState_Release(g);
+    }
+    S->magic = 0;
+    free(S);
+    *FMUstate = NULL;
+    return SBC_OK;
+}
+
+/* the state's payload bytes (cached); GIL held */
+static int state_bytes(const SbcSlave *s, const char *fn, PyObject *tobytes, SbcState *S,
+                       char **data, Py_ssize_t *n) {
+    if (!S->bytes) {
+        PyObject *res = py.PyObject_CallMethodObjArgs(s->obj, tobytes, S->py, NULL);
+        int st;
+        if (res) py.Py_IncRef(res);
+        st = sbc_finish(s, fn, res, SBC_R_VALUE);
+        if (st > SBC_WARNING) {
+            if (res) py.Py_DecRef(res);
+            return st;
+        }
+        S->bytes = res;
+    }
+    if (py.PyBytes_AsStringAndSize(S->bytes, data, n) != 0) {
+        py.PyErr_Clear();
+        py.Py_DecRef(S->bytes);
+        S->bytes = NULL;
+        sbc_log(s, SBC_ERROR, "%s: _fmu_state_to_bytes did not return bytes", fn);
+        return SBC_ERROR;
+    }
+    return SBC_OK;
+}
+
+/* the state's payload bytes: a state of this FMU and its cached bytes */
+static int payload_of(const SbcSlave *s, const char *fn, PyObject *tobytes, void *st,
+                      SbcState **out, char **data, Py_ssize_t *n) {
+    SbcState *S = sbc_state_of(s, fn, st);
+    PyGILState_STATE g;
+    int rc;
+    if (!S) return SBC_ERROR;
+    g = py.PyGILState_Ensure();
+    rc = state_bytes(s, fn, tobytes, S, data, n); /* kept alive by S->bytes */
+    py.PyGILState_Release(g);
+    *out = S;
+    return rc;
+}
+
+int sbc_state_size(const SbcSlave *s, const char *fn, PyObject *tobytes, void *st, size_t *size) {
+    SbcState *S;
+    char *data;
+    Py_ssize_t n = 0;
+    int rc;
+    if (!size) {
+        sbc_log(s, SBC_ERROR, "%s: size is NULL", fn);
+        return SBC_ERROR;
+    }
+    if ((rc = payload_of(s, fn, tobytes, st, &S, &data, &n)) == SBC_OK)
+        *size = SBC_STATE_HDR + (size_t)n;
+    return rc;
+}
+
+int sbc_state_serialize(const SbcSlave *s, const char *fn, PyObject *tobytes, void *st, char *p,
+                        size_t size, const char magic[8]) {
+    SbcState *S;
+    char *data;
+    Py_ssize_t n = 0;
+    int rc, k;
+    if (!p) {
+        sbc_log(s, SBC_ERROR, "%s: serializedState is NULL", fn);
+        return SBC_ERROR;
+    }
+    if ((rc = payload_of(s, fn, tobytes, st, &S, &data, &n)) != SBC_OK) return rc;
+    if (size < SBC_STATE_HDR + (size_t)n) {
+        sbc_log(s, SBC_ERROR, "%s: size %zu is smaller than the serialized state (%zu bytes, "
+                "see the SerializedFMUstateSize function)", fn, size, SBC_STATE_HDR + (size_t)n);
+        return SBC_ERROR;
+    }
+    memset(p, 0, SBC_STATE_HDR);
+    memcpy(p, magic, 8);
+    sbc_put32(p + 8, STATE_VERSION);
+    sbc_put32(p + 12, SBC_STATE_HDR);
+    sbc_put64(p + 16, S->guid_hash);
+    sbc_putd(p + 24, S->time);
+    sbc_putd(p + 32, S->last_ok);
+    for (k = 0; k < 3; k++) sbc_put32(p + 40 + 4 * k, S->f[k]);
+    sbc_put64(p + 56, (uint64_t)n);
+    sbc_put64(p + 64, sbc_fnv1a(data, (size_t)n));
+    memcpy(p + SBC_STATE_HDR, data, (size_t)n);
+    return SBC_OK;
+}
+
+static const char *header_problem(const char *p, size_t size, const char magic[8],
+                                  uint64_t guid_hash) {
+    const size_t hdr = SBC_STATE_HDR;
+    if (!p && size) return "NULL argument";
+    if (size < hdr) return "shorter than the header (truncated)";
+    if (memcmp(p, magic, 8) != 0) return "not an sbcontrol state of this FMI version (magic)";
+    if (sbc_get32(p + 8) != STATE_VERSION || sbc_get32(p + 12) != hdr)
+        return "unsupported format version";
+    if (sbc_get64(p + 16) != guid_hash) return "state of another FMU (GUID differs)";
+    if (sbc_get64(p + 56) != (uint64_t)(size - hdr))
+        return "payload size does not match (truncated or padded)";
+    if (sbc_get64(p + 64) != sbc_fnv1a(p + hdr, size - hdr)) return "checksum mismatch (corrupted)";
+    if (!isfinite(sbc_getd(p + 24)) || !isfinite(sbc_getd(p + 32))) return "invalid header fields";
+    return NULL;
+}
+
+int sbc_state_deserialize(const SbcSlave *s, const char *fn, PyObject *frombytes, const char *p,
+                          size_t size, const char magic[8], sbc_fields_fn check, const void *inst,
+                          void **FMUstate) {
+    PyGILState_STATE g;
+    PyObject *b, *res = NULL;
+    SbcState *S;
+    const char *why = FMUstate ? header_problem(p, size, magic, s->guid_hash) : "NULL argument";
+    uint32_t f[3] = {0, 0, 0};
+    int st, k;
+    if (!why) {
+        for (k = 0; k < 3; k++) f[k] = sbc_get32(p + 40 + 4 * k);
+        why = check(inst, f);
+    }
+    if (why) {
+        sbc_log(s, SBC_ERROR, "%s: rejected %zu bytes: %s", fn, size, why);
+        return SBC_ERROR;
+    }
+    g = py.PyGILState_Ensure();
+    b = py.PyBytes_FromStringAndSize(p + SBC_STATE_HDR, (Py_ssize_t)(size - SBC_STATE_HDR));
+    if (b) res = py.PyObject_CallMethodObjArgs(s->obj, frombytes, b, NULL);
+    if (res) py.Py_IncRef(res);
+    st = sbc_finish(s, fn, res, SBC_R_VALUE);
+    if (st > SBC_WARNING || !(S = calloc(1, sizeof *S))) {
+        if (res) py.Py_DecRef(res);
+        if (b) py.Py_DecRef(b);
+        py.PyGILState_Release(g);
+        return st > SBC_WARNING ? st : SBC_ERROR;
+    }
+    S->magic = STATE_MAGIC;
+    S->guid_hash = s->guid_hash;
+    S->py = res;
+    S->bytes = b; /* the payload it was made from */
+    S->time = sbc_getd(p + 24);
+    S->last_ok = sbc_getd(p + 32);
+    memcpy(S->f, f, sizeof S->f);
+    py.PyGILState_Release(g);
+    *FMUstate = S;
+    return st;
 }

@@ -124,15 +124,6 @@ static inline uint32_t sbc_get32(const char *p) { uint32_t v; __builtin_memcpy(&
 static inline uint64_t sbc_get64(const char *p) { uint64_t v; __builtin_memcpy(&v, p, 8); return v; }
 static inline double sbc_getd(const char *p) { double v; __builtin_memcpy(&v, p, 8); return v; }
 
-/* FMU-state bytes: 0 magic[8]  8 u32 version  12 u32 header size  16 u64 FNV-1a(GUID)
- * 24 .. hdr-16 binary-specific fields  hdr-16 u64 payload size  hdr-8 u64 FNV-1a(payload)
- * then the payload.  sbc_state_header writes the common fields and the payload. */
-SBC_HIDDEN void sbc_state_header(char *p, const char magic[8], uint32_t version, uint32_t hdr,
-                                 uint64_t guid_hash, const char *payload, size_t n);
-/* NULL if the common fields of `size` bytes are valid for this FMU, else why not */
-SBC_HIDDEN const char *sbc_state_check(const char *p, size_t size, const char magic[8],
-                                       uint32_t version, uint32_t hdr, uint64_t guid_hash);
-
 /* --------------------------------------------------------- the Python slave */
 #define SBC_MAX_CATEGORIES 32
 
@@ -152,6 +143,45 @@ struct SbcSlave {
     PyObject *cls, *obj, *queue, *str_hold;
     PyObject *name_getq;         /* interned "_get_log_queue" */
 };
+
+/* ------------------------------------------------------ state machine */
+/* the error and fatal states of both binaries (their other states are lower bits) */
+#define SBC_PH_ERROR (1 << 12)
+#define SBC_PH_FATAL (1 << 13)
+/* Error -> error state, Fatal -> fatal state; returns status */
+SBC_HIDDEN int sbc_settle(int *phase, int status);
+/* name of a state: names[i] for the bit 1 << i, the error and fatal states */
+SBC_HIDDEN const char *sbc_phase_name(const char *const *names, int n, int phase);
+/* OK if *phase is in mask, else the status to return (logged, state settled) */
+SBC_HIDDEN int sbc_allowed(const SbcSlave *s, int *phase, const char *fn, int mask,
+                           const char *const *names, int n, const char *machine);
+/* the instance behind a handle whose first field is `magic`, or NULL */
+SBC_HIDDEN void *sbc_instance(void *handle, uint32_t magic);
+/* the start of every instance function: Instance *I from c, or return the status */
+#define SBC_BEGIN(Status, fn, mask, machine)                                       \
+    Instance *I = sbc_instance(c, INSTANCE_MAGIC);                                \
+    Status st_;                                                                   \
+    if (!I) return (Status)SBC_ERROR;                                             \
+    if (!sbc_python_alive()) {                                                    \
+        sbc_log(&I->s, SBC_ERROR, "%s: the Python interpreter is shutting down", fn); \
+        return (Status)SBC_ERROR;                                                 \
+    }                                                                             \
+    if ((st_ = (Status)sbc_allowed(&I->s, &I->phase, fn, mask, phase_names,       \
+                                   sizeof phase_names / sizeof *phase_names, machine)) != 0) \
+        return st_;
+
+/* the co-simulation clock: time = start + accepted steps; a discarded step commits
+ * nothing; gave_up: the same step (t, h) was discarded twice in a row */
+typedef struct {
+    double time, last_ok, discard_t, discard_h;
+    int gave_up, last_step;
+} SbcClock;
+/* slave.do_step(t, h) after checking t == clock time and h > 0 (Error, logged);
+ * result: bool / status int / object with .status and .terminateSimulation (sets
+ * *terminate); OK/Warning advance the clock, Discard keeps it (gave_up logged, with
+ * `flag` naming what the master sees).  GIL taken inside. */
+SBC_HIDDEN int sbc_do_step(const SbcSlave *s, SbcClock *k, const char *fn, PyObject *method,
+                           double t, double h, const char *flag, int *terminate);
 
 SBC_HIDDEN const char *sbc_status_category(int status);
 SBC_HIDDEN int sbc_category_enabled(const SbcSlave *s, const char *category);
@@ -197,6 +227,28 @@ SBC_HIDDEN void sbc_adopt(SbcSlave *s, PyObject *obj);
 typedef int (*sbc_take_fn)(void *inst, PyObject *desc, const char *token, char *err, size_t n);
 SBC_HIDDEN int sbc_open(SbcSlave *s, const char *fn, PyObject *describe, const char *pattern,
                         const char *module, const char *token, sbc_take_fn take, void *inst);
+/* fmiXInstantiate's common part */
+typedef struct {
+    const char *fn;            /* the instantiate function's name */
+    const char *refuse;        /* why the binary refuses these arguments, or NULL */
+    const char *location;      /* the resource location as given */
+    char *(*decode)(const char *location, const char **why); /* -> resources path */
+    const char *token;         /* the GUID / instantiation token given */
+    PyObject **describe;       /* &sbc_h_describe2 or &sbc_h_describe3 */
+    const char *pattern;       /* regex of the slave's class statement */
+    const char *const *method_names;
+    int n_methods;
+    PyObject **names;          /* the binary's interned method names */
+    sbc_take_fn take;          /* reads describe()'s result into the instance */
+    void (*adopted)(void *inst); /* the slave object is (re)installed; GIL held */
+} SbcStart;
+/* s (inside the zeroed instance inst) gets name, logger and flags; then the checks,
+ * Python, the modelDescription and the first slave object.  0, or -1 (logged) */
+SBC_HIDDEN int sbc_start(SbcSlave *s, void *inst, const SbcStart *spec, const char *name,
+                         void *logger, void *env, sbc_emit_fn emit, int fmi, int logging_on,
+                         int visible);
+/* fmiXReset: a new slave object (the old one is released only once it exists) */
+SBC_HIDDEN int sbc_reset(SbcSlave *s, const char *fn, void (*adopted)(void *inst), void *inst);
 SBC_HIDDEN void sbc_release(SbcSlave *s);  /* drop the Python objects (if Python is alive) */
 SBC_HIDDEN void sbc_free_memory(SbcSlave *s);
 
@@ -204,9 +256,104 @@ SBC_HIDDEN void sbc_free_memory(SbcSlave *s);
  * afterwards (a view the slave kept is an error); GIL held */
 SBC_HIDDEN int sbc_fast_call(const SbcSlave *s, const char *fn, PyObject *name, const void *vrs,
                              size_t vr_bytes, void *values, size_t value_bytes, int writable);
+/* has[i] = the slave has the method names[i] (i < n); GIL held */
+SBC_HIDDEN void sbc_has_methods(PyObject *obj, const char *const *names, int n, int *has);
 SBC_HIDDEN PyObject *sbc_uint_list(const uint32_t *v, size_t n); /* list of ints; GIL held */
 /* a result sequence of exactly n floats -> out; status (logged); consumes res; GIL held */
 SBC_HIDDEN int sbc_read_doubles(const SbcSlave *s, const char *fn, PyObject *res, double *out,
                                 size_t n);
+
+
+/* ------------------------------------------------------------- FMU states
+ * C objects of both binaries: owning FMU's GUID hash, clock, three binary-specific
+ * fields (state-machine state, flags, last doStep status), the Python state and its
+ * bytes.  Serialized (native byte order), 72-byte header:
+ *   0 magic[8]  8 u32 version=1  12 u32 header size=72  16 u64 FNV-1a(GUID/token)
+ *   24 f64 time  32 f64 last successful time  40, 44, 48 u32 fields  52 u32 0
+ *   56 u64 payload size  64 u64 FNV-1a(payload)  72 payload = _fmu_state_to_bytes(state)
+ * Functions return statuses and log; GIL taken inside. */
+#define SBC_STATE_HDR 72u
+typedef struct {
+    uint32_t magic;
+    uint64_t guid_hash;
+    PyObject *py, *bytes;
+    double time, last_ok;
+    uint32_t f[3];
+} SbcState;
+/* fmiXGetFMUstate: the slave's _get_fmu_state() into a new or the reused *FMUstate */
+SBC_HIDDEN int sbc_state_get(const SbcSlave *s, const char *fn, PyObject *method, void **FMUstate,
+                             double time, double last_ok, const uint32_t f[3]);
+/* a state of this FMU or NULL (logged) */
+SBC_HIDDEN SbcState *sbc_state_of(const SbcSlave *s, const char *fn, void *st);
+/* slave._set_fmu_state(S.py) -> status */
+SBC_HIDDEN int sbc_state_restore(const SbcSlave *s, const char *fn, PyObject *method,
+                                 const SbcState *S);
+SBC_HIDDEN int sbc_state_free(const SbcSlave *s, const char *fn, void **FMUstate);
+SBC_HIDDEN int sbc_state_size(const SbcSlave *s, const char *fn, PyObject *tobytes, void *st,
+                              size_t *size);
+SBC_HIDDEN int sbc_state_serialize(const SbcSlave *s, const char *fn, PyObject *tobytes, void *st,
+                                   char *buf, size_t size, const char magic[8]);
+/* NULL if the binary's fields are valid for the instance, else why not */
+typedef const char *(*sbc_fields_fn)(const void *inst, const uint32_t f[3]);
+/* bytes -> a new state; truncated/foreign/corrupted bytes or bad fields are rejected
+ * before Python sees the payload */
+SBC_HIDDEN int sbc_state_deserialize(const SbcSlave *s, const char *fn, PyObject *frombytes,
+                                     const char *p, size_t size, const char magic[8],
+                                     sbc_fields_fn check, const void *inst, void **FMUstate);
+
+/* The six FMU-state functions of a binary, which defines BEGIN, settle, the
+ * instance's SbcSlave s and SbcClock k, names[N_GETSTATE, N_SETSTATE, N_TOBYTES,
+ * N_FROMBYTES] and
+ *   static void state_fields(const Instance *I, uint32_t f[3]);   what is saved
+ *   static void restore_fields(Instance *I, const SbcState *S);   after a restore
+ *   static const char *fields_problem(const void *I, const uint32_t f[3]); NULL: valid */
+#define SBC_STATE_FUNCTIONS(Status, Handle, Byte, GetN, SetN, FreeN, SizeN, SerN, DeserN, ANY, \
+                            TAG)                                                             \
+    SBC_EXPORT Status GetN(Handle c, void **FMUstate) {                                     \
+        uint32_t f[3];                                                                      \
+        BEGIN(#GetN, ANY);                                                                  \
+        state_fields(I, f);                                                                 \
+        return settle(I, (Status)sbc_state_get(&I->s, #GetN, names[N_GETSTATE], FMUstate,  \
+                                               I->k.time, I->k.last_ok, f));                \
+    }                                                                                       \
+    SBC_EXPORT Status SetN(Handle c, void *FMUstate) {                                      \
+        SbcState *S;                                                                        \
+        const char *why;                                                                    \
+        int st;                                                                             \
+        BEGIN(#SetN, ANY);                                                                  \
+        if (!(S = sbc_state_of(&I->s, #SetN, FMUstate))) return settle(I, SBC_ERROR);       \
+        if ((why = fields_problem(I, S->f)) != NULL) {                                      \
+            sbc_log(&I->s, SBC_ERROR, "%s: %s", #SetN, why);                                \
+            return settle(I, SBC_ERROR);                                                    \
+        }                                                                                   \
+        st = sbc_state_restore(&I->s, #SetN, names[N_SETSTATE], S);                         \
+        if (st <= SBC_WARNING) {                                                            \
+            I->k.time = S->time;                                                            \
+            I->k.last_ok = S->last_ok;                                                      \
+            restore_fields(I, S);                                                           \
+        }                                                                                   \
+        return settle(I, st);                                                               \
+    }                                                                                       \
+    SBC_EXPORT Status FreeN(Handle c, void **FMUstate) {                                    \
+        Instance *I = sbc_instance(c, INSTANCE_MAGIC);                                      \
+        if (!I) return (Status)SBC_ERROR;                                                   \
+        return settle(I, sbc_state_free(&I->s, #FreeN, FMUstate));                          \
+    }                                                                                       \
+    SBC_EXPORT Status SizeN(Handle c, void *FMUstate, size_t *size) {                       \
+        BEGIN(#SizeN, ANY);                                                                 \
+        return settle(I, sbc_state_size(&I->s, #SizeN, names[N_TOBYTES], FMUstate, size));  \
+    }                                                                                       \
+    SBC_EXPORT Status SerN(Handle c, void *FMUstate, Byte serializedState[], size_t size) { \
+        BEGIN(#SerN, ANY);                                                                  \
+        return settle(I, sbc_state_serialize(&I->s, #SerN, names[N_TOBYTES], FMUstate,      \
+                                             (char *)serializedState, size, TAG));          \
+    }                                                                                       \
+    SBC_EXPORT Status DeserN(Handle c, const Byte serializedState[], size_t size,           \
+                             void **FMUstate) {                                             \
+        BEGIN(#DeserN, ANY);                                                                \
+        return settle(I, sbc_state_deserialize(&I->s, #DeserN, names[N_FROMBYTES],          \
+                                               (const char *)serializedState, size, TAG,    \
+                                               fields_problem, I, FMUstate));               \
+    }
 
 #endif

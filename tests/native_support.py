@@ -1,0 +1,242 @@
+"""Helpers shared by the tests of the native FMI 2 and FMI 3 binaries
+(test_fmu_native.py, test_fmu_native3.py): raw ctypes calls of the FMU-state API,
+the state-byte rejection checks, fresh host processes, stock-binary builds."""
+from __future__ import annotations
+
+import ctypes as C
+import os
+import re
+import struct
+import subprocess
+import sys
+import zipfile
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import pytest
+
+from fmu_support import tmpdir
+
+OK, WARNING, DISCARD, ERROR, FATAL = range(5)
+
+
+def need_compiler():
+    from fmus.native import find_compiler
+    if find_compiler() is None:
+        pytest.skip("no C compiler: the FMUs keep the stock pythonfmu binary")
+
+
+def stock_build(name, M, out_dir, **kwargs):
+    """build_example with SBCONTROL_STOCK_BINARY=1 (the pythonfmu / pythonfmu3 binary)."""
+    from fmus.build import build_example
+    old = os.environ.get("SBCONTROL_STOCK_BINARY")
+    os.environ["SBCONTROL_STOCK_BINARY"] = "1"
+    try:
+        return build_example(name, M, out_dir, **kwargs)
+    finally:
+        if old is None:
+            del os.environ["SBCONTROL_STOCK_BINARY"]
+        else:
+            os.environ["SBCONTROL_STOCK_BINARY"] = old
+
+
+def unzip(path):
+    out = tmpdir() / Path(path).stem
+    with zipfile.ZipFile(path) as z:
+        z.extractall(out)
+    return out
+
+
+def fnv1a(data):
+    h = 1469598103934665603
+    for b in data:
+        h = ((h ^ b) * 1099511628211) & 0xFFFFFFFFFFFFFFFF
+    return h
+
+
+def slave_class(folder):
+    """The Python slave class an unzipped FMU's native binary instantiated."""
+    res = Path(folder) / "resources"
+    module = (res / "slavemodule.txt").read_text().split()[0]
+    name = re.search(r"^class\s+(\w+)\s*\(", (res / f"{module}.py").read_text(), re.M).group(1)
+    return getattr(sys.modules[module], name)
+
+
+class RawCalls:
+    """FMU-state and lifetime calls of a raw ctypes instance (``self.lib``, ``self.c``,
+    ``self.messages``); ``API`` names the functions of the FMI version."""
+
+    API: dict = {}
+
+    def _f(self, key):
+        return getattr(self.lib, self.API[key])
+
+    def declare_state_api(self):
+        """ctypes prototypes of the FMU-state functions (same C signatures in FMI 2 and 3)."""
+        vp, sz = C.c_void_p, C.c_size_t
+        protos = {"reset": [vp], "get_state": [vp, C.POINTER(vp)], "set_state": [vp, vp],
+                  "free_state": [vp, C.POINTER(vp)], "size": [vp, vp, C.POINTER(sz)],
+                  "serialize": [vp, vp, C.c_char_p, sz],
+                  "deserialize": [vp, C.c_char_p, sz, C.POINTER(vp)], "free": [vp]}
+        for key, args in protos.items():
+            self._f(key).argtypes = args
+        self._f("free").restype = None
+
+    def reset(self):
+        return self._f("reset")(self.c)
+
+    def get_state(self, state=None):
+        state = state if state is not None else C.c_void_p()
+        return self._f("get_state")(self.c, C.byref(state)), state
+
+    def set_state(self, state):
+        return self._f("set_state")(self.c, state)
+
+    def free_state(self, state):
+        return self._f("free_state")(self.c, C.byref(state))
+
+    def serialize(self, state):
+        n = C.c_size_t(0)
+        assert self._f("size")(self.c, state, C.byref(n)) == OK
+        buf = C.create_string_buffer(n.value)
+        assert self._f("serialize")(self.c, state, buf, n.value) == OK
+        return buf.raw
+
+    def deserialize(self, data):
+        state = C.c_void_p()
+        return self._f("deserialize")(self.c, data, len(data), C.byref(state)), state
+
+    def logged(self, text):
+        return any(text in m for _, _, m in self.messages)
+
+    def free(self):
+        if self.c:
+            self._f("free")(self.c)
+            self.c = None
+
+
+def check_state_bytes_rejected(raw, other, step0):
+    """Truncated, corrupted, foreign (``other``: an initialized instance of another FMU)
+    and crafted state bytes are errors before Python sees them; a genuine state restores
+    and leaves the error state.  ``raw`` is initialized; ``step0()`` -> doStep status."""
+    _, state = raw.get_state()
+    data = raw.serialize(state)
+    for n in (0, 8, 71, 72, len(data) - 1):
+        assert raw.deserialize(data[:n])[0] == ERROR, n
+        assert raw.set_state(state) == OK                   # restore leaves the error state
+    flipped = bytearray(data)
+    flipped[-3] ^= 0xFF
+    assert raw.deserialize(bytes(flipped))[0] == ERROR and raw.logged("checksum")
+    assert raw.set_state(state) == OK
+    _, ostate = other.get_state()
+    assert raw.set_state(ostate) == ERROR and raw.logged("another FMU")
+    assert raw.deserialize(other.serialize(ostate))[0] == ERROR
+    assert other.free_state(ostate) == OK
+    assert raw.set_state(state) == OK
+    payload = b"not a state"                                    # valid header, bad payload
+    header = bytearray(data[:72])
+    header[56:72] = struct.pack("=QQ", len(payload), fnv1a(payload))
+    status, crafted = raw.deserialize(bytes(header) + payload)
+    if status == OK:                          # the slave may defer the rejection to set
+        assert raw.set_state(crafted) == ERROR
+        assert raw.free_state(crafted) == OK
+    else:
+        assert status == ERROR
+    assert step0() == ERROR                                     # error state ...
+    assert raw.set_state(state) == OK                           # ... left by a restore
+    assert step0() == OK
+    assert raw.free_state(state) == OK and not state.value
+
+
+def check_sys_path_stable(make):
+    """Instantiating and freeing (``make()`` -> raw instance) does not grow sys.path."""
+    make().free()
+    n = len(sys.path)
+    for _ in range(5):
+        r = make()
+        assert r.c, r.messages
+        r.free()
+    assert len(sys.path) == n
+
+
+# a host script for fresh processes: argv = fmi plant controller me_or_- h mode status.
+# modes: loop (plant/controller pair, unzip folders removed), keep (folders kept), ten
+# (5 pairs), simulate (simulate_fmu of the CS plant), simulate_me (of the ME plant)
+HOST_SCRIPT = """
+import shutil, sys, tempfile
+import numpy as np
+from fmpy import extract, read_model_description, simulate_fmu
+fmi, plant, ctrl, me, h, mode, status = sys.argv[1:]
+fmi, h, status = int(fmi), float(h), int(status)
+if mode.startswith("simulate"):
+    kw = {"step_size": h} if fmi == 2 else {"start_values": {"u": 0.3}}
+    r = simulate_fmu(me if mode == "simulate_me" else plant, stop_time=3 * h,
+                     output_interval=h, **kw)
+    assert all(np.isfinite(r[n]).all() for n in r.dtype.names)
+    sys.exit(status)
+
+
+def open_fmu(path, name):
+    md = read_model_description(path)
+    d = extract(path, unzipdir=tempfile.mkdtemp())
+    if fmi == 2:
+        from fmpy.fmi2 import FMU2Slave as Slave
+    else:
+        from fmpy.fmi3 import FMU3Slave as Slave
+    f = Slave(guid=md.guid, unzipDirectory=d, modelIdentifier=md.coSimulation.modelIdentifier,
+              instanceName=name)
+    f.instantiate()
+    if fmi == 2:
+        f.setupExperiment(startTime=0.0)
+        f.enterInitializationMode()
+    else:
+        f.enterInitializationMode(startTime=0.0)
+    f.exitInitializationMode()
+    return f, d, {v.name: v for v in md.modelVariables}, md
+
+
+def copy(src, svar, dst, dvar, names):
+    if fmi == 2:
+        dst.setReal([dvar[n].valueReference for n in names],
+                    src.getReal([svar[n].valueReference for n in names]))
+        return
+    for n in names:
+        size = int(np.prod([int(d.start) for d in svar[n].dimensions])) if svar[n].dimensions else 1
+        dst.setFloat64([dvar[n].valueReference], src.getFloat64([svar[n].valueReference], size))
+
+
+pairs = 5 if mode == "ten" else 1
+fmus = [open_fmu(path, f"{name}{i}") for i in range(pairs)
+        for path, name in ((plant, "plant"), (ctrl, "controller"))]
+for i in range(pairs):
+    (p, _, pvar, _), (c, _, cvar, cmd) = fmus[2 * i], fmus[2 * i + 1]
+    cin = [v.name for v in cmd.modelVariables if v.causality == "input"]
+    for k in range(30 if pairs == 1 else 5):
+        copy(p, pvar, c, cvar, cin)
+        copy(c, cvar, p, pvar, ["u"])
+        p.doStep(k * h, h)
+        c.doStep(k * h, h)
+for f, d, _, _ in fmus:
+    f.terminate()
+    f.freeInstance()
+    if mode != "keep":
+        shutil.rmtree(d)
+sys.exit(status)
+"""
+
+
+def run_fresh_processes(script_text, argv, n):
+    """Run ``n`` fresh Python processes of ``script_text`` (argv(i): its arguments; the
+    last is the exit status expected), two at a time; the failures."""
+    script = tmpdir() / "host_script.py"
+    script.write_text(script_text)
+
+    def run(i):
+        args = [str(a) for a in argv(i)]
+        out = subprocess.run([sys.executable, str(script), *args], capture_output=True,
+                             text=True, timeout=600)
+        return i, int(args[-1]), out.returncode, out.stderr[-1500:]
+
+    with ThreadPoolExecutor(2) as pool:
+        results = list(pool.map(run, range(n)))
+    return [(i, rc, err) for i, want, rc, err in results if rc != want]
