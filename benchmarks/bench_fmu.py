@@ -10,7 +10,10 @@ microseconds per step, and the ratio to in-process (target <= 1.5 at M = 30).
 With --native (default when a C compiler is found) the same FMUs with the
 sbcontrol native binary (fmus/native) instead of pythonfmu's stock one.
 Also the split of one FMU step: plant outputs get, controller set+get, plant set
-+ 2 doStep.  Timing only - no assertions.
++ 2 doStep.  ``--fmi3``: the same per-call split for the FMI 3 FMUs (fmpy FMU3Slave
+on the raw C functions, arrays in one call each) with pythonfmu3's stock binary and
+with the native one (fmus/native/fmi3.c), plus fmi3GetContinuousStateDerivatives of
+the model-exchange plant.  Timing only - no assertions.
 """
 from __future__ import annotations
 
@@ -73,6 +76,118 @@ def _split(example, M, fmu_dir, steps):
         c.close()
 
 
+def _fmi3_split(example, paths, steps):
+    """us per call of one FMI 3 closed-loop step (plant get w, x; controller set w, x and
+    get u; plant set u; two doStep), of a one-value get and set (the binary's fixed cost)
+    and of the ME plant's derivative evaluation: raw C calls (ctypes, preallocated
+    arrays) on instances fmpy set up."""
+    import ctypes as C
+    import shutil
+
+    import numpy as np
+    from fmpy import extract, read_model_description
+    from fmpy.fmi3 import FMU3Model, FMU3Slave
+    vp, sz, D, U, B = C.c_void_p, C.c_size_t, C.c_double, C.c_uint32, C.c_bool
+
+    def open_fmu(path, cls, me=False):
+        md = read_model_description(str(path))
+        d = extract(str(path))
+        iface = md.modelExchange if me else md.coSimulation
+        f = cls(guid=md.guid, unzipDirectory=d, modelIdentifier=iface.modelIdentifier,
+                instanceName=path.stem)
+        f.instantiate()
+        f.enterInitializationMode(startTime=0.0)
+        f.exitInitializationMode()
+        L = f.dll
+        for name in ("fmi3GetFloat64", "fmi3SetFloat64"):
+            getattr(L, name).argtypes = [vp, C.POINTER(U), sz, C.POINTER(D), sz]
+        L.fmi3DoStep.argtypes = [vp, D, D, B] + [C.POINTER(B)] * 3 + [C.POINTER(D)]
+        L.fmi3GetContinuousStateDerivatives.argtypes = [vp, C.POINTER(D), sz]
+
+        def buf(name):
+            v = {x.name: x for x in md.modelVariables}[name]
+            n = int(np.prod([int(x.start) for x in v.dimensions])) if v.dimensions else 1
+            return (U * 1)(v.valueReference), (D * n)(), n
+        return f, d, L, buf
+
+    p, pd, PL, pbuf = open_fmu(paths["plant_cs"], FMU3Slave)
+    c, cd, CL, cbuf = open_fmu(paths["controller_cs"], FMU3Slave)
+    pc, cc = vp(p.component), vp(c.component)
+    names = [n for n in ("w", "x") if n in {v.name for v in
+                                             read_model_description(str(paths["controller_cs"])).modelVariables}]
+    pio = {n: pbuf(n) for n in names + ["u", "time"]}
+    cio = {n: cbuf(n) for n in names + ["u"]}
+    flags, last = [B() for _ in range(3)], D()
+    t = dict.fromkeys(("plant get w, x", "controller set w, x", "controller get u",
+                       "plant set u", "doStep x2", "get 1 value (time)", "set 1 value (u)"), 0.0)
+    dt = example.dt
+    for k in range(steps):
+        t0 = time.perf_counter()
+        for n in names:
+            PL.fmi3GetFloat64(pc, pio[n][0], 1, pio[n][1], pio[n][2])
+        t1 = time.perf_counter()
+        for n in names:
+            CL.fmi3SetFloat64(cc, cio[n][0], 1, pio[n][1], pio[n][2])
+        t2 = time.perf_counter()
+        CL.fmi3GetFloat64(cc, cio["u"][0], 1, cio["u"][1], cio["u"][2])
+        t3 = time.perf_counter()
+        PL.fmi3SetFloat64(pc, pio["u"][0], 1, cio["u"][1], cio["u"][2])
+        t4 = time.perf_counter()
+        PL.fmi3DoStep(pc, k * dt, dt, True, *map(C.byref, flags), C.byref(last))
+        CL.fmi3DoStep(cc, k * dt, dt, True, *map(C.byref, flags), C.byref(last))
+        t5 = time.perf_counter()
+        PL.fmi3GetFloat64(pc, pio["time"][0], 1, pio["time"][1], 1)
+        t6 = time.perf_counter()
+        PL.fmi3SetFloat64(pc, pio["u"][0], 1, cio["u"][1], cio["u"][2])
+        t7 = time.perf_counter()
+        for key, a, b in zip(t, (t0, t1, t2, t3, t4, t5, t6), (t1, t2, t3, t4, t5, t6, t7)):
+            t[key] += b - a
+    out = {k: 1e6 * v / steps for k, v in t.items()}
+    for f, d in ((p, pd), (c, cd)):
+        f.terminate()
+        f.freeInstance()
+        shutil.rmtree(d, ignore_errors=True)
+    if "plant_me" in paths:
+        m, md_, ML, _ = open_fmu(paths["plant_me"], FMU3Model, me=True)
+        m.enterContinuousTimeMode()
+        n = C.c_size_t()
+        m.fmi3GetNumberOfContinuousStates(m.component, C.byref(n))
+        dx, mc = (D * n.value)(), vp(m.component)
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            ML.fmi3GetContinuousStateDerivatives(mc, dx, n.value)
+        out[f"ME derivatives ({n.value} states)"] = 1e6 * (time.perf_counter() - t0) / steps
+        m.terminate()
+        m.freeInstance()
+        shutil.rmtree(md_, ignore_errors=True)
+    return out
+
+
+def bench_fmi3(example_name="csl2024", M=30, steps=1000, out_dir=None):
+    """Print the FMI 3 per-call overhead, pythonfmu3's stock binary vs the native one."""
+    import os
+
+    from fmus.build import build_example
+    from sbcontrol_core.examples import get_example
+    ex = get_example(example_name)
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(out_dir or tmp)
+        native = build_example(example_name, M, root / "native3", fmi=3)
+        os.environ["SBCONTROL_STOCK_BINARY"] = "1"
+        try:
+            stock = build_example(example_name, M, root / "stock3", fmi=3)
+        finally:
+            del os.environ["SBCONTROL_STOCK_BINARY"]
+        _fmi3_split(ex, native, 50)                                # warm (numba, imports)
+        rows = {"stock": _fmi3_split(ex, stock, steps), "native": _fmi3_split(ex, native, steps)}
+    print(f"FMI 3 {example_name}, M = {M}: us per call, mean of {steps} steps (raw C calls)")
+    print(f"{'call':>30} {'stock':>9} {'native':>9} {'stock-native':>13}")
+    for key in rows["stock"]:
+        a, b = rows["stock"][key], rows["native"][key]
+        print(f"{key:>30} {a:9.1f} {b:9.1f} {a - b:13.1f}")
+    return rows
+
+
 def _native_copy(fmu_dir):
     """Copy of ``fmu_dir`` whose FMUs carry the native binary (None without compiler)."""
     import shutil
@@ -94,7 +209,12 @@ def main(argv=None):
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--no-native", dest="native", action="store_false",
                         help="skip the native-binary columns")
+    parser.add_argument("--fmi3", action="store_true",
+                        help="FMI 3 per-call overhead, stock vs native binary (first M)")
     args = parser.parse_args(argv)
+    if args.fmi3:
+        bench_fmi3(args.example, args.M[0], min(args.steps, 2000))
+        return 0
     import numpy as np
 
     from sbcontrol.cosim import run_fmu_closed_loop

@@ -193,8 +193,9 @@ class _Base3(Fmi3SlaveBase):
         if hit is None:
             refs = memoryview(key).cast("I").tolist()
             parts = [self._vr_idx.get(r) for r in refs]
-            idx = (np.concatenate(parts) if parts and all(p is not None for p in parts)
-                   else None)
+            # a tuple: the binding's lookup cache is keyed by it without a conversion
+            idx = (tuple(np.concatenate(parts).tolist())
+                   if parts and all(p is not None for p in parts) else None)
             hit = (idx, refs)
             if len(cache) < 256:
                 cache[key] = hit
