@@ -114,3 +114,25 @@ def test_build_info_records_the_hash_of_what_was_bundled():
     paths = built(REAL, 30)
     info = json.loads((paths["plant"].parent / "build_info.json").read_text())
     assert info[REAL]["source_hash"] == source_hash()
+
+
+def test_example_defaults_live_only_in_their_parameters():
+    """No example reads a parameter with a fallback default of its own
+    (``params.get("kernel_N", 100)``): the Parameter objects are the one place a default
+    lives, so changing it there changes every plant, controller and FMU."""
+    import ast
+
+    from sbcontrol_core.examples import example_names, get_example
+    names = {p.name for n in example_names() for p in get_example(n).parameters}
+    offenders = []
+    for path in sorted((ROOT / "sbcontrol_core" / "examples").glob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute)
+                    and node.func.attr == "get" and len(node.args) == 2
+                    and isinstance(node.args[0], ast.Constant) and node.args[0].value in names):
+                offenders.append(f"{path.name}:{node.lineno} {node.args[0].value}")
+    assert not offenders, offenders
+    # partial parameter sets still work: the entry points fill in the defaults
+    import sbcontrol_core.examples.automatica2023_regulation as R
+    assert R.make_plant({"plant_h": 1e-3}).h == 1e-3
+    assert R.make_plant({}).h == R.EXAMPLE.parameter("plant_h").default

@@ -180,3 +180,18 @@ def test_neumann_actuation_varpi_decays_at_robin_target_rate(bc0, root):
     rate = -np.polyfit(ts[m], np.log(np.abs(vs[m])), 1)[0]
     mu = brentq(root, 0.1, 1.5) if bc0 == "neumann" else brentq(root, 1.6, 3.1)
     assert rate == pytest.approx(mu ** 2, rel=0.01)
+
+
+def test_neumann_actuation_exposes_the_robin_gain_of_the_target_system():
+    """gamma of (3.15) is a parameter of a Neumann-actuated example (validated > 0) and
+    reaches the controller; Dirichlet-actuated examples have no such parameter."""
+    from sbcontrol_core.base import SbcontrolError
+    from sbcontrol_core.examples import get_example, resolve_parameters
+    from sbcontrol_core.examples import parabolic_linear as lin
+    from sbcontrol_core.examples._parabolic import parabolic_example
+    ex = parabolic_example("neumann-actuated", "test", lin.f, lin.make_kappa,
+                           boundary0="dirichlet", actuation="neumann", w0=(1.0, -1.0))
+    assert ex.make_controller(resolve_parameters(ex, {"gamma": 2.5}), 20).gamma == 2.5
+    with pytest.raises(SbcontrolError, match="gamma"):
+        resolve_parameters(ex, {"gamma": 0.0})
+    assert "gamma" not in {p.name for p in get_example("parabolic-linear").parameters}

@@ -90,7 +90,7 @@ def hyperbolic_example(name: str, description: str, system: Callable, kappa: Cal
                                sensor_average=bool(p["sensor_average"]))
 
     def make_controller(p, M):
-        tracking = "_tracking" if int(p.get("tracking", 0)) else ""
+        tracking = "_tracking" if ("tracking" in p and int(p["tracking"])) else ""
         return SolutionBasedController(system(), kappa_of(p), M, kernel=make_kernel(p),
                                        dtau=p["dtau"], cascaded=bool(p["cascaded"]),
                                        average=bool(p["average"]),

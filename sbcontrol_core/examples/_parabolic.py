@@ -38,8 +38,12 @@ def parabolic_example(name, description, f, make_kappa, boundary0, actuation="di
                   8, 200, integer=True),
         Parameter("h_max", 1e-3, "largest RK4 sub-step of the plant ODE", "s", "plant",
                   1e-7, 1.0),
+        *((Parameter("gamma", 1.0, "Robin gain gamma > 0 of the target system (3.15) "
+                     "(Neumann actuation)", "1", "controller", 1e-6, 1e6),)
+          if actuation == "neumann" else ()),
         *extra_parameters,
     )
+    robin = ("gamma",) if actuation == "neumann" else ()
 
     def system(p):
         return ParabolicSystem(p["r"], f, len(w0), boundary0, actuation)
@@ -49,7 +53,8 @@ def parabolic_example(name, description, f, make_kappa, boundary0, actuation="di
 
     def make_controller(p, M):
         return SolutionBasedController(system(p), make_kappa(p), M=M, n_fit=p["n_fit"],
-                                       n_series=p["n_series"], gamma=p.get("gamma", 1.0))
+                                       n_series=p["n_series"],
+                                       **{k: p[k] for k in robin})
 
     kappas = {}
     n_w = len(w0)
@@ -142,7 +147,7 @@ def rd_example(name, description, boundary0, r, x0, reference=None, t_end=5.0, d
 
     def make_controller(p, M):
         return SolutionBasedController(system(p), make_kappa(p), M=M, n_fit=p["n_fit"],
-                                       n_series=p.get("n_series", 60),
+                                       **{k: p[k] for k in ("n_series",) if k in p},
                                        hold_order=p["hold_order"])
 
     refs = {}

@@ -146,7 +146,7 @@ def _kappa_of(params):
 
 def _w_reference(params):
     """w_r(t) of the planned flat output with ``tracking=1``, else None (w_r = 0)."""
-    if not int(params.get("tracking", 0)):
+    if not int(resolve_parameters(EXAMPLE, params)["tracking"]):
         return None
     return lambda t: flat_reference(float(t))[0]
 

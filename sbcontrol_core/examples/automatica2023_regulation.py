@@ -39,7 +39,7 @@ from ..hyperbolic.regulator import (OutputFeedbackRegulator, StateFeedbackRegula
                                     solve_centre_manifold)
 from ..hyperbolic.signal_model import SignalModel, SignalSource
 from ..hyperbolic.system import HyperbolicSystem
-from . import Example, FmuRole, Parameter, Port, register
+from . import Example, FmuRole, Parameter, Port, register, resolve_parameters
 from . import automatica2023 as base
 from ._hyperbolic import kernel_path
 
@@ -171,20 +171,27 @@ def gamma():
     return _CACHE["gamma"]
 
 
-def signal_source(params):
+def _resolved(params):
+    """``params`` with every missing parameter at its default (the defaults live only in
+    the :class:`Parameter` objects of :data:`EXAMPLE`), every value validated."""
+    return resolve_parameters(EXAMPLE, params)
+
+
+def signal_source(params=None):
     """v(t) from v(0) = ``v0`` with the optional disturbance step."""
-    ts = float(params.get("d_step_time", 0.0))
-    steps = ((ts, (float(params.get("d_step_value", 0.0)),)),) if ts > 0.0 else ()
-    return SignalSource(signal_model(), params.get("v0", V0), steps)
+    p = _resolved(params)
+    ts = float(p["d_step_time"])
+    steps = ((ts, (float(p["d_step_value"]),)),) if ts > 0.0 else ()
+    return SignalSource(signal_model(), p["v0"], steps)
 
 
-def make_plant(params):
-    """MOC plant (62)-(64) with initial data (68) and d(t) = p(v(t))."""
-    src = signal_source(params)
-    return HyperbolicPlant(system(), x0=base.x0_profile(params.get("x0_amplitude", 0.4)),
-                           w0=params.get("w0", (0.0, 0.1, -0.2)), h=params.get("plant_h", 2e-3),
-                           d=src.d, d_hold=True,         # d sampled and held, as an FMU master
-                           sensor_average=bool(params.get("sensor_average", 1)))
+def make_plant(params=None):
+    """MOC plant (62)-(64) with initial data (68) and d(t) = p(v(t)) (defaults filled in)."""
+    p = _resolved(params)
+    return HyperbolicPlant(system(), x0=base.x0_profile(p["x0_amplitude"]), w0=p["w0"],
+                           h=p["plant_h"], d=signal_source(p).d,
+                           d_hold=True,                  # d sampled and held, as an FMU master
+                           sensor_average=bool(p["sensor_average"]))
 
 
 def observer_kernel_file(N=50, folder=None):
@@ -197,32 +204,34 @@ def make_observer_kernel(N=50):
     return load_or_solve_observer_kernel(system(), int(N), shipped=observer_kernel_file(N))
 
 
-def bundle_data(core_dir, params):
+def bundle_data(core_dir, params=None):
     """Write the controller kernel (2.10) and the observer kernel (38) into the staged package
     of an FMU (``core_dir``/examples/data)."""
+    p = _resolved(params)
     folder = os.path.join(core_dir, "examples", "data")
     os.makedirs(folder, exist_ok=True)
-    base.EXAMPLE.bundle_data(core_dir, {"kernel_N": int(params.get("kernel_N", 100))})
-    path = observer_kernel_file(int(params.get("observer_kernel_N", 50)), folder)
-    make_observer_kernel(int(params.get("observer_kernel_N", 50))).save(path)
+    base.EXAMPLE.bundle_data(core_dir, {"kernel_N": int(p["kernel_N"])})
+    N = int(p["observer_kernel_N"])
+    path = observer_kernel_file(N, folder)
+    make_observer_kernel(N).save(path)
     return path
 
 
 def make_controller(params, M):
     """Output-feedback regulator (59) (``feedback=output``, default) or the state-feedback
-    regulator (31) (``feedback=state``) on M+1 samples (observer sample time ``observer_dt``)."""
-    feedback = FEEDBACK[int(params.get("feedback", 0))]
-    ker = base.make_kernel(params.get("kernel_N", 100))
-    src = signal_source(params)
+    regulator (31) (``feedback=state``) on M+1 samples (observer sample time ``observer_dt``;
+    defaults filled in)."""
+    p = _resolved(params)
+    ker = base.make_kernel(p["kernel_N"])
+    src = signal_source(p)
     reg = StateFeedbackRegulator(system(), ker, base.kappa, signal_model(), gamma(), M,
-                                 dtau=params.get("dtau", 2e-3),
-                                 cascaded=bool(params.get("cascaded", 1)), v_of_t=src.v,
+                                 dtau=p["dtau"], cascaded=bool(p["cascaded"]), v_of_t=src.v,
                                  tag="automatica2023_regulation")
-    if feedback == "state":
+    if FEEDBACK[int(p["feedback"])] == "state":
         return reg
-    dt = float(params.get("observer_dt", 2e-3))
-    okr = make_observer_kernel(params.get("observer_kernel_N", 50))
-    pde = PDEObserver(system(), okr, h=dt, sensor_average=bool(params.get("sensor_average", 1)))
+    dt = float(p["observer_dt"])
+    okr = make_observer_kernel(p["observer_kernel_N"])
+    pde = PDEObserver(system(), okr, h=dt, sensor_average=bool(p["sensor_average"]))
     ref = LinearReferenceObserver(S_SIGNAL[:2, :2], np.eye(2), REFERENCE_POLES)
     ode = RetardedObserver(system(), okr, f_o, c_o, fbar_o, 4, dt, tag="automatica2023_regulation")
     return OutputFeedbackRegulator(reg, pde, ref, ode, c_o, r_of_t=src.r)
@@ -305,11 +314,13 @@ _SOURCES = {}
 
 
 def _source_cached(params):
-    key = (tuple(params.get("v0", V0)), float(params.get("d_step_time", 0.0)),
-           float(params.get("d_step_value", 0.0)))
+    """The signal source of ``params`` (diagnostics run per step: one source per parameter
+    set; missing parameters take their defaults)."""
+    key = tuple((name, repr(params.get(name))) for name in SIGNAL_FMU_PARAMETERS)
     if key not in _SOURCES:
         _SOURCES.clear()
-        _SOURCES[key] = signal_source(params)
+        _SOURCES[key] = signal_source({k: params[k] for k in SIGNAL_FMU_PARAMETERS
+                                       if k in params})
     return _SOURCES[key]
 
 
