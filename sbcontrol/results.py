@@ -7,12 +7,16 @@ import os
 import numpy as np
 
 __all__ = ["write_results", "write_csv", "summary", "assess", "plot_closed_loop", "read_csv",
-           "log_limits", "GROWTH_LIMIT", "GROWTH_FLOOR"]
+           "log_limits", "GROWTH_LIMIT", "PEAK_LIMIT", "GROWTH_FLOOR"]
 
-# The loop is reported as diverged when its state at t_end (max of |w - w_r| and x_inf)
-# exceeds GROWTH_LIMIT times its value at t = 0 (at least GROWTH_FLOOR: rounding noise on a
-# zero initial state is no divergence), or when any recorded value is not finite.
+# The loop is reported as diverged when its state (max of |w - w_r| and x_inf) at t_end
+# exceeds GROWTH_LIMIT times its value at t = 0, or at any instant PEAK_LIMIT times it (an
+# unstable loop cut off mid-oscillation: csl2024 with k0 = -6 over 2 s ends at 9.1x but
+# peaks at 640x; the stable examples peak at <= 11.4x, parabolic-linear-neumann), both at
+# least GROWTH_FLOOR (rounding noise on a zero initial state is no divergence), or when
+# any recorded value is not finite.
 GROWTH_LIMIT = 10.0
+PEAK_LIMIT = 100.0
 GROWTH_FLOOR = 1e-9
 
 
@@ -91,6 +95,10 @@ def assess(result, ref=None):
     if s[-1] > GROWTH_LIMIT * max(s[0], GROWTH_FLOOR):
         return "diverged", (f"{what} grew from {s[0]:.3g} at t = 0 to {s[-1]:.3g} at t = "
                             f"{result.time[-1]:g} s (more than {GROWTH_LIMIT:g}x)")
+    k = int(np.argmax(s))
+    if s[k] > PEAK_LIMIT * max(s[0], GROWTH_FLOOR):
+        return "diverged", (f"{what} grew from {s[0]:.3g} at t = 0 to {s[k]:.3g} at t = "
+                            f"{result.time[k]:g} s (more than {PEAK_LIMIT:g}x)")
     return "ok", ""
 
 

@@ -46,6 +46,11 @@ def test_assess_growth_and_non_finite_values():
     nan = _result(np.exp(-t), np.r_[0.5 * np.exp(-t[:7]), np.nan, np.inf, np.nan, np.nan])
     status, msg = assess(nan)
     assert status == "diverged" and msg == "non-finite values in x_inf from t = 0.7 s on"
+    # an unstable loop cut off mid-oscillation: ends below 10x, peaks above 100x
+    osc = np.r_[1.0, 5.0, 300.0, 40.0, -200.0, 9.0]
+    status, msg = assess(_result(osc, np.zeros(6)))
+    assert status == "diverged" and "to 300 at t = 0.2 s (more than 100x)" in msg
+    assert assess(_result(np.r_[1.0, 99.0, 5.0], np.zeros(3)))[0] == "ok"   # a large transient
     # with a reference w_r the error w - w_r counts, not w
     ref = np.column_stack([np.exp(3 * t)])
     assert assess(_result(np.exp(3 * t) + 0.1 * np.exp(-t), 0.01 * np.ones(11)), ref)[0] == "ok"
