@@ -174,6 +174,25 @@ class _Adapter(Fmi2Slave):
         except Exception as exc:
             return self.b.fail("fmi2SetReal", exc, sticky=False)
 
+    # input / output derivatives (native binary only: pythonfmu's does not support them);
+    # orders is a memoryview over the host's fmi2Integer (int32) array
+    def fmi2_set_real_input_derivatives(self, vrs, orders, values):
+        try:
+            return self.b.set_input_derivatives(self._native_vrs(vrs),
+                                                np.frombuffer(orders, dtype=np.int32),
+                                                np.frombuffer(values, dtype=np.float64))
+        except Exception as exc:
+            return self.b.fail("fmi2SetRealInputDerivatives", exc, sticky=False)
+
+    def fmi2_get_real_output_derivatives(self, vrs, orders, values):
+        try:
+            out, status = self.b.get_output_derivatives(self._native_vrs(vrs),
+                                                        np.frombuffer(orders, dtype=np.int32))
+            values.cast("d")[:] = np.ascontiguousarray(out, dtype=float)
+            return status
+        except Exception as exc:
+            return self.b.fail("fmi2GetRealOutputDerivatives", exc, sticky=False)
+
     # -- FMU state: the whole binding state, data only ----------------------------------
     def _get_fmu_state(self):
         return self.b.get_state()
@@ -207,6 +226,11 @@ class _Adapter(Fmi2Slave):
             if outputs is not None:      # plant outputs are states: no direct feedthrough
                 for unknown in outputs:
                     unknown.set("dependencies", "")
+        cs = root.find("CoSimulation")   # derivative capabilities (native binary: see build)
+        if self.b.input_derivative_order:
+            cs.set("canInterpolateInputs", "true")
+        if self.b.output_derivative_order:
+            cs.set("maxOutputDerivativeOrder", str(self.b.output_derivative_order))
         add_bounds(root, 2, self.b.bounds())
         return reproducible_xml(root, 2)
 

@@ -45,9 +45,11 @@ from sbcontrol_core.base import PlantOutputs, SbcontrolError, vector_names
 from sbcontrol_core.examples import Parameter, get_example
 
 __all__ = ["Binding", "Group", "OK", "WARNING", "DISCARD", "ERROR", "FATAL", "STATE_FORMAT",
-           "encode_state", "decode_state", "state_from_bytes", "parameter_names", "reproducible_xml", "add_bounds", "weak_logger"]
+           "encode_state", "decode_state", "state_from_bytes", "parameter_names", "reproducible_xml",
+           "add_bounds", "weak_logger", "MAX_DERIVATIVE_ORDER"]
 
 OK, WARNING, DISCARD, ERROR, FATAL = range(5)    # fmi2Status / fmi3Status values
+MAX_DERIVATIVE_ORDER = 8    # highest input / output derivative order (FMI 2 CS 4.2.1)
 STATE_FORMAT = 2            # version of the serialized FMU state (data only, no pickle)
 _STATE_MAGIC = "sbcontrol-fmu-state"
 
@@ -174,6 +176,17 @@ class Binding:
         self.build_core()
         if self.spec is not None and not self.stepped:
             self._initial_outputs()
+        # FMI 2 input / output derivatives of u (CS 4.2.1): a plant whose core accepts an
+        # input polynomial (canInterpolateInputs); a controller that gives one
+        # (maxOutputDerivativeOrder: parabolic control_hold; a held u has derivatives 0)
+        default = self.spec is None
+        self.input_derivative_order = (
+            min(MAX_DERIVATIVE_ORDER, int(getattr(self.core, "max_input_derivative_order", 0)))
+            if default and role == "plant" else 0)
+        self.output_derivative_order = (
+            MAX_DERIVATIVE_ORDER if default and role == "controller"
+            and hasattr(self.core, "control_hold") else 0)
+        self.u_derivatives = np.zeros((MAX_DERIVATIVE_ORDER, self.lay["n_u"] if default else 0))
 
     # -- variables -------------------------------------------------------------
     def _group(self, name, shape, causality, names, descriptions, starts, unit=None,
@@ -210,7 +223,8 @@ class Binding:
 
     def _plant_groups(self):
         self._u_group("input", "boundary input u(t), held constant over each communication "
-                      "step (zero-order hold)")
+                      "step (zero-order hold) unless input derivatives are set "
+                      "(canInterpolateInputs)")
         self._plant_output_groups()
 
     def _plant_output_groups(self):
@@ -382,6 +396,7 @@ class Binding:
         self._vr_cache.clear()
         self.error, self.initialized, self.t, self.dirty = None, False, 0.0, True
         self._snap, self._snap_t = None, None
+        self.u_derivatives[:] = 0.0
         self._built_key = None
         try:
             self.build_core()
@@ -590,7 +605,76 @@ class Binding:
             self.log(f"doStep at t = {t}: input u = {u.tolist()} is not finite; step "
                      f"discarded, state unchanged", ERROR)
             return DISCARD
-        return self._advance(t, h, lambda: self.core.step(u.copy(), h))
+        p = self._input_polynomial_degree()
+        if not p:
+            return self._advance(t, h, lambda: self.core.step(u.copy(), h))
+        d = self.u_derivatives[:p].copy()
+        status = self._advance(t, h, lambda: self.core.step(u.copy(), h,
+                                                             d[:, 0] if d.shape[1] == 1 else d))
+        if status == OK:          # derivatives belong to one communication point
+            self.u_derivatives[:] = 0.0
+        return status
+
+    def _input_polynomial_degree(self) -> int:
+        """Highest order with a non-zero input derivative set for the next step (0: hold)."""
+        if not self.input_derivative_order:
+            return 0
+        nz = np.flatnonzero(np.any(self.u_derivatives != 0.0, axis=1))
+        return int(nz[-1]) + 1 if nz.size else 0
+
+    def _derivative_request(self, vrs, orders, limit, what):
+        """(order index, u index) arrays of a derivative call, or None (logged)."""
+        vrs = np.asarray(vrs, dtype=np.int64).ravel()
+        orders = np.asarray(orders, dtype=np.int64).ravel()
+        g = self.g_u
+        if orders.size != vrs.size:
+            self.log(f"{what}: {vrs.size} value references but {orders.size} orders", ERROR)
+            return None
+        if vrs.size and ((vrs < g.start) | (vrs >= g.start + g.size)).any():
+            self.log(f"{what}: value references {vrs.tolist()} are not all the "
+                     f"{'input' if self.stepped else 'output'} u (value references "
+                     f"{list(range(g.start, g.start + g.size))})", ERROR)
+            return None
+        if vrs.size and ((orders < 1) | (orders > limit)).any():
+            self.log(f"{what}: orders {orders.tolist()} must lie in 1..{limit}", ERROR)
+            return None
+        return orders - 1, vrs - g.start
+
+    def set_input_derivatives(self, vrs, orders, values) -> int:
+        """fmi2SetRealInputDerivatives (plant): u^(order) at the current communication
+        point.  The next doStep applies u(t + s) = u + sum_m u^(m) s^m / m! and consumes
+        them: a step without new derivatives holds u constant."""
+        what = "fmi2SetRealInputDerivatives"
+        if not self.input_derivative_order:
+            self.log(f"{what}: not supported by this FMU (canInterpolateInputs is false)",
+                     ERROR)
+            return ERROR
+        req = self._derivative_request(vrs, orders, self.input_derivative_order, what)
+        if req is None:
+            return ERROR
+        vals = np.asarray(values, dtype=float).ravel()
+        if vals.size != req[0].size or not np.isfinite(vals).all():
+            self.log(f"{what}: {vals.size} values for {req[0].size} references, or not "
+                     f"finite ({vals.tolist()}); nothing set", ERROR)
+            return ERROR
+        self.u_derivatives[req] = vals
+        return OK
+
+    def get_output_derivatives(self, vrs, orders):
+        """fmi2GetRealOutputDerivatives (controller): u^(order)(t_k) of the input
+        polynomial over the sample (zero beyond hold_order: u is held)."""
+        what = "fmi2GetRealOutputDerivatives"
+        n = np.size(vrs)
+        if not self.output_derivative_order:
+            self.log(f"{what}: not supported by this FMU (maxOutputDerivativeOrder is 0)",
+                     ERROR)
+            return np.full(n, np.nan), ERROR
+        req = self._derivative_request(vrs, orders, self.output_derivative_order, what)
+        if req is None:
+            return np.full(n, np.nan), ERROR
+        if self.dirty and self.initialized and self.error is None:
+            self.evaluate(self.t)
+        return self.u_derivatives[req].copy(), OK
 
     def evaluate(self, t: float) -> bool:
         """Controller: u = control(t, w, x) from the current inputs (False: logged)."""
@@ -607,13 +691,21 @@ class Binding:
         w = inputs[:lay["n_w"]]
         x = inputs[lay["n_w"]:].reshape(lay["n_x"], self.M + 1)
         try:
-            u = np.asarray(self.core.control(t, w, x), dtype=float).ravel()
+            if getattr(self.core, "hold_order", 0):      # u and its polynomial over the sample
+                d = np.asarray(self.core.control_hold(t, w, x, self._params_now["hold_dt"]),
+                               dtype=float)
+                u, derivatives = d[:1], d[1:]
+            else:
+                u, derivatives = np.asarray(self.core.control(t, w, x), dtype=float).ravel(), ()
             if u.shape != (lay["n_u"],) or not np.isfinite(u).all():
                 raise RuntimeError(f"controller returned u = {u.tolist()}")
         except Exception as exc:
             self.values[g.slice] = np.nan
+            self.u_derivatives[:] = np.nan
             self.fail(f"control at t = {t}", exc, sticky=False)
             return False
+        self.u_derivatives[:] = 0.0
+        self.u_derivatives[:len(derivatives), 0] = derivatives
         self.values[g.slice] = u
         self.dirty = False
         return True
@@ -637,7 +729,8 @@ class Binding:
                 "error": self.error, "initialized": bool(self.initialized),
                 "dirty": bool(self.dirty),
                 "core": self._core_state() if self.core is not None else None,
-                "snap": self._snap, "snap_t": self._snap_t}
+                "snap": self._snap, "snap_t": self._snap_t,
+                "u_derivatives": self.u_derivatives.copy()}
 
     def set_state(self, state) -> int:
         """Restore :meth:`get_state`; a state of another model is rejected unchanged."""
@@ -650,6 +743,10 @@ class Binding:
             values = np.asarray(state["values"], dtype=float)
             if values.shape != self.values.shape:
                 raise SbcontrolError("FMU state has the wrong number of values")
+            derivs = np.asarray(state.get("u_derivatives", np.zeros_like(self.u_derivatives)),
+                                dtype=float)
+            if derivs.shape != self.u_derivatives.shape:
+                raise SbcontrolError("FMU state has the wrong number of input derivatives")
             saved = self.values
             self.values = values.copy()
             try:
@@ -665,6 +762,7 @@ class Binding:
             self.error = state["error"]
             self.dirty = bool(state["dirty"])
             self._snap, self._snap_t = state.get("snap"), state.get("snap_t")
+            self.u_derivatives = derivs.copy()
             self._vr_cache.clear()
         except Exception as exc:
             return self.fail("fmi2SetFMUstate", exc, sticky=False)

@@ -17,6 +17,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import re
 import shutil
 import sys
 import tempfile
@@ -234,9 +235,12 @@ def build_example(name, M=30, out_dir=None, fmi=2, module=None, extra_files=(), 
             if str(Path(tmp)) in sys.path:
                 sys.path.remove(str(Path(tmp)))
             shutil.move(str(built), paths[kind])
+            native = False
             if native_binary_wanted(fmi):
                 from .native import install_into_fmu
-                install_into_fmu(paths[kind])       # False (warned): stock binary kept
+                native = install_into_fmu(paths[kind])   # False (warned): stock binary kept
+            if fmi == 2 and not native:
+                _drop_derivative_capabilities(paths[kind])
             _check_zip(paths[kind])
     info_path = out_dir / "build_info.json"
     info = json.loads(info_path.read_text()) if info_path.exists() else {}
@@ -247,6 +251,26 @@ def build_example(name, M=30, out_dir=None, fmi=2, module=None, extra_files=(), 
         for p in paths.values():
             print(f"built {p}")
     return paths
+
+
+_DERIVATIVE_CAPABILITIES = re.compile(rb'\s(canInterpolateInputs="true"|maxOutputDerivativeOrder="\d+")')
+
+
+def _drop_derivative_capabilities(path):
+    """pythonfmu's stock binary implements neither fmi2SetRealInputDerivatives nor
+    fmi2GetRealOutputDerivatives: an FMU that keeps it must not declare them."""
+    with zipfile.ZipFile(path) as zf:
+        md = zf.read("modelDescription.xml")
+        if not _DERIVATIVE_CAPABILITIES.search(md):
+            return
+        entries = [(info, zf.read(info.filename)) for info in zf.infolist()]
+    tmp = Path(str(path) + ".tmp")
+    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as out:
+        for info, content in entries:
+            if info.filename == "modelDescription.xml":
+                content = _DERIVATIVE_CAPABILITIES.sub(b"", content)
+            out.writestr(info, content)
+    os.replace(tmp, path)
 
 
 def _check_zip(path):

@@ -13,6 +13,12 @@ in-process loop of :mod:`sbcontrol_core.loop`): at t_k = k dt, k = 0..K,
 3. record row k (diagnostics from the plant outputs, as in-process),
 4. if k < K: set u_k on the plant, doStep(t_k, dt) on plant and controller.
 
+With ``hold_order`` p > 0 (an input polynomial over the sample, parabolic n_w = 0)
+the master also reads u', .., u^(p) at t_k from the controller
+(fmi2GetRealOutputDerivatives) and hands them to the plant
+(fmi2SetRealInputDerivatives) before its doStep, as the in-process loop does;
+``hold_dt`` is set to dt.
+
 ``fast=True`` marshals through preallocated ctypes arrays and calls
 fmi2GetReal/fmi2SetReal directly; ``fast=False`` uses fmpy's per-call
 ``getReal``/``setReal`` (list conversions each call).  Both give identical
@@ -32,7 +38,7 @@ import numpy as np
 
 from sbcontrol_core.base import PlantOutputs, SbcontrolError
 from sbcontrol_core.examples import resolve_parameters
-from sbcontrol_core.loop import Recorder, run_master, sample_count
+from sbcontrol_core.loop import Recorder, run_master, sample_count, with_hold_span
 
 __all__ = ["run_fmu_closed_loop", "ensure_fmus", "FmuInstance", "FmuIO", "WiredFmuIO",
            "wiring", "write_ssp", "ssp_parameter_set", "parameter_assignments"]
@@ -220,7 +226,7 @@ class FmuIO:
     identical numbers.
     """
 
-    def __init__(self, plant, ctrl, M, fast=True):
+    def __init__(self, plant, ctrl, M, fast=True, hold_order=0):
         self.plant, self.ctrl = plant, ctrl
         names = [v.name for v in plant.md.modelVariables if v.causality == "output"]
         c_in = [v.name for v in ctrl.md.modelVariables if v.causality == "input"]
@@ -249,6 +255,27 @@ class FmuIO:
             self._get_u = lambda: np.array(ctrl.call("getReal", u_vr_c))
             self._set_u = lambda u: plant.call("setReal", u_vr_p, u.tolist())
         self.fast = fast
+        self._pass_derivatives = self._derivative_passing(u_names, int(hold_order))
+
+    def _derivative_passing(self, u_names, p):
+        """None, or a callable that copies u^(1..p)(t_k) from the controller to the plant."""
+        if not p:
+            return None
+        c_max = int(self.ctrl.md.coSimulation.maxOutputDerivativeOrder or 0)
+        if c_max < p or not self.plant.md.coSimulation.canInterpolateInputs:
+            raise SbcontrolError(
+                f"hold_order = {p} needs a controller FMU with maxOutputDerivativeOrder >= {p} "
+                f"(has {c_max}) and a plant FMU with canInterpolateInputs "
+                f"(has {self.plant.md.coSimulation.canInterpolateInputs}): rebuild the FMUs "
+                f"with the native binary (a C compiler; not SBCONTROL_STOCK_BINARY=1)")
+        vr_c = [v for v in self.ctrl.vrs(u_names) for _ in range(p)]
+        vr_p = [v for v in self.plant.vrs(u_names) for _ in range(p)]
+        orders = list(range(1, p + 1)) * len(u_names)
+
+        def pass_derivatives():
+            d = self.ctrl.call("getRealOutputDerivatives", vr_c, orders)
+            self.plant.call("setRealInputDerivatives", vr_p, orders, d)
+        return pass_derivatives
 
     def outputs(self):
         return PlantOutputs.from_vector(self._get_plant().copy(), **self.sizes)
@@ -263,6 +290,8 @@ class FmuIO:
 
     def step(self, t, u, dt):
         self._set_u(u)
+        if self._pass_derivatives is not None:
+            self._pass_derivatives()
         if self.fast:
             st = self._p_step(self.plant.fmu.component, t, dt, 1)
             sc = self._c_step(self.ctrl.fmu.component, t, dt, 1)
@@ -422,14 +451,15 @@ def run_fmu_closed_loop(example, t_end=None, dt=None, M=30, params=None, progres
     t_end = example.t_end if t_end is None else t_end
     dt = example.dt if dt is None else dt
     K = sample_count(t_end, dt)
-    values = resolve_parameters(example, params)
-    _check_fmu_parameters(example, values)   # e.g. hold_order: the FMUs hold u constant
+    values = with_hold_span(example, resolve_parameters(example, params), params, dt)
+    _check_fmu_parameters(example, values)
     paths = ensure_fmus(example, M, fmu_dir, module=module, extra_files=extra_files)
     if example.fmu_roles:
         roles, make_io = _roles(example), (lambda inst: WiredFmuIO(example, inst, M, fast))
     else:
         roles = ["plant", "controller"]
-        make_io = lambda inst: FmuIO(inst["plant"], inst["controller"], M, fast)  # noqa: E731
+        make_io = lambda inst: FmuIO(inst["plant"], inst["controller"], M, fast,  # noqa: E731
+                                     values.get("hold_order", 0))
     inst = {}
     try:
         for role in roles:

@@ -238,6 +238,10 @@ class Plant(_Snapshot, ABC):
     n_w: int
     n_x: int
     n_y: int
+    #: highest order p of input derivatives ``step(u, dt, derivatives)`` accepts (the
+    #: input is then the polynomial u + sum_m u^(m) s^m / m! over the step, as FMI 2's
+    #: fmi2SetRealInputDerivatives); 0: the input is held constant
+    max_input_derivative_order: int = 0
 
     @abstractmethod
     def step(self, u, dt: float) -> None:

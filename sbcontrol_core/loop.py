@@ -24,7 +24,7 @@ from .base import PlantOutputs, SbcontrolError, check_positive
 from .examples import resolve_parameters
 
 __all__ = ["ClosedLoopResult", "ClosedLoopAborted", "Recorder", "CoreIO", "run_master",
-           "run_closed_loop", "sample_count"]
+           "run_closed_loop", "sample_count", "with_hold_span"]
 
 
 @dataclass
@@ -214,6 +214,19 @@ def run_master(io, recorder: Recorder, dt: float) -> Recorder:
     return recorder
 
 
+def with_hold_span(example, values, overrides, dt):
+    """``values`` with the input polynomial's span ``hold_dt`` = the loop's sample period
+    ``dt`` (examples with an input polynomial, see ``SolutionBasedController.control_hold``);
+    an explicit ``hold_dt`` in ``overrides`` that differs from ``dt`` is an error."""
+    if "hold_dt" not in values:
+        return values
+    given = (overrides or {}).get("hold_dt")
+    if given is not None and abs(float(given) - float(dt)) > 1e-12 * float(dt):
+        raise SbcontrolError(f"hold_dt = {given!r} differs from the sample period dt = {dt!r}: "
+                             f"the input polynomial spans one sample (leave hold_dt unset)")
+    return dict(values, hold_dt=float(dt))
+
+
 def run_closed_loop(example, t_end=None, dt=None, M=30, params=None, progress=None):
     """Run the sampled closed loop of ``example`` in-process.
 
@@ -239,7 +252,7 @@ def run_closed_loop(example, t_end=None, dt=None, M=30, params=None, progress=No
     t_end = example.t_end if t_end is None else t_end
     dt = example.dt if dt is None else dt
     K = sample_count(t_end, dt)
-    values = resolve_parameters(example, params)
+    values = with_hold_span(example, resolve_parameters(example, params), params, dt)
     settings = {"t_end": float(t_end), "dt": float(dt), "M": int(M), "params": values,
                 "mode": "in-process"}
     io = CoreIO(example.make_plant(values), example.make_controller(values, M), M, dt)

@@ -226,9 +226,14 @@ def test_install_swaps_the_binary_and_keeps_everything_else():
             names_a, names_b = set(a.namelist()), set(b.namelist())
             assert names_a - names_b == {MD_COPY}
             for n in names_b:
-                if not n.endswith(".so"):
+                if not n.endswith(".so") and n != "modelDescription.xml":
                     assert a.read(n) == b.read(n), n
-            assert a.read(MD_COPY) == b.read("modelDescription.xml")
+            # the derivative capabilities only with the binary that implements them
+            md_a, md_b = a.read("modelDescription.xml"), b.read("modelDescription.xml")
+            assert a.read(MD_COPY) == md_a
+            flag = {"plant": b' canInterpolateInputs="true"',
+                    "controller": b' maxOutputDerivativeOrder="8"'}[role]
+            assert flag in md_a and flag not in md_b and md_a.replace(flag, b"") == md_b
 
 
 def test_simulate_fmu_gives_the_stock_binary_numbers():

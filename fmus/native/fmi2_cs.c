@@ -35,6 +35,14 @@
  * references, types and the permission to set are checked here (from
  * modelDescription.xml) before Python is called.
  *
+ * Input / output derivatives.  fmi2SetRealInputDerivatives (Real inputs) and
+ * fmi2GetRealOutputDerivatives (Real outputs), orders >= 1, call
+ *     fmi2_set_real_input_derivatives(vrs, orders, values)
+ *     fmi2_get_real_output_derivatives(vrs, orders, values)
+ * with views as above (orders over the host's fmi2Integer array); a slave without
+ * them gets fmi2Error with a log message (declare canInterpolateInputs /
+ * maxOutputDerivativeOrder only when it has them).
+ *
  * Python runtime.  If the process already provides the Python C API (a Python
  * host such as fmpy, or libpython loaded RTLD_GLOBAL) that interpreter is used.
  * Otherwise the libpython the FMU was built with (SBC_LIBPYTHON, overridable by
@@ -222,7 +230,7 @@ static PyObject *h_describe, *h_load, *h_format, *h_add_site;
 enum {
     N_SETUP, N_ENTER, N_EXIT, N_DOSTEP, N_TERMINATE, N_GETQ, N_GETSTATE, N_SETSTATE, N_TOBYTES,
     N_FROMBYTES, N_RELEASE, N_GET0, N_SET0 = N_GET0 + 4, N_FGET0 = N_SET0 + 4, N_FSET0 = N_FGET0 + 2,
-    N_COUNT = N_FSET0 + 2
+    N_DSET = N_FSET0 + 2, N_DGET, N_COUNT
 };
 static const char *const method_names[N_COUNT] = {
     "setup_experiment", "enter_initialization_mode", "exit_initialization_mode", "do_step",
@@ -230,7 +238,8 @@ static const char *const method_names[N_COUNT] = {
     "_fmu_state_from_bytes", "release",
     "get_real", "get_integer", "get_boolean", "get_string",
     "set_real", "set_integer", "set_boolean", "set_string",
-    "fmi2_get_real_into", "fmi2_get_integer_into", "fmi2_set_real_from", "fmi2_set_integer_from"};
+    "fmi2_get_real_into", "fmi2_get_integer_into", "fmi2_set_real_from", "fmi2_set_integer_from",
+    "fmi2_set_real_input_derivatives", "fmi2_get_real_output_derivatives"};
 static PyObject *names[N_COUNT];
 
 static pthread_mutex_t g_lock = PTHREAD_MUTEX_INITIALIZER;
@@ -332,6 +341,7 @@ typedef struct {
     int visible;
     PyObject *cls, *obj, *queue, *str_hold;
     int fast_get[2], fast_set[2]; /* Real, Integer */
+    int derivatives[2];           /* slave implements N_DSET, N_DGET */
     int phase, terminated, gave_up; /* gave_up: the same step was discarded twice */
     fmi2Status last_step;
     double time, last_ok, discard_t, discard_h;
@@ -987,6 +997,7 @@ static void adopt_slave(Instance *I, PyObject *obj) {
     for (k = 0; k < 2; k++) {
         I->fast_get[k] = py.PyObject_HasAttrString(obj, method_names[N_FGET0 + k]);
         I->fast_set[k] = py.PyObject_HasAttrString(obj, method_names[N_FSET0 + k]);
+        I->derivatives[k] = py.PyObject_HasAttrString(obj, method_names[N_DSET + k]);
     }
     I->phase = PH_INSTANTIATED;
     I->terminated = I->gave_up = 0;
@@ -1300,19 +1311,32 @@ static int release_view(Instance *I, const char *fn, PyObject *mv) {
     return -1;
 }
 
-/* fast protocol call: method(vrs_view, values_view); GIL held */
-static fmi2Status fast_call(Instance *I, const char *fn, int name, const fmi2ValueReference vr[],
-                            size_t nvr, void *values, size_t width, int writable) {
+/* fast protocol call: method(vrs_view[, orders_view], values_view); GIL held */
+static fmi2Status fast_call_orders(Instance *I, const char *fn, int name,
+                                   const fmi2ValueReference vr[], size_t nvr,
+                                   const fmi2Integer *orders, void *values, size_t width,
+                                   int writable) {
     PyObject *mv = py.PyMemoryView_FromMemory((char *)vr, (Py_ssize_t)(nvr * sizeof *vr), PYBUF_READ);
+    PyObject *mord = orders ? py.PyMemoryView_FromMemory((char *)orders,
+                                                         (Py_ssize_t)(nvr * sizeof *orders),
+                                                         PYBUF_READ) : NULL;
     PyObject *mval = py.PyMemoryView_FromMemory((char *)values, (Py_ssize_t)(nvr * width),
                                                 writable ? PYBUF_WRITE : PYBUF_READ);
     PyObject *res = NULL;
     fmi2Status s;
-    if (mv && mval) res = py.PyObject_CallMethodObjArgs(I->obj, names[name], mv, mval, NULL);
+    if (mv && mval && (mord || !orders))
+        res = orders ? py.PyObject_CallMethodObjArgs(I->obj, names[name], mv, mord, mval, NULL)
+                     : py.PyObject_CallMethodObjArgs(I->obj, names[name], mv, mval, NULL);
     s = finish(I, fn, res, R_PLAIN);
     if (mv && release_view(I, fn, mv) != 0) s = fmi2Error;
+    if (mord && release_view(I, fn, mord) != 0) s = fmi2Error;
     if (mval && release_view(I, fn, mval) != 0) s = fmi2Error;
     return s;
+}
+
+static fmi2Status fast_call(Instance *I, const char *fn, int name, const fmi2ValueReference vr[],
+                            size_t nvr, void *values, size_t width, int writable) {
+    return fast_call_orders(I, fn, name, vr, nvr, NULL, values, width, writable);
 }
 
 static fmi2Status get_values(fmi2Component c, const char *fn, int type,
@@ -1724,23 +1748,57 @@ EXPORT fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueR
 }
 
 /* ------------------------------------------------------- co-simulation */
+/* Input / output derivatives (FMI 2.0 CS 4.2.1): Real inputs resp. outputs only, orders
+ * >= 1 (the slave checks its own maximum), forwarded to the slave's
+ * fmi2_set_real_input_derivatives(vrs, orders, values) /
+ * fmi2_get_real_output_derivatives(vrs, orders, values) (fast array protocol; orders is a
+ * view over the host's fmi2Integer array).  A slave without them: fmi2Error. */
+static fmi2Status derivative_call(fmi2Component c, const char *fn, int setting,
+                                  const fmi2ValueReference vr[], size_t nvr,
+                                  const fmi2Integer order[], fmi2Real *value) {
+    PyGILState_STATE g;
+    fmi2Status s;
+    size_t i;
+    int want = setting ? C_INPUT : C_OUTPUT;
+    BEGIN(fn, setting ? PH_SETTABLE : PH_GETTABLE);
+    if (!I->derivatives[setting ? 0 : 1]) {
+        logf_(I, fmi2Error, "%s: not supported by this FMU (%s)", fn,
+              setting ? "canInterpolateInputs is false" : "maxOutputDerivativeOrder is 0");
+        return settle(I, fmi2Error);
+    }
+    if ((s = check_refs(I, fn, T_REAL, vr, nvr, value, 0)) != fmi2OK) return settle(I, s);
+    if (nvr && !order) {
+        logf_(I, fmi2Error, "%s: order is NULL with nvr = %zu", fn, nvr);
+        return settle(I, fmi2Error);
+    }
+    for (i = 0; i < nvr; i++) {
+        const VarInfo *v = &I->vars[T_REAL][vr[i]];
+        if (v->causality != want || order[i] < 1) {
+            logf_(I, fmi2Error, "%s: variable '%s' (value reference %u) with order %d: "
+                  "derivatives of order >= 1 of Real %s only", fn, v->name ? v->name : "?",
+                  vr[i], (int)order[i], setting ? "inputs" : "outputs");
+            return settle(I, fmi2Error);
+        }
+    }
+    if (nvr == 0) return fmi2OK;
+    g = py.PyGILState_Ensure();
+    s = fast_call_orders(I, fn, setting ? N_DSET : N_DGET, vr, nvr, order, value,
+                         sizeof(fmi2Real), !setting);
+    py.PyGILState_Release(g);
+    return settle(I, s);
+}
+
 EXPORT fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[],
                                               size_t nvr, const fmi2Integer order[],
                                               const fmi2Real value[]) {
-    BEGIN("fmi2SetRealInputDerivatives", PH_ANY_BUT_FATAL);
-    (void)vr; (void)nvr; (void)order; (void)value;
-    logf_(I, fmi2Error, "fmi2SetRealInputDerivatives: not supported (canInterpolateInputs is false)");
-    return settle(I, fmi2Error);
+    return derivative_call(c, "fmi2SetRealInputDerivatives", 1, vr, nvr, order,
+                           (fmi2Real *)value);
 }
 
 EXPORT fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[],
                                                size_t nvr, const fmi2Integer order[],
                                                fmi2Real value[]) {
-    BEGIN("fmi2GetRealOutputDerivatives", PH_ANY_BUT_FATAL);
-    (void)vr; (void)nvr; (void)order; (void)value;
-    logf_(I, fmi2Error, "fmi2GetRealOutputDerivatives: not supported "
-                        "(maxOutputDerivativeOrder is 0)");
-    return settle(I, fmi2Error);
+    return derivative_call(c, "fmi2GetRealOutputDerivatives", 0, vr, nvr, order, value);
 }
 
 EXPORT fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,

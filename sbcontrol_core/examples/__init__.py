@@ -273,9 +273,12 @@ def _discover() -> None:
 
 
 def example_names() -> tuple:
-    """Names of every registered example (the package's own first, in file order)."""
+    """Names of every registered example: the package's own first, sorted by name (not by
+    import order: importing one example module early must not reorder the list), then
+    the others in registration order."""
     _discover()
-    return tuple(_REGISTRY)
+    own = sorted(n for n, ex in _REGISTRY.items() if ex.module.startswith(__name__ + "."))
+    return tuple(own) + tuple(n for n in _REGISTRY if n not in own)
 
 
 def get_example(name: str, module: str | None = None) -> Example:

@@ -112,8 +112,11 @@ def rd_example(name, description, boundary0, r, x0, reference=None, t_end=5.0, d
         Parameter("N_plant", N_plant, "Chebyshev degree of the plant simulator", "1", "plant",
                   8, 200, integer=True),
         Parameter("hold_order", 0, "degree of the input polynomial over a sample period "
-                  "(0: zero-order hold; > 0 in-process only)", "1", "in-process", 0, 8,
-                  integer=True),
+                  "(0: zero-order hold); the controller FMU gives its derivatives as FMI 2 "
+                  "output derivatives of u", "1", "controller", 0, 8, integer=True),
+        Parameter("hold_dt", dt, "span of the input polynomial (s): the loop's sample "
+                  "period (sbcontrol's loops set it to their dt; another FMI master sets its "
+                  "communication step)", "s", "controller", 1e-6, 10.0),
     ]
     if reference is not None:
         y_a, y_b, T, sigma, t0 = reference

@@ -80,6 +80,10 @@ class ParabolicPlant(Plant, ContinuousStatePlant):
         at t = 0); defaults to the boundary value of x0 (compatible data).
     """
 
+    #: exact for any input polynomial (nilpotent chain, module docstring); bounded so a
+    #: step's augmented matrix stays small
+    max_input_derivative_order = 8
+
     def __init__(self, system, w0, x0, N=40, h_max=1e-3, u0=None):
         if not isinstance(system, ParabolicSystem):
             raise SbcontrolError("system must be a ParabolicSystem")
@@ -248,7 +252,11 @@ class ParabolicPlant(Plant, ContinuousStatePlant):
         u = float(as_finite_vector("u", u, 1)[0])
         dt = check_positive("dt", dt)
         if derivatives is not None and np.size(derivatives):
-            return self._step_poly(u, dt, as_finite_vector("derivatives", derivatives))
+            derivatives = as_finite_vector("derivatives", derivatives)
+            if derivatives.size > self.max_input_derivative_order:
+                raise SbcontrolError(f"{derivatives.size} input derivatives; at most "
+                                     f"{self.max_input_derivative_order} are accepted")
+            return self._step_poly(u, dt, derivatives)
         n_sub, h, Phi, Gam, Yv, Yu = self._step_data(dt)
         if not self.n_w:                              # no ODE: the PDE step is all
             self._commit(self.w, Phi @ self.v + Gam * u, u, dt)
