@@ -99,6 +99,27 @@ def main():
         per_s, setup = timing(N, M, dt, p)
         print(f"{N:3d} {M:3d} {dt:7.0e} {p:2d} | {sup:9.1e} {l2:11.1e} | {per_s:9.4f} {setup:7.2f}")
     print("target: <= 1e-4 relative error at <= 0.05 s per simulated second")
+    fmu_row(24, 30, 2e-2, 3)
+
+
+def fmu_row(N, M, dt, p, repeat=3):
+    """The bold README row through the plant and controller FMUs (fmpy, native binary:
+    u' .. u^(p) passed as FMI 2 output / input derivatives), side by side with the
+    in-process loop of the same run."""
+    import tempfile
+
+    from sbcontrol.cosim import run_fmu_closed_loop
+    ex = get_example("rd-dirichlet")
+    params = _params(N, M, p)
+    with tempfile.TemporaryDirectory() as tmp:
+        run_fmu_closed_loop(ex, t_end=dt, dt=dt, M=M, params=params, fmu_dir=tmp)  # build
+        fmu = [run_fmu_closed_loop(ex, t_end=T_END, dt=dt, M=M, params=params, fmu_dir=tmp)
+               for _ in range(repeat)]
+    core = [run_closed_loop(ex, t_end=T_END, dt=dt, M=M, params=params) for _ in range(repeat)]
+    diff = float(np.max(np.abs(fmu[0].u - core[0].u)))
+    f, c = (min(r.wall_time for r in rs) / T_END for rs in (fmu, core))
+    print(f"through the FMUs (N={N}, M={M}, dt={dt:g}, p={p}): {f:.4f} s / sim s "
+          f"(in-process {c:.4f}, ratio {f / c:.2f}); max |u_fmu - u_in-process| = {diff:.1e}")
 
 
 if __name__ == "__main__":
