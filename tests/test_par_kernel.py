@@ -72,6 +72,22 @@ def test_sample_quadrature_is_sixth_order():
     assert np.all(orders > 5.0), orders
 
 
+@pytest.mark.parametrize("M", [2, 7, 65, 130])
+def test_volterra_matrix_rows_are_the_sample_quadrature(M):
+    """The blocked matrix product gives row j = weights(kernel(z_j, .), up to z_j) for every
+    j (block edges at 64 and 128 included), and integrates exactly what the degree-5
+    spline reproduces: (V z^2)_j = int_0^{z_j} (z_j - zeta) zeta^2 dzeta = z_j^4 / 12."""
+    q = SampleQuadrature(M)
+    k = Kernel(20.0, "dirichlet")
+    V = q.volterra_matrix(k)
+    rows = np.array([q.weights(lambda zeta, zj=zj: k(zj, zeta), j) if j else np.zeros(M + 1)
+                     for j, zj in enumerate(q.z)])
+    assert np.max(np.abs(V - rows)) <= 1e-14 * np.max(np.abs(rows))
+    W = q.volterra_matrix(lambda z, zeta: z - zeta)
+    if M >= 5:                                          # the degree-5 spline needs M >= 5
+        np.testing.assert_allclose(W @ q.z ** 2, q.z ** 4 / 12, rtol=0, atol=1e-14)
+
+
 @pytest.mark.parametrize("odd", [True, False])
 def test_flat_coordinate_fit_recovers_polynomials_and_is_well_conditioned(odd):
     import math
