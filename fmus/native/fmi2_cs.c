@@ -35,6 +35,14 @@
  * references, types and the permission to set are checked here (from
  * modelDescription.xml) before Python is called.
  *
+ * Input / output derivatives.  fmi2SetRealInputDerivatives (Real inputs) and
+ * fmi2GetRealOutputDerivatives (Real outputs), orders >= 1, call
+ *     fmi2_set_real_input_derivatives(vrs, orders, values)
+ *     fmi2_get_real_output_derivatives(vrs, orders, values)
+ * with views as above (orders over the host's fmi2Integer array); a slave without
+ * them gets fmi2Error with a log message (declare canInterpolateInputs /
+ * maxOutputDerivativeOrder only when it has them).
+ *
  * Python runtime.  If the process already provides the Python C API (a Python
  * host such as fmpy, or libpython loaded RTLD_GLOBAL) that interpreter is used.
  * Otherwise the libpython the FMU was built with (SBC_LIBPYTHON, overridable by
@@ -145,7 +153,7 @@ EXPORT const char sbcontrol_fmi2_native_version[] = SBC_VERSION;
 enum {
     N_SETUP, N_ENTER, N_EXIT, N_DOSTEP, N_TERMINATE, N_GETSTATE, N_SETSTATE, N_TOBYTES,
     N_FROMBYTES, N_GET0, N_SET0 = N_GET0 + 4, N_FGET0 = N_SET0 + 4, N_FSET0 = N_FGET0 + 2,
-    N_COUNT = N_FSET0 + 2
+    N_DSET = N_FSET0 + 2, N_DGET, N_COUNT
 };
 static const char *const method_names[N_COUNT] = {
     "setup_experiment", "enter_initialization_mode", "exit_initialization_mode", "do_step",
@@ -153,7 +161,8 @@ static const char *const method_names[N_COUNT] = {
     "_fmu_state_from_bytes",
     "get_real", "get_integer", "get_boolean", "get_string",
     "set_real", "set_integer", "set_boolean", "set_string",
-    "fmi2_get_real_into", "fmi2_get_integer_into", "fmi2_set_real_from", "fmi2_set_integer_from"};
+    "fmi2_get_real_into", "fmi2_get_integer_into", "fmi2_set_real_from", "fmi2_set_integer_from",
+    "fmi2_set_real_input_derivatives", "fmi2_get_real_output_derivatives"};
 static PyObject *names[N_COUNT];
 
 /* ----------------------------------------------------------------- instance */
@@ -182,7 +191,7 @@ typedef struct {
 typedef struct {
     uint32_t magic;
     SbcSlave s;                   /* name, resources, logging, Python objects */
-    int fast[4];                  /* fast protocol: get Real, Integer; set Real, Integer */
+    int fast[6]; /* get Real, Integer; set Real, Integer; input, output derivatives */
     int phase, terminated;
     SbcClock k;                   /* time, last successful time, discarded steps */
     VarInfo *vars[T_COUNT];
@@ -284,7 +293,7 @@ done:
 /* the slave object was (re)installed: fast protocol, phase, clock; GIL held */
 static void adopted(void *inst) {
     Instance *I = inst;
-    sbc_has_methods(I->s.obj, method_names + N_FGET0, 4, I->fast);
+    sbc_has_methods(I->s.obj, method_names + N_FGET0, 6, I->fast);
     I->phase = PH_INSTANTIATED;
     I->terminated = I->k.gave_up = 0;
     I->k.last_step = fmi2OK;
@@ -625,23 +634,58 @@ EXPORT fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueR
 }
 
 /* ------------------------------------------------------- co-simulation */
+/* Input / output derivatives (FMI 2.0 CS 4.2.1): Real inputs resp. outputs only, orders
+ * >= 1 (the slave checks its own maximum), forwarded to the slave's
+ * fmi2_set_real_input_derivatives(vrs, orders, values) /
+ * fmi2_get_real_output_derivatives(vrs, orders, values) (fast array protocol; orders is a
+ * view over the host's fmi2Integer array).  A slave without them: fmi2Error. */
+static fmi2Status derivative_call(fmi2Component c, const char *fn, int setting,
+                                  const fmi2ValueReference vr[], size_t nvr,
+                                  const fmi2Integer order[], fmi2Real *value) {
+    PyGILState_STATE g;
+    fmi2Status s;
+    size_t i;
+    int want = setting ? C_INPUT : C_OUTPUT;
+    BEGIN(fn, setting ? PH_SETTABLE : PH_GETTABLE);
+    if (!I->fast[setting ? 4 : 5]) {
+        logf_(I, fmi2Error, "%s: not supported by this FMU (%s)", fn,
+              setting ? "canInterpolateInputs is false" : "maxOutputDerivativeOrder is 0");
+        return settle(I, fmi2Error);
+    }
+    if ((s = check_refs(I, fn, T_REAL, vr, nvr, value, 0)) != fmi2OK) return settle(I, s);
+    if (nvr && !order) {
+        logf_(I, fmi2Error, "%s: order is NULL with nvr = %zu", fn, nvr);
+        return settle(I, fmi2Error);
+    }
+    for (i = 0; i < nvr; i++) {
+        const VarInfo *v = &I->vars[T_REAL][vr[i]];
+        if (v->causality != want || order[i] < 1) {
+            logf_(I, fmi2Error, "%s: variable '%s' (value reference %u) with order %d: "
+                  "derivatives of order >= 1 of Real %s only", fn, v->name ? v->name : "?",
+                  vr[i], (int)order[i], setting ? "inputs" : "outputs");
+            return settle(I, fmi2Error);
+        }
+    }
+    if (nvr == 0) return fmi2OK;
+    g = py.PyGILState_Ensure();
+    s = (fmi2Status)sbc_fast_call_orders(&I->s, fn, names[setting ? N_DSET : N_DGET], vr,
+                                         nvr * sizeof *vr, order, nvr * sizeof *order, value,
+                                         nvr * sizeof(fmi2Real), !setting);
+    py.PyGILState_Release(g);
+    return settle(I, s);
+}
+
 EXPORT fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[],
                                               size_t nvr, const fmi2Integer order[],
                                               const fmi2Real value[]) {
-    BEGIN("fmi2SetRealInputDerivatives", PH_ANY_BUT_FATAL);
-    (void)vr; (void)nvr; (void)order; (void)value;
-    logf_(I, fmi2Error, "fmi2SetRealInputDerivatives: not supported (canInterpolateInputs is false)");
-    return settle(I, fmi2Error);
+    return derivative_call(c, "fmi2SetRealInputDerivatives", 1, vr, nvr, order,
+                           (fmi2Real *)value);
 }
 
 EXPORT fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[],
                                                size_t nvr, const fmi2Integer order[],
                                                fmi2Real value[]) {
-    BEGIN("fmi2GetRealOutputDerivatives", PH_ANY_BUT_FATAL);
-    (void)vr; (void)nvr; (void)order; (void)value;
-    logf_(I, fmi2Error, "fmi2GetRealOutputDerivatives: not supported "
-                        "(maxOutputDerivativeOrder is 0)");
-    return settle(I, fmi2Error);
+    return derivative_call(c, "fmi2GetRealOutputDerivatives", 0, vr, nvr, order, value);
 }
 
 EXPORT fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,

@@ -997,21 +997,29 @@ static int release_view(const SbcSlave *s, const char *fn, PyObject *mv) {
     return -1;
 }
 
+int sbc_fast_call_orders(const SbcSlave *s, const char *fn, PyObject *name, const void *vrs,
+                         size_t vr_bytes, const void *orders, size_t order_bytes, void *values,
+                         size_t value_bytes, int writable) {
+    PyObject *view[3] = {NULL, NULL, NULL}, *res = NULL;
+    int st, k, n = 0;
+    if (vrs) view[n++] = py.PyMemoryView_FromMemory((char *)vrs, (Py_ssize_t)vr_bytes, PYBUF_READ);
+    if (orders)
+        view[n++] = py.PyMemoryView_FromMemory((char *)orders, (Py_ssize_t)order_bytes,
+                                               PYBUF_READ);
+    view[n++] = py.PyMemoryView_FromMemory((char *)values, (Py_ssize_t)value_bytes,
+                                           writable ? PYBUF_WRITE : PYBUF_READ);
+    if (view[n - 1] && (n < 2 || view[0]) && (n < 3 || view[1]))
+        res = py.PyObject_CallMethodObjArgs(s->obj, name, view[0], view[1], view[2], NULL);
+    st = sbc_finish(s, fn, res, SBC_R_PLAIN);
+    for (k = 0; k < n; k++)
+        if (view[k] && release_view(s, fn, view[k]) != 0) st = SBC_ERROR;
+    return st;
+}
+
 int sbc_fast_call(const SbcSlave *s, const char *fn, PyObject *name, const void *vrs,
                   size_t vr_bytes, void *values, size_t value_bytes, int writable) {
-    PyObject *mv = vrs ? py.PyMemoryView_FromMemory((char *)vrs, (Py_ssize_t)vr_bytes, PYBUF_READ)
-                       : NULL;
-    PyObject *mval = py.PyMemoryView_FromMemory((char *)values, (Py_ssize_t)value_bytes,
-                                                writable ? PYBUF_WRITE : PYBUF_READ);
-    PyObject *res = NULL;
-    int st;
-    if (mval && (mv || !vrs))
-        res = vrs ? py.PyObject_CallMethodObjArgs(s->obj, name, mv, mval, NULL)
-                  : py.PyObject_CallMethodObjArgs(s->obj, name, mval, NULL);
-    st = sbc_finish(s, fn, res, SBC_R_PLAIN);
-    if (mv && release_view(s, fn, mv) != 0) st = SBC_ERROR;
-    if (mval && release_view(s, fn, mval) != 0) st = SBC_ERROR;
-    return st;
+    return sbc_fast_call_orders(s, fn, name, vrs, vr_bytes, NULL, 0, values, value_bytes,
+                                writable);
 }
 
 void sbc_has_methods(PyObject *obj, const char *const *names, int n, int *has) {

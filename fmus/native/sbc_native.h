@@ -256,6 +256,12 @@ SBC_HIDDEN void sbc_free_memory(SbcSlave *s);
  * afterwards (a view the slave kept is an error); GIL held */
 SBC_HIDDEN int sbc_fast_call(const SbcSlave *s, const char *fn, PyObject *name, const void *vrs,
                              size_t vr_bytes, void *values, size_t value_bytes, int writable);
+/* the same with a read-only orders view between vrs and values (input / output
+ * derivatives): obj.<name>(vrs, orders, values) */
+SBC_HIDDEN int sbc_fast_call_orders(const SbcSlave *s, const char *fn, PyObject *name,
+                                    const void *vrs, size_t vr_bytes, const void *orders,
+                                    size_t order_bytes, void *values, size_t value_bytes,
+                                    int writable);
 /* has[i] = the slave has the method names[i] (i < n); GIL held */
 SBC_HIDDEN void sbc_has_methods(PyObject *obj, const char *const *names, int n, int *has);
 SBC_HIDDEN PyObject *sbc_uint_list(const uint32_t *v, size_t n); /* list of ints; GIL held */
