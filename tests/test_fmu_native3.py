@@ -527,3 +527,72 @@ def test_fmpy_master_with_discrete_update_flags_at_true_completes(me_dir):
         assert np.all(np.isfinite(x[:]))
     finally:
         me.free()
+
+
+# ------------------------------------------------------------------ native host
+def _raw_run(folder, me, u, steps, h):
+    """Reference for the C host: the same run through ctypes in this process."""
+    r = Raw3(folder, me=me)
+    try:
+        r.init(exit=False)
+        assert r.set("u", [u]) == OK
+        assert r.lib.fmi3ExitInitializationMode(r.c) == OK
+        rows, t = [], 0.0
+        if me:
+            flags, t_next = [B(True) for _ in range(5)], D(1.0)
+            assert r.lib.fmi3UpdateDiscreteStates(r.c, *map(C.byref, flags), C.byref(t_next)) == OK
+            assert r.lib.fmi3EnterContinuousTimeMode(r.c) == OK
+            n = C.c_size_t()
+            r.lib.fmi3GetNumberOfContinuousStates(r.c, C.byref(n))
+            x, dx = (D * n.value)(), (D * n.value)()
+        for k in range(1, steps + 1):
+            if me:
+                assert r.lib.fmi3GetContinuousStates(r.c, x, n.value) == OK
+                assert r.lib.fmi3GetContinuousStateDerivatives(r.c, dx, n.value) == OK
+                t = k * h
+                xs = (D * n.value)(*[a + h * b for a, b in zip(x, dx)])
+                assert r.lib.fmi3SetTime(r.c, t) == OK
+                assert r.lib.fmi3SetContinuousStates(r.c, xs, n.value) == OK
+            else:
+                st, _, t, _, _ = r.step(t, h)
+                assert st == OK
+            rows.append([t, *r.get("x")[1]])
+        return np.array(rows)
+    finally:
+        r.free()
+
+
+@pytest.mark.parametrize("kind", ["cs", "me"])
+def test_native_c_host_needs_no_environment_and_returns_from_main(kind, cs_dir, me_dir):
+    """tests/c_host/fmu3_host.c dlopens the FMU binary with nothing but PATH set (no
+    LD_PRELOAD, no PYTHONHOME), runs it and returns from main: 5/5 runs, numbers equal
+    to the same run through ctypes in this process."""
+    import os
+    import subprocess
+
+    from fmpy import read_model_description
+
+    from fmu_support import TESTS
+    from fmus.native import find_compiler
+    need_compiler()
+    exe = tmpdir() / "fmu3_host"
+    subprocess.run([find_compiler(), "-O2", "-o", str(exe), str(TESTS / "c_host" / "fmu3_host.c"),
+                    "-ldl"], check=True)
+    folder = Path(cs_dir if kind == "cs" else me_dir)
+    md = read_model_description(str(folder / "modelDescription.xml"))
+    iface = md.coSimulation if kind == "cs" else md.modelExchange
+    var = {v.name: v for v in md.modelVariables}
+    n_x = int(var["x"].dimensions[0].start)
+    h, steps, u = (0.01, 20, 0.4) if kind == "cs" else (1e-4, 50, 0.4)
+    args = [str(exe), kind, str(folder / "binaries" / "x86_64-linux" / f"{iface.modelIdentifier}.so"),
+            str(folder / "resources") + "/", md.guid, str(var["u"].valueReference), str(u),
+            str(var["x"].valueReference), str(n_x), str(steps), str(h)]
+    env = {"PATH": os.environ.get("PATH", "/usr/bin:/bin")}
+    runs = [subprocess.run(args, capture_output=True, text=True, env=env, timeout=300)
+            for _ in range(5)]
+    assert [r.returncode for r in runs] == [0] * 5, [r.stderr[-1500:] for r in runs]
+    data = np.loadtxt(runs[0].stdout.splitlines())
+    assert data.shape == (steps, 1 + n_x)
+    np.testing.assert_allclose(data, _raw_run(folder, kind == "me", u, steps, h), rtol=0,
+                               atol=1e-13)
+    assert all(r.stdout == runs[0].stdout for r in runs)
