@@ -393,11 +393,12 @@ def _gauss_seidel_pyfmi(plant, ctrl, dt, K):
     return p_out, np.array(rows_u), np.array(rows_out)
 
 
-def _reference_run(dt):
+def _reference_run(dt, name=REAL, t_end=5.0):
     from sbcontrol.cosim import run_fmu_closed_loop
     from fmu_support import fmu_dir
-    return run_fmu_closed_loop(example(REAL), t_end=5.0, dt=dt, M=M,
-                               fmu_dir=fmu_dir(REAL, M))
+    built(name, M)
+    return run_fmu_closed_loop(example(name), t_end=t_end, dt=dt, M=M,
+                               fmu_dir=fmu_dir(name, M))
 
 
 def test_gauss_seidel_loop_in_pyfmi_equals_sbcontrol_run():
@@ -531,3 +532,39 @@ def test_fmi3_me_plant_simulates_in_pyfmi():
         assert np.ptp(np.array(res["w"])) > 0
     finally:
         m.free_instance()
+
+
+def _master_wired(name, dt, t_end):
+    """pyfmi.Master over all FMUs of ``name``, connected by name (sbcontrol.cosim.wiring)."""
+    from fmpy import read_model_description
+    from sbcontrol.cosim import wiring
+    paths = built(name, M)
+    models = {r: load(p, "_wired") for r, p in paths.items()}
+    conn = wiring({r: read_model_description(str(p)) for r, p in paths.items()})
+    master = pyfmi.Master(list(models.values()),
+                          [(models[src], out, models[role], inp)
+                           for (role, inp), (src, out) in conn.items()])
+    opts = master.simulate_options()
+    opts["step_size"] = dt
+    opts["result_handling"] = "memory"
+    res = master.simulate(0.0, t_end, options=opts)[models["plant"]]
+    names = [n for n in models["plant"].get_model_variables(causality=OUTPUT) if n.startswith("w[")]
+    w = np.column_stack([np.array(res[n], dtype=float) for n in names])
+    for m in models.values():
+        m.free_instance()
+    return w
+
+
+@pytest.mark.skipif(not has_example("automatica2023-regulation"), reason="example missing")
+def test_pyfmi_master_closes_three_fmu_regulation_loop():
+    """plant, observer-based controller and signal source wired by name; pyfmi's Jacobi
+    master vs the Gauss-Seidel loop of sbcontrol run: the distance vanishes with dt (at
+    least first order; measured 1.58e-6 at 2 ms, 3.96e-7 at 1 ms on t <= 1 s)."""
+    name, t_end = "automatica2023-regulation", 1.0
+    dist = {}
+    for dt in (0.002, 0.001):
+        w = _master_wired(name, dt, t_end)
+        ref = _reference_run(dt, name, t_end)
+        assert w.shape == ref.w.shape and np.all(np.isfinite(w))
+        dist[dt] = np.max(np.abs(w - ref.w))
+    assert dist[0.002] / dist[0.001] > 1.6, dist
