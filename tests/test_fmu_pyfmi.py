@@ -27,7 +27,6 @@ ME plants' single array state ``s`` becomes 1 state (csl2024: of 41 values): an 
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -36,7 +35,7 @@ import pytest
 pyfmi = pytest.importorskip("pyfmi")
 
 from fmu_support import fmu_exit_guard  # noqa: E402,F401 (session fixture)
-from fmu_support import REAL, built, built3, example, has_example  # noqa: E402
+from fmu_support import REAL, built, built3, example, has_example, tmpdir  # noqa: E402
 
 from pyfmi.fmi import FMUException  # noqa: E402
 
@@ -47,7 +46,7 @@ OK, WARNING, DISCARD, ERROR = 0, 1, 2, 3
 LAST_SUCCESSFUL_TIME, TERMINATED = 2, 3          # fmi2StatusKind
 PARAMETER, INPUT, OUTPUT = 0, 2, 3               # pyfmi's FMI 2 causality codes
 INTEGER = 1                                      # pyfmi's FMI 2 type code
-LOGDIR = Path(tempfile.mkdtemp(prefix="sbc_pyfmi_logs_"))
+LOGDIR = tmpdir()          # pyfmi writes logs/results to the cwd unless told; removed at exit
 
 
 def _names():
