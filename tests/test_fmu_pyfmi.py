@@ -23,6 +23,9 @@ FMI 3.0: pyfmi 2.21 imports only Model Exchange FMUs (our FMI 3 CS FMUs are refu
 with "not yet supported"); it sizes the continuous-state vector from the number of
 <ContinuousStateDerivative> elements (FMIL's XML count before instantiation), so our
 ME plants' single array state ``s`` becomes 1 state (csl2024: of 41 values): an xfail below.
+pyfmi's ``__dealloc__`` after an explicit ``free_instance()`` calls terminate/free again
+with a NULL instance: our FMI 2 binary returns an error, pythonfmu3's FMI 3 binary
+segfaults (another xfail); FMI 3 runs go to subprocesses for that reason.
 """
 from __future__ import annotations
 
@@ -509,28 +512,46 @@ def test_fmi3_me_event_iteration_terminates():
     assert "flag False" in out.stdout
 
 
+_ME3_SIMULATE = """
+import json, sys
+import numpy as np
+import pyfmi
+m = pyfmi.load_fmu(sys.argv[1], log_level=7, log_file_name=sys.argv[2])
+n_states, _ = m.get_ode_sizes()
+opts = m.simulate_options()
+opts["solver"] = "Radau5ODE"          # our Assimulo is built without SUNDIALS (no CVode)
+opts["ncp"] = 50
+opts["result_file_name"] = sys.argv[3]
+res = m.simulate(final_time=0.1, options=opts)
+errors = [l for l in m.get_log() if "module = Model" in l and "Error" in l]
+print(json.dumps({"n_states": int(n_states), "errors": errors[:2], "n_errors": len(errors),
+                  "w_ptp": float(np.ptp(np.array(res["w"], dtype=float)))}))
+"""
+
+
 @pytest.mark.xfail(strict=True, reason=(
     "pyfmi 2.21 / FMIL 3.0.4 count the continuous states from the XML before "
     "instantiation: one <ContinuousStateDerivative> per array variable, so our ME "
     "plant's array state s (41 values for csl2024) is passed as 1 value and every "
     "derivatives call is rejected; simulate() still returns, with w frozen at w0"))
 def test_fmi3_me_plant_simulates_in_pyfmi():
-    m = load(_fmi3("plant_me"), "_me3")
-    try:
-        n_states, _ = m.get_ode_sizes()
-        opts = m.simulate_options()
-        opts["solver"] = "Radau5ODE"          # our Assimulo is built without SUNDIALS
-        opts["ncp"] = 50
-        opts["result_file_name"] = str(LOGDIR / "me3_result.mat")
-        w = Watch(m)
-        res = m.simulate(final_time=0.1, options=opts)
-        assert not [x for x in w.new() if "Error" in x], w.new()[:2]
-        from fmpy import read_model_description
-        s = {v.name: v for v in read_model_description(str(_fmi3("plant_me"))).modelVariables}["s"]
-        assert n_states == int(np.prod([int(d.start) for d in s.dimensions]))
-        assert np.ptp(np.array(res["w"])) > 0
-    finally:
-        m.free_instance()
+    """In a subprocess: see test_dealloc_after_free_instance (pyfmi's dealloc after an
+    explicit free_instance crashed the pythonfmu3 binary inside a later garbage
+    collection of this test session)."""
+    import json
+    import subprocess
+    import sys
+    from fmpy import read_model_description
+    path = _fmi3("plant_me")
+    out = subprocess.run([sys.executable, "-c", _ME3_SIMULATE, str(path),
+                          str(LOGDIR / "me3_log.txt"), str(LOGDIR / "me3_result.mat")],
+                         capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    got = json.loads(out.stdout.strip().splitlines()[-1])
+    s = {v.name: v for v in read_model_description(str(path)).modelVariables}["s"]
+    assert got["n_errors"] == 0, got["errors"]
+    assert got["n_states"] == int(np.prod([int(d.start) for d in s.dimensions]))
+    assert got["w_ptp"] > 0
 
 
 def _master_wired(name, dt, t_end):
@@ -567,3 +588,36 @@ def test_pyfmi_master_closes_three_fmu_regulation_loop():
         assert w.shape == ref.w.shape and np.all(np.isfinite(w))
         dist[dt] = np.max(np.abs(w - ref.w))
     assert dist[0.002] / dist[0.001] > 1.6, dist
+
+
+_FREE_THEN_DEALLOC = """
+import gc, sys
+import pyfmi
+m = pyfmi.load_fmu(sys.argv[1], log_level=3, log_file_name=sys.argv[2])
+m.initialize()
+m.free_instance()
+del m
+gc.collect()
+print("survived")
+"""
+
+
+@pytest.mark.parametrize("kind", [
+    "fmi2",
+    pytest.param("fmi3_me", marks=pytest.mark.xfail(strict=True, reason=(
+        "pythonfmu3's stock binary dereferences a NULL instance in fmi3Terminate "
+        "(SIGSEGV at address 0x38): pyfmi's free_instance() keeps _initialized_fmu set, "
+        "so its __dealloc__ calls fmi3Terminate/fmi3FreeInstance again, with the NULL "
+        "that FMIL stored after the first free")))])
+def test_dealloc_after_free_instance(kind):
+    """pyfmi calls terminate and free again (on FMIL's NULL) when a model whose
+    free_instance() was called is garbage-collected; the FMU must return an error, not
+    crash the host (FMI 2: our native binary returns fmi2Error for a NULL instance)."""
+    import subprocess
+    import sys
+    path = built(REAL, M)["plant"] if kind == "fmi2" else _fmi3("plant_me")
+    out = subprocess.run([sys.executable, "-c", _FREE_THEN_DEALLOC, str(path),
+                          str(LOGDIR / f"free_{kind}.txt")],
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0 and "survived" in out.stdout, (out.returncode,
+                                                             out.stderr[-1500:])
