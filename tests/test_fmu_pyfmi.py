@@ -24,8 +24,9 @@ with "not yet supported"); it sizes the continuous-state vector from the number 
 <ContinuousStateDerivative> elements (FMIL's XML count before instantiation), so our
 ME plants' single array state ``s`` becomes 1 state (csl2024: of 41 values): an xfail below.
 pyfmi's ``__dealloc__`` after an explicit ``free_instance()`` calls terminate/free again
-with a NULL instance: our FMI 2 binary returns an error, pythonfmu3's FMI 3 binary
-segfaults (another xfail); FMI 3 runs go to subprocesses for that reason.
+with a NULL instance: our native binaries return an error, pythonfmu3's stock FMI 3
+binary segfaults (xfail where an FMU keeps it); FMI 3 runs go to subprocesses for that
+reason.
 """
 from __future__ import annotations
 
@@ -499,11 +500,13 @@ def test_fmi3_cs_refused_by_pyfmi():
 def test_fmi3_me_event_iteration_terminates():
     """pyfmi's event_update starts newDiscreteStatesNeeded at true and loops until the
     FMU writes false (issue 8: pythonfmu3's stock flags hung such masters); run in a
-    subprocess with a timeout so that a hang fails instead of blocking the session."""
+    subprocess with a timeout so that a hang fails instead of blocking the session.
+    initialize() leaves an ME FMU in Event Mode (fmi3ExitInitializationMode), where FMI 3.0
+    allows the event update but not fmi3EnterEventMode (the native binary refuses it)."""
     import subprocess
     import sys
     code = ("import pyfmi, sys; m = pyfmi.load_fmu(sys.argv[1], log_level=3, "
-            "log_file_name=sys.argv[2]); m.initialize(); m.enter_event_mode(); "
+            "log_file_name=sys.argv[2]); m.initialize(); "
             "m.event_update(); print('flag', m.get_event_info().newDiscreteStatesNeeded)")
     out = subprocess.run([sys.executable, "-c", code, str(_fmi3("plant_me")),
                           str(LOGDIR / "me3_event.txt")],
@@ -602,20 +605,22 @@ print("survived")
 """
 
 
-@pytest.mark.parametrize("kind", [
-    "fmi2",
-    pytest.param("fmi3_me", marks=pytest.mark.xfail(strict=True, reason=(
-        "pythonfmu3's stock binary dereferences a NULL instance in fmi3Terminate "
-        "(SIGSEGV at address 0x38): pyfmi's free_instance() keeps _initialized_fmu set, "
-        "so its __dealloc__ calls fmi3Terminate/fmi3FreeInstance again, with the NULL "
-        "that FMIL stored after the first free")))])
+@pytest.mark.parametrize("kind", ["fmi2", "fmi3_me"])
 def test_dealloc_after_free_instance(kind):
     """pyfmi calls terminate and free again (on FMIL's NULL) when a model whose
     free_instance() was called is garbage-collected; the FMU must return an error, not
-    crash the host (FMI 2: our native binary returns fmi2Error for a NULL instance)."""
+    crash the host (our native binaries return fmi2Error / fmi3Error for a NULL instance)."""
     import subprocess
     import sys
+
+    from fmus.native import is_native
     path = built(REAL, M)["plant"] if kind == "fmi2" else _fmi3("plant_me")
+    if not is_native(path):
+        pytest.xfail("pythonfmu3's stock binary dereferences a NULL instance in fmi3Terminate "
+                     "(SIGSEGV at address 0x38): pyfmi's free_instance() keeps "
+                     "_initialized_fmu set, so its __dealloc__ calls fmi3Terminate / "
+                     "fmi3FreeInstance again, with the NULL that FMIL stored after the first "
+                     "free")
     out = subprocess.run([sys.executable, "-c", _FREE_THEN_DEALLOC, str(path),
                           str(LOGDIR / f"free_{kind}.txt")],
                          capture_output=True, text=True, timeout=300)
