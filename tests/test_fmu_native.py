@@ -272,6 +272,28 @@ _SCRIPT = textwrap.dedent("""
         r = simulate_fmu(plant, stop_time=0.03, step_size=1e-3)
         assert np.isfinite(r["w[1]"]).all()
         sys.exit(status)
+    if mode == "cosim":                             # libcosim's fixed-step master
+        from libcosimpy.CosimExecution import CosimExecution
+        from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+        from libcosimpy.CosimObserver import CosimObserver
+        from libcosimpy.CosimSlave import CosimLocalSlave
+        log_output_level(CosimLogLevel.WARNING)
+        md = {r: read_model_description(p) for r, p in (("plant", plant), ("controller", ctrl))}
+        vr = {r: {v.name: v.valueReference for v in m.modelVariables} for r, m in md.items()}
+        ex = CosimExecution.from_step_size(step_size=1_000_000)            # 1 ms in ns
+        idx = {r: ex.add_local_slave(local_slave=CosimLocalSlave(fmu_path=p, instance_name=r))
+               for r, p in (("plant", plant), ("controller", ctrl))}
+        for n in [v.name for v in md["controller"].modelVariables if v.causality == "input"]:
+            assert ex.connect_real_variables(idx["plant"], vr["plant"][n],
+                                             idx["controller"], vr["controller"][n]) == 0
+        assert ex.connect_real_variables(idx["controller"], vr["controller"]["u"],
+                                         idx["plant"], vr["plant"]["u"]) == 0
+        obs = CosimObserver.create_last_value()
+        assert ex.add_observer(observer=obs)
+        assert ex.simulate_until(target_time=30_000_000)
+        w = obs.last_real_values(slave_index=idx["plant"], variable_references=[vr["plant"]["w[1]"]])
+        assert np.isfinite(w).all()
+        sys.exit(status)            # the execution and its slaves go at interpreter exit
 
     def open_fmu(path, name):
         md = read_model_description(path)
@@ -304,27 +326,37 @@ _SCRIPT = textwrap.dedent("""
             shutil.rmtree(d)
     sys.exit(status)
 """)
-MODES = ("loop", "keep", "ten", "simulate")
+MODES = ("loop", "keep", "ten", "simulate", "cosim")
+
+
+def _has_libcosim():
+    try:
+        import libcosimpy.CosimExecution  # noqa: F401
+    except Exception:   # pragma: no cover - CI installs it (extra "hosts")
+        return False
+    return True
 
 
 @pytest.mark.parametrize("n", [N_PROCESSES, pytest.param(60, marks=pytest.mark.slow)])
 def test_fresh_fmpy_processes_exit_with_their_own_status(n):
-    """n fresh fmpy processes over four host scripts (loop with and without removing the
-    unzip folders, ten FMUs, simulate_fmu) exit with their own status (-m slow: 60)."""
+    """n fresh processes over five host scripts (fmpy FMU2Slave loop with and without
+    removing the unzip folders, ten FMUs, fmpy simulate_fmu, a libcosim execution of the
+    plant + controller) exit with their own status (-m slow: 60)."""
     paths = native_fmus()
     script = tmpdir() / "host.py"
     script.write_text(_SCRIPT)
+    modes = MODES if _has_libcosim() else MODES[:-1]
 
     def run(i):
-        mode = MODES[i % len(MODES)]
+        mode = modes[i % len(modes)]
         out = subprocess.run([sys.executable, str(script), str(paths["plant"]),
                               str(paths["controller"]), mode, str(10 + i)],
                              capture_output=True, text=True, timeout=600)
-        return i, out.returncode, out.stderr[-1500:]
+        return i, mode, out.returncode, out.stderr[-1500:]
 
     with ThreadPoolExecutor(2) as pool:
         results = list(pool.map(run, range(n)))
-    bad = [(i, rc, err) for i, rc, err in results if rc != 10 + i]
+    bad = [(i, mode, rc, err) for i, mode, rc, err in results if rc != 10 + i]
     assert not bad, bad
 
 
