@@ -3,8 +3,13 @@
 # script (FMU2Slave loop of the csl2024 plant + controller with the native binary, free,
 # remove the unzip folders, exit). Prints the ERROR SUMMARY and the invalid reads/writes
 # whose stack passes through the native binary (fmi2_cs.c); there should be none.
-# Uses of uninitialised values are counted too (CPython 3.11 leaves the digit of some ints
-# from int('0') uninitialised: VALGRIND_FLAGS=--track-origins=yes shows their origin).
+# Uses of uninitialised values are counted too (valgrind flags digits of ints that CPython
+# 3.11's PyLong_FromString made as uninitialised; VALGRIND_FLAGS=--track-origins=yes shows it).
+# Measured 2026-12-15 (valgrind 3.19, CPython 3.11.7, PYTHONMALLOC=malloc, 5 min): exit 0;
+# invalid read/write/free: 4 contexts (strncmp in ld.so's rpath expansion during dlopen of
+# extension modules), 0 through the native binary; uninitialised-value uses: 96 contexts,
+# 18 through the native binary (take_description reading ints that PyLong_FromString made:
+# origin _PyLong_New, the same class as the 78 in pure-Python frames).
 #   sh benchmarks/valgrind_host.sh [FMU_DIR] [SUPP]
 # FMU_DIR holds csl2024_plant.fmu and csl2024_controller.fmu (default: built into a temp
 # folder); SUPP is an optional suppression file, e.g. CPython's Misc/valgrind-python.supp.
