@@ -314,16 +314,22 @@ class Binding:
         except Exception:           # a host logger must never break a call
             pass
 
-    def fail(self, where: str, exc: BaseException, sticky: bool | None = None) -> int:
-        """Log ``exc``; a genuine bug (not an SbcontrolError) puts the instance in error."""
+    def fail(self, where: str, exc: BaseException, sticky: bool | None = None,
+             step: bool = False) -> int:
+        """Log ``exc``; a genuine bug (not an SbcontrolError) puts the instance in error.
+
+        Returns DISCARD for a rejection, else ERROR.  ``step``: the failure of a step
+        (doStep or the evaluation it needs), logged with the status doStep returns, so a
+        rejected step's reason is an fmi2Discard message (category logStatusDiscard)."""
         rejected = isinstance(exc, SbcontrolError)
         msg = f"{where}: {type(exc).__name__}: {exc}"
         if not rejected:
             msg += "\n" + "".join(traceback.format_exception(exc, limit=8))
         if sticky if sticky is not None else not rejected:
             self.error = msg
-        self.log(msg, ERROR)
-        return DISCARD if rejected else ERROR
+        status = DISCARD if rejected else ERROR
+        self.log(msg, status if step else ERROR)
+        return status
 
     def _in_error(self, where) -> bool:
         if self.error is not None:
@@ -537,7 +543,7 @@ class Binding:
         bad = [k for k, v in inputs.items() if not np.isfinite(v).all()]
         if bad:
             self.log(f"doStep at t = {t}: inputs {bad} are not finite; step discarded, "
-                     f"state unchanged", ERROR)
+                     f"state unchanged", DISCARD)
             return DISCARD
         return self._advance(t, h, lambda: self.spec.step(self.core, t, h, inputs))
 
@@ -546,12 +552,12 @@ class Binding:
         try:
             step()
         except Exception as exc:
-            return self.fail(f"doStep at t = {t}", exc)
+            return self.fail(f"doStep at t = {t}", exc, step=True)
         self.t = t + h
         try:
             self.refresh_outputs()
         except Exception as exc:
-            return self.fail(f"outputs at t = {self.t}", exc)
+            return self.fail(f"outputs at t = {self.t}", exc, step=True)
         return OK
 
     def _evaluate_sampled(self, t: float) -> bool:
@@ -603,7 +609,7 @@ class Binding:
         u = self.values[self.g_u.slice]
         if not np.isfinite(u).all():
             self.log(f"doStep at t = {t}: input u = {u.tolist()} is not finite; step "
-                     f"discarded, state unchanged", ERROR)
+                     f"discarded, state unchanged", DISCARD)
             return DISCARD
         p = self._input_polynomial_degree()
         if not p:
@@ -714,7 +720,8 @@ class Binding:
         if self.dirty and not self.evaluate(t):
             return DISCARD
         if not np.isfinite(self.values[self.g_u.slice]).all():
-            self.log("controller output is not finite (invalid inputs); step discarded", ERROR)
+            self.log("controller output is not finite (invalid inputs); step discarded",
+                     DISCARD)
             return DISCARD
         self.t = t + h
         return OK

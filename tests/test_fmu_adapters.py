@@ -256,7 +256,8 @@ def test_nan_input_is_discarded_with_log_and_instance_survives(case):
             _set_u(p, bad)
             status = p.step(0.0, ex.dt)
             assert status in (2, 3), status          # fmi2Discard / fmi2Error, no crash
-            assert any(s >= 3 and "not finite" in m for s, _, m in p.messages)
+            # the reason is logged with the status the step returns
+            assert any(s == status and "not finite" in m for s, _, m in p.messages)
             np.testing.assert_array_equal(p.get(outs), before)   # state unchanged
         _set_u(p, 0.1)
         assert p.step(0.0, ex.dt) == 0                # still usable

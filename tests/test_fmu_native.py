@@ -533,6 +533,24 @@ def test_discard_is_not_termination_and_the_step_can_be_retried(plant):
     assert plant.terminated() == (OK, 0)
 
 
+def test_the_reason_of_a_discard_is_logged_as_discard(plant):
+    """A rejected step logs its reason with status fmi2Discard (category logStatusDiscard),
+    the status the call returns; fmuCheck counted an fmi2Error message from an FMU whose
+    doStep returned fmi2Discard."""
+    def reasons(n, text):
+        return [(s, cat) for s, cat, m in plant.messages[n:] if text in m]
+    plant.init()
+    assert plant.set(["u"], [float("nan")]) == WARNING
+    n = len(plant.messages)
+    assert plant.step(0.0, 1e-3) == DISCARD
+    assert reasons(n, "is not finite") == [(DISCARD, "logStatusDiscard")], plant.messages[n:]
+    assert plant.set(["u"], [0.0]) == OK
+    n = len(plant.messages)
+    assert plant.step(0.0, 1e5) == DISCARD                    # too many sub-steps: refused
+    assert reasons(n, "StepRejected") == [(DISCARD, "logStatusDiscard")], plant.messages[n:]
+    assert plant.step(0.0, 1e-3) == OK
+
+
 def test_cancel_step_without_pending_step_is_an_error(plant):
     plant.init()
     assert plant.lib.fmi2CancelStep(plant.c) == ERROR
