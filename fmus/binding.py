@@ -150,6 +150,10 @@ class Binding:
         else:
             self._controller_groups()
         self.values = np.array(self._starts, dtype=float)
+        for g in self.groups:       # the start an importer reads from the XML is the value
+            if g.causality == "input":
+                text = " ".join(repr(float(v)) for v in self.values[g.slice])
+                self.values[g.slice] = [float(v) for v in _round_start(text).split()]
         self.start_values = self.values.copy()
         n = self.values.size
         self.is_input = np.zeros(n, bool)

@@ -494,3 +494,27 @@ def test_binding_rejects_out_of_range_parameters_without_storing_them():
     assert sum("N_plant" in m for _, m in logs) == 2
     assert b.set([g.start], [24], want_real=False) == OK
     assert b.values[g.start] == 24
+
+
+def test_input_start_values_in_the_xml_are_the_fmus_own():
+    """The modelDescription rounds start values (a machine-independent GUID); the inputs'
+    internal start values are those rounded numbers, so an importer that applies the XML
+    starts gets exactly the FMU's own initial inputs."""
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+    for role, path in built(REAL, 30).items():
+        md = read_model_description(str(path))
+        inputs = [v for v in md.modelVariables if v.causality == "input"]
+        f = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(path)),
+                      modelIdentifier=md.coSimulation.modelIdentifier, instanceName=role)
+        f.instantiate()
+        try:
+            f.setupExperiment(startTime=0.0)
+            f.enterInitializationMode()
+            got = f.getReal([v.valueReference for v in inputs])
+            assert got == [float(v.start) for v in inputs], role
+            assert any(float(v.start) != 0.0 for v in inputs), role     # not vacuous
+            f.exitInitializationMode()
+        finally:
+            f.terminate()
+            f.freeInstance()
