@@ -161,7 +161,8 @@ def check_sys_path_stable(make):
 
 # a host script for fresh processes: argv = fmi plant controller me_or_- h mode status.
 # modes: loop (plant/controller pair, unzip folders removed), keep (folders kept), ten
-# (5 pairs), simulate (simulate_fmu of the CS plant), simulate_me (of the ME plant)
+# (5 pairs), simulate (simulate_fmu of the CS plant), simulate_me (of the ME plant),
+# cosim (FMI 2: libcosim's fixed-step master, execution left to interpreter exit)
 HOST_SCRIPT = """
 import shutil, sys, tempfile
 import numpy as np
@@ -174,6 +175,28 @@ if mode.startswith("simulate"):
                      output_interval=h, **kw)
     assert all(np.isfinite(r[n]).all() for n in r.dtype.names)
     sys.exit(status)
+if mode == "cosim":                             # libcosim's fixed-step master
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    from libcosimpy.CosimObserver import CosimObserver
+    from libcosimpy.CosimSlave import CosimLocalSlave
+    log_output_level(CosimLogLevel.WARNING)
+    md = {r: read_model_description(p) for r, p in (("plant", plant), ("controller", ctrl))}
+    vr = {r: {v.name: v.valueReference for v in m.modelVariables} for r, m in md.items()}
+    ex = CosimExecution.from_step_size(step_size=int(round(h * 1e9)))
+    idx = {r: ex.add_local_slave(local_slave=CosimLocalSlave(fmu_path=p, instance_name=r))
+           for r, p in (("plant", plant), ("controller", ctrl))}
+    for n in [v.name for v in md["controller"].modelVariables if v.causality == "input"]:
+        assert ex.connect_real_variables(idx["plant"], vr["plant"][n],
+                                         idx["controller"], vr["controller"][n]) == 0
+    assert ex.connect_real_variables(idx["controller"], vr["controller"]["u"],
+                                     idx["plant"], vr["plant"]["u"]) == 0
+    obs = CosimObserver.create_last_value()
+    assert ex.add_observer(observer=obs)
+    assert ex.simulate_until(target_time=int(round(30 * h * 1e9)))
+    w = obs.last_real_values(slave_index=idx["plant"], variable_references=[vr["plant"]["w[1]"]])
+    assert np.isfinite(w).all()
+    sys.exit(status)            # the execution and its slaves go at interpreter exit
 
 
 def open_fmu(path, name):

@@ -22,8 +22,9 @@ import pytest
 
 from fmu_support import fmu_exit_guard  # noqa: F401 (session fixture)
 from fmu_support import REAL, TESTS, example, has_example, tmpdir
-from native_support import (HOST_SCRIPT, RawCalls, check_state_bytes_rejected, check_sys_path_stable,
-                            need_compiler, run_fresh_processes, slave_class, stock_build, unzip)
+from native_support import (HOST_SCRIPT, RawCalls, check_state_bytes_rejected,
+                            check_sys_path_stable, need_compiler, run_fresh_processes,
+                            slave_class, stock_build, unzip)
 
 pytestmark = [pytest.mark.skipif(not has_example(REAL), reason="csl2024 not written yet"),
               pytest.mark.skipif(not sys.platform.startswith("linux"), reason="linux64 only")]
@@ -222,16 +223,26 @@ def test_closed_fmu_loop_gives_the_stock_binary_numbers(fast, monkeypatch):
 
 
 # -------------------------------------------------------------- fresh processes
-MODES = ("loop", "keep", "ten", "simulate")
+MODES = ("loop", "keep", "ten", "simulate", "cosim")
+
+
+def _has_libcosim():
+    try:
+        import libcosimpy.CosimExecution  # noqa: F401
+    except Exception:   # pragma: no cover - CI installs it (extra "hosts")
+        return False
+    return True
 
 
 @pytest.mark.parametrize("n", [N_PROCESSES, pytest.param(60, marks=pytest.mark.slow)])
 def test_fresh_fmpy_processes_exit_with_their_own_status(n):
-    """n fresh fmpy processes over four host scripts (loop with and without removing the
-    unzip folders, ten FMUs, simulate_fmu) exit with their own status (-m slow: 60)."""
+    """n fresh processes over five host scripts (fmpy FMU2Slave loop with and without
+    removing the unzip folders, ten FMUs, fmpy simulate_fmu, a libcosim execution of the
+    plant + controller) exit with their own status (-m slow: 60)."""
     paths = native_fmus()
+    modes = MODES if _has_libcosim() else MODES[:-1]
     bad = run_fresh_processes(HOST_SCRIPT, lambda i: (2, paths["plant"], paths["controller"],
-                                                      "-", 1e-3, MODES[i % len(MODES)], 10 + i),
+                                                      "-", 1e-3, modes[i % len(modes)], 10 + i),
                               n)
     assert not bad, bad
 
@@ -395,6 +406,24 @@ def test_discard_is_not_termination_and_the_step_can_be_retried(plant):
     assert plant.lib.fmi2Reset(plant.c) == OK
     plant.init()
     assert plant.terminated() == (OK, 0)
+
+
+def test_the_reason_of_a_discard_is_logged_as_discard(plant):
+    """A rejected step logs its reason with status fmi2Discard (category logStatusDiscard),
+    the status the call returns; fmuCheck counted an fmi2Error message from an FMU whose
+    doStep returned fmi2Discard."""
+    def reasons(n, text):
+        return [(s, cat) for s, cat, m in plant.messages[n:] if text in m]
+    plant.init()
+    assert plant.set(["u"], [float("nan")]) == WARNING
+    n = len(plant.messages)
+    assert plant.step(0.0, 1e-3) == DISCARD
+    assert reasons(n, "is not finite") == [(DISCARD, "logStatusDiscard")], plant.messages[n:]
+    assert plant.set(["u"], [0.0]) == OK
+    n = len(plant.messages)
+    assert plant.step(0.0, 1e5) == DISCARD                    # too many sub-steps: refused
+    assert reasons(n, "StepRejected") == [(DISCARD, "logStatusDiscard")], plant.messages[n:]
+    assert plant.step(0.0, 1e-3) == OK
 
 
 def test_cancel_step_without_pending_step_is_an_error(plant):

@@ -18,8 +18,9 @@ import pytest
 
 from fmu_support import fmu_exit_guard  # noqa: F401 (session fixture)
 from fmu_support import REAL, Instance3, build_kwargs, built3, example, has_example, tmpdir
-from native_support import (HOST_SCRIPT, RawCalls, check_state_bytes_rejected, check_sys_path_stable,
-                            need_compiler, run_fresh_processes, slave_class, stock_build, unzip)
+from native_support import (HOST_SCRIPT, RawCalls, check_state_bytes_rejected,
+                            check_sys_path_stable, need_compiler, run_fresh_processes,
+                            slave_class, stock_build, unzip)
 
 pytest.importorskip("pythonfmu3", reason="pythonfmu3 not installable here (extra 'hosts')")
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="x86_64-linux only")
