@@ -2,7 +2,7 @@
 # By-hand check of issue 8 (too slow for CI, ~5-10 min): valgrind memcheck on an fmpy host
 # script (FMU2Slave loop of the csl2024 plant + controller with the native binary, free,
 # remove the unzip folders, exit). Prints the ERROR SUMMARY and the invalid reads/writes
-# whose stack passes through the native binary (fmi2_cs.c); there should be none.
+# whose stack passes through the native binary (fmi2_cs.c, sbc_native.c); there should be none.
 # Uses of uninitialised values are counted too (valgrind flags digits of ints that CPython
 # 3.11's PyLong_FromString made as uninitialised; VALGRIND_FLAGS=--track-origins=yes shows it).
 # Measured 2026-12-15 (valgrind 3.19, CPython 3.11.7, PYTHONMALLOC=malloc, 5 min): exit 0;
@@ -38,7 +38,8 @@ python - "$LOG" <<'PY'
 import re, sys
 blocks = re.split(r"\n==\d+== \n", open(sys.argv[1]).read())
 def ours(b):
-    return "fmi2_cs.c" in b or re.search(r"\(in [^)]*/binaries/linux64/", b) is not None
+    return ("fmi2_cs.c" in b or "sbc_native.c" in b
+            or re.search(r"\(in [^)]*/binaries/linux64/", b) is not None)
 kinds = {"invalid read/write/free": r"Invalid (read|write|free)|Mismatched free",
          "uninitialised value use": r"Use of uninitialised|Conditional jump"}
 for kind, pat in kinds.items():
