@@ -244,6 +244,9 @@ class _Base3(Fmi3SlaveBase):
 
     def to_xml(self, model_options=dict()):
         root = super().to_xml(model_options)
+        cs = root.find("CoSimulation")
+        if cs is not None:  # pythonfmu3 0.3.4 writes false; the binding takes any step > 0
+            cs.set("canHandleVariableCommunicationStepSize", "true")
         add_bounds(root, 3, self.b.bounds())
         return reproducible_xml(root, 3)
 

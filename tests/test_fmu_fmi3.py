@@ -206,3 +206,29 @@ def test_model_exchange_update_discrete_states_writes_its_flags():
         fmu.freeInstance()
     finally:
         shutil.rmtree(unzip, ignore_errors=True)
+
+
+def test_fmi3_cs_fmus_declare_and_take_variable_steps():
+    """pythonfmu3 writes canHandleVariableCommunicationStepSize="false"; the binding takes
+    any step > 0, so the FMUs say true, and steps of varying length give the core plant's
+    numbers."""
+    from fmpy import read_model_description
+
+    from sbcontrol_core.examples import resolve_parameters
+    ex = example("csl2024")
+    paths = built3("csl2024", 30)
+    for kind in ("plant_cs", "controller_cs"):
+        md = read_model_description(str(paths[kind]))
+        assert md.coSimulation.canHandleVariableCommunicationStepSize, kind
+    core = ex.make_plant(resolve_parameters(ex))
+    p = Instance3(paths["plant_cs"], "p3")
+    try:
+        t = 0.0
+        for h in (3.7e-4, 1.63e-3, 1e-3, 2.9e-3):
+            p.set("u", [0.3])
+            p.fmu.doStep(t, h)
+            core.step([0.3], h)
+            t += h
+        np.testing.assert_allclose(p.get("x"), core.outputs(30).x.ravel(), rtol=0, atol=1e-12)
+    finally:
+        p.close()
