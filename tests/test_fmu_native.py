@@ -247,6 +247,24 @@ def test_fresh_fmpy_processes_exit_with_their_own_status(n):
     assert not bad, bad
 
 
+def test_terminate_at_interpreter_shutdown_is_a_warning_not_an_error():
+    """libcosim destroys an execution left alive at interpreter exit and calls
+    fmi2Terminate then: the slave's terminate() cannot run, but nothing is lost, so the
+    binary ends the instance with fmi2Warning and a reason (it said fmi2Error before)."""
+    if not _has_libcosim():
+        pytest.skip("libcosimpy not installed")
+    paths = native_fmus()
+    script = tmpdir() / "cosim_host.py"
+    script.write_text(HOST_SCRIPT)
+    r = subprocess.run([sys.executable, str(script), "2", str(paths["plant"]),
+                        str(paths["controller"]), "-", "1e-3", "cosim", "7"],
+                       capture_output=True, text=True, timeout=300)
+    out = r.stdout + r.stderr
+    assert r.returncode == 7, out[-2000:]
+    assert "status=error" not in out, out[-2000:]
+    assert out.count("fmi2Terminate: the Python interpreter is shutting down") == 2, out[-2000:]
+
+
 def _host_exe():
     from fmus.native import find_compiler
     exe = tmpdir() / "fmu_host"

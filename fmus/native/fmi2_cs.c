@@ -395,6 +395,16 @@ EXPORT fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
 
 EXPORT fmi2Status fmi2Terminate(fmi2Component c) {
     fmi2Status s;
+    Instance *J = as_instance(c);
+    if (J && !sbc_python_alive() && (J->phase & (PH_STEP_COMPLETE | PH_STEP_FAILED))) {
+        /* a Python host ending with live instances (libcosim destroys its execution at
+         * interpreter exit): the slave's terminate() cannot run, nothing is lost */
+        J->phase = PH_TERMINATED;
+        J->terminated = 1;
+        logf_(J, fmi2Warning, "fmi2Terminate: the Python interpreter is shutting down; "
+              "terminated without calling the slave's terminate()");
+        return fmi2Warning;
+    }
     BEGIN("fmi2Terminate", PH_STEP_COMPLETE | PH_STEP_FAILED);
     s = call0(I, "fmi2Terminate", N_TERMINATE);
     if (s <= fmi2Warning) {

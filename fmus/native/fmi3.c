@@ -424,6 +424,13 @@ EXPORT fmi3Status fmi3EnterEventMode(fmi3Instance c) {
 
 EXPORT fmi3Status fmi3Terminate(fmi3Instance c) {
     fmi3Status s;
+    Instance *J = as_instance(c);
+    if (J && !sbc_python_alive() && (J->phase & (P_STEP | P_EVENT | P_CONTINUOUS))) {
+        J->phase = P_TERMINATED;          /* as fmi2Terminate at interpreter shutdown */
+        logf_(J, fmi3Warning, "fmi3Terminate: the Python interpreter is shutting down; "
+              "terminated without calling the slave's terminate()");
+        return fmi3Warning;
+    }
     BEGIN("fmi3Terminate", P_STEP | P_EVENT | P_CONTINUOUS);
     s = (fmi3Status)sbc_call0(&I->s, "fmi3Terminate", names[N_TERMINATE]);
     if (s <= fmi3Warning) I->phase = P_TERMINATED;
