@@ -261,13 +261,7 @@ class FmuIO:
         """None, or a callable that copies u^(1..p)(t_k) from the controller to the plant."""
         if not p:
             return None
-        c_max = int(self.ctrl.md.coSimulation.maxOutputDerivativeOrder or 0)
-        if c_max < p or not self.plant.md.coSimulation.canInterpolateInputs:
-            raise SbcontrolError(
-                f"hold_order = {p} needs a controller FMU with maxOutputDerivativeOrder >= {p} "
-                f"(has {c_max}) and a plant FMU with canInterpolateInputs "
-                f"(has {self.plant.md.coSimulation.canInterpolateInputs}): rebuild the FMUs "
-                f"with the native binary (a C compiler; not SBCONTROL_STOCK_BINARY=1)")
+        check_derivative_capabilities(self.plant.md, self.ctrl.md, p)
         vr_c = [v for v in self.ctrl.vrs(u_names) for _ in range(p)]
         vr_p = [v for v in self.plant.vrs(u_names) for _ in range(p)]
         orders = list(range(1, p + 1)) * len(u_names)
@@ -302,6 +296,17 @@ class FmuIO:
         else:
             self.plant.call("doStep", currentCommunicationPoint=t, communicationStepSize=dt)
             self.ctrl.call("doStep", currentCommunicationPoint=t, communicationStepSize=dt)
+
+
+def check_derivative_capabilities(plant_md, ctrl_md, p):
+    """SbcontrolError unless the FMUs can pass an input polynomial of degree ``p``."""
+    c_max = int(ctrl_md.coSimulation.maxOutputDerivativeOrder or 0)
+    if c_max < p or not plant_md.coSimulation.canInterpolateInputs:
+        raise SbcontrolError(
+            f"hold_order = {p} needs a controller FMU with maxOutputDerivativeOrder >= {p} "
+            f"(has {c_max}) and a plant FMU with canInterpolateInputs "
+            f"(has {plant_md.coSimulation.canInterpolateInputs}): rebuild the FMUs with the "
+            f"native binary (a C compiler; not SBCONTROL_STOCK_BINARY=1)")
 
 
 def wiring(mds):
@@ -454,6 +459,11 @@ def run_fmu_closed_loop(example, t_end=None, dt=None, M=30, params=None, progres
     values = with_hold_span(example, resolve_parameters(example, params), params, dt)
     _check_fmu_parameters(example, values)
     paths = ensure_fmus(example, M, fmu_dir, module=module, extra_files=extra_files)
+    if values.get("hold_order", 0) and not example.fmu_roles:   # refuse before loading
+        from fmpy import read_model_description
+        check_derivative_capabilities(read_model_description(str(paths["plant"])),
+                                      read_model_description(str(paths["controller"])),
+                                      int(values["hold_order"]))
     if example.fmu_roles:
         roles, make_io = _roles(example), (lambda inst: WiredFmuIO(example, inst, M, fast))
     else:
