@@ -8,14 +8,11 @@ from __future__ import annotations
 
 import atexit
 import functools
-import os
 import shutil
-import sys
 import tempfile
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 TESTS = Path(__file__).resolve().parent
 ROOT = TESTS.parent
@@ -54,36 +51,6 @@ def built(name, M):
     """{role: path} of the FMUs of ``name`` at ``M`` (built once per session)."""
     from fmus.build import build_example
     return build_example(name, M, fmu_dir(name, M), **build_kwargs(name))
-
-
-_GUARD = []
-
-
-def install_exit_guard(session):
-    """After pytest has finished, leave the process with pytest's exit status via
-    os._exit.  Rarely (about 1 run in 8 here) a process that loaded pythonfmu 0.7.0
-    FMUs aborts during interpreter/library teardown ("corrupted double-linked list")
-    after every test passed; skipping that teardown keeps CI's verdict = pytest's."""
-    if _GUARD:
-        return
-    _GUARD.append(session)
-
-    def _leave():
-        status = getattr(session, "exitstatus", None)
-        if status is None:
-            return
-        shutil.rmtree(_TMP, ignore_errors=True)
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(int(status))
-
-    atexit.register(_leave)
-
-
-@pytest.fixture(scope="session", autouse=True)
-def fmu_exit_guard(request):
-    install_exit_guard(request.session)
-    yield
 
 
 def tmpdir():

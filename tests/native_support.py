@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from fmu_support import tmpdir
+from fmu_support import TESTS, tmpdir
 
 OK, WARNING, DISCARD, ERROR, FATAL = range(5)
 
@@ -38,6 +38,29 @@ def stock_build(name, M, out_dir, **kwargs):
             del os.environ["SBCONTROL_STOCK_BINARY"]
         else:
             os.environ["SBCONTROL_STOCK_BINARY"] = old
+
+
+def stock_numbers(code, **values):
+    """Run ``code`` in a fresh process with SBCONTROL_STOCK_BINARY=1 and return the dict
+    ``result`` of arrays it defines: the stock pythonfmu(3) binaries never load into the
+    test process, whose exit they could abort (their teardown is not under test: the
+    helper process leaves by os._exit once the result is saved).  ``values`` become
+    variables of the code (by repr)."""
+    import numpy as np
+    out = tmpdir() / "stock_result.npz"
+    script = "\n".join([
+        f"import sys; sys.path[:0] = [{str(TESTS)!r}, {str(TESTS.parent)!r}]",
+        "import os", "import numpy as np",
+        *(f"{k} = {v!r}" for k, v in values.items()),
+        code,
+        f"np.savez({str(out)!r}, **{{k: np.asarray(v) for k, v in result.items()}})",
+        "sys.stdout.flush(); sys.stderr.flush(); os._exit(0)"])
+    r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                       timeout=900, cwd=str(TESTS.parent),
+                       env={**os.environ, "SBCONTROL_STOCK_BINARY": "1"})
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-4000:]
+    with np.load(out) as z:
+        return {k: z[k] for k in z.files}
 
 
 def unzip(path):

@@ -12,7 +12,6 @@ from pathlib import Path
 
 import pytest
 
-from fmu_support import fmu_exit_guard  # noqa: F401 (session fixture)
 from fmu_support import REAL, built
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -8,7 +8,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fmu_support import fmu_exit_guard  # noqa: F401 (session fixture)
 from fmu_support import REAL, built, fmu_dir, has_example, tmpdir
 
 pytestmark = pytest.mark.skipif(not has_example(REAL), reason="csl2024 not written yet")

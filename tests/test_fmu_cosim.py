@@ -7,7 +7,6 @@ import zipfile
 import numpy as np
 import pytest
 
-from fmu_support import fmu_exit_guard  # noqa: F401 (session fixture)
 from fmu_support import REAL, built, build_kwargs, example, fmu_dir, has_example, tmpdir
 
 pytestmark = pytest.mark.skipif(not has_example(REAL), reason="csl2024 not written yet")

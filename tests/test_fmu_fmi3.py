@@ -4,7 +4,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fmu_support import fmu_exit_guard  # noqa: F401 (session fixture)
 from fmu_support import REAL, Instance3, built3, example, has_example
 
 pytest.importorskip("pythonfmu3", reason="pythonfmu3 not installable here (extra 'hosts')")

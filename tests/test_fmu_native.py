@@ -20,11 +20,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fmu_support import fmu_exit_guard  # noqa: F401 (session fixture)
 from fmu_support import REAL, TESTS, example, has_example, tmpdir
 from native_support import (HOST_SCRIPT, RawCalls, check_state_bytes_rejected,
                             check_sys_path_stable, need_compiler, run_fresh_processes,
-                            slave_class, stock_build, unzip)
+                            slave_class, stock_build, stock_numbers, unzip)
 
 pytestmark = [pytest.mark.skipif(not has_example(REAL), reason="csl2024 not written yet"),
               pytest.mark.skipif(not sys.platform.startswith("linux"), reason="linux64 only")]
@@ -195,9 +194,12 @@ def test_install_swaps_the_binary_and_keeps_everything_else():
 def test_simulate_fmu_gives_the_stock_binary_numbers():
     from fmpy import simulate_fmu
     dt = example(REAL).dt
-    runs = [simulate_fmu(str(p), stop_time=40 * dt, step_size=dt, output_interval=dt,
-                         start_values={"u": 0.25})
-            for p in (stock_fmus()["plant"], native_fmus()["plant"])]
+    run = ("from fmpy import simulate_fmu\n"
+           "result = {'r': simulate_fmu(plant, stop_time=40 * dt, step_size=dt, "
+           "output_interval=dt, start_values={'u': 0.25})}")
+    runs = [stock_numbers(run, plant=str(stock_fmus()["plant"]), dt=dt)["r"],
+            simulate_fmu(str(native_fmus()["plant"]), stop_time=40 * dt, step_size=dt,
+                         output_interval=dt, start_values={"u": 0.25})]
     assert runs[0].dtype.names == runs[1].dtype.names and len(runs[0]) == 41
     for name in runs[0].dtype.names:
         np.testing.assert_array_equal(runs[1][name], runs[0][name], err_msg=name)
@@ -205,21 +207,25 @@ def test_simulate_fmu_gives_the_stock_binary_numbers():
 
 
 @pytest.mark.parametrize("fast", [True, False])
-def test_closed_fmu_loop_gives_the_stock_binary_numbers(fast, monkeypatch):
+def test_closed_fmu_loop_gives_the_stock_binary_numbers(fast):
     from fmus.native import is_native
     from sbcontrol.cosim import run_fmu_closed_loop
     ex = example(REAL)
     native, stock = native_fmus(), stock_fmus()
-    res = [run_fmu_closed_loop(ex, t_end=30 * ex.dt, M=30, fmu_dir=native["plant"].parent,
-                               fast=fast)]
-    monkeypatch.setenv("SBCONTROL_STOCK_BINARY", "1")     # the stock folder stays fresh
-    res.insert(0, run_fmu_closed_loop(ex, t_end=30 * ex.dt, M=30,
-                                      fmu_dir=stock["plant"].parent, fast=fast))
+    res = run_fmu_closed_loop(ex, t_end=30 * ex.dt, M=30, fmu_dir=native["plant"].parent,
+                              fast=fast)
+    ref = stock_numbers(       # SBCONTROL_STOCK_BINARY=1 there: the stock folder is fresh
+        "from sbcontrol.cosim import run_fmu_closed_loop\n"
+        "from sbcontrol_core.examples import get_example\n"
+        "ex = get_example(name)\n"
+        "r = run_fmu_closed_loop(ex, t_end=30 * ex.dt, M=30, fmu_dir=d, fast=fast)\n"
+        "result = {'time': r.time, 'u': r.u, 'w': r.w}",
+        name=REAL, d=str(stock["plant"].parent), fast=fast)
     assert is_native(native["plant"]) and not is_native(stock["plant"])
-    np.testing.assert_array_equal(res[1].time, res[0].time)
-    np.testing.assert_array_equal(res[1].u, res[0].u)
-    np.testing.assert_array_equal(res[1].w, res[0].w)
-    assert np.all(np.isfinite(res[1].w)) and res[1].w.shape[0] == 31
+    np.testing.assert_array_equal(res.time, ref["time"])
+    np.testing.assert_array_equal(res.u, ref["u"])
+    np.testing.assert_array_equal(res.w, ref["w"])
+    assert np.all(np.isfinite(res.w)) and res.w.shape[0] == 31
 
 
 # -------------------------------------------------------------- fresh processes

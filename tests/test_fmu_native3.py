@@ -16,11 +16,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fmu_support import fmu_exit_guard  # noqa: F401 (session fixture)
 from fmu_support import REAL, Instance3, build_kwargs, built3, example, has_example, tmpdir
 from native_support import (HOST_SCRIPT, RawCalls, check_state_bytes_rejected,
                             check_sys_path_stable, need_compiler, run_fresh_processes,
-                            slave_class, stock_build, unzip)
+                            slave_class, stock_build, stock_numbers, unzip)
 
 pytest.importorskip("pythonfmu3", reason="pythonfmu3 not installable here (extra 'hosts')")
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="x86_64-linux only")
@@ -195,17 +194,23 @@ def _cs_loop(paths, K, ex):
 def test_cs_loop_gives_the_stock_binary_numbers(name, M):
     ex = example(name)
     native = _cs_loop(native3(name, M), 30, ex)
-    stock = _cs_loop(stock3(name, M), 30, ex)
+    stock = stock_numbers("from fmu_support import example\n"
+                          "from test_fmu_native3 import _cs_loop\n"
+                          "result = {'loop': _cs_loop(paths, 30, example(name))}",
+                          paths={k: str(v) for k, v in stock3(name, M).items()},
+                          name=name)["loop"]
     np.testing.assert_array_equal(native, stock)
     assert np.ptp(native[:, 0]) > 0 and np.all(np.isfinite(native))
 
 
 def test_me_simulate_gives_the_stock_binary_numbers():
     from fmpy import simulate_fmu
-    runs = [simulate_fmu(str(p["plant_me"]), stop_time=0.05, output_interval=0.01,
-                         start_values={"u": 0.4}, relative_tolerance=1e-8,
-                         output=["w", "x", "x_inf"])
-            for p in (stock3(), native3())]
+    kw = dict(stop_time=0.05, output_interval=0.01, start_values={"u": 0.4},
+              relative_tolerance=1e-8, output=["w", "x", "x_inf"])
+    stock = stock_numbers("from fmpy import simulate_fmu\n"
+                          "result = {'r': simulate_fmu(me, **kw)}",
+                          me=str(stock3()["plant_me"]), kw=kw)["r"]
+    runs = [stock, simulate_fmu(str(native3()["plant_me"]), **kw)]
     assert len(runs[0]) == len(runs[1]) == 6
     for n in ("w", "x", "x_inf"):
         np.testing.assert_array_equal(runs[1][n], runs[0][n], err_msg=n)

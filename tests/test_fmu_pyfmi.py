@@ -38,7 +38,6 @@ import pytest
 
 pyfmi = pytest.importorskip("pyfmi")
 
-from fmu_support import fmu_exit_guard  # noqa: E402,F401 (session fixture)
 from fmu_support import REAL, built, built3, example, has_example, tmpdir  # noqa: E402
 
 from pyfmi.fmi import FMUException  # noqa: E402

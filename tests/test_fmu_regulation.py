@@ -9,7 +9,6 @@ import zipfile
 import numpy as np
 import pytest
 
-from fmu_support import fmu_exit_guard  # noqa: F401 (session fixture)
 from fmu_support import Instance, built, example, fmu_dir, has_example, tmpdir
 
 NAME = "automatica2023-regulation"

@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fmu_support import fmu_exit_guard  # noqa: F401 (session fixture)
 from fmu_support import Instance3, build_kwargs, built, built3, example, fmu_dir
 
 
