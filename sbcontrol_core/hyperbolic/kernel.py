@@ -372,6 +372,17 @@ def _extrap(x, y, x0):
     return float((1 - t) * y[i0] + t * y[i1])
 
 
+def fine_tables(system, N, n_fine, what="kernel"):
+    """Checked grid size N and the uniform tables (z, lambda(z), A(z)) on ``n_fine``
+    points that the kernel solvers (2.10), (38) interpolate (contiguous arrays)."""
+    N = int(N)
+    if N < 4:
+        raise SbcontrolError(f"{what} grid N must be >= 4, got {N}")
+    zf = np.linspace(0.0, 1.0, n_fine)
+    return (N, zf, np.ascontiguousarray(system.speeds(zf)),
+            np.ascontiguousarray(system.coupling(zf)))
+
+
 def solve_kernel(system, N, tol=1e-13, max_iter=200):
     """Solve the kernel equations (2.10) for rows 1..n_- on an N x N triangular grid.
 
@@ -387,14 +398,9 @@ def solve_kernel(system, N, tol=1e-13, max_iter=200):
     -------
     BacksteppingKernel
     """
-    N = int(N)
-    if N < 4:
-        raise SbcontrolError(f"kernel grid N must be >= 4, got {N}")
+    N, zf, lamf, Af = fine_tables(system, N, _FINE)
     s = system
     n, nm = s.n, s.n_minus
-    zf = np.linspace(0.0, 1.0, _FINE)
-    lamf = s.speeds(zf)
-    Af = s.coupling(zf)
     Bf = Af / lamf[:, None, :]                       # B_kj = a_kj / lambda_k
     Gdf = np.zeros((nm, n, _FINE))                   # diagonal data (2.10b) in G = K lambda_j
     Kc = np.zeros((nm, n))

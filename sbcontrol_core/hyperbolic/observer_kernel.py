@@ -29,7 +29,7 @@ from numba import njit
 
 
 from ..base import SbcontrolError
-from .kernel import _herm, _lin, _phi as _phi_, _psi as _psi_, load_or_solve
+from .kernel import _herm, _lin, _phi as _phi_, _psi as _psi_, fine_tables, load_or_solve
 
 __all__ = ["ObserverKernel", "solve_observer_kernel", "load_or_solve_observer_kernel"]
 
@@ -247,14 +247,9 @@ class ObserverKernel:
 
 def solve_observer_kernel(system, N=50, tol=1e-12, max_iter=100):
     """Solve (38) by Picard iteration on an N x N triangular grid (cost ~ N^3 per sweep)."""
-    N = int(N)
-    if N < 4:
-        raise SbcontrolError(f"observer kernel grid N must be >= 4, got {N}")
+    N, zf, lamf, Af = fine_tables(system, N, _FINE, "observer kernel")
     s = system
     n, nm = s.n, s.n_minus
-    zf = np.linspace(0.0, 1.0, _FINE)
-    lamf = np.ascontiguousarray(s.speeds(zf))
-    Af = np.ascontiguousarray(s.coupling(zf))
     diag_c = np.zeros((n, n, _FINE))
     Kart = np.zeros((n, n))
     for i in range(n):
