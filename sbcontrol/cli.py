@@ -3,6 +3,7 @@
     sbcontrol list                      the examples
     sbcontrol show EXAMPLE              its parameters (defaults, bounds, units, which FMU reads them)
     sbcontrol run EXAMPLE --out DIR     result.csv, summary.json, closed_loop.png in DIR
+    sbcontrol sweep EXAMPLE --out DIR   many runs (grids, model error): sweep.csv, sweep.png
 
 Exit status: 0 success; 2 bad input (nothing simulated); 3 the loop diverged or stopped
 mid-run (the rows computed so far are written); 1 an unexpected error.
@@ -31,7 +32,10 @@ M_MAX = 1000
 MAX_RECORDED_VALUES = 100_000_000
 
 _SYNOPSIS = ("sbcontrol run EXAMPLE --out DIR [--t-end T] [--dt DT] [--M M] "
-             "[--set NAME=VALUE ...] [--fmu [--fmu-dir DIR]] [--no-plot]\n"
+             "[--set NAME=VALUE ...] [--plant-set NAME=VALUE ...] [--fmu [--fmu-dir DIR]] "
+             "[--no-plot]\n"
+             "       sbcontrol sweep EXAMPLE --out DIR [--grid NAME=START:STOP:COUNT ...] "
+             "[--plant-grid ...] [--plant-random NAME=REL ... --samples N --seed S] ...\n"
              "       sbcontrol show EXAMPLE\n"
              "       sbcontrol list")
 
@@ -81,7 +85,8 @@ def build_parser():
     parser = argparse.ArgumentParser(
         prog="sbcontrol", usage=_SYNOPSIS, description=doc[0], epilog=doc[-1].strip(),
         formatter_class=argparse.RawDescriptionHelpFormatter)
-    sub = parser.add_subparsers(dest="command", required=True, metavar="{run,show,list}")
+    sub = parser.add_subparsers(dest="command", required=True,
+                                metavar="{run,sweep,show,list}")
     run = sub.add_parser(
         "run", help="run the closed loop of an example", usage=_SYNOPSIS.split("\n")[0],
         description="Close the sampled loop (zero-order hold) of EXAMPLE and write "
@@ -104,6 +109,10 @@ def build_parser():
     run.add_argument("--set", action="append", metavar="NAME=VALUE",
                      help="override an example parameter, repeatable; vectors "
                           "comma-separated (w0=1,-1); see 'sbcontrol show EXAMPLE'")
+    run.add_argument("--plant-set", action="append", metavar="NAME=VALUE",
+                     help="override a physical parameter for the plant only (model error: "
+                          "the controller keeps its value), repeatable; 'sbcontrol show "
+                          "EXAMPLE' lists which parameters are physical")
     run.add_argument("--fmu", action="store_true",
                      help="close the loop through the plant and controller FMUs (fmpy); "
                           "builds them first if missing or stale")
@@ -114,6 +123,7 @@ def build_parser():
     run.add_argument("--no-plot", action="store_true",
                      help="skip closed_loop.png (an older run's outputs in DIR are "
                           "removed before every run)")
+    _add_sweep_parser(sub, names)
     show = sub.add_parser("show", help="an example's parameters, defaults and bounds",
                           description="Print an example's run defaults and its parameters: "
                                       "default, bounds, unit, which FMU reads each.")
@@ -123,14 +133,58 @@ def build_parser():
     return parser
 
 
-def _parse_set(items, example):
+def _add_sweep_parser(sub, names):
+    """The ``sweep`` subcommand (its work is in :mod:`sbcontrol.sweep`)."""
+    sw = sub.add_parser(
+        "sweep", help="many closed-loop runs over grids and random model errors",
+        description="Run the closed loop of EXAMPLE for every point of the grids (their "
+                    "Cartesian product) times every random sample, in worker processes "
+                    "or on a Dask cluster; write DIR/sweep.csv (one row per run), "
+                    "DIR/sweep.json and DIR/sweep.png. Rerunning the same command "
+                    "resumes: runs already in DIR/sweep.csv are skipped. See docs/sweeps.md.")
+    sw.add_argument("example", metavar="EXAMPLE", choices=names,
+                    help=f"one of {', '.join(names)}")
+    sw.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    sw.add_argument("--grid", action="append", metavar="NAME=START:STOP:COUNT",
+                    help="COUNT equally spaced values of a parameter for plant and "
+                         "controller alike (START:STOP:COUNT, or a list v1,v2,...), repeatable")
+    sw.add_argument("--plant-grid", action="append", metavar="NAME=START:STOP:COUNT",
+                    help="as --grid, for a physical parameter of the plant only (model error)")
+    sw.add_argument("--plant-random", action="append", metavar="NAME=REL",
+                    help="plant only: the controller's value times 1 + U(-REL, REL), a new "
+                         "draw per sample (--samples, --seed), repeatable")
+    sw.add_argument("--samples", type=int, default=None, metavar="N",
+                    help="random samples per grid point (needs --plant-random; default 10)")
+    sw.add_argument("--seed", type=int, default=0, metavar="S",
+                    help="seed of the random samples (default 0)")
+    sw.add_argument("--t-end", type=float, default=None, metavar="T", help="as for run")
+    sw.add_argument("--dt", type=float, default=None, metavar="DT", help="as for run")
+    sw.add_argument("--M", type=int, default=None, metavar="M", help="as for run")
+    sw.add_argument("--set", action="append", metavar="NAME=VALUE",
+                    help="fixed parameter override of every run, as for run")
+    sw.add_argument("--plant-set", action="append", metavar="NAME=VALUE",
+                    help="fixed plant-only override of every run, as for run")
+    sw.add_argument("--fmu", action="store_true", help="every run through the FMUs")
+    sw.add_argument("--fmu-dir", metavar="DIR", default=None, help="as for run")
+    sw.add_argument("--workers", type=int, default=None, metavar="N",
+                    help=f"local worker processes (default: the core count, "
+                         f"{os.cpu_count()} here)")
+    sw.add_argument("--scheduler", metavar="ADDRESS", default=None,
+                    help="send the runs to this Dask distributed scheduler (e.g. "
+                         "tcp://host:8786; needs pip install \".[cluster]\") instead")
+    sw.add_argument("--keep-runs", action="store_true",
+                    help="keep each run's result.csv and summary.json in DIR/runs/NNNN/")
+    sw.add_argument("--no-plot", action="store_true", help="skip sweep.png")
+
+
+def _parse_set(items, example, option="--set"):
     """``--set NAME=VALUE`` items -> {name: float or list}; SbcontrolError on bad items."""
     params = {}
     for item in items or ():
         name, sep, value = item.partition("=")
         name = name.strip()
         if not sep or not name:
-            raise SbcontrolError(f"--set expects NAME=VALUE, got {item!r}")
+            raise SbcontrolError(f"{option} expects NAME=VALUE, got {item!r}")
         par = example.parameter(name)          # unknown name: lists the known ones
         parts = value.split(",")
         if not all(_is_number(v) for v in parts):
@@ -141,7 +195,7 @@ def _parse_set(items, example):
             what = "a number" if not par.size else f"{par.size} comma-separated numbers"
             if choices:
                 what += f" or one of {list(choices)}"
-            raise SbcontrolError(f"--set {name}: {value!r} is not {what}")
+            raise SbcontrolError(f"{option} {name}: {value!r} is not {what}")
         nums = [float(v) for v in parts]
         params[name] = par.validate(nums if len(nums) > 1 else nums[0])
     return params
@@ -223,8 +277,10 @@ def _show(example):
              f"{example.M} (controller samples at z = j/M)",
              f"extra result columns: {', '.join(example.diagnostic_names)}",
              "parameters (sbcontrol run --set NAME=VALUE; FMU parameters of the FMU that "
-             "reads them, vectors as NAME[1..n]):"]
-    rows = [("name", "default", "range", "unit", "read by", "description")]
+             "reads them, vectors as NAME[1..n]); model: 'physical' may differ between "
+             "plant and controller (--plant-set), 'plant' / 'controller' only the one reads "
+             "it, 'shared' both read it and must agree:"]
+    rows = [("name", "default", "range", "unit", "model", "read by", "description")]
     readers = {"plant": "plant FMU", "controller": "controller FMU", "both": "both FMUs"}
     for p in example.parameters:
         default = ",".join(f"{v:g}" for v in p.default) if p.size else f"{p.default:g}"
@@ -246,11 +302,14 @@ def _show(example):
             roles += [r.name for r in example.fmu_roles if p.name in r.parameter_names(example)]
             reader = (", ".join(f"{r} FMU" for r in roles) if roles else
                       "in-process only")
+        model = "physical" if p.physical else {"plant": "plant", "controller": "controller",
+                                                "in-process": "controller"}.get(p.target,
+                                                                                "shared")
         rows.append((p.name + (f"[{p.size}]" if p.size else ""), default, rng, p.unit,
-                     reader, p.description))
-    widths = [max(len(r[i]) for r in rows) for i in range(5)]
+                     model, reader, p.description))
+    widths = [max(len(r[i]) for r in rows) for i in range(6)]
     for r in rows:
-        lines.append("  " + "  ".join(c.ljust(w) for c, w in zip(r, widths)) + "  " + r[5])
+        lines.append("  " + "  ".join(c.ljust(w) for c, w in zip(r, widths)) + "  " + r[6])
     print("\n".join(lines))
 
 
@@ -279,9 +338,12 @@ def _summary_line(info, out):
 
 def _run(args):
     from .results import write_results
+    from sbcontrol_core.examples import plant_parameters
     example = get_example(args.example)
     params = _parse_set(args.set, example)
+    plant_params = _parse_set(args.plant_set, example, "--plant-set")
     values = resolve_parameters(example, params)
+    plant_parameters(example, values, plant_params)      # rejects a non-physical name
     M = args.M if args.M is not None else example.M
     t_end = example.t_end if args.t_end is None else args.t_end
     dt = example.dt if args.dt is None else args.dt
@@ -301,15 +363,18 @@ def _run(args):
                 print(f"sbcontrol: building the {example.name} FMUs for M = {M} into "
                       f"{folder} (once; takes a while) ...", file=sys.stderr, flush=True)
             result = run_fmu_closed_loop(example, t_end=t_end, dt=dt, M=M, params=params,
-                                         progress=progress_bar, fmu_dir=folder)
+                                         progress=progress_bar, fmu_dir=folder,
+                                         plant_params=plant_params)
         else:
             from sbcontrol_core.loop import run_closed_loop
             result = run_closed_loop(example, t_end=t_end, dt=dt, M=M, params=params,
-                                     progress=progress_bar)
+                                     progress=progress_bar, plant_params=plant_params)
     except ClosedLoopAborted as exc:
         if not exc.settings:                 # the FMU loop does not fill them in
             exc.settings = {"t_end": float(t_end), "dt": float(dt), "M": int(M),
-                            "params": values, "mode": "fmu" if args.fmu else "in-process"}
+                            "params": values,
+                            "plant_params": plant_parameters(example, values, plant_params),
+                            "mode": "fmu" if args.fmu else "in-process"}
         result, stopped = exc.result, str(exc)
         if result.time.size == 0:
             print(f"sbcontrol: {stopped}; nothing to write", file=sys.stderr)
@@ -336,6 +401,9 @@ def main(argv=None):
         if args.command == "show":
             _show(get_example(args.example))
             return EXIT_OK
+        if args.command == "sweep":
+            from .sweep import sweep_command
+            return sweep_command(args)
         return _run(args)
     except SbcontrolError as exc:
         print(f"sbcontrol: error: {exc}", file=sys.stderr)

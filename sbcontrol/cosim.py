@@ -37,7 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from sbcontrol_core.base import PlantOutputs, SbcontrolError
-from sbcontrol_core.examples import resolve_parameters
+from sbcontrol_core.examples import plant_parameters, resolve_parameters
 from sbcontrol_core.loop import Recorder, run_master, sample_count, with_hold_span
 
 __all__ = ["run_fmu_closed_loop", "ensure_fmus", "FmuInstance", "FmuIO", "WiredFmuIO",
@@ -446,18 +446,22 @@ def _roles(example):
 
 
 def run_fmu_closed_loop(example, t_end=None, dt=None, M=30, params=None, progress=None,
-                        fmu_dir=None, fast=True, module=None, extra_files=()):
+                        fmu_dir=None, fast=True, module=None, extra_files=(),
+                        plant_params=None):
     """Sampled closed loop of ``example`` through its FMUs (see module docstring).
 
     Same signature and result as :func:`sbcontrol_core.loop.run_closed_loop`
     (``settings["mode"] == "fmu"``); FMUs are taken from ``fmu_dir`` (default
-    ``fmus/build/M<M>``) and built first if missing or stale.
+    ``fmus/build/M<M>``) and built first if missing or stale.  ``plant_params``: the
+    plant FMU's own values of physical parameters (the other FMUs get ``params``).
     """
     t_end = example.t_end if t_end is None else t_end
     dt = example.dt if dt is None else dt
     K = sample_count(t_end, dt)
     values = with_hold_span(example, resolve_parameters(example, params), params, dt)
+    plant_values = plant_parameters(example, values, plant_params)
     _check_fmu_parameters(example, values)
+    _check_fmu_parameters(example, plant_values)
     paths = ensure_fmus(example, M, fmu_dir, module=module, extra_files=extra_files)
     if values.get("hold_order", 0) and not example.fmu_roles:   # refuse before loading
         from fmpy import read_model_description
@@ -475,7 +479,8 @@ def run_fmu_closed_loop(example, t_end=None, dt=None, M=30, params=None, progres
         for role in roles:
             inst[role] = FmuInstance(paths[role], role)
         for role, i in inst.items():
-            i.initialize(parameter_assignments(example, values, role))
+            i.initialize(parameter_assignments(
+                example, plant_values if role == "plant" else values, role))
         rec = run_master(make_io(inst), Recorder(example, values, K, dt, progress,
                                                  label=f"{example.name} (FMU)"), dt)
     except SbcontrolError:
@@ -486,7 +491,7 @@ def run_fmu_closed_loop(example, t_end=None, dt=None, M=30, params=None, progres
         for i in inst.values():
             i.close()
     return rec.result({"t_end": float(t_end), "dt": float(dt), "M": int(M), "params": values,
-                       "mode": "fmu", "fmus": {r: str(p) for r, p in paths.items()},
+                       "plant_params": plant_values, "mode": "fmu", "fmus": {r: str(p) for r, p in paths.items()},
                        "marshalling": "fast" if fast else "fmpy"})
 
 

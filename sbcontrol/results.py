@@ -201,15 +201,19 @@ def _diag_panel(names):
 
 
 def changed_parameters(result, example=None):
-    """["name=value", ...] of the parameters that differ from the example's defaults."""
+    """["name=value", ...] of the parameters that differ from the example's defaults, then
+    ["plant.name=value", ...] of the plant's values that differ from the controller's."""
     example = example or _example(result)
     params = result.settings.get("params")
     if example is None or not params:
         return []
     from sbcontrol_core.examples import resolve_parameters
     defaults = resolve_parameters(example)
-    return [f"{k}={','.join(f'{x:g}' for x in np.atleast_1d(v))}"
-            for k, v in params.items() if k in defaults and v != defaults[k]]
+    plant = result.settings.get("plant_params") or {}
+    text = lambda v: ",".join(f"{x:g}" for x in np.atleast_1d(v))  # noqa: E731
+    return ([f"{k}={text(v)}" for k, v in params.items() if k in defaults and v != defaults[k]]
+            + [f"plant.{k}={text(v)}" for k, v in plant.items()
+               if k in params and v != params[k]])
 
 
 def _title(result, example):

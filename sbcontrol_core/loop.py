@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .base import PlantOutputs, SbcontrolError, check_positive
-from .examples import resolve_parameters
+from .examples import plant_parameters, resolve_parameters
 
 __all__ = ["ClosedLoopResult", "ClosedLoopAborted", "Recorder", "CoreIO", "run_master",
            "run_closed_loop", "sample_count", "with_hold_span"]
@@ -227,7 +227,8 @@ def with_hold_span(example, values, overrides, dt):
     return dict(values, hold_dt=float(dt))
 
 
-def run_closed_loop(example, t_end=None, dt=None, M=30, params=None, progress=None):
+def run_closed_loop(example, t_end=None, dt=None, M=30, params=None, progress=None,
+                    plant_params=None):
     """Run the sampled closed loop of ``example`` in-process.
 
     Parameters
@@ -242,6 +243,11 @@ def run_closed_loop(example, t_end=None, dt=None, M=30, params=None, progress=No
     progress : callable, optional
         ``progress(total, label)`` returns a bar with ``update(n)`` and ``close()``
         (the command line passes a tqdm factory; the core imports no UI library).
+    plant_params : dict, optional
+        Overrides of physical (or plant-only) parameters for the plant alone: the
+        controller and the diagnostics keep ``params`` (model error, see
+        :func:`~sbcontrol_core.examples.plant_parameters`); ``settings["plant_params"]``
+        records the plant's values.
 
     Raises
     ------
@@ -253,9 +259,10 @@ def run_closed_loop(example, t_end=None, dt=None, M=30, params=None, progress=No
     dt = example.dt if dt is None else dt
     K = sample_count(t_end, dt)
     values = with_hold_span(example, resolve_parameters(example, params), params, dt)
+    plant_values = plant_parameters(example, values, plant_params)
     settings = {"t_end": float(t_end), "dt": float(dt), "M": int(M), "params": values,
-                "mode": "in-process"}
-    io = CoreIO(example.make_plant(values), example.make_controller(values, M), M, dt)
+                "plant_params": plant_values, "mode": "in-process"}
+    io = CoreIO(example.make_plant(plant_values), example.make_controller(values, M), M, dt)
     try:
         rec = run_master(io, Recorder(example, values, K, dt, progress), dt)
     except ClosedLoopAborted as exc:

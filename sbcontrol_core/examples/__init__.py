@@ -23,7 +23,7 @@ import numpy as np
 from ..base import SbcontrolError
 
 __all__ = ["Parameter", "Port", "FmuRole", "Example", "register", "get_example", "example_names",
-           "resolve_parameters"]
+           "resolve_parameters", "plant_parameters"]
 
 
 @dataclass(frozen=True)
@@ -36,6 +36,10 @@ class Parameter:
     A vector parameter of size s becomes the FMU parameters ``name[1..s]``.
     ``choices`` names the values 0, 1, .. of an integer parameter (an enumeration): the
     name is accepted wherever the number is (e.g. ``--set feedback=state``).
+    ``physical``: a property of the plant's physics (e.g. a reaction coefficient) that the
+    controller's model merely assumes, so the plant's value may differ from the controller's
+    (model error, :func:`plant_parameters`); parameters read by the plant only
+    (``target="plant"``) may always differ.
     """
 
     name: str
@@ -47,6 +51,12 @@ class Parameter:
     upper: float = np.inf
     integer: bool = False
     choices: tuple = ()
+    physical: bool = False
+
+    @property
+    def may_differ(self):
+        """True when the plant's value may differ from the controller's (see ``physical``)."""
+        return self.physical or self.target == "plant"
 
     @property
     def size(self):
@@ -239,6 +249,26 @@ def resolve_parameters(example: Example, overrides: Mapping[str, Any] | None = N
     for name, value in (overrides or {}).items():
         params[name] = example.parameter(name).validate(value)
     return params
+
+
+def plant_parameters(example: Example, values: Mapping[str, Any],
+                     plant_overrides: Mapping[str, Any] | None = None) -> dict:
+    """The plant's parameter values: the controller's ``values`` with ``plant_overrides``
+    (physical or plant-only parameters, :attr:`Parameter.may_differ`) replaced, validated.
+
+    Raises SbcontrolError for a parameter the plant cannot have on its own.
+    """
+    out = dict(values)
+    for name, value in (plant_overrides or {}).items():
+        par = example.parameter(name)
+        if not par.may_differ:
+            own = [p.name for p in example.parameters if p.may_differ]
+            raise SbcontrolError(
+                f"parameter {name} of {example.name} is not physical (read by "
+                f"{'the controller' if par.target == 'controller' else par.target}): the plant "
+                f"cannot have its own value; physical or plant-only: {own}")
+        out[name] = par.validate(value)
+    return out
 
 
 _REGISTRY: dict[str, Example] = {}

@@ -27,7 +27,8 @@ def parabolic_example(name, description, f, make_kappa, boundary0, actuation="di
     adds the diagnostics ``w_ref[i]`` and ``e_w`` = |w - w_ref| to ``varpi``.
     """
     params = (
-        Parameter("r", r, "reaction coefficient of x_t = x_zz + r x", "1/s", "both"),
+        Parameter("r", r, "reaction coefficient of x_t = x_zz + r x", "1/s", "both",
+                  physical=True),
         *(Parameter(g, v, f"ODE controller gain {g}", "1", "controller") for g, v in gains),
         Parameter("w0", tuple(w0), "initial ODE state w(0)", "1", "plant"),
         Parameter("n_fit", 12, "number of fitted flat coordinates", "1", "controller",
@@ -106,7 +107,8 @@ def rd_example(name, description, boundary0, r, x0, reference=None, t_end=5.0, d
     (u = ∫_0^1 k(1, ζ) x dζ).  Default diagnostics: y, y_ref and e_y = y - y_r (tracking).
     """
     params = [
-        Parameter("r", r, "reaction coefficient of x_t = x_zz + r x", "1/s", "both"),
+        Parameter("r", r, "reaction coefficient of x_t = x_zz + r x", "1/s", "both",
+                  physical=True),
         Parameter("n_fit", 12, "number of fitted flat coordinates", "1", "controller",
                   1, 30, integer=True),
         Parameter("N_plant", N_plant, "Chebyshev degree of the plant simulator", "1", "plant",
