@@ -468,7 +468,8 @@ def _write_parquet(csv_path):
 def plot_sweep(rows, columns, error_label, path):
     """sweep.png: final (and peak) error against one swept column, a heat map of the
     final error over two grid columns; runs that are not ok are shaded red (the stable
-    region is what stays white/coloured)."""
+    region is what stays white/coloured).  Returns {"path", "kind", "shaded": runs
+    shaded} (None without rows or swept columns)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -503,6 +504,7 @@ def plot_sweep(rows, columns, error_label, path):
             ax.legend(loc="upper right", fontsize=8)
         ax.set_xlabel(columns[0])
         ax.set_ylabel(columns[1])
+        info = {"kind": "heat map", "shaded": int(bad.sum())}
     else:                                         # error against the first column
         x = xs[columns[0]]
         order = np.argsort(x, kind="stable")
@@ -522,10 +524,11 @@ def plot_sweep(rows, columns, error_label, path):
                                     if len(columns) > 1 else ""))
         ax.set_ylabel(f"|{error_label}|")
         ax.legend(fontsize=8)
+        info = {"kind": f"error against {columns[0]}", "shaded": int((~o).sum())}
     ax.set_title(f"sweep: {title}", fontsize=10)
     fig.savefig(path, dpi=110)
     plt.close(fig)
-    return path
+    return dict(info, path=path)
 
 
 # -------------------------------------------------------------------------- command
@@ -633,7 +636,7 @@ def run_sweep(example, out, axes=(), samples=0, seed=0, params=None, plant_param
     parquet = _write_parquet(table.path)
     figure = None
     if plot:
-        figure = plot_sweep(ordered, columns, label, out / "sweep.png")
+        figure = (plot_sweep(ordered, columns, label, out / "sweep.png") or {}).get("path")
     counts = {s: sum(r["status"] == s for r in ordered)
               for s in ("ok", "diverged", "rejected", "error")}
     meta.update({"engine": engine.name, "ran": len(todo), "skipped": len(tasks) - len(todo),
