@@ -171,3 +171,21 @@ def test_dask_engine_equals_the_local_engine(tmp_path):
         assert dask["engine"].startswith("Dask scheduler")
     assert dask["ran"] == 3
     assert _without_wall(dask["rows"]) == _without_wall(local["rows"])
+
+
+def test_fmu_sweep_equals_the_in_process_sweep(tmp_path):
+    """--fmu: the FMUs are built once (before the runs) and every run agrees with the
+    in-process one; the plant FMU gets the plant's own r."""
+    from fmu_support import REAL, built, fmu_dir
+    built(REAL, 30)
+    args = ["sweep", EX, "--plant-grid", "r=18,22", "--t-end", "0.05", "--workers", "2",
+            "--no-plot"]
+    assert main(args + ["--out", str(tmp_path / "a")]) == 0
+    assert main(args + ["--fmu", "--fmu-dir", str(fmu_dir(REAL, 30)),
+                        "--out", str(tmp_path / "b")]) == 0
+    a, b = _rows(tmp_path / "a"), _rows(tmp_path / "b")
+    assert [r["status"] for r in b] == ["ok", "ok"] and a[0]["final_error"] != a[1]["final_error"]
+    for ra, rb in zip(a, b):
+        for col in ("final_error", "peak_error", "final_x_inf", "max_abs_u"):
+            assert abs(ra[col] - rb[col]) <= 1e-9, (col, ra, rb)
+    assert json.loads((tmp_path / "b" / "sweep.json").read_text())["plan"]["mode"] == "fmu"

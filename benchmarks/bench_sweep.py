@@ -1,0 +1,52 @@
+"""Wall time of a 20-run sweep on 2 local worker processes against 1 (serial), side by side.
+
+    PYTHONPATH=$PWD python benchmarks/bench_sweep.py [--runs 20] [--t-end 1] [--workers 2]
+
+The sweep is csl2024's plant-only reaction coefficient r = 15..25 (model error), each run
+of --t-end seconds.  Both sweeps go through :func:`sbcontrol.sweep.run_sweep` with the same
+plan (pool start, per-run overhead and the table included), serial first, then parallel,
+then serial again (the machine's load drifts); the ratio uses the faster serial time.  The
+two tables must agree (apart from wall times).  Target on a 2-core machine: ratio <= 0.6.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+import time
+
+from sbcontrol import sweep
+from sbcontrol_core.examples import get_example
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--runs", type=int, default=20)
+    ap.add_argument("--t-end", type=float, default=1.0)
+    ap.add_argument("--workers", type=int, default=2)
+    a = ap.parse_args()
+    ex = get_example("csl2024")
+    axes = [sweep.parse_axis(f"r=15:25:{a.runs}", "--plant-grid", ex)]
+    kw = dict(axes=axes, t_end=a.t_end, progress=False, plot=False)
+    sweep._warm_up({"example": ex.name, "params": {}, "plant_params": {}, "dt": ex.dt,
+                    "M": ex.M})               # compile once, outside both timings
+    times, tables = {}, {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for label, workers in (("serial", 1), ("parallel", a.workers), ("serial again", 1)):
+            t0 = time.perf_counter()
+            info = sweep.run_sweep(ex, os.path.join(tmp, label.replace(" ", "_")),
+                                   engine=sweep.LocalEngine(workers), **kw)
+            times[label] = time.perf_counter() - t0
+            tables[label] = [{k: v for k, v in r.items() if k != "wall_time_s"}
+                             for r in info["rows"]]
+            print(f"{label:13s} {workers} worker(s): {times[label]:7.2f} s for {a.runs} runs "
+                  f"({info['counts']})", flush=True)
+    assert tables["serial"] == tables["parallel"] == tables["serial again"], "tables differ"
+    serial = min(times["serial"], times["serial again"])
+    print(f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, {os.cpu_count()} cores, "
+          f"load average {os.getloadavg()[0]:.2f}: parallel / serial = "
+          f"{times['parallel'] / serial:.2f} (target <= 0.6)")
+
+
+if __name__ == "__main__":
+    main()
