@@ -96,3 +96,25 @@ def test_plant_fmu_gets_its_own_values_and_the_controller_fmu_the_nominal_ones()
     ctrl = dict((n, v) for n, v, _ in parameter_assignments(ex, res.settings["params"],
                                                             "controller"))
     assert plant["r"] == 25.0 and ctrl["r"] == 20.0
+
+
+def test_hyperbolic_plant_has_its_own_transport_speeds():
+    """automatica2023: lambda_factor scales the plant's speeds, so its travel times
+    phi_k(1) = int_0^1 dz / lambda_k(z) (2.4) shrink by the factor; the controller and its
+    kernel keep the nominal system (it does not read lambda_factor)."""
+    from sbcontrol_core.examples import automatica2023 as hyp
+    ex = hyp.EXAMPLE
+    assert ex.parameter("lambda_factor").physical
+    assert "lambda_factor" not in [n for n, _, _ in _assignments(ex, "controller")]
+    nominal = hyp.make_plant({}).system
+    assert nominal is hyp.system()
+    faster = hyp.make_plant({"lambda_factor": 1.25}).system
+    np.testing.assert_allclose(faster.phi1, nominal.phi1 / 1.25, rtol=1e-12)
+    np.testing.assert_allclose(faster.Delta_minus, np.array(hyp.DELTA_MINUS_PAPER) / 1.25,
+                               rtol=2e-4)
+    assert hyp.make_plant({"lambda_factor": 1.25}).system is faster      # built once
+
+
+def _assignments(ex, role):
+    from sbcontrol.cosim import parameter_assignments
+    return parameter_assignments(ex, resolve_parameters(ex), role)

@@ -17,6 +17,7 @@ import numpy as np
 from ..hyperbolic.controller import SolutionBasedController
 from ..hyperbolic.kernel import load_or_solve_kernel
 from ..hyperbolic.plant import HyperbolicPlant
+from ..hyperbolic.system import HyperbolicSystem
 from . import Example, Parameter
 
 __all__ = ["hyperbolic_example", "kernel_path"]
@@ -60,6 +61,9 @@ def hyperbolic_example(name: str, description: str, system: Callable, kappa: Cal
         Parameter("w0", tuple(w0), "initial ODE state w(0)", target="plant"),
         *((Parameter("x0_amplitude", x0_amplitude, "amplitude of the initial PDE profile",
                      target="plant"),) if x0_amplitude is not None else ()),
+        Parameter("lambda_factor", 1.0, "the plant's transport speeds are lambda_factor * "
+                  "Lambda(z) (model error: the controller assumes 1)", target="plant",
+                  lower=0.1, upper=10.0, physical=True),
         Parameter("plant_h", plant_h, "nominal plant sub-step (s); any communication step "
                   ">= plant_h/16 is accepted",
                   unit="s", target="plant", lower=1e-5, upper=0.1),
@@ -85,8 +89,22 @@ def hyperbolic_example(name: str, description: str, system: Callable, kappa: Cal
         N = int(p["kernel_N"])
         return load_or_solve_kernel(system(), N, shipped=kernel_path(name, N))
 
+    scaled = {}
+
+    def plant_system(p):
+        """system() with its speeds times ``lambda_factor`` (built once per factor)."""
+        factor = float(p.get("lambda_factor", 1.0))
+        if factor == 1.0:
+            return system()
+        if factor not in scaled:
+            s = system()
+            scaled[factor] = HyperbolicSystem(
+                s.n_minus, s.n_plus, lambda z: factor * s.lam(z), s.A, s.Q0, s.Q1, s.f, s.c,
+                s.n_w, s.n_d, s.G, s.g, s.c_depends_on_xm0, s.name)
+        return scaled[factor]
+
     def make_plant(p):
-        return HyperbolicPlant(system(), p["w0"], x0(p), h=p["plant_h"],
+        return HyperbolicPlant(plant_system(p), p["w0"], x0(p), h=p["plant_h"],
                                sensor_average=bool(p["sensor_average"]))
 
     def make_controller(p, M):
