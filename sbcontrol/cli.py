@@ -137,6 +137,7 @@ def _add_sweep_parser(sub, names):
     """The ``sweep`` subcommand (its work is in :mod:`sbcontrol.sweep`)."""
     sw = sub.add_parser(
         "sweep", help="many closed-loop runs over grids and random model errors",
+        prog="sbcontrol sweep", usage=_SYNOPSIS.split("\n")[1].strip(),
         description="Run the closed loop of EXAMPLE for every point of the grids (their "
                     "Cartesian product) times every random sample, in worker processes "
                     "or on a Dask cluster; write DIR/sweep.csv (one row per run), "

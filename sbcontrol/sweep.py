@@ -98,7 +98,8 @@ def parse_axis(item, option, example):
         if count < 1 or count != int(count):
             raise SbcontrolError(f"{option} {name}: COUNT must be a positive integer, "
                                  f"got {parts[2]!r}")
-        values = [float(v) for v in np.linspace(start, stop, int(count))]
+        # 12 significant digits: 0.6:1.4:5 gives 0.8, not linspace's 0.7999999999999999
+        values = [float(f"{v:.12g}") for v in np.linspace(start, stop, int(count))]
     elif len(parts) == 1:
         values = [_number(p, f"{option} {name}") for p in spec.split(",")]
     else:
@@ -465,10 +466,11 @@ def _write_parquet(csv_path):
 
 
 # ---------------------------------------------------------------------------- figure
-def plot_sweep(rows, columns, error_label, path):
+def plot_sweep(rows, columns, error_label, path, nominal=None, title="sweep"):
     """sweep.png: final (and peak) error against one swept column, a heat map of the
     final error over two grid columns; runs that are not ok are shaded red (the stable
-    region is what stays white/coloured).  Returns {"path", "kind", "shaded": runs
+    region is what stays white/coloured); ``nominal``: {column: the controller's value}
+    of plant-only columns (a dotted line: the model the controller assumes).  Returns {"path", "kind", "shaded": runs
     shaded} (None without rows or swept columns)."""
     import matplotlib
     matplotlib.use("Agg")
@@ -482,7 +484,7 @@ def plot_sweep(rows, columns, error_label, path):
     xs = {c: np.array([r[c] for r in rows], dtype=float) for c in columns}
     counts = {s: sum(r["status"] == s for r in rows)
               for s in ("ok", "diverged", "rejected", "error")}
-    title = ", ".join(f"{n} {s}" for s, n in counts.items() if n)
+    counts_text = ", ".join(f"{n} {s}" for s, n in counts.items() if n)
     fig, ax = plt.subplots(figsize=(7.0, 4.6), constrained_layout=True)
     grid2 = (len(columns) == 2 and
              len(set(zip(xs[columns[0]], xs[columns[1]]))) == len(rows) ==
@@ -520,12 +522,15 @@ def plot_sweep(rows, columns, error_label, path):
             for i in np.flatnonzero(~o):
                 ax.axvspan(edges[i], edges[i + 1], color="tab:red", alpha=0.2, lw=0)
             ax.axvspan(np.nan, np.nan, color="tab:red", alpha=0.2, label="not ok (unstable)")
+        if columns[0] in (nominal or {}):
+            ax.axvline(nominal[columns[0]], color="0.3", ls=":", lw=1,
+                       label=f"controller's model: {columns[0][6:]} = {nominal[columns[0]]:g}")
         ax.set_xlabel(columns[0] + (f" (other swept: {', '.join(columns[1:])})"
                                     if len(columns) > 1 else ""))
         ax.set_ylabel(f"|{error_label}|")
         ax.legend(fontsize=8)
         info = {"kind": f"error against {columns[0]}", "shaded": int((~o).sum())}
-    ax.set_title(f"sweep: {title}", fontsize=10)
+    ax.set_title(f"{title}: {counts_text}", fontsize=10)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return dict(info, path=path)
@@ -636,7 +641,12 @@ def run_sweep(example, out, axes=(), samples=0, seed=0, params=None, plant_param
     parquet = _write_parquet(table.path)
     figure = None
     if plot:
-        figure = (plot_sweep(ordered, columns, label, out / "sweep.png") or {}).get("path")
+        nominal = {a.column: base[a.name] for a in axes
+                   if a.plant and a.name not in params and a.name not in columns}
+        title = (f"{example.name} sweep ({plan['mode']}, t_end = {t_end:g} s, dt = {dt:g} s, "
+                 f"M = {M})")
+        figure = (plot_sweep(ordered, columns, label, out / "sweep.png", nominal, title)
+                  or {}).get("path")
     counts = {s: sum(r["status"] == s for r in ordered)
               for s in ("ok", "diverged", "rejected", "error")}
     meta.update({"engine": engine.name, "ran": len(todo), "skipped": len(tasks) - len(todo),
