@@ -453,16 +453,20 @@ class _Table:
             fh.flush()
 
 
-def _write_parquet(csv_path):
-    """sweep.parquet beside sweep.csv when pyarrow imports (else nothing)."""
+def _write_parquet(path, header, rows):
+    """``path`` (sweep.parquet) with the table's columns and types, when pyarrow imports
+    (not a dependency: else nothing, None)."""
     try:
-        import pyarrow.csv as pacsv
+        import pyarrow as pa
         import pyarrow.parquet as pq
     except ImportError:
         return None
-    out = Path(csv_path).with_suffix(".parquet")
-    pq.write_table(pacsv.read_csv(str(csv_path)), str(out))
-    return out
+    types = {"run": pa.int64(), "sample": pa.int64(), "status": pa.string(),
+             "reason": pa.string()}
+    table = pa.table({c: pa.array([r.get(c) for r in rows], type=types.get(c, pa.float64()))
+                      for c in header})
+    pq.write_table(table, str(path))
+    return Path(path)
 
 
 # ---------------------------------------------------------------------------- figure
@@ -638,7 +642,7 @@ def run_sweep(example, out, axes=(), samples=0, seed=0, params=None, plant_param
         table.rewrite()
     wall = time.perf_counter() - t0
     ordered = [table.rows[k] for k in sorted(table.rows)]
-    parquet = _write_parquet(table.path)
+    parquet = _write_parquet(out / "sweep.parquet", header, ordered)
     figure = None
     if plot:
         nominal = {a.column: base[a.name] for a in axes

@@ -189,3 +189,17 @@ def test_fmu_sweep_equals_the_in_process_sweep(tmp_path):
         for col in ("final_error", "peak_error", "final_x_inf", "max_abs_u"):
             assert abs(ra[col] - rb[col]) <= 1e-9, (col, ra, rb)
     assert json.loads((tmp_path / "b" / "sweep.json").read_text())["plan"]["mode"] == "fmu"
+
+
+def test_parquet_holds_the_csv_table(tmp_path):
+    pq = pytest.importorskip("pyarrow.parquet")
+    ex = get_example(EX)
+    info = sweep.run_sweep(ex, tmp_path, [sweep.parse_axis("n_fit=0,12", "--grid", ex)],
+                           t_end=0.02, progress=False, plot=False, engine=sweep.LocalEngine(1))
+    assert info["parquet"] == tmp_path / "sweep.parquet"
+    table = pq.read_table(info["parquet"]).to_pylist()
+    header, rows = sweep.read_table(tmp_path / "sweep.csv")
+    assert list(table[0]) == header and len(table) == len(rows) == 2
+    for got, want in zip(table, rows):
+        assert {k: v for k, v in got.items() if v == v} == \
+            {k: v for k, v in want.items() if v == v}          # NaN (rejected run) aside
