@@ -148,7 +148,8 @@ def _add_sweep_parser(sub, names):
     sw.add_argument("--out", required=True, metavar="DIR", help="output folder")
     sw.add_argument("--grid", action="append", metavar="NAME=START:STOP:COUNT",
                     help="COUNT equally spaced values of a parameter for plant and "
-                         "controller alike (START:STOP:COUNT, or a list v1,v2,...), repeatable")
+                         "controller alike (START:STOP:COUNT, or a list v1,v2,...), or of "
+                         "the loop's dt or M; repeatable")
     sw.add_argument("--plant-grid", action="append", metavar="NAME=START:STOP:COUNT",
                     help="as --grid, for a physical parameter of the plant only (model error)")
     sw.add_argument("--plant-random", action="append", metavar="NAME=REL",

@@ -37,6 +37,8 @@ from pathlib import Path
 __all__ = ["Axis", "plan_runs", "run_one", "error_diagnostic", "LocalEngine", "DaskEngine",
            "run_sweep", "sweep_command", "read_table", "COLUMNS"]
 
+# --grid NAME for these sweeps a setting of the loop (sample period, sensor resolution)
+SETTINGS = ("dt", "M")
 # result columns of a row, after "run", ["sample"] and the swept parameter columns
 COLUMNS = ("status", "reason", "final_error", "peak_error", "final_x_inf", "max_abs_u",
            "wall_time_s")
@@ -69,14 +71,17 @@ def _number(text, what):
 
 def parse_axis(item, option, example):
     """``NAME=START:STOP:COUNT`` or ``NAME=v1,v2,..`` (grids), ``NAME=REL`` (random)."""
-    import numpy as np
-
     from sbcontrol_core.base import SbcontrolError
     name, sep, spec = item.partition("=")
     name = name.strip()
     if not sep or not name or not spec.strip():
         form = "NAME=REL" if option == "--plant-random" else "NAME=START:STOP:COUNT"
         raise SbcontrolError(f"{option} expects {form}, got {item!r}")
+    if name in SETTINGS:                      # the loop's sample period / sensor resolution
+        if option != "--grid":
+            raise SbcontrolError(f"{option} {name}: {name} is a setting of the loop, not a "
+                                 f"plant parameter: sweep it with --grid")
+        return Axis(name, False, values=_grid_values(spec, f"{option} {name}"))
     par = example.parameter(name)             # unknown name: lists the known ones
     if par.size:
         raise SbcontrolError(f"{option} {name}: a vector parameter cannot be swept "
@@ -91,21 +96,29 @@ def parse_axis(item, option, example):
             raise SbcontrolError(f"{option} {name}: needs REL > 0 and a real-valued "
                                  f"parameter, got {spec!r}")
         return Axis(name, True, rel=rel)
+    return Axis(name, plant, values=_grid_values(spec, f"{option} {name}"))
+
+
+def _grid_values(spec, what):
+    """START:STOP:COUNT (equally spaced) or v1,v2,.. -> list of float."""
+    import numpy as np
+
+    from sbcontrol_core.base import SbcontrolError
     parts = spec.split(":")
     if len(parts) == 3:
-        start, stop = (_number(p, f"{option} {name}") for p in parts[:2])
-        count = _number(parts[2], f"{option} {name} COUNT")
+        start, stop = (_number(p, what) for p in parts[:2])
+        count = _number(parts[2], f"{what} COUNT")
         if count < 1 or count != int(count):
-            raise SbcontrolError(f"{option} {name}: COUNT must be a positive integer, "
+            raise SbcontrolError(f"{what}: COUNT must be a positive integer, "
                                  f"got {parts[2]!r}")
         # 12 significant digits: 0.6:1.4:5 gives 0.8, not linspace's 0.7999999999999999
         values = [float(f"{v:.12g}") for v in np.linspace(start, stop, int(count))]
     elif len(parts) == 1:
-        values = [_number(p, f"{option} {name}") for p in spec.split(",")]
+        values = [_number(p, what) for p in spec.split(",")]
     else:
-        raise SbcontrolError(f"{option} {name}: {spec!r} is not START:STOP:COUNT or a "
+        raise SbcontrolError(f"{what}: {spec!r} is not START:STOP:COUNT or a "
                              f"comma-separated list")
-    return Axis(name, plant, values=values)
+    return values
 
 
 def plan_runs(axes, samples=0, seed=0):
@@ -138,7 +151,7 @@ def _task_parameters(example, base_set, base_plant, cols):
     from sbcontrol_core.examples import resolve_parameters
     params, plant = dict(base_set), dict(base_plant)
     for col, v in cols.items():
-        if not col.startswith(("plant.", "~")):
+        if not col.startswith(("plant.", "~")) and col not in SETTINGS:
             params[col] = v
     for col, v in cols.items():
         if col.startswith("plant."):
@@ -555,6 +568,9 @@ def run_sweep(example, out, axes=(), samples=0, seed=0, params=None, plant_param
     from sbcontrol_core.examples import plant_parameters, resolve_parameters
     from sbcontrol_core.loop import sample_count
     params, plant_params = dict(params or {}), dict(plant_params or {})
+    for a in axes:
+        if {"dt": dt, "M": M}.get(a.name) is not None:
+            raise SbcontrolError(f"{a.name} is both swept and fixed (--{a.name})")
     t_end = example.t_end if t_end is None else float(t_end)
     dt = example.dt if dt is None else float(dt)
     M = example.M if M is None else int(M)
@@ -573,12 +589,6 @@ def run_sweep(example, out, axes=(), samples=0, seed=0, params=None, plant_param
     if samples and not randoms:
         raise SbcontrolError("--samples needs --plant-random")
     label, error_names = error_diagnostic(example)
-    folder = None
-    if fmu:
-        from .cli import _fmu_dir
-        from .cosim import ensure_fmus
-        folder, _ = _fmu_dir(example, M, fmu_dir)
-        ensure_fmus(example, M, folder)        # built once here, loaded by every run
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     plan = {"example": example.name, "t_end": t_end, "dt": dt, "M": M,
@@ -601,8 +611,8 @@ def run_sweep(example, out, axes=(), samples=0, seed=0, params=None, plant_param
         planned[i] = key
         tasks.append({"run": i, "key": key, "example": example.name,
                       "module": example.module, "params": p, "plant_params": pp,
-                      "t_end": t_end, "dt": dt, "M": M, "fmu": bool(fmu),
-                      "fmu_dir": str(folder) if folder else None,
+                      "t_end": t_end, "dt": float(cols.get("dt", dt)),
+                      "M": cols.get("M", M), "fmu": bool(fmu), "fmu_dir": None,
                       "keep_dir": str(out / "runs" / f"{i:04d}") if keep_runs else None,
                       "error_names": error_names})
     table = _Table(out / "sweep.csv", header)
@@ -613,14 +623,29 @@ def run_sweep(example, out, axes=(), samples=0, seed=0, params=None, plant_param
     meta_path.write_text(json.dumps(meta, indent=2))
     todo = [t for t in tasks if t["run"] not in table.rows]
     engine = engine or LocalEngine()
+    from .cli import M_MAX
     for task in list(todo):                  # invalid parameters: rejected, not simulated
         try:
+            if task["M"] != int(task["M"]) or not 2 <= task["M"] <= M_MAX:
+                raise SbcontrolError(f"M = {task['M']:g}: must be an integer between 2 "
+                                     f"and {M_MAX}")
+            task["M"] = int(task["M"])
+            sample_count(t_end, task["dt"])
             values = resolve_parameters(example, task["params"])
             plant_parameters(example, values, task["plant_params"])
         except SbcontrolError as exc:
             todo.remove(task)
             table.append({**task["key"], "status": "rejected", "reason": _one_line(exc),
                           **{c: float("nan") for c in COLUMNS[2:]}})
+    folders = {}
+    if fmu:                                   # built once here (per M), loaded by every run
+        from .cli import _fmu_dir
+        from .cosim import ensure_fmus
+        for task in todo:
+            if task["M"] not in folders:
+                folders[task["M"]], _ = _fmu_dir(example, task["M"], fmu_dir)
+                ensure_fmus(example, task["M"], folders[task["M"]])
+            task["fmu_dir"] = str(folders[task["M"]])
     if todo and isinstance(engine, LocalEngine):
         _warm_up(todo[0])                      # kernels, JIT, once before the fork
     bar = None

@@ -203,3 +203,26 @@ def test_parquet_holds_the_csv_table(tmp_path):
     for got, want in zip(table, rows):
         assert {k: v for k, v in got.items() if v == v} == \
             {k: v for k, v in want.items() if v == v}          # NaN (rejected run) aside
+
+
+def test_sample_period_and_resolution_grids(tmp_path):
+    """--grid dt=... and --grid M=...: which sample times work; a dt that does not divide
+    t_end and an M out of range are rejected rows; a row equals `sbcontrol run --dt --M`."""
+    out = tmp_path / "s"
+    assert main(["sweep", EX, "--grid", "dt=0.001,0.002,0.003", "--grid", "M=1,20",
+                 "--t-end", "0.01", "--workers", "2", "--out", str(out), "--no-plot"]) == 0
+    rows = _rows(out)
+    assert [(r["dt"], r["M"], r["status"]) for r in rows] == [
+        (0.001, 1.0, "rejected"), (0.001, 20.0, "ok"), (0.002, 1.0, "rejected"),
+        (0.002, 20.0, "ok"), (0.003, 1.0, "rejected"), (0.003, 20.0, "rejected")]
+    assert "multiple of dt" in rows[5]["reason"] and "between 2 and" in rows[0]["reason"]
+    single = tmp_path / "one"
+    assert main(["run", EX, "--dt", "0.002", "--M", "20", "--t-end", "0.01", "--out",
+                 str(single), "--no-plot"]) == 0
+    varpi = np.abs(read_csv(single / "result.csv")["varpi"])
+    assert rows[3]["final_error"] == pytest.approx(varpi[-1], rel=1e-12, abs=1e-12)
+    assert rows[1]["final_error"] != rows[3]["final_error"]
+    assert main(["sweep", EX, "--grid", "dt=0.001,0.002", "--dt", "0.001", "--out",
+                 str(tmp_path / "x")]) == 2
+    assert main(["sweep", EX, "--plant-grid", "dt=0.001,0.002", "--out",
+                 str(tmp_path / "x")]) == 2
