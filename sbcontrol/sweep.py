@@ -262,7 +262,6 @@ def _warm_up(task):
     """Build the plant and the controller of ``task`` once (no loop): solves or loads the
     kernels into their caches and compiles the JIT functions, so that forked workers
     inherit them and the others find them on disk."""
-    from sbcontrol_core.base import SbcontrolError
     from sbcontrol_core.examples import get_example, plant_parameters, resolve_parameters
     from sbcontrol_core.loop import with_hold_span
     example = get_example(task["example"], module=task.get("module") or None)
@@ -271,8 +270,8 @@ def _warm_up(task):
                                 task["params"], task["dt"])
         example.make_controller(values, task["M"])
         example.make_plant(plant_parameters(example, values, task["plant_params"]))
-    except SbcontrolError:
-        pass                                 # that run reports it
+    except Exception:                        # noqa: BLE001 - that run reports it
+        pass
 
 
 def _init_worker(example, module):
@@ -554,9 +553,63 @@ def plot_sweep(rows, columns, error_label, path, nominal=None, title="sweep"):
 
 
 # -------------------------------------------------------------------------- command
+def _tasks(example, axes, samples, seed, params, plant_params, t_end, dt, M, fmu,
+           error_names, keep_root):
+    """(sweep.csv header, [task of :func:`run_one` with its table ``key``]) in run order."""
+    randoms = [a for a in axes if a.rel is not None]
+    header = (["run"] + (["sample"] if randoms else []) + [a.column for a in axes]
+              + list(COLUMNS))
+    tasks = []
+    for i, (s, cols) in enumerate(plan_runs(axes, samples, seed)):
+        p, pp, table = _task_parameters(example, params, plant_params, cols)
+        tasks.append({"run": i, "key": {"run": i, **({"sample": s} if randoms else {}), **table},
+                      "example": example.name, "module": example.module, "params": p,
+                      "plant_params": pp, "t_end": t_end, "dt": float(cols.get("dt", dt)),
+                      "M": cols.get("M", M), "fmu": bool(fmu), "fmu_dir": None,
+                      "keep_dir": str(Path(keep_root) / "runs" / f"{i:04d}") if keep_root
+                      else None, "error_names": error_names})
+    return header, tasks
+
+
+def _rejected(example, task, table):
+    """True (and its row in ``table``) when the parameters or settings of ``task`` are
+    invalid: such a run is not simulated."""
+    from sbcontrol_core.base import SbcontrolError
+    from sbcontrol_core.examples import plant_parameters, resolve_parameters
+    from sbcontrol_core.loop import sample_count
+
+    from .cli import M_MAX
+    try:
+        if task["M"] != int(task["M"]) or not 2 <= task["M"] <= M_MAX:
+            raise SbcontrolError(f"M = {task['M']:g}: must be an integer between 2 "
+                                 f"and {M_MAX}")
+        task["M"] = int(task["M"])
+        sample_count(task["t_end"], task["dt"])
+        values = resolve_parameters(example, task["params"])
+        plant_parameters(example, values, task["plant_params"])
+    except SbcontrolError as exc:
+        table.append({**task["key"], "status": "rejected", "reason": _one_line(exc),
+                      **{c: float("nan") for c in COLUMNS[2:]}})
+        return True
+    return False
+
+
+def _build_fmus(example, tasks, fmu_dir):
+    """Build (if missing or stale) the FMUs of every M of ``tasks`` once, before the runs,
+    and point the tasks to them."""
+    from .cli import _fmu_dir
+    from .cosim import ensure_fmus
+    folders = {}
+    for task in tasks:
+        if task["M"] not in folders:
+            folders[task["M"]], _ = _fmu_dir(example, task["M"], fmu_dir)
+            ensure_fmus(example, task["M"], folders[task["M"]])
+        task["fmu_dir"] = str(folders[task["M"]])
+
+
 def run_sweep(example, out, axes=(), samples=0, seed=0, params=None, plant_params=None,
               t_end=None, dt=None, M=None, fmu=False, fmu_dir=None, engine=None,
-              keep_runs=False, plot=True, progress=True, log=None):
+              keep_runs=False, plot=True, progress=True):
     """Run (or resume) a sweep of ``example`` into folder ``out``; returns a summary dict.
 
     ``axes``: :class:`Axis` list; ``params`` / ``plant_params``: fixed overrides of every
@@ -602,50 +655,21 @@ def run_sweep(example, out, axes=(), samples=0, seed=0, params=None, plant_param
         if old != _json(plan):
             raise SbcontrolError(f"{out} holds another sweep ({meta_path}); use another "
                                  f"--out or remove it")
-    runs = plan_runs(axes, samples, seed)
-    header = ["run"] + (["sample"] if randoms else []) + columns + list(COLUMNS)
-    tasks, planned, rows = [], {}, {}
-    for i, (s, cols) in enumerate(runs):
-        p, pp, table = _task_parameters(example, params, plant_params, cols)
-        key = {"run": i, **({"sample": s} if randoms else {}), **table}
-        planned[i] = key
-        tasks.append({"run": i, "key": key, "example": example.name,
-                      "module": example.module, "params": p, "plant_params": pp,
-                      "t_end": t_end, "dt": float(cols.get("dt", dt)),
-                      "M": cols.get("M", M), "fmu": bool(fmu), "fmu_dir": None,
-                      "keep_dir": str(out / "runs" / f"{i:04d}") if keep_runs else None,
-                      "error_names": error_names})
+    header, tasks = _tasks(example, axes, samples, seed, params, plant_params, t_end, dt, M,
+                           fmu, error_names, out if keep_runs else None)
     table = _Table(out / "sweep.csv", header)
-    table.load(planned)
+    table.load({t["run"]: t["key"] for t in tasks})
     meta = {"plan": _json(plan), "controller_parameters": _json(base),
             "plant_parameters": _json(plant_parameters(example, base, plant_params)),
             "runs": len(tasks)}
     meta_path.write_text(json.dumps(meta, indent=2))
     todo = [t for t in tasks if t["run"] not in table.rows]
+    skipped = len(tasks) - len(todo)
     engine = engine or LocalEngine()
-    from .cli import M_MAX
-    for task in list(todo):                  # invalid parameters: rejected, not simulated
-        try:
-            if task["M"] != int(task["M"]) or not 2 <= task["M"] <= M_MAX:
-                raise SbcontrolError(f"M = {task['M']:g}: must be an integer between 2 "
-                                     f"and {M_MAX}")
-            task["M"] = int(task["M"])
-            sample_count(t_end, task["dt"])
-            values = resolve_parameters(example, task["params"])
-            plant_parameters(example, values, task["plant_params"])
-        except SbcontrolError as exc:
-            todo.remove(task)
-            table.append({**task["key"], "status": "rejected", "reason": _one_line(exc),
-                          **{c: float("nan") for c in COLUMNS[2:]}})
-    folders = {}
-    if fmu:                                   # built once here (per M), loaded by every run
-        from .cli import _fmu_dir
-        from .cosim import ensure_fmus
-        for task in todo:
-            if task["M"] not in folders:
-                folders[task["M"]], _ = _fmu_dir(example, task["M"], fmu_dir)
-                ensure_fmus(example, task["M"], folders[task["M"]])
-            task["fmu_dir"] = str(folders[task["M"]])
+    for task in [t for t in todo if _rejected(example, t, table)]:
+        todo.remove(task)
+    if fmu:
+        _build_fmus(example, todo, fmu_dir)
     if todo and isinstance(engine, LocalEngine):
         _warm_up(todo[0])                      # kernels, JIT, once before the fork
     bar = None
@@ -678,11 +702,11 @@ def run_sweep(example, out, axes=(), samples=0, seed=0, params=None, plant_param
                   or {}).get("path")
     counts = {s: sum(r["status"] == s for r in ordered)
               for s in ("ok", "diverged", "rejected", "error")}
-    meta.update({"engine": engine.name, "ran": len(todo), "skipped": len(tasks) - len(todo),
+    meta.update({"engine": engine.name, "ran": len(todo), "skipped": skipped,
                  "wall_time_s": wall, "counts": counts})
     meta_path.write_text(json.dumps(meta, indent=2))
     return {"rows": ordered, "csv": table.path, "parquet": parquet, "figure": figure,
-            "counts": counts, "ran": len(todo), "skipped": len(tasks) - len(todo),
+            "counts": counts, "ran": len(todo), "skipped": skipped,
             "wall_time_s": wall, "engine": engine.name}
 
 
