@@ -93,7 +93,7 @@ def hyperbolic_example(name: str, description: str, system: Callable, kappa: Cal
 
     def plant_system(p):
         """system() with its speeds times ``lambda_factor`` (built once per factor)."""
-        factor = float(p.get("lambda_factor", 1.0))
+        factor = float(p["lambda_factor"])
         if factor == 1.0:
             return system()
         if factor not in scaled:
