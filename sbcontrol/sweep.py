@@ -360,14 +360,18 @@ class DaskEngine:
     """
 
     def __init__(self, address):
+        from sbcontrol_core.base import SbcontrolError
         try:
             from distributed import Client
         except ImportError:
-            from sbcontrol_core.base import SbcontrolError
             raise SbcontrolError("--scheduler needs dask.distributed: "
                                  "pip install \"sbcontrol[cluster]\"") from None
         self._own = not isinstance(address, Client)
-        self.client = Client(address) if self._own else address
+        try:
+            self.client = Client(address) if self._own else address
+        except Exception as exc:         # noqa: BLE001 - unreachable, refused, bad address
+            raise SbcontrolError(f"--scheduler {address}: cannot connect "
+                                 f"({_one_line(f'{type(exc).__name__}: {exc}')})") from None
         self.name = f"Dask scheduler {self.client.scheduler.address}"
 
     def run(self, tasks, done):
