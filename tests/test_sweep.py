@@ -226,3 +226,23 @@ def test_sample_period_and_resolution_grids(tmp_path):
                  str(tmp_path / "x")]) == 2
     assert main(["sweep", EX, "--plant-grid", "dt=0.001,0.002", "--out",
                  str(tmp_path / "x")]) == 2
+
+
+@pytest.mark.slow
+def test_a_dying_dask_worker_costs_only_its_run(tmp_path):
+    """Dask worker processes (a nanny restarts a dead one): the run that kills its worker
+    becomes a row with status error (KilledWorker), the others are ok."""
+    distributed = pytest.importorskip("distributed")
+    import dask
+    axes = [sweep.parse_axis("r=20,21,22", "--plant-grid", CRASH)]
+    # one run in flight per worker thread (else the scheduler may have handed the dying
+    # worker the next run too), no retry of the run that kills its worker
+    with dask.config.set({"distributed.scheduler.allowed-failures": 0,
+                          "distributed.scheduler.worker-saturation": 1.0}), \
+            distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                                     dashboard_address=None) as cluster, \
+            distributed.Client(cluster) as client:
+        info = sweep.run_sweep(CRASH, tmp_path, axes=axes, t_end=0.02, progress=False,
+                               plot=False, engine=sweep.DaskEngine(client))
+    assert [r["status"] for r in info["rows"]] == ["ok", "error", "ok"]
+    assert "KilledWorker" in info["rows"][1]["reason"]
