@@ -7,6 +7,9 @@ of --t-end seconds.  Both sweeps go through :func:`sbcontrol.sweep.run_sweep` wi
 plan (pool start, per-run overhead and the table included), serial first, then parallel,
 then serial again (the machine's load drifts); the ratio uses the faster serial time.  The
 two tables must agree (apart from wall times).  Target on a 2-core machine: ratio <= 0.6.
+"Runs in flight on average" tells the engine's share apart from the machine's: about the
+worker count when the engine keeps every worker busy, whatever the load (on a saturated
+machine each run then just takes longer).
 """
 from __future__ import annotations
 
@@ -39,8 +42,10 @@ def main():
             times[label] = time.perf_counter() - t0
             tables[label] = [{k: v for k, v in r.items() if k != "wall_time_s"}
                              for r in info["rows"]]
+            busy = sum(r["wall_time_s"] for r in info["rows"])
             print(f"{label:13s} {workers} worker(s): {times[label]:7.2f} s for {a.runs} runs "
-                  f"({info['counts']})", flush=True)
+                  f"({info['counts']}); runs in flight on average (sum of run wall times / "
+                  f"sweep wall time) {busy / times[label]:.2f}", flush=True)
     assert tables["serial"] == tables["parallel"] == tables["serial again"], "tables differ"
     serial = min(times["serial"], times["serial again"])
     print(f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, {os.cpu_count()} cores, "
