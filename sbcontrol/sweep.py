@@ -523,6 +523,12 @@ def plot_sweep(rows, columns, error_label, path, nominal=None, title="sweep"):
             ax.pcolormesh(a, b, np.where(bad, 1.0, np.nan), shading="nearest",
                           cmap=matplotlib.colors.ListedColormap(["tab:red"]), alpha=0.55)
             ax.plot([], [], "s", color="tab:red", alpha=0.55, label="not ok (diverged, ...)")
+        for col, line in zip(columns, (ax.axvline, ax.axhline)):
+            if col in (nominal or {}):
+                line(nominal[col], color="white", ls=":", lw=1.2)
+                ax.plot([], [], ":", color="0.3", label=f"controller's model: {col[6:]} = "
+                                                         f"{nominal[col]:g}")
+        if ax.get_legend_handles_labels()[0]:
             ax.legend(loc="upper right", fontsize=8)
         ax.set_xlabel(columns[0])
         ax.set_ylabel(columns[1])
