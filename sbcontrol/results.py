@@ -137,17 +137,21 @@ def summary(result, stopped=None):
     for name, col in result.diagnostics.items():
         out[f"final_abs_{name}"] = float(abs(col[-1]))
     out["changed_parameters"] = changed_parameters(result)
-    out["settings"] = _jsonable(result.settings)
-    return out
+    out["settings"] = result.settings
+    return _jsonable(out)
 
 
 def _jsonable(obj):
+    """``obj`` as strict JSON values: numpy scalars as Python ones, NaN and +-inf as None
+    (``null``: a value that does not exist, e.g. a timing of zero evaluations)."""
     if isinstance(obj, dict):
         return {k: _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
+    if isinstance(obj, (list, tuple, np.ndarray)):
         return [_jsonable(v) for v in obj]
     if isinstance(obj, np.generic):
-        return obj.item()
+        obj = obj.item()
+    if isinstance(obj, float) and not np.isfinite(obj):
+        return None
     return obj
 
 
@@ -349,7 +353,7 @@ def write_results(result, out_dir, plot=True, stopped=None):
     write_csv(result, os.path.join(out_dir, "result.csv"))
     info = summary(result, stopped)
     with open(os.path.join(out_dir, "summary.json"), "w") as fh:
-        json.dump(info, fh, indent=2)
+        json.dump(info, fh, indent=2, allow_nan=False)     # strict JSON: null, never NaN
     if plot:
         status = None if info["status"] == "ok" else \
             f"{info['status'].upper()}: {info['status_message']}"

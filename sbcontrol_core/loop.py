@@ -22,6 +22,7 @@ import numpy as np
 
 from .base import PlantOutputs, SbcontrolError, check_positive
 from .examples import resolve_parameters
+from .sampling import Sampling
 
 __all__ = ["ClosedLoopResult", "ClosedLoopAborted", "Recorder", "CoreIO", "run_master",
            "run_closed_loop", "sample_count", "with_hold_span"]
@@ -130,6 +131,9 @@ class Recorder:
         self.x_inf.append(out["x_inf"])
         self.x.append(out["x"])
         for name, value in diag.items():
+            if name not in self.diag:
+                raise SbcontrolError(f"diagnostics of {self.example.name!r} returned {name!r}, "
+                                     f"not one of its diagnostic_names")
             self.diag[name].append(value)
         if self._bar is not None:
             self._bar.update(1)
@@ -141,10 +145,17 @@ class Recorder:
             self._bar.close()
             self._bar = None
         n = len(self.u)
+        # a column the example leaves out for this configuration (e.g. the observer errors
+        # e_wo, e_x under state feedback) is no column of the result: never a NaN column
+        diag = {k: np.array(v, dtype=float) for k, v in self.diag.items() if len(v)}
+        short = [k for k, v in diag.items() if v.size != n]
+        if short:
+            raise SbcontrolError(f"diagnostic columns {short} of {self.example.name!r} are "
+                                 f"missing in some rows")
         return ClosedLoopResult(
             example=self.example.name, time=self.times[:n], u=np.array(self.u),
             w=np.array(self.w), x_inf=np.array(self.x_inf, dtype=float),
-            diagnostics={k: np.array(v, dtype=float) for k, v in self.diag.items()},
+            diagnostics=diag,
             x=np.array(self.x), wall_time=wall,
             controller_time=self.controller_time / n if n else float("nan"), settings=settings)
 
@@ -215,16 +226,13 @@ def run_master(io, recorder: Recorder, dt: float) -> Recorder:
 
 
 def with_hold_span(example, values, overrides, dt):
-    """``values`` with the input polynomial's span ``hold_dt`` = the loop's sample period
-    ``dt`` (examples with an input polynomial, see ``SolutionBasedController.control_hold``);
-    an explicit ``hold_dt`` in ``overrides`` that differs from ``dt`` is an error."""
-    if "hold_dt" not in values:
-        return values
-    given = (overrides or {}).get("hold_dt")
-    if given is not None and abs(float(given) - float(dt)) > 1e-12 * float(dt):
-        raise SbcontrolError(f"hold_dt = {given!r} differs from the sample period dt = {dt!r}: "
-                             f"the input polynomial spans one sample (leave hold_dt unset)")
-    return dict(values, hold_dt=float(dt))
+    """``values`` with every internal step the sample time ``dt`` owns derived from it
+    (:meth:`Sampling.apply <sbcontrol_core.sampling.Sampling.apply>`: the predictor step,
+    the observer step, the plant resolution, the input polynomial's span ``hold_dt``); a
+    step set explicitly in ``overrides`` is checked against its rule (an ``hold_dt`` that
+    differs from dt, an observer step that is no multiple of it: :class:`SbcontrolError`
+    with the reason)."""
+    return Sampling(dt).apply(example, values, overrides)
 
 
 def run_closed_loop(example, t_end=None, dt=None, M=30, params=None, progress=None):

@@ -91,14 +91,28 @@ def test_three_fmu_loop_equals_the_in_process_loop_across_a_disturbance_step():
 
 
 def test_master_step_1ms_accepted_by_all_three():
-    """dt = 1e-3 (half the observer sample time and the plant sub-step): accepted, and
-    still the in-process numbers (the controller holds u between its samples)."""
-    ref, res, diffs = _run_both(t_end=0.06, dt=1e-3)
+    """dt = 1e-3 with the observer step and the plant sub-step set to 2e-3 explicitly (an
+    integer multiple of the sample time: accepted): still the in-process numbers, the
+    controller holds u between its samples."""
+    ref, res, diffs = _run_both(t_end=0.06, dt=1e-3, params={"observer_dt": 2e-3,
+                                                              "plant_h": 2e-3})
     assert res.time.size == 61
     assert max(diffs.values()) <= 1e-9, diffs
     # sample and hold on the observer grid: u changes at most every second master step
     du = np.abs(np.diff(res.u, axis=0)).max(axis=1)
     assert np.all(du[0::2] == 0.0) and np.all(du[1::2] > 0.0)
+
+
+def test_master_step_is_the_sample_time():
+    """dt = 1e-3 and nothing else set: the sample time owns every internal step (the
+    observer samples at every communication point, the plant resolves 1e-3), through the
+    FMUs as in-process (issue 15, item 1)."""
+    ref, res, diffs = _run_both(t_end=0.03, dt=1e-3)
+    assert max(diffs.values()) <= 1e-9, diffs
+    for key in ("observer_dt", "plant_h", "dtau"):
+        assert res.settings["params"][key] == 1e-3 and ref.settings["params"][key] == 1e-3
+    du = np.abs(np.diff(res.u, axis=0)).max(axis=1)
+    assert np.all(du > 0.0)
 
 
 def test_state_feedback_is_rejected_in_the_fmu_loop():

@@ -36,6 +36,10 @@ class Parameter:
     A vector parameter of size s becomes the FMU parameters ``name[1..s]``.
     ``choices`` names the values 0, 1, .. of an integer parameter (an enumeration): the
     name is accepted wherever the number is (e.g. ``--set feedback=state``).
+    ``step`` marks an internal time step that the loop's sample time owns
+    (:class:`~sbcontrol_core.sampling.Sampling`): ``"free"`` (any value works, unset: the
+    sample time), ``"multiple"`` (an integer multiple of it) or ``"equal"`` (exactly it);
+    ``default`` is then its value at the example's default sample time.
     """
 
     name: str
@@ -47,6 +51,7 @@ class Parameter:
     upper: float = np.inf
     integer: bool = False
     choices: tuple = ()
+    step: str = ""
 
     @property
     def size(self):

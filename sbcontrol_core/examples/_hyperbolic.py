@@ -60,17 +60,17 @@ def hyperbolic_example(name: str, description: str, system: Callable, kappa: Cal
         Parameter("w0", tuple(w0), "initial ODE state w(0)", target="plant"),
         *((Parameter("x0_amplitude", x0_amplitude, "amplitude of the initial PDE profile",
                      target="plant"),) if x0_amplitude is not None else ()),
-        Parameter("plant_h", plant_h, "nominal plant sub-step (s); any communication step "
-                  ">= plant_h/16 is accepted",
-                  unit="s", target="plant", lower=1e-5, upper=0.1),
+        Parameter("plant_h", plant_h, "nominal plant sub-step (s), second order; unset: the "
+                  "sample time; any communication step >= plant_h/16 is accepted",
+                  unit="s", target="plant", lower=1e-5, upper=0.1, step="free"),
         Parameter("sensor_average", 1, "1: the plant reports x averaged over the sample cells "
                   "(anti-aliasing sensor, robust for any M), 0: point samples (needs M >= ~200)",
                   target="plant", lower=0, upper=1, integer=True),
         Parameter("kernel_N", kernel_N, "backstepping kernel grid N (solve ~1.3 s at 100, "
                   "~8 s at 200, growing ~N^3)", target="controller", lower=8, upper=400,
                   integer=True),
-        Parameter("dtau", dtau, "predictor step (s)", unit="s", target="controller",
-                  lower=1e-5, upper=0.05),
+        Parameter("dtau", dtau, "predictor step (s), second order (Heun); unset: the sample "
+                  "time", unit="s", target="controller", lower=1e-5, upper=0.05, step="free"),
         Parameter("cascaded", 0, "1: paper's cascaded variant (15), 0: thesis minimum-time "
                   "variant", target="controller", lower=0, upper=1, integer=True),
         *extra_parameters,

@@ -116,7 +116,7 @@ def rd_example(name, description, boundary0, r, x0, reference=None, t_end=5.0, d
                   "output derivatives of u", "1", "controller", 0, 8, integer=True),
         Parameter("hold_dt", dt, "span of the input polynomial (s): the loop's sample "
                   "period (sbcontrol's loops set it to their dt; another FMI master sets its "
-                  "communication step)", "s", "controller", 1e-6, 10.0),
+                  "communication step)", "s", "controller", 1e-6, 10.0, step="equal"),
     ]
     if reference is not None:
         y_a, y_b, T, sigma, t0 = reference

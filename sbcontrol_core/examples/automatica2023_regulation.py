@@ -326,20 +326,20 @@ def _source_cached(params):
 
 def diagnostics(t, outputs, u, params, estimates=None):
     """y = x_-(0) (G = I, g = 0), r = q(v(t)), e_y = max_i |y_i - r_i|; with the observer's
-    ``estimates`` (``OutputFeedbackRegulator.estimates()``): e_wo = ||w_o - wh_o||
-    (w_o = col(v_d(t), w)) and e_x = max |x - xh| over the samples (NaN without)."""
+    ``estimates`` (``OutputFeedbackRegulator.estimates()``) also e_wo = ||w_o - wh_o||
+    (w_o = col(v_d(t), w)) and e_x = max |x - xh| over the samples.  Without estimates
+    (state feedback) e_wo and e_x do not apply and are left out (no NaN column)."""
     y = np.asarray(outputs["y"], float)
     src = _source_cached(params)
     r = src.r(t)
+    out = {"y[1]": float(y[0]), "y[2]": float(y[1]), "r[1]": float(r[0]), "r[2]": float(r[1]),
+           "e_y": float(np.max(np.abs(y - r)))}
     est = estimates
     if est is not None:
         w_o = np.concatenate([src.v(t)[2:], np.asarray(outputs["w"], float)])
-        e_wo = float(np.linalg.norm(w_o - est["w_o_hat"]))
-        e_x = float(np.max(np.abs(np.asarray(outputs["x"], float) - est["x_hat"])))
-    else:
-        e_wo = e_x = float("nan")
-    return {"y[1]": float(y[0]), "y[2]": float(y[1]), "r[1]": float(r[0]), "r[2]": float(r[1]),
-            "e_y": float(np.max(np.abs(y - r))), "e_wo": e_wo, "e_x": e_x}
+        out["e_wo"] = float(np.linalg.norm(w_o - est["w_o_hat"]))
+        out["e_x"] = float(np.max(np.abs(np.asarray(outputs["x"], float) - est["x_hat"])))
+    return out
 
 
 EXAMPLE = register(Example(
@@ -353,8 +353,9 @@ EXAMPLE = register(Example(
         Parameter("d_step_time", 0.0, "time of a disturbance step (s); 0: no step", unit="s",
                   target="both", lower=0.0),
         Parameter("d_step_value", 0.0, "value of d = v3 after the step", target="both"),
-        Parameter("plant_h", 2e-3, "nominal plant sub-step (s); any step >= plant_h/16 is accepted",
-                  unit="s", target="plant", lower=1e-5, upper=0.1),
+        Parameter("plant_h", 2e-3, "nominal plant sub-step (s), second order; unset: the sample "
+                  "time; any step >= plant_h/16 is accepted",
+                  unit="s", target="plant", lower=1e-5, upper=0.1, step="free"),
         Parameter("sensor_average", 1, "1: cell-averaged PDE samples (anti-aliasing sensor)",
                   target="plant", lower=0, upper=1, integer=True),
         Parameter("feedback", 0, "regulator: 0 = output feedback (59) from eta and r, "
@@ -362,14 +363,14 @@ EXAMPLE = register(Example(
                   integer=True, choices=FEEDBACK),
         Parameter("observer_kernel_N", 50, "observer kernel (38) grid N", target="controller",
                   lower=8, upper=400, integer=True),
-        Parameter("observer_dt", 2e-3, "observer sample time (s); any loop step is accepted "
-                  "(u is held between observer samples)", unit="s", target="controller",
-                  lower=1e-5, upper=0.05),
+        Parameter("observer_dt", 2e-3, "observer sample time (s); unset: the sample time; an "
+                  "integer multiple n dt samples every n-th instant (u held between)", unit="s",
+                  target="controller", lower=1e-5, upper=0.05, step="multiple"),
         Parameter("kernel_N", 100, "backstepping kernel grid N (solve ~1.3 s at 100, "
                   "~8 s at 200, growing ~N^3)", target="controller", lower=8, upper=400,
                   integer=True),
-        Parameter("dtau", 2e-3, "predictor step (s)", unit="s", target="controller",
-                  lower=1e-5, upper=0.05),
+        Parameter("dtau", 2e-3, "predictor step (s), second order (Heun); unset: the sample "
+                  "time", unit="s", target="controller", lower=1e-5, upper=0.05, step="free"),
         Parameter("cascaded", 1, "1: paper's cascaded decoupling (26a), 0: minimum-time variant",
                   target="controller", lower=0, upper=1, integer=True),
     ),
