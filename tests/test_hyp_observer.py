@@ -261,3 +261,37 @@ def test_output_feedback_disturbance_step():
     ewo = r.diagnostics["e_wo"]
     assert ewo[(t > 3.0) & (t < 3.5)].max() > 0.05          # v_d estimate re-converges
     assert ewo[t >= 6.0].max() < 5e-3
+
+
+@pytest.mark.parametrize("dt", [2e-3, 5e-4])
+def test_retarded_quadrature_resolves_the_sample_grid(dt):
+    """The zeta integrals of C_1 (50) and C_2 (53) over e_eta(s - phi_j^+(zeta)) are taken at
+    the resolution of the e_eta samples (issue 15, item 2): for an e_eta history that
+    oscillates at 1/8 of the sample rate they equal a dense quadrature of the same model
+    (kernel linear between its N + 1 nodes, e_eta linear between samples) to 1e-3 of its
+    scale.  On the kernel's 51 zeta nodes alone (spacing ~15 samples at dt = 5e-4) the
+    oscillation aliased into C_1, C_2 and the output-feedback loop stopped converging when
+    dt was refined."""
+    from sbcontrol_core.hyperbolic.observer import RetardedObserver
+    sys_ = ex.system()
+    okr = ex.make_observer_kernel(50)
+    obs = RetardedObserver(sys_, okr, ex.f_o, ex.c_o, ex.fbar_o, 4, dt)
+    nm, npl = sys_.n_minus, sys_.n_plus
+    D = obs.W1.shape[2]
+    k = np.arange(D + 2)
+    hist = np.cos(2 * np.pi * k / 8.0) + 0.3 * np.sin(2 * np.pi * k / 5.0)   # e_j(s - k dt)
+    zd = np.linspace(0.0, 1.0, 40001)
+    zk = np.arange(okr.N + 1) / okr.N
+    for j in range(npl):
+        lag = -sys_.phi(nm + j, zd) / dt                       # phi_j^+(zeta) / dt
+        e = np.interp(lag, k, hist)
+        for i in range(npl):
+            ref = np.trapezoid(np.interp(zd, zk, okr.Ab0[:, i, nm + j]) * e, zd)
+            got = obs.W1[i, j] @ hist[:D]
+            scale = np.abs(okr.Ab0[:, i, nm + j]).max()
+            assert abs(got - ref) <= 1e-3 * max(scale, 1e-12), (i, j, got, ref)
+        for i in range(nm):
+            ref = np.trapezoid(np.interp(zd, zk, okr.K0m[:, i, nm + j]) * e, zd)
+            got = obs.W2[i, j] @ hist[:D]
+            scale = np.abs(okr.K0m[:, i, nm + j]).max()
+            assert abs(got - ref) <= 1e-3 * max(scale, 1e-12), (i, j, got, ref)

@@ -353,22 +353,33 @@ class RetardedObserver:
         self.dlag = np.ascontiguousarray((D1 - system.Delta_plus) / self.dt)
         self.K = int(np.floor(self.lagD + 1e-12))
         self.rlast = D1 - self.K * self.dt
+        # quadrature over zeta of (50), (53): trapezoid on a zeta grid at least twice as fine
+        # as the sample grid in travel time (the kernel linear between its N + 1 nodes), so
+        # that e_eta is integrated at its own resolution.  On the kernel's nodes alone a
+        # sample time finer than Delta_1^+ / N aliases e_eta's fast content into C_1, C_2
+        # (docs/sampling.md: the output-feedback loop then stops converging under refinement)
         N = kernel.N
-        zq = np.arange(N + 1) / N
-        wq = np.full(N + 1, 1.0 / N)
-        wq[0] = wq[-1] = 0.5 / N
+        Nq = N * max(1, int(np.ceil(2.0 * D1 / (N * self.dt))))
+        zq = np.arange(Nq + 1) / Nq
+        wq = np.full(Nq + 1, 1.0 / Nq)
+        wq[0] = wq[-1] = 0.5 / Nq
+        zk = np.arange(N + 1) / N
+
+        def on_zq(T):                                   # (N+1, a, b) -> (a, b, Nq+1)
+            T = np.transpose(T, (1, 2, 0))
+            return np.apply_along_axis(lambda col: np.interp(zq, zk, col), 2, T)
         off = np.array([-system.phi(nm + j, zq) for j in range(npl)]) / self.dt   # phi_j^+/dt
         cidx = np.ceil(off - 1e-12).astype(np.int64)
         fr = cidx - off
         fr[np.abs(fr) < 1e-12] = 0.0
         D = int(cidx.max()) + 1
-        A = np.transpose(kernel.Ab0[:, :, nm:], (1, 2, 0)) * wq          # (n_+, n_+, N+1)
-        B = np.transpose(kernel.K0m[:, :, nm:], (1, 2, 0)) * wq          # (n_-, n_+, N+1)
+        A = on_zq(kernel.Ab0[:, :, nm:]) * wq           # (n_+, n_+, Nq+1)
+        B = on_zq(kernel.K0m[:, :, nm:]) * wq           # (n_-, n_+, Nq+1)
         # e_eta,j(s - off dt) = (1 - fr) E[idx - c] + fr E[idx - c + 1]: fold into weights
         self.W1 = np.zeros((npl, npl, D))
         self.W2 = np.zeros((nm, npl, D))
         for j in range(npl):
-            for m in range(N + 1):
+            for m in range(Nq + 1):
                 c, f = cidx[j, m], fr[j, m]
                 self.W1[:, j, c] += (1 - f) * A[:, j, m]
                 self.W2[:, j, c] += (1 - f) * B[:, j, m]
