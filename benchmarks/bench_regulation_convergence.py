@@ -84,11 +84,7 @@ def study_observer(args):
             t = k * dt
             out = plant.outputs(args.M)
             u = sf.control(t, out.w, out.x)
-            if k > 0:
-                ob._advance()                       # as control_measured, with the applied u
-            ob.eta, ob.r, ob.t = out.x[2:, -1].copy(), src.r(t), t
-            ob._sample(t)
-            ob.u = np.asarray(u, float)
+            ob.observe(t, out.x[2:, -1], src.r(t), u)
             T.append(t)
             E.append(np.linalg.norm(np.concatenate([src.v(t)[2:], out.w]) - ob.w_o_hat))
             if k < K:

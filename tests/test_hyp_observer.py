@@ -295,3 +295,54 @@ def test_retarded_quadrature_resolves_the_sample_grid(dt):
             got = obs.W2[i, j] @ hist[:D]
             scale = np.abs(okr.K0m[:, i, nm + j]).max()
             assert abs(got - ref) <= 1e-3 * max(scale, 1e-12), (i, j, got, ref)
+
+
+def _observer_error(dt, t_end, M=100):
+    """max ||w_o - wh_o|| per 0.5 s window of the observers of (59) running alongside the
+    state-feedback regulator (31) that drives the plant (aligned grids, internal steps dt)."""
+    steps = {"observer_dt": dt, "plant_h": dt, "dtau": 2e-3}
+    vs = resolve_parameters(EXAMPLE, dict(steps, feedback="state"))
+    vo = resolve_parameters(EXAMPLE, dict(steps, feedback="output"))
+    plant, sf, ob = EXAMPLE.make_plant(vo), EXAMPLE.make_controller(vs, M), EXAMPLE.make_controller(vo, M)
+    src = ex.signal_source(vo)
+    K = int(round(t_end / dt))
+    T, E = [], []
+    for k in range(K + 1):
+        t = k * dt
+        out = plant.outputs(M)
+        u = sf.control(t, out.w, out.x)
+        est = ob.observe(t, out.x[2:, -1], src.r(t), u)
+        T.append(t)
+        E.append(np.linalg.norm(np.concatenate([src.v(t)[2:], out.w]) - est["w_o_hat"]))
+        if k < K:
+            plant.step(u, dt)
+    T, E = np.array(T), np.array(E)
+    return [E[(T >= a) & (T < a + 0.5)].max() for a in np.arange(2.0, t_end - 1e-9, 0.5)]
+
+
+def test_observe_runs_the_observers_of_control_measured():
+    """observe(t, eta, r, u) with u = the controller's own output is control_measured."""
+    p = resolve_parameters(EXAMPLE, {"feedback": "output"})
+    a, b = EXAMPLE.make_controller(p, 30), EXAMPLE.make_controller(p, 30)
+    for k in range(450):
+        t = k * DT
+        eta, r = np.array([0.1 * np.sin(3 * t), -0.05 * np.cos(2 * t)]), np.array([np.cos(t), 0.0])
+        u = a.control_measured(t, eta, r)
+        est = b.observe(t, eta, r, u)
+        np.testing.assert_array_equal(est["w_o_hat"], a.estimates()["w_o_hat"])
+    with pytest.raises(SbcontrolError, match="one sample time"):
+        b.observe(450.5 * DT, eta, r, u)
+
+
+@pytest.mark.slow
+def test_observer_error_refinement():
+    """The observer's own discretisation error (plant driven by the state feedback, aligned
+    grids) halves with dt from 2 ms to 0.5 ms, monotonically, and does not grow late
+    (measured 2.99e-3, 1.49e-3, 7.4e-4 on [3.5, 4] s, docs/sampling.md)."""
+    errs = [_observer_error(dt, 4.0) for dt in (2e-3, 1e-3, 5e-4)]
+    late = [max(e[-2:]) for e in errs]
+    assert late[0] < 4e-3
+    for a, b in zip(late, late[1:]):
+        assert 0.8 < np.log2(a / b) < 1.3, late
+    for e in errs:
+        assert e[-1] < 1.3 * e[-2], errs           # no growth over the last second

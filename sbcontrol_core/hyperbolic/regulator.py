@@ -443,6 +443,25 @@ class OutputFeedbackRegulator:
         self.u = np.asarray(self.reg.control(t, self.w_o_hat[nvd:], x_hat, v_hat), float)
         return self.u.copy()
 
+    def observe(self, t, eta, r, u):
+        """Run the observers only, one sample after the other: advance them to ``t`` (one
+        sample time after the last call) with the input of the last call held, sample eta(t)
+        (n_+,) and r(t) (n_r,) and take ``u`` (n_-,) as the input applied from t on (e.g. by
+        another controller driving the plant).  Returns :meth:`estimates`."""
+        t = float(t)
+        eta = as_finite_vector("eta", eta, self.system.n_plus)
+        r = as_finite_vector("r", r, self.reg.signal.n_r)
+        u = as_finite_vector("u", u, self.n_u)
+        if self.t is not None:
+            if abs(t - self.t - self.dt) > 1e-9 * self.dt:
+                raise SbcontrolError(f"observe: t = {t} is not one sample time dt = {self.dt} "
+                                     f"after the last call at {self.t}")
+            self._advance()
+        self.eta, self.r, self.t = eta, r, t
+        self._sample(t)
+        self.u = u.copy()
+        return self.estimates()
+
     def control(self, t, w, x):
         """Loop interface: eta = x[n_-:, M] (point samples at z = 1), r = r_of_t(t); w unused."""
         if self.r_of_t is None:
