@@ -1,6 +1,6 @@
 """Convergence study of automatica2023-regulation under refinement (issue 15, docs/sampling.md).
 
-    python benchmarks/bench_regulation_convergence.py loop     [--dt 2e-3 1e-3 5e-4] [--t-end 6]
+    python benchmarks/bench_regulation_convergence.py loop     [--dt 2e-3 1e-3 5e-4] [--t-end 6] [--set dtau=5e-4]
     python benchmarks/bench_regulation_convergence.py observer [--dt ...] [--t-end 4]
     python benchmarks/bench_regulation_convergence.py plant    [--plant-h 2e-3 5e-4] [--t-end 3]
 
@@ -58,7 +58,7 @@ def study_loop(args):
     for dt in args.dt:
         t0 = time.perf_counter()
         r = run_closed_loop(EX, t_end=args.t_end, dt=dt, M=args.M,
-                            params={"feedback": args.feedback})
+                            params=dict(args.set, feedback=args.feedback))
         wall = (time.perf_counter() - t0) / args.t_end
         ey = windows(r.time, r.diagnostics["e_y"], 2.0, args.t_end)
         ew = (windows(r.time, r.diagnostics["e_wo"], 2.0, args.t_end)
@@ -143,7 +143,10 @@ def main():
     ap.add_argument("--t-end", type=float, default=None)
     ap.add_argument("--M", type=int, default=100)
     ap.add_argument("--feedback", default="output", choices=("output", "state"))
+    ap.add_argument("--set", nargs="+", default=[], metavar="NAME=VALUE",
+                    help="loop study: explicit parameters, e.g. dtau=5e-4 (one knob at a time)")
     args = ap.parse_args()
+    args.set = {k: float(v) for k, v in (a.split("=", 1) for a in args.set)}
     args.t_end = args.t_end or {"loop": 6.0, "observer": 4.0, "plant": 3.0}[args.study]
     print(f"# {platform.processor() or platform.machine()}, {platform.python_version()}; "
           f"M = {args.M}", flush=True)
