@@ -261,3 +261,88 @@ def test_output_feedback_disturbance_step():
     ewo = r.diagnostics["e_wo"]
     assert ewo[(t > 3.0) & (t < 3.5)].max() > 0.05          # v_d estimate re-converges
     assert ewo[t >= 6.0].max() < 5e-3
+
+
+@pytest.mark.parametrize("dt", [2e-3, 5e-4])
+def test_retarded_quadrature_resolves_the_sample_grid(dt):
+    """The zeta integrals of C_1 (50) and C_2 (53) over e_eta(s - phi_j^+(zeta)) are taken at
+    the resolution of the e_eta samples (issue 15, item 2): for an e_eta history that
+    oscillates at 1/8 of the sample rate they equal a dense quadrature of the same model
+    (kernel linear between its N + 1 nodes, e_eta linear between samples) to 1e-3 of its
+    scale.  On the kernel's 51 zeta nodes alone (spacing ~15 samples at dt = 5e-4) the
+    oscillation aliased into C_1, C_2 and the output-feedback loop stopped converging when
+    dt was refined."""
+    from sbcontrol_core.hyperbolic.observer import RetardedObserver
+    sys_ = ex.system()
+    okr = ex.make_observer_kernel(50)
+    obs = RetardedObserver(sys_, okr, ex.f_o, ex.c_o, ex.fbar_o, 4, dt)
+    nm, npl = sys_.n_minus, sys_.n_plus
+    D = obs.W1.shape[2]
+    k = np.arange(D + 2)
+    hist = np.cos(2 * np.pi * k / 8.0) + 0.3 * np.sin(2 * np.pi * k / 5.0)   # e_j(s - k dt)
+    zd = np.linspace(0.0, 1.0, 40001)
+    zk = np.arange(okr.N + 1) / okr.N
+    for j in range(npl):
+        lag = -sys_.phi(nm + j, zd) / dt                       # phi_j^+(zeta) / dt
+        e = np.interp(lag, k, hist)
+        for i in range(npl):
+            ref = np.trapezoid(np.interp(zd, zk, okr.Ab0[:, i, nm + j]) * e, zd)
+            got = obs.W1[i, j] @ hist[:D]
+            scale = np.abs(okr.Ab0[:, i, nm + j]).max()
+            assert abs(got - ref) <= 1e-3 * max(scale, 1e-12), (i, j, got, ref)
+        for i in range(nm):
+            ref = np.trapezoid(np.interp(zd, zk, okr.K0m[:, i, nm + j]) * e, zd)
+            got = obs.W2[i, j] @ hist[:D]
+            scale = np.abs(okr.K0m[:, i, nm + j]).max()
+            assert abs(got - ref) <= 1e-3 * max(scale, 1e-12), (i, j, got, ref)
+
+
+def _observer_error(dt, t_end, M=100):
+    """max ||w_o - wh_o|| per 0.5 s window of the observers of (59) running alongside the
+    state-feedback regulator (31) that drives the plant (aligned grids, internal steps dt)."""
+    steps = {"observer_dt": dt, "plant_h": dt, "dtau": 2e-3}
+    vs = resolve_parameters(EXAMPLE, dict(steps, feedback="state"))
+    vo = resolve_parameters(EXAMPLE, dict(steps, feedback="output"))
+    plant, sf, ob = EXAMPLE.make_plant(vo), EXAMPLE.make_controller(vs, M), EXAMPLE.make_controller(vo, M)
+    src = ex.signal_source(vo)
+    K = int(round(t_end / dt))
+    T, E = [], []
+    for k in range(K + 1):
+        t = k * dt
+        out = plant.outputs(M)
+        u = sf.control(t, out.w, out.x)
+        est = ob.observe(t, out.x[2:, -1], src.r(t), u)
+        T.append(t)
+        E.append(np.linalg.norm(np.concatenate([src.v(t)[2:], out.w]) - est["w_o_hat"]))
+        if k < K:
+            plant.step(u, dt)
+    T, E = np.array(T), np.array(E)
+    return [E[(T >= a) & (T < a + 0.5)].max() for a in np.arange(2.0, t_end - 1e-9, 0.5)]
+
+
+def test_observe_runs_the_observers_of_control_measured():
+    """observe(t, eta, r, u) with u = the controller's own output is control_measured."""
+    p = resolve_parameters(EXAMPLE, {"feedback": "output"})
+    a, b = EXAMPLE.make_controller(p, 30), EXAMPLE.make_controller(p, 30)
+    for k in range(450):
+        t = k * DT
+        eta, r = np.array([0.1 * np.sin(3 * t), -0.05 * np.cos(2 * t)]), np.array([np.cos(t), 0.0])
+        u = a.control_measured(t, eta, r)
+        est = b.observe(t, eta, r, u)
+        np.testing.assert_array_equal(est["w_o_hat"], a.estimates()["w_o_hat"])
+    with pytest.raises(SbcontrolError, match="one sample time"):
+        b.observe(450.5 * DT, eta, r, u)
+
+
+@pytest.mark.slow
+def test_observer_error_refinement():
+    """The observer's own discretisation error (plant driven by the state feedback, aligned
+    grids) halves with dt from 2 ms to 0.5 ms, monotonically, and does not grow late
+    (measured 2.99e-3, 1.49e-3, 7.4e-4 on [3.5, 4] s, docs/sampling.md)."""
+    errs = [_observer_error(dt, 4.0) for dt in (2e-3, 1e-3, 5e-4)]
+    late = [max(e[-2:]) for e in errs]
+    assert late[0] < 4e-3
+    for a, b in zip(late, late[1:]):
+        assert 0.8 < np.log2(a / b) < 1.3, late
+    for e in errs:
+        assert e[-1] < 1.3 * e[-2], errs           # no growth over the last second

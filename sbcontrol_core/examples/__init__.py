@@ -40,6 +40,10 @@ class Parameter:
     controller's model merely assumes, so the plant's value may differ from the controller's
     (model error, :func:`plant_parameters`); parameters read by the plant only
     (``target="plant"``) may always differ.
+    ``step`` marks an internal time step that the loop's sample time owns
+    (:class:`~sbcontrol_core.sampling.Sampling`): ``"free"`` (any value works, unset: the
+    sample time), ``"multiple"`` (an integer multiple of it) or ``"equal"`` (exactly it);
+    ``default`` is then its value at the example's default sample time.
     """
 
     name: str
@@ -52,6 +56,7 @@ class Parameter:
     integer: bool = False
     choices: tuple = ()
     physical: bool = False
+    step: str = ""
 
     @property
     def may_differ(self):
