@@ -89,10 +89,17 @@ class HyperbolicSystem:
         Whether c really depends on x_-(0) (the thesis class) or only on w (the paper's class,
         required by the cascaded controller variant).
     name : str
+    blocks : array_like of int (n,), optional
+        Block label of every component for a PDE made of uncoupled subsystems (e.g. the
+        ropes of ``docs/ropes.md``): the ordering (2.2b) is then required only among the
+        components of one block (equal speeds across blocks are allowed), and Lambda, A,
+        Q0, Q1 must not couple different blocks (checked); every block needs an x_-
+        component.  Default: one block (2.2b) over all components.  The kernel of such a
+        system is block diagonal (:func:`~sbcontrol_core.hyperbolic.blocks.solve_block_kernel`).
     """
 
     def __init__(self, n_minus, n_plus, lam, A, Q0, Q1, f, c, n_w, n_d=0, G=None, g=None,
-                 c_depends_on_xm0=True, name="hyperbolic"):
+                 c_depends_on_xm0=True, name="hyperbolic", blocks=None):
         self.n_minus = int(n_minus)
         self.n_plus = int(n_plus)
         if self.n_minus < 1 or self.n_plus < 0:
@@ -114,6 +121,7 @@ class HyperbolicSystem:
         self.G = None if G is None else self._matrix("G", G, (None, nm))
         self.g = g
         self.c_depends_on_xm0 = bool(c_depends_on_xm0)
+        self.blocks = self._block_labels(blocks)
         self._validate()
         self._tabulate()
 
@@ -131,6 +139,30 @@ class HyperbolicSystem:
             raise SbcontrolError(f"{name} must have shape {shape}, got {arr.shape}")
         return check_finite(name, arr)
 
+    def _block_labels(self, blocks):
+        """(n,) int labels (all zero without ``blocks``); every block has an x_- component."""
+        if blocks is None:
+            return np.zeros(self.n, dtype=np.int64)
+        try:
+            b = np.asarray(blocks)
+        except (TypeError, ValueError) as exc:
+            raise SbcontrolError("blocks must be a sequence of integer labels") from exc
+        if b.shape != (self.n,) or not np.issubdtype(b.dtype, np.integer):
+            raise SbcontrolError(f"blocks must be {self.n} integer labels, got {blocks!r}")
+        for lab in np.unique(b):
+            if not np.any(b[: self.n_minus] == lab):
+                raise SbcontrolError(f"block {lab} has no x_- component (not actuated)")
+        return b.astype(np.int64)
+
+    @property
+    def block_ids(self):
+        """Sorted distinct block labels."""
+        return np.unique(self.blocks)
+
+    def block_components(self, label):
+        """Indices (ascending) of the components of block ``label``."""
+        return np.flatnonzero(self.blocks == label)
+
     # ------------------------------------------------------------------ validation
     def _validate(self):
         n, nm = self.n, self.n_minus
@@ -143,12 +175,22 @@ class HyperbolicSystem:
             raise SbcontrolError("the first n_minus speeds must be positive on [0, 1] (2.2b)")
         if np.any(lam[nm:] >= 0.0):
             raise SbcontrolError("the last n_plus speeds must be negative on [0, 1] (2.2b)")
-        if n > 1 and np.any(np.diff(lam, axis=0) >= 0.0):
-            raise SbcontrolError("speeds must be strictly descending lambda_1^- > .. > "
-                                 "lambda_{n-}^- > 0 > lambda_1^+ > .. (2.2b) on all of [0, 1]")
+        for lab in self.block_ids:
+            idx = self.block_components(lab)
+            if idx.size > 1 and np.any(np.diff(lam[idx], axis=0) >= 0.0):
+                raise SbcontrolError("speeds must be strictly descending lambda_1^- > .. > "
+                                     "lambda_{n-}^- > 0 > lambda_1^+ > .. (2.2b) on all of [0, 1]"
+                                     + (f" within block {lab}" if self.block_ids.size > 1 else ""))
         A = check_finite("A(z)", self.A(z))
         if A.shape != (n, n, z.size):
             raise SbcontrolError(f"A(z) must return shape (n, n, m) = {(n, n, z.size)}, got {A.shape}")
+        if self.block_ids.size > 1:
+            cross = self.blocks[:, None] != self.blocks[None, :]
+            Q = np.zeros((n, n))
+            Q[nm:, :nm] = self.Q0
+            Q[:nm, nm:] = self.Q1
+            if np.any(A[cross] != 0.0) or np.any(Q[cross] != 0.0):
+                raise SbcontrolError("A(z), Q0 and Q1 must not couple different blocks")
         diag = np.abs(A[np.arange(n), np.arange(n)])
         if np.any(diag > 1e-13 * max(1.0, np.max(np.abs(A)))):
             raise SbcontrolError("A(z) must have a zero diagonal (a_ii = 0, Hu et al. 2016); "

@@ -1,0 +1,412 @@
+"""Rigid rod carried by two heavy ropes (thesis Sec. 4.3): the model of ``docs/ropes.md``.
+
+Rope i = 1, 2 (arc length zeta in [0, L] from the load to the tricopter), tension
+T_i(zeta) = g (m_i + rho zeta) = rho g s(zeta), s = m_i/rho + zeta, wave speed
+c = sqrt(g s), impedance Z = rho c.  Per rope and direction (x, y), with velocity v = q_t
+and horizontal force sigma = T q_zeta, the scaled Riemann variables
+
+    x_- = s^{1/4} (v + sigma/Z),   x_+ = s^{1/4} (v - sigma/Z),   z = zeta / L
+
+obey (2.1c) with Lambda = diag(c/L, -c/L), A = [[0, -g/(4c)], [g/(4c), 0]].  Stacked:
+x_- = (rope 1 x, rope 1 y, rope 2 x, rope 2 y), x_+ likewise (block b = components b, 4+b).
+Rod state w = (x_m, y_m, theta, x_m', y_m', theta') (2.1a); load boundary (2.1b)
+x_+(0) = -x_-(0) + 2 s0^{1/4} p'(w); actuated end (2.1d) x_-(1) = -x_+(1) + u with
+u = 2 sL^{1/4} r' (r' the tricopter velocity, the plant input of :class:`RopePlant`).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from ..base import SbcontrolError, as_finite_vector, check_finite, check_positive
+from .plant import HyperbolicPlant
+from .system import HyperbolicSystem
+
+__all__ = ["RopeParameters", "RopeModel", "RopePlant", "smoothstep9", "rope_block_system",
+           "clamped_rope_mode"]
+
+
+@dataclass(frozen=True)
+class RopeParameters:
+    """Physical data (SI units).
+
+    Attributes
+    ----------
+    L : rope length (m); rho : linear density (kg/m); m : rod mass (kg), carried half by
+    each rope; l : rod length (m); g : gravity (m/s^2).
+    """
+
+    L: float = 2.0
+    rho: float = 0.2
+    m: float = 1.0
+    l: float = 1.0
+    g: float = 9.81
+
+    def __post_init__(self):
+        for name in ("L", "rho", "m", "l", "g"):
+            check_positive(name, getattr(self, name))
+
+    @property
+    def m_i(self):
+        """Mass share of each rope (kg): m/2 by statics (ends symmetric about the centre)."""
+        return 0.5 * self.m
+
+    @property
+    def J(self):
+        """Moment of inertia of the rod about its centre (kg m^2)."""
+        return self.m * self.l ** 2 / 12.0
+
+    @property
+    def s0(self):
+        """Effective length m_i/rho at the load (m): T(0) = rho g s0."""
+        return self.m_i / self.rho
+
+    @property
+    def sL(self):
+        return self.s0 + self.L
+
+    @property
+    def Z0(self):
+        """Rope impedance rho c(0) at the load (kg/s)."""
+        return self.rho * np.sqrt(self.g * self.s0)
+
+    @property
+    def Delta(self):
+        """Travel time int_0^L dzeta / c (s) = 2 (sqrt(sL) - sqrt(s0)) / sqrt(g)."""
+        return 2.0 * (np.sqrt(self.sL) - np.sqrt(self.s0)) / np.sqrt(self.g)
+
+    def s(self, z):
+        """s(L z) (m)."""
+        return self.s0 + self.L * np.asarray(z, dtype=float)
+
+    def speed(self, z):
+        """c(L z) = sqrt(g s) (m/s)."""
+        return np.sqrt(self.g * self.s(z))
+
+
+def rope_block_system(P, f=None, c=None, n_w=0, name="heavy-rope"):
+    """The 2x2 system (2.1c) of one rope direction (Q0 = Q1 = -1); default without ODE and
+    with c = 0 (the load held fixed: q(0, t) = 0)."""
+    lam = lambda z: np.array([P.speed(z) / P.L, -P.speed(z) / P.L])
+
+    def A(z):
+        z = np.atleast_1d(np.asarray(z, dtype=float))
+        a = np.zeros((2, 2, z.size))
+        k = P.g / (4.0 * P.speed(z))
+        a[0, 1], a[1, 0] = -k, k
+        return a
+
+    f = f or (lambda w, xm0, d: np.zeros(0))
+    c = c or (lambda w, xm0, d: np.zeros(1))
+    return HyperbolicSystem(1, 1, lam, A, [[-1.0]], [[-1.0]], f, c, n_w=n_w,
+                            c_depends_on_xm0=False, name=name)
+
+
+def clamped_rope_mode(P, n=1):
+    """n-th mode of one rope with both ends fixed (load held, tricopter at rest).
+
+    g (s X')' + omega^2 X = 0 on [s0, sL], X(s0) = X(sL) = 0 (from (R1) with q = X cos wt);
+    with a(s) = 2 omega sqrt(s/g): X = Y0(a0) J0(a) - J0(a0) Y0(a), the frequency the n-th
+    root of Y0(a0) J0(aL) - J0(a0) Y0(aL).
+
+    Returns
+    -------
+    omega : float (rad/s)
+    X, dX : callables s -> X(s), X'(s)
+    """
+    from scipy.optimize import brentq
+    from scipy.special import j0, j1, y0, y1
+
+    s0, sL, g = P.s0, P.sL, P.g
+    a = lambda om, s: 2.0 * om * np.sqrt(s / g)
+    D = lambda om: y0(a(om, s0)) * j0(a(om, sL)) - j0(a(om, s0)) * y0(a(om, sL))
+    grid = np.linspace(1e-3, 50.0 * n * np.pi / P.Delta, 20000 * n)
+    vals = D(grid)
+    roots = [brentq(D, grid[k], grid[k + 1], xtol=1e-15, rtol=1e-15)
+             for k in np.flatnonzero(np.sign(vals[:-1]) * np.sign(vals[1:]) < 0)]
+    om = roots[n - 1]
+    A0, B0 = y0(a(om, s0)), -j0(a(om, s0))
+    X = lambda s: A0 * j0(a(om, s)) + B0 * y0(a(om, s))
+    dX = lambda s: -(om / np.sqrt(g * s)) * (A0 * j1(a(om, s)) + B0 * y1(a(om, s)))
+    return om, X, dX
+
+
+@njit(cache=True)
+def smoothstep9(tau):
+    """phi(tau) = tau^5 (126 - 420 tau + 540 tau^2 - 315 tau^3 + 70 tau^4) on [0, 1] and its
+    first two derivatives (phi' .. phi'''' vanish at both ends; clamped outside)."""
+    if tau <= 0.0:
+        return 0.0, 0.0, 0.0
+    if tau >= 1.0:
+        return 1.0, 0.0, 0.0
+    t2 = tau * tau
+    p = t2 * t2 * tau * (126.0 - 420.0 * tau + 540.0 * t2 - 315.0 * t2 * tau + 70.0 * t2 * t2)
+    dp = 630.0 * t2 * t2 * (1.0 - tau) ** 4
+    ddp = 2520.0 * t2 * tau * (1.0 - tau) ** 3 * (1.0 - 2.0 * tau)
+    return p, dp, ddp
+
+
+class RopeModel:
+    """Rod + two heavy ropes: the stacked system (2.1), kappa (Assumption 2.2), reference.
+
+    Parameters
+    ----------
+    P : RopeParameters
+    pose_a, pose_b : (3,) rest poses (x_m, y_m, theta) before and after the transition
+        (m, m, rad).
+    t0, t1 : float
+        Transition interval (s).
+    k0, k1 : float
+        Assigned pose error dynamics e'' + k1 e' + k0 e = 0 (1/s^2, 1/s).
+
+    Attributes
+    ----------
+    f, c, kappa : numba functions f(w, xm0, d), c(w, xm0, d), kappa(t, w)
+    pdot : numba function w -> (4,) attachment-point velocities (p1x, p1y, p2x, p2y)'
+    pose_reference : numba function t -> (pos (3,), vel (3,), acc (3,))
+    """
+
+    def __init__(self, P=None, pose_a=(0.0, 0.0, 0.0), pose_b=(1.0, 2.0, -np.pi / 2),
+                 t0=2.0, t1=8.0, k0=4.0, k1=4.0):
+        self.P = P = P or RopeParameters()
+        self.pose_a = as_finite_vector("pose_a", pose_a, 3)
+        self.pose_b = as_finite_vector("pose_b", pose_b, 3)
+        self.t0, self.t1 = float(t0), float(t1)
+        if not (np.isfinite(self.t0) and np.isfinite(self.t1) and self.t1 > self.t0):
+            raise SbcontrolError(f"need finite t0 < t1, got t0={t0}, t1={t1}")
+        self.k0, self.k1 = check_positive("k0", k0), check_positive("k1", k1)
+        self._build()
+        self._system = None
+
+    def _build(self):
+        P = self.P
+        l2, m, J, l, Z0 = 0.5 * P.l, P.m, P.J, P.l, P.Z0
+        a0 = P.s0 ** 0.25
+        ia0 = 1.0 / a0
+        pa0, pa1, pa2 = self.pose_a
+        pb0, pb1, pb2 = self.pose_b
+        t0, T = self.t0, self.t1 - self.t0
+        k0, k1 = self.k0, self.k1
+
+        @njit
+        def pdot(w):
+            st, ct, om = np.sin(w[2]), np.cos(w[2]), w[5]
+            out = np.empty(4)
+            out[0] = w[3] - l2 * st * om
+            out[1] = w[4] + l2 * ct * om
+            out[2] = w[3] + l2 * st * om
+            out[3] = w[4] - l2 * ct * om
+            return out
+
+        @njit
+        def f(w, xm0, d):
+            """Rod (R2) with the rope forces F_i = Z0 (s0^{-1/4} x_-,i(0) - p_i'(w))."""
+            F = Z0 * (ia0 * xm0 - pdot(w))
+            st, ct = np.sin(w[2]), np.cos(w[2])
+            out = np.empty(6)
+            out[0], out[1], out[2] = w[3], w[4], w[5]
+            out[3] = (F[0] + F[2]) / m
+            out[4] = (F[1] + F[3]) / m
+            out[5] = l2 * (ct * (F[1] - F[3]) - st * (F[0] - F[2])) / J
+            return out
+
+        @njit
+        def c(w, xm0, d):
+            """(2.1b): x_+(0) = -x_-(0) + 2 s0^{1/4} p'(w)."""
+            return 2.0 * a0 * pdot(w)
+
+        @njit
+        def pose_reference(t):
+            p, dp, ddp = smoothstep9((t - t0) / T)
+            pos = np.empty(3)
+            vel = np.empty(3)
+            acc = np.empty(3)
+            pos[0] = pa0 + (pb0 - pa0) * p
+            pos[1] = pa1 + (pb1 - pa1) * p
+            pos[2] = pa2 + (pb2 - pa2) * p
+            vel[0] = (pb0 - pa0) * dp / T
+            vel[1] = (pb1 - pa1) * dp / T
+            vel[2] = (pb2 - pa2) * dp / T
+            acc[0] = (pb0 - pa0) * ddp / T ** 2
+            acc[1] = (pb1 - pa1) * ddp / T ** 2
+            acc[2] = (pb2 - pa2) * ddp / T ** 2
+            return pos, vel, acc
+
+        @njit
+        def kappa(t, w):
+            """Assumption 2.2: e'' + k1 e' + k0 e = 0 per pose coordinate, minimum-norm
+            force allocation F_{1,2} = m a/2 +- (J a_theta / l)(-sin, cos)."""
+            pos, vel, acc = pose_reference(t)
+            a = np.empty(3)
+            for k in range(3):
+                a[k] = acc[k] - k1 * (w[3 + k] - vel[k]) - k0 * (w[k] - pos[k])
+            st, ct = np.sin(w[2]), np.cos(w[2])
+            tq = J * a[2] / l
+            F = np.empty(4)
+            F[0] = 0.5 * m * a[0] - tq * st
+            F[1] = 0.5 * m * a[1] + tq * ct
+            F[2] = 0.5 * m * a[0] + tq * st
+            F[3] = 0.5 * m * a[1] - tq * ct
+            return a0 * (F / Z0 + pdot(w))
+
+        self.pdot, self.f, self.c = pdot, f, c
+        self.pose_reference, self.kappa = pose_reference, kappa
+
+    # ------------------------------------------------------------------ the system (2.1)
+    def system(self):
+        """The stacked 8-component system with blocks (rope, direction), built once."""
+        if self._system is None:
+            P = self.P
+            lam = lambda z: np.repeat(np.array([P.speed(z) / P.L, -P.speed(z) / P.L]), 4, axis=0)
+
+            def A(z):
+                z = np.atleast_1d(np.asarray(z, dtype=float))
+                a = np.zeros((8, 8, z.size))
+                k = P.g / (4.0 * P.speed(z))
+                for b in range(4):
+                    a[b, 4 + b], a[4 + b, b] = -k, k
+                return a
+
+            self._system = HyperbolicSystem(4, 4, lam, A, -np.eye(4), -np.eye(4), self.f, self.c,
+                                            n_w=6, c_depends_on_xm0=False, name="rope-transport",
+                                            blocks=np.tile(np.arange(4), 2))
+        return self._system
+
+    def w_reference(self, t):
+        """w_r(t) = (pose_r, pose_r') (6,)."""
+        pos, vel, _ = self.pose_reference(float(t))
+        return np.concatenate([pos, vel])
+
+    def attachment_points(self, w):
+        """(2, 2) attachment points p_1, p_2 of pose w (m)."""
+        x, y, th = float(w[0]), float(w[1]), float(w[2])
+        d = 0.5 * self.P.l * np.array([np.cos(th), np.sin(th)])
+        return np.array([[x, y] + d, [x, y] - d])
+
+    def input_scale(self):
+        """u = input_scale * r' (2.1d): 2 sL^{1/4}."""
+        return 2.0 * self.P.sL ** 0.25
+
+    def riemann_from_rope(self, slope, velocity=None):
+        """x0(z) -> (8, m) from rope slopes q_zeta(L z) and velocities q_t(L z).
+
+        Parameters
+        ----------
+        slope, velocity : callables z -> (4, m) in the order (1x, 1y, 2x, 2y) (1 and m/s);
+            ``velocity`` default zero (rope at rest).
+        """
+        P = self.P
+
+        def x0(z):
+            z = np.atleast_1d(np.asarray(z, dtype=float))
+            qz = np.asarray(slope(z), dtype=float).reshape(4, z.size)
+            v = np.zeros_like(qz) if velocity is None else np.asarray(velocity(z), float).reshape(4, z.size)
+            a = P.s(z) ** 0.25
+            cz = P.speed(z)
+            return np.vstack([a * (v + cz * qz), a * (v - cz * qz)])
+        return x0
+
+    def half_sine_deflection(self, amplitude):
+        """x0 of ropes at rest deflected by q(zeta) - q(0) = a sin(pi zeta/L)(1, 1)/sqrt 2."""
+        P = self.P
+        e = np.array([1.0, 1.0, 1.0, 1.0]) / np.sqrt(2.0)
+        return self.riemann_from_rope(
+            lambda z: e[:, None] * (amplitude * np.pi / P.L) * np.cos(np.pi * np.atleast_1d(z))[None, :])
+
+    def rope_slope(self, x, z):
+        """q_zeta = (alpha - beta)/(2c) at z from Riemann samples x (8, m): (4, m)."""
+        P = self.P
+        z = np.asarray(z, dtype=float)
+        return P.s(z) ** -0.25 * (x[:4] - x[4:]) / (2.0 * P.speed(z))
+
+    def rope_velocity(self, x, z):
+        """q_t = (alpha + beta)/2 at z from Riemann samples x (8, m): (4, m)."""
+        return self.P.s(np.asarray(z, float)) ** -0.25 * (x[:4] + x[4:]) / 2.0
+
+    def rope_offsets(self, x, z):
+        """q(L z) - q(0) = int_0^{L z} q_zeta (trapezoid on the ascending samples z, from 0):
+        (4, m) in the order (1x, 1y, 2x, 2y) (m)."""
+        z = np.asarray(z, dtype=float)
+        if z[0] != 0.0 or np.any(np.diff(z) <= 0):
+            raise SbcontrolError("rope_offsets needs ascending samples starting at z = 0")
+        qz = self.rope_slope(x, z)
+        out = np.zeros_like(qz)
+        out[:, 1:] = np.cumsum(0.5 * (qz[:, 1:] + qz[:, :-1]) * np.diff(z) * self.P.L, axis=1)
+        return out
+
+    def rope_energy(self, x, z):
+        """sum over the ropes of (rho L / 4) int_0^1 s^{-1/2} (x_-^2 + x_+^2) dz (J), trapezoid
+        on the samples z (m,) of x (8, m) (ascending)."""
+        P = self.P
+        dens = P.s(z) ** -0.5 * np.sum(np.asarray(x) ** 2, axis=0)
+        return 0.25 * P.rho * P.L * float(np.sum(0.5 * (dens[1:] + dens[:-1]) * np.diff(z)))
+
+    def rod_energy(self, w):
+        """Kinetic energy of the rod (J)."""
+        return 0.5 * self.P.m * (w[3] ** 2 + w[4] ** 2) + 0.5 * self.P.J * w[5] ** 2
+
+
+class RopePlant(HyperbolicPlant):
+    """The rod and its ropes; input: the tricopter velocities r' = (r1x, r1y, r2x, r2y)' (m/s).
+
+    A :class:`HyperbolicPlant` of :meth:`RopeModel.system` (x: scaled Riemann variables)
+    with ``u = 2 sL^{1/4} r'`` (2.1d) and the tricopter positions r (4,) as extra state,
+    integrated exactly under the held velocity.
+
+    Parameters
+    ----------
+    model : RopeModel
+    w0 : (6,) initial rod state; x0 : callable z -> (8, m) (see :meth:`RopeModel.riemann_from_rope`)
+    h : float
+        Plant sub-step (s).
+    r0 : (4,) initial tricopter positions, default the rope ends q(L, 0) = p(w0) + int q_zeta.
+    sensor_average : bool
+        As :class:`HyperbolicPlant`.
+    """
+
+    _state_attrs = HyperbolicPlant._state_attrs + ("r",)
+
+    def __init__(self, model, w0, x0, h, r0=None, sensor_average=False):
+        self.model = model
+        self._scale = model.input_scale()
+        super().__init__(model.system(), w0, x0, h, sensor_average=sensor_average)
+        if r0 is None:
+            z = np.linspace(0.0, 1.0, 4001)
+            X = np.asarray(x0(z), dtype=float)
+            r0 = model.attachment_points(self._w0).ravel() + model.rope_offsets(X, z)[:, -1]
+        self._r0 = as_finite_vector("r0", r0, 4)
+        self.r = self._r0.copy()
+
+    def reset(self):
+        super().reset()
+        self.r = getattr(self, "_r0", np.zeros(4)).copy()
+
+    def step(self, u, dt, d=None):
+        """Advance by ``dt`` with the tricopter velocities ``u`` (4,) (m/s) held."""
+        v = as_finite_vector("u (tricopter velocities)", u, 4)
+        r = self.r + check_positive("dt", dt) * v
+        super().step(self._scale * v, dt, d)
+        self.r = r
+
+    def fine_state(self, n=2001):
+        """(z (n,), x (8, n)) on a uniform fine grid (cubic interpolation of the nodes)."""
+        z = np.linspace(0.0, 1.0, int(n))
+        return z, self.evaluate(z)
+
+    def energy(self, n=4001):
+        """Total energy (J) of ropes and rod (conserved with the tricopters at rest)."""
+        out = 0.0
+        P = self.model.P
+        for k in range(self.n_x):
+            zk, vk = self.component(k)
+            dens = P.s(zk) ** -0.5 * vk ** 2
+            out += 0.25 * P.rho * P.L * float(np.sum(0.5 * (dens[1:] + dens[:-1]) * np.diff(zk)))
+        return out + self.model.rod_energy(self.w)
+
+    def closure_defect(self, n=4001):
+        """r - p(w) - int_0^L q_zeta (4,) (m): zero for the exact solution (q(L) = r)."""
+        z, x = self.fine_state(n)
+        return (self.r - self.model.attachment_points(self.w).ravel()
+                - self.model.rope_offsets(x, z)[:, -1])
