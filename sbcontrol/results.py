@@ -350,8 +350,10 @@ def write_results(result, out_dir, plot=True, stopped=None):
     info = summary(result, stopped)
     with open(os.path.join(out_dir, "summary.json"), "w") as fh:
         json.dump(info, fh, indent=2)
+    from . import rope_figures          # rope-transport's Figs. 4.1-4.4 (docs/ropes.md)
     if plot:
         status = None if info["status"] == "ok" else \
             f"{info['status'].upper()}: {info['status_message']}"
-        plot_closed_loop(result, png, status=status)
+        plot_closed_loop(rope_figures.overview(result), png, status=status)
+    rope_figures.write_figures(result, out_dir, plot)
     return info

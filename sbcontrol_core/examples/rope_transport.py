@@ -143,8 +143,8 @@ EXAMPLE = register(Example(
                 "4 x (2x2) hyperbolic PDEs + nonlinear rod ODE, rest-to-rest quarter turn",
     parameters=PARAMETERS, make_plant=make_plant, make_controller=make_controller,
     diagnostics=diagnostics, diagnostic_names=diagnostic_names(), t_end=12.0, dt=5e-3, M=50,
-    units={"u": "m/s", "w": "m, rad, m/s, rad/s", "x": "(m/s) m^(1/4)", "y": "(m/s) m^(1/4)",
-           "x_inf": "(m/s) m^(1/4)", "eta": "(m/s) m^(1/4)"},
+    units={"u": "m/s", "w": "SI", "x": "m^1.25/s", "y": "m^1.25/s", "x_inf": "m^1.25/s",
+           "eta": "m^1.25/s"},
     sample_note=" (scaled Riemann variable s^(1/4) (q_t +- T q_zeta / Z), docs/ropes.md; "
                 "interior z_j: cell average when sensor_average = 1)",
     bundle_data=bundle_data, make_system=lambda p: model_of(
