@@ -19,7 +19,7 @@ from ..hyperbolic.kernel import load_or_solve_kernel
 from ..hyperbolic.plant import HyperbolicPlant
 from . import Example, Parameter
 
-__all__ = ["hyperbolic_example", "kernel_path"]
+__all__ = ["hyperbolic_example", "kernel_path", "bundle_kernel"]
 
 
 def kernel_path(name: str, N: int, folder: str | None = None) -> str:
@@ -29,6 +29,15 @@ def kernel_path(name: str, N: int, folder: str | None = None) -> str:
     folder = (folder or os.environ.get("SBCONTROL_KERNEL_DIR")
               or os.path.join(os.path.dirname(__file__), "data"))
     return os.path.join(folder, f"{name.replace('-', '_')}_kernel_N{int(N)}.npz")
+
+
+def bundle_kernel(name: str, core_dir: str, N: int, make: Callable) -> str:
+    """Write the kernel ``make()`` of example ``name`` on grid N into the staged copy
+    ``core_dir`` of ``sbcontrol_core`` in an FMU (where :func:`kernel_path` finds it)."""
+    path = kernel_path(name, N, os.path.join(core_dir, "examples", "data"))
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    make().save(path)
+    return path
 
 
 def hyperbolic_example(name: str, description: str, system: Callable, kappa: Callable,
@@ -105,11 +114,7 @@ def hyperbolic_example(name: str, description: str, system: Callable, kappa: Cal
 
     def bundle_data(core_dir, p):
         """Write the kernel for ``p["kernel_N"]`` into the staged package of an FMU."""
-        N = int(p["kernel_N"])
-        path = kernel_path(name, N, os.path.join(core_dir, "examples", "data"))
-        os.makedirs(os.path.dirname(path), exist_ok=True)
-        make_kernel(p).save(path)
-        return path
+        return bundle_kernel(name, core_dir, int(p["kernel_N"]), lambda: make_kernel(p))
 
     n_minus = system().n_minus
     note = sample_note if sample_note is not None else (

@@ -10,15 +10,13 @@ kernel); ``loop=open``: the nominal input for zero initial errors.
 """
 from __future__ import annotations
 
-import os
-
 import numpy as np
 
 from ..hyperbolic.blocks import load_or_solve_block_kernel
 from ..hyperbolic.ropes import (NominalInputController, RopeController, RopeModel,
                                 RopeParameters, RopePlant)
 from . import Example, Parameter, register, resolve_parameters
-from ._hyperbolic import kernel_path
+from ._hyperbolic import bundle_kernel, kernel_path
 
 __all__ = ["EXAMPLE", "model_of", "DEFLECTION_Z", "diagnostic_names"]
 
@@ -125,11 +123,7 @@ def diagnostics(t, outputs, u, p):
 
 def bundle_data(core_dir, p):
     """Write the block kernel for ``p["kernel_N"]`` into the staged package of an FMU."""
-    N = int(p["kernel_N"])
-    path = kernel_path(NAME, N, os.path.join(core_dir, "examples", "data"))
-    os.makedirs(os.path.dirname(path), exist_ok=True)
-    _kernel(p).save(path)
-    return path
+    return bundle_kernel(NAME, core_dir, int(p["kernel_N"]), lambda: _kernel(p))
 
 
 def _w_reference(params):
