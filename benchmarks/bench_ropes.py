@@ -90,10 +90,10 @@ def loops():
 def refinement():
     print("\nrefinement, each knob on its own; error = max_t |pose - pose_finest| (m, rad)")
     cases = {
-        "dt = plant_h = dtau": [dict(dt=d, plant_h=d, dtau=d) for d in (1e-2, 5e-3, 2.5e-3, 1.25e-3)],
-        "M": [dict(M=m) for m in (25, 50, 100, 200)],
-        "kernel_N": [dict(kernel_N=n) for n in (25, 50, 100, 200)],
-        "dtau": [dict(dtau=d) for d in (1e-2, 5e-3, 2.5e-3, 1.25e-3)],
+        "dt = plant_h = dtau": [dict(dt=d, plant_h=d, dtau=d) for d in (1e-2, 5e-3, 2.5e-3)],
+        "M": [dict(M=m) for m in (25, 50, 100)],
+        "kernel_N": [dict(kernel_N=n) for n in (50, 100, 200)],
+        "dtau": [dict(dtau=d) for d in (1e-2, 5e-3, 2.5e-3)],
     }
     for knob, settings in cases.items():
         runs = [run(**dict(s)) for s in settings]
