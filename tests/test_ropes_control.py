@@ -131,3 +131,17 @@ def test_open_loop_does_not_converge(open_loop, closed):
     # the same reference, so both end at rest with the same tricopter displacement
     np.testing.assert_allclose(open_loop.u[-1], 0.0, atol=1e-5)
     assert np.max(np.abs(open_loop.u)) > 0.5
+
+
+def test_generated_model_module_survives_an_unwritable_cache(tmp_path, monkeypatch):
+    """The per-parameter module of f, c, kappa goes to $SBCONTROL_CACHE/ropes, or to a
+    private temporary folder when that cannot be written (e.g. inside a read-only FMU host)."""
+    blocker = tmp_path / "not_a_dir"
+    blocker.write_text("x")
+    monkeypatch.setenv("SBCONTROL_CACHE", str(blocker))
+    model = RopeModel(k0=4.25)                   # a parameter set not generated before
+    import sys
+    path = sys.modules[model.tag].__file__
+    assert not path.startswith(str(blocker)) and path.endswith(model.tag + ".py")
+    with open(path) as fh:
+        assert "k0, k1 = 2.0, 6.0, 4.25, 4.0" in fh.read()

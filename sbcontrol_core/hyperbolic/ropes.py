@@ -235,14 +235,22 @@ def _load_generated(src):
     name = "sbcontrol_rope_" + hashlib.sha256(src.encode()).hexdigest()[:16]
     if name in sys.modules:
         return sys.modules[name]
-    folder = os.path.join(cache_dir(), "ropes")
-    path = os.path.join(folder, name + ".py")
-    if not os.path.exists(path):
-        os.makedirs(folder, exist_ok=True)
-        tmp = f"{path}.{os.getpid()}.tmp"
-        with open(tmp, "w") as fh:
-            fh.write(src)
-        os.replace(tmp, path)
+    path = None
+    for folder in (os.path.join(cache_dir(), "ropes"), None):
+        if folder is None:                  # cache not writable: a private folder
+            import tempfile
+            folder = tempfile.mkdtemp(prefix="sbcontrol_ropes_")
+        path = os.path.join(folder, name + ".py")
+        try:
+            if not os.path.exists(path):
+                os.makedirs(folder, exist_ok=True)
+                tmp = f"{path}.{os.getpid()}.tmp"
+                with open(tmp, "w") as fh:
+                    fh.write(src)
+                os.replace(tmp, path)
+            break
+        except OSError:
+            continue
     spec = importlib.util.spec_from_file_location(name, path)
     mod = importlib.util.module_from_spec(spec)
     sys.modules[name] = mod
