@@ -145,3 +145,18 @@ def test_generated_model_module_survives_an_unwritable_cache(tmp_path, monkeypat
     assert not path.startswith(str(blocker)) and path.endswith(model.tag + ".py")
     with open(path) as fh:
         assert "k0, k1 = 2.0, 6.0, 4.25, 4.0" in fh.read()
+
+
+def test_generated_module_with_other_text_is_rewritten(tmp_path, monkeypatch):
+    """A generated file whose text differs from the template's (tampered, truncated) is
+    rewritten before the import: only our own source is ever executed."""
+    import hashlib
+    from sbcontrol_core.hyperbolic.ropes import _load_generated
+    monkeypatch.setenv("SBCONTROL_CACHE", str(tmp_path))
+    src = f"VALUE = {float(tmp_path.stat().st_ino)!r}\n"
+    name = "sbcontrol_rope_" + hashlib.sha256(src.encode()).hexdigest()[:16]
+    (tmp_path / "ropes").mkdir()
+    (tmp_path / "ropes" / f"{name}.py").write_text("raise SystemExit('tampered')\n")
+    mod = _load_generated(src)
+    assert mod.VALUE == float(tmp_path.stat().st_ino)
+    assert (tmp_path / "ropes" / f"{name}.py").read_text() == src

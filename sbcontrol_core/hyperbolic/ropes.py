@@ -242,7 +242,7 @@ def _load_generated(src):
             folder = tempfile.mkdtemp(prefix="sbcontrol_ropes_")
         path = os.path.join(folder, name + ".py")
         try:
-            if not os.path.exists(path):
+            if not os.path.exists(path) or _read(path) != src:   # never import other text
                 os.makedirs(folder, exist_ok=True)
                 tmp = f"{path}.{os.getpid()}.tmp"
                 with open(tmp, "w") as fh:
@@ -257,6 +257,10 @@ def _load_generated(src):
     spec.loader.exec_module(mod)
     return mod
 
+
+def _read(path):
+    with open(path) as fh:
+        return fh.read()
 
 
 class RopeModel:
