@@ -43,6 +43,7 @@ import numpy as np
 
 from sbcontrol_core.base import PlantOutputs, SbcontrolError, vector_names
 from sbcontrol_core.examples import Parameter, get_example
+from sbcontrol_core.state import Optional, check_object_state, check_state
 
 __all__ = ["Binding", "Group", "OK", "WARNING", "DISCARD", "ERROR", "FATAL", "STATE_FORMAT",
            "encode_state", "decode_state", "state_from_bytes", "parameter_names", "reproducible_xml",
@@ -743,14 +744,33 @@ class Binding:
                 "snap": self._snap, "snap_t": self._snap_t,
                 "u_derivatives": self.u_derivatives.copy()}
 
+    def check_state(self, state) -> None:
+        """Raise unless ``state`` has :meth:`get_state`'s layout (sbcontrol_core.state:
+        keys, types, shapes, finite scalars) and in-range parameters (as :meth:`set`); the
+        core parts are checked against the core of the state's parameters."""
+        def is_dict(v, where):
+            if not isinstance(v, dict):
+                raise SbcontrolError(f"state rejected: {where} must be a dict")
+        check_state(state, {
+            "model": "", "values": self.values, "t": 0.0, "error": Optional(""),
+            "initialized": True, "dirty": True, "core": Optional(is_dict),
+            "snap": Optional(is_dict), "snap_t": Optional(0.0),
+            "u_derivatives": self.u_derivatives}, "FMU state")
+        params = np.flatnonzero(self.is_param)
+        bad = self._out_of_range(params, state["values"][params])
+        if bad:
+            raise SbcontrolError(f"FMU state rejected: parameter values {'; '.join(bad)}")
+
     def set_state(self, state) -> int:
-        """Restore :meth:`get_state`; a state of another model is rejected unchanged."""
+        """Restore :meth:`get_state`; a state of another model, of another layout or with
+        out-of-range parameters is rejected unchanged."""
         try:
             if isinstance(state, dict) and "invalid" in state:    # undecodable bytes
                 raise SbcontrolError(str(state["invalid"]))
             if not isinstance(state, dict) or state.get("model") != self.model_key():
                 raise SbcontrolError(f"FMU state of {state.get('model') if isinstance(state, dict) else type(state).__name__!r} "
                                      f"does not belong to {self.model_key()}")
+            self.check_state(state)                 # layout and parameters, nothing touched
             values = np.asarray(state["values"], dtype=float)
             if values.shape != self.values.shape:
                 raise SbcontrolError("FMU state has the wrong number of values")
@@ -762,6 +782,9 @@ class Binding:
             self.values = values.copy()
             try:
                 self.build_core()          # same parameters: no rebuild
+                for part in ("snap", "core"):      # both against the core of the parameters
+                    if state[part] is not None:
+                        check_object_state(self.core, state[part], f"FMU state[{part!r}]")
                 if state["core"] is not None:
                     self.core.set_state(state["core"])
             except Exception:

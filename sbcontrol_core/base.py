@@ -199,10 +199,10 @@ class _Snapshot:
         return {name: copy.deepcopy(getattr(self, name)) for name in self._state_attrs}
 
     def set_state(self, state):
-        """Restore a state returned by :meth:`get_state`."""
-        missing = set(self._state_attrs) - set(state)
-        if missing:
-            raise SbcontrolError(f"state snapshot lacks {sorted(missing)}")
+        """Restore a state returned by :meth:`get_state` (checked first: same keys, types,
+        array dtypes and shapes; a mismatch raises and changes nothing)."""
+        from .state import check_object_state
+        check_object_state(self, state)
         for name in self._state_attrs:
             setattr(self, name, copy.deepcopy(state[name]))
 

@@ -4,6 +4,7 @@ the state-byte rejection checks, fresh host processes, stock-binary builds."""
 from __future__ import annotations
 
 import ctypes as C
+import functools
 import os
 import re
 import struct
@@ -71,10 +72,53 @@ def unzip(path):
 
 
 def fnv1a(data):
-    h = 1469598103934665603
-    for b in data:
-        h = ((h ^ b) * 1099511628211) & 0xFFFFFFFFFFFFFFFF
-    return h
+    """64-bit FNV-1a (the binaries' checksum); numba for long data."""
+    import numpy as np
+    a = np.frombuffer(bytes(data), np.uint8)
+    if a.size < 100_000:
+        h = 1469598103934665603
+        for b in a.tolist():
+            h = ((h ^ b) * 1099511628211) & 0xFFFFFFFFFFFFFFFF
+        return h
+    return int(_fnv1a_jit()(a))
+
+
+@functools.lru_cache(maxsize=None)
+def _fnv1a_jit():
+    import numba
+    import numpy as np
+
+    @numba.njit
+    def fnv(a):
+        h = np.uint64(1469598103934665603)
+        p = np.uint64(1099511628211)
+        for b in a:
+            h = (h ^ np.uint64(b)) * p
+        return h
+    return fnv
+
+
+STATE_HDR = 72
+
+
+def seal_state(header, payload):
+    """Header + payload with the size and checksum fields recomputed as the binaries
+    compute them (version 1: FNV-1a of the payload; version 2: of header bytes 0..63 and
+    the payload), i.e. as anyone can: the checksum detects corruption, not tampering."""
+    header = bytearray(header[:STATE_HDR])
+    header[56:64] = struct.pack("=Q", len(payload))
+    version = struct.unpack("=I", header[8:12])[0]
+    covered = (bytes(header[:64]) if version >= 2 else b"") + payload
+    header[64:72] = struct.pack("=Q", fnv1a(covered))
+    return bytes(header) + payload
+
+
+def craft_state_bytes(data, edit):
+    """Serialized FMU-state bytes whose decoded state is ``edit(state)`` (the binding's
+    data-only format: sha256 line + JSON), with every checksum recomputed."""
+    from fmus.binding import decode_state, encode_state
+    state = edit(decode_state(data[STATE_HDR:]))
+    return seal_state(data[:STATE_HDR], encode_state(state))
 
 
 def slave_class(folder):

@@ -185,7 +185,13 @@ class LinearReferenceObserver:
     def get_state(self):
         return {"v": self.v.copy(), "r_prev": None if self.r_prev is None else self.r_prev.copy()}
 
+    def state_template(self, state=None):
+        from ..state import Optional
+        return {"v": self.v, "r_prev": Optional(np.zeros(self.C.shape[0]))}
+
     def set_state(self, state):
+        from ..state import check_object_state
+        check_object_state(self, state)
         self.v = as_finite_vector("v", state["v"], self.S.shape[0])
         self.r_prev = None if state["r_prev"] is None else np.array(state["r_prev"], float)
 
@@ -424,7 +430,18 @@ class RetardedObserver:
         import copy
         return {a: copy.deepcopy(getattr(self, a)) for a in self._state_attrs}
 
+    def state_template(self, state=None):
+        """Buffers, omega and _rhs of exactly this observer's shapes (the numba core
+        indexes them by its own sizes), t None before the first sample."""
+        from ..state import Optional
+        template = self.get_state()
+        template["t"] = Optional(0.0)
+        return template
+
     def set_state(self, state):
         import copy
+
+        from ..state import check_object_state
+        check_object_state(self, state)
         for a in self._state_attrs:
             setattr(self, a, copy.deepcopy(state[a]))

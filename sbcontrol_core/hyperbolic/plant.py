@@ -252,9 +252,35 @@ class HyperbolicPlant(Plant):
         self.w = self._w0.copy()
         self.X = self._X0.copy()
 
+    def state_template(self, state=None):
+        """Layout of a state to restore: its sub-step ``h`` within the range :meth:`step`
+        uses ([h/16, h] of the nominal h; a smaller one would build arbitrarily large
+        grids) and ``X`` of the node count of that sub-step's grids."""
+        from ..state import Range, check_state
+        h0 = self._h0
+        h_range = Range(h0, self.MIN_SUBSTEP_FRACTION * h0 * (1 - 1e-12), h0 * (1 + 1e-12))
+        template, h = self.get_state(), self.h
+        if "h" in template:
+            template["h"] = h_range
+            if isinstance(state, dict) and "h" in state:
+                check_state(state["h"], h_range, f"{type(self).__name__}['h']")
+                h = float(state["h"])
+        if h != self.h:                       # node count of h's grids, then back
+            old = self.h
+            self._use_substep(h, carry_state=False)
+            L = self.L
+            self._use_substep(old, carry_state=False)
+        else:
+            L = self.L
+        template["X"] = np.empty(L)
+        return template
+
     def set_state(self, state):
-        """Restore :meth:`get_state` (also onto the grids of the sub-step it was taken on)."""
-        if "h" in state:
+        """Restore :meth:`get_state` (also onto the grids of the sub-step it was taken on);
+        checked first (:meth:`state_template`), a bad state changes nothing."""
+        from ..state import check_object_state
+        check_object_state(self, state)
+        if "h" in self._state_attrs:
             self._use_substep(float(state["h"]), carry_state=False)
         super().set_state(state)
 

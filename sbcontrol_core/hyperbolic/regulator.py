@@ -456,8 +456,21 @@ class OutputFeedbackRegulator:
                 "pde": self.pde.get_state(), "ode": self.ode.get_state(),
                 "ref": self.ref.get_state()}
 
+    def state_template(self, state=None):
+        from ..state import Optional, state_template
+        part = (lambda name: state_template(getattr(self, name), state.get(name))
+                if isinstance(state, dict) and isinstance(state.get(name), dict)
+                else getattr(self, name).get_state())
+        template = self.get_state()
+        template["own"]["t"] = Optional(0.0)
+        template.update(pde=part("pde"), ode=part("ode"), ref=part("ref"))
+        return template
+
     def set_state(self, state):
         import copy
+
+        from ..state import check_object_state
+        check_object_state(self, state)
         for k in self._state_keys:
             setattr(self, k, copy.deepcopy(state["own"][k]))
         self.pde.set_state(state["pde"])
