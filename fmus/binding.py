@@ -428,7 +428,7 @@ class Binding:
                 self.evaluate(self.t)
         except Exception as exc:       # invalid parameter or failing constructor
             self.fail("exitInitializationMode: parameters rejected, doStep will return "
-                      "fmi2Discard until fmi2Reset", exc, sticky=True)
+                      "Discard until Reset", exc, sticky=True)
             return ERROR
         return OK
 
@@ -498,7 +498,7 @@ class Binding:
         if not np.isfinite(vals).all():
             bad = [self.names()[v] for v, x in zip(arr, vals) if not math.isfinite(x)]
             self.log(f"non-finite value set for {bad}; the next doStep will return "
-                     f"fmi2Discard unless valid values are set", WARNING)
+                     f"Discard unless valid values are set", WARNING)
             status = max(status, WARNING)
         if any_input:
             self.dirty = True
@@ -655,7 +655,7 @@ class Binding:
         """fmi2SetRealInputDerivatives (plant): u^(order) at the current communication
         point.  The next doStep applies u(t + s) = u + sum_m u^(m) s^m / m! and consumes
         them: a step without new derivatives holds u constant."""
-        what = "fmi2SetRealInputDerivatives"
+        what = "setInputDerivatives"
         if not self.input_derivative_order:
             self.log(f"{what}: not supported by this FMU (canInterpolateInputs is false)",
                      ERROR)
@@ -674,7 +674,7 @@ class Binding:
     def get_output_derivatives(self, vrs, orders):
         """fmi2GetRealOutputDerivatives (controller): u^(order)(t_k) of the input
         polynomial over the sample (zero beyond hold_order: u is held)."""
-        what = "fmi2GetRealOutputDerivatives"
+        what = "getOutputDerivatives"
         n = np.size(vrs)
         if not self.output_derivative_order:
             self.log(f"{what}: not supported by this FMU (maxOutputDerivativeOrder is 0)",
@@ -683,8 +683,8 @@ class Binding:
         req = self._derivative_request(vrs, orders, self.output_derivative_order, what)
         if req is None:
             return np.full(n, np.nan), ERROR
-        if self.dirty and self.initialized and self.error is None:
-            self.evaluate(self.t)
+        if self.dirty and self.initialized and self.error is None and not self.evaluate(self.t):
+            return np.full(n, np.nan), ERROR        # no derivatives of an invalid u
         return self.u_derivatives[req].copy(), OK
 
     def evaluate(self, t: float) -> bool:
@@ -696,6 +696,7 @@ class Binding:
         inputs = self.values[self.in_slice].copy()         # w then x, contiguous
         if not np.isfinite(inputs).all():
             self.values[g.slice] = np.nan
+            self.u_derivatives[:] = np.nan
             self.log(f"controller inputs at t = {t} are not finite; u set to NaN and the "
                      f"next doStep discarded", ERROR)
             return False
@@ -799,7 +800,7 @@ class Binding:
             self.u_derivatives = derivs.copy()
             self._vr_cache.clear()
         except Exception as exc:
-            return self.fail("fmi2SetFMUstate", exc, sticky=False)
+            return self.fail("setFMUState", exc, sticky=False)
         return OK
 
 

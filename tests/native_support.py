@@ -201,9 +201,7 @@ def check_state_bytes_rejected(raw, other, step0):
     assert other.free_state(ostate) == OK
     assert raw.set_state(state) == OK
     payload = b"not a state"                                    # valid header, bad payload
-    header = bytearray(data[:72])
-    header[56:72] = struct.pack("=QQ", len(payload), fnv1a(payload))
-    status, crafted = raw.deserialize(bytes(header) + payload)
+    status, crafted = raw.deserialize(seal_state(data[:72], payload))
     if status == OK:                          # the slave may defer the rejection to set
         assert raw.set_state(crafted) == ERROR
         assert raw.free_state(crafted) == OK
@@ -330,3 +328,95 @@ def run_fresh_processes(script_text, argv, n):
     with ThreadPoolExecutor(2) as pool:
         results = list(pool.map(run, range(n)))
     return [(i, rc, err) for i, want, rc, err in results if rc != want]
+
+
+def check_every_bit_flip_rejected(raw):
+    """Every single-bit flip of a serialized state (header and payload) is rejected with
+    an error before Python sees it (the checksum covers the whole header; the reserved
+    field must be zero); the instance keeps working (``raw`` initialized)."""
+    _, state = raw.get_state()
+    data = bytearray(raw.serialize(state))
+    f = raw._f("deserialize")
+    out = C.c_void_p()
+    accepted = []
+    for i in range(len(data)):
+        for bit in range(8):
+            data[i] ^= 1 << bit
+            buf = bytes(data)
+            if f(raw.c, buf, len(buf), C.byref(out)) != ERROR or out.value:
+                accepted.append((i, bit))
+            data[i] ^= 1 << bit
+    assert not accepted, f"{len(accepted)} of {8 * len(data)} flips accepted: {accepted[:10]}"
+    assert raw.set_state(state) == OK                   # leaves the error state
+    assert raw.free_state(state) == OK
+
+
+def _rss_kb():
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") // 1024
+
+
+def check_deserialize_reuses_the_state(raw, n=300):
+    """DeSerialize into a non-NULL *FMUstate reuses it (same pointer, its previous content
+    released: memory does not grow with n calls; it leaked 4-17 kB per call)."""
+    _, state = raw.get_state()
+    data = raw.serialize(state)
+    f = raw._f("deserialize")
+    assert f(raw.c, data, len(data), C.byref(state)) == OK
+    first = state.value
+    for _ in range(20):                                  # warm-up (allocator pools)
+        assert f(raw.c, data, len(data), C.byref(state)) == OK
+    before = _rss_kb()
+    for _ in range(n):
+        assert f(raw.c, data, len(data), C.byref(state)) == OK and state.value == first
+    grown = _rss_kb() - before
+    assert grown < max(1024, n * len(data) // 1024 // 4), (grown, len(data))
+    assert raw.set_state(state) == OK
+    assert raw.free_state(state) == OK
+    stale = C.c_void_p(first)                            # freed: reusing it is an error
+    assert f(raw.c, data, len(data), C.byref(stale)) == ERROR and raw.logged("freed")
+
+
+# a fresh process: argv = test module, unzipped FMU folder.  Double frees and uses of
+# freed handles through the raw C API of the module's Raw class.
+DOUBLE_FREE_SCRIPT = """
+import ctypes as C, importlib, sys
+sys.path.insert(0, %(tests)r)
+mod = importlib.import_module(sys.argv[1])
+OK, ERROR = 0, 3
+p = mod.%(raw)s(sys.argv[2])
+assert p.c, p.messages
+p.init()
+st, s = p.get_state()
+copy = C.c_void_p(s.value)
+assert p.free_state(s) == OK and not s.value
+assert p.free_state(copy) == ERROR, "double free of a copied FMU state pointer"
+assert p.set_state(copy) == ERROR, "a freed FMU state was restored"
+st, s2 = p.get_state()
+assert p.free_state(s2) == OK
+c = C.c_void_p(p.c)
+p.free()
+p._f("free")(c)                                  # double free of the instance: ignored
+p.c = c.value
+assert p.reset() == ERROR, "a freed instance was reset"
+print("DONE", flush=True)
+"""
+
+
+def check_double_free_is_an_error(module, raw_class, folder):
+    """DOUBLE_FREE_SCRIPT in fresh processes under glibc with MALLOC_CHECK_ and, where
+    installed, under jemalloc (which hands freed memory back unchanged: the magic-number
+    guard let a double free through there)."""
+    script = tmpdir() / "double_free.py"
+    script.write_text(DOUBLE_FREE_SCRIPT % {"tests": str(TESTS), "raw": raw_class})
+    envs = [{"MALLOC_CHECK_": "3"}]
+    jemalloc = Path("/usr/lib/x86_64-linux-gnu/libjemalloc.so.2")
+    if jemalloc.exists():
+        envs.append({"LD_PRELOAD": str(jemalloc)})
+    for extra in envs:
+        r = subprocess.run([sys.executable, str(script), module, str(folder)],
+                           capture_output=True, text=True, timeout=600,
+                           env={**os.environ, **extra})
+        assert r.returncode == 0 and "DONE" in r.stdout, (extra, r.stdout[-2000:],
+                                                           r.stderr[-3000:])
+    return len(envs)

@@ -21,9 +21,10 @@ import numpy as np
 import pytest
 
 from fmu_support import REAL, TESTS, example, has_example, tmpdir
-from native_support import (HOST_SCRIPT, RawCalls, check_state_bytes_rejected,
-                            check_sys_path_stable, need_compiler, run_fresh_processes,
-                            slave_class, stock_build, stock_numbers, unzip)
+from native_support import (HOST_SCRIPT, RawCalls, check_deserialize_reuses_the_state,
+                            check_double_free_is_an_error, check_every_bit_flip_rejected,
+                            check_state_bytes_rejected, check_sys_path_stable, need_compiler,
+                            run_fresh_processes, slave_class, stock_build, stock_numbers, unzip)
 
 pytestmark = [pytest.mark.skipif(not has_example(REAL), reason="csl2024 not written yet"),
               pytest.mark.skipif(not sys.platform.startswith("linux"), reason="linux64 only")]
@@ -504,6 +505,44 @@ def test_truncated_corrupted_foreign_and_crafted_state_bytes_are_errors(plant, c
         ctrl.free()
 
 
+def test_every_single_bit_flip_of_a_state_is_rejected(plant):
+    plant.init()
+    assert plant.step(0.0, 1e-3) == OK
+    check_every_bit_flip_rejected(plant)
+    assert plant.step(1e-3, 1e-3) == OK
+
+
+def test_deserialize_reuses_a_given_state(plant):
+    plant.init()
+    check_deserialize_reuses_the_state(plant)
+
+
+def test_double_free_and_freed_handles_are_errors_not_crashes(plant_dir):
+    """A freed FMU state or instance is caught by the registry of live handles (the
+    magic-number store before free() is dead code to gcc -O2)."""
+    assert check_double_free_is_an_error("test_fmu_native", "Raw", plant_dir) >= 1
+
+
+def test_output_derivatives_after_non_finite_inputs_are_an_error(ctrl_dir):
+    """The controller's u^(k) of an input set it cannot evaluate (non-finite) is no
+    derivative: fmi2Error with NaN (it returned fmi2OK with the stale 0.0)."""
+    c = Raw(ctrl_dir)
+    try:
+        c.init()
+        L, vp = c.lib, C.c_void_p
+        L.fmi2GetRealOutputDerivatives.argtypes = [vp, C.POINTER(C.c_uint), C.c_size_t,
+                                                   C.POINTER(C.c_int), C.POINTER(C.c_double)]
+        vr, order, value = (C.c_uint * 1)(c.vr["u"]), (C.c_int * 1)(1), (C.c_double * 1)(0.0)
+        assert L.fmi2GetRealOutputDerivatives(c.c, vr, 1, order, value) == OK
+        assert np.isfinite(value[0])
+        inputs = [v.name for v in c.md.modelVariables if v.causality == "input"]
+        assert c.set(inputs[:1], [float("nan")]) == WARNING
+        assert L.fmi2GetRealOutputDerivatives(c.c, vr, 1, order, value) == ERROR
+        assert np.isnan(value[0]) and c.logged("not finite")
+    finally:
+        c.free()
+
+
 def test_python_exception_is_an_error_with_traceback_and_the_instance_recovers(
         plant, plant_dir, monkeypatch):
     plant.init()
@@ -543,6 +582,37 @@ def test_install_refuses_an_fmu_of_another_fmi_version(tmp_path):
     with pytest.raises(ValueError, match="FMI 2.0"):
         install_into_fmu(fmu)
     assert fmu.read_bytes() == before
+
+
+@pytest.mark.parametrize("fmi", [2, 3])
+def test_the_binaries_compile_with_warnings_as_errors(tmp_path, fmi):
+    """-Wall -Wextra -Wshadow -Wconversion (compile_binary's flags) with -Werror."""
+    import warnings
+
+    from fmus.native import WARNINGS, compile_binary
+    need_compiler()
+    assert {"-Wall", "-Wextra"} <= set(WARNINGS)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")                  # a failed compile warns: an error here
+        assert compile_binary(tmp_path / "x.so", extra_flags=["-Werror"], fmi=fmi)
+
+
+def test_python_helpers_are_a_module_reading_the_binary_type_codes(plant_dir):
+    """fmus/native/helpers.py (embedded in the binaries) maps the XML types to the codes
+    the binary passes (its T_* order), Enumeration to the integer type."""
+    from fmus.native import helpers
+    tags = ("Real", "Integer", "Boolean", "String")
+    guid, rows, cats, cs = helpers.describe2(str(plant_dir / "resources"), tags)
+    from fmpy import read_model_description
+    md = read_model_description(str(plant_dir / "modelDescription.xml"))
+    assert guid == md.guid and cs and "logStatusError" in cats
+    by_name = {r[6]: r for r in rows}
+    for v in md.modelVariables:
+        assert tags[by_name[v.name][1]] == v.type, v.name
+        assert by_name[v.name][0] == v.valueReference
+    reordered = tags[::-1]                              # codes follow the binary's table
+    rows2 = helpers.describe2(str(plant_dir / "resources"), reordered)[1]
+    assert all(reordered[b[1]] == tags[a[1]] for a, b in zip(rows, rows2))
 
 
 def test_compile_binary_without_compiler_falls_back(monkeypatch, tmp_path):

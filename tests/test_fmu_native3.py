@@ -17,9 +17,10 @@ import numpy as np
 import pytest
 
 from fmu_support import REAL, Instance3, build_kwargs, built3, example, has_example, tmpdir
-from native_support import (HOST_SCRIPT, RawCalls, check_state_bytes_rejected,
-                            check_sys_path_stable, need_compiler, run_fresh_processes,
-                            slave_class, stock_build, stock_numbers, unzip)
+from native_support import (HOST_SCRIPT, RawCalls, check_deserialize_reuses_the_state,
+                            check_double_free_is_an_error, check_every_bit_flip_rejected,
+                            check_state_bytes_rejected, check_sys_path_stable, need_compiler,
+                            run_fresh_processes, slave_class, stock_build, stock_numbers, unzip)
 
 pytest.importorskip("pythonfmu3", reason="pythonfmu3 not installable here (extra 'hosts')")
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="x86_64-linux only")
@@ -461,7 +462,41 @@ def test_python_exception_is_an_error_with_traceback_and_the_instance_recovers(
     assert plant.lib.fmi3FreeFMUState(plant.c, C.byref(state)) == OK
 
 
+def test_fmi3_messages_never_name_fmi2_functions_or_statuses(plant, ctrl_dir):
+    """The binding is shared by both FMI versions: its messages name no FMI 2 call or
+    status ("fmi2Discard" reached FMI 3 logs)."""
+    plant.init()
+    assert plant.set("u", [float("nan")]) == WARNING
+    assert plant.step(0.0, 0.01)[0] == DISCARD and plant.step(0.0, 0.01)[0] == DISCARD
+    assert plant.set("u", [0.0]) == OK and plant.step(0.0, 0.01)[0] == OK
+    _, state = plant.get_state()
+    from native_support import craft_state_bytes
+    crafted = craft_state_bytes(plant.serialize(state), lambda st: {**st, "evil": 1})
+    status, cstate = plant.deserialize(crafted)
+    assert status == ERROR or plant.set_state(cstate) == ERROR
+    assert plant.get([10_000], n=1)[0] == ERROR and plant.step(0.01, 0.01)[0] == ERROR
+    assert plant.free_state(state) == OK
+    assert len(plant.messages) >= 5
+    assert not [m for _, _, m in plant.messages if "fmi2" in m], plant.messages
+
+
 # --------------------------------------------------------------- FMU state bytes
+def test_every_single_bit_flip_of_a_state_is_rejected(plant):
+    plant.init()
+    assert plant.step(0.0, 0.01)[0] == OK
+    check_every_bit_flip_rejected(plant)
+    assert plant.step(0.01, 0.01)[0] == OK
+
+
+def test_deserialize_reuses_a_given_state(plant):
+    plant.init()
+    check_deserialize_reuses_the_state(plant)
+
+
+def test_double_free_and_freed_handles_are_errors_not_crashes(cs_dir):
+    assert check_double_free_is_an_error("test_fmu_native3", "Raw3", cs_dir) >= 1
+
+
 def test_state_pointer_rules(plant):
     plant.init()
     st, s = plant.get_state()

@@ -33,11 +33,14 @@ import zipfile
 from pathlib import Path
 from xml.etree import ElementTree
 
-__all__ = ["SOURCES", "VERSION_SYMBOLS", "compile_binary", "find_compiler", "install_into_fmu",
-           "is_native", "libpython", "source_bytes"]
+__all__ = ["HELPERS", "SOURCES", "VERSION_SYMBOLS", "compile_binary", "find_compiler",
+           "helper_header", "install_into_fmu", "is_native", "libpython", "source_bytes"]
 
 _HERE = Path(__file__).resolve().parent
 COMMON = (_HERE / "sbc_native.h", _HERE / "sbc_native.c")
+# the Python side, embedded as the C string HELPER_SOURCE (sbc_helpers_text.h, generated)
+HELPERS = _HERE / "helpers.py"
+WARNINGS = ("-Wall", "-Wextra", "-Wshadow", "-Wconversion", "-Wno-sign-conversion")
 SOURCES = {2: _HERE / "fmi2_cs.c", 3: _HERE / "fmi3.c"}
 # text of sbcontrol_fmi<v>_native_version in the binary
 VERSION_SYMBOLS = {2: b"sbcontrol-fmi2-native", 3: b"sbcontrol-fmi3-native"}
@@ -71,18 +74,55 @@ def _c_string(text):
     return '"' + text.replace("\\", "\\\\").replace('"', '\\"') + '"'
 
 
-def _defines():
-    """What the binary records about the Python that builds it."""
+# what the slave imports, per FMI version (checked by the binary in an interpreter it
+# starts: installed, same major version, at least the build's minor version)
+RUNTIME_PACKAGES = {2: ("numpy", "scipy", "numba", "pythonfmu"),
+                    3: ("numpy", "scipy", "numba", "pythonfmu3")}
+
+
+def requirements(fmi=2):
+    """``"name:major.minor ..."`` of the runtime packages at this interpreter's versions."""
+    from importlib import metadata
+    out = []
+    for name in RUNTIME_PACKAGES[fmi]:
+        try:
+            version = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            continue
+        out.append(f"{name}:{'.'.join(version.split('.')[:2])}")
+    return " ".join(out)
+
+
+def _defines(fmi=2):
+    """What the binary records about the Python that builds it (the interpreter, for an
+    FMU that leaves this machine: found anew at instantiate, see fmi2_cs.c)."""
     lib = libpython() or ""
     soname = sysconfig.get_config_var("INSTSONAME") or ""
     sites = [p for p in site.getsitepackages() + [site.getusersitepackages()] if os.path.isdir(p)]
     return {"SBC_LIBPYTHON": lib, "SBC_LIBPYTHON_SONAME": soname if ".so" in soname else "",
-            "SBC_PYTHONHOME": sys.base_prefix, "SBC_SITE_DIRS": os.pathsep.join(sites)}
+            "SBC_PYTHONHOME": sys.base_prefix, "SBC_SITE_DIRS": os.pathsep.join(sites),
+            "SBC_PYTHON": sys.executable, "SBC_REQUIRES": requirements(fmi)}
 
 
 def source_bytes(fmi=2):
-    """The C sources (and header) the FMI ``fmi`` binary is compiled from, concatenated."""
-    return b"".join(p.read_bytes() for p in (SOURCES[fmi], *COMMON))
+    """The C sources, header and Python helpers the FMI ``fmi`` binary is compiled from,
+    concatenated."""
+    return b"".join(p.read_bytes() for p in (SOURCES[fmi], *COMMON, HELPERS))
+
+
+def helper_header(folder):
+    """Write ``sbc_helpers_text.h`` (HELPER_SOURCE: the bytes of helpers.py as a C string)
+    into ``folder``; returns its path."""
+    data = HELPERS.read_bytes()
+    lines = []
+    for line in data.splitlines(keepends=True):
+        text = "".join(chr(b) if 32 <= b < 127 and b not in (34, 92, 63) else f"\\{b:03o}"
+                       for b in line)
+        lines.append(f'    "{text}"')
+    path = Path(folder) / "sbc_helpers_text.h"
+    path.write_text("/* generated from fmus/native/helpers.py by compile_binary */\n"
+                    "static const char HELPER_SOURCE[] =\n" + "\n".join(lines) + ";\n")
+    return path
 
 
 def compile_binary(out_path, cc=None, extra_flags=(), fmi=2):
@@ -103,8 +143,10 @@ def compile_binary(out_path, cc=None, extra_flags=(), fmi=2):
         return False
     out_path = Path(out_path)
     out_path.parent.mkdir(parents=True, exist_ok=True)
-    cmd = [cc, "-O2", "-std=c99", "-fPIC", "-shared", "-fvisibility=hidden",
-           *[f"-D{k}={_c_string(v)}" for k, v in _defines().items()], *extra_flags,
+    gen = Path(tempfile.mkdtemp(prefix="sbcontrol_native_src_"))
+    helper_header(gen)
+    cmd = [cc, "-O2", "-std=c99", "-fPIC", "-shared", "-fvisibility=hidden", *WARNINGS,
+           f"-I{gen}", *[f"-D{k}={_c_string(v)}" for k, v in _defines(fmi).items()], *extra_flags,
            "-o", str(out_path), str(SOURCES[fmi]), str(COMMON[1]), "-ldl", "-lpthread", "-lm"]
     try:
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
@@ -112,6 +154,8 @@ def compile_binary(out_path, cc=None, extra_flags=(), fmi=2):
         warnings.warn(f"compiling the native FMI binary failed ({exc}); keeping pythonfmu's",
                       RuntimeWarning, stacklevel=2)
         return False
+    finally:
+        shutil.rmtree(gen, ignore_errors=True)
     if proc.returncode != 0:
         warnings.warn(f"compiling the native FMI binary failed; keeping pythonfmu's:\n"
                       f"{proc.stderr[-2000:]}", RuntimeWarning, stacklevel=2)
@@ -128,7 +172,7 @@ def _cached_binary(key, fmi):
 
 
 def _binary(fmi):
-    key = hashlib.sha256(source_bytes(fmi) + repr(sorted(_defines().items())).encode())
+    key = hashlib.sha256(source_bytes(fmi) + repr(sorted(_defines(fmi).items())).encode())
     return _cached_binary(key.hexdigest(), fmi)
 
 

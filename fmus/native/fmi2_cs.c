@@ -92,9 +92,10 @@
  *
  * FMU states are C objects (magic, owning FMU's GUID hash, time, phase, the
  * Python state).  Serialized layout (native byte order), 72-byte header:
- *   0 "SBCFMU2\0"  8 u32 version=1  12 u32 header size=72  16 u64 FNV-1a(GUID)
+ *   0 "SBCFMU2\0"  8 u32 version=2  12 u32 header size=72  16 u64 FNV-1a(GUID)
  *   24 f64 time  32 f64 last successful time  40 u32 phase  44 u32 terminated
- *   48 u32 last doStep status  52 u32 0  56 u64 payload size  64 u64 FNV-1a(payload)
+ *   48 u32 last doStep status  52 u32 0 (checked)  56 u64 payload size
+ *   64 u64 FNV-1a(bytes 0..63, payload)
  *   72 payload = _fmu_state_to_bytes(state)
  * Truncated, foreign or corrupted bytes are rejected with fmi2Error before
  * Python sees the payload.
@@ -106,7 +107,9 @@
  * What this binary shares with the FMI 3 one (Python loading, helpers, logging,
  * slave construction, URI decoding, state-byte header): sbc_native.h / .c.
  *
- * Build: cc -O2 -fPIC -shared -fvisibility=hidden -o X.so fmi2_cs.c sbc_native.c -ldl -lpthread
+ * Build: cc -O2 -fPIC -shared -fvisibility=hidden -Wall -Wextra -I<dir> -o X.so fmi2_cs.c
+ * sbc_native.c -ldl -lpthread, <dir> holding sbc_helpers_text.h (fmus.native.helper_header:
+ * fmus/native/helpers.py as a C string)
  * (fmus/native/__init__.py: compile_binary / install_into_fmu).
  */
 #define _GNU_SOURCE
@@ -174,6 +177,7 @@ enum { PH_INSTANTIATED = 1, PH_INIT = 2, PH_STEP_COMPLETE = 4, PH_STEP_FAILED = 
 #define PH_SETTABLE (PH_INSTANTIATED | PH_INIT | PH_STEP_COMPLETE | PH_STEP_FAILED)
 
 enum { T_REAL, T_INTEGER, T_BOOLEAN, T_STRING, T_COUNT };
+/* the XML elements of the T_* codes (helpers.describe2 maps Enumeration to Integer) */
 static const char *const type_names[T_COUNT] = {"Real", "Integer", "Boolean", "String"};
 enum { C_PARAMETER, C_CALCULATED, C_INPUT, C_OUTPUT, C_LOCAL, C_INDEPENDENT };
 enum { V_CONSTANT, V_FIXED, V_TUNABLE, V_DISCRETE, V_CONTINUOUS };
@@ -187,11 +191,14 @@ typedef struct {
 
 
 #define INSTANCE_MAGIC 0x53424349u /* "SBCI" */
+/* fast-protocol methods, in the order of method_names from N_FGET0 */
+enum { F_GET_REAL, F_GET_INTEGER, F_SET_REAL, F_SET_INTEGER, F_SET_DERIVATIVES,
+       F_GET_DERIVATIVES, F_COUNT };
 
 typedef struct {
     uint32_t magic;
     SbcSlave s;                   /* name, resources, logging, Python objects */
-    int fast[6]; /* get Real, Integer; set Real, Integer; input, output derivatives */
+    int fast[F_COUNT]; /* the slave has the fast-protocol method (F_*) */
     int phase, terminated;
     SbcClock k;                   /* time, last successful time, discarded steps */
     VarInfo *vars[T_COUNT];
@@ -293,7 +300,7 @@ done:
 /* the slave object was (re)installed: fast protocol, phase, clock; GIL held */
 static void adopted(void *inst) {
     Instance *I = inst;
-    sbc_has_methods(I->s.obj, method_names + N_FGET0, 6, I->fast);
+    sbc_has_methods(I->s.obj, method_names + N_FGET0, F_COUNT, I->fast);
     I->phase = PH_INSTANTIATED;
     I->terminated = I->k.gave_up = 0;
     I->k.last_step = fmi2OK;
@@ -303,14 +310,16 @@ static void adopted(void *inst) {
 static void free_instance_memory(Instance *I) {
     free_vars(I);
     sbc_free_memory(&I->s);
-    I->magic = 0;
+    sbc_clear_magic(&I->magic);
     free(I);
 }
 
 static const SbcStart START = {
-    "fmi2Instantiate", NULL, NULL, sbc_uri_to_path, NULL, &sbc_h_describe2,
-    "^class\\s+(\\w+)\\s*\\(\\s*Fmi2Slave\\s*\\)\\s*:", method_names, N_COUNT, names,
-    take_description, adopted};
+    .fn = "fmi2Instantiate", .decode = sbc_uri_to_path, .describe = &sbc_h_describe2,
+    .type_tags = type_names, .n_types = T_COUNT,
+    .pattern = "^class\\s+(\\w+)\\s*\\(\\s*Fmi2Slave\\s*\\)\\s*:",
+    .method_names = method_names, .n_methods = N_COUNT, .names = names,
+    .take = take_description, .adopted = adopted};
 
 EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
                                      fmi2String fmuResourceLocation,
@@ -326,7 +335,9 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, 
         spec.refuse = "this FMU supports fmi2CoSimulation only (fmuType is not fmi2CoSimulation)";
     if (sbc_start(&I->s, I, &spec, instanceName, functions ? (void *)functions->logger : NULL,
                   functions ? functions->componentEnvironment : NULL, emit2, 2,
-                  loggingOn != fmi2False, visible != fmi2False) != 0) {
+                  loggingOn != fmi2False, visible != fmi2False) != 0 ||
+        sbc_live_add(I, SBC_LIVE_INSTANCE) != 0) {
+        if (I->s.obj) sbc_release(&I->s);
         free_instance_memory(I);
         return NULL;
     }
@@ -334,8 +345,8 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, 
 }
 
 EXPORT void fmi2FreeInstance(fmi2Component c) {
-    Instance *I = as_instance(c);
-    if (!I) return;
+    Instance *I = c;
+    if (!sbc_live_remove(c, SBC_LIVE_INSTANCE)) return; /* NULL, freed or not ours: ignored */
     sbc_release(&I->s);
     free_instance_memory(I);
 }
@@ -472,7 +483,7 @@ static fmi2Status get_values(fmi2Component c, const char *fn, int type,
     if ((s = check_refs(I, fn, type, vr, nvr, value, 0)) != fmi2OK) return settle(I, s);
     if (nvr == 0) return fmi2OK;
     g = py.PyGILState_Ensure();
-    if (type <= T_INTEGER && I->fast[type]) {
+    if (type <= T_INTEGER && I->fast[F_GET_REAL + type]) { /* T_REAL, T_INTEGER */
         s = fast_call(I, fn, N_FGET0 + type, vr, nvr, value,
                       type == T_REAL ? sizeof(fmi2Real) : sizeof(fmi2Integer), 1);
         py.PyGILState_Release(g);
@@ -492,10 +503,11 @@ static fmi2Status get_values(fmi2Component c, const char *fn, int type,
             py.PyGILState_Release(g);
             return settle(I, fmi2Error);
         }
-        if (type == T_STRING) {
-            if (I->s.str_hold) py.Py_DecRef(I->s.str_hold); /* strings of the previous call */
-            I->s.str_hold = res;
-            py.Py_IncRef(res);
+        if (type == T_STRING && !sbc_string_slots(&I->s, nvr)) {
+            py.Py_DecRef(res);
+            py.PyGILState_Release(g);
+            logf_(I, fmi2Error, "%s: out of memory", fn);
+            return settle(I, fmi2Error);
         }
         for (i = 0; i < nvr; i++) {
             PyObject *x = py.PySequence_GetItem(res, (Py_ssize_t)i);
@@ -504,14 +516,16 @@ static fmi2Status get_values(fmi2Component c, const char *fn, int type,
                 ((fmi2Real *)value)[i] = py.PyFloat_AsDouble(x);
             } else if (type == T_INTEGER) {
                 PyObject *ix = py.PyNumber_Index(x);
-                ((fmi2Integer *)value)[i] = ix ? (fmi2Integer)py.PyLong_AsLong(ix) : 0;
+                long long v = 0;
+                if (ix && sbc_int_in(ix, INT32_MIN, INT32_MAX, "fmi2Integer", &v) == 0)
+                    ((fmi2Integer *)value)[i] = (fmi2Integer)v;
                 if (ix) py.Py_DecRef(ix);
             } else if (type == T_BOOLEAN) {
                 int t = py.PyObject_IsTrue(x);
                 ((fmi2Boolean *)value)[i] = t > 0 ? fmi2True : fmi2False;
             } else {
-                const char *sv = py.PyUnicode_AsUTF8AndSize(x, NULL); /* kept alive by str_hold */
-                ((fmi2String *)value)[i] = sv;
+                if (py.PyUnicode_AsUTF8AndSize(x, NULL)) /* a str (else the error path) */
+                    ((fmi2String *)value)[i] = I->s.strs[i] = sbc_utf8_copy(x);
             }
             py.Py_DecRef(x);
             if (py.PyErr_Occurred()) break;
@@ -542,7 +556,7 @@ static fmi2Status set_values(fmi2Component c, const char *fn, int type,
                 return settle(I, fmi2Error);
             }
     g = py.PyGILState_Ensure();
-    if (type <= T_INTEGER && I->fast[2 + type]) {
+    if (type <= T_INTEGER && I->fast[F_SET_REAL + type]) {
         s = fast_call(I, fn, N_FSET0 + type, vr, nvr, (void *)value,
                       type == T_REAL ? sizeof(fmi2Real) : sizeof(fmi2Integer), 0);
         py.PyGILState_Release(g);
@@ -657,7 +671,7 @@ static fmi2Status derivative_call(fmi2Component c, const char *fn, int setting,
     size_t i;
     int want = setting ? C_INPUT : C_OUTPUT;
     BEGIN(fn, setting ? PH_SETTABLE : PH_GETTABLE);
-    if (!I->fast[setting ? 4 : 5]) {
+    if (!I->fast[setting ? F_SET_DERIVATIVES : F_GET_DERIVATIVES]) {
         logf_(I, fmi2Error, "%s: not supported by this FMU (%s)", fn,
               setting ? "canInterpolateInputs is false" : "maxOutputDerivativeOrder is 0");
         return settle(I, fmi2Error);

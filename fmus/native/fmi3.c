@@ -61,14 +61,16 @@
  *
  * FMU states: C objects (owning FMU's GUID hash, clock, state-machine state,
  * the Python state).  Serialized (native byte order), 72-byte header:
- *   0 "SBCFMU3\0"  8 u32 version=1  12 u32 header size=72  16 u64 FNV-1a(token)
+ *   0 "SBCFMU3\0"  8 u32 version=2  12 u32 header size=72  16 u64 FNV-1a(token)
  *   24 f64 time  32 f64 last successful time  40 u32 state  44 u32 flags (1 ME,
- *   2 gave up)  48 u32 last doStep status  52 u32 0
- *   56 u64 payload size  64 u64 FNV-1a(payload)  72 payload = _fmu_state_to_bytes
+ *   2 gave up)  48 u32 last doStep status  52 u32 0 (checked)
+ *   56 u64 payload size  64 u64 FNV-1a(bytes 0..63, payload)  72 payload = _fmu_state_to_bytes
  * Truncated, foreign or corrupted bytes are rejected with fmi3Error before Python
  * sees the payload.
  *
- * Build: cc -O2 -fPIC -shared -fvisibility=hidden -o X.so fmi3.c sbc_native.c -ldl -lpthread
+ * Build: cc -O2 -fPIC -shared -fvisibility=hidden -Wall -Wextra -I<dir> -o X.so fmi3.c
+ * sbc_native.c -ldl -lpthread, <dir> holding sbc_helpers_text.h (fmus.native.helper_header:
+ * fmus/native/helpers.py as a C string)
  * (fmus/native/__init__.py: compile_binary(fmi=3) / install_into_fmu).
  */
 #define _GNU_SOURCE
@@ -124,6 +126,10 @@ enum { T_F32, T_F64, T_I8, T_U8, T_I16, T_U16, T_I32, T_U32, T_I64, T_U64, T_BOO
 static const char *const type_names[T_COUNT] = {
     "Float32", "Float64", "Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32",
     "Int64 (or Enumeration)", "UInt64", "Boolean", "String", "Binary", "Clock"};
+/* the XML elements of the T_* codes (helpers.describe3 maps Enumeration to Int64) */
+static const char *const type_tags[T_COUNT] = {
+    "Float32", "Float64", "Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32", "Int64",
+    "UInt64", "Boolean", "String", "Binary", "Clock"};
 /* the pythonfmu3 accessor of each type (index into the get/set names), -1: none */
 static const int accessor[T_COUNT] = {-1, 0, -1, -1, -1, -1, 1, -1, 2, 3, 4, 5, -1, -1};
 enum { C_PARAMETER, C_CALCULATED, C_INPUT, C_OUTPUT, C_LOCAL, C_INDEPENDENT, C_STRUCTURAL };
@@ -169,6 +175,9 @@ typedef struct {
 } Var;
 
 #define INSTANCE_MAGIC 0x53424933u /* "SBI3" */
+/* fast-protocol methods, in the order of method_names from N_FGET_F64 */
+enum { F_GET_F64, F_GET_I32, F_SET_F64, F_SET_I32, F_GET_STATES, F_SET_STATES,
+       F_GET_DERIVATIVES, F_COUNT };
 enum { F_ME = 1, F_GAVE_UP = 2 };
 
 typedef struct {
@@ -176,7 +185,7 @@ typedef struct {
     SbcSlave s;
     int me, event_mode_used;         /* the interface this instance serves */
     int phase;
-    int fast[7]; /* fast protocol: get F64, I32; set F64, I32; states, set states, derivatives */
+    int fast[F_COUNT]; /* the slave has the fast-protocol method (F_*) */
     SbcClock k;                      /* time, last successful time, discarded steps */
     Var *vars;
     size_t nvars, n_states, n_indicators;
@@ -278,7 +287,7 @@ done:
 /* the slave object was (re)installed; GIL held */
 static void adopted(void *inst) {
     Instance *I = inst;
-    sbc_has_methods(I->s.obj, method_names + N_FGET_F64, 7, I->fast);
+    sbc_has_methods(I->s.obj, method_names + N_FGET_F64, F_COUNT, I->fast);
     I->phase = P_INSTANTIATED;
     I->k.gave_up = 0;
     I->k.last_step = fmi3OK;
@@ -290,7 +299,7 @@ static void free_instance_memory(Instance *I) {
     for (i = 0; i < I->nvars; i++) free(I->vars[i].name);
     free(I->vars);
     sbc_free_memory(&I->s);
-    I->magic = 0;
+    sbc_clear_magic(&I->magic);
     free(I);
 }
 
@@ -299,16 +308,21 @@ static Instance *instantiate(const char *fn, int me, fmi3String instanceName, fm
                              fmi3InstanceEnvironment env, fmi3LogMessageCallback logMessage,
                              int event_mode_used, const char *refuse) {
     SbcStart spec = {
-        fn, refuse, resourcePath, sbc_native_path, token, &sbc_h_describe3,
-        "^class\\s+(\\w+)\\s*\\(([^)]*\\bFmi3Slave(?:Base)?\\b[^)]*)\\)\\s*:", method_names,
-        N_COUNT, names, take_description, adopted};
+        .fn = fn, .refuse = refuse, .location = resourcePath, .decode = sbc_native_path,
+        .token = token, .describe = &sbc_h_describe3, .type_tags = type_tags,
+        .n_types = T_COUNT,
+        .pattern = "^class\\s+(\\w+)\\s*\\(([^)]*\\bFmi3Slave(?:Base)?\\b[^)]*)\\)\\s*:",
+        .method_names = method_names, .n_methods = N_COUNT, .names = names,
+        .take = take_description, .adopted = adopted};
     Instance *I = calloc(1, sizeof *I);
     if (!I) return NULL;
     I->magic = INSTANCE_MAGIC;
     I->me = me;
     I->event_mode_used = event_mode_used;
     if (sbc_start(&I->s, I, &spec, instanceName, (void *)logMessage, env, emit3, 3, loggingOn,
-                  visible) != 0) {
+                  visible) != 0 ||
+        sbc_live_add(I, SBC_LIVE_INSTANCE) != 0) {
+        if (I->s.obj) sbc_release(&I->s);
         free_instance_memory(I);
         return NULL;
     }
@@ -358,8 +372,8 @@ EXPORT fmi3Instance fmi3InstantiateScheduledExecution(
 }
 
 EXPORT void fmi3FreeInstance(fmi3Instance c) {
-    Instance *I = as_instance(c);
-    if (!I) return;
+    Instance *I = c;
+    if (!sbc_live_remove(c, SBC_LIVE_INSTANCE)) return; /* NULL, freed or not ours: ignored */
     sbc_release(&I->s);
     free_instance_memory(I);
 }
@@ -509,8 +523,10 @@ static size_t width(int type) {
 }
 
 /* one Python value -> values[i] of the type; -1 with a Python error set; GIL held */
-static int store(int type, PyObject *x, void *values, size_t i) {
+static int store(int type, PyObject *x, void *values, size_t i, char **strs) {
     PyObject *ix;
+    long long v;
+    int rc;
     switch (type) {
     case T_F64:
         ((double *)values)[i] = py.PyFloat_AsDouble(x);
@@ -520,9 +536,10 @@ static int store(int type, PyObject *x, void *values, size_t i) {
         ((bool *)values)[i] = t > 0;
         return t < 0 ? -1 : 0;
     }
-    case T_STR:
-        ((const char **)values)[i] = py.PyUnicode_AsUTF8AndSize(x, NULL); /* held by str_hold */
-        return ((const char **)values)[i] ? 0 : -1;
+    case T_STR: /* an owned copy in the instance's string slots (strs) */
+        if (!py.PyUnicode_AsUTF8AndSize(x, NULL)) return -1;
+        ((const char **)values)[i] = strs[i] = sbc_utf8_copy(x);
+        return strs[i] ? 0 : -1;
     default: /* Int32, Int64, UInt64 (pythonfmu3 wraps UInt64 in ctypes.c_uint64) */
         ix = py.PyNumber_Index(x);
         if (!ix && type == T_U64) {
@@ -532,8 +549,13 @@ static int store(int type, PyObject *x, void *values, size_t i) {
             if (val) py.Py_DecRef(val);
         }
         if (!ix) return -1;
-        if (type == T_I32) ((int32_t *)values)[i] = (int32_t)py.PyLong_AsLong(ix);
-        else if (type == T_I64) ((int64_t *)values)[i] = (int64_t)py.PyLong_AsLongLong(ix);
+        if (type == T_I32) {
+            rc = sbc_int_in(ix, INT32_MIN, INT32_MAX, "fmi3Int32", &v);
+            if (rc == 0) ((int32_t *)values)[i] = (int32_t)v;
+            py.Py_DecRef(ix);
+            return rc;
+        }
+        if (type == T_I64) ((int64_t *)values)[i] = (int64_t)py.PyLong_AsLongLong(ix);
         else ((uint64_t *)values)[i] = (uint64_t)py.PyLong_AsUnsignedLongLong(ix);
         py.Py_DecRef(ix);
         return py.PyErr_Occurred() ? -1 : 0;
@@ -569,7 +591,7 @@ static fmi3Status access(fmi3Instance c, const char *fn, int type, const fmi3Val
     if ((s = check_refs(I, fn, type, vr, nvr, values, nValues, setting)) != fmi3OK || nvr == 0)
         return settle(I, s);
     g = py.PyGILState_Ensure();
-    if (fast >= 0 && I->fast[(setting ? 2 : 0) + fast]) {
+    if (fast >= 0 && I->fast[(setting ? F_SET_F64 : F_GET_F64) + fast]) { /* fast: F64 0, I32 1 */
         s = (fmi3Status)sbc_fast_call(&I->s, fn, names[(setting ? N_FSET_F64 : N_FGET_F64) + fast],
                                       vr, nvr * sizeof *vr, values, nValues * width(type),
                                       !setting);
@@ -600,14 +622,15 @@ static fmi3Status access(fmi3Instance c, const char *fn, int type, const fmi3Val
                   (ssize_t)n, nValues);
             s = fmi3Error;
         }
-        if (res && type == T_STR) { /* strings valid until the next fmi3GetString */
-            if (I->s.str_hold) py.Py_DecRef(I->s.str_hold);
-            I->s.str_hold = res;
-            py.Py_IncRef(res);
+        if (res && type == T_STR && !sbc_string_slots(&I->s, nValues)) {
+            py.Py_DecRef(res); /* strings valid until the next fmi3GetString */
+            res = NULL;
+            logf_(I, fmi3Error, "%s: out of memory", fn);
+            s = fmi3Error;
         }
         for (i = 0; res && i < nValues; i++) {
             PyObject *x = py.PySequence_GetItem(res, (Py_ssize_t)i);
-            int bad = !x || store(type, x, values, i) != 0;
+            int bad = !x || store(type, x, values, i, I->s.strs) != 0;
             if (x) py.Py_DecRef(x);
             if (bad) {
                 py.Py_DecRef(res);
@@ -710,7 +733,7 @@ static fmi3Status me_array(fmi3Instance c, const char *fn, int what, double *val
     }
     if (!n) return fmi3OK;
     g = py.PyGILState_Ensure();
-    if (what <= A_DERIV && I->fast[4 + what]) {
+    if (what <= A_DERIV && I->fast[F_GET_STATES + what]) { /* A_GETX, A_SETX, A_DERIV */
         st_ = (fmi3Status)sbc_fast_call(&I->s, fn, names[fast_names[what]], NULL, 0, values,
                                         n * 8, what != A_SETX);
     } else if (what == A_SETX) {
@@ -894,6 +917,9 @@ SBC_STATE_FUNCTIONS(fmi3Status, fmi3Instance, fmi3Byte, fmi3GetFMUState, fmi3Set
     EXPORT fmi3Status fmi3##Name(fmi3Instance c, __VA_ARGS__) {    \
         return unsupported(c, "fmi3" #Name, why);                 \
     }
+/* their arguments are unused by contract: the call is refused whatever they are */
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wunused-parameter"
 #define NO_DEPENDENCIES "dependencies are in the modelDescription's ModelStructure"
 #define NO_CLOCKS "the FMU has no clocks"
 NOT_PROVIDED(GetNumberOfVariableDependencies, NO_DEPENDENCIES, fmi3ValueReference valueReference,
@@ -933,6 +959,7 @@ NOT_PROVIDED(SetShiftDecimal, NO_CLOCKS, const fmi3ValueReference vr[], size_t n
              const fmi3Float64 shifts[])
 NOT_PROVIDED(SetShiftFraction, NO_CLOCKS, const fmi3ValueReference vr[], size_t nvr,
              const fmi3UInt64 counters[], const fmi3UInt64 resolutions[])
+#pragma GCC diagnostic pop
 
 EXPORT fmi3Status fmi3EnterConfigurationMode(fmi3Instance c) {
     return unsupported(c, "fmi3EnterConfigurationMode", "the FMU has no structural parameters");

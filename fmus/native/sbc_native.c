@@ -5,13 +5,17 @@
 #include "sbc_native.h"
 
 #include <dlfcn.h>
+#include <limits.h>
 #include <math.h>
 #include <pthread.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include <strings.h>
+#include <spawn.h>
 #include <sys/stat.h>
+#include <sys/wait.h>
+#include <unistd.h>
 #include <wchar.h>
 
 #ifndef SBC_LIBPYTHON
@@ -26,116 +30,29 @@
 #ifndef SBC_SITE_DIRS
 #define SBC_SITE_DIRS ""
 #endif
+#ifndef SBC_PYTHON
+#define SBC_PYTHON "" /* the interpreter that built the binary */
+#endif
+#ifndef SBC_REQUIRES
+#define SBC_REQUIRES "" /* "name:major.minor ..." the slave needs (the build's versions) */
+#endif
 
 #define PY_FILE_INPUT 257
+#define PY_SSIZE_T_MAX ((size_t)SSIZE_MAX)
 #define PYBUF_READ 0x100
 #define PYBUF_WRITE 0x200
 
 SBC_HIDDEN struct sbc_python py;
 SBC_HIDDEN PyObject *sbc_h_describe2, *sbc_h_describe3, *sbc_h_load, *sbc_h_format;
-static PyObject *h_add_site, *n_release, *n_getq;
+static PyObject *n_release, *n_getq, *n_acquire, *n_allocate_lock, *n_setup_lock;
 
 static pthread_mutex_t g_lock = PTHREAD_MUTEX_INITIALIZER;
 static int g_ready; /* Python usable and helpers loaded */
 static int g_owned; /* we initialized the interpreter (never finalized anyway) */
+static char *g_site_dirs; /* site directories to add to an interpreter we start */
 
-/* describe2/describe3 rows: (valueReference, type, causality, variability, initial,
- * number of elements, name).  FMI 2 types: Real 0, Integer/Enumeration 1, Boolean 2,
- * String 3; FMI 3 types: the order of fmi3.c's T_* codes. */
-static const char HELPER_SOURCE[] =
-    "import os, re, sys, traceback\n"
-    "_ADDED = []\n"
-    "_CAUS = {'parameter': 0, 'calculatedParameter': 1, 'input': 2, 'output': 3, 'local': 4,\n"
-    "         'independent': 5, 'structuralParameter': 6}\n"
-    "_VARI = {'constant': 0, 'fixed': 1, 'tunable': 2, 'discrete': 3, 'continuous': 4}\n"
-    "_INIT = {None: 0, 'exact': 1, 'approx': 2, 'calculated': 3}\n"
-    "_T2 = {'Real': 0, 'Integer': 1, 'Enumeration': 1, 'Boolean': 2, 'String': 3}\n"
-    "_T3 = {'Float32': 0, 'Float64': 1, 'Int8': 2, 'UInt8': 3, 'Int16': 4, 'UInt16': 5,\n"
-    "       'Int32': 6, 'UInt32': 7, 'Int64': 8, 'Enumeration': 8, 'UInt64': 9,\n"
-    "       'Boolean': 10, 'String': 11, 'Binary': 12, 'Clock': 13}\n"
-    "def _root(resources):\n"
-    "    import xml.etree.ElementTree as ET\n"
-    "    path = os.path.join(resources, 'sbcontrol_native', 'modelDescription.xml')\n"
-    "    if not os.path.isfile(path):\n"
-    "        path = os.path.join(os.path.dirname(resources), 'modelDescription.xml')\n"
-    "    return path, ET.parse(path).getroot()\n"
-    "def _cats(root):\n"
-    "    return [str(c.get('name')) for c in root.iter('Category')]\n"
-    "def describe2(resources):\n"
-    "    path, root = _root(resources)\n"
-    "    rows = []\n"
-    "    for sv in root.iter('ScalarVariable'):\n"
-    "        kind = [_T2[c.tag] for c in sv if c.tag in _T2]\n"
-    "        if not kind:\n"
-    "            raise ValueError(f\"{path}: variable {sv.get('name')!r} has no type\")\n"
-    "        rows.append((int(sv.get('valueReference')), kind[0],\n"
-    "                     _CAUS[sv.get('causality', 'local')],\n"
-    "                     _VARI[sv.get('variability', 'continuous')], _INIT[sv.get('initial')],\n"
-    "                     1, str(sv.get('name'))))\n"
-    "    return (str(root.get('guid') or ''), rows, _cats(root),\n"
-    "            root.find('CoSimulation') is not None)\n"
-    "def describe3(resources):\n"
-    "    path, root = _root(resources)\n"
-    "    mv = root.find('ModelVariables')\n"
-    "    elems = [e for e in (mv if mv is not None else ()) if e.tag in _T3]\n"
-    "    start = {int(e.get('valueReference')): e.get('start') for e in elems}\n"
-    "    rows = []\n"
-    "    for e in elems:\n"
-    "        size = 1\n"
-    "        for d in e.findall('Dimension'):\n"
-    "            if d.get('start') is not None:\n"
-    "                size *= int(d.get('start'))\n"
-    "            else:\n"
-    "                size *= int(str(start[int(d.get('valueReference'))]).split()[0])\n"
-    "        real = e.tag in ('Float32', 'Float64')\n"
-    "        rows.append((int(e.get('valueReference')), _T3[e.tag],\n"
-    "                     _CAUS[e.get('causality', 'local')],\n"
-    "                     _VARI[e.get('variability', 'continuous' if real else 'discrete')],\n"
-    "                     _INIT[e.get('initial')], size, str(e.get('name'))))\n"
-    "    size = {r[0]: r[5] for r in rows}\n"
-    "    ms = root.find('ModelStructure')\n"
-    "    def count(tag):\n"
-    "        return 0 if ms is None else sum(size[int(u.get('valueReference'))]\n"
-    "                                        for u in ms.iter(tag))\n"
-    "    cs, me = root.find('CoSimulation'), root.find('ModelExchange')\n"
-    "    event_mode = cs is not None and cs.get('hasEventMode') == 'true'\n"
-    "    return (str(root.get('instantiationToken') or ''), rows, _cats(root), cs is not None,\n"
-    "            me is not None, count('ContinuousStateDerivative'), count('EventIndicator'),\n"
-    "            event_mode)\n"
-    "def load(resources, module, pattern):\n"
-    "    for d in [d for d in _ADDED if not os.path.isdir(d)]:\n"
-    "        _ADDED.remove(d)\n"
-    "        while d in sys.path:\n"
-    "            sys.path.remove(d)\n"
-    "    if resources not in sys.path:\n"
-    "        sys.path.insert(0, resources)\n"
-    "        _ADDED.append(resources)\n"
-    "    path = os.path.join(resources, module + '.py')\n"
-    "    with open(path, encoding='utf-8') as f:\n"
-    "        text = f.read()\n"
-    "    m = re.search(pattern, text, re.M)\n"
-    "    if m is None:\n"
-    "        raise LookupError(f'{path} defines no slave class (pattern {pattern!r})')\n"
-    "    mod = sys.modules.get(module)\n"
-    "    if mod is None or os.path.realpath(getattr(mod, '__file__', None) or '') != \\\n"
-    "            os.path.realpath(path):\n"
-    "        import importlib.util\n"
-    "        spec = importlib.util.spec_from_file_location(module, path)\n"
-    "        mod = importlib.util.module_from_spec(spec)\n"
-    "        sys.modules[module] = mod\n"
-    "        try:\n"
-    "            spec.loader.exec_module(mod)\n"
-    "        except BaseException:\n"
-    "            sys.modules.pop(module, None)\n"
-    "            raise\n"
-    "    return getattr(mod, m.group(1))\n"
-    "def format_exception(t, v, tb):\n"
-    "    return ''.join(traceback.format_exception(t, v, tb))\n"
-    "def add_site_dirs(dirs):\n"
-    "    import site\n"
-    "    for d in dirs.split(os.pathsep):\n"
-    "        if d and os.path.isdir(d) and d not in sys.path:\n"
-    "            site.addsitedir(d)\n";
+/* the text of fmus/native/helpers.py as HELPER_SOURCE (generated by compile_binary) */
+#include "sbc_helpers_text.h"
 
 /* ---------------------------------------------------------------- utilities */
 uint64_t sbc_fnv1a(const void *data, size_t n) {
@@ -337,6 +254,35 @@ char *sbc_utf8_copy(PyObject *o) {
     return out;
 }
 
+int sbc_int_in(PyObject *ix, long long lo, long long hi, const char *what, long long *out) {
+    long long v = py.PyLong_AsLongLong(ix);
+    char msg[160];
+    if (py.PyErr_Occurred()) return -1;
+    if (v < lo || v > hi) {
+        snprintf(msg, sizeof msg, "the slave's value %lld is outside the range of %s "
+                 "[%lld, %lld]", v, what, lo, hi);
+        py.PyErr_SetString(py.OverflowError, msg);
+        return -1;
+    }
+    *out = v;
+    return 0;
+}
+
+static void free_strings(SbcSlave *s) {
+    size_t i;
+    for (i = 0; i < s->nstrs; i++) free(s->strs[i]);
+    free(s->strs);
+    s->strs = NULL;
+    s->nstrs = 0;
+}
+
+char **sbc_string_slots(SbcSlave *s, size_t n) {
+    free_strings(s);
+    if (!(s->strs = calloc(n ? n : 1, sizeof *s->strs))) return NULL;
+    s->nstrs = n;
+    return s->strs;
+}
+
 /* ------------------------------------------------------------ Python loading */
 static void *resolve(void *h, const char *name, char *err, size_t n) {
     void *p = dlsym(h, name);
@@ -351,64 +297,284 @@ static PyObject *helper(PyObject *dict, const char *name, int *missing) {
     return f;
 }
 
+/* run HELPER_SOURCE once per process into the module _sbcontrol_native_<hash> and take
+ * its functions; GIL held.  Threads that get here at once serialize on a Python lock
+ * stored in the module (created with PyDict_SetDefault, atomic under the GIL; waiting on
+ * it releases the GIL), so nobody reads a half-executed helper module and no mutex of
+ * ours is ever held while the GIL is wanted. */
 static int load_helpers(char *err, size_t n) {
-    PyObject *mod, *dict, *code, *res, *builtins;
+    PyObject *mod, *dict, *code, *res, *builtins, *thread = NULL, *fresh = NULL, *lock = NULL;
+    PyObject *r;
     char modname[64];
-    int missing = 0;
+    int missing = 0, locked = 0, rc = -1;
     /* one module per helper text: binaries built from other sources keep theirs */
     snprintf(modname, sizeof modname, "_sbcontrol_native_%016llx",
              (unsigned long long)sbc_fnv1a(HELPER_SOURCE, sizeof HELPER_SOURCE - 1));
     mod = py.PyImport_AddModule(modname); /* borrowed; shared by reloads */
-    if (!mod) goto fail;
-    dict = py.PyModule_GetDict(mod);
-    if (!py.PyDict_GetItemString(dict, "load")) {
+    if (!mod || !(dict = py.PyModule_GetDict(mod))) goto done;
+    if (!(lock = py.PyDict_GetItemString(dict, "_sbc_setup_lock"))) {
+        if (!(thread = py.PyImport_ImportModule("_thread")) ||
+            !(fresh = py.PyObject_CallMethodObjArgs(thread, n_allocate_lock, NULL)) ||
+            !(lock = py.PyDict_SetDefault(dict, n_setup_lock, fresh)))
+            goto done;
+    }
+    py.Py_IncRef(lock); /* borrowed from the dict: keep it across the GIL releases */
+    if (!(r = py.PyObject_CallMethodObjArgs(lock, n_acquire, NULL))) goto done;
+    py.Py_DecRef(r);
+    locked = 1;
+    if (!py.PyDict_GetItemString(dict, "_sbc_ready")) {
         builtins = py.PyImport_ImportModule("builtins");
-        if (!builtins || py.PyDict_SetItemString(dict, "__builtins__", builtins) != 0) goto fail;
+        if (!builtins || py.PyDict_SetItemString(dict, "__builtins__", builtins) != 0) {
+            if (builtins) py.Py_DecRef(builtins);
+            goto done;
+        }
         py.Py_DecRef(builtins);
         code = py.Py_CompileString(HELPER_SOURCE, "<sbcontrol native FMI helpers>", PY_FILE_INPUT);
-        if (!code) goto fail;
+        if (!code) goto done;
         res = py.PyEval_EvalCode(code, dict, dict);
         py.Py_DecRef(code);
-        if (!res) goto fail;
+        if (!res) goto done;
         py.Py_DecRef(res);
+        if (g_owned && g_site_dirs && g_site_dirs[0]) { /* an interpreter we started */
+            PyObject *f = py.PyDict_GetItemString(dict, "add_site_dirs");
+            PyObject *dirs = py.PyUnicode_FromString(g_site_dirs);
+            r = f && dirs ? py.PyObject_CallFunctionObjArgs(f, dirs, NULL) : NULL;
+            if (r) py.Py_DecRef(r);
+            else py.PyErr_Clear();
+            if (dirs) py.Py_DecRef(dirs);
+        }
+        if (py.PyDict_SetItemString(dict, "_sbc_ready", py.True) != 0) goto done;
     }
-    sbc_h_describe2 = helper(dict, "describe2", &missing);
-    sbc_h_describe3 = helper(dict, "describe3", &missing);
-    sbc_h_load = helper(dict, "load", &missing);
-    sbc_h_format = helper(dict, "format_exception", &missing);
-    h_add_site = helper(dict, "add_site_dirs", &missing);
-    n_release = py.PyUnicode_InternFromString("release");
-    n_getq = py.PyUnicode_InternFromString("_get_log_queue");
-    if (missing || !n_release || !n_getq) goto fail;
-    return 0;
-fail:
+    if (!sbc_h_describe2) { /* first thread here (the GIL is held from check to store) */
+        sbc_h_describe2 = helper(dict, "describe2", &missing);
+        sbc_h_describe3 = helper(dict, "describe3", &missing);
+        sbc_h_load = helper(dict, "load", &missing);
+        sbc_h_format = helper(dict, "format_exception", &missing);
+    }
+    rc = missing ? -1 : 0;
+done:
+    if (locked) {
+        PyObject *t = NULL, *v = NULL, *tb = NULL;
+        py.PyErr_Fetch(&t, &v, &tb); /* release even with an exception pending */
+        r = py.PyObject_CallMethodObjArgs(lock, n_release, NULL);
+        if (r) py.Py_DecRef(r);
+        else py.PyErr_Clear();
+        if (t) py.Py_DecRef(t);
+        if (v) py.Py_DecRef(v);
+        if (tb) py.Py_DecRef(tb);
+        rc = rc == 0 && r ? 0 : -1;
+    }
+    if (lock) py.Py_DecRef(lock);
+    if (fresh) py.Py_DecRef(fresh);
+    if (thread) py.Py_DecRef(thread);
     if (py.PyErr_Occurred()) py.PyErr_Clear();
-    snprintf(err, n, "cannot set up the Python helpers of the native FMU binary");
-    return -1;
+    if (rc != 0) snprintf(err, n, "cannot set up the Python helpers of the native FMU binary");
+    return rc;
 }
+
+/* ------------------------------------------------- finding an interpreter
+ * No Python in the process: the interpreter is $SBCONTROL_PYTHON, else the one that
+ * built the binary if it still exists, else python3 on PATH; it is asked (PROBE) for its
+ * libpython, home and site directories and whether it has the slave's dependencies at the
+ * build's versions.  ($SBCONTROL_LIBPYTHON, if set, is loaded directly with the build's
+ * home and site directories, as before.) */
+static const char PROBE[] =
+    "import os, re, site, sys, sysconfig\n"
+    "from importlib import metadata\n"
+    "name = sysconfig.get_config_var('LDLIBRARY') or ''\n"
+    "lib = [os.path.join(d, name) for d in (sysconfig.get_config_var('LIBDIR'),\n"
+    "       sysconfig.get_config_var('LIBPL')) if d and '.so' in name and\n"
+    "       os.path.exists(os.path.join(d, name))]\n"
+    "print('LIB', lib[0] if lib else '')\n"
+    "print('HOME', sys.base_prefix)\n"
+    "print('SITE', os.pathsep.join(p for p in site.getsitepackages() +\n"
+    "      [site.getusersitepackages()] if os.path.isdir(p)))\n"
+    "def ver(t): return tuple(int(x) for x in re.findall(r'\\d+', t)[:2])\n"
+    "for req in sys.argv[1:]:\n"
+    "    pkg, want = req.split(':')\n"
+    "    try:\n"
+    "        have = metadata.version(pkg)\n"
+    "    except metadata.PackageNotFoundError:\n"
+    "        have = None\n"
+    "    if have is None or ver(have)[0] != ver(want)[0] or ver(have) < ver(want):\n"
+    "        print('MISSING', pkg, want, have or '-')\n";
+
+static int is_executable(const char *path) {
+    struct stat sb;
+    return path && path[0] && stat(path, &sb) == 0 && S_ISREG(sb.st_mode) &&
+           access(path, X_OK) == 0;
+}
+
+/* python3 on PATH (malloc'ed) or NULL */
+static char *python_on_path(void) {
+    const char *path = getenv("PATH"), *p, *end;
+    char *cand;
+    for (p = path; p && *p; p = *end ? end + 1 : end) {
+        size_t len;
+        end = strchr(p, ':');
+        if (!end) end = p + strlen(p);
+        len = (size_t)(end - p);
+        if (!len || !(cand = malloc(len + 9))) continue;
+        memcpy(cand, p, len);
+        memcpy(cand + len, "/python3", 9);
+        if (is_executable(cand)) return cand;
+        free(cand);
+    }
+    return NULL;
+}
+
+/* run `exe -c PROBE requirements...`; its stdout (malloc'ed) or NULL */
+static char *run_probe(const char *exe) {
+    extern char **environ;
+    char *argv[64], *req = sbc_dupstr(SBC_REQUIRES), *tok, *save = NULL, *out = NULL;
+    int fd[2], status, k = 0;
+    size_t len = 0, cap = 0;
+    posix_spawn_file_actions_t fa;
+    pid_t pid;
+    if (!req || pipe(fd) != 0) {
+        free(req);
+        return NULL;
+    }
+    argv[k++] = (char *)exe;
+    argv[k++] = (char *)"-c";
+    argv[k++] = (char *)PROBE;
+    for (tok = strtok_r(req, " ", &save); tok && k < 63; tok = strtok_r(NULL, " ", &save))
+        argv[k++] = tok;
+    argv[k] = NULL;
+    posix_spawn_file_actions_init(&fa);
+    posix_spawn_file_actions_adddup2(&fa, fd[1], 1);
+    posix_spawn_file_actions_addclose(&fa, fd[0]);
+    posix_spawn_file_actions_addopen(&fa, 2, "/dev/null", 1 /* O_WRONLY */, 0);
+    if (posix_spawn(&pid, exe, &fa, NULL, argv, environ) != 0) pid = -1;
+    posix_spawn_file_actions_destroy(&fa);
+    close(fd[1]);
+    for (;;) {
+        ssize_t got;
+        if (len + 4097 > cap) {
+            char *more = realloc(out, cap = cap * 2 + 8192);
+            if (!more) break;
+            out = more;
+        }
+        got = read(fd[0], out + len, 4096);
+        if (got <= 0) break;
+        len += (size_t)got;
+    }
+    close(fd[0]);
+    if (pid > 0) waitpid(pid, &status, 0);
+    if (out) out[len] = '\0';
+    free(req);
+    if (pid <= 0 || !WIFEXITED(status) || WEXITSTATUS(status) != 0) {
+        free(out);
+        return NULL;
+    }
+    return out;
+}
+
+/* the value of the probe's line "<key> value" (malloc'ed, "" if absent) */
+static char *probe_value(const char *out, const char *key) {
+    size_t k = strlen(key);
+    const char *p;
+    for (p = out; p && *p; p = strchr(p, '\n') ? strchr(p, '\n') + 1 : NULL) {
+        if (strncmp(p, key, k) == 0 && p[k] == ' ') {
+            const char *e = strchr(p + k + 1, '\n');
+            size_t n = e ? (size_t)(e - (p + k + 1)) : strlen(p + k + 1);
+            char *v = malloc(n + 1);
+            if (v) {
+                memcpy(v, p + k + 1, n);
+                v[n] = '\0';
+            }
+            return v;
+        }
+    }
+    return sbc_dupstr("");
+}
+
+/* the interpreter to use: dlopen'ed libpython handle, *home set; NULL with err */
+static void *find_interpreter(char **home, char *err, size_t n) {
+    const char *env = getenv("SBCONTROL_PYTHON"), *which;
+    char *exe = NULL, *out = NULL, *lib = NULL, *missing = NULL, *p;
+    void *h = NULL;
+    size_t used = 0;
+    if (env && env[0]) {
+        exe = sbc_dupstr(env);
+        which = "$SBCONTROL_PYTHON";
+        if (!is_executable(exe)) {
+            snprintf(err, n, "SBCONTROL_PYTHON='%s' is not an executable", env);
+            goto done;
+        }
+    } else if (is_executable(SBC_PYTHON)) {
+        exe = sbc_dupstr(SBC_PYTHON);
+        which = "the Python that built the FMU";
+    } else if ((exe = python_on_path()) != NULL) {
+        which = "python3 on PATH";
+    } else {
+        snprintf(err, n, "no Python interpreter found: the one that built the FMU ('%s') is "
+                 "gone, SBCONTROL_PYTHON is not set and there is no python3 on PATH; install "
+                 "Python 3 with: pip install numpy scipy numba pythonfmu pythonfmu3, then set "
+                 "SBCONTROL_PYTHON to its executable", SBC_PYTHON);
+        goto done;
+    }
+    if (!(out = run_probe(exe))) {
+        snprintf(err, n, "the Python '%s' (%s) does not run", exe, which);
+        goto done;
+    }
+    /* MISSING pkg want have -> "pkg>=want,<major+1 (has have)" */
+    if (!(missing = calloc(1, strlen(out) * 2 + 64))) goto done;
+    for (p = strstr(out, "MISSING "); p; p = strstr(p + 1, "\nMISSING ")) {
+        char pkg[128], want[64], have[64];
+        int major = 0;
+        if (*p == '\n') p++;
+        if (sscanf(p, "MISSING %127s %63s %63s", pkg, want, have) != 3) continue;
+        sscanf(want, "%d", &major);
+        used += (size_t)sprintf(missing + used, " '%s>=%s,<%d'", pkg, want, major + 1);
+    }
+    if (used) {
+        snprintf(err, n, "the Python '%s' (%s) lacks the FMU's dependencies at the build's "
+                 "versions; install them with: %s -m pip install%s", exe, which, exe, missing);
+        goto done;
+    }
+    lib = probe_value(out, "LIB");
+    if (!lib || !lib[0] || !(h = dlopen(lib, RTLD_NOW | RTLD_GLOBAL))) {
+        snprintf(err, n, "the Python '%s' (%s) has no loadable shared libpython ('%s': %s); "
+                 "use a Python built with --enable-shared (set SBCONTROL_PYTHON)", exe, which,
+                 lib ? lib : "", lib && lib[0] ? dlerror() : "none");
+        goto done;
+    }
+    *home = probe_value(out, "HOME");
+    free(g_site_dirs);
+    g_site_dirs = probe_value(out, "SITE");
+done:
+    free(exe);
+    free(out);
+    free(lib);
+    free(missing);
+    return h;
+}
+
+static char *g_home; /* PYTHONHOME for an interpreter we start */
 
 static int load_python(char *err, size_t n) {
     void *h = NULL;
-    int i;
+    char *home = NULL;
+    const char *lib_env = getenv("SBCONTROL_LIBPYTHON");
     if (dlsym(RTLD_DEFAULT, "Py_IsInitialized") && dlsym(RTLD_DEFAULT, "PyGILState_Ensure")) {
-        h = RTLD_DEFAULT;
-    } else {
-        const char *cands[3];
-        cands[0] = getenv("SBCONTROL_LIBPYTHON");
-        cands[1] = SBC_LIBPYTHON;
-        cands[2] = SBC_LIBPYTHON_SONAME;
-        for (i = 0; i < 3 && !h; i++)
-            if (cands[i] && cands[i][0]) h = dlopen(cands[i], RTLD_NOW | RTLD_GLOBAL);
-        if (!h) {
-            snprintf(err, n, "cannot load libpython (tried $SBCONTROL_LIBPYTHON, '%s', '%s'): %s",
-                     SBC_LIBPYTHON, SBC_LIBPYTHON_SONAME, dlerror());
+        h = RTLD_DEFAULT; /* the running interpreter (a Python host) */
+    } else if (lib_env && lib_env[0]) {
+        if (!(h = dlopen(lib_env, RTLD_NOW | RTLD_GLOBAL))) {
+            snprintf(err, n, "cannot load SBCONTROL_LIBPYTHON '%s': %s", lib_env, dlerror());
             return -1;
         }
+        home = sbc_dupstr(SBC_PYTHONHOME);
+        g_site_dirs = sbc_dupstr(SBC_SITE_DIRS);
+    } else if (!(h = find_interpreter(&home, err, n))) {
+        return -1;
     }
+    free(g_home);
+    g_home = home; /* kept (process lifetime) */
 #define SYM(name) (*(void **)&py.name = resolve(h, #name, err, n))
     SYM(Py_IsInitialized); SYM(Py_InitializeEx); SYM(PyEval_SaveThread);
     SYM(PyGILState_Ensure); SYM(PyGILState_Release); SYM(Py_IncRef); SYM(Py_DecRef);
-    SYM(PyErr_Occurred); SYM(PyErr_Fetch); SYM(PyErr_NormalizeException); SYM(PyErr_Clear);
+    SYM(PyErr_Occurred); SYM(PyErr_SetString); SYM(PyErr_Fetch); SYM(PyErr_NormalizeException); SYM(PyErr_Clear);
     SYM(PyImport_ImportModule); SYM(PyImport_AddModule); SYM(PyModule_GetDict);
     SYM(PyObject_GetAttrString); SYM(PyObject_HasAttrString); SYM(PyObject_Call);
     SYM(PyObject_CallMethodObjArgs); SYM(PyObject_CallFunctionObjArgs); SYM(PyObject_Str);
@@ -419,25 +585,31 @@ static int load_python(char *err, size_t n) {
     SYM(PyLong_AsUnsignedLongLong); SYM(PyNumber_Index);
     SYM(PyList_New); SYM(PyList_SetItem); SYM(PySequence_Size); SYM(PySequence_GetItem);
     SYM(PySequence_DelSlice); SYM(PyTuple_New); SYM(PyDict_New); SYM(PyDict_SetItemString);
-    SYM(PyDict_GetItemString); SYM(PyBytes_FromStringAndSize); SYM(PyBytes_AsStringAndSize);
+    SYM(PyDict_GetItemString); SYM(PyDict_SetDefault); SYM(PyBytes_FromStringAndSize); SYM(PyBytes_AsStringAndSize);
     SYM(PyMemoryView_FromMemory); SYM(Py_CompileString); SYM(PyEval_EvalCode);
 #undef SYM
     py.None = dlsym(h, "_Py_NoneStruct");
     py.True = dlsym(h, "_Py_TrueStruct");
     py.False = dlsym(h, "_Py_FalseStruct");
+    {
+        PyObject **ovf = dlsym(h, "PyExc_OverflowError"); /* a PyObject * variable */
+        py.OverflowError = ovf ? *ovf : NULL;
+    }
     *(void **)&py.Py_IsFinalizing = dlsym(h, "Py_IsFinalizing");
     if (!py.Py_IsFinalizing) *(void **)&py.Py_IsFinalizing = dlsym(h, "_Py_IsFinalizing");
     *(void **)&py.Py_SetPythonHome = dlsym(h, "Py_SetPythonHome");
     *(void **)&py.Py_DecodeLocale = dlsym(h, "Py_DecodeLocale");
     if (err[0]) return -1;
-    if (!py.None || !py.True || !py.False) {
-        snprintf(err, n, "libpython has no _Py_NoneStruct/_Py_TrueStruct/_Py_FalseStruct");
+    if (!py.None || !py.True || !py.False || !py.OverflowError) {
+        snprintf(err, n, "libpython has no _Py_NoneStruct/_Py_TrueStruct/_Py_FalseStruct/"
+                 "PyExc_OverflowError");
         return -1;
     }
     if (!py.Py_IsInitialized()) {
-        const char *home = getenv("PYTHONHOME");
-        if ((!home || !home[0]) && SBC_PYTHONHOME[0] && py.Py_SetPythonHome && py.Py_DecodeLocale) {
-            wchar_t *w = py.Py_DecodeLocale(SBC_PYTHONHOME, NULL); /* kept: Python keeps the pointer */
+        const char *env_home = getenv("PYTHONHOME");
+        if ((!env_home || !env_home[0]) && home && home[0] && py.Py_SetPythonHome &&
+            py.Py_DecodeLocale) {
+            wchar_t *w = py.Py_DecodeLocale(home, NULL); /* kept: Python keeps the pointer */
             if (w) py.Py_SetPythonHome(w);
         }
         py.Py_InitializeEx(0); /* no signal handlers: they belong to the host */
@@ -451,30 +623,43 @@ static int load_python(char *err, size_t n) {
     return 0;
 }
 
+static int intern_all(PyObject **out[], const char *const text[], int count) {
+    int i;
+    for (i = 0; i < count; i++)
+        if (!*out[i] && !(*out[i] = py.PyUnicode_InternFromString(text[i]))) return -1;
+    return 0;
+}
+
+/* Lock order: g_lock (ours) only around loading / initializing libpython, where the
+ * GIL is never waited for (an interpreter we start is ours alone until
+ * PyEval_SaveThread); everything else under the GIL alone (load_helpers serializes
+ * on a Python lock).  A host thread holding the GIL while it instantiates cannot
+ * deadlock with another one inside this function. */
 int sbc_ensure_python(const char *const *method_names, int count, PyObject **names, char *err,
                       size_t n) {
-    int rc = -1, i;
+    static const char *const own_text[] = {"release", "_get_log_queue", "acquire",
+                                           "allocate_lock", "_sbc_setup_lock"};
+    PyObject **own[] = {&n_release, &n_getq, &n_acquire, &n_allocate_lock, &n_setup_lock};
+    static int loaded; /* libpython resolved (and initialized if we had to) */
     PyGILState_STATE g;
-    pthread_mutex_lock(&g_lock);
+    int rc = 0, i;
     err[0] = '\0';
-    if (!g_ready && load_python(err, n) != 0) goto out;
+    pthread_mutex_lock(&g_lock);
+    if (!loaded) rc = load_python(err, n);
+    if (rc == 0) loaded = 1;
+    pthread_mutex_unlock(&g_lock);
+    if (rc != 0) return -1;
     g = py.PyGILState_Ensure();
-    rc = g_ready ? 0 : load_helpers(err, n);
-    if (rc == 0 && !g_ready && g_owned && SBC_SITE_DIRS[0]) {
-        PyObject *dirs = py.PyUnicode_FromString(SBC_SITE_DIRS), *r = NULL;
-        if (dirs) r = py.PyObject_CallFunctionObjArgs(h_add_site, dirs, NULL);
-        if (!r) py.PyErr_Clear();
-        if (r) py.Py_DecRef(r);
-        if (dirs) py.Py_DecRef(dirs);
+    rc = intern_all(own, own_text, (int)(sizeof own / sizeof *own));
+    if (rc == 0 && !__atomic_load_n(&g_ready, __ATOMIC_ACQUIRE)) {
+        rc = load_helpers(err, n);
+        if (rc == 0) __atomic_store_n(&g_ready, 1, __ATOMIC_RELEASE);
     }
-    if (rc == 0) g_ready = 1;
     for (i = 0; rc == 0 && i < count; i++)
         if (!names[i] && !(names[i] = py.PyUnicode_InternFromString(method_names[i]))) rc = -1;
     if (py.PyErr_Occurred()) py.PyErr_Clear();
     py.PyGILState_Release(g);
     if (rc != 0 && !err[0]) snprintf(err, n, "cannot intern the slave's method names");
-out:
-    pthread_mutex_unlock(&g_lock);
     return rc;
 }
 
@@ -498,8 +683,110 @@ const char *sbc_phase_name(const char *const *names, int n, int phase) {
     return "an unknown state";
 }
 
+/* ------------------------------------------------------------ live handles
+ * Open-addressing hash set of the pointers this binary handed out and has not freed
+ * (instances and FMU states, with their kind): a freed or foreign handle is caught
+ * without reading its memory, whatever the allocator did with it.  g_live guards it and
+ * is never held while anything else is taken. */
+static pthread_mutex_t g_live = PTHREAD_MUTEX_INITIALIZER;
+static struct {
+    const void **key; /* NULL: empty; TOMB: removed */
+    int *kind;
+    size_t cap, used; /* used: live + tombstones */
+} live;
+static const char tomb_;
+#define TOMB ((const void *)&tomb_)
+
+static size_t live_slot(const void *p, size_t cap) {
+    uint64_t h = (uint64_t)(uintptr_t)p * 0x9E3779B97F4A7C15ull;
+    return (size_t)(h >> 17) & (cap - 1);
+}
+
+/* index of p, or of the first free slot on its probe path (-1: full) */
+static long live_find(const void *p, int for_insert) {
+    size_t i, k, cap = live.cap;
+    long free_at = -1;
+    for (k = 0, i = cap ? live_slot(p, cap) : 0; k < cap; k++, i = (i + 1) & (cap - 1)) {
+        if (live.key[i] == p) return (long)i;
+        if (live.key[i] == TOMB && free_at < 0) free_at = (long)i;
+        if (!live.key[i]) return for_insert ? (free_at >= 0 ? free_at : (long)i) : -1;
+    }
+    return for_insert ? free_at : -1;
+}
+
+static int live_grow(void) {
+    size_t cap = live.cap ? live.cap * 2 : 64, i, old_cap = live.cap;
+    const void **old_key = live.key;
+    int *old_kind = live.kind;
+    if (!(live.key = calloc(cap, sizeof *live.key)) || !(live.kind = calloc(cap, sizeof *live.kind))) {
+        free((void *)live.key);
+        live.key = old_key;
+        live.kind = old_kind;
+        return -1;
+    }
+    live.cap = cap;
+    live.used = 0;
+    for (i = 0; i < old_cap; i++)
+        if (old_key[i] && old_key[i] != TOMB) {
+            long j = live_find(old_key[i], 1);
+            live.key[j] = old_key[i];
+            live.kind[j] = old_kind[i];
+            live.used++;
+        }
+    free((void *)old_key);
+    free(old_kind);
+    return 0;
+}
+
+int sbc_live_add(const void *p, int kind) {
+    long i;
+    int rc = 0;
+    pthread_mutex_lock(&g_live);
+    if (4 * (live.used + 1) > 3 * live.cap && live_grow() != 0) rc = -1;
+    if (rc == 0) {
+        i = live_find(p, 1);
+        if (live.key[i] != p) {
+            if (!live.key[i]) live.used++;
+            live.key[i] = p;
+        }
+        live.kind[i] = kind;
+    }
+    pthread_mutex_unlock(&g_live);
+    return rc;
+}
+
+int sbc_live_remove(const void *p, int kind) {
+    long i;
+    int was = 0;
+    if (!p) return 0;
+    pthread_mutex_lock(&g_live);
+    i = live_find(p, 0);
+    if (i >= 0 && live.kind[i] == kind) {
+        live.key[i] = TOMB;
+        was = 1;
+    }
+    pthread_mutex_unlock(&g_live);
+    return was;
+}
+
+int sbc_live(const void *p, int kind) {
+    long i;
+    int is;
+    if (!p) return 0;
+    pthread_mutex_lock(&g_live);
+    i = live_find(p, 0);
+    is = i >= 0 && live.kind[i] == kind;
+    pthread_mutex_unlock(&g_live);
+    return is;
+}
+
+void sbc_clear_magic(uint32_t *magic) {
+    *(volatile uint32_t *)magic = 0; /* kept by the compiler (the registry is the guard) */
+}
+
 void *sbc_instance(void *handle, uint32_t magic) {
-    return (handle && *(const uint32_t *)handle == magic) ? handle : NULL;
+    return (sbc_live(handle, SBC_LIVE_INSTANCE) && *(const uint32_t *)handle == magic) ? handle
+                                                                                       : NULL;
 }
 
 int sbc_allowed(const SbcSlave *s, int *phase, const char *fn, int mask,
@@ -862,14 +1149,31 @@ void sbc_adopt(SbcSlave *s, PyObject *obj) {
     if (old) py.Py_DecRef(old);
 }
 
-int sbc_open(SbcSlave *s, const char *fn, PyObject *describe, const char *pattern,
-             const char *module, const char *token, sbc_take_fn take, void *inst) {
+/* a list of str; GIL held */
+static PyObject *str_list(const char *const *text, int count) {
+    PyObject *l = py.PyList_New(count);
+    int i;
+    for (i = 0; l && i < count; i++) {
+        PyObject *x = py.PyUnicode_FromString(text[i]);
+        if (!x || py.PyList_SetItem(l, i, x) != 0) {
+            py.Py_DecRef(l);
+            l = NULL;
+        }
+    }
+    return l;
+}
+
+int sbc_open(SbcSlave *s, const char *fn, PyObject *describe, const char *const *type_tags,
+             int n_types, const char *pattern, const char *module, const char *token,
+             sbc_take_fn take, void *inst) {
     PyObject *a = py.PyUnicode_FromString(s->resources), *b = py.PyUnicode_FromString(module);
     PyObject *p = py.PyUnicode_FromString(pattern), *desc = NULL, *cls = NULL, *obj;
+    PyObject *tags = str_list(type_tags, n_types);
     char err[1024], what[256];
     int rc = -1;
     err[0] = '\0';
-    if (a) desc = py.PyObject_CallFunctionObjArgs(describe, a, NULL);
+    if (a && tags) desc = py.PyObject_CallFunctionObjArgs(describe, a, tags, NULL);
+    if (tags) py.Py_DecRef(tags);
     if (!desc) {
         snprintf(what, sizeof what, "%s (reading the modelDescription.xml)", fn);
         sbc_log_pending(s, what);
@@ -929,8 +1233,8 @@ int sbc_start(SbcSlave *s, void *inst, const SbcStart *spec, const char *name, v
         return -1;
     }
     g = py.PyGILState_Ensure();
-    rc = sbc_open(s, spec->fn, *spec->describe, spec->pattern, module, spec->token, spec->take,
-                  inst);
+    rc = sbc_open(s, spec->fn, *spec->describe, spec->type_tags, spec->n_types, spec->pattern,
+                  module, spec->token, spec->take, inst);
     if (rc == 0) spec->adopted(inst);
     py.PyGILState_Release(g);
     free(module);
@@ -957,11 +1261,10 @@ void sbc_release(SbcSlave *s) {
     if (!sbc_python_alive()) return; /* host's interpreter is gone or going: leave it alone */
     g = py.PyGILState_Ensure();
     sbc_drain_log(s);
-    if (s->str_hold) py.Py_DecRef(s->str_hold);
     if (s->queue) py.Py_DecRef(s->queue);
     if (s->obj) py.Py_DecRef(s->obj);
     if (s->cls) py.Py_DecRef(s->cls);
-    s->str_hold = s->queue = s->obj = s->cls = NULL;
+    s->queue = s->obj = s->cls = NULL;
     if (py.PyErr_Occurred()) py.PyErr_Clear();
     py.PyGILState_Release(g);
 }
@@ -970,22 +1273,18 @@ void sbc_free_memory(SbcSlave *s) {
     int i;
     for (i = 0; i < s->ncats; i++) free(s->cats[i]);
     s->ncats = 0;
+    free_strings(s);
     free(s->name);
     free(s->resources);
     s->name = s->resources = NULL;
 }
 
 /* ------------------------------------------------------- fast array protocol */
-/* drop a memoryview handed to the slave; -1 if the slave still exports it.  A view
- * only we reference dies with our reference (ob_refcnt is the first field of every
- * object in the non-free-threaded CPython ABI); one the slave kept is released. */
+/* drop a memoryview handed to the slave, released first (no object layout read): a
+ * view the slave kept is then unusable; -1 if something still exports its buffer (an
+ * array the slave kept over it). */
 static int release_view(const SbcSlave *s, const char *fn, PyObject *mv) {
-    PyObject *r;
-    if (*(const Py_ssize_t *)mv == 1) {
-        py.Py_DecRef(mv);
-        return 0;
-    }
-    r = py.PyObject_CallMethodObjArgs(mv, n_release, NULL);
+    PyObject *r = py.PyObject_CallMethodObjArgs(mv, n_release, NULL);
     py.Py_DecRef(mv);
     if (r) {
         py.Py_DecRef(r);
@@ -1069,12 +1368,13 @@ int sbc_read_doubles(const SbcSlave *s, const char *fn, PyObject *res, double *o
 
 /* ------------------------------------------------------------- FMU states */
 #define STATE_MAGIC 0x53424353u /* "SBCS" */
-#define STATE_VERSION 1u
+#define STATE_VERSION 2u /* 2: the checksum covers the header too */
 
 SbcState *sbc_state_of(const SbcSlave *s, const char *fn, void *st) {
     SbcState *S = st;
-    if (!S || S->magic != STATE_MAGIC) {
-        sbc_log(s, SBC_ERROR, "%s: not an FMU state of this binary (NULL or freed)", fn);
+    if (!sbc_live(S, SBC_LIVE_STATE) || S->magic != STATE_MAGIC) {
+        sbc_log(s, SBC_ERROR, "%s: not a live FMU state of this binary (NULL, freed, or a "
+                "state of another FMU)", fn);
         return NULL;
     }
     if (S->guid_hash != s->guid_hash) {
@@ -1083,6 +1383,33 @@ SbcState *sbc_state_of(const SbcSlave *s, const char *fn, void *st) {
         return NULL;
     }
     return S;
+}
+
+/* the state object to fill: the live *FMUstate (reused) or a new registered one; NULL
+ * logged.  GIL held (a reused state's Python objects are released by state_fill) */
+static SbcState *state_target(const SbcSlave *s, const char *fn, void **FMUstate) {
+    SbcState *S = *FMUstate;
+    if (S) return S; /* checked live by the caller */
+    if (!(S = calloc(1, sizeof *S)) || sbc_live_add(S, SBC_LIVE_STATE) != 0) {
+        free(S);
+        sbc_log(s, SBC_ERROR, "%s: out of memory", fn);
+        return NULL;
+    }
+    return S;
+}
+
+/* (re)fill S; the references py, bytes are stolen, the previous content released; GIL held */
+static void state_fill(SbcState *S, const SbcSlave *s, PyObject *pyst, PyObject *bytes,
+                       double time, double last_ok, const uint32_t f[3]) {
+    if (S->py) py.Py_DecRef(S->py);
+    if (S->bytes) py.Py_DecRef(S->bytes);
+    S->magic = STATE_MAGIC;
+    S->guid_hash = s->guid_hash;
+    S->py = pyst;
+    S->bytes = bytes;
+    S->time = time;
+    S->last_ok = last_ok;
+    memcpy(S->f, f, sizeof S->f);
 }
 
 int sbc_state_get(const SbcSlave *s, const char *fn, PyObject *method, void **FMUstate,
@@ -1095,30 +1422,19 @@ int sbc_state_get(const SbcSlave *s, const char *fn, PyObject *method, void **FM
         sbc_log(s, SBC_ERROR, "%s: the FMU state pointer is NULL", fn);
         return SBC_ERROR;
     }
-    if (*FMUstate && ((SbcState *)*FMUstate)->magic != STATE_MAGIC) {
-        sbc_log(s, SBC_ERROR, "%s: *FMUstate is neither NULL nor a state of this FMU", fn);
-        return SBC_ERROR;
-    }
+    if (*FMUstate && !sbc_state_of(s, fn, *FMUstate)) return SBC_ERROR;
     g = py.PyGILState_Ensure();
     res = py.PyObject_CallMethodObjArgs(s->obj, method, NULL);
     if (res) py.Py_IncRef(res); /* sbc_finish drops one reference */
     st = sbc_finish(s, fn, res, SBC_R_VALUE);
-    if (st > SBC_WARNING || !(S = *FMUstate ? (SbcState *)*FMUstate : calloc(1, sizeof *S))) {
+    S = st <= SBC_WARNING ? state_target(s, fn, FMUstate) : NULL;
+    if (!S) {
         if (res) py.Py_DecRef(res);
         py.PyGILState_Release(g);
-        if (st <= SBC_WARNING) sbc_log(s, SBC_ERROR, "%s: out of memory", fn);
         return st > SBC_WARNING ? st : SBC_ERROR;
     }
-    if (S->py) py.Py_DecRef(S->py); /* reuse: replace the previous content */
-    if (S->bytes) py.Py_DecRef(S->bytes);
+    state_fill(S, s, res, NULL, time, last_ok, f);
     py.PyGILState_Release(g);
-    S->magic = STATE_MAGIC;
-    S->guid_hash = s->guid_hash;
-    S->py = res;
-    S->bytes = NULL;
-    S->time = time;
-    S->last_ok = last_ok;
-    memcpy(S->f, f, sizeof S->f);
     *FMUstate = S;
     return st;
 }
@@ -1136,7 +1452,7 @@ int sbc_state_free(const SbcSlave *s, const char *fn, void **FMUstate) {
     PyGILState_STATE g;
     if (!FMUstate || !*FMUstate) return SBC_OK;
     S = *FMUstate;
-    if (S->magic != STATE_MAGIC) {
+    if (!sbc_live_remove(S, SBC_LIVE_STATE)) { /* checked without reading *S */
         sbc_log(s, SBC_ERROR, "%s: not an FMU state of this binary (already freed?)", fn);
         return SBC_ERROR;
     }
@@ -1146,7 +1462,7 @@ int sbc_state_free(const SbcSlave *s, const char *fn, void **FMUstate) {
         if (S->bytes) py.Py_DecRef(S->bytes);
         py.PyGILState_Release(g);
     }
-    S->magic = 0;
+    sbc_clear_magic(&S->magic);
     free(S);
     *FMUstate = NULL;
     return SBC_OK;
@@ -1204,6 +1520,18 @@ int sbc_state_size(const SbcSlave *s, const char *fn, PyObject *tobytes, void *s
     return rc;
 }
 
+/* FNV-1a of header bytes 0..63 (everything but the checksum) and the payload */
+static uint64_t state_checksum(const char *p, size_t payload) {
+    uint64_t h = sbc_fnv1a(p, 64);
+    const unsigned char *q = (const unsigned char *)p + SBC_STATE_HDR;
+    size_t i;
+    for (i = 0; i < payload; i++) { /* sbc_fnv1a continued */
+        h ^= q[i];
+        h *= 1099511628211ull;
+    }
+    return h;
+}
+
 int sbc_state_serialize(const SbcSlave *s, const char *fn, PyObject *tobytes, void *st, char *p,
                         size_t size, const char magic[8]) {
     SbcState *S;
@@ -1229,8 +1557,8 @@ int sbc_state_serialize(const SbcSlave *s, const char *fn, PyObject *tobytes, vo
     sbc_putd(p + 32, S->last_ok);
     for (k = 0; k < 3; k++) sbc_put32(p + 40 + 4 * k, S->f[k]);
     sbc_put64(p + 56, (uint64_t)n);
-    sbc_put64(p + 64, sbc_fnv1a(data, (size_t)n));
     memcpy(p + SBC_STATE_HDR, data, (size_t)n);
+    sbc_put64(p + 64, state_checksum(p, (size_t)n));
     return SBC_OK;
 }
 
@@ -1245,8 +1573,10 @@ static const char *header_problem(const char *p, size_t size, const char magic[8
     if (sbc_get64(p + 16) != guid_hash) return "state of another FMU (GUID differs)";
     if (sbc_get64(p + 56) != (uint64_t)(size - hdr))
         return "payload size does not match (truncated or padded)";
-    if (sbc_get64(p + 64) != sbc_fnv1a(p + hdr, size - hdr)) return "checksum mismatch (corrupted)";
-    if (!isfinite(sbc_getd(p + 24)) || !isfinite(sbc_getd(p + 32))) return "invalid header fields";
+    if (sbc_get64(p + 64) != state_checksum(p, size - hdr)) return "checksum mismatch (corrupted)";
+    if (sbc_get32(p + 52) != 0) return "reserved header field is not zero";
+    if (!isfinite(sbc_getd(p + 24)) || !isfinite(sbc_getd(p + 32)))
+        return "invalid header fields (time, last successful time)";
     return NULL;
 }
 
@@ -1267,24 +1597,24 @@ int sbc_state_deserialize(const SbcSlave *s, const char *fn, PyObject *frombytes
         sbc_log(s, SBC_ERROR, "%s: rejected %zu bytes: %s", fn, size, why);
         return SBC_ERROR;
     }
+    if (size - SBC_STATE_HDR > (size_t)PY_SSIZE_T_MAX) {
+        sbc_log(s, SBC_ERROR, "%s: rejected %zu bytes: too large", fn, size);
+        return SBC_ERROR;
+    }
+    if (*FMUstate && !sbc_state_of(s, fn, *FMUstate)) return SBC_ERROR; /* reused below */
     g = py.PyGILState_Ensure();
     b = py.PyBytes_FromStringAndSize(p + SBC_STATE_HDR, (Py_ssize_t)(size - SBC_STATE_HDR));
     if (b) res = py.PyObject_CallMethodObjArgs(s->obj, frombytes, b, NULL);
     if (res) py.Py_IncRef(res);
     st = sbc_finish(s, fn, res, SBC_R_VALUE);
-    if (st > SBC_WARNING || !(S = calloc(1, sizeof *S))) {
+    S = st <= SBC_WARNING ? state_target(s, fn, FMUstate) : NULL;
+    if (!S) {
         if (res) py.Py_DecRef(res);
         if (b) py.Py_DecRef(b);
         py.PyGILState_Release(g);
         return st > SBC_WARNING ? st : SBC_ERROR;
     }
-    S->magic = STATE_MAGIC;
-    S->guid_hash = s->guid_hash;
-    S->py = res;
-    S->bytes = b; /* the payload it was made from */
-    S->time = sbc_getd(p + 24);
-    S->last_ok = sbc_getd(p + 32);
-    memcpy(S->f, f, sizeof S->f);
+    state_fill(S, s, res, b, sbc_getd(p + 24), sbc_getd(p + 32), f); /* b: its payload */
     py.PyGILState_Release(g);
     *FMUstate = S;
     return st;

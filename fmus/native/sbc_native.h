@@ -46,6 +46,7 @@ struct sbc_python {
     void (*Py_IncRef)(PyObject *);
     void (*Py_DecRef)(PyObject *);
     PyObject *(*PyErr_Occurred)(void);
+    void (*PyErr_SetString)(PyObject *, const char *);
     void (*PyErr_Fetch)(PyObject **, PyObject **, PyObject **);
     void (*PyErr_NormalizeException)(PyObject **, PyObject **, PyObject **);
     void (*PyErr_Clear)(void);
@@ -81,6 +82,7 @@ struct sbc_python {
     PyObject *(*PyDict_New)(void);
     int (*PyDict_SetItemString)(PyObject *, const char *, PyObject *);
     PyObject *(*PyDict_GetItemString)(PyObject *, const char *);
+    PyObject *(*PyDict_SetDefault)(PyObject *, PyObject *, PyObject *);
     PyObject *(*PyBytes_FromStringAndSize)(const char *, Py_ssize_t);
     int (*PyBytes_AsStringAndSize)(PyObject *, char **, Py_ssize_t *);
     PyObject *(*PyMemoryView_FromMemory)(char *, Py_ssize_t, int);
@@ -89,12 +91,13 @@ struct sbc_python {
     int (*Py_IsFinalizing)(void);                        /* optional (3.13: public name) */
     void (*Py_SetPythonHome)(const wchar_t *);          /* optional */
     wchar_t *(*Py_DecodeLocale)(const char *, size_t *); /* optional */
-    PyObject *None, *True, *False;
+    PyObject *None, *True, *False, *OverflowError;
 };
 extern SBC_HIDDEN struct sbc_python py;
 
-/* the Python helpers (process lifetime): describe2/describe3(resources),
- * load(resources, module, class_pattern), format_exception(t, v, tb) */
+/* the Python helpers (fmus/native/helpers.py, process lifetime):
+ * describe2/describe3(resources, type_tags), load(resources, module, class_pattern),
+ * format_exception(t, v, tb) */
 extern SBC_HIDDEN PyObject *sbc_h_describe2, *sbc_h_describe3, *sbc_h_load, *sbc_h_format;
 
 /* make the Python C API usable and intern the binary's method names (names[i] for
@@ -116,6 +119,10 @@ SBC_HIDDEN char *sbc_native_path(const char *path, const char **why);
 /* resources folder -> slave module name (malloc'ed) or NULL with err */
 SBC_HIDDEN char *sbc_slave_module(const char *resources, const char *fn, char *err, size_t n);
 SBC_HIDDEN char *sbc_utf8_copy(PyObject *o);              /* str(o) as UTF-8, GIL held */
+/* the int ix (an index object) as a value in [lo, hi]: 0, or -1 with a Python
+ * OverflowError naming `what` (checked narrowing); GIL held */
+SBC_HIDDEN int sbc_int_in(PyObject *ix, long long lo, long long hi, const char *what,
+                          long long *out);
 
 static inline void sbc_put32(char *p, uint32_t v) { __builtin_memcpy(p, &v, 4); }
 static inline void sbc_put64(char *p, uint64_t v) { __builtin_memcpy(p, &v, 8); }
@@ -140,9 +147,15 @@ struct SbcSlave {
     int fmi;                     /* 2 or 3: names statuses in messages (fmi2Error, ...) */
     int logging_on, ncats, cat_on[SBC_MAX_CATEGORIES], visible;
     char *cats[SBC_MAX_CATEGORIES];
-    PyObject *cls, *obj, *queue, *str_hold;
+    PyObject *cls, *obj, *queue;
+    char **strs;                 /* the last string getter's values (owned copies) */
+    size_t nstrs;
     PyObject *name_getq;         /* interned "_get_log_queue" */
 };
+
+/* n empty slots for the strings a string getter returns (owned by s, valid until its
+ * next string getter call or the instance's end; the previous ones freed); NULL: no memory */
+SBC_HIDDEN char **sbc_string_slots(SbcSlave *s, size_t n);
 
 /* ------------------------------------------------------ state machine */
 /* the error and fatal states of both binaries (their other states are lower bits) */
@@ -155,7 +168,14 @@ SBC_HIDDEN const char *sbc_phase_name(const char *const *names, int n, int phase
 /* OK if *phase is in mask, else the status to return (logged, state settled) */
 SBC_HIDDEN int sbc_allowed(const SbcSlave *s, int *phase, const char *fn, int mask,
                            const char *const *names, int n, const char *machine);
-/* the instance behind a handle whose first field is `magic`, or NULL */
+/* Live handles: every instance and FMU state this binary hands out is registered until
+ * it is freed; a freed, foreign or garbage handle is found out without reading it. */
+enum { SBC_LIVE_INSTANCE = 1, SBC_LIVE_STATE = 2 };
+SBC_HIDDEN int sbc_live_add(const void *p, int kind);    /* 0, or -1: out of memory */
+SBC_HIDDEN int sbc_live_remove(const void *p, int kind); /* 1 if p was live (now not) */
+SBC_HIDDEN int sbc_live(const void *p, int kind);        /* 1 if p is live */
+SBC_HIDDEN void sbc_clear_magic(uint32_t *magic);        /* a store the compiler keeps */
+/* the live instance behind a handle whose first field is `magic`, or NULL */
 SBC_HIDDEN void *sbc_instance(void *handle, uint32_t magic);
 /* the start of every instance function: Instance *I from c, or return the status */
 #define SBC_BEGIN(Status, fn, mask, machine)                                       \
@@ -222,10 +242,12 @@ SBC_HIDDEN int sbc_take_identity(SbcSlave *s, PyObject *token, PyObject *cats, c
 SBC_HIDDEN PyObject *sbc_make_slave(const SbcSlave *s, const char *fn);
 /* install obj (reference stolen) as the slave, release the previous one; GIL held */
 SBC_HIDDEN void sbc_adopt(SbcSlave *s, PyObject *obj);
-/* describe + identity + class + first slave object.  describe: the helper to call,
+/* describe + identity + class + first slave object.  describe: the helper to call
+ * (with the binary's type tags),
  * take: the binary's reading of describe()'s result.  0 or -1 (logged); GIL held */
 typedef int (*sbc_take_fn)(void *inst, PyObject *desc, const char *token, char *err, size_t n);
-SBC_HIDDEN int sbc_open(SbcSlave *s, const char *fn, PyObject *describe, const char *pattern,
+SBC_HIDDEN int sbc_open(SbcSlave *s, const char *fn, PyObject *describe,
+                        const char *const *type_tags, int n_types, const char *pattern,
                         const char *module, const char *token, sbc_take_fn take, void *inst);
 /* fmiXInstantiate's common part */
 typedef struct {
@@ -235,6 +257,8 @@ typedef struct {
     char *(*decode)(const char *location, const char **why); /* -> resources path */
     const char *token;         /* the GUID / instantiation token given */
     PyObject **describe;       /* &sbc_h_describe2 or &sbc_h_describe3 */
+    const char *const *type_tags; /* XML type elements in the order of the binary's T_* codes */
+    int n_types;
     const char *pattern;       /* regex of the slave's class statement */
     const char *const *method_names;
     int n_methods;
@@ -274,9 +298,9 @@ SBC_HIDDEN int sbc_read_doubles(const SbcSlave *s, const char *fn, PyObject *res
  * C objects of both binaries: owning FMU's GUID hash, clock, three binary-specific
  * fields (state-machine state, flags, last doStep status), the Python state and its
  * bytes.  Serialized (native byte order), 72-byte header:
- *   0 magic[8]  8 u32 version=1  12 u32 header size=72  16 u64 FNV-1a(GUID/token)
- *   24 f64 time  32 f64 last successful time  40, 44, 48 u32 fields  52 u32 0
- *   56 u64 payload size  64 u64 FNV-1a(payload)  72 payload = _fmu_state_to_bytes(state)
+ *   0 magic[8]  8 u32 version=2  12 u32 header size=72  16 u64 FNV-1a(GUID/token)
+ *   24 f64 time  32 f64 last successful time  40, 44, 48 u32 fields  52 u32 0 (checked)
+ *   56 u64 payload size  64 u64 FNV-1a(bytes 0..63, payload)  72 payload = _fmu_state_to_bytes(state)
  * Functions return statuses and log; GIL taken inside. */
 #define SBC_STATE_HDR 72u
 typedef struct {
