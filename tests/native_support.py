@@ -224,6 +224,18 @@ def check_sys_path_stable(make):
     assert len(sys.path) == n
 
 
+# host scripts' common part: an fmpy instance from instantiate to the end of initialization
+FMPY_START = """
+def start(f, fmi):
+    f.instantiate()
+    if fmi == 2:
+        f.setupExperiment(startTime=0.0)
+        f.enterInitializationMode()
+    else:
+        f.enterInitializationMode(startTime=0.0)
+    f.exitInitializationMode()
+"""
+
 # a host script for fresh processes: argv = fmi plant controller me_or_- h mode status.
 # modes: loop (plant/controller pair, unzip folders removed), keep (folders kept), ten
 # (5 pairs), simulate (simulate_fmu of the CS plant), simulate_me (of the ME plant),
@@ -263,6 +275,7 @@ if mode == "cosim":                             # libcosim's fixed-step master
     assert np.isfinite(w).all()
     sys.exit(status)            # the execution and its slaves go at interpreter exit
 
+""" + FMPY_START + """
 
 def open_fmu(path, name):
     md = read_model_description(path)
@@ -273,13 +286,7 @@ def open_fmu(path, name):
         from fmpy.fmi3 import FMU3Slave as Slave
     f = Slave(guid=md.guid, unzipDirectory=d, modelIdentifier=md.coSimulation.modelIdentifier,
               instanceName=name)
-    f.instantiate()
-    if fmi == 2:
-        f.setupExperiment(startTime=0.0)
-        f.enterInitializationMode()
-    else:
-        f.enterInitializationMode(startTime=0.0)
-    f.exitInitializationMode()
+    start(f, fmi)
     return f, d, {v.name: v for v in md.modelVariables}, md
 
 

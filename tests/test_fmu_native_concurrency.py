@@ -13,7 +13,7 @@ from concurrent.futures import ThreadPoolExecutor
 import pytest
 
 from fmu_support import REAL, built, built3, has_example, tmpdir
-from native_support import need_compiler
+from native_support import FMPY_START, need_compiler
 
 pytestmark = [pytest.mark.skipif(not has_example(REAL), reason="csl2024 not written yet"),
               pytest.mark.skipif(not sys.platform.startswith("linux"), reason="linux only")]
@@ -31,19 +31,14 @@ if fmi == 2:
 else:
     from fmpy.fmi3 import FMU3Slave as Slave
 failures = []
+""" + FMPY_START + r"""
 
 def run(folder, name, barrier):
     try:
         f = Slave(guid=md.guid, unzipDirectory=str(folder),
                   modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
         barrier.wait()
-        f.instantiate()
-        if fmi == 2:
-            f.setupExperiment(startTime=0.0)
-            f.enterInitializationMode()
-        else:
-            f.enterInitializationMode(startTime=0.0)
-        f.exitInitializationMode()
+        start(f, fmi)
         f.doStep(0.0, 1e-3)
         f.terminate()
         f.freeInstance()

@@ -10,9 +10,12 @@ ModelExchange identifier) by ours, compiled with the platform C compiler by
 :func:`compile_binary`.  Where no compiler is found, ``compile_binary`` returns
 False with a warning and the FMU keeps the stock binary (the documented fallback).
 
-The binary records the libpython, PYTHONHOME and site directories of the
-Python that compiles it, so a native host needs neither LD_PRELOAD nor
-environment variables; ``SBCONTROL_LIBPYTHON`` / ``PYTHONHOME`` override them.
+The binary finds its interpreter at instantiate (the running one, ``SBCONTROL_PYTHON``,
+the Python that built it if it still exists, ``python3`` on PATH), checks the runtime
+packages at the build's versions (:func:`requirements`) and loads that interpreter's
+libpython, so a native host needs neither LD_PRELOAD nor environment variables and the
+FMU runs on other machines; ``SBCONTROL_LIBPYTHON`` / ``PYTHONHOME`` override.
+The Python side of the binaries is :mod:`fmus.native.helpers` (embedded at compile time).
 Semantics (state machine, statuses, logging, FMU-state bytes, the fast array
 protocol ``fmi2_get_real_into``/``fmi2_set_real_from``, FMI 3:
 ``fmi3_get_float64_into``/...): the header comments of ``fmi2_cs.c`` and ``fmi3.c``.
@@ -33,8 +36,9 @@ import zipfile
 from pathlib import Path
 from xml.etree import ElementTree
 
-__all__ = ["HELPERS", "SOURCES", "VERSION_SYMBOLS", "compile_binary", "find_compiler",
-           "helper_header", "install_into_fmu", "is_native", "libpython", "source_bytes"]
+__all__ = ["HELPERS", "RUNTIME_PACKAGES", "SOURCES", "VERSION_SYMBOLS", "compile_binary",
+           "find_compiler", "helper_header", "install_into_fmu", "is_native", "libpython",
+           "requirements", "source_bytes"]
 
 _HERE = Path(__file__).resolve().parent
 COMMON = (_HERE / "sbc_native.h", _HERE / "sbc_native.c")

@@ -45,11 +45,18 @@
  *
  * Python runtime.  If the process already provides the Python C API (a Python
  * host such as fmpy, or libpython loaded RTLD_GLOBAL) that interpreter is used.
- * Otherwise the libpython the FMU was built with (SBC_LIBPYTHON, overridable by
- * the environment variable SBCONTROL_LIBPYTHON; then the soname) is dlopen'ed
- * RTLD_GLOBAL and initialized (home SBC_PYTHONHOME unless PYTHONHOME is set,
- * plus the build's site directories SBC_SITE_DIRS), so a native host needs no
- * LD_PRELOAD and no environment.  The interpreter is never finalized (no
+ * Otherwise an interpreter is found at the first instantiation: the executable
+ * $SBCONTROL_PYTHON, else the one that built the FMU (SBC_PYTHON) if it still
+ * exists, else python3 on PATH.  It is run once (sbc_native.c PROBE) for its
+ * libpython, home and site directories and checked for the slave's packages at
+ * the build's versions (SBC_REQUIRES: same major, at least the minor); its
+ * libpython is dlopen'ed RTLD_GLOBAL and initialized with that home (unless
+ * PYTHONHOME is set) and site directories.  Nothing found, or packages missing:
+ * fmi2Instantiate returns NULL with one message naming what is missing and the
+ * pip command.  ($SBCONTROL_LIBPYTHON, if set, is dlopen'ed directly with the
+ * build's home and site directories.)  So a native host needs no LD_PRELOAD and
+ * no environment, and the FMU runs on another machine with a Python that has the
+ * packages.  The interpreter is never finalized (no
  * atexit handler, no destructor, no static object with a destructor): process
  * exit tears nothing down.  Every call into Python holds the GIL
  * (PyGILState_Ensure/Release), so any host thread may call.  The Python C API

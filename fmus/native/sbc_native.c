@@ -5,6 +5,8 @@
 #include "sbc_native.h"
 
 #include <dlfcn.h>
+#include <errno.h>
+#include <fcntl.h>
 #include <limits.h>
 #include <math.h>
 #include <pthread.h>
@@ -427,7 +429,7 @@ static char *python_on_path(void) {
 static char *run_probe(const char *exe) {
     extern char **environ;
     char *argv[64], *req = sbc_dupstr(SBC_REQUIRES), *tok, *save = NULL, *out = NULL;
-    int fd[2], status, k = 0;
+    int fd[2], status = 0, k = 0, ok = 0;
     size_t len = 0, cap = 0;
     posix_spawn_file_actions_t fa;
     pid_t pid;
@@ -444,7 +446,7 @@ static char *run_probe(const char *exe) {
     posix_spawn_file_actions_init(&fa);
     posix_spawn_file_actions_adddup2(&fa, fd[1], 1);
     posix_spawn_file_actions_addclose(&fa, fd[0]);
-    posix_spawn_file_actions_addopen(&fa, 2, "/dev/null", 1 /* O_WRONLY */, 0);
+    posix_spawn_file_actions_addopen(&fa, 2, "/dev/null", O_WRONLY, 0);
     if (posix_spawn(&pid, exe, &fa, NULL, argv, environ) != 0) pid = -1;
     posix_spawn_file_actions_destroy(&fa);
     close(fd[1]);
@@ -460,10 +462,15 @@ static char *run_probe(const char *exe) {
         len += (size_t)got;
     }
     close(fd[0]);
-    if (pid > 0) waitpid(pid, &status, 0);
+    if (pid > 0) {
+        pid_t w = waitpid(pid, &status, 0);
+        /* a host that ignores SIGCHLD reaps the child itself: then its output decides */
+        ok = w == pid ? WIFEXITED(status) && WEXITSTATUS(status) == 0
+                      : (w < 0 && errno == ECHILD && len > 0);
+    }
     if (out) out[len] = '\0';
     free(req);
-    if (pid <= 0 || !WIFEXITED(status) || WEXITSTATUS(status) != 0) {
+    if (!ok) {
         free(out);
         return NULL;
     }
@@ -1225,8 +1232,12 @@ int sbc_start(SbcSlave *s, void *inst, const SbcStart *spec, const char *name, v
     else if (!(s->resources = spec->decode(spec->location, &why)))
         snprintf(err, sizeof err, "%s: %s: '%s'", spec->fn, why,
                  spec->location ? spec->location : "(null)");
-    else if ((module = sbc_slave_module(s->resources, spec->fn, err, sizeof err)) != NULL)
-        sbc_ensure_python(spec->method_names, spec->n_methods, spec->names, err, sizeof err);
+    else if ((module = sbc_slave_module(s->resources, spec->fn, err, sizeof err)) != NULL) {
+        char perr[900];
+        if (sbc_ensure_python(spec->method_names, spec->n_methods, spec->names, perr,
+                              sizeof perr) != 0)
+            snprintf(err, sizeof err, "%s: %s", spec->fn, perr[0] ? perr : "no Python");
+    }
     if (err[0]) {
         sbc_log(s, SBC_ERROR, "%s", err);
         free(module);
