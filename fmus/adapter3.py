@@ -21,6 +21,7 @@ from pythonfmu3 import (CoSimulation, DefaultExperiment, Dimension, Fmi3Causalit
                         Fmi3SlaveBase, Fmi3Status, Fmi3Variability, Float64, Int32, ModelExchange)
 
 from sbcontrol_core.base import ContinuousStatePlant
+from sbcontrol_core.state import check_state, is_dict
 
 from .binding import (DISCARD, ERROR, OK, Binding, add_bounds, encode_state, reproducible_xml,
                       state_from_bytes, weak_logger)
@@ -157,8 +158,10 @@ class _Base3(Fmi3SlaveBase):
     def _set_fmu_state(self, state):
         # the status is the native binary's (pythonfmu3's stock binary ignores it); a
         # rejected state is an error: the call failed
-        try:
-            status = self.b.set_state(state.get("binding", state))
+        try:                # the wrapper's layout first (time finite, extra's shapes)
+            check_state(state, {"binding": is_dict, "time": 0.0, "extra": self._extra()},
+                        "FMU state")
+            status = self.b.set_state(state["binding"])
             if status == OK:
                 self.time = float(state["time"])
                 self._set_extra(state["extra"])

@@ -43,7 +43,7 @@ import numpy as np
 
 from sbcontrol_core.base import PlantOutputs, SbcontrolError, vector_names
 from sbcontrol_core.examples import Parameter, get_example
-from sbcontrol_core.state import Optional, check_object_state, check_state
+from sbcontrol_core.state import Optional, check_object_state, check_state, is_dict
 
 __all__ = ["Binding", "Group", "OK", "WARNING", "DISCARD", "ERROR", "FATAL", "STATE_FORMAT",
            "encode_state", "decode_state", "state_from_bytes", "parameter_names", "reproducible_xml",
@@ -749,9 +749,6 @@ class Binding:
         """Raise unless ``state`` has :meth:`get_state`'s layout (sbcontrol_core.state:
         keys, types, shapes, finite scalars) and in-range parameters (as :meth:`set`); the
         core parts are checked against the core of the state's parameters."""
-        def is_dict(v, where):
-            if not isinstance(v, dict):
-                raise SbcontrolError(f"state rejected: {where} must be a dict")
         check_state(state, {
             "model": "", "values": self.values, "t": 0.0, "error": Optional(""),
             "initialized": True, "dirty": True, "core": Optional(is_dict),

@@ -28,7 +28,7 @@ import numpy as np
 
 from .base import SbcontrolError
 
-__all__ = ["Optional", "Range", "check_state", "check_object_state", "state_template"]
+__all__ = ["Optional", "Range", "check_state", "check_object_state", "is_dict", "state_template"]
 
 
 class Optional:
@@ -44,6 +44,13 @@ class Range:
 
     def __init__(self, template, lo, hi):
         self.template, self.lo, self.hi = template, lo, hi
+
+
+def is_dict(value, where):
+    """Template callable: any dict (its content checked elsewhere, e.g. by the object
+    it is restored into)."""
+    if not isinstance(value, dict):
+        _fail(where, f"must be a dict, got {type(value).__name__}")
 
 
 def _fail(where, what):
