@@ -43,6 +43,7 @@ import numpy as np
 
 from sbcontrol_core.base import PlantOutputs, SbcontrolError, vector_names
 from sbcontrol_core.examples import Parameter, get_example
+from sbcontrol_core.state import Optional, check_object_state, check_state, is_dict
 
 __all__ = ["Binding", "Group", "OK", "WARNING", "DISCARD", "ERROR", "FATAL", "STATE_FORMAT",
            "encode_state", "decode_state", "state_from_bytes", "parameter_names", "reproducible_xml",
@@ -427,7 +428,7 @@ class Binding:
                 self.evaluate(self.t)
         except Exception as exc:       # invalid parameter or failing constructor
             self.fail("exitInitializationMode: parameters rejected, doStep will return "
-                      "fmi2Discard until fmi2Reset", exc, sticky=True)
+                      "Discard until Reset", exc, sticky=True)
             return ERROR
         return OK
 
@@ -497,7 +498,7 @@ class Binding:
         if not np.isfinite(vals).all():
             bad = [self.names()[v] for v, x in zip(arr, vals) if not math.isfinite(x)]
             self.log(f"non-finite value set for {bad}; the next doStep will return "
-                     f"fmi2Discard unless valid values are set", WARNING)
+                     f"Discard unless valid values are set", WARNING)
             status = max(status, WARNING)
         if any_input:
             self.dirty = True
@@ -654,7 +655,7 @@ class Binding:
         """fmi2SetRealInputDerivatives (plant): u^(order) at the current communication
         point.  The next doStep applies u(t + s) = u + sum_m u^(m) s^m / m! and consumes
         them: a step without new derivatives holds u constant."""
-        what = "fmi2SetRealInputDerivatives"
+        what = "setInputDerivatives"
         if not self.input_derivative_order:
             self.log(f"{what}: not supported by this FMU (canInterpolateInputs is false)",
                      ERROR)
@@ -673,7 +674,7 @@ class Binding:
     def get_output_derivatives(self, vrs, orders):
         """fmi2GetRealOutputDerivatives (controller): u^(order)(t_k) of the input
         polynomial over the sample (zero beyond hold_order: u is held)."""
-        what = "fmi2GetRealOutputDerivatives"
+        what = "getOutputDerivatives"
         n = np.size(vrs)
         if not self.output_derivative_order:
             self.log(f"{what}: not supported by this FMU (maxOutputDerivativeOrder is 0)",
@@ -682,8 +683,8 @@ class Binding:
         req = self._derivative_request(vrs, orders, self.output_derivative_order, what)
         if req is None:
             return np.full(n, np.nan), ERROR
-        if self.dirty and self.initialized and self.error is None:
-            self.evaluate(self.t)
+        if self.dirty and self.initialized and self.error is None and not self.evaluate(self.t):
+            return np.full(n, np.nan), ERROR        # no derivatives of an invalid u
         return self.u_derivatives[req].copy(), OK
 
     def evaluate(self, t: float) -> bool:
@@ -695,6 +696,7 @@ class Binding:
         inputs = self.values[self.in_slice].copy()         # w then x, contiguous
         if not np.isfinite(inputs).all():
             self.values[g.slice] = np.nan
+            self.u_derivatives[:] = np.nan
             self.log(f"controller inputs at t = {t} are not finite; u set to NaN and the "
                      f"next doStep discarded", ERROR)
             return False
@@ -743,14 +745,30 @@ class Binding:
                 "snap": self._snap, "snap_t": self._snap_t,
                 "u_derivatives": self.u_derivatives.copy()}
 
+    def check_state(self, state) -> None:
+        """Raise unless ``state`` has :meth:`get_state`'s layout (sbcontrol_core.state:
+        keys, types, shapes, finite scalars) and in-range parameters (as :meth:`set`); the
+        core parts are checked against the core of the state's parameters."""
+        check_state(state, {
+            "model": "", "values": self.values, "t": 0.0, "error": Optional(""),
+            "initialized": True, "dirty": True, "core": Optional(is_dict),
+            "snap": Optional(is_dict), "snap_t": Optional(0.0),
+            "u_derivatives": self.u_derivatives}, "FMU state")
+        params = np.flatnonzero(self.is_param)
+        bad = self._out_of_range(params, state["values"][params])
+        if bad:
+            raise SbcontrolError(f"FMU state rejected: parameter values {'; '.join(bad)}")
+
     def set_state(self, state) -> int:
-        """Restore :meth:`get_state`; a state of another model is rejected unchanged."""
+        """Restore :meth:`get_state`; a state of another model, of another layout or with
+        out-of-range parameters is rejected unchanged."""
         try:
             if isinstance(state, dict) and "invalid" in state:    # undecodable bytes
                 raise SbcontrolError(str(state["invalid"]))
             if not isinstance(state, dict) or state.get("model") != self.model_key():
                 raise SbcontrolError(f"FMU state of {state.get('model') if isinstance(state, dict) else type(state).__name__!r} "
                                      f"does not belong to {self.model_key()}")
+            self.check_state(state)                 # layout and parameters, nothing touched
             values = np.asarray(state["values"], dtype=float)
             if values.shape != self.values.shape:
                 raise SbcontrolError("FMU state has the wrong number of values")
@@ -762,6 +780,9 @@ class Binding:
             self.values = values.copy()
             try:
                 self.build_core()          # same parameters: no rebuild
+                for part in ("snap", "core"):      # both against the core of the parameters
+                    if state[part] is not None:
+                        check_object_state(self.core, state[part], f"FMU state[{part!r}]")
                 if state["core"] is not None:
                     self.core.set_state(state["core"])
             except Exception:
@@ -776,7 +797,7 @@ class Binding:
             self.u_derivatives = derivs.copy()
             self._vr_cache.clear()
         except Exception as exc:
-            return self.fail("fmi2SetFMUstate", exc, sticky=False)
+            return self.fail("setFMUState", exc, sticky=False)
         return OK
 
 
