@@ -44,20 +44,22 @@ PARAMETERS = (
     Parameter("x0_amplitude", 0.05, "initial half-sine deflection of each rope (direction "
               "(1, 1)/sqrt 2, at rest)", unit="m", target="plant", lower=0.0, upper=0.5),
     Parameter("plant_h", 5e-3, "plant sub-step (s); any communication step >= plant_h/16 is "
-              "accepted", unit="s", target="plant", lower=1e-4, upper=0.05),
+              "accepted; unset: the sample time", unit="s", target="plant", lower=1e-4, upper=0.05,
+              step="free"),
     Parameter("sensor_average", 1, "1: x samples averaged over the sample cells, 0: point "
               "samples", target="plant", lower=0, upper=1, integer=True),
     Parameter("kernel_N", 100, "backstepping kernel grid N (one 2x2 block solved)",
               target="controller", lower=8, upper=400, integer=True),
-    Parameter("dtau", 5e-3, "predictor step", unit="s", target="controller", lower=1e-4,
-              upper=0.05),
+    Parameter("dtau", 5e-3, "predictor step (s); unset: the sample time", unit="s",
+              target="controller", lower=1e-4, upper=0.05, step="free"),
     Parameter("cascaded", 0, "1: paper's cascaded variant (15), 0: thesis minimum-time variant",
               target="controller", lower=0, upper=1, integer=True),
     Parameter("loop", 0, "closed: solution-based feedback; open: the nominal input for zero "
               "initial errors (ignores the measurements)", target="controller", lower=0,
               upper=1, integer=True, choices=("closed", "open")),
-    Parameter("nominal_h", 5e-3, "sub-step of the nominal plant of loop=open", unit="s",
-              target="controller", lower=1e-4, upper=0.05),
+    Parameter("nominal_h", 5e-3, "sub-step of the nominal plant of loop=open (s); unset: "
+              "the sample time", unit="s", target="controller", lower=1e-4, upper=0.05,
+              step="free"),
 )
 
 _MODELS: dict = {}
