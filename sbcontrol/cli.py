@@ -1,39 +1,45 @@
 """Command line of sbcontrol: close the sampled loop of a paper example and write its results.
 
     sbcontrol list                      the examples
-    sbcontrol show EXAMPLE              its parameters (defaults, bounds, units, which FMU reads them)
-    sbcontrol run EXAMPLE --out DIR     result.csv, summary.json, closed_loop.png in DIR
+    sbcontrol show EXAMPLE              its parameters (defaults, ranges, units, which FMU reads them)
+    sbcontrol run EXAMPLE --out DIR     result.csv, summary.json, closed_loop.{png,pdf,svg} in DIR
 
-Exit status: 0 success; 2 bad input (nothing simulated); 3 the loop diverged or stopped
-mid-run (the rows computed so far are written); 1 an unexpected error.
+Exit status: 0 success; 2 bad input (nothing simulated, DIR unchanged); 3 the loop
+diverged or stopped mid-run (the rows computed so far are written); 130 interrupted
+(Ctrl-C; the rows computed so far are written); 1 an unexpected error.
 """
 from __future__ import annotations
 
 import argparse
-import json
+import difflib
 import os
+import shutil
+import signal
 import sys
 import tempfile
+import warnings
+from contextlib import contextmanager
 from pathlib import Path
 
+# Only light modules here (numpy at most): `sbcontrol --help`, `list`, `show` and input
+# errors must not pay for scipy, numba or matplotlib (tests/test_cli_startup.py); the
+# numerics are imported when a run starts.
 from sbcontrol_core.base import SbcontrolError
 from sbcontrol_core.examples import example_names, get_example, resolve_parameters
 
-__all__ = ["main", "progress_bar", "build_parser", "M_MAX", "MAX_RECORDED_VALUES",
-           "EXIT_OK", "EXIT_USAGE", "EXIT_DIVERGED"]
+__all__ = ["main", "progress_bar", "build_parser", "command", "M_MAX", "MAX_RECORDED_VALUES",
+           "EXIT_OK", "EXIT_USAGE", "EXIT_DIVERGED", "EXIT_INTERRUPTED", "FORMATS"]
 
-EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_DIVERGED = 0, 1, 2, 3
+EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_DIVERGED, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 
 # The parabolic controller's offline matrices grow like M^2 (and their set-up like M^3):
 # M = 1000 takes ~4 s and 0.3 GB, M = 2000 ~46 s and 0.5 GB on this machine.
 M_MAX = 1000
 # result arrays hold (samples) x (PDE components) x (M + 1) doubles: 1e8 values = 0.8 GB
 MAX_RECORDED_VALUES = 100_000_000
-
-_SYNOPSIS = ("sbcontrol run EXAMPLE --out DIR [--t-end T] [--dt DT] [--M M] "
-             "[--set NAME=VALUE ...] [--fmu [--fmu-dir DIR]] [--no-plot]\n"
-             "       sbcontrol show EXAMPLE\n"
-             "       sbcontrol list")
+FORMATS = ("png", "pdf", "svg")          # figure formats (--format), all by default
+LOCK_NAME = ".sbcontrol.lock"
+_TMP_PREFIX = ".sbcontrol-run-"
 
 
 def progress_bar(total, label):
@@ -55,17 +61,55 @@ def _is_number(text):
     return True
 
 
+def _near(word, choices):
+    """' (did you mean 'x'?)' for the closest of ``choices``, or ''."""
+    close = difflib.get_close_matches(word, list(choices), n=1, cutoff=0.6)
+    return f"; did you mean {close[0]!r}?" if close else ""
+
+
+_NUMERIC_OPTIONS = ("--t-end", "--dt", "--M")
+
+
 def _join_negative_values(argv):
     """``--dt -1e-3`` -> ``--dt=-1e-3``: argparse reads ``-1e-3`` as an option otherwise
     (it only recognises negative numbers like ``-1`` or ``-0.5``)."""
     out = []
     for arg in argv:
-        if out and out[-1] in ("--t-end", "--dt", "--M") and arg.startswith("-") \
-                and _is_number(arg):
+        if out and out[-1] in _NUMERIC_OPTIONS and arg.startswith("-") and _is_number(arg):
             out[-1] = f"{out[-1]}={arg}"
         else:
             out.append(arg)
     return out
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with a near-miss suggestion for a mistyped subcommand."""
+
+    def error(self, message):
+        if "invalid choice:" in message:
+            word = message.split("invalid choice:", 1)[1].split("'")[1]
+            message += _near(word, COMMANDS)
+        super().error(message)
+
+
+def _example_name(text):
+    """argparse type of EXAMPLE: a registered name, else the near miss."""
+    names = example_names()
+    if text in names:
+        return text
+    raise argparse.ArgumentTypeError(f"unknown example {text!r}{_near(text, names)} "
+                                     f"(the examples: sbcontrol list)")
+
+
+def _formats(text):
+    """argparse type of --format: 'png,pdf' -> ('png', 'pdf')."""
+    items = tuple(dict.fromkeys(s.strip().lower() for s in text.split(",") if s.strip()))
+    bad = [s for s in items if s not in FORMATS]
+    if bad or not items:
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: give a comma-separated subset of {','.join(FORMATS)}"
+            + (_near(bad[0], FORMATS) if bad else ""))
+    return items
 
 
 def _defaults_text(attr, fmt=str):
@@ -75,20 +119,29 @@ def _defaults_text(attr, fmt=str):
     return "; ".join(f"{v} for {', '.join(names)}" for v, names in groups.items())
 
 
-def build_parser():
-    """The argparse parser of ``sbcontrol``."""
-    doc = __doc__.split("\n\n")
-    parser = argparse.ArgumentParser(
-        prog="sbcontrol", usage=_SYNOPSIS, description=doc[0], epilog=doc[-1].strip(),
-        formatter_class=argparse.RawDescriptionHelpFormatter)
-    sub = parser.add_subparsers(dest="command", required=True, metavar="{run,show,list}")
-    run = sub.add_parser(
-        "run", help="run the closed loop of an example", usage=_SYNOPSIS.split("\n")[0],
-        description="Close the sampled loop (zero-order hold) of EXAMPLE and write "
-                    "DIR/result.csv, DIR/summary.json and DIR/closed_loop.png.",
-        epilog=doc[-1].strip())
+# --------------------------------------------------------------------------- commands
+# One table: a subcommand is added by one decorated function (its arguments) and its
+# handler, nothing else (the help, the usage line and the dispatch follow from it).
+COMMANDS = {}
+
+
+def command(name, help, description=None):
+    """Register ``sbcontrol NAME``: decorate ``add_arguments(parser)``, which returns the
+    handler ``handler(args) -> exit status``."""
+    def register(add_arguments):
+        COMMANDS[name] = (help, description or help, add_arguments)
+        return add_arguments
+    return register
+
+
+@command("run", "run the closed loop of an example",
+         "Close the sampled loop (zero-order hold) of EXAMPLE and write DIR/result.csv, "
+         "DIR/summary.json and the figure DIR/closed_loop.{png,pdf,svg}. The files are "
+         "written to a temporary folder in DIR and moved into place when the run ends, so "
+         "an older run's results are replaced only then; one run at a time per DIR.")
+def _run_arguments(run):
     names = example_names()
-    run.add_argument("example", metavar="EXAMPLE", choices=names,
+    run.add_argument("example", metavar="EXAMPLE", type=_example_name,
                      help=f"one of {', '.join(names)}")
     run.add_argument("--out", required=True, metavar="DIR",
                      help="output folder (created and checked before the run)")
@@ -106,23 +159,57 @@ def build_parser():
                           "comma-separated (w0=1,-1); see 'sbcontrol show EXAMPLE'")
     run.add_argument("--fmu", action="store_true",
                      help="close the loop through the plant and controller FMUs (fmpy); "
-                          "builds them first if missing or stale")
+                          "builds them first into the default folder if missing or stale")
     run.add_argument("--fmu-dir", metavar="DIR", default=None,
                      help="with --fmu: take the FMUs from DIR (a folder holding them and "
                           "their build_info.json, or the --out folder of build_fmu.py, "
-                          "whose DIR/M<M>/ is used; default fmus/build/M<M>/)")
-    run.add_argument("--no-plot", action="store_true",
-                     help="skip closed_loop.png (an older run's outputs in DIR are "
-                          "removed before every run)")
-    show = sub.add_parser("show", help="an example's parameters, defaults and bounds",
-                          description="Print an example's run defaults and its parameters: "
-                                      "default, bounds, unit, which FMU reads each.")
-    show.add_argument("example", metavar="EXAMPLE", choices=names,
-                      help=f"one of {', '.join(names)}")
-    sub.add_parser("list", help="list the examples")
+                          "whose DIR/M<M>/ is used; default fmus/build/M<M>/); DIR must "
+                          "exist unless --build is given")
+    run.add_argument("--build", action="store_true",
+                     help="with --fmu-dir: create DIR and build the FMUs there if missing")
+    run.add_argument("--format", type=_formats, default=FORMATS, metavar="FMT[,FMT]",
+                     help=f"figure formats, comma-separated (default: {','.join(FORMATS)}; "
+                          f"PNG at 300 dpi)")
+    run.add_argument("--no-plot", action="store_true", help="write no figure")
+    return _run
+
+
+@command("show", "an example's parameters, defaults and ranges",
+         "Print an example's run defaults, its result columns and its parameters: "
+         "default, range, unit, which FMU reads each.")
+def _show_arguments(show):
+    show.add_argument("example", metavar="EXAMPLE", type=_example_name,
+                      help=f"one of {', '.join(example_names())}")
+    return lambda args: _show(get_example(args.example))
+
+
+@command("list", "list the examples")
+def _list_arguments(parser):
+    def run(args):
+        for name in example_names():
+            print(f"{name:26s} {get_example(name).description}")
+        return EXIT_OK
+    return run
+
+
+def build_parser():
+    """The argparse parser of ``sbcontrol`` (its subcommands from :data:`COMMANDS`)."""
+    doc = __doc__.split("\n\n")
+    parser = _Parser(prog="sbcontrol", description=doc[0] + "\n\n" + doc[1],
+                     epilog=doc[-1].strip(), formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND",
+                                parser_class=_Parser)
+    usages = []
+    for name, (help_, description, add_arguments) in COMMANDS.items():
+        p = sub.add_parser(name, prog=f"sbcontrol {name}", help=help_,
+                           description=description, epilog=doc[-1].strip())
+        p.set_defaults(handler=add_arguments(p))
+        usages.append(p.format_usage().removeprefix("usage: ").strip())
+    parser.usage = "\n       ".join(usages)         # the synopsis of every command
     return parser
 
 
+# --------------------------------------------------------------------------- checks
 def _parse_set(items, example):
     """``--set NAME=VALUE`` items -> {name: float or list}; SbcontrolError on bad items."""
     params = {}
@@ -131,7 +218,13 @@ def _parse_set(items, example):
         name = name.strip()
         if not sep or not name:
             raise SbcontrolError(f"--set expects NAME=VALUE, got {item!r}")
-        par = example.parameter(name)          # unknown name: lists the known ones
+        known = [p.name for p in example.parameters]
+        if name not in known:
+            try:
+                example.parameter(name)          # its message lists the known names
+            except SbcontrolError as exc:
+                raise SbcontrolError(f"--set {name}: {exc}{_near(name, known)}") from None
+        par = example.parameter(name)
         parts = value.split(",")
         if not all(_is_number(v) for v in parts):
             choices = tuple(getattr(par, "choices", ()))     # named values of an enumeration
@@ -143,8 +236,16 @@ def _parse_set(items, example):
                 what += f" or one of {list(choices)}"
             raise SbcontrolError(f"--set {name}: {value!r} is not {what}")
         nums = [float(v) for v in parts]
-        params[name] = par.validate(nums if len(nums) > 1 else nums[0])
+        try:
+            params[name] = par.validate(nums if len(nums) > 1 else nums[0])
+        except SbcontrolError as exc:
+            raise SbcontrolError(f"--set {name}: {exc}{_range_note(par)}") from None
     return params
+
+
+def _range_note(par):
+    unit = f", unit {par.unit}" if par.unit and par.unit != "1" else ""
+    return f" ({par.name}: {par.description}{unit})"
 
 
 def _check_sizes(example, values, M, t_end, dt):
@@ -154,6 +255,9 @@ def _check_sizes(example, values, M, t_end, dt):
         raise SbcontrolError(f"--M {M}: must be between 2 and {M_MAX} (the controller's "
                              f"offline matrices grow like M^2)")
     K = sample_count(t_end, dt)
+    n_x_max = 4                                # PDE components of the examples here
+    if (K + 1) * n_x_max * (M + 1) <= MAX_RECORDED_VALUES:
+        return K                               # small enough whatever the example
     system = example.make_system(values) if example.make_system else None
     n_x = int(getattr(system, "n", 1))         # PDE components (hyperbolic: n- + n+)
     n_values = (K + 1) * n_x * (M + 1)
@@ -165,8 +269,12 @@ def _check_sizes(example, values, M, t_end, dt):
     return K
 
 
-def _check_out(path):
-    """Create ``path`` and prove it writable (one probe file), before the simulation."""
+def _prepare_out(path):
+    """Create ``path``, prove it writable and lock it for this run (one run per folder).
+
+    Returns the open lock file (kept open until the run ends; the lock dies with the
+    process).  Leftover temporary folders of a killed run are removed.
+    """
     if not str(path).strip():
         raise SbcontrolError("--out needs a folder name")
     p = Path(path)
@@ -174,33 +282,65 @@ def _check_out(path):
         raise SbcontrolError(f"--out {path}: exists and is not a folder")
     try:
         p.mkdir(parents=True, exist_ok=True)
-        fd, probe = tempfile.mkstemp(prefix=".sbcontrol_probe_", dir=p)
-        os.close(fd)
-        os.remove(probe)
+        lock = open(p / LOCK_NAME, "a+")
     except OSError as exc:
         raise SbcontrolError(f"--out {path}: cannot write there "
                              f"({exc.strerror or exc})") from None
+    try:
+        import fcntl
+        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except ImportError:                        # pragma: no cover - not POSIX
+        pass
+    except OSError:
+        lock.seek(0)
+        owner = lock.read().strip()
+        lock.close()
+        raise SbcontrolError(f"--out {path}: another sbcontrol run is writing there"
+                             f"{f' (pid {owner})' if owner else ''}; wait for it or "
+                             f"choose another folder") from None
+    lock.seek(0)
+    lock.truncate()
+    lock.write(str(os.getpid()))
+    lock.flush()
+    for old in p.glob(_TMP_PREFIX + "*"):      # a killed run's leftovers (we hold the lock)
+        shutil.rmtree(old, ignore_errors=True)
+    return lock
 
 
-OUTPUTS = ("result.csv", "summary.json", "closed_loop.png")
+def _output_names():
+    """Every file a run may write in DIR (an older run's are replaced or removed)."""
+    from .results import FIGURE_STEMS
+    return ("result.csv", "summary.json") + tuple(
+        f"{stem}.{fmt}" for stem in FIGURE_STEMS for fmt in FORMATS)
 
 
-def _clear_outputs(out):
-    """Remove an older run's outputs from ``out``, so that none is mistaken for this run's
-    however this one ends."""
-    for name in OUTPUTS:
-        path = Path(out) / name
-        if path.is_file():
-            path.unlink()
+def _publish(tmp, out):
+    """Move this run's files from ``tmp`` into ``out`` and remove an older run's others."""
+    for name in _output_names():
+        src, dst = Path(tmp) / name, Path(out) / name
+        if src.exists():
+            os.replace(src, dst)
+        elif dst.is_file():
+            dst.unlink()
+    shutil.rmtree(tmp, ignore_errors=True)
 
 
-def _fmu_dir(example, M, fmu_dir):
+def _fmu_dir(example, M, fmu_dir, build_ok):
     """Folder of the FMUs and whether they must be (re)built there."""
+    import json
     from fmus import build
     if fmu_dir is None:
         folder = build.default_build_dir(M)
     else:
         root = Path(fmu_dir)
+        if not root.is_dir():
+            if root.exists():
+                raise SbcontrolError(f"--fmu-dir {fmu_dir}: is not a folder")
+            if not build_ok:
+                raise SbcontrolError(f"--fmu-dir {fmu_dir}: no such folder; pass --build to "
+                                     f"build the FMUs there, or build them with "
+                                     f"'python build_fmu.py {example.name} --M {M} --out "
+                                     f"{fmu_dir}'")
         folder = root
         if not (root / "build_info.json").exists():
             folder = root / f"M{M}"        # the --out root of build_fmu.py
@@ -220,10 +360,16 @@ def _fmu_dir(example, M, fmu_dir):
 def _show(example):
     lines = [f"{example.name}: {example.description}",
              f"run defaults: --t-end {example.t_end:g} s, --dt {example.dt:g} s, --M "
-             f"{example.M} (controller samples at z = j/M)",
-             f"extra result columns: {', '.join(example.diagnostic_names)}",
-             "parameters (sbcontrol run --set NAME=VALUE; FMU parameters of the FMU that "
-             "reads them, vectors as NAME[1..n]):"]
+             f"{example.M} (controller samples at z = j/M)"]
+    info = getattr(example, "diagnostic_info", ()) or ()
+    if info:
+        lines.append("extra result columns: " + ", ".join(
+            f"{d.name} ({d.kind}{', ' + d.unit if d.unit not in ('', '1') else ''})"
+            for d in info))
+    else:
+        lines.append(f"extra result columns: {', '.join(example.diagnostic_names)}")
+    lines.append("parameters (sbcontrol run --set NAME=VALUE; FMU parameters of the FMU that "
+                 "reads them, vectors as NAME[1..n]):")
     rows = [("name", "default", "range", "unit", "read by", "description")]
     readers = {"plant": "plant FMU", "controller": "controller FMU", "both": "both FMUs"}
     for p in example.parameters:
@@ -252,6 +398,7 @@ def _show(example):
     for r in rows:
         lines.append("  " + "  ".join(c.ljust(w) for c, w in zip(r, widths)) + "  " + r[5])
     print("\n".join(lines))
+    return EXIT_OK
 
 
 def _summary_line(info, out):
@@ -277,51 +424,177 @@ def _summary_line(info, out):
             f"-> {out}")
 
 
+# --------------------------------------------------------------------------- Ctrl-C
+class _Interrupt:
+    """SIGINT during a run: remember it and raise KeyboardInterrupt where Python runs.
+
+    Inside an FMU the KeyboardInterrupt lands in the FMU's own Python code, which turns
+    it into an FMI error status (or swallows it); the flag makes the run end as
+    interrupted all the same: the loop's next sample raises it again (``check``).
+    """
+
+    def __init__(self):
+        self.requested = False
+
+    def __call__(self, signum, frame):
+        self.requested = True
+        raise KeyboardInterrupt
+
+    def check(self):
+        if self.requested:
+            raise KeyboardInterrupt
+
+
+@contextmanager
+def _sigint_guard():
+    """Restore the SIGINT handler of the caller when the run ends (a run installs its
+    :class:`_Interrupt` for the loop and ignores SIGINT while it writes the results)."""
+    try:
+        old = signal.getsignal(signal.SIGINT)
+        signal.signal(signal.SIGINT, old)
+    except ValueError:                         # not the main thread (run from a thread)
+        yield False
+        return
+    try:
+        yield True
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
+def _checked_progress(flag, factory):
+    """``progress`` factory of the loops whose bar's ``update`` ends an interrupted run."""
+    def make(total, label):
+        bar = factory(total, label)
+
+        class Bar:
+            def update(self, n):
+                flag.check()
+                bar.update(n)
+
+            def close(self):
+                bar.close()
+        return Bar()
+    return make
+
+
+# --------------------------------------------------------------------------- run
 def _run(args):
-    from .results import write_results
     example = get_example(args.example)
     params = _parse_set(args.set, example)
     values = resolve_parameters(example, params)
     M = args.M if args.M is not None else example.M
     t_end = example.t_end if args.t_end is None else args.t_end
     dt = example.dt if args.dt is None else args.dt
-    _check_sizes(example, values, M, t_end, dt)
     if args.fmu_dir is not None and not args.fmu:
         raise SbcontrolError("--fmu-dir needs --fmu")
+    if args.build and args.fmu_dir is None:
+        raise SbcontrolError("--build needs --fmu-dir (the default folder is built anyway)")
+    _check_sizes(example, values, M, t_end, dt)
     if args.fmu:
-        folder, build = _fmu_dir(example, M, args.fmu_dir)
-    _check_out(args.out)
-    _clear_outputs(args.out)
-    from sbcontrol_core.loop import ClosedLoopAborted
-    stopped = None
+        folder, build = _fmu_dir(example, M, args.fmu_dir, args.build)
+    lock = _prepare_out(args.out)
+    tmp = tempfile.mkdtemp(prefix=_TMP_PREFIX, dir=args.out)
     try:
-        if args.fmu:
-            from .cosim import run_fmu_closed_loop
-            if build:
-                print(f"sbcontrol: building the {example.name} FMUs for M = {M} into "
-                      f"{folder} (once; takes a while) ...", file=sys.stderr, flush=True)
-            result = run_fmu_closed_loop(example, t_end=t_end, dt=dt, M=M, params=params,
-                                         progress=progress_bar, fmu_dir=folder)
-        else:
-            from sbcontrol_core.loop import run_closed_loop
-            result = run_closed_loop(example, t_end=t_end, dt=dt, M=M, params=params,
-                                     progress=progress_bar)
-    except ClosedLoopAborted as exc:
-        if not exc.settings:                 # the FMU loop does not fill them in
-            exc.settings = {"t_end": float(t_end), "dt": float(dt), "M": int(M),
-                            "params": values, "mode": "fmu" if args.fmu else "in-process"}
-        result, stopped = exc.result, str(exc)
-        if result.time.size == 0:
-            print(f"sbcontrol: {stopped}; nothing to write", file=sys.stderr)
-            return EXIT_DIVERGED
-    info = write_results(result, args.out, plot=not args.no_plot, stopped=stopped)
+        with _sigint_guard() as main_thread:
+            return _run_locked(args, example, params, values, M, t_end, dt, tmp,
+                               (folder, build) if args.fmu else None, main_thread)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+        lock.close()
+
+
+def _run_locked(args, example, params, values, M, t_end, dt, tmp, fmus, main_thread):
+    from sbcontrol_core.loop import ClosedLoopAborted, ClosedLoopDiverged
+    flag = _Interrupt()
+    if main_thread:
+        signal.signal(signal.SIGINT, flag)
+    progress = _checked_progress(flag, progress_bar)
+    stopped = status = None
+    settings = {"t_end": float(t_end), "dt": float(dt), "M": int(M), "params": values,
+                "mode": "fmu" if args.fmu else "in-process"}
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        import numpy as np
+        try:
+            with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+                if args.fmu:
+                    from .cosim import run_fmu_closed_loop
+                    folder, build = fmus
+                    if build:
+                        print(f"sbcontrol: building the {example.name} FMUs for M = {M} into "
+                              f"{folder} (once; takes a while) ...", file=sys.stderr,
+                              flush=True)
+                    result = run_fmu_closed_loop(example, t_end=t_end, dt=dt, M=M,
+                                                 params=params, progress=progress,
+                                                 fmu_dir=folder)
+                else:
+                    from sbcontrol_core.loop import run_closed_loop
+                    result = run_closed_loop(example, t_end=t_end, dt=dt, M=M, params=params,
+                                             progress=progress)
+                flag.check()
+        except KeyboardInterrupt as exc:
+            recorder = getattr(exc, "recorder", None)
+            result = recorder.result(settings) if recorder is not None else None
+            status = "interrupted"
+        except ClosedLoopAborted as exc:
+            if not exc.settings:                 # the FMU loop does not fill them in
+                exc.settings = settings
+            result = exc.result
+            if flag.requested:                   # the FMU turned Ctrl-C into an error
+                status = "interrupted"
+            elif isinstance(exc, ClosedLoopDiverged):
+                status, stopped = "diverged", str(exc)
+            else:
+                stopped = str(exc)
+        if main_thread:                          # writing the results is not interrupted
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _report_warnings(caught)
+    if status == "interrupted":
+        return _interrupted(result, args, tmp)
+    if result.time.size == 0:
+        print(f"sbcontrol: {stopped}; nothing written ({args.out} unchanged)",
+              file=sys.stderr)
+        return EXIT_DIVERGED
+    from .results import write_results
+    info = write_results(result, tmp, plot=not args.no_plot, stopped=stopped,
+                         formats=args.format, status=status)
+    _publish(tmp, args.out)
     print(_summary_line(info, args.out), flush=True)
     if info["status"] != "ok":
-        what = "the closed loop diverged: " if info["status"] == "diverged" else ""
+        what = "the closed loop diverged: " if info["status"] == "diverged" and \
+            not info["status_message"].startswith("closed loop") else ""
         print(f"sbcontrol: {what}{info['status_message']}; the {info['samples']} samples "
               f"computed are in {args.out}", file=sys.stderr)
         return EXIT_DIVERGED
     return EXIT_OK
+
+
+def _interrupted(result, args, tmp):
+    """Ctrl-C: the rows so far to DIR (no figure: the run ends now), one line, 130."""
+    if result is None or result.time.size == 0:
+        print(f"sbcontrol: interrupted before the first sample; nothing written "
+              f"({args.out} unchanged)", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    from .results import write_results
+    t = float(result.time[-1])
+    info = write_results(result, tmp, plot=False, status="interrupted",
+                         stopped=f"interrupted (Ctrl-C) after {result.time.size} samples, "
+                                 f"t = 0..{t:g} s")
+    _publish(tmp, args.out)
+    print(f"sbcontrol: interrupted at t = {t:g} s; the {info['samples']} samples computed "
+          f"are in {args.out} (no figure)", file=sys.stderr)
+    return EXIT_INTERRUPTED
+
+
+def _report_warnings(caught):
+    """One line per distinct warning of the run (numpy's floating-point ones are silenced:
+    the loop reports a non-finite or unbounded state itself)."""
+    seen = set()
+    for w in caught or ():
+        text = f"{w.category.__name__}: {w.message}".splitlines()[0]
+        if text not in seen:
+            seen.add(text)
+            print(f"sbcontrol: warning: {text}", file=sys.stderr)
 
 
 def main(argv=None):
@@ -329,17 +602,13 @@ def main(argv=None):
     argv = _join_negative_values(list(sys.argv[1:] if argv is None else argv))
     args = build_parser().parse_args(argv)
     try:
-        if args.command == "list":
-            for name in example_names():
-                print(f"{name:26s} {get_example(name).description}")
-            return EXIT_OK
-        if args.command == "show":
-            _show(get_example(args.example))
-            return EXIT_OK
-        return _run(args)
+        return args.handler(args)
     except SbcontrolError as exc:
         print(f"sbcontrol: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    except KeyboardInterrupt:                   # outside a run (e.g. loading an example)
+        print("sbcontrol: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":

@@ -6,18 +6,22 @@ import os
 
 import numpy as np
 
+from sbcontrol_core.loop import GROWTH_FLOOR, PEAK_LIMIT
+
 __all__ = ["write_results", "write_csv", "summary", "assess", "plot_closed_loop", "read_csv",
-           "log_limits", "GROWTH_LIMIT", "PEAK_LIMIT", "GROWTH_FLOOR"]
+           "log_limits", "GROWTH_LIMIT", "PEAK_LIMIT", "GROWTH_FLOOR", "FIGURE_STEMS",
+           "FORMATS"]
 
 # The loop is reported as diverged when its state (max of |w - w_r| and x_inf) at t_end
 # exceeds GROWTH_LIMIT times its value at t = 0, or at any instant PEAK_LIMIT times it (an
 # unstable loop cut off mid-oscillation: csl2024 with k0 = -6 over 2 s ends at 9.1x but
 # peaks at 640x; the stable examples peak at <= 11.4x, parabolic-linear-neumann), both at
 # least GROWTH_FLOOR (rounding noise on a zero initial state is no divergence), or when
-# any recorded value is not finite.
+# any recorded value is not finite.  (PEAK_LIMIT also stops the loop mid-run:
+# sbcontrol_core.loop.Recorder.)
 GROWTH_LIMIT = 10.0
-PEAK_LIMIT = 100.0
-GROWTH_FLOOR = 1e-9
+FIGURE_STEMS = ("closed_loop", "closed_loop_2")     # a second page for > 4 signal panels
+FORMATS = ("png", "pdf", "svg")
 
 
 def write_csv(result, path):
@@ -102,15 +106,18 @@ def assess(result, ref=None):
     return "ok", ""
 
 
-def summary(result, stopped=None):
+def summary(result, stopped=None, status=None):
     """Final norms, max |u|, status, wall time and controller timing (see README).
 
-    ``stopped``: message of a loop that stopped mid-run (status "stopped").
+    ``stopped``: message of a loop that ended mid-run, with ``status`` "stopped"
+    (default), "diverged" (stopped at its bound) or "interrupted" (Ctrl-C).
     """
     ref = w_reference(result)
-    status, message = assess(result, ref)
+    status_ok, message = assess(result, ref)
     if stopped:
-        status, message = "stopped", stopped
+        status, message = status or "stopped", stopped
+    else:
+        status = status_ok
     mode = result.settings.get("mode", "")
     out = {
         "example": result.example,
@@ -230,7 +237,7 @@ _LEGEND = {"loc": "lower right", "bbox_to_anchor": (1.0, 1.0), "fontsize": 8, "f
            "borderaxespad": 0.1, "handlelength": 1.5, "columnspacing": 1.0}
 
 
-def plot_closed_loop(result, path, status=None):
+def plot_closed_loop(result, path, status=None, formats=("png",)):
     """closed_loop.png: heat maps of x(z, t), u(t), w(t) (and w_r), the diagnostics.
 
     A heat map's colour range is clipped at the 99.5th percentile of |x| when the
@@ -331,27 +338,34 @@ def plot_closed_loop(result, path, status=None):
         title += "\n" + textwrap.fill(status, 110)
     fig.suptitle(title, fontsize=10, color="tab:red" if status else "black")
     info["title"], info["diagnostics_ylabel"] = title, ylabel
-    fig.savefig(path, dpi=110)
+    stem = os.path.splitext(path)[0]
+    for fmt in formats:
+        fig.savefig(f"{stem}.{fmt}", dpi=300)
     plt.close(fig)
     return info
 
 
-def write_results(result, out_dir, plot=True, stopped=None):
-    """Write result.csv, summary.json and (optionally) closed_loop.png to ``out_dir``.
+def write_results(result, out_dir, plot=True, stopped=None, formats=FORMATS, status=None):
+    """Write result.csv, summary.json and (``plot``) the figure(s) to ``out_dir``.
 
-    Without ``plot`` an older closed_loop.png in ``out_dir`` is removed, so that every
-    file there belongs to this run.  Returns the summary dict.
+    The figure is ``closed_loop.<fmt>`` for every format of ``formats`` (a second page
+    ``closed_loop_2.<fmt>`` when the example records more signals than fit on one).  Older
+    figures in ``out_dir`` are removed, so that every file there belongs to this run.
+    ``stopped``/``status``: see :func:`summary`.  Returns the summary dict.
     """
     os.makedirs(out_dir, exist_ok=True)
-    png = os.path.join(out_dir, "closed_loop.png")
-    if os.path.exists(png):
-        os.remove(png)
+    for stem in FIGURE_STEMS:
+        for fmt in FORMATS:
+            old = os.path.join(out_dir, f"{stem}.{fmt}")
+            if os.path.exists(old):
+                os.remove(old)
     write_csv(result, os.path.join(out_dir, "result.csv"))
-    info = summary(result, stopped)
+    info = summary(result, stopped, status)
     with open(os.path.join(out_dir, "summary.json"), "w") as fh:
         json.dump(info, fh, indent=2)
     if plot:
-        status = None if info["status"] == "ok" else \
+        note = None if info["status"] == "ok" else \
             f"{info['status'].upper()}: {info['status_message']}"
-        plot_closed_loop(result, png, status=status)
+        plot_closed_loop(result, os.path.join(out_dir, "closed_loop.png"), status=note,
+                         formats=formats)
     return info

@@ -23,8 +23,17 @@ import numpy as np
 from .base import PlantOutputs, SbcontrolError, check_positive
 from .examples import resolve_parameters
 
-__all__ = ["ClosedLoopResult", "ClosedLoopAborted", "Recorder", "CoreIO", "run_master",
-           "run_closed_loop", "sample_count", "with_hold_span"]
+__all__ = ["ClosedLoopResult", "ClosedLoopAborted", "ClosedLoopDiverged", "Recorder", "CoreIO",
+           "run_master", "run_closed_loop", "sample_count", "with_hold_span", "PEAK_LIMIT",
+           "GROWTH_FLOOR"]
+
+# The loop stops as unstable at the first sample where its state size max(|w - w_r|, x_inf)
+# exceeds PEAK_LIMIT times its value at t = 0 (at least GROWTH_FLOOR: rounding noise on a
+# zero initial state is no divergence), or where u, w or x_inf is not finite.  The stable
+# examples peak at <= 11.4x (parabolic-linear-neumann); csl2024 with k0 = -6 passes 100x
+# at t = 1.2 s (u ~ 1e27 by t = 5 s without the stop).
+PEAK_LIMIT = 100.0
+GROWTH_FLOOR = 1e-9
 
 
 @dataclass
@@ -99,6 +108,11 @@ class ClosedLoopAborted(SbcontrolError):
         return self.recorder.result(self.settings)
 
 
+class ClosedLoopDiverged(ClosedLoopAborted):
+    """The closed loop left its bound (see :data:`PEAK_LIMIT`): stopped at that sample,
+    which is the last recorded row; the message names the signal and the time."""
+
+
 class Recorder:
     """Collects the rows of the master algorithm (shared by the in-process and FMU loops).
 
@@ -112,6 +126,9 @@ class Recorder:
         self.u, self.w, self.x_inf, self.x = [], [], [], []
         self.diag = {name: [] for name in example.diagnostic_names}
         self.controller_time = 0.0
+        make_ref = getattr(example, "w_reference", None)
+        self._w_ref = make_ref(values) if make_ref is not None else None
+        self._size0 = None
         # progress: factory (total, label) -> object with update(n) and close(), e.g. tqdm
         self._bar = progress(K + 1, label or example.name) if progress else None
         self._wall0 = _time.perf_counter()
@@ -131,8 +148,36 @@ class Recorder:
         self.x.append(out["x"])
         for name, value in diag.items():
             self.diag[name].append(value)
+        self._check_bound(k, u, out, diag)
         if self._bar is not None:
             self._bar.update(1)
+
+    def _check_bound(self, k, u, out, diag):
+        """Raise :class:`ClosedLoopDiverged` when row k is not finite or beyond the bound."""
+        t = self.times[k]
+        w = np.asarray(out["w"], dtype=float).reshape(-1)
+        x_inf = float(out["x_inf"])
+        for name, v in (("u", u), ("w", w), ("x_inf", x_inf)):
+            if not np.all(np.isfinite(v)):
+                raise ClosedLoopDiverged(f"closed loop unstable: {name} is not finite at "
+                                         f"t = {t:g} s", self, None)
+        ref = None
+        if w.size and all(f"w_ref[{i + 1}]" in diag for i in range(w.size)):
+            ref = np.array([diag[f"w_ref[{i + 1}]"] for i in range(w.size)], dtype=float)
+        elif self._w_ref is not None:
+            ref = np.asarray(self._w_ref(float(t)), dtype=float).reshape(-1)
+        e = float(np.linalg.norm(w - ref)) if ref is not None else float(np.linalg.norm(w))
+        size = max(e, abs(x_inf))
+        if self._size0 is None:
+            self._size0 = size
+            return
+        bound = PEAK_LIMIT * max(self._size0, GROWTH_FLOOR)
+        if size > bound:
+            name = ("|w - w_r|" if ref is not None else "|w|") if e >= abs(x_inf) else "x_inf"
+            raise ClosedLoopDiverged(
+                f"closed loop unstable: {name} = {size:.3g} at t = {t:g} s is more than "
+                f"{PEAK_LIMIT:g}x the initial max(|w{' - w_r' if ref is not None else ''}|, "
+                f"x_inf) = {self._size0:.3g} (stopped there)", self, None)
 
     def result(self, settings):
         """The :class:`ClosedLoopResult` of the rows recorded so far (closes the bar)."""
@@ -140,12 +185,14 @@ class Recorder:
         if self._bar is not None:
             self._bar.close()
             self._bar = None
-        n = len(self.u)
+        # a Ctrl-C may land between the appends of one row: keep the complete rows
+        n = min([len(self.u), len(self.w), len(self.x_inf), len(self.x)]
+                + [len(v) for v in self.diag.values()])
         return ClosedLoopResult(
-            example=self.example.name, time=self.times[:n], u=np.array(self.u),
-            w=np.array(self.w), x_inf=np.array(self.x_inf, dtype=float),
-            diagnostics={k: np.array(v, dtype=float) for k, v in self.diag.items()},
-            x=np.array(self.x), wall_time=wall,
+            example=self.example.name, time=self.times[:n], u=np.array(self.u[:n]),
+            w=np.array(self.w[:n]), x_inf=np.array(self.x_inf[:n], dtype=float),
+            diagnostics={k: np.array(v[:n], dtype=float) for k, v in self.diag.items()},
+            x=np.array(self.x[:n]), wall_time=wall,
             controller_time=self.controller_time / n if n else float("nan"), settings=settings)
 
     def aborted(self, exc):
@@ -196,7 +243,9 @@ def run_master(io, recorder: Recorder, dt: float) -> Recorder:
     """The master algorithm (module docstring) over ``recorder.times`` with ``io``.
 
     Raises :class:`ClosedLoopAborted` (keeping the recorded rows) when a call of ``io``
-    raises :class:`SbcontrolError` mid-run.
+    raises :class:`SbcontrolError` mid-run, :class:`ClosedLoopDiverged` at the first
+    sample beyond the bound; a KeyboardInterrupt leaves with the recorder attached
+    (``exc.recorder``), so that the caller can keep the rows.
     """
     times = recorder.times
     K = times.size - 1
@@ -209,8 +258,13 @@ def run_master(io, recorder: Recorder, dt: float) -> Recorder:
             recorder.record(k, out, u, getattr(io, "estimates", None))
             if k < K:
                 io.step(times[k], u, dt)
+    except ClosedLoopAborted:
+        raise
     except SbcontrolError as exc:        # keep what was computed (the caller reports it)
         raise recorder.aborted(exc) from exc
+    except KeyboardInterrupt as exc:     # Ctrl-C: the caller keeps the rows recorded so far
+        exc.recorder = recorder
+        raise
     return recorder
 
 

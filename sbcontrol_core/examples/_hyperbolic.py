@@ -14,12 +14,17 @@ from typing import Callable
 
 import numpy as np
 
-from ..hyperbolic.controller import SolutionBasedController
-from ..hyperbolic.kernel import load_or_solve_kernel
-from ..hyperbolic.plant import HyperbolicPlant
 from . import Example, Parameter
 
-__all__ = ["hyperbolic_example", "kernel_path"]
+# The numerics (scipy, numba) are imported by the builders when a loop is built, never
+# when an example is registered: `sbcontrol list`, `show` and input errors stay light.
+
+__all__ = ["hyperbolic_example", "kernel_path", "W0_MAX", "X0_MAX"]
+
+# Ranges of the initial data (every parameter has one; `sbcontrol show` prints them): the
+# ODE of the examples carries e^{w1} and (1 + w1^2) x_-, so |w0|, |x0| of order 1.
+W0_MAX = 2.0
+X0_MAX = 2.0
 
 
 def kernel_path(name: str, N: int, folder: str | None = None) -> str:
@@ -36,7 +41,7 @@ def hyperbolic_example(name: str, description: str, system: Callable, kappa: Cal
                        dtau: float = 2e-3, x0_amplitude: float | None = None,
                        extra_parameters: tuple = (), kappa_of: Callable | None = None,
                        t_end: float = 3.0, dt: float = 2e-3, M: int = 400,
-                       sample_note: str | None = None) -> Example:
+                       sample_note: str | None = None, n_minus: int | None = None) -> Example:
     """Build an :class:`Example` of the hyperbolic class.
 
     Parameters
@@ -54,12 +59,16 @@ def hyperbolic_example(name: str, description: str, system: Callable, kappa: Cal
     kappa_of : callable, optional
         ``kappa_of(params) -> kappa`` when a parameter selects the feedback (default:
         always ``kappa``).
+    n_minus : int, optional
+        Number of x_- components (the diagnostics ``inv[i]``); given, registering the
+        example builds no system (default: ``system().n_minus``).
     """
     kappa_of = kappa_of or (lambda params: kappa)
     params = (
-        Parameter("w0", tuple(w0), "initial ODE state w(0)", target="plant"),
+        Parameter("w0", tuple(w0), "initial ODE state w(0)", target="plant",
+                  lower=-W0_MAX, upper=W0_MAX),
         *((Parameter("x0_amplitude", x0_amplitude, "amplitude of the initial PDE profile",
-                     target="plant"),) if x0_amplitude is not None else ()),
+                     target="plant", lower=-X0_MAX, upper=X0_MAX),) if x0_amplitude is not None else ()),
         Parameter("plant_h", plant_h, "nominal plant sub-step (s); any communication step "
                   ">= plant_h/16 is accepted",
                   unit="s", target="plant", lower=1e-5, upper=0.1),
@@ -82,14 +91,17 @@ def hyperbolic_example(name: str, description: str, system: Callable, kappa: Cal
     )
 
     def make_kernel(p):
+        from ..hyperbolic.kernel import load_or_solve_kernel
         N = int(p["kernel_N"])
         return load_or_solve_kernel(system(), N, shipped=kernel_path(name, N))
 
     def make_plant(p):
+        from ..hyperbolic.plant import HyperbolicPlant
         return HyperbolicPlant(system(), p["w0"], x0(p), h=p["plant_h"],
                                sensor_average=bool(p["sensor_average"]))
 
     def make_controller(p, M):
+        from ..hyperbolic.controller import SolutionBasedController
         tracking = "_tracking" if ("tracking" in p and int(p["tracking"])) else ""
         return SolutionBasedController(system(), kappa_of(p), M, kernel=make_kernel(p),
                                        dtau=p["dtau"], cascaded=bool(p["cascaded"]),
@@ -111,7 +123,7 @@ def hyperbolic_example(name: str, description: str, system: Callable, kappa: Cal
         make_kernel(p).save(path)
         return path
 
-    n_minus = system().n_minus
+    n_minus = system().n_minus if n_minus is None else int(n_minus)
     note = sample_note if sample_note is not None else (
         " (interior z_j: average over [z_j - 1/(2M), z_j + 1/(2M)] when sensor_average = 1, "
         "the default)")

@@ -3,14 +3,21 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..parabolic.controller import SolutionBasedController
-from ..parabolic.kernel import Kernel, volterra_integral
-from ..parabolic.plant import ParabolicPlant
-from ..parabolic.reference import GevreyStep
-from ..parabolic.system import ParabolicSystem
 from . import Example, Parameter
 
-__all__ = ["parabolic_example", "rd_example", "inverse_profile", "sin3"]
+# The numerics (scipy, numba) are imported by the builders when a loop is built, never
+# when an example is registered: `sbcontrol list`, `show` and input errors stay light.
+
+__all__ = ["parabolic_example", "rd_example", "inverse_profile", "sin3", "R_MAX"]
+
+# Parameter ranges (every parameter has one; `sbcontrol show` prints them).  |r| <= 50:
+# the default sampling (M = 30, n_fit = 12) resolves the kernel up to there (csl2024:
+# r = 40 converges, r = 60 leaves the bound within 30 ms).
+R_MAX = 50.0
+GAIN_MAX = 1e3          # ODE controller gains
+W0_MAX = 10.0           # initial ODE state, per component
+SET_POINT_MAX = 10.0    # set points of a reference
+T_MAX = 1e3             # reference start time (s)
 
 
 def sin3(z):
@@ -27,9 +34,11 @@ def parabolic_example(name, description, f, make_kappa, boundary0, actuation="di
     adds the diagnostics ``w_ref[i]`` and ``e_w`` = |w - w_ref| to ``varpi``.
     """
     params = (
-        Parameter("r", r, "reaction coefficient of x_t = x_zz + r x", "1/s", "both"),
-        *(Parameter(g, v, f"ODE controller gain {g}", "1", "controller") for g, v in gains),
-        Parameter("w0", tuple(w0), "initial ODE state w(0)", "1", "plant"),
+        Parameter("r", r, "reaction coefficient of x_t = x_zz + r x", "1/s", "both",
+                  -R_MAX, R_MAX),
+        *(Parameter(g, v, f"ODE controller gain {g}", "1", "controller", -GAIN_MAX, GAIN_MAX)
+          for g, v in gains),
+        Parameter("w0", tuple(w0), "initial ODE state w(0)", "1", "plant", -W0_MAX, W0_MAX),
         Parameter("n_fit", 12, "number of fitted flat coordinates", "1", "controller",
                   1, 30, integer=True),
         Parameter("n_series", 60, "highest time derivative of kappa(t, w(t)) in the series",
@@ -46,12 +55,15 @@ def parabolic_example(name, description, f, make_kappa, boundary0, actuation="di
     robin = ("gamma",) if actuation == "neumann" else ()
 
     def system(p):
+        from ..parabolic.system import ParabolicSystem
         return ParabolicSystem(p["r"], f, len(w0), boundary0, actuation)
 
     def make_plant(p):
+        from ..parabolic.plant import ParabolicPlant
         return ParabolicPlant(system(p), p["w0"], x0, N=p["N_plant"], h_max=p["h_max"])
 
     def make_controller(p, M):
+        from ..parabolic.controller import SolutionBasedController
         return SolutionBasedController(system(p), make_kappa(p), M=M, n_fit=p["n_fit"],
                                        n_series=p["n_series"],
                                        **{k: p[k] for k in robin})
@@ -86,13 +98,17 @@ def inverse_profile(r, boundary0, xt):
     """x0 = T⁻¹[x̃0]: x0(z) = x̃0(z) + ∫_0^z l(z, ζ) x̃0(ζ) dζ (inverse backstepping kernel).
 
     With this initial profile the target (error) system starts from x̃0 exactly.
+    The kernel is built on the first call (registering an example computes nothing).
     """
-    inverse = Kernel(r, boundary0, inverse=True)
+    inverse = []
 
     def x0(z):
+        from ..parabolic.kernel import Kernel, volterra_integral
+        if not inverse:
+            inverse.append(Kernel(r, boundary0, inverse=True))
         z = np.asarray(z, dtype=float)
         flat = z.reshape(-1)
-        return (xt(flat) + volterra_integral(inverse, xt, flat, order=48)).reshape(z.shape)
+        return (xt(flat) + volterra_integral(inverse[0], xt, flat, order=48)).reshape(z.shape)
     return x0
 
 
@@ -106,7 +122,8 @@ def rd_example(name, description, boundary0, r, x0, reference=None, t_end=5.0, d
     (u = ∫_0^1 k(1, ζ) x dζ).  Default diagnostics: y, y_ref and e_y = y - y_r (tracking).
     """
     params = [
-        Parameter("r", r, "reaction coefficient of x_t = x_zz + r x", "1/s", "both"),
+        Parameter("r", r, "reaction coefficient of x_t = x_zz + r x", "1/s", "both",
+                  -R_MAX, R_MAX),
         Parameter("n_fit", 12, "number of fitted flat coordinates", "1", "controller",
                   1, 30, integer=True),
         Parameter("N_plant", N_plant, "Chebyshev degree of the plant simulator", "1", "plant",
@@ -124,22 +141,26 @@ def rd_example(name, description, boundary0, r, x0, reference=None, t_end=5.0, d
             Parameter("n_series", 60, "highest time derivative of y_r in the series (3.3)",
                       "1", "controller", 1, 200, integer=True),
             Parameter("y_a", y_a, "reference: initial value of the flat output", "1",
-                      "controller"),
+                      "controller", -SET_POINT_MAX, SET_POINT_MAX),
             Parameter("y_b", y_b, "reference: final value of the flat output", "1",
-                      "controller"),
+                      "controller", -SET_POINT_MAX, SET_POINT_MAX),
             Parameter("T_ref", T, "reference: transition time", "s", "controller", 1e-3, 1e3),
             Parameter("sigma", sigma, "reference: Gevrey parameter (order 1 + 1/sigma)", "1",
                       "controller", 1.0 + 1e-9, 10.0),
-            Parameter("t_ref", t0, "reference: start of the transition", "s", "controller"),
+            Parameter("t_ref", t0, "reference: start of the transition", "s", "controller",
+                      0.0, T_MAX),
         ]
 
     def system(p):
+        from ..parabolic.system import ParabolicSystem
         return ParabolicSystem(p["r"], None, 0, boundary0, "dirichlet")
 
     def make_plant(p):
+        from ..parabolic.plant import ParabolicPlant
         return ParabolicPlant(system(p), (), x0, N=p["N_plant"])
 
     def make_kappa(p):
+        from ..parabolic.reference import GevreyStep
         if reference is None:
             return None
         y_r = GevreyStep(p["y_a"], p["y_b"], p["T_ref"], p["sigma"], p["t_ref"])
@@ -149,6 +170,7 @@ def rd_example(name, description, boundary0, r, x0, reference=None, t_end=5.0, d
         return kappa
 
     def make_controller(p, M):
+        from ..parabolic.controller import SolutionBasedController
         return SolutionBasedController(system(p), make_kappa(p), M=M, n_fit=p["n_fit"],
                                        **{k: p[k] for k in ("n_series",) if k in p},
                                        hold_order=p["hold_order"])

@@ -37,10 +37,7 @@ import os
 from dataclasses import replace
 
 import numpy as np
-from numba import njit
 
-from ..hyperbolic.kernel import load_or_solve_kernel
-from ..hyperbolic.system import HyperbolicSystem
 from . import Parameter, register, resolve_parameters
 from ._hyperbolic import hyperbolic_example, kernel_path
 
@@ -70,85 +67,41 @@ def A(z):
     return a
 
 
-@njit(cache=True)
-def f(w, xm0, d):
-    """ODE (64) with d = 0 (the disturbance argument is unused)."""
-    out = np.empty(3)
-    out[0] = 2.0 * xm0[1] - w[0]
-    out[1] = (1.0 + w[0] ** 2) * xm0[0] - w[1]
-    out[2] = (1.0 + w[0] ** 2) * xm0[0] - 2.0 * w[2]
-    return out
+# The numba functions f, c, kappa (66), flat_reference, kappa_tracking (and REF_FLAT)
+# live in _automatica2023_jit and are imported on first use: registering the example
+# imports no numba (``sbcontrol list`` stays light); ``automatica2023.f`` etc. still work.
+_JIT_NAMES = ("f", "c", "kappa", "flat_reference", "kappa_tracking", "REF_FLAT")
 
 
-@njit(cache=True)
-def c(w, xm0, d):
-    """Boundary nonlinearity (63)."""
-    out = np.empty(2)
-    out[0] = np.expm1(w[0])
-    out[1] = 2.0 * w[1] + w[2]
-    return out
+def _jit():
+    from . import _automatica2023_jit
+    return _automatica2023_jit
 
 
-@njit(cache=True)
-def kappa(t, w):
-    """Stabilising feedback k(w) (66) (time invariant: stabilise w_r = 0)."""
-    out = np.empty(2)
-    out[0] = (-6.0 * w[1] + 2.0 * w[2]) / (1.0 + w[0] ** 2)
-    out[1] = -7.0 * w[0]
-    return out
-
-
-# ---------------------------------------------------------------- tracking (Assumption 2.2)
-# The ODE (64) is flat with flat output y = (w1, w2 - w3):
-#   w = (y1, 2 y2 + y2', y2 + y2'),  x_-(0) = ((y2'' + 3 y2' + 2 y2) / (1 + y1^2), (y1' + y1) / 2).
-# Planned flat output y_r(t) = (a1 sin(om1 t), a2 sin(om2 t)).
-REF_FLAT = (0.05, 2.0, 0.05, 3.0)          # a1, om1, a2, om2
-
-
-@njit(cache=True)
-def flat_reference(t):
-    """(w_r(t), x_{-,r}(0, t)) from the planned flat output (exact solution of (2.6a))."""
-    a1, om1, a2, om2 = REF_FLAT
-    y1, dy1 = a1 * np.sin(om1 * t), a1 * om1 * np.cos(om1 * t)
-    y2, dy2, ddy2 = a2 * np.sin(om2 * t), a2 * om2 * np.cos(om2 * t), -a2 * om2 ** 2 * np.sin(om2 * t)
-    w = np.empty(3)
-    w[0], w[1], w[2] = y1, 2.0 * y2 + dy2, y2 + dy2
-    v = np.empty(2)
-    v[0] = (ddy2 + 3.0 * dy2 + 2.0 * y2) / (1.0 + y1 ** 2)
-    v[1] = 0.5 * (dy1 + y1)
-    return w, v
-
-
-@njit(cache=True)
-def kappa_tracking(t, w):
-    """Tracking feedback kappa(t, w) (Assumption 2.2): error dynamics e = w - w_r(t) with
-    e1' = -15 e1, (e2, e3)' = [[-7, 2], [-6, 0]] (e2, e3) (the poles of (66)), and
-    kappa(t, w_r(t)) = x_{-,r}(0, t)."""
-    wr, vr = flat_reference(t)
-    e0, e1, e2 = w[0] - wr[0], w[1] - wr[1], w[2] - wr[2]
-    qr = (1.0 + wr[0] ** 2) * vr[0]
-    out = np.empty(2)
-    out[0] = (qr - 6.0 * e1 + 2.0 * e2) / (1.0 + w[0] ** 2)
-    out[1] = vr[1] - 7.0 * e0
-    return out
+def __getattr__(name):
+    if name in _JIT_NAMES:
+        return getattr(_jit(), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def reference(t0=0.0, t1=4.0, dt=1e-3, N=50):
     """Reference (w_r, x_r, u_r) of (2.6) for the planned flat output on [t0, t1]."""
     from ..hyperbolic.reference import reference_trajectory
-    return reference_trajectory(system(), lambda t: flat_reference(t)[0],
-                                lambda t: flat_reference(t)[1], t0, t1, dt=dt, N=N)
+    flat = _jit().flat_reference
+    return reference_trajectory(system(), lambda t: flat(t)[0], lambda t: flat(t)[1],
+                                t0, t1, dt=dt, N=N)
 
 
 def _kappa_of(params):
-    return kappa_tracking if int(params["tracking"]) else kappa
+    return _jit().kappa_tracking if int(params["tracking"]) else _jit().kappa
 
 
 def _w_reference(params):
     """w_r(t) of the planned flat output with ``tracking=1``, else None (w_r = 0)."""
     if not int(resolve_parameters(EXAMPLE, params)["tracking"]):
         return None
-    return lambda t: flat_reference(float(t))[0]
+    flat = _jit().flat_reference
+    return lambda t: flat(float(t))[0]
 
 
 _SYSTEM = None
@@ -158,7 +111,9 @@ def system():
     """The :class:`HyperbolicSystem` of paper Section 6 (built once)."""
     global _SYSTEM
     if _SYSTEM is None:
-        _SYSTEM = HyperbolicSystem(2, 2, lam, A, -np.eye(2), -np.eye(2), f, c, n_w=3, n_d=0,
+        from ..hyperbolic.system import HyperbolicSystem
+        j = _jit()
+        _SYSTEM = HyperbolicSystem(2, 2, lam, A, -np.eye(2), -np.eye(2), j.f, j.c, n_w=3, n_d=0,
                                    G=np.eye(2), c_depends_on_xm0=False, name="automatica2023")
     return _SYSTEM
 
@@ -181,6 +136,7 @@ def kernel_file(N=100):
 
 def make_kernel(N=100):
     """The backstepping kernel (2.10) of the example on grid N (shipped/cached/solved)."""
+    from ..hyperbolic.kernel import load_or_solve_kernel
     return load_or_solve_kernel(system(), int(N), shipped=kernel_file(N))
 
 
@@ -195,7 +151,7 @@ def write_kernel_file(path=None, N=100):
 EXAMPLE = register(replace(hyperbolic_example(
     "automatica2023",
     "4x4 heterodirectional hyperbolic PDE + nonlinear 3-state ODE (Automatica 2023, Sec. 6, d=0)",
-    system, kappa, w0=(0.0, 0.1, -0.2), x0=lambda p: x0_profile(p["x0_amplitude"]),
+    system, None, w0=(0.0, 0.1, -0.2), n_minus=2, x0=lambda p: x0_profile(p["x0_amplitude"]),
     x0_amplitude=0.4, kappa_of=_kappa_of,
     extra_parameters=(
         Parameter("tracking", 0, "1: track the planned flat-output reference (kappa_tracking), "

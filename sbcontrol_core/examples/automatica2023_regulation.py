@@ -29,19 +29,10 @@ from __future__ import annotations
 import os
 
 import numpy as np
-from numba import njit
 
-from ..hyperbolic.observer import (LinearReferenceObserver, PDEObserver, RetardedObserver,
-                                   observer_gain)
-from ..hyperbolic.observer_kernel import load_or_solve_observer_kernel
-from ..hyperbolic.plant import HyperbolicPlant
-from ..hyperbolic.regulator import (OutputFeedbackRegulator, StateFeedbackRegulator,
-                                    solve_centre_manifold)
-from ..hyperbolic.signal_model import SignalModel, SignalSource
-from ..hyperbolic.system import HyperbolicSystem
 from . import Example, FmuRole, Parameter, Port, register, resolve_parameters
 from . import automatica2023 as base
-from ._hyperbolic import kernel_path
+from ._hyperbolic import W0_MAX, X0_MAX, kernel_path
 
 __all__ = ["EXAMPLE", "system", "signal_model", "signal_source", "gamma", "f", "c", "g", "p", "q",
            "S_SIGNAL", "make_plant", "make_controller", "diagnostics"]
@@ -51,98 +42,25 @@ V0 = (0.4, 0.0, 0.25)                                                        # (
 FEEDBACK = ("output", "state")
 
 
-@njit(cache=True)
-def f(w, xm0, d):
-    """ODE (64) with the disturbance d (1,)."""
-    out = np.empty(3)
-    out[0] = 2.0 * xm0[1] - w[0]
-    out[1] = (1.0 + w[0] ** 2) * xm0[0] - w[1] + d[0]
-    out[2] = (1.0 + w[0] ** 2) * xm0[0] - 2.0 * w[2] + d[0]
-    return out
-
-
-c = base.c          # boundary nonlinearity (63), independent of d and x_-(0)
-
-
-@njit(cache=True)
-def g(w, d):
-    """Output nonlinearity g = 0 (63)."""
-    return np.zeros(2)
-
-
-@njit(cache=True)
-def p(v):
-    """Disturbance d = p(v) = v3 (65)."""
-    out = np.empty(1)
-    out[0] = v[2]
-    return out
-
-
-@njit(cache=True)
-def q(v):
-    """Reference r = q(v) = (v1, v2) (65)."""
-    out = np.empty(2)
-    out[0] = v[0]
-    out[1] = v[1]
-    return out
-
-
-@njit(cache=True)
-def s(v):
-    """Signal model vector field (65)."""
-    out = np.empty(3)
-    out[0] = 5.0 * v[1]
-    out[1] = -5.0 * v[0]
-    out[2] = 0.0
-    return out
-
-
-# ---------------------------------------------------------------- observer (Sec. 4, 6.2)
-# w_o = col(v_d, w) = (v3, w1, w2, w3); ODE observer (67) with error dynamics
-# e' = (A_O + L0 C_O) e, eigenvalues -7/2, -4, -9/2, -19
-A_O = np.array([[0.0, 0, 0, 0], [0, -1, 0, 0], [1, 0, -1, 0], [1, 0, 0, -2]])
-C_O = np.array([[0.0, 1, 0, 0], [0, 0, 2, 1]])
-OBSERVER_POLES = (-3.5, -4.0, -4.5, -19.0)
-L0 = observer_gain(A_O, C_O, OBSERVER_POLES)
+# The numba functions f (64), g, p, q, s (65), f_o, c_o, fbar_o (67) and the observer data
+# A_O, C_O, OBSERVER_POLES, L0 live in _automatica2023_regulation_jit, imported on first
+# use: registering the example imports no numba; ``automatica2023_regulation.f`` still works.
+_JIT_NAMES = ("f", "g", "p", "q", "s", "f_o", "c_o", "fbar_o", "A_O", "C_O",
+              "OBSERVER_POLES", "L0")
 REFERENCE_POLES = (-20.0, -20.0 - 1e-6)       # (5): Luenberger, double eigenvalue -20
 
 
-@njit(cache=True)
-def f_o(wo, xm0):
-    """f_o(w_o, x_-(0)) = col(s_d(v_d), f(w, x_-(0), p_d(v_d)))."""
-    out = np.empty(4)
-    out[0] = 0.0
-    out[1] = 2.0 * xm0[1] - wo[1]
-    out[2] = (1.0 + wo[1] ** 2) * xm0[0] - wo[2] + wo[0]
-    out[3] = (1.0 + wo[1] ** 2) * xm0[0] - 2.0 * wo[3] + wo[0]
-    return out
+def _jit():
+    from . import _automatica2023_regulation_jit
+    return _automatica2023_regulation_jit
 
 
-@njit(cache=True)
-def c_o(wo):
-    """c_o(w_o) = c(w, p_d(v_d)) (63)."""
-    out = np.empty(2)
-    out[0] = np.expm1(wo[1])
-    out[1] = 2.0 * wo[2] + wo[3]
-    return out
-
-
-@njit(cache=True)
-def fbar_o(wh, xm0, co):
-    """Nonlinear ODE observer (67) with inputs x_-(0) (estimate) and c_o (estimate).
-
-    ln(1 + c_o,1) = w1 recovers w1 from the first output; its argument is clamped at
-    -0.99 so that an early (large) estimation error cannot produce NaN."""
-    y1 = np.log1p(max(co[0], -0.99))
-    out = f_o(wh, xm0)
-    corr = (y1 * y1 - wh[1] * wh[1]) * xm0[0]
-    out[2] += corr
-    out[3] += corr
-    r0 = wh[1] - y1
-    r1 = 2.0 * wh[2] + wh[3] - co[1]
-    for i in range(4):
-        out[i] += L0[i, 0] * r0 + L0[i, 1] * r1
-    return out
+def __getattr__(name):
+    if name in _JIT_NAMES:
+        return getattr(_jit(), name)
+    if name == "c":                 # boundary nonlinearity (63), independent of d and x_-(0)
+        return base.c
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 _CACHE = {}
@@ -151,8 +69,10 @@ _CACHE = {}
 def system():
     """The :class:`HyperbolicSystem` (62)-(64) with d (n_d = 1), G = I, g = 0 (built once)."""
     if "system" not in _CACHE:
-        _CACHE["system"] = HyperbolicSystem(2, 2, base.lam, base.A, -np.eye(2), -np.eye(2), f, c,
-                                            n_w=3, n_d=1, G=np.eye(2), g=g, c_depends_on_xm0=False,
+        from ..hyperbolic.system import HyperbolicSystem
+        j = _jit()
+        _CACHE["system"] = HyperbolicSystem(2, 2, base.lam, base.A, -np.eye(2), -np.eye(2), j.f,
+                                            base.c, n_w=3, n_d=1, G=np.eye(2), g=j.g, c_depends_on_xm0=False,
                                             name="automatica2023-regulation")
     return _CACHE["system"]
 
@@ -160,13 +80,16 @@ def system():
 def signal_model():
     """Signal model (65): v_r = (v1, v2), v_d = v3."""
     if "signal" not in _CACHE:
-        _CACHE["signal"] = SignalModel(s, p, q, n_vr=2, n_vd=1, S=S_SIGNAL)
+        from ..hyperbolic.signal_model import SignalModel
+        j = _jit()
+        _CACHE["signal"] = SignalModel(j.s, j.p, j.q, n_vr=2, n_vd=1, S=S_SIGNAL)
     return _CACHE["signal"]
 
 
 def gamma():
     """gamma(v) of the regulator equations (21), (22) (cubic, exact)."""
     if "gamma" not in _CACHE:
+        from ..hyperbolic.regulator import solve_centre_manifold
         _CACHE["gamma"] = solve_centre_manifold(system(), signal_model(), degree=3, radius=0.5)
     return _CACHE["gamma"]
 
@@ -179,6 +102,7 @@ def _resolved(params):
 
 def signal_source(params=None):
     """v(t) from v(0) = ``v0`` with the optional disturbance step."""
+    from ..hyperbolic.signal_model import SignalSource
     p = _resolved(params)
     ts = float(p["d_step_time"])
     steps = ((ts, (float(p["d_step_value"]),)),) if ts > 0.0 else ()
@@ -187,6 +111,7 @@ def signal_source(params=None):
 
 def make_plant(params=None):
     """MOC plant (62)-(64) with initial data (68) and d(t) = p(v(t)) (defaults filled in)."""
+    from ..hyperbolic.plant import HyperbolicPlant
     p = _resolved(params)
     return HyperbolicPlant(system(), x0=base.x0_profile(p["x0_amplitude"]), w0=p["w0"],
                            h=p["plant_h"], d=signal_source(p).d,
@@ -201,6 +126,7 @@ def observer_kernel_file(N=50, folder=None):
 
 def make_observer_kernel(N=50):
     """Observer kernel (38) of the example (shipped, cached on disk or solved, ~10 s at N = 50)."""
+    from ..hyperbolic.observer_kernel import load_or_solve_observer_kernel
     return load_or_solve_observer_kernel(system(), int(N), shipped=observer_kernel_file(N))
 
 
@@ -221,6 +147,8 @@ def make_controller(params, M):
     """Output-feedback regulator (59) (``feedback=output``, default) or the state-feedback
     regulator (31) (``feedback=state``) on M+1 samples (observer sample time ``observer_dt``;
     defaults filled in)."""
+    from ..hyperbolic.observer import LinearReferenceObserver, PDEObserver, RetardedObserver
+    from ..hyperbolic.regulator import OutputFeedbackRegulator, StateFeedbackRegulator
     p = _resolved(params)
     ker = base.make_kernel(p["kernel_N"])
     src = signal_source(p)
@@ -233,8 +161,10 @@ def make_controller(params, M):
     okr = make_observer_kernel(p["observer_kernel_N"])
     pde = PDEObserver(system(), okr, h=dt, sensor_average=bool(p["sensor_average"]))
     ref = LinearReferenceObserver(S_SIGNAL[:2, :2], np.eye(2), REFERENCE_POLES)
-    ode = RetardedObserver(system(), okr, f_o, c_o, fbar_o, 4, dt, tag="automatica2023_regulation")
-    return OutputFeedbackRegulator(reg, pde, ref, ode, c_o, r_of_t=src.r)
+    j = _jit()
+    ode = RetardedObserver(system(), okr, j.f_o, j.c_o, j.fbar_o, 4, dt,
+                           tag="automatica2023_regulation")
+    return OutputFeedbackRegulator(reg, pde, ref, ode, j.c_o, r_of_t=src.r)
 
 
 # ---------------------------------------------------------------- FMU roles
@@ -347,12 +277,16 @@ EXAMPLE = register(Example(
     description="output regulation of the 4x4 hyperbolic PDE + nonlinear ODE with signal model "
                 "(Automatica 2023, Sec. 6): harmonic reference, constant disturbance",
     parameters=(
-        Parameter("w0", (0.0, 0.1, -0.2), "initial ODE state w(0) (68b)", target="plant"),
-        Parameter("x0_amplitude", 0.4, "amplitude of the initial profile (68a)", target="plant"),
-        Parameter("v0", V0, "initial signal model state v(0) (68b)", target="both"),
+        Parameter("w0", (0.0, 0.1, -0.2), "initial ODE state w(0) (68b)", target="plant",
+                  lower=-W0_MAX, upper=W0_MAX),
+        Parameter("x0_amplitude", 0.4, "amplitude of the initial profile (68a)", target="plant",
+                  lower=-X0_MAX, upper=X0_MAX),
+        Parameter("v0", V0, "initial signal model state v(0) (68b)", target="both",
+                  lower=-X0_MAX, upper=X0_MAX),
         Parameter("d_step_time", 0.0, "time of a disturbance step (s); 0: no step", unit="s",
-                  target="both", lower=0.0),
-        Parameter("d_step_value", 0.0, "value of d = v3 after the step", target="both"),
+                  target="both", lower=0.0, upper=1e3),
+        Parameter("d_step_value", 0.0, "value of d = v3 after the step", target="both",
+                  lower=-X0_MAX, upper=X0_MAX),
         Parameter("plant_h", 2e-3, "nominal plant sub-step (s); any step >= plant_h/16 is accepted",
                   unit="s", target="plant", lower=1e-5, upper=0.1),
         Parameter("sensor_average", 1, "1: cell-averaged PDE samples (anti-aliasing sensor)",

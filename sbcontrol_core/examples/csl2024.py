@@ -12,9 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..parabolic.reference import GevreyStep
 from . import Parameter, register
-from ._parabolic import parabolic_example
+from ._parabolic import SET_POINT_MAX, T_MAX, parabolic_example
 
 __all__ = ["f", "make_kappa", "make_reference", "make_kappa_tracking", "make_w_ref",
            "EXAMPLE", "TRACKING"]
@@ -39,6 +38,7 @@ def make_kappa(p):
 
 def make_reference(p):
     """The planned w1 transition w_r(t) (a Gevrey step, Signal of t)."""
+    from ..parabolic.reference import GevreyStep
     return GevreyStep(p["w1_a"], p["w1_b"], p["T_ref"], p["sigma"], p["t_ref"])
 
 
@@ -74,9 +74,12 @@ EXAMPLE = register(parabolic_example(
 TRACKING = register(parabolic_example(
     "csl2024-tracking", "csl2024 with w1 tracking a Gevrey transition 0 -> 1 on [1.5, 3] s",
     f, make_kappa_tracking, boundary0="dirichlet", make_w_ref=make_w_ref, extra_parameters=(
-        Parameter("w1_a", 0.0, "reference: initial set point of w1", "1", "both"),
-        Parameter("w1_b", 1.0, "reference: final set point of w1", "1", "both"),
+        Parameter("w1_a", 0.0, "reference: initial set point of w1", "1", "both",
+                  -SET_POINT_MAX, SET_POINT_MAX),
+        Parameter("w1_b", 1.0, "reference: final set point of w1", "1", "both",
+                  -SET_POINT_MAX, SET_POINT_MAX),
         Parameter("T_ref", 1.5, "reference: transition time", "s", "both", 1e-3, 1e3),
         Parameter("sigma", 1.1, "reference: Gevrey parameter (order 1 + 1/sigma)", "1",
                   "both", 1.0 + 1e-9, 10.0),
-        Parameter("t_ref", 1.5, "reference: start of the transition", "s", "both"))))
+        Parameter("t_ref", 1.5, "reference: start of the transition", "s", "both",
+                  0.0, T_MAX))))

@@ -22,9 +22,20 @@ __all__ = ["R", "x0", "exact_solution", "EXAMPLE", "TRACKING"]
 
 R = 20.0
 x0 = inverse_profile(R, "dirichlet", lambda z: np.sin(np.pi * z))
-_z_fine = np.linspace(0.0, 1.0, 2001)
-X0_INF = float(np.max(np.abs(x0(_z_fine))))
 _x0_cache = {}
+
+
+def _x0_inf():
+    if "inf" not in _x0_cache:
+        _x0_cache["inf"] = float(np.max(np.abs(x0(np.linspace(0.0, 1.0, 2001)))))
+    return _x0_cache["inf"]
+
+
+def __getattr__(name):
+    """``X0_INF`` = ||x0||_inf on a fine grid, computed on first use (not at import)."""
+    if name == "X0_INF":
+        return _x0_inf()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def exact_solution(t, z):
@@ -44,7 +55,7 @@ def _exact_error(t, out, u, p):
     x = np.asarray(out["x"], dtype=float).reshape(-1)
     M = x.size - 1
     ref = np.exp(-np.pi ** 2 * t) * _x0_at(M)
-    return {"e_exact": float(np.max(np.abs(x - ref)) / X0_INF), "y": float(out["y"][0])}
+    return {"e_exact": float(np.max(np.abs(x - ref)) / _x0_inf()), "y": float(out["y"][0])}
 
 
 EXAMPLE = register(rd_example(
