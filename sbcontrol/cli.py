@@ -27,8 +27,10 @@ from pathlib import Path
 from sbcontrol_core.base import SbcontrolError
 from sbcontrol_core.examples import example_names, get_example, resolve_parameters
 
+from .results import FIGURE_STEMS, FORMATS
+
 __all__ = ["main", "progress_bar", "build_parser", "command", "M_MAX", "MAX_RECORDED_VALUES",
-           "EXIT_OK", "EXIT_USAGE", "EXIT_DIVERGED", "EXIT_INTERRUPTED", "FORMATS"]
+           "EXIT_OK", "EXIT_USAGE", "EXIT_DIVERGED", "EXIT_INTERRUPTED", "FORMATS", "OUTPUTS"]
 
 EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_DIVERGED, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 
@@ -37,7 +39,9 @@ EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_DIVERGED, EXIT_INTERRUPTED = 0, 1, 2, 3, 1
 M_MAX = 1000
 # result arrays hold (samples) x (PDE components) x (M + 1) doubles: 1e8 values = 0.8 GB
 MAX_RECORDED_VALUES = 100_000_000
-FORMATS = ("png", "pdf", "svg")          # figure formats (--format), all by default
+# every file a run writes in DIR (an older run's are replaced or removed when a run ends)
+OUTPUTS = ("result.csv", "summary.json") + tuple(
+    f"{stem}.{fmt}" for stem in FIGURE_STEMS for fmt in FORMATS)
 LOCK_NAME = ".sbcontrol.lock"
 _TMP_PREFIX = ".sbcontrol-run-"
 
@@ -307,16 +311,9 @@ def _prepare_out(path):
     return lock
 
 
-def _output_names():
-    """Every file a run may write in DIR (an older run's are replaced or removed)."""
-    from .results import FIGURE_STEMS
-    return ("result.csv", "summary.json") + tuple(
-        f"{stem}.{fmt}" for stem in FIGURE_STEMS for fmt in FORMATS)
-
-
 def _publish(tmp, out):
     """Move this run's files from ``tmp`` into ``out`` and remove an older run's others."""
-    for name in _output_names():
+    for name in OUTPUTS:
         src, dst = Path(tmp) / name, Path(out) / name
         if src.exists():
             os.replace(src, dst)
@@ -599,6 +596,7 @@ def _report_warnings(caught):
 
 def main(argv=None):
     """Entry point of ``sbcontrol``; returns the exit status."""
+    entry_point = argv is None
     argv = _join_negative_values(list(sys.argv[1:] if argv is None else argv))
     args = build_parser().parse_args(argv)
     try:
@@ -609,6 +607,13 @@ def main(argv=None):
     except KeyboardInterrupt:                   # outside a run (e.g. loading an example)
         print("sbcontrol: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    finally:
+        if entry_point:
+            # the process ends now: its objects need no last garbage collection, which
+            # takes ~1 s after scipy is loaded (measured: exit 0.9 s -> 0.1 s), so that
+            # Ctrl-C ends a run within a second
+            import gc
+            gc.freeze()
 
 
 if __name__ == "__main__":

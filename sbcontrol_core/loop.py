@@ -29,7 +29,7 @@ __all__ = ["ClosedLoopResult", "ClosedLoopAborted", "ClosedLoopDiverged", "Recor
 
 # The loop stops as unstable at the first sample where its state size max(|w - w_r|, x_inf)
 # exceeds PEAK_LIMIT times its value at t = 0 (at least GROWTH_FLOOR: rounding noise on a
-# zero initial state is no divergence), or where u, w or x_inf is not finite.  The stable
+# zero initial state is no divergence), or where w or x_inf is not finite.  The stable
 # examples peak at <= 11.4x (parabolic-linear-neumann); csl2024 with k0 = -6 passes 100x
 # at t = 1.2 s (u ~ 1e27 by t = 5 s without the stop).
 PEAK_LIMIT = 100.0
@@ -157,7 +157,7 @@ class Recorder:
         t = self.times[k]
         w = np.asarray(out["w"], dtype=float).reshape(-1)
         x_inf = float(out["x_inf"])
-        for name, v in (("u", u), ("w", w), ("x_inf", x_inf)):
+        for name, v in (("w", w), ("x_inf", x_inf)):    # a bad u: the plant says so
             if not np.all(np.isfinite(v)):
                 raise ClosedLoopDiverged(f"closed loop unstable: {name} is not finite at "
                                          f"t = {t:g} s", self, None)

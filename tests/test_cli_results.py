@@ -57,14 +57,19 @@ def test_assess_growth_and_non_finite_values():
 
 
 def test_diverging_loop_exits_3_and_keeps_its_results(tmp_path, capsys):
-    """The issue's case: point samples at M = 30 alias and the loop diverges."""
+    """The issue's case: point samples at M = 30 alias and the loop diverges.  The loop
+    stops at the first sample beyond 100x its initial size (issue 21: it used to run on to
+    t_end, x_inf = 1.8e3) and says which signal left the bound and when."""
     out = tmp_path / "o"
     assert main(["run", "automatica2023", "--M", "30", "--set", "sensor_average=0",
                  "--out", str(out), "--no-plot"]) == 3
     err = capsys.readouterr().err
-    assert "the closed loop diverged: max(|w|, x_inf) grew from 0.4 at t = 0" in err
     cols = read_csv(out / "result.csv")
-    assert cols["time"].size == 1501 and cols["x_inf"][-1] > 100 * cols["x_inf"][0]
+    t_stop = cols["time"][-1]
+    assert f"closed loop unstable: x_inf = {cols['x_inf'][-1]:.3g} at t = {t_stop:g} s" in err
+    assert cols["time"].size < 1501
+    size = np.maximum(np.sqrt(sum(cols[f"w[{i}]"] ** 2 for i in (1, 2, 3))), cols["x_inf"])
+    assert size[-1] > 100 * size[0] and np.all(size[:-1] <= 100 * size[0])   # the first one
     info = json.loads((out / "summary.json").read_text())
     assert info["status"] == "diverged" and info["final_x_inf"] == cols["x_inf"][-1]
 
@@ -103,19 +108,25 @@ def test_plant_rejecting_nan_mid_run_loses_no_rows():
     assert summary(res, str(exc))["status"] == "stopped"
 
 
-def test_stopped_loop_writes_the_rows_computed(tmp_path, capsys):
-    """k0 = -6 makes the ODE unstable; the controller's series blows up at t = 2.11 s."""
+def test_unstable_loop_stops_at_its_bound_and_writes_the_rows(tmp_path, capsys):
+    """k0 = -6 makes the ODE unstable.  It used to run on until the controller's series
+    blew up at t = 2.11 s and was reported as "series diverged: increase n_series" (issue
+    21: the cause is the gain); now the loop stops at the first sample where its state
+    exceeds 100x the initial one and names the signal and the time."""
     out = tmp_path / "o"
     assert main(["run", "csl2024", "--set", "k0=-6", "--out", str(out)]) == 3
     err = capsys.readouterr().err
-    assert "closed loop stopped after 2110 recorded samples (t = 0..2.109 s): controller " \
-           "output is not finite at t=2.11" in err
-    good = run_closed_loop(get_example("csl2024"), t_end=2.0, params={"k0": -6.0}).columns()
     cols = read_csv(out / "result.csv")
-    assert cols["time"].size == 2110
+    t_stop = cols["time"][-1]
+    assert f"closed loop unstable: x_inf = {cols['x_inf'][-1]:.3g} at t = {t_stop:g} s" in err
+    assert "n_series" not in err and 1.0 < t_stop < 2.11
+    size0 = max(np.hypot(cols["w[1]"][0], cols["w[2]"][0]), cols["x_inf"][0])
+    assert cols["x_inf"][-1] > 100 * size0 and np.all(cols["x_inf"][:-1] <= 100 * size0)
+    good = run_closed_loop(get_example("csl2024"), t_end=1.0, params={"k0": -6.0}).columns()
     for name in good:                     # the CSV keeps full precision: equal bit for bit
-        assert np.array_equal(cols[name][:2001], good[name]), name
-    assert json.loads((out / "summary.json").read_text())["status"] == "stopped"
+        assert np.array_equal(cols[name][:1001], good[name]), name
+    info = json.loads((out / "summary.json").read_text())
+    assert info["status"] == "diverged" and "x_inf" in info["status_message"]
     assert (out / "closed_loop.png").exists()
 
 
@@ -202,9 +213,10 @@ def test_figure_without_ode_and_with_recorded_reference(tmp_path):
     assert summary(res2)["final_tracking_error"] == pytest.approx(np.sqrt(2) * 0.01)
 
 
-def test_a_failed_rerun_leaves_no_stale_outputs(tmp_path, monkeypatch, capsys):
+def test_a_failed_rerun_leaves_the_older_results(tmp_path, monkeypatch, capsys):
     """The controller rejects the very first sample: nothing to write, and the older run's
-    files are gone rather than left to be mistaken for this run's."""
+    files stay as they were (issue 21: results are replaced only when a run ends with rows
+    to write; they used to be deleted before the run), which the message says."""
     import sbcontrol.cli as cli
     ex = get_example("csl2024")
 
@@ -222,5 +234,7 @@ def test_a_failed_rerun_leaves_no_stale_outputs(tmp_path, monkeypatch, capsys):
     (out / "notes.txt").write_text("the user's")
     assert main(["run", "csl2024", "--t-end", "0.01", "--out", str(out)]) == 3
     assert "closed loop stopped before the first sample: controller rejects its input; " \
-           "nothing to write" in capsys.readouterr().err
-    assert sorted(p.name for p in out.iterdir()) == ["notes.txt"]
+           f"nothing written ({out} unchanged)" in capsys.readouterr().err
+    files = sorted(p.name for p in out.iterdir() if not p.name.startswith("."))
+    assert files == sorted(list(cli.OUTPUTS) + ["notes.txt"])
+    assert all((out / name).read_text() == "an older run" for name in cli.OUTPUTS)
