@@ -53,10 +53,17 @@ def test_build_root_is_used_by_run_fmu_dir(capsys):
 
 
 def test_run_fmu_says_when_it_builds(capsys):
+    """A --fmu-dir that does not exist is an error (a typo'd folder used to be created and
+    built into, issue 21); with --build it is created and built, which is said."""
     from sbcontrol.cli import main
     root = tmpdir() / "empty"
+    out = tmpdir() / "o"
     assert main(["run", REAL, "--fmu", "--fmu-dir", str(root), "--M", "12", "--t-end", "0.01",
-                 "--out", str(tmpdir()), "--no-plot"]) == 0
+                 "--out", str(out), "--no-plot"]) == 2
+    assert f"--fmu-dir {root}: no such folder; pass --build" in capsys.readouterr().err
+    assert not root.exists() and not out.exists()
+    assert main(["run", REAL, "--fmu", "--fmu-dir", str(root), "--build", "--M", "12",
+                 "--t-end", "0.01", "--out", str(out), "--no-plot"]) == 0
     err = capsys.readouterr().err
     assert f"building the {REAL} FMUs for M = 12 into {root / 'M12'}" in err
     assert (root / "M12" / "build_info.json").exists()
