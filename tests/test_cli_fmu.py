@@ -91,3 +91,46 @@ def test_readme_fmpy_master_runs(capsys):
     ref = run_closed_loop(get_example(REAL), t_end=0.5, dt=1e-3)
     w = np.linalg.norm(ref.w[-1])
     assert line == f"t = 0.5 s: |w| = {w:.2e}, x_inf = {ref.x_inf[-1]:.2e}"
+
+
+@pytest.mark.parametrize("case", ["proc", "file", "fmi3", "M"])
+def test_build_fmu_checks_everything_before_building(case, tmp_path, capsys, monkeypatch):
+    """Bad arguments and missing packages are one argparse error before anything is built
+    (issue 21: 26 lines of chained tracebacks, or ModuleNotFoundError after the FMI 2 FMUs
+    were built)."""
+    from fmus import build
+    calls = []
+    monkeypatch.setattr(build, "build_example", lambda *a, **k: calls.append(a) or {})
+    out = tmp_path / "root"
+    argv, expected = {
+        "proc": ([REAL, "--out", "/proc/sbcontrol-x"], "--out /proc/sbcontrol-x: cannot write"),
+        "file": ([REAL, "--out", str(tmp_path / "a-file")], "exists and is not a folder"),
+        "fmi3": ([REAL, "--fmi3", "--out", str(out)], "missing packages ['pythonfmu3']"),
+        "M": ([REAL, "--M", "30", "1", "--out", str(out)], "--M [1]: must be between 2"),
+    }[case]
+    (tmp_path / "a-file").write_text("")
+    if case == "fmi3":
+        import importlib.util
+        real = importlib.util.find_spec
+        monkeypatch.setattr(importlib.util, "find_spec",
+                            lambda name, *a: None if name == "pythonfmu3" else real(name, *a))
+    with pytest.raises(SystemExit) as exc:
+        _build_fmu_main()(argv)
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("build_fmu.py: error: ") and expected in err[-1]
+    assert "Traceback" not in "\n".join(err) and calls == [] and not out.exists()
+
+
+def test_build_fmu_default_M_is_the_one_run_fmu_uses(capsys, monkeypatch):
+    """The main job (build_fmu.py, then sbcontrol run --fmu) builds each example at its own
+    default M, which --fmu uses: nothing is rebuilt at another M (issue 21: M = 30 built,
+    M = 400 used and rebuilt for the hyperbolic examples)."""
+    from fmus import build
+    from sbcontrol_core.examples import example_names, get_example
+    calls = []
+    monkeypatch.setattr(build, "build_example", lambda name, M, out: calls.append((name, M))
+                        or {})
+    assert _build_fmu_main()(["--out", str(tmpdir())]) == 0
+    assert sorted(calls) == sorted((n, get_example(n).M) for n in example_names())
+    assert ("automatica2023", 400) in calls and ("csl2024", 30) in calls
