@@ -9,7 +9,7 @@ import numpy as np
 from sbcontrol_core.loop import GROWTH_FLOOR, PEAK_LIMIT
 
 __all__ = ["write_results", "write_csv", "summary", "assess", "plot_closed_loop", "read_csv",
-           "log_limits", "GROWTH_LIMIT", "PEAK_LIMIT", "GROWTH_FLOOR", "FIGURE_STEMS",
+           "log_limits", "log_floor", "diagnostic_info", "GROWTH_LIMIT", "PEAK_LIMIT", "GROWTH_FLOOR", "FIGURE_STEMS",
            "FORMATS"]
 
 # The loop is reported as diverged when its state (max of |w - w_r| and x_inf) at t_end
@@ -48,28 +48,56 @@ def _example(result):
         return None
 
 
-# diagnostic columns that are signals (drawn on a linear axis), not errors (log axis)
-_SIGNALS = ("y", "y_ref")
+def diagnostic_info(result, example=None):
+    """{column: Diagnostic} of the result's diagnostic columns, as its example declares
+    them (``Example.diagnostic_info``).  A result of an unregistered example (a user's
+    ClosedLoopResult) gets signals for ``y``/``y_ref``/``y[i]``/``r[i]``/``w_ref[i]`` and
+    errors for the rest."""
+    from sbcontrol_core.examples import Diagnostic
+    example = example if example is not None else _example(result)
+    declared = {d.name: d for d in getattr(example, "diagnostic_info", ()) or ()}
+    info = {}
+    for name in result.diagnostics:
+        d = declared.get(name)
+        if d is None:
+            d = _inferred(name, Diagnostic)
+        info[name] = d
+    return info
 
 
-def _is_signal(name):
-    return name in _SIGNALS or name.startswith(("w_ref[", "y[", "r["))
+def _inferred(name, Diagnostic):
+    base, _, idx = name.partition("[")
+    idx = idx.rstrip("]")
+    sub = f"_{{{idx}}}" if idx else ""
+    if name == "y_ref":
+        return Diagnostic(name, "y_r", kind="signal", reference_of="y")
+    if base == "w_ref":
+        return Diagnostic(name, f"w_{{r,{idx}}}", kind="signal", reference_of=f"w[{idx}]")
+    if base == "r":
+        return Diagnostic(name, f"r{sub}", kind="signal", reference_of=f"y[{idx}]")
+    if base == "y":
+        return Diagnostic(name, f"y{sub}", kind="signal")
+    label = base.replace("_", r"\_") + sub
+    return Diagnostic(name, rf"\mathrm{{{label}}}" if len(base) > 1 else label)
 
 
-def _tracked(result):
-    """Controlled output y[i] and reference r[i] columns of an output-regulation example."""
-    return [n for n in result.diagnostics if n.startswith(("y[", "r["))]
+def _references(result, info, prefix):
+    """{column: its reference column} for the columns starting with ``prefix``."""
+    return {d.reference_of: n for n, d in info.items()
+            if d.kind == "signal" and d.reference_of.startswith(prefix)}
 
 
 def w_reference(result):
     """(K+1, n_w) planned ODE reference w_r(t_k) the loop tracks, or None (w_r = 0).
 
-    From the diagnostic columns ``w_ref[1..n_w]`` when the example records them, else
+    From the diagnostic columns the example declares as references of ``w[i]`` (e.g.
+    ``w_ref[i]``) when it records them, else
     from the example's ``w_reference(params)``.
     """
     n_w = result.w.shape[1]
-    names = [f"w_ref[{i + 1}]" for i in range(n_w)]
-    if n_w and all(n in result.diagnostics for n in names):
+    refs = _references(result, diagnostic_info(result), "w[")
+    names = [refs.get(f"w[{i + 1}]") for i in range(n_w)]
+    if n_w and all(names):
         return np.column_stack([result.diagnostics[n] for n in names])
     ex = _example(result)
     make = getattr(ex, "w_reference", None)
@@ -89,7 +117,8 @@ def _state_size(result, ref):
 def assess(result, ref=None):
     """("ok" | "diverged", message) from the recorded rows (see ``GROWTH_LIMIT``)."""
     cols = result.columns()
-    bad = [name for name, col in cols.items() if not np.all(np.isfinite(col))]
+    bad = [name for name, col in cols.items()          # all-NaN: not recorded (estimates
+           if not np.all(np.isfinite(col)) and not np.all(np.isnan(col))]   # of a state feedback)
     if bad:
         k = min(int(np.argmin(np.isfinite(cols[n]))) for n in bad)
         return "diverged", (f"non-finite values in {', '.join(bad)} from t = "
@@ -158,30 +187,51 @@ def _jsonable(obj):
     return obj
 
 
-def log_limits(columns, decades=12):
-    """Log-axis limits (lo, hi) from the positive finite values of ``columns``.
+FLOOR_EPS = 2.2e-16        # machine precision: the floor line of a log panel
 
-    Zeros carry no information on a log axis and are left out (not floored): lo is the
-    decade below the 1st percentile of the positive values (dips below it leave the
-    axis), hi the decade above 1.2 times the largest, at most ``decades`` decades apart.
+
+def log_limits(columns, eps=FLOOR_EPS):
+    """Log-axis limits (lo, hi) containing every positive finite value of ``columns``.
+
+    Zeros carry no information on a log axis and are left out; values below the machine
+    precision floor eps * max (rounding noise) are drawn on the floor line (see
+    :func:`log_floor`), so lo is the decade at or below max(smallest value, floor) and hi
+    the decade above 1.2 times the largest.
     """
-    vals = np.concatenate([np.abs(np.asarray(c, dtype=float)).ravel() for c in columns])
-    pos = vals[np.isfinite(vals) & (vals > 0)]
+    pos = _positive(columns)
     if pos.size == 0:
         return 1e-3, 1.0
     hi = 10.0 ** np.ceil(np.log10(1.2 * pos.max()))      # headroom above the largest
-    lo = 10.0 ** np.floor(np.log10(np.percentile(pos, 1.0)))
-    lo = min(max(lo, hi * 10.0 ** -decades), hi / 10.0)
-    return float(lo), float(hi)
+    lo = 10.0 ** np.floor(np.log10(max(pos.min(), eps * pos.max())))
+    return float(min(lo, hi / 10.0)), float(hi)
+
+
+def log_floor(columns, eps=FLOOR_EPS):
+    """The machine-precision floor eps * max of ``columns`` if some value reaches it (within
+    a decade), else None."""
+    pos = _positive(columns)
+    if pos.size == 0:
+        return None
+    floor = eps * pos.max()
+    return float(floor) if pos.min() < 10.0 * floor else None
+
+
+def _positive(columns):
+    vals = np.concatenate([np.abs(np.asarray(c, dtype=float)).ravel() for c in columns])
+    return vals[np.isfinite(vals) & (vals > 0)]
+
+
+def _unit_text(unit):
+    """The unit line of an axis label: '(unit)', '(dimensionless)' for '1' or ''."""
+    return f"\n({unit})" if unit and unit != "1" else "\n(dimensionless)"
 
 
 def _unit(example, group):
-    unit = (getattr(example, "units", None) or {}).get(group, "")
-    return f" ({unit})" if unit and unit != "1" else ""
+    return _unit_text((getattr(example, "units", None) or {}).get(group, "1"))
 
 
 def _state_labels(example, result, n_x):
-    """Symbols of the PDE components: x, or x₋,ᵢ / x₊,ᵢ for a hyperbolic system."""
+    """Symbols of the PDE components: x, or x_{-,i} / x_{+,i} for a hyperbolic system."""
     if n_x == 1:
         return ["x"]
     system = None
@@ -192,19 +242,6 @@ def _state_labels(example, result, n_x):
         return [f"x_{i + 1}" for i in range(n_x)]
     return ([f"x_{{-,{i + 1}}}" for i in range(n_minus)]
             + [f"x_{{+,{i + 1}}}" for i in range(n_x - n_minus)])
-
-
-def _diag_panel(names):
-    """(y label, legend labels) of the log panel of the diagnostic columns."""
-    if list(names) == ["varpi"]:
-        return (r"$|\varpi(t)|$",
-                [r"$|\varpi| = |y - \kappa(w)|$ (disturbance of the target ODE)"])
-    if names and all(n.startswith("inv[") for n in names):
-        return (r"invariant $|x_-(0) - \kappa|$",
-                [rf"$|x_{{-,{n[4:-1]}}}(0,t) - \kappa_{{{n[4:-1]}}}(t,w)|$" for n in names])
-    known = {"e_y": r"$|y - y_{ref}|$ (tracking error)",
-             "e_w": r"$|w - w_{ref}|$ (tracking error)", "varpi": r"$|\varpi|$"}
-    return "|errors|", [known.get(n, f"|{n}|") for n in names]
 
 
 def changed_parameters(result, example=None):
@@ -233,116 +270,287 @@ def _title(result, example):
 
 
 # legends in one row above their panel (inside they hide data, beside they squeeze all panels)
-_LEGEND = {"loc": "lower right", "bbox_to_anchor": (1.0, 1.0), "fontsize": 8, "frameon": False,
-           "borderaxespad": 0.1, "handlelength": 1.5, "columnspacing": 1.0}
+_LEGEND = {"loc": "lower right", "bbox_to_anchor": (1.0, 1.0), "fontsize": 7, "frameon": False,
+           "borderaxespad": 0.1, "handlelength": 1.8, "columnspacing": 1.0}
+_COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:purple", "tab:brown", "tab:pink")
+_DARK = {"tab:blue": "#0b3c68", "tab:orange": "#8a4200", "tab:green": "#145214",
+         "tab:purple": "#4b2d6b", "tab:brown": "#4d2b25", "tab:pink": "#7d2f66",
+         "tab:red": "#6e1010"}
+_MAX_PANELS = 4               # signal panels per page; heat maps go to a second page then
+_HEAT_PIXELS = (1200, 240)    # (time, z) resolution of a heat map image (300 dpi: ~ device)
+_TITLE_WIDTH = 95             # characters per title line
+
+
+def _legend(ax):
+    """A legend only where it tells something (two or more entries)."""
+    if len(ax.get_legend_handles_labels()[0]) > 1:
+        ax.legend(**_LEGEND, ncol=min(len(ax.get_legend_handles_labels()[0]), 5))
+
+
+def _symlog_if_decades(ax, columns, info_key, info):
+    """Symmetric-log y axis when a signal spans more than 3 decades (a spike next to
+    small values); linear otherwise.  Records the choice in ``info``."""
+    vals = np.abs(np.concatenate([np.asarray(c, dtype=float).ravel() for c in columns]))
+    vals = vals[np.isfinite(vals) & (vals > 0)]
+    if vals.size and vals.max() > 1e3 * np.median(vals):
+        ax.set_yscale("symlog", linthresh=float(np.median(vals)), linscale=0.5)
+        info[info_key] = "symlog"
+    else:
+        info[info_key] = "linear"
+
+
+def _resample_heat(t, z, data, nt, nz):
+    """(nz, nt) image of ``data`` (len(z), len(t)) on fine uniform grids: linear
+    interpolation in z between the samples, per-pixel means in t (no banding by the
+    M + 1 sample rows, and a bounded image whatever the run's length)."""
+    zf = np.linspace(z[0], z[-1], nz)
+    j = np.clip(np.searchsorted(z, zf, side="right") - 1, 0, len(z) - 2)
+    a = ((zf - z[j]) / (z[j + 1] - z[j]))[:, None]
+    if len(t) > nt:                          # means over the samples of each pixel column
+        edges = np.linspace(0, len(t), nt + 1).astype(int)
+        counts = np.diff(edges)[None, :]
+        csum = np.concatenate([np.zeros((data.shape[0], 1)), np.cumsum(
+            np.nan_to_num(data, nan=0.0, posinf=0.0, neginf=0.0), axis=1)], axis=1)
+        data = (csum[:, edges[1:]] - csum[:, edges[:-1]]) / counts
+    return (1 - a) * data[j] + a * data[j + 1]
+
+
+def _heat_map(fig, ax, result, i, sym, example, info):
+    t = result.time
+    M = result.x.shape[2] - 1
+    z = np.arange(M + 1) / M
+    data = result.x[:, i, :].T
+    finite = data[np.isfinite(data)]
+    lo, hi = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 0.0)
+    vfull = max(abs(lo), abs(hi), 1e-12)
+    vmax = float(np.percentile(np.abs(finite), 99.5)) if finite.size else 0.0
+    vmax = vfull if vmax > 0.5 * vfull else max(vmax, 1e-12)    # clip outliers only
+    extend = {(False, False): "neither", (True, False): "min", (False, True): "max",
+              (True, True): "both"}[(lo < -vmax, hi > vmax)]
+    image = _resample_heat(t, z, data, *_HEAT_PIXELS)
+    dt_half = 0.5 * (t[1] - t[0]) if t.size > 1 else 0.5
+    mesh = ax.imshow(image, origin="lower", aspect="auto", cmap="RdBu_r", vmin=-vmax,
+                     vmax=vmax, interpolation="nearest",
+                     extent=(t[0] - dt_half * (t.size == 1), t[-1] + dt_half * (t.size == 1),
+                             0.0, 1.0))
+    fig.colorbar(mesh, ax=ax, extend=extend, pad=0.01,
+                 label=f"${sym}(z,t)$ " + _unit(example, 'x').strip())
+    ax.set_ylabel("position $z$\n(dimensionless)")
+    note = f"${sym}$ in [{lo:.3g}, {hi:.3g}]"
+    if extend != "neither":
+        note += f"; colours clipped at $\\pm${vmax:.3g} (arrows)"
+    ax.set_title(note, fontsize=7, loc="right")
+    info[sym] = {"vmax": vmax, "min": lo, "max": hi, "extend": extend,
+                 "image_shape": image.shape}
+
+
+def _pair(ax, t, y, ref, color, label, ref_label):
+    """Output solid, its reference dashed in a darker shade of the same colour on top."""
+    ax.plot(t, y, "-", color=color, lw=1.6, label=f"${label}$", zorder=2)
+    if ref is not None:
+        ax.plot(t, ref, "--", color=_DARK.get(color, "black"), lw=1.0, zorder=3,
+                label=f"${ref_label}$ (reference)")
+
+
+def _log_panel(ax, t, cols, info, key):
+    """|columns| on a log axis whose limits contain the data, with the machine-precision
+    floor drawn where some value reaches it."""
+    floor = log_floor([c for _, c, _ in cols])
+    for name, col, label in cols:
+        a = np.abs(col)
+        if floor is not None:
+            a = np.where(a < floor, floor, a)            # rounding noise: on the floor line
+        ax.semilogy(t, np.where(a > 0, a, np.nan), label=f"$|{label}|$" if not
+                    label.startswith("|") else f"${label}$", lw=1.2)
+    lim = log_limits([c for _, c, _ in cols])
+    ax.set_ylim(*lim)
+    if floor is not None:
+        ax.axhline(floor, color="0.5", lw=0.8, ls=":", zorder=1)
+        ax.text(0.005, floor, " machine precision", color="0.4", fontsize=6,
+                va="bottom", ha="left", transform=ax.get_yaxis_transform())
+    info[key] = lim
+    info[key.replace("ylim", "floor")] = floor
+
+
+def _panels(result, example, dinfo):
+    """The signal panels in order: [(kind, payload)]."""
+    panels = [("u", None), ("w", None)]
+    outputs = [n for n, d in dinfo.items() if d.kind == "signal" and not d.reference_of]
+    refs = {d.reference_of: n for n, d in dinfo.items() if d.kind == "signal" and d.reference_of}
+    if result.w.shape[1] == 0:
+        panels.remove(("w", None))
+    if outputs:
+        panels.append(("y", (outputs, refs)))
+    errors = [n for n, d in dinfo.items() if d.kind in ("error", "estimate")]
+    if errors:
+        panels.append(("errors", errors))
+    return panels
 
 
 def plot_closed_loop(result, path, status=None, formats=("png",)):
-    """closed_loop.png: heat maps of x(z, t), u(t), w(t) (and w_r), the diagnostics.
+    """The figure of a run: u(t), w(t) with its reference, the outputs with theirs, the
+    error diagnostics on a log axis, and a heat map of every PDE component x(z, t).
 
-    A heat map's colour range is clipped at the 99.5th percentile of |x| when the
-    largest |x| exceeds it more than twice (the t = 0 input jump would wash out the
-    rest); clipped values are marked by the colour bar's arrows and every panel
-    states the full range.  u(t) has its own
-    never-clipped panel.  ``status``: a line stating why the run is not ok (in red).
-    Returns {panel: info} (limits, clipping) for checks.
+    One page ``<path>`` when everything fits in four panels (one PDE component); otherwise
+    the signal panels (at most four) are ``<path>`` and the heat maps a second page
+    ``<stem>_2.<fmt>``.  Written in every format of ``formats`` (PNG at
+    300 dpi; PDF and SVG vector, heat maps embedded as images).  A heat map's colour range
+    is clipped at the 99.5th percentile of |x| when the largest |x| exceeds it more than
+    twice (the t = 0 input jump would wash out the rest); clipped values are marked by the
+    colour bar's arrows and the panel states the full range; u has its own never-clipped
+    panel.  ``status``: a line stating why the run is not ok (in red).  Returns {panel:
+    info} (limits, scales, labels, the files written) for checks.
     """
+    import textwrap
+
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     example = _example(result)
+    dinfo = diagnostic_info(result, example)
     n_x = result.x.shape[1]
-    M = result.x.shape[2] - 1
-    z = np.arange(M + 1) / M
-    track = _tracked(result)                 # y against r (paper Fig. 10), if recorded
-    n_rows = n_x + 3 + (1 if track else 0)
-    heights = [1.6 if n_x > 1 else 2.2] * n_x + [1.6, 1.6] + ([1.6] if track else []) + [1.8]
-    fig, axes = plt.subplots(n_rows, 1, figsize=(7.5, sum(heights) + 0.6), sharex=True,
-                             constrained_layout=True, gridspec_kw={"height_ratios": heights})
     t = result.time
-    info = {}
-    for i, sym in enumerate(_state_labels(example, result, n_x)):
-        ax = axes[i]
-        data = result.x[:, i, :].T
-        finite = data[np.isfinite(data)]
-        lo, hi = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 0.0)
-        vfull = max(abs(lo), abs(hi), 1e-12)
-        vmax = float(np.percentile(np.abs(finite), 99.5)) if finite.size else 0.0
-        vmax = vfull if vmax > 0.5 * vfull else max(vmax, 1e-12)    # clip outliers only
-        extend = {(False, False): "neither", (True, False): "min", (False, True): "max",
-                  (True, True): "both"}[(lo < -vmax, hi > vmax)]
-        mesh = ax.pcolormesh(t, z, data, shading="auto", cmap="RdBu_r", vmin=-vmax, vmax=vmax)
-        fig.colorbar(mesh, ax=ax, extend=extend, label=f"${sym}(z,t)${_unit(example, 'x')}")
-        ax.set_ylabel("z")
-        note = f"${sym}$ in [{lo:.3g}, {hi:.3g}]"
-        if extend != "neither":
-            note += f"; colours clipped at ±{vmax:.3g} (arrows)"
-        ax.set_title(note, fontsize=8, loc="right")
-        info[sym] = {"vmax": vmax, "min": lo, "max": hi, "extend": extend}
-    cols = result.columns()
-    ax = axes[n_x]
-    u_names = [n for n in cols if n == "u" or n.startswith("u[")]
-    for name in u_names:
-        label = "u" if name == "u" else f"$u_{name[2:-1]}$"
-        ax.plot(t, cols[name], label=label, color="tab:red" if name == "u" else None)
-    ax.set_ylabel(f"input u(t){_unit(example, 'u')}")
-    info["u_ylim"] = tuple(float(v) for v in ax.get_ylim())
-    ax.legend(**_LEGEND, ncol=len(ax.get_lines()))
-    ax = axes[n_x + 1]
-    ref = w_reference(result)
-    for i in range(result.w.shape[1]):
-        line, = ax.plot(t, result.w[:, i], label=f"$w_{i + 1}$")
-        if ref is not None:
-            ax.plot(t, ref[:, i], "--", color=line.get_color(), lw=1)
-    if result.w.shape[1]:
-        ax.set_ylabel(f"ODE state w(t){_unit(example, 'w')}")
-    else:                         # no ODE: the flat output and its reference, if recorded
-        for name, style in (("y", "-"), ("y_ref", "--")):
-            if name in result.diagnostics:
-                ax.plot(t, result.diagnostics[name], style, label=name)
-        ax.set_ylabel("flat output y(t)" if ax.lines else "(no ODE)")
-    info["reference"] = ref is not None
-    if ref is not None:
-        ax.plot([], [], "--", color="0.4", lw=1, label="reference $w_r$ (dashed)")
-        err = np.linalg.norm(result.w - ref, axis=1)
-        ax.text(0.99, 0.05, f"tracking error $|w(T) - w_r(T)|$ = {err[-1]:.2e}", fontsize=8,
-                ha="right", va="bottom", transform=ax.transAxes,
-                bbox={"facecolor": "white", "alpha": 0.8, "edgecolor": "none"})
-    if ax.lines:
-        ax.legend(**_LEGEND, ncol=len(ax.get_lines()))
-    if track:
-        ax = axes[n_x + 2]
-        for name in track:
-            ax.plot(t, result.diagnostics[name], "--" if name.startswith("r") else "-",
-                    label=f"${name[0]}_{name[2:-1]}$")
-        ax.set_ylabel("output y, reference r")
-        ax.legend(**_LEGEND, ncol=len(ax.get_lines()))
-    ax = axes[-1]
-    errors = {n: c for n, c in result.diagnostics.items() if not _is_signal(n)}
-    ylabel, labels = _diag_panel(list(errors))
-    for (name, col), label in zip(errors.items(), labels):
-        a = np.abs(col)
-        ax.semilogy(t, np.where(a > 0, a, np.nan), label=label)     # zeros: no point
-    if errors:
-        info["diagnostics_ylim"] = log_limits(errors.values())
-        ax.set_ylim(*info["diagnostics_ylim"])
-    ax.set_ylabel(ylabel)
-    if ax.lines:
-        ax.legend(**_LEGEND, ncol=len(ax.get_lines()))
-    axes[-1].set_xlabel("t (s)")
-    axes[-1].set_xlim(t[0], t[-1])
+    panels = _panels(result, example, dinfo)
+    heat_apart = len(panels) + n_x > _MAX_PANELS
+    info = {"files": []}
     title = _title(result, example)
     if status:
-        import textwrap
-        title += "\n" + textwrap.fill(status, 110)
-    fig.suptitle(title, fontsize=10, color="tab:red" if status else "black")
-    info["title"], info["diagnostics_ylabel"] = title, ylabel
-    stem = os.path.splitext(path)[0]
-    for fmt in formats:
-        fig.savefig(f"{stem}.{fmt}", dpi=300)
-    plt.close(fig)
+        title += "\n" + status
+    title = "\n".join(textwrap.fill(line, _TITLE_WIDTH) for line in title.split("\n"))
+    info["title"] = title
+    stem = os.path.splitext(str(path))[0]
+    pages = [("signals", panels + ([] if heat_apart else [("x", i) for i in range(n_x)]))]
+    if heat_apart:
+        pages.append(("heat maps", [("x", i) for i in range(n_x)]))
+    syms = _state_labels(example, result, n_x)
+    with plt.rc_context(_STYLE):
+        for page, (what, items) in enumerate(pages):
+            _page(plt, result, example, dinfo, syms, info, title, status, stem, formats,
+                  page, what, items)
     return info
+
+
+# one style for every figure: paper-sized text (7.0 in wide = a two-column page width)
+_STYLE = {"font.size": 8, "axes.labelsize": 8, "axes.titlesize": 8, "xtick.labelsize": 7,
+          "ytick.labelsize": 7, "legend.fontsize": 7, "mathtext.fontset": "cm",
+          "svg.fonttype": "none", "pdf.fonttype": 42}
+
+
+def _page(plt, result, example, dinfo, syms, info, title, status, stem, formats, page,
+      what, items):
+    t = result.time
+    """One page of the figure: ``items`` [(kind, payload)] from top to bottom."""
+    heights = [2.0 if kind == "x" else 1.5 for kind, _ in items]
+    fig, axes = plt.subplots(len(items), 1, figsize=(7.0, sum(heights) + 0.9),
+                             sharex=True, constrained_layout=True, squeeze=False,
+                             gridspec_kw={"height_ratios": heights})
+    axes = axes[:, 0]
+    for ax, (kind, payload) in zip(axes, items):
+        if kind == "x":
+            _heat_map(fig, ax, result, payload, syms[payload], example, info)
+        elif kind == "u":
+            _u_panel(ax, result, example, info)
+        elif kind == "w":
+            _w_panel(ax, result, example, info)
+        elif kind == "y":
+            _y_panel(ax, result, dinfo, *payload, info)
+        else:
+            _error_panel(ax, result, dinfo, payload, info)
+        ax.grid(True, which="major", lw=0.3, alpha=0.5)
+    axes[-1].set_xlabel("time $t$ (s)")
+    info.setdefault("pages", []).append([kind for kind, _ in items])
+    info.setdefault("labels", []).extend(
+        [a.get_ylabel() for a in fig.axes if a.get_ylabel()] + [axes[-1].get_xlabel()])
+    axes[-1].set_xlim(t[0], t[-1] if t[-1] > t[0] else t[0] + 1.0)
+    page_title = title if page == 0 else f"{title.splitlines()[0]}: {what}"
+    fig.suptitle(page_title, fontsize=9, color="tab:red" if status and page == 0
+                 else "black")
+    page_stem = stem if page == 0 else f"{stem}_{page + 1}"
+    import logging
+    quiet = logging.getLogger("fontTools")       # font subsetting notes for PDF (type 42)
+    level = quiet.level
+    quiet.setLevel(logging.ERROR)
+    try:
+        for fmt in formats:
+            kw = {"pil_kwargs": {"compress_level": 3}} if fmt == "png" else {}
+            fig.savefig(f"{page_stem}.{fmt}", dpi=300, **kw)
+            info["files"].append(f"{page_stem}.{fmt}")
+    finally:
+        quiet.setLevel(level)
+        plt.close(fig)
+
+
+def _u_panel(ax, result, example, info):
+    cols = result.columns()
+    names = [n for n in cols if n == "u" or n.startswith("u[")]
+    for k, name in enumerate(names):
+        label = "u" if name == "u" else f"u_{{{name[2:-1]}}}"
+        ax.plot(result.time, cols[name], lw=1.4, label=f"${label}$",
+                color="tab:red" if name == "u" else _COLORS[k % len(_COLORS)])
+    _symlog_if_decades(ax, [cols[n] for n in names], "u_scale", info)
+    ax.set_ylabel(f"input $u(t)${_unit(example, 'u')}")
+    info["u_ylim"] = tuple(float(v) for v in ax.get_ylim())
+    _legend(ax)
+
+
+def _w_panel(ax, result, example, info):
+    t = result.time
+    ref = w_reference(result)
+    for i in range(result.w.shape[1]):
+        _pair(ax, t, result.w[:, i], None if ref is None else ref[:, i],
+              _COLORS[i % len(_COLORS)], f"w_{{{i + 1}}}", f"w_{{r,{i + 1}}}")
+    _symlog_if_decades(ax, [result.w] + ([] if ref is None else [ref]), "w_scale", info)
+    ax.set_ylabel(f"ODE state $w(t)${_unit(example, 'w')}")
+    info["reference"] = ref is not None
+    if ref is not None:
+        err = np.linalg.norm(result.w - ref, axis=1)
+        ax.text(0.99, 0.04, f"$|w(T) - w_r(T)|$ = {err[-1]:.2e}", fontsize=7, ha="right",
+                va="bottom", transform=ax.transAxes,
+                bbox={"facecolor": "white", "alpha": 0.8, "edgecolor": "none"})
+    _legend(ax)
+
+
+def _y_panel(ax, result, dinfo, outputs, refs, info):
+    t = result.time
+    for k, name in enumerate(outputs):
+        ref = refs.get(name)
+        _pair(ax, t, result.diagnostics[name],
+              None if ref is None else result.diagnostics[ref], _COLORS[k % len(_COLORS)],
+              dinfo[name].label, None if ref is None else dinfo[ref].label)
+    units = {dinfo[n].unit for n in outputs}
+    unit = _unit_text(units.pop() if len(units) == 1 else "1")
+    ax.set_ylabel(("output" if len(outputs) == 1 else "outputs")
+                  + (" and reference" if refs else "") + unit)
+    info["outputs"] = {n: refs.get(n) for n in outputs}
+    if "reference" not in info:
+        info["reference"] = False
+    _legend(ax)
+
+
+def _error_panel(ax, result, dinfo, names, info):
+    t = result.time
+    cols = [(n, result.diagnostics[n], dinfo[n].label) for n in names
+            if not np.all(np.isnan(result.diagnostics[n]))]      # e.g. estimates not recorded
+    if cols:
+        _log_panel(ax, t, cols, info, "diagnostics_ylim")
+    units = {dinfo[n].unit for n in names}
+    unit = _unit_text(units.pop() if len(units) == 1 else "1")
+    kinds = {dinfo[n].kind for n in names}
+    what = "errors" if kinds == {"error"} else "estimation errors" if kinds == {"estimate"} \
+        else "errors and estimation errors"
+    common = {dinfo[n].description.split(" (")[0] for n in names}
+    if len(cols) == 1:
+        ylabel = f"$|{cols[0][2]}|$" if not cols[0][2].startswith("|") else f"${cols[0][2]}$"
+        ylabel += unit
+    elif len(common) == 1 and "" not in common:       # e.g. the invariants inv[i]
+        ylabel = f"|{common.pop()}|" + unit
+    else:
+        ylabel = what + unit
+    ax.set_ylabel(ylabel)
+    info["diagnostics_ylabel"] = ylabel
+    info["diagnostics"] = [n for n, _, _ in cols]
+    _legend(ax)
 
 
 def write_results(result, out_dir, plot=True, stopped=None, formats=FORMATS, status=None):

@@ -131,12 +131,18 @@ def test_unstable_loop_stops_at_its_bound_and_writes_the_rows(tmp_path, capsys):
 
 
 def test_log_limits_from_the_data():
+    """The limits contain every value (issue 21: the 1st-percentile rule and a 12-decade cap
+    cut data off, e.g. rd-dirichlet's |e_exact| below 1e-14); values under the machine
+    precision floor eps * max are drawn on the floor line, which bounds the axis."""
+    from sbcontrol.results import FLOOR_EPS, log_floor
     col1 = np.r_[0.0, np.logspace(-6, 0, 200)]        # an exact zero (inv[2](0)) and 1e-6..1
     lo, hi = log_limits([col1, np.full(10, 1e-3)])
-    assert (lo, hi) == (1e-6, 10.0)
+    assert (lo, hi) == (1e-6, 10.0) and log_floor([col1]) is None
     lo, hi = log_limits([np.r_[np.full(50, 1e-30), np.ones(200)]])
-    assert (lo, hi) == (1e-11, 10.0)                   # at most 12 decades
-    assert log_limits([np.r_[1e-30, np.ones(200)]]) == (1.0, 10.0)  # one outlier: ignored
+    assert (lo, hi) == (1e-16, 10.0) and lo <= FLOOR_EPS    # down to the floor, not below
+    assert log_floor([np.r_[1e-30, np.ones(200)]]) == FLOOR_EPS
+    lo, hi = log_limits([np.r_[3e-14, np.ones(20)]])   # a small value is kept in view
+    assert lo == 1e-14 and log_floor([np.r_[3e-14, np.ones(20)]]) is None
     assert log_limits([np.zeros(5)]) == (1e-3, 1.0)
 
 
@@ -157,7 +163,7 @@ def test_csl2024_figure_is_honest(tmp_path):
     assert "varpi" in info["diagnostics_ylabel"]
     pos = np.abs(res.diagnostics["varpi"])
     lo, hi = info["diagnostics_ylim"]
-    assert lo <= np.percentile(pos[pos > 0], 1) < 10 * lo and 1.2 * pos.max() <= hi < 12 * pos.max()
+    assert lo <= pos[pos > 0].min() < 10 * lo and 1.2 * pos.max() <= hi < 12 * pos.max()
 
 
 def test_automatica2023_figure_names_and_limits(tmp_path):
@@ -169,8 +175,9 @@ def test_automatica2023_figure_names_and_limits(tmp_path):
                                                        "x_{+,2}"]
     lo, hi = info["diagnostics_ylim"]
     pos = inv[inv > 0]
-    assert lo <= np.percentile(pos, 1) < 10 * lo and 1.2 * pos.max() <= hi < 12 * pos.max()
-    assert lo > 1e-12 and "invariant" in info["diagnostics_ylabel"]
+    floor = info["diagnostics_floor"] or 0.0
+    assert lo <= max(pos.min(), floor) < 10 * lo and 1.2 * pos.max() <= hi < 12 * pos.max()
+    assert info["diagnostics"] == ["inv[1]", "inv[2]"] and "invariant" in info["diagnostics_ylabel"]
     assert info["reference"] is False and "M = 30" in info["title"]
 
 

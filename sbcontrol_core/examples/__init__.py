@@ -22,8 +22,8 @@ import numpy as np
 
 from ..base import SbcontrolError
 
-__all__ = ["Parameter", "Port", "FmuRole", "Example", "register", "get_example", "example_names",
-           "resolve_parameters"]
+__all__ = ["Parameter", "Port", "FmuRole", "Diagnostic", "Example", "register", "get_example",
+           "example_names", "resolve_parameters"]
 
 
 @dataclass(frozen=True)
@@ -75,6 +75,30 @@ class Parameter:
             vals = vals.astype(int)
             return tuple(int(v) for v in vals) if self.size else int(vals[0])
         return tuple(float(v) for v in vals) if self.size else float(vals[0])
+
+
+@dataclass(frozen=True)
+class Diagnostic:
+    """What a diagnostic column of ``result.csv`` is, for the figures and ``sbcontrol show``.
+
+    ``label`` is math text without dollars (``r"\\varpi"``); ``kind``: ``"error"`` (drawn as
+    |value| on a log axis: tracking errors, invariants, the target-system residual),
+    ``"estimate"`` (an estimation error, log axis too) or ``"signal"`` (linear axis: an
+    output or a reference); ``reference_of`` names the column a reference signal belongs
+    to (``"w[1]"``, ``"y"``), drawn dashed in its colour on top of it.
+    """
+
+    name: str
+    label: str
+    unit: str = "1"
+    kind: str = "error"
+    reference_of: str = ""
+    description: str = ""
+
+    def __post_init__(self):
+        if self.kind not in ("error", "estimate", "signal"):
+            raise SbcontrolError(f"diagnostic {self.name}: kind must be error, estimate or "
+                                 f"signal, got {self.kind!r}")
 
 
 @dataclass(frozen=True)
@@ -171,6 +195,8 @@ class Example:
         (names in ``diagnostic_names``), computed from plant outputs only so that the
         in-process and the FMU closed loop report the same numbers.
     diagnostic_names : tuple of str
+    diagnostic_info : tuple of Diagnostic, optional
+        What each diagnostic column is (label, unit, kind) for the figures.
     t_end, dt : float
         Default final time and sample period (s).
     M : int
@@ -216,6 +242,7 @@ class Example:
     x0: Callable | None = None
     w_reference: Callable | None = None
     fmu_roles: tuple | None = None
+    diagnostic_info: tuple = ()
     module: str = ""
 
     def fmu_role(self, name: str):

@@ -14,7 +14,7 @@ from typing import Callable
 
 import numpy as np
 
-from . import Example, Parameter
+from . import Diagnostic, Example, Parameter
 
 # The numerics (scipy, numba) are imported by the builders when a loop is built, never
 # when an example is registered: `sbcontrol list`, `show` and input errors stay light.
@@ -131,6 +131,10 @@ def hyperbolic_example(name: str, description: str, system: Callable, kappa: Cal
                    make_plant=make_plant, make_controller=make_controller,
                    diagnostics=diagnostics,
                    diagnostic_names=tuple(f"inv[{i + 1}]" for i in range(n_minus)),
+                   diagnostic_info=tuple(
+                       Diagnostic(f"inv[{i}]", rf"x_{{-,{i}}}(0,t) - \kappa_{{{i}}}(t,w)",
+                                  kind="error", description="decoupling invariant (2.19)")
+                       for i in range(1, n_minus + 1)),
                    t_end=t_end, dt=dt, M=M, bundle_data=bundle_data, sample_note=note,
                    make_system=lambda p: system(), make_kappa=kappa_of,
                    x0=None)

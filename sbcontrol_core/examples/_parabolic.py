@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import Example, Parameter
+from . import Diagnostic, Example, Parameter
 
 # The numerics (scipy, numba) are imported by the builders when a loop is built, never
 # when an example is registered: `sbcontrol list`, `show` and input errors stay light.
@@ -70,9 +70,14 @@ def parabolic_example(name, description, f, make_kappa, boundary0, actuation="di
 
     kappas = {}
     n_w = len(w0)
-    names = ("varpi",)
+    info = (Diagnostic("varpi", r"\varpi", kind="error", description="y - kappa(t, w): the "
+                       "term disturbing the target ODE (22a)/(3.38a)"),)
     if make_w_ref is not None:
-        names += tuple(f"w_ref[{i + 1}]" for i in range(n_w)) + ("e_w",)
+        info += tuple(Diagnostic(f"w_ref[{i + 1}]", f"w_{{r,{i + 1}}}", kind="signal",
+                                 reference_of=f"w[{i + 1}]", description="planned ODE state")
+                      for i in range(n_w))
+        info += (Diagnostic("e_w", r"|w - w_r|", kind="error", description="tracking error"),)
+    names = tuple(d.name for d in info)
 
     def diagnostics(t, out, u, p):
         # varpi = y - kappa(t, w): the term disturbing the target ODE (22a)/(3.38a)
@@ -91,7 +96,7 @@ def parabolic_example(name, description, f, make_kappa, boundary0, actuation="di
     return Example(name=name, description=description, parameters=params,
                    make_plant=make_plant, make_controller=make_controller,
                    diagnostics=diagnostics, diagnostic_names=names, t_end=t_end, dt=dt,
-                   make_system=system, make_kappa=make_kappa, x0=x0)
+                   make_system=system, make_kappa=make_kappa, x0=x0, diagnostic_info=info)
 
 
 def inverse_profile(r, boundary0, xt):
@@ -112,14 +117,21 @@ def inverse_profile(r, boundary0, xt):
     return x0
 
 
+_TRACKING = (Diagnostic("y", "y", kind="signal", description="flat output"),
+             Diagnostic("y_ref", "y_r", kind="signal", reference_of="y",
+                        description="reference of the flat output"),
+             Diagnostic("e_y", "y - y_r", kind="error", description="tracking error"))
+
+
 def rd_example(name, description, boundary0, r, x0, reference=None, t_end=5.0, dt=1e-3,
-               N_plant=24, diagnostics=None, diagnostic_names=None):
+               N_plant=24, diagnostics=None, diagnostic_info=None):
     """Build an :class:`Example` of the pure reaction-diffusion loop (thesis 3.1, n_w = 0).
 
     Dirichlet actuation x(1, t) = u; y = x(0, t) (Neumann at z = 0) or ∂z x(0, t)
     (Dirichlet, Appendix A.1.2) is the flat output.  ``reference`` = (y_a, y_b, T, sigma,
     t0) of a Gevrey step of y (parameters of the example), or None for stabilisation
-    (u = ∫_0^1 k(1, ζ) x dζ).  Default diagnostics: y, y_ref and e_y = y - y_r (tracking).
+    (u = ∫_0^1 k(1, ζ) x dζ).  Default diagnostics: y, y_ref and e_y = y - y_r (tracking);
+    ``diagnostics`` with ``diagnostic_info`` (tuple of :class:`Diagnostic`) replace them.
     """
     params = [
         Parameter("r", r, "reaction coefficient of x_t = x_zz + r x", "1/s", "both",
@@ -192,5 +204,6 @@ def rd_example(name, description, boundary0, r, x0, reference=None, t_end=5.0, d
     return Example(name=name, description=description, parameters=tuple(params),
                    make_plant=make_plant, make_controller=make_controller,
                    diagnostics=diagnostics or tracking,
-                   diagnostic_names=diagnostic_names or ("y", "y_ref", "e_y"),
+                   diagnostic_names=tuple(d.name for d in diagnostic_info or _TRACKING),
+                   diagnostic_info=tuple(diagnostic_info or _TRACKING),
                    t_end=t_end, dt=dt, make_system=system, make_kappa=make_kappa, x0=x0)

@@ -30,7 +30,7 @@ import os
 
 import numpy as np
 
-from . import Example, FmuRole, Parameter, Port, register, resolve_parameters
+from . import Diagnostic, Example, FmuRole, Parameter, Port, register, resolve_parameters
 from . import automatica2023 as base
 from ._hyperbolic import W0_MAX, X0_MAX, kernel_path
 
@@ -311,6 +311,16 @@ EXAMPLE = register(Example(
     make_controller=make_controller,
     diagnostics=diagnostics,
     diagnostic_names=("y[1]", "y[2]", "r[1]", "r[2]", "e_y", "e_wo", "e_x"),
+    diagnostic_info=(
+        Diagnostic("y[1]", "y_1", kind="signal", description="controlled output x_-(0)"),
+        Diagnostic("y[2]", "y_2", kind="signal", description="controlled output x_-(0)"),
+        Diagnostic("r[1]", "r_1", kind="signal", reference_of="y[1]", description="reference"),
+        Diagnostic("r[2]", "r_2", kind="signal", reference_of="y[2]", description="reference"),
+        Diagnostic("e_y", r"\max_i |y_i - r_i|", kind="error", description="tracking error"),
+        Diagnostic("e_wo", r"\|w_o - \hat w_o\|", kind="estimate",
+                   description="ODE observer error (43)"),
+        Diagnostic("e_x", r"\max_j |x - \hat x|", kind="estimate",
+                   description="PDE observer error (32) at the samples")),
     t_end=6.0,
     dt=2e-3,
     M=400,

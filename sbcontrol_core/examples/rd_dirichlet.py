@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import register
+from . import Diagnostic, register
 from ._parabolic import inverse_profile, rd_example
 
 __all__ = ["R", "x0", "exact_solution", "EXAMPLE", "TRACKING"]
@@ -61,7 +61,10 @@ def _exact_error(t, out, u, p):
 EXAMPLE = register(rd_example(
     "rd-dirichlet", "peers' problem: x_t = x_zz + 20x, x(0)=0, x(1)=u=int k(1,.)x, "
     "x0 = T^-1[sin(pi z)], exact solution e^(-pi^2 t) x0", "dirichlet", R, x0,
-    diagnostics=_exact_error, diagnostic_names=("e_exact", "y")))
+    diagnostics=_exact_error, diagnostic_info=(
+        Diagnostic("e_exact", r"\|x - x_\mathrm{exact}\|_\infty / \|x_0\|_\infty",
+                   kind="error", description="error to the exact closed-loop solution"),
+        Diagnostic("y", "y", kind="signal", description="flat output"))))
 
 TRACKING = register(rd_example(
     "rd-dirichlet-tracking", "rd-dirichlet with d/dz x(0,t) tracking a Gevrey step 0 -> 1 "
