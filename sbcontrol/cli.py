@@ -360,9 +360,9 @@ def _show(example):
              f"{example.M} (controller samples at z = j/M)"]
     info = getattr(example, "diagnostic_info", ()) or ()
     if info:
-        lines.append("extra result columns: " + ", ".join(
+        lines.append("extra result columns (kind, unit): " + "; ".join(
             f"{d.name} ({d.kind}{', ' + d.unit if d.unit not in ('', '1') else ''})"
-            for d in info))
+            + (f" {d.description}" if d.description else "") for d in info))
     else:
         lines.append(f"extra result columns: {', '.join(example.diagnostic_names)}")
     lines.append("parameters (sbcontrol run --set NAME=VALUE; FMU parameters of the FMU that "
@@ -607,6 +607,9 @@ def main(argv=None):
     except KeyboardInterrupt:                   # outside a run (e.g. loading an example)
         print("sbcontrol: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except BrokenPipeError:                     # `sbcontrol show X | head`: not an error
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_OK
     finally:
         if entry_point:
             # the process ends now: its objects need no last garbage collection, which

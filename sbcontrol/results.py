@@ -360,8 +360,7 @@ def _log_panel(ax, t, cols, info, key):
         a = np.abs(col)
         if floor is not None:
             a = np.where(a < floor, floor, a)            # rounding noise: on the floor line
-        ax.semilogy(t, np.where(a > 0, a, np.nan), label=f"$|{label}|$" if not
-                    label.startswith("|") else f"${label}$", lw=1.2)
+        ax.semilogy(t, np.where(a > 0, a, np.nan), label=_magnitude(label), lw=1.2)
     lim = log_limits([c for _, c, _ in cols])
     ax.set_ylim(*lim)
     if floor is not None:
@@ -370,6 +369,11 @@ def _log_panel(ax, t, cols, info, key):
                 va="bottom", ha="left", transform=ax.get_yaxis_transform())
     info[key] = lim
     info[key.replace("ylim", "floor")] = floor
+
+
+def _magnitude(label):
+    """$|label|$, or $label$ when it is a magnitude or norm already (|..|, \\|..\\|)."""
+    return f"${label}$" if "|" in label else f"$|{label}|$"
 
 
 def _panels(result, example, dinfo):
@@ -541,8 +545,7 @@ def _error_panel(ax, result, dinfo, names, info):
         else "errors and estimation errors"
     common = {dinfo[n].description.split(" (")[0] for n in names}
     if len(cols) == 1:
-        ylabel = f"$|{cols[0][2]}|$" if not cols[0][2].startswith("|") else f"${cols[0][2]}$"
-        ylabel += unit
+        ylabel = _magnitude(cols[0][2]) + unit
     elif len(common) == 1 and "" not in common:       # e.g. the invariants inv[i]
         ylabel = f"|{common.pop()}|" + unit
     else:

@@ -15,6 +15,7 @@ of :mod:`sbcontrol.cosim` does the same through fmpy.
 """
 from __future__ import annotations
 
+import math
 import time as _time
 from dataclasses import dataclass, field
 
@@ -153,27 +154,29 @@ class Recorder:
             self._bar.update(1)
 
     def _check_bound(self, k, u, out, diag):
-        """Raise :class:`ClosedLoopDiverged` when row k is not finite or beyond the bound."""
+        """Raise :class:`ClosedLoopDiverged` when row k is not finite or beyond the bound.
+
+        Plain floats (the state is a few numbers): this runs at every sample."""
         t = self.times[k]
-        w = np.asarray(out["w"], dtype=float).reshape(-1)
-        x_inf = float(out["x_inf"])
-        for name, v in (("w", w), ("x_inf", x_inf)):    # a bad u: the plant says so
-            if not np.all(np.isfinite(v)):
+        w = np.asarray(out["w"], dtype=float).ravel().tolist()
+        x_inf = abs(float(out["x_inf"]))
+        ref = None
+        if w and f"w_ref[{len(w)}]" in diag:
+            ref = [float(diag[f"w_ref[{i + 1}]"]) for i in range(len(w))]
+        elif self._w_ref is not None:
+            ref = np.asarray(self._w_ref(float(t)), dtype=float).ravel().tolist()
+        e = math.sqrt(sum((a - b) ** 2 for a, b in zip(w, ref)) if ref is not None
+                      else sum(a * a for a in w))
+        for name, v in (("w", e), ("x_inf", x_inf)):      # a bad u: the plant says so
+            if not math.isfinite(v):
                 raise ClosedLoopDiverged(f"closed loop unstable: {name} is not finite at "
                                          f"t = {t:g} s", self, None)
-        ref = None
-        if w.size and all(f"w_ref[{i + 1}]" in diag for i in range(w.size)):
-            ref = np.array([diag[f"w_ref[{i + 1}]"] for i in range(w.size)], dtype=float)
-        elif self._w_ref is not None:
-            ref = np.asarray(self._w_ref(float(t)), dtype=float).reshape(-1)
-        e = float(np.linalg.norm(w - ref)) if ref is not None else float(np.linalg.norm(w))
-        size = max(e, abs(x_inf))
+        size = max(e, x_inf)
         if self._size0 is None:
             self._size0 = size
             return
-        bound = PEAK_LIMIT * max(self._size0, GROWTH_FLOOR)
-        if size > bound:
-            name = ("|w - w_r|" if ref is not None else "|w|") if e >= abs(x_inf) else "x_inf"
+        if size > PEAK_LIMIT * max(self._size0, GROWTH_FLOOR):
+            name = ("|w - w_r|" if ref is not None else "|w|") if e >= x_inf else "x_inf"
             raise ClosedLoopDiverged(
                 f"closed loop unstable: {name} = {size:.3g} at t = {t:g} s is more than "
                 f"{PEAK_LIMIT:g}x the initial max(|w{' - w_r' if ref is not None else ''}|, "

@@ -13,7 +13,7 @@ from fmu_support import REAL, built, fmu_dir, has_example, tmpdir
 pytestmark = pytest.mark.skipif(not has_example(REAL), reason="csl2024 not written yet")
 
 ROOT = Path(__file__).resolve().parents[1]
-README = ROOT / "README.md"
+README = ROOT / "docs" / "fmus.md"       # the fmpy master lives there (issue 21)
 
 
 def _build_fmu_main():

@@ -9,7 +9,21 @@ import pytest
 from sbcontrol.cli import main
 from sbcontrol.results import read_csv
 
-README = Path(__file__).resolve().parents[1] / "README.md"
+ROOT = Path(__file__).resolve().parents[1]
+
+
+class _Docs:
+    """README.md and docs/*.md as one text: the README links to docs/ for the examples'
+    details and the results format (issue 21), whose snippets and claims are checked here."""
+
+    @staticmethod
+    def read_text():
+        files = [ROOT / "README.md"] + [ROOT / "docs" / f"{name}.md" for name in
+                                        ("results", "examples", "fmus", "native")]
+        return "\n".join(f.read_text() for f in files)
+
+
+README = _Docs()
 
 
 @pytest.mark.parametrize("name,n_w", [("csl2024", 2), ("thesis-neumann", 2)])
