@@ -288,12 +288,14 @@ def _legend(ax):
 
 
 def _symlog_if_decades(ax, columns, info_key, info):
-    """Symmetric-log y axis when a signal spans more than 3 decades (a spike next to
-    small values); linear otherwise.  Records the choice in ``info``."""
+    """Symmetric-log y axis when a signal's largest value exceeds 1000 times its 90th
+    percentile (a spike, e.g. a diverging u, that would flatten the rest); linear
+    otherwise (also for a decay to zero).  Records the choice in ``info``."""
     vals = np.abs(np.concatenate([np.asarray(c, dtype=float).ravel() for c in columns]))
-    vals = vals[np.isfinite(vals) & (vals > 0)]
-    if vals.size and vals.max() > 1e3 * np.median(vals):
-        ax.set_yscale("symlog", linthresh=float(np.median(vals)), linscale=0.5)
+    vals = vals[np.isfinite(vals)]
+    typical = float(np.percentile(vals, 90)) if vals.size else 0.0   # a spike is above it
+    if typical > 0 and vals.max() > 1e3 * typical:
+        ax.set_yscale("symlog", linthresh=typical, linscale=0.5)
         info[info_key] = "symlog"
     else:
         info[info_key] = "linear"
@@ -485,6 +487,36 @@ def _page(plt, result, example, dinfo, syms, info, title, status, stem, formats,
         plt.close(fig)
 
 
+def _inset_if_short(ax, t, columns, key, info):
+    """An inset with the first part of the window when the signals settle early (their
+    deviation from the final value stays below 1 % of its largest after 20 % of the
+    window, e.g. rd-dirichlet's e^{-pi^2 t}): the dynamics otherwise fill a sliver."""
+    dev = np.concatenate([np.abs(np.asarray(c, dtype=float).reshape(len(t), -1)
+                                 - np.asarray(c, dtype=float).reshape(len(t), -1)[-1])
+                          for c in columns], axis=1).max(axis=1)
+    if t.size < 20 or not np.all(np.isfinite(dev)) or dev.max() <= 0:
+        return
+    k = int(np.nonzero(dev > 0.01 * dev.max())[0][-1])
+    span = t[-1] - t[0]
+    if t[k] - t[0] > 0.2 * span:
+        return
+    t_end = t[0] + max(1.5 * (t[k] - t[0]), 0.02 * span)
+    ins = ax.inset_axes([0.5, 0.35, 0.47, 0.55])
+    for line in ax.get_lines():
+        ins.plot(line.get_xdata(), line.get_ydata(), color=line.get_color(),
+                 ls=line.get_linestyle(), lw=line.get_linewidth() * 0.8)
+    ins.set_xlim(t[0], t_end)
+    window = t <= t_end
+    vals = np.concatenate([np.asarray(c, dtype=float).reshape(len(t), -1)[window].ravel()
+                           for c in columns])
+    pad = 0.05 * (vals.max() - vals.min() or 1.0)
+    ins.set_ylim(vals.min() - pad, vals.max() + pad)
+    ins.tick_params(labelsize=6)
+    ins.set_xlabel("$t$ (s)", fontsize=6, labelpad=1)
+    ins.grid(True, lw=0.3, alpha=0.5)
+    info[key] = (float(t[0]), float(t_end))
+
+
 def _u_panel(ax, result, example, info):
     cols = result.columns()
     names = [n for n in cols if n == "u" or n.startswith("u[")]
@@ -493,6 +525,8 @@ def _u_panel(ax, result, example, info):
         ax.plot(result.time, cols[name], lw=1.4, label=f"${label}$",
                 color="tab:red" if name == "u" else _COLORS[k % len(_COLORS)])
     _symlog_if_decades(ax, [cols[n] for n in names], "u_scale", info)
+    if info["u_scale"] == "linear":
+        _inset_if_short(ax, result.time, [cols[n] for n in names], "u_inset", info)
     ax.set_ylabel(f"input $u(t)${_unit(example, 'u')}")
     info["u_ylim"] = tuple(float(v) for v in ax.get_ylim())
     _legend(ax)
@@ -505,6 +539,8 @@ def _w_panel(ax, result, example, info):
         _pair(ax, t, result.w[:, i], None if ref is None else ref[:, i],
               _COLORS[i % len(_COLORS)], f"w_{{{i + 1}}}", f"w_{{r,{i + 1}}}")
     _symlog_if_decades(ax, [result.w] + ([] if ref is None else [ref]), "w_scale", info)
+    if info["w_scale"] == "linear":
+        _inset_if_short(ax, t, [result.w], "w_inset", info)
     ax.set_ylabel(f"ODE state $w(t)${_unit(example, 'w')}")
     info["reference"] = ref is not None
     if ref is not None:
@@ -524,8 +560,10 @@ def _y_panel(ax, result, dinfo, outputs, refs, info):
               dinfo[name].label, None if ref is None else dinfo[ref].label)
     units = {dinfo[n].unit for n in outputs}
     unit = _unit_text(units.pop() if len(units) == 1 else "1")
-    ax.set_ylabel(("output" if len(outputs) == 1 else "outputs")
-                  + (" and reference" if refs else "") + unit)
+    symbols = ", ".join(f"${dinfo[n].label}$" for n in outputs)
+    ax.set_ylabel(("output " if len(outputs) == 1 else "outputs ") + symbols
+                  + (",\nreference" if any(n in refs for n in outputs) else "") + unit)
+    _inset_if_short(ax, t, [result.diagnostics[n] for n in outputs], "y_inset", info)
     info["outputs"] = {n: refs.get(n) for n in outputs}
     if "reference" not in info:
         info["reference"] = False

@@ -101,5 +101,19 @@ def test_cli_format_option(tmp_path, capsys):
                                                           "closed_loop.svg"}
     assert main(argv + ["--format", "pdf"]) == 0
     assert {p.name for p in out.glob("closed_loop.*")} == {"closed_loop.pdf"}
-    assert main(argv + ["--format", "gif"]) == 2
+    with pytest.raises(SystemExit) as exc:
+        main(argv + ["--format", "gif"])
+    assert exc.value.code == 2
     assert "give a comma-separated subset of png,pdf,svg" in capsys.readouterr().err
+
+
+def test_early_dynamics_get_an_inset(tmp_path):
+    """rd-dirichlet's case: u = e^{-pi^2 t} x ... settles in the first 10 % of the window."""
+    t = np.linspace(0.0, 4.0, 1001)                 # the time grid of _synthetic
+    fast = plot_closed_loop(_synthetic(n=1001, u=np.exp(-np.pi ** 2 * t)), tmp_path / "f.png")
+    assert fast["u_scale"] == "linear"              # a decay to 1e-17 is no spike
+    t0, t1 = fast["u_inset"]
+    settle = t[np.nonzero(np.exp(-np.pi ** 2 * t) > 0.01)[0][-1]]
+    assert t0 == 0.0 and settle < t1 < 0.25 * 4.0
+    slow = plot_closed_loop(_synthetic(n=1001, u=np.cos(t)), tmp_path / "g.png")
+    assert "u_inset" not in slow
