@@ -96,6 +96,8 @@ def sigint(extra, label):
     proc.send_signal(signal.SIGINT)
     t0 = time.perf_counter()
     line = proc.stderr.readline()
+    while line and "interrupted" not in line:    # e.g. "building the FMUs" before the run
+        line = proc.stderr.readline()
     t_line = time.perf_counter() - t0
     proc.wait()
     t_exit = time.perf_counter() - t0
