@@ -65,30 +65,14 @@ def startup():
         print(f"   {label:70s} {cpu:6.2f} s  ({cpu / base:4.1f}x python -c pass)")
 
 
-SCRIPT = """
-import sys
-import sbcontrol.cli as cli
-def progress(total, label):
-    class Bar:
-        n = 0
-        def update(self, n):
-            Bar.n += n
-            if Bar.n == 500:
-                print("RUNNING", flush=True)
-        def close(self):
-            pass
-    return Bar()
-cli.progress_bar = progress
-sys.argv = ["sbcontrol"] + sys.argv[1:]
-sys.exit(cli.main())
-"""
+PROBE = str(ROOT / "tests" / "interrupt_probe.py")    # prints RUNNING once the loop runs
 
 
 def sigint(extra, label):
     out = tempfile.mkdtemp()
-    proc = subprocess.Popen([PY, "-c", SCRIPT, "run", "csl2024", "--t-end", "500", "--out",
-                             out, *extra], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
+    proc = subprocess.Popen([PY, PROBE, "run", "csl2024", "--t-end", "500", "--out", out,
+                             *extra], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, env=dict(os.environ, SBCONTROL_PROBE_SAMPLES="500"))
     if proc.stdout.readline() != "RUNNING\n":
         print(f"   {label}: did not start: {proc.stderr.read()[-300:]}")
         return

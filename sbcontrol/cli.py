@@ -509,8 +509,7 @@ def _run_locked(args, example, params, values, M, t_end, dt, tmp, fmus, main_thr
     stopped = status = None
     settings = {"t_end": float(t_end), "dt": float(dt), "M": int(M), "params": values,
                 "mode": "fmu" if args.fmu else "in-process"}
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
+    with warnings.catch_warnings(record=True) as caught:   # the filters as they are
         import numpy as np
         try:
             with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
@@ -543,6 +542,10 @@ def _run_locked(args, example, params, values, M, t_end, dt, tmp, fmus, main_thr
                 status, stopped = "diverged", str(exc)
             else:
                 stopped = str(exc)
+        except Exception:
+            if not flag.requested:               # e.g. Ctrl-C while an FMU instantiates
+                raise
+            result, status = None, "interrupted"
         if main_thread:                          # writing the results is not interrupted
             signal.signal(signal.SIGINT, signal.SIG_IGN)
     _report_warnings(caught)

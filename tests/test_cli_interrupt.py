@@ -6,6 +6,7 @@ import json
 import signal
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,30 +16,12 @@ from sbcontrol.cli import OUTPUTS, main
 from sbcontrol.results import read_csv
 
 # the command line with a progress bar that says when the loop runs (sample 200)
-SCRIPT = """
-import sys
-import sbcontrol.cli as cli
-
-def progress(total, label):
-    class Bar:
-        n = 0
-        def update(self, n):
-            Bar.n += n
-            if Bar.n == 200:
-                print("RUNNING", flush=True)
-        def close(self):
-            pass
-    return Bar()
-
-cli.progress_bar = progress
-sys.argv = ["sbcontrol"] + sys.argv[1:]
-sys.exit(cli.main())
-"""
+PROBE = str(Path(__file__).resolve().parent / "interrupt_probe.py")
 
 
 def _interrupted_run(out, extra=()):
     argv = ["run", REAL, "--t-end", "200", "--out", str(out), *extra]
-    proc = subprocess.Popen([sys.executable, "-c", SCRIPT, *argv], stdout=subprocess.PIPE,
+    proc = subprocess.Popen([sys.executable, PROBE, *argv], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
     try:
         line = proc.stdout.readline()

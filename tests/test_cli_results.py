@@ -120,6 +120,7 @@ def test_unstable_loop_stops_at_its_bound_and_writes_the_rows(tmp_path, capsys):
     t_stop = cols["time"][-1]
     assert f"closed loop unstable: x_inf = {cols['x_inf'][-1]:.3g} at t = {t_stop:g} s" in err
     assert "n_series" not in err and 1.0 < t_stop < 2.11
+    assert "Warning" not in err and len(err.strip().splitlines()) == 1     # no raw numpy
     size0 = max(np.hypot(cols["w[1]"][0], cols["w[2]"][0]), cols["x_inf"][0])
     assert cols["x_inf"][-1] > 100 * size0 and np.all(cols["x_inf"][:-1] <= 100 * size0)
     good = run_closed_loop(get_example("csl2024"), t_end=1.0, params={"k0": -6.0}).columns()
