@@ -11,7 +11,7 @@
    time and peak memory of the heat-map page (the figure with the full x minus the same
    figure with x on 3 points), next to one pcolormesh per component as drawn before.
 
-    python benchmarks/bench_cli.py [--skip-sigint] [--skip-figure]
+    python benchmarks/bench_cli.py [--skip-startup] [--skip-sigint] [--skip-figure]
 """
 from __future__ import annotations
 
@@ -110,6 +110,8 @@ res = ClosedLoopResult(example="automatica2023-regulation", time=t,
                        w=np.column_stack([np.exp(-t)] * 3), x_inf=np.abs(np.cos(3 * t)),
                        diagnostics=diag, x=x)
 plt.figure(); plt.close("all")                   # matplotlib loaded before the baseline
+from sbcontrol_core.examples import get_example
+get_example(res.example).make_system({})         # built by the run already (its labels)
 rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 c0 = time.process_time()
 if mode == "pcolormesh":                         # the heat maps as drawn before issue 21
@@ -145,10 +147,12 @@ def figure():
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--skip-startup", action="store_true")
     ap.add_argument("--skip-sigint", action="store_true")
     ap.add_argument("--skip-figure", action="store_true")
     a = ap.parse_args()
-    startup()
+    if not a.skip_startup:
+        startup()
     if not a.skip_sigint:
         print("2. Ctrl-C during a csl2024 run:")
         sigint([], "in-process")
