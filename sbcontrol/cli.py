@@ -312,13 +312,15 @@ def _prepare_out(path):
 
 
 def _publish(tmp, out):
-    """Move this run's files from ``tmp`` into ``out`` and remove an older run's others."""
-    for name in OUTPUTS:
-        src, dst = Path(tmp) / name, Path(out) / name
-        if src.exists():
-            os.replace(src, dst)
-        elif dst.is_file():
-            dst.unlink()
+    """Move every file this run wrote in ``tmp`` into ``out`` (also figures an example
+    writes of its own) and remove an older run's :data:`OUTPUTS` that this run did not
+    write."""
+    written = {p.name for p in Path(tmp).iterdir() if p.is_file()}
+    for name in written:
+        os.replace(Path(tmp) / name, Path(out) / name)
+    for name in set(OUTPUTS) - written:
+        if (Path(out) / name).is_file():
+            (Path(out) / name).unlink()
     shutil.rmtree(tmp, ignore_errors=True)
 
 
