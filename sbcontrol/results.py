@@ -440,7 +440,7 @@ def plot_closed_loop(result, path, status=None, formats=("png",)):
 # one style for every figure: paper-sized text (7.0 in wide = a two-column page width)
 _STYLE = {"font.size": 8, "axes.labelsize": 8, "axes.titlesize": 8, "xtick.labelsize": 7,
           "ytick.labelsize": 7, "legend.fontsize": 7, "mathtext.fontset": "cm",
-          "svg.fonttype": "none", "pdf.fonttype": 42}
+          "pdf.fonttype": 42}          # SVG: glyphs as paths (no font needed to view)
 
 
 def _page(plt, result, example, dinfo, syms, info, title, status, stem, formats, page,
