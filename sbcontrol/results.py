@@ -482,6 +482,7 @@ def _page(plt, result, example, dinfo, syms, info, title, status, stem, formats,
             kw = {"pil_kwargs": {"compress_level": 3}} if fmt == "png" else {}
             fig.savefig(f"{page_stem}.{fmt}", dpi=300, **kw)
             info["files"].append(f"{page_stem}.{fmt}")
+            fig.set_layout_engine("none")       # laid out once: the other formats reuse it
     finally:
         quiet.setLevel(level)
         plt.close(fig)
