@@ -125,11 +125,16 @@ def test_anti_aliasing():
 def test_sample_aliasing_small_M():
     """FMU split with few samples (M = 30, plant grid ~190 nodes per component): point
     samples alias and the loop diverges; the aperture sensor (sensor_average=1) is fine."""
+    from sbcontrol_core.loop import ClosedLoopDiverged
     good = _run(3.0, 2e-3, 30, sensor_average=1)
-    bad = _run(3.0, 2e-3, 30, sensor_average=0)
+    # the diverging loop stops at the first sample beyond 100x its initial size (issue
+    # 21; it used to run on to t = 3 s, x_inf = 1.8e3)
+    with pytest.raises(ClosedLoopDiverged, match="closed loop unstable: x_inf") as info:
+        _run(3.0, 2e-3, 30, sensor_average=0)
+    bad = info.value.result
     assert abs(np.linalg.norm(good.w[-1]) - 3.3e-4) < 2e-5 and good.x_inf[-1] < 2e-3
     assert np.median(_inv(good)[good.time >= 1.3]) < 2e-5
-    assert bad.x_inf[-1] > 100.0, bad.x_inf[-1]
+    assert bad.x_inf[-1] > 100 * bad.x_inf[0] and bad.time[-1] < 3.0, bad.x_inf[-1]
 
 
 def test_cascaded_variant_slower():

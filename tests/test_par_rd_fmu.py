@@ -80,7 +80,11 @@ def test_fmi2_input_polynomial_through_fmu_derivatives_equals_in_process():
     a, b = ref.columns(), res.columns()
     assert max(float(np.max(np.abs(a[k] - b[k]))) for k in a) <= 1e-12
     assert np.max(res.diagnostics["e_exact"]) < 1e-6
-    zoh = run_fmu_closed_loop(ex, t_end=1.0, dt=0.01, M=30, fmu_dir=fmu_dir(name, 30))
+    # the zero-order hold diverges at dt = 10 ms: the loop stops at its bound (issue 21)
+    from sbcontrol_core.loop import ClosedLoopDiverged
+    with pytest.raises(ClosedLoopDiverged, match="closed loop unstable") as info:
+        run_fmu_closed_loop(ex, t_end=1.0, dt=0.01, M=30, fmu_dir=fmu_dir(name, 30))
+    zoh = info.value.result
     assert np.max(zoh.diagnostics["e_exact"]) > 1e-3          # what the derivatives remove
 
 
