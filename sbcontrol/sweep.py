@@ -221,13 +221,13 @@ def _simulate(task):
     import numpy as np
 
     from sbcontrol_core.examples import get_example
-    from sbcontrol_core.loop import ClosedLoopAborted
+    from sbcontrol_core.loop import ClosedLoopAborted, ClosedLoopDiverged
 
     from .results import summary, write_results
     example = get_example(task["example"], module=task.get("module") or None)
     kw = dict(t_end=task["t_end"], dt=task["dt"], M=task["M"], params=task["params"],
               plant_params=task["plant_params"])
-    stopped = None
+    stopped, diverged = None, False
     try:
         if task["fmu"]:
             from .cosim import run_fmu_closed_loop
@@ -237,6 +237,7 @@ def _simulate(task):
             result = run_closed_loop(example, **kw)
     except ClosedLoopAborted as exc:
         result, stopped = exc.result, str(exc)
+        diverged = isinstance(exc, ClosedLoopDiverged)      # stopped at the loop's bound
         if result.time.size == 0:
             return {"status": "error", "reason": _one_line(stopped)}
     if task.get("keep_dir"):
@@ -244,7 +245,9 @@ def _simulate(task):
     else:
         info = summary(result, stopped)
     status, reason = info["status"], info["status_message"]
-    if status == "stopped":           # stopped mid-run: diverged if its rows say so
+    if diverged:
+        status, reason = "diverged", stopped
+    elif status == "stopped":           # stopped mid-run: diverged if its rows say so
         from .results import assess, w_reference
         grown, _ = assess(result, w_reference(result))
         status, reason = ("diverged" if grown == "diverged" else "error"), stopped
@@ -612,7 +615,7 @@ def _build_fmus(example, tasks, fmu_dir):
     folders = {}
     for task in tasks:
         if task["M"] not in folders:
-            folders[task["M"]], _ = _fmu_dir(example, task["M"], fmu_dir)
+            folders[task["M"]], _ = _fmu_dir(example, task["M"], fmu_dir, False)
             ensure_fmus(example, task["M"], folders[task["M"]])
         task["fmu_dir"] = str(folders[task["M"]])
 

@@ -15,6 +15,7 @@ of :mod:`sbcontrol.cosim` does the same through fmpy.
 """
 from __future__ import annotations
 
+import math
 import time as _time
 from dataclasses import dataclass, field
 
@@ -24,8 +25,17 @@ from .base import PlantOutputs, SbcontrolError, check_positive
 from .examples import plant_parameters, resolve_parameters
 from .sampling import Sampling
 
-__all__ = ["ClosedLoopResult", "ClosedLoopAborted", "Recorder", "CoreIO", "run_master",
-           "run_closed_loop", "sample_count", "with_hold_span"]
+__all__ = ["ClosedLoopResult", "ClosedLoopAborted", "ClosedLoopDiverged", "Recorder", "CoreIO",
+           "run_master", "run_closed_loop", "sample_count", "with_hold_span", "PEAK_LIMIT",
+           "GROWTH_FLOOR"]
+
+# The loop stops as unstable at the first sample where its state size max(|w - w_r|, x_inf)
+# exceeds PEAK_LIMIT times its value at t = 0 (at least GROWTH_FLOOR: rounding noise on a
+# zero initial state is no divergence), or where w or x_inf is not finite.  The stable
+# examples peak at <= 11.4x (parabolic-linear-neumann); csl2024 with k0 = -6 passes 100x
+# at t = 1.2 s (u ~ 1e27 by t = 5 s without the stop).
+PEAK_LIMIT = 100.0
+GROWTH_FLOOR = 1e-9
 
 
 @dataclass
@@ -100,6 +110,11 @@ class ClosedLoopAborted(SbcontrolError):
         return self.recorder.result(self.settings)
 
 
+class ClosedLoopDiverged(ClosedLoopAborted):
+    """The closed loop left its bound (see :data:`PEAK_LIMIT`): stopped at that sample,
+    which is the last recorded row; the message names the signal and the time."""
+
+
 class Recorder:
     """Collects the rows of the master algorithm (shared by the in-process and FMU loops).
 
@@ -113,6 +128,9 @@ class Recorder:
         self.u, self.w, self.x_inf, self.x = [], [], [], []
         self.diag = {name: [] for name in example.diagnostic_names}
         self.controller_time = 0.0
+        make_ref = getattr(example, "w_reference", None)
+        self._w_ref = make_ref(values) if make_ref is not None else None
+        self._size0 = None
         # progress: factory (total, label) -> object with update(n) and close(), e.g. tqdm
         self._bar = progress(K + 1, label or example.name) if progress else None
         self._wall0 = _time.perf_counter()
@@ -135,8 +153,38 @@ class Recorder:
                 raise SbcontrolError(f"diagnostics of {self.example.name!r} returned {name!r}, "
                                      f"not one of its diagnostic_names")
             self.diag[name].append(value)
+        self._check_bound(k, u, out, diag)
         if self._bar is not None:
             self._bar.update(1)
+
+    def _check_bound(self, k, u, out, diag):
+        """Raise :class:`ClosedLoopDiverged` when row k is not finite or beyond the bound.
+
+        Plain floats (the state is a few numbers): this runs at every sample."""
+        t = self.times[k]
+        w = np.asarray(out["w"], dtype=float).ravel().tolist()
+        x_inf = abs(float(out["x_inf"]))
+        ref = None
+        if w and f"w_ref[{len(w)}]" in diag:
+            ref = [float(diag[f"w_ref[{i + 1}]"]) for i in range(len(w))]
+        elif self._w_ref is not None:
+            ref = np.asarray(self._w_ref(float(t)), dtype=float).ravel().tolist()
+        e = math.sqrt(sum((a - b) ** 2 for a, b in zip(w, ref)) if ref is not None
+                      else sum(a * a for a in w))
+        for name, v in (("w", e), ("x_inf", x_inf)):      # a bad u: the plant says so
+            if not math.isfinite(v):
+                raise ClosedLoopDiverged(f"closed loop unstable: {name} is not finite at "
+                                         f"t = {t:g} s", self, None)
+        size = max(e, x_inf)
+        if self._size0 is None:
+            self._size0 = size
+            return
+        if size > PEAK_LIMIT * max(self._size0, GROWTH_FLOOR):
+            name = ("|w - w_r|" if ref is not None else "|w|") if e >= x_inf else "x_inf"
+            raise ClosedLoopDiverged(
+                f"closed loop unstable: {name} = {size:.3g} at t = {t:g} s is more than "
+                f"{PEAK_LIMIT:g}x the initial max(|w{' - w_r' if ref is not None else ''}|, "
+                f"x_inf) = {self._size0:.3g} (stopped there)", self, None)
 
     def result(self, settings):
         """The :class:`ClosedLoopResult` of the rows recorded so far (closes the bar)."""
@@ -144,19 +192,21 @@ class Recorder:
         if self._bar is not None:
             self._bar.close()
             self._bar = None
-        n = len(self.u)
         # a column the example leaves out for this configuration (e.g. the observer errors
         # e_wo, e_x under state feedback) is no column of the result: never a NaN column
-        diag = {k: np.array(v, dtype=float) for k, v in self.diag.items() if len(v)}
-        short = [k for k, v in diag.items() if v.size != n]
+        diag = {k: v for k, v in self.diag.items() if len(v)}
+        # a Ctrl-C may land between the appends of one row: keep the complete rows
+        rows = min(len(self.u), len(self.w), len(self.x_inf), len(self.x))
+        short = [k for k, v in diag.items() if len(v) < rows - 1]
         if short:
             raise SbcontrolError(f"diagnostic columns {short} of {self.example.name!r} are "
                                  f"missing in some rows")
+        n = min([rows] + [len(v) for v in diag.values()])
         return ClosedLoopResult(
-            example=self.example.name, time=self.times[:n], u=np.array(self.u),
-            w=np.array(self.w), x_inf=np.array(self.x_inf, dtype=float),
-            diagnostics=diag,
-            x=np.array(self.x), wall_time=wall,
+            example=self.example.name, time=self.times[:n], u=np.array(self.u[:n]),
+            w=np.array(self.w[:n]), x_inf=np.array(self.x_inf[:n], dtype=float),
+            diagnostics={k: np.array(v[:n], dtype=float) for k, v in diag.items()},
+            x=np.array(self.x[:n]), wall_time=wall,
             controller_time=self.controller_time / n if n else float("nan"), settings=settings)
 
     def aborted(self, exc):
@@ -207,7 +257,9 @@ def run_master(io, recorder: Recorder, dt: float) -> Recorder:
     """The master algorithm (module docstring) over ``recorder.times`` with ``io``.
 
     Raises :class:`ClosedLoopAborted` (keeping the recorded rows) when a call of ``io``
-    raises :class:`SbcontrolError` mid-run.
+    raises :class:`SbcontrolError` mid-run, :class:`ClosedLoopDiverged` at the first
+    sample beyond the bound; a KeyboardInterrupt leaves with the recorder attached
+    (``exc.recorder``), so that the caller can keep the rows.
     """
     times = recorder.times
     K = times.size - 1
@@ -220,8 +272,13 @@ def run_master(io, recorder: Recorder, dt: float) -> Recorder:
             recorder.record(k, out, u, getattr(io, "estimates", None))
             if k < K:
                 io.step(times[k], u, dt)
+    except ClosedLoopAborted:
+        raise
     except SbcontrolError as exc:        # keep what was computed (the caller reports it)
         raise recorder.aborted(exc) from exc
+    except KeyboardInterrupt as exc:     # Ctrl-C: the caller keeps the rows recorded so far
+        exc.recorder = recorder
+        raise
     return recorder
 
 

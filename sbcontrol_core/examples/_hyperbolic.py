@@ -14,13 +14,17 @@ from typing import Callable
 
 import numpy as np
 
-from ..hyperbolic.controller import SolutionBasedController
-from ..hyperbolic.kernel import load_or_solve_kernel
-from ..hyperbolic.plant import HyperbolicPlant
-from ..hyperbolic.system import HyperbolicSystem
-from . import Example, Parameter
+from . import Diagnostic, Example, Parameter
 
-__all__ = ["hyperbolic_example", "kernel_path", "bundle_kernel"]
+# The numerics (scipy, numba) are imported by the builders when a loop is built, never
+# when an example is registered: `sbcontrol list`, `show` and input errors stay light.
+
+__all__ = ["hyperbolic_example", "kernel_path", "bundle_kernel", "W0_MAX", "X0_MAX"]
+
+# Ranges of the initial data (every parameter has one; `sbcontrol show` prints them): the
+# ODE of the examples carries e^{w1} and (1 + w1^2) x_-, so |w0|, |x0| of order 1.
+W0_MAX = 2.0
+X0_MAX = 2.0
 
 
 def kernel_path(name: str, N: int, folder: str | None = None) -> str:
@@ -46,7 +50,7 @@ def hyperbolic_example(name: str, description: str, system: Callable, kappa: Cal
                        dtau: float = 2e-3, x0_amplitude: float | None = None,
                        extra_parameters: tuple = (), kappa_of: Callable | None = None,
                        t_end: float = 3.0, dt: float = 2e-3, M: int = 400,
-                       sample_note: str | None = None) -> Example:
+                       sample_note: str | None = None, n_minus: int | None = None) -> Example:
     """Build an :class:`Example` of the hyperbolic class.
 
     Parameters
@@ -64,12 +68,16 @@ def hyperbolic_example(name: str, description: str, system: Callable, kappa: Cal
     kappa_of : callable, optional
         ``kappa_of(params) -> kappa`` when a parameter selects the feedback (default:
         always ``kappa``).
+    n_minus : int, optional
+        Number of x_- components (the diagnostics ``inv[i]``); given, registering the
+        example builds no system (default: ``system().n_minus``).
     """
     kappa_of = kappa_of or (lambda params: kappa)
     params = (
-        Parameter("w0", tuple(w0), "initial ODE state w(0)", target="plant"),
+        Parameter("w0", tuple(w0), "initial ODE state w(0)", target="plant",
+                  lower=-W0_MAX, upper=W0_MAX),
         *((Parameter("x0_amplitude", x0_amplitude, "amplitude of the initial PDE profile",
-                     target="plant"),) if x0_amplitude is not None else ()),
+                     target="plant", lower=-X0_MAX, upper=X0_MAX),) if x0_amplitude is not None else ()),
         Parameter("lambda_factor", 1.0, "the plant's transport speeds are lambda_factor * "
                   "Lambda(z) (model error: the controller assumes 1)", target="plant",
                   lower=0.1, upper=10.0, physical=True),
@@ -95,6 +103,7 @@ def hyperbolic_example(name: str, description: str, system: Callable, kappa: Cal
     )
 
     def make_kernel(p):
+        from ..hyperbolic.kernel import load_or_solve_kernel
         N = int(p["kernel_N"])
         return load_or_solve_kernel(system(), N, shipped=kernel_path(name, N))
 
@@ -113,10 +122,12 @@ def hyperbolic_example(name: str, description: str, system: Callable, kappa: Cal
         return scaled[factor]
 
     def make_plant(p):
+        from ..hyperbolic.plant import HyperbolicPlant
         return HyperbolicPlant(plant_system(p), p["w0"], x0(p), h=p["plant_h"],
                                sensor_average=bool(p["sensor_average"]))
 
     def make_controller(p, M):
+        from ..hyperbolic.controller import SolutionBasedController
         tracking = "_tracking" if ("tracking" in p and int(p["tracking"])) else ""
         return SolutionBasedController(system(), kappa_of(p), M, kernel=make_kernel(p),
                                        dtau=p["dtau"], cascaded=bool(p["cascaded"]),
@@ -134,7 +145,7 @@ def hyperbolic_example(name: str, description: str, system: Callable, kappa: Cal
         """Write the kernel for ``p["kernel_N"]`` into the staged package of an FMU."""
         return bundle_kernel(name, core_dir, int(p["kernel_N"]), lambda: make_kernel(p))
 
-    n_minus = system().n_minus
+    n_minus = system().n_minus if n_minus is None else int(n_minus)
     note = sample_note if sample_note is not None else (
         " (interior z_j: average over [z_j - 1/(2M), z_j + 1/(2M)] when sensor_average = 1, "
         "the default)")
@@ -142,6 +153,10 @@ def hyperbolic_example(name: str, description: str, system: Callable, kappa: Cal
                    make_plant=make_plant, make_controller=make_controller,
                    diagnostics=diagnostics,
                    diagnostic_names=tuple(f"inv[{i + 1}]" for i in range(n_minus)),
+                   diagnostic_info=tuple(
+                       Diagnostic(f"inv[{i}]", rf"x_{{-,{i}}}(0,t) - \kappa_{{{i}}}(t,w)",
+                                  kind="error", description="decoupling invariant (2.19)")
+                       for i in range(1, n_minus + 1)),
                    t_end=t_end, dt=dt, M=M, bundle_data=bundle_data, sample_note=note,
                    make_system=lambda p: system(), make_kappa=kappa_of,
                    x0=None)

@@ -3,14 +3,21 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..parabolic.controller import SolutionBasedController
-from ..parabolic.kernel import Kernel, volterra_integral
-from ..parabolic.plant import ParabolicPlant
-from ..parabolic.reference import GevreyStep
-from ..parabolic.system import ParabolicSystem
-from . import Example, Parameter
+from . import Diagnostic, Example, Parameter
 
-__all__ = ["parabolic_example", "rd_example", "inverse_profile", "sin3"]
+# The numerics (scipy, numba) are imported by the builders when a loop is built, never
+# when an example is registered: `sbcontrol list`, `show` and input errors stay light.
+
+__all__ = ["parabolic_example", "rd_example", "inverse_profile", "sin3", "R_MAX"]
+
+# Parameter ranges (every parameter has one; `sbcontrol show` prints them).  |r| <= 50:
+# the default sampling (M = 30, n_fit = 12) resolves the kernel up to there (csl2024:
+# r = 40 converges, r = 60 leaves the bound within 30 ms).
+R_MAX = 50.0
+GAIN_MAX = 1e3          # ODE controller gains
+W0_MAX = 10.0           # initial ODE state, per component
+SET_POINT_MAX = 10.0    # set points of a reference
+T_MAX = 1e3             # reference start time (s)
 
 
 def sin3(z):
@@ -28,9 +35,10 @@ def parabolic_example(name, description, f, make_kappa, boundary0, actuation="di
     """
     params = (
         Parameter("r", r, "reaction coefficient of x_t = x_zz + r x", "1/s", "both",
-                  physical=True),
-        *(Parameter(g, v, f"ODE controller gain {g}", "1", "controller") for g, v in gains),
-        Parameter("w0", tuple(w0), "initial ODE state w(0)", "1", "plant"),
+                  -R_MAX, R_MAX, physical=True),
+        *(Parameter(g, v, f"ODE controller gain {g}", "1", "controller", -GAIN_MAX, GAIN_MAX)
+          for g, v in gains),
+        Parameter("w0", tuple(w0), "initial ODE state w(0)", "1", "plant", -W0_MAX, W0_MAX),
         Parameter("n_fit", 12, "number of fitted flat coordinates", "1", "controller",
                   1, 30, integer=True),
         Parameter("n_series", 60, "highest time derivative of kappa(t, w(t)) in the series",
@@ -47,21 +55,29 @@ def parabolic_example(name, description, f, make_kappa, boundary0, actuation="di
     robin = ("gamma",) if actuation == "neumann" else ()
 
     def system(p):
+        from ..parabolic.system import ParabolicSystem
         return ParabolicSystem(p["r"], f, len(w0), boundary0, actuation)
 
     def make_plant(p):
+        from ..parabolic.plant import ParabolicPlant
         return ParabolicPlant(system(p), p["w0"], x0, N=p["N_plant"], h_max=p["h_max"])
 
     def make_controller(p, M):
+        from ..parabolic.controller import SolutionBasedController
         return SolutionBasedController(system(p), make_kappa(p), M=M, n_fit=p["n_fit"],
                                        n_series=p["n_series"],
                                        **{k: p[k] for k in robin})
 
     kappas = {}
     n_w = len(w0)
-    names = ("varpi",)
+    info = (Diagnostic("varpi", r"\varpi", kind="error", description="y - kappa(t, w): the "
+                       "term disturbing the target ODE (22a)/(3.38a)"),)
     if make_w_ref is not None:
-        names += tuple(f"w_ref[{i + 1}]" for i in range(n_w)) + ("e_w",)
+        info += tuple(Diagnostic(f"w_ref[{i + 1}]", f"w_{{r,{i + 1}}}", kind="signal",
+                                 reference_of=f"w[{i + 1}]", description="planned ODE state")
+                      for i in range(n_w))
+        info += (Diagnostic("e_w", r"|w - w_r|", kind="error", description="tracking error"),)
+    names = tuple(d.name for d in info)
 
     def diagnostics(t, out, u, p):
         # varpi = y - kappa(t, w): the term disturbing the target ODE (22a)/(3.38a)
@@ -80,35 +96,46 @@ def parabolic_example(name, description, f, make_kappa, boundary0, actuation="di
     return Example(name=name, description=description, parameters=params,
                    make_plant=make_plant, make_controller=make_controller,
                    diagnostics=diagnostics, diagnostic_names=names, t_end=t_end, dt=dt,
-                   make_system=system, make_kappa=make_kappa, x0=x0)
+                   make_system=system, make_kappa=make_kappa, x0=x0, diagnostic_info=info)
 
 
 def inverse_profile(r, boundary0, xt):
     """x0 = T⁻¹[x̃0]: x0(z) = x̃0(z) + ∫_0^z l(z, ζ) x̃0(ζ) dζ (inverse backstepping kernel).
 
     With this initial profile the target (error) system starts from x̃0 exactly.
+    The kernel is built on the first call (registering an example computes nothing).
     """
-    inverse = Kernel(r, boundary0, inverse=True)
+    inverse = []
 
     def x0(z):
+        from ..parabolic.kernel import Kernel, volterra_integral
+        if not inverse:
+            inverse.append(Kernel(r, boundary0, inverse=True))
         z = np.asarray(z, dtype=float)
         flat = z.reshape(-1)
-        return (xt(flat) + volterra_integral(inverse, xt, flat, order=48)).reshape(z.shape)
+        return (xt(flat) + volterra_integral(inverse[0], xt, flat, order=48)).reshape(z.shape)
     return x0
 
 
+_TRACKING = (Diagnostic("y", "y", kind="signal", description="flat output"),
+             Diagnostic("y_ref", "y_r", kind="signal", reference_of="y",
+                        description="reference of the flat output"),
+             Diagnostic("e_y", "y - y_r", kind="error", description="tracking error"))
+
+
 def rd_example(name, description, boundary0, r, x0, reference=None, t_end=5.0, dt=1e-3,
-               N_plant=24, diagnostics=None, diagnostic_names=None):
+               N_plant=24, diagnostics=None, diagnostic_info=None):
     """Build an :class:`Example` of the pure reaction-diffusion loop (thesis 3.1, n_w = 0).
 
     Dirichlet actuation x(1, t) = u; y = x(0, t) (Neumann at z = 0) or ∂z x(0, t)
     (Dirichlet, Appendix A.1.2) is the flat output.  ``reference`` = (y_a, y_b, T, sigma,
     t0) of a Gevrey step of y (parameters of the example), or None for stabilisation
-    (u = ∫_0^1 k(1, ζ) x dζ).  Default diagnostics: y, y_ref and e_y = y - y_r (tracking).
+    (u = ∫_0^1 k(1, ζ) x dζ).  Default diagnostics: y, y_ref and e_y = y - y_r (tracking);
+    ``diagnostics`` with ``diagnostic_info`` (tuple of :class:`Diagnostic`) replace them.
     """
     params = [
         Parameter("r", r, "reaction coefficient of x_t = x_zz + r x", "1/s", "both",
-                  physical=True),
+                  -R_MAX, R_MAX, physical=True),
         Parameter("n_fit", 12, "number of fitted flat coordinates", "1", "controller",
                   1, 30, integer=True),
         Parameter("N_plant", N_plant, "Chebyshev degree of the plant simulator", "1", "plant",
@@ -126,22 +153,26 @@ def rd_example(name, description, boundary0, r, x0, reference=None, t_end=5.0, d
             Parameter("n_series", 60, "highest time derivative of y_r in the series (3.3)",
                       "1", "controller", 1, 200, integer=True),
             Parameter("y_a", y_a, "reference: initial value of the flat output", "1",
-                      "controller"),
+                      "controller", -SET_POINT_MAX, SET_POINT_MAX),
             Parameter("y_b", y_b, "reference: final value of the flat output", "1",
-                      "controller"),
+                      "controller", -SET_POINT_MAX, SET_POINT_MAX),
             Parameter("T_ref", T, "reference: transition time", "s", "controller", 1e-3, 1e3),
             Parameter("sigma", sigma, "reference: Gevrey parameter (order 1 + 1/sigma)", "1",
                       "controller", 1.0 + 1e-9, 10.0),
-            Parameter("t_ref", t0, "reference: start of the transition", "s", "controller"),
+            Parameter("t_ref", t0, "reference: start of the transition", "s", "controller",
+                      0.0, T_MAX),
         ]
 
     def system(p):
+        from ..parabolic.system import ParabolicSystem
         return ParabolicSystem(p["r"], None, 0, boundary0, "dirichlet")
 
     def make_plant(p):
+        from ..parabolic.plant import ParabolicPlant
         return ParabolicPlant(system(p), (), x0, N=p["N_plant"])
 
     def make_kappa(p):
+        from ..parabolic.reference import GevreyStep
         if reference is None:
             return None
         y_r = GevreyStep(p["y_a"], p["y_b"], p["T_ref"], p["sigma"], p["t_ref"])
@@ -151,6 +182,7 @@ def rd_example(name, description, boundary0, r, x0, reference=None, t_end=5.0, d
         return kappa
 
     def make_controller(p, M):
+        from ..parabolic.controller import SolutionBasedController
         return SolutionBasedController(system(p), make_kappa(p), M=M, n_fit=p["n_fit"],
                                        **{k: p[k] for k in ("n_series",) if k in p},
                                        hold_order=p["hold_order"])
@@ -172,5 +204,6 @@ def rd_example(name, description, boundary0, r, x0, reference=None, t_end=5.0, d
     return Example(name=name, description=description, parameters=tuple(params),
                    make_plant=make_plant, make_controller=make_controller,
                    diagnostics=diagnostics or tracking,
-                   diagnostic_names=diagnostic_names or ("y", "y_ref", "e_y"),
+                   diagnostic_names=tuple(d.name for d in diagnostic_info or _TRACKING),
+                   diagnostic_info=tuple(diagnostic_info or _TRACKING),
                    t_end=t_end, dt=dt, make_system=system, make_kappa=make_kappa, x0=x0)

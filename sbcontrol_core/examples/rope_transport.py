@@ -12,11 +12,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..hyperbolic.blocks import load_or_solve_block_kernel
-from ..hyperbolic.ropes import (NominalInputController, RopeController, RopeModel,
-                                RopeParameters, RopePlant)
-from . import Example, Parameter, register, resolve_parameters
+from . import Diagnostic, Example, Parameter, register, resolve_parameters
 from ._hyperbolic import bundle_kernel, kernel_path
+
+# The numerics (numba, scipy) are imported by the builders when a loop is built, never when
+# the example is registered: `sbcontrol list`, `show` and input errors stay light.
 
 __all__ = ["EXAMPLE", "model_of", "DEFLECTION_Z", "diagnostic_names"]
 
@@ -71,6 +71,7 @@ def model_of(params) -> RopeModel:
     key = tuple(float(p[k]) for k in ("L", "rho", "m", "l", "g", "k0", "k1", "t0", "t1"))
     model = _MODELS.get(key)
     if model is None:
+        from ..hyperbolic.ropes import RopeModel, RopeParameters
         P = RopeParameters(L=p["L"], rho=p["rho"], m=p["m"], l=p["l"], g=p["g"])
         model = RopeModel(P, t0=p["t0"], t1=p["t1"], k0=p["k0"], k1=p["k1"])
         if len(_MODELS) > 16:
@@ -80,17 +81,20 @@ def model_of(params) -> RopeModel:
 
 
 def _kernel(p):
+    from ..hyperbolic.blocks import load_or_solve_block_kernel
     N = int(p["kernel_N"])
     return load_or_solve_block_kernel(model_of(p).system(), N, shipped=kernel_path(NAME, N))
 
 
 def make_plant(p):
+    from ..hyperbolic.ropes import RopePlant
     model = model_of(p)
     return RopePlant(model, p["w0"], model.half_sine_deflection(p["x0_amplitude"]),
                      h=p["plant_h"], sensor_average=bool(p["sensor_average"]))
 
 
 def make_controller(p, M):
+    from ..hyperbolic.ropes import NominalInputController, RopeController
     options = dict(dtau=p["dtau"], cascaded=bool(p["cascaded"]))
     if int(p["loop"]) == 1:
         return NominalInputController(model_of(p), M, _kernel(p), h=p["nominal_h"], **options)
@@ -101,6 +105,22 @@ def diagnostic_names():
     defl = [f"dq{r}@{z:g}" for z in DEFLECTION_Z for r in _ROPES]
     return ("x_m", "y_m", "theta", "x_m_ref", "y_m_ref", "theta_ref", "e_pose",
             "r1x", "r1y", "r2x", "r2y", *defl)
+
+
+def diagnostic_info():
+    """What the columns of :func:`diagnostic_names` are (figures, ``sbcontrol show``)."""
+    pose = (("x_m", "x_m", "m"), ("y_m", "y_m", "m"), ("theta", r"\theta", "rad"))
+    info = [Diagnostic(n, lab, unit, "signal", description="rod pose") for n, lab, unit in pose]
+    info += [Diagnostic(f"{n}_ref", lab + r"_{\mathrm{ref}}", unit, "signal", reference_of=n,
+                        description="reference") for n, lab, unit in pose]
+    info.append(Diagnostic("e_pose", r"\|(x_m, y_m, \theta) - (x_m, y_m, \theta)_{\mathrm{ref}}\|",
+                           kind="error", description="pose error (m and rad mixed)"))
+    info += [Diagnostic(f"r{k}", f"r_{{{k}}}", "m", "signal",
+                        description="tricopter position") for k in _ROPES]
+    info += [Diagnostic(f"dq{k}@{z:g}", rf"\Delta q_{{{k}}}({z:g}L)", "m", "signal",
+                        description="rope deflection q(zeta) - q(0)")
+             for z in DEFLECTION_Z for k in _ROPES]
+    return tuple(info)
 
 
 def diagnostics(t, outputs, u, p):
@@ -138,7 +158,8 @@ EXAMPLE = register(Example(
     description="rigid rod carried by two heavy ropes from two tricopters (thesis 4.3): "
                 "4 x (2x2) hyperbolic PDEs + nonlinear rod ODE, rest-to-rest quarter turn",
     parameters=PARAMETERS, make_plant=make_plant, make_controller=make_controller,
-    diagnostics=diagnostics, diagnostic_names=diagnostic_names(), t_end=12.0, dt=5e-3, M=50,
+    diagnostics=diagnostics, diagnostic_names=diagnostic_names(),
+    diagnostic_info=diagnostic_info(), t_end=12.0, dt=5e-3, M=50,
     units={"u": "m/s", "w": "SI", "x": "m^1.25/s", "y": "m^1.25/s", "x_inf": "m^1.25/s",
            "eta": "m^1.25/s"},
     sample_note=" (scaled Riemann variable s^(1/4) (q_t +- T q_zeta / Z), docs/ropes.md; "
