@@ -1,5 +1,5 @@
 #!/usr/bin/env python
-"""Build the sbcontrol plant and controller FMUs (FMI 2.0 co-simulation, pythonfmu).
+"""Build the sbcontrol FMUs, one per FMU role of an example (FMI 2.0 co-simulation, pythonfmu).
 
     python build_fmu.py                      # every available example, M = 30
     python build_fmu.py csl2024 --M 30 60    # selected examples and sample counts
@@ -29,7 +29,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 def main(argv=None):
     from fmus import build
-    from sbcontrol.cli import M_MAX
+    from fmus.build import M_MAX
 
     available = build.available_examples()
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],

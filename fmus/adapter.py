@@ -1,17 +1,12 @@
 """FMI 2.0 co-simulation adapter (pythonfmu): variable registration only.
 
-A generated slave module (see :mod:`fmus.build`) subclasses :class:`PlantAdapter`
-or :class:`ControllerAdapter` and sets ``EXAMPLE``, ``EXAMPLE_MODULE``, ``M`` and
-``LAYOUT``.  Every FMI call is delegated to a :class:`fmus.binding.Binding`
-(semantics, errors, state); this module maps pythonfmu's calls onto it and
-registers one scalar variable per binding entry (value reference = index).
-
-Semantics (see the binding): plant ``doStep(t, h)`` = ``plant.step(u, h)`` with u
-held; controller ``u_k = control(t_k, w, x)`` on the first read of ``u`` after the
-inputs were set (Gauss-Seidel masters) or at the start of ``doStep`` (Jacobi
-masters), held until the inputs change.  Errors never escape to pythonfmu (which
-would turn an exception into fmi2Fatal and destroy the instance): they are logged
-and ``doStep`` returns fmi2Discard.
+A generated slave module (see :mod:`fmus.build`) subclasses :class:`CoSimulation2`
+and sets ``ROLE`` (an FMU role of the example: plant, controller, signals, ...),
+``EXAMPLE``, ``EXAMPLE_MODULE``, ``M`` and ``LAYOUT``.  Every FMI call is delegated
+to the role's binding (:func:`fmus.binding.make_binding`: semantics, errors,
+state); this module maps pythonfmu's calls onto it and registers one scalar
+variable per binding entry (value reference = index).  Exceptions are caught in one
+place, the :func:`~fmus.binding.fmi_call` decorator.
 """
 from __future__ import annotations
 
@@ -23,10 +18,11 @@ from pythonfmu import DefaultExperiment, Fmi2Causality, Fmi2Initial, Fmi2Slave, 
 from pythonfmu import Integer, Real
 from pythonfmu.enums import Fmi2Status
 
-from .binding import (OK, Binding, add_bounds, encode_state, reproducible_xml, state_from_bytes,
-                      weak_logger)
+from .binding import ERROR, OK, fmi_call, make_binding, weak_logger
+from .model_description import add_bounds, reproducible_xml
+from .state import encode_state, state_from_bytes
 
-__all__ = ["PlantAdapter", "ControllerAdapter", "SignalsAdapter"]
+__all__ = ["CoSimulation2"]
 
 _STATUS = {0: Fmi2Status.ok, 1: Fmi2Status.warning, 2: Fmi2Status.discard,
            3: Fmi2Status.error, 4: Fmi2Status.fatal}
@@ -46,7 +42,17 @@ class _UnitReal(Real):
         return node
 
 
-class _Adapter(Fmi2Slave):
+def _nans(self, status, vrs, *rest):
+    return [float("nan")] * len(vrs)
+
+
+def _zeros(self, status, vrs, *rest):
+    return [0] * len(vrs)
+
+
+class CoSimulation2(Fmi2Slave):
+    """FMI 2 co-simulation FMU of one role of an example (set by the generated slave)."""
+
     ROLE = ""
     EXAMPLE = None
     EXAMPLE_MODULE = None
@@ -61,8 +67,8 @@ class _Adapter(Fmi2Slave):
         self.modelName = type(self).__name__
         # no reference cycle through the adapter (getters, setters and the log callback
         # hold the binding or a weak reference): fmi2FreeInstance frees the core at once
-        self.b = Binding(self.EXAMPLE, self.EXAMPLE_MODULE, self.ROLE, self.M, self.LAYOUT,
-                         weak_logger(self, _STATUS))
+        self.b = make_binding(self.EXAMPLE, self.EXAMPLE_MODULE, self.ROLE, self.M,
+                              self.LAYOUT, weak_logger(self, _STATUS))
         ex = self.b.example
         self.description = f"sbcontrol {ex.name} {self.ROLE} (M = {self.M}): {ex.description}"
         self.default_experiment = DefaultExperiment(start_time=0.0, stop_time=float(ex.t_end),
@@ -112,38 +118,25 @@ class _Adapter(Fmi2Slave):
     def terminate(self):
         pass
 
+    @fmi_call("fmi2GetReal", on_error=_nans)
     def get_real(self, vrs):
-        try:
-            return self.b.get(vrs, True)[0].tolist()
-        except Exception as exc:
-            self.b.fail("fmi2GetReal", exc, sticky=False)
-            return [float("nan")] * len(vrs)
+        return self.b.get(vrs, True)[0].tolist()
 
+    @fmi_call("fmi2GetInteger", on_error=_zeros)
     def get_integer(self, vrs):
-        try:
-            return [int(v) if v == v else 0 for v in self.b.get(vrs, False)[0]]
-        except Exception as exc:
-            self.b.fail("fmi2GetInteger", exc, sticky=False)
-            return [0] * len(vrs)
+        return [int(v) if v == v else 0 for v in self.b.get(vrs, False)[0]]
 
+    @fmi_call("fmi2SetReal")
     def set_real(self, vrs, values):
-        try:
-            return self.b.set(vrs, values, True)
-        except Exception as exc:
-            return self.b.fail("fmi2SetReal", exc, sticky=False)
+        return self.b.set(vrs, values, True)
 
+    @fmi_call("fmi2SetInteger")
     def set_integer(self, vrs, values):
-        try:
-            return self.b.set(vrs, values, False)
-        except Exception as exc:
-            return self.b.fail("fmi2SetInteger", exc, sticky=False)
+        return self.b.set(vrs, values, False)
 
+    @fmi_call("fmi2DoStep", on_error=lambda self, status, *args: False, sticky=None)
     def do_step(self, current_time, step_size):
-        try:
-            return self.b.do_step(current_time, step_size) == OK
-        except Exception as exc:
-            self.b.fail("doStep", exc)
-            return False
+        return self.b.do_step(current_time, step_size) == OK
 
     # -- fast array protocol of the native binary (fmus/native/fmi2_cs.c) --------------
     # vrs / values are memoryviews over the host's C arrays (uint32 / float64), valid
@@ -160,38 +153,30 @@ class _Adapter(Fmi2Slave):
                 cache[key] = hit
         return hit
 
+    @fmi_call("fmi2GetReal")
     def fmi2_get_real_into(self, vrs, values):
-        try:
-            out, status = self.b.get(self._native_vrs(vrs), True)
-            values.cast("d")[:] = np.ascontiguousarray(out, dtype=float)
-            return status
-        except Exception as exc:
-            return self.b.fail("fmi2GetReal", exc, sticky=False)
+        out, status = self.b.get(self._native_vrs(vrs), True)
+        values.cast("d")[:] = np.ascontiguousarray(out, dtype=float)
+        return status
 
+    @fmi_call("fmi2SetReal")
     def fmi2_set_real_from(self, vrs, values):
-        try:
-            return self.b.set(self._native_vrs(vrs), np.frombuffer(values, dtype=np.float64))
-        except Exception as exc:
-            return self.b.fail("fmi2SetReal", exc, sticky=False)
+        return self.b.set(self._native_vrs(vrs), np.frombuffer(values, dtype=np.float64))
 
     # input / output derivatives (native binary only: pythonfmu's does not support them);
     # orders is a memoryview over the host's fmi2Integer (int32) array
+    @fmi_call("fmi2SetRealInputDerivatives")
     def fmi2_set_real_input_derivatives(self, vrs, orders, values):
-        try:
-            return self.b.set_input_derivatives(self._native_vrs(vrs),
-                                                np.frombuffer(orders, dtype=np.int32),
-                                                np.frombuffer(values, dtype=np.float64))
-        except Exception as exc:
-            return self.b.fail("fmi2SetRealInputDerivatives", exc, sticky=False)
+        return self.b.set_input_derivatives(self._native_vrs(vrs),
+                                            np.frombuffer(orders, dtype=np.int32),
+                                            np.frombuffer(values, dtype=np.float64))
 
+    @fmi_call("fmi2GetRealOutputDerivatives")
     def fmi2_get_real_output_derivatives(self, vrs, orders, values):
-        try:
-            out, status = self.b.get_output_derivatives(self._native_vrs(vrs),
-                                                        np.frombuffer(orders, dtype=np.int32))
-            values.cast("d")[:] = np.ascontiguousarray(out, dtype=float)
-            return status
-        except Exception as exc:
-            return self.b.fail("fmi2GetRealOutputDerivatives", exc, sticky=False)
+        out, status = self.b.get_output_derivatives(self._native_vrs(vrs),
+                                                    np.frombuffer(orders, dtype=np.int32))
+        values.cast("d")[:] = np.ascontiguousarray(out, dtype=float)
+        return status
 
     # -- FMU state: the whole binding state, data only ----------------------------------
     def _get_fmu_state(self):
@@ -200,7 +185,7 @@ class _Adapter(Fmi2Slave):
     def _set_fmu_state(self, state):
         # a rejected state is fmi2Error: FMI 2.0 has no Discard for fmi2SetFMUstate
         status = self.b.set_state(state)
-        return 3 if status == 2 else status
+        return ERROR if status != OK else status
 
     # pythonfmu calls these two on the class (static methods)
     @staticmethod
@@ -221,34 +206,16 @@ class _Adapter(Fmi2Slave):
                 SubElement(defs, "Unit", {"name": u})
             pos = list(root).index(root.find("CoSimulation")) + 1
             root.insert(pos, defs)
-        if self.b.stepped:
+        if self.b.role.stepped:
             outputs = root.find("ModelStructure").find("Outputs")
             if outputs is not None:      # plant outputs are states: no direct feedthrough
                 for unknown in outputs:
                     unknown.set("dependencies", "")
         cs = root.find("CoSimulation")   # derivative capabilities (native binary: see build)
-        if self.b.input_derivative_order:
-            cs.set("canInterpolateInputs", "true")
-        if self.b.output_derivative_order:
-            cs.set("maxOutputDerivativeOrder", str(self.b.output_derivative_order))
+        if self.b.derivative_order:
+            if self.b.role.stepped:
+                cs.set("canInterpolateInputs", "true")
+            else:
+                cs.set("maxOutputDerivativeOrder", str(self.b.derivative_order))
         add_bounds(root, 2, self.b.bounds())
         return reproducible_xml(root, 2)
-
-
-class PlantAdapter(_Adapter):
-    """Plant FMU: input ``u``, outputs ``w``, ``x``, ``y``, ``x_inf`` (``eta``)."""
-
-    ROLE = "plant"
-
-
-class ControllerAdapter(_Adapter):
-    """Controller FMU: inputs ``w``, ``x`` (z_j = j/M), output ``u`` (sampled, held)."""
-
-    ROLE = "controller"
-
-
-class SignalsAdapter(_Adapter):
-    """Signal-source FMU of an example declaring the role ``signals`` (Example.fmu_roles):
-    outputs evaluated at the communication points, e.g. r(t), d(t)."""
-
-    ROLE = "signals"

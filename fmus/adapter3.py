@@ -1,10 +1,10 @@
 """FMI 3.0 adapters (pythonfmu3) with array variables: variable registration only.
 
-* :class:`PlantCS3`      - co-simulation plant (``plant.step`` per doStep, ZOH input)
-* :class:`PlantME3`      - model-exchange plant: the semi-discretized PDE-ODE
+* :class:`CoSimulation3`  - co-simulation FMU of any role (plant, controller,
+  signals, ...), the same semantics as FMI 2 (:mod:`fmus.binding`)
+* :class:`ModelExchange3` - model-exchange plant: the semi-discretized PDE-ODE
   (:class:`sbcontrol_core.base.ContinuousStatePlant`) as continuous states ``s``
   with derivatives ``der(s)``; the importer's integrator advances it
-* :class:`ControllerCS3` - sampled controller, the same semantics as FMI 2
 
 Each :class:`fmus.binding.Group` becomes one variable (``u``, ``w`` [n_w], ``x``
 [M+1] or [n_x, M+1], ``y``, ``x_inf``, ``eta``, parameters as scalars or arrays);
@@ -20,12 +20,13 @@ from pythonfmu3.modelexchange import Fmi3UpdateDiscreteStatesResult
 from pythonfmu3 import (CoSimulation, DefaultExperiment, Dimension, Fmi3Causality, Fmi3Initial,
                         Fmi3SlaveBase, Fmi3Status, Fmi3Variability, Float64, Int32, ModelExchange)
 
-from sbcontrol_core.base import ContinuousStatePlant
+from sbcontrol_core.base import ContinuousStatePlant, SbcontrolError
 
-from .binding import (DISCARD, ERROR, OK, Binding, add_bounds, encode_state, reproducible_xml,
-                      state_from_bytes, weak_logger)
+from .binding import ERROR, OK, fmi_call, make_binding, weak_logger
+from .model_description import add_bounds, reproducible_xml
+from .state import encode_state, state_from_bytes
 
-__all__ = ["PlantCS3", "PlantME3", "ControllerCS3", "SignalsCS3"]
+__all__ = ["CoSimulation3", "ModelExchange3"]
 
 _STATUS = {0: Fmi3Status.ok, 1: Fmi3Status.warning, 2: Fmi3Status.discard,
            3: Fmi3Status.error, 4: Fmi3Status.fatal}
@@ -71,8 +72,8 @@ class _Base3(Fmi3SlaveBase):
         # variables and the log callback hold only weak references to the adapter: no
         # reference cycle, so freeing the instance frees its core at once
         self._me = me = weakref.ref(self)
-        self.b = Binding(self.EXAMPLE, self.EXAMPLE_MODULE, self.ROLE, self.M, self.LAYOUT,
-                         weak_logger(self, _STATUS))
+        self.b = make_binding(self.EXAMPLE, self.EXAMPLE_MODULE, self.ROLE, self.M,
+                              self.LAYOUT, weak_logger(self, _STATUS))
         ex = self.b.example
         self.author, self.license, self.version = "sbcontrol", "MIT", "0.1.0"
         self.description = (f"sbcontrol {ex.name} {self.ROLE} (FMI 3, M = {self.M}): "
@@ -141,12 +142,9 @@ class _Base3(Fmi3SlaveBase):
     def _after_init(self):
         return OK
 
+    @fmi_call("fmi3DoStep", on_error=lambda self, status, *args: False, sticky=None)
     def do_step(self, current_time, step_size):
-        try:
-            ok = self.b.do_step(current_time, step_size) == OK
-        except Exception as exc:
-            self.b.fail("doStep", exc)
-            return False
+        ok = self.b.do_step(current_time, step_size) == OK
         if ok:
             self.time = current_time + step_size
         return ok
@@ -154,18 +152,16 @@ class _Base3(Fmi3SlaveBase):
     def _get_fmu_state(self):
         return {"binding": self.b.get_state(), "time": float(self.time), "extra": self._extra()}
 
+    @fmi_call("fmi3SetFMUState", on_error=lambda self, status, *args: ERROR)
     def _set_fmu_state(self, state):
         # the status is the native binary's (pythonfmu3's stock binary ignores it); a
         # rejected state is an error: the call failed
-        try:
-            status = self.b.set_state(state.get("binding", state))
-            if status == OK:
-                self.time = float(state["time"])
-                self._set_extra(state["extra"])
-            return ERROR if status == DISCARD else status
-        except Exception as exc:
-            self.b.fail("SetFMUState", exc, sticky=False)
+        status = self.b.set_state(state.get("binding", state))
+        if status != OK:
             return ERROR
+        self.time = float(state["time"])
+        self._set_extra(state["extra"])
+        return OK
 
     def _extra(self):
         return None
@@ -202,43 +198,41 @@ class _Base3(Fmi3SlaveBase):
         return hit
 
     def _get_into(self, vrs, values, real):
-        try:
-            idx, refs = self._plan(vrs)
-            if idx is None:             # time, s, der(s): the pythonfmu3 getters
-                out, status = (self.get_float64(refs) if real else self.get_int32(refs)), OK
-            else:
-                self._before_get()
-                out, status = self.b.get(idx, real)
-            if real:
-                np.frombuffer(values, dtype=np.float64)[:] = out
-            else:
-                np.frombuffer(values, dtype=np.int32)[:] = np.nan_to_num(np.asarray(out, float))
-            return status
-        except Exception as exc:
-            return self.b.fail("fmi3Get" + ("Float64" if real else "Int32"), exc, sticky=False)
+        idx, refs = self._plan(vrs)
+        if idx is None:             # time, s, der(s): the pythonfmu3 getters
+            out, status = (self.get_float64(refs) if real else self.get_int32(refs)), OK
+        else:
+            self._before_get()
+            out, status = self.b.get(idx, real)
+        if real:
+            np.frombuffer(values, dtype=np.float64)[:] = out
+        else:
+            np.frombuffer(values, dtype=np.int32)[:] = np.nan_to_num(np.asarray(out, float))
+        return status
 
     def _set_from(self, vrs, values, real):
-        try:
-            idx, refs = self._plan(vrs)
-            vals = np.frombuffer(values, dtype=np.float64 if real else np.int32)
-            if idx is None:
-                (self.set_float64 if real else self.set_int32)(refs, vals.tolist())
-                return OK
-            status = self.b.set(idx, vals.astype(float), real)
-            self._after_set()
-            return status
-        except Exception as exc:
-            return self.b.fail("fmi3Set" + ("Float64" if real else "Int32"), exc, sticky=False)
+        idx, refs = self._plan(vrs)
+        vals = np.frombuffer(values, dtype=np.float64 if real else np.int32)
+        if idx is None:
+            (self.set_float64 if real else self.set_int32)(refs, vals.tolist())
+            return OK
+        status = self.b.set(idx, vals.astype(float), real)
+        self._after_set()
+        return status
 
+    @fmi_call("fmi3GetFloat64")
     def fmi3_get_float64_into(self, vrs, values):
         return self._get_into(vrs, values, True)
 
+    @fmi_call("fmi3GetInt32")
     def fmi3_get_int32_into(self, vrs, values):
         return self._get_into(vrs, values, False)
 
+    @fmi_call("fmi3SetFloat64")
     def fmi3_set_float64_from(self, vrs, values):
         return self._set_from(vrs, values, True)
 
+    @fmi_call("fmi3SetInt32")
     def fmi3_set_int32_from(self, vrs, values):
         return self._set_from(vrs, values, False)
 
@@ -251,20 +245,13 @@ class _Base3(Fmi3SlaveBase):
         return reproducible_xml(root, 3)
 
 
-class PlantCS3(_Base3, CoSimulation):
-    ROLE = "plant"
+class CoSimulation3(_Base3, CoSimulation):
+    """FMI 3 co-simulation FMU of one role of an example (set by the generated slave)."""
 
 
-class ControllerCS3(_Base3, CoSimulation):
-    ROLE = "controller"
-
-
-class SignalsCS3(_Base3, CoSimulation):
-    ROLE = "signals"
-
-
-class PlantME3(_Base3, ModelExchange):
-    """Model exchange: continuous state ``s`` = the plant's continuous_state(), ``der(s)``."""
+class ModelExchange3(_Base3, ModelExchange):
+    """Model exchange: continuous state ``s`` = the plant's continuous_state(), ``der(s)``;
+    the role (a stepped one, usually the plant) has the input ``u``."""
 
     ROLE = "plant"
 
@@ -296,7 +283,7 @@ class PlantME3(_Base3, ModelExchange):
             return ERROR
         s = np.asarray(self.b.core.continuous_state(), dtype=float).copy()
         if s.size != self._n_s:
-            return self.b.fail("exitInitializationMode", RuntimeError(
+            return self.b.fail("fmi3ExitInitializationMode", SbcontrolError(
                 f"these parameters give {s.size} continuous states, the FMU declares "
                 f"{self._n_s}: resolution parameters are structural in model exchange "
                 f"(rebuild with other defaults)"), sticky=True)
@@ -314,7 +301,7 @@ class PlantME3(_Base3, ModelExchange):
         self._dirty = True
 
     def _u(self):
-        return self.b.values[self.b.g_u.slice].copy()
+        return self.b.values[self.b.group("u").slice].copy()
 
     def _sync(self):
         if self._dirty and self.b.error is None:
@@ -322,35 +309,29 @@ class PlantME3(_Base3, ModelExchange):
             self.b.refresh_outputs()
             self._dirty = False
 
+    @fmi_call("output evaluation")
     def _before_get(self):
-        try:
-            self._sync()
-        except Exception as exc:
-            self.b.fail("output evaluation", exc, sticky=False)
+        self._sync()
 
     def _derivs_or_raise(self):
         if self.b.error is not None:
-            raise RuntimeError(self.b.error.splitlines()[0])
+            raise SbcontrolError(self.b.error.splitlines()[0])
         self._sync()
         d = np.asarray(self.b.core.state_derivative(self._u()), dtype=float)
         if not np.all(np.isfinite(d)):
-            raise RuntimeError("non-finite derivatives")
+            raise SbcontrolError("non-finite derivatives")
         return d
 
+    @fmi_call("fmi3GetContinuousStateDerivatives",
+              on_error=lambda self, status: np.full(self._n_s, np.nan))
     def _derivs(self):
-        try:
-            return self._derivs_or_raise()
-        except Exception as exc:
-            self.b.fail("derivatives", exc, sticky=False)
-            return np.full(self._n_s, np.nan)
+        return self._derivs_or_raise()
 
     # fast protocol of the native binary: values is a memoryview over the host's array
+    @fmi_call("fmi3GetContinuousStateDerivatives", on_error=lambda self, status, *args: ERROR)
     def fmi3_get_continuous_state_derivatives_into(self, values):
-        try:
-            np.frombuffer(values, dtype=np.float64)[:] = self._derivs_or_raise()
-            return OK
-        except Exception as exc:
-            return self.b.fail("fmi3GetContinuousStateDerivatives", exc, sticky=False)
+        np.frombuffer(values, dtype=np.float64)[:] = self._derivs_or_raise()
+        return OK
 
     def fmi3_get_continuous_states_into(self, values):
         np.frombuffer(values, dtype=np.float64)[:] = self.s

@@ -1,5 +1,11 @@
-"""Build the plant and controller FMUs of an example (FMI 2.0 with pythonfmu, FMI 3.0
+"""Build the FMUs of an example, one per FMU role (FMI 2.0 with pythonfmu, FMI 3.0
 with pythonfmu3): ``build_example(name, M, fmi=2|3)``.
+
+Every role (``Example.role_names``: plant, controller, and the roles an example
+declares) gives one co-simulation FMU ``<example>_<role>.fmu`` (FMI 2) or
+``<example>_<role>_cs.fmu`` (FMI 3); a stepped role whose core offers a
+continuous-state view also a model-exchange FMU ``<example>_<role>_me.fmu`` (FMI 3).
+The FMU's *kind* is that file suffix.
 
 FMI 2 and FMI 3 FMUs carry the project's own FMI binary (:mod:`fmus.native`, compiled
 with the platform C compiler; pythonfmu's / pythonfmu3's stock binary is the fallback
@@ -7,7 +13,8 @@ without a compiler or with ``SBCONTROL_STOCK_BINARY=1``).
 
 An FMU bundles what runs inside it and nothing else (``resources/``): the generated
 slave module, ``sbcontrol_core`` (the numerics, plus offline data such as kernels),
-``fmus/__init__.py``, ``fmus/binding.py`` and the adapter of its FMI version.  The
+``fmus/__init__.py``, ``fmus/binding.py``, ``fmus/state.py``,
+``fmus/model_description.py`` and the adapter of its FMI version.  The
 staleness hash (``build_info.json``) covers exactly those files, the template and
 the pythonfmu version, so editing the command line or the SSP writer never marks
 an FMU stale.
@@ -26,25 +33,20 @@ from pathlib import Path
 
 from .naming import class_name, layout_from_plant, module_name, sanitize
 
-__all__ = ["build_example", "build_all", "default_build_dir", "source_hash", "fmu_paths",
-           "runtime_files", "is_fresh", "available_examples", "KINDS"]
+__all__ = ["build_example", "default_build_dir", "source_hash", "fmu_paths", "runtime_files",
+           "is_fresh", "available_examples", "M_MAX"]
 
 ROOT = Path(__file__).resolve().parent.parent
 CORE_DIR = ROOT / "sbcontrol_core"
 FMUS_DIR = Path(__file__).resolve().parent
 
-# (fmi, kind) -> (role, adapter class, base named in the class statement, file suffix)
-KINDS = {
-    (2, "plant"): ("plant", "PlantAdapter", "Fmi2Slave", "plant"),
-    (2, "controller"): ("controller", "ControllerAdapter", "Fmi2Slave", "controller"),
-    (3, "plant_me"): ("plant", "PlantME3", "Fmi3SlaveBase", "plant_me"),
-    (3, "plant_cs"): ("plant", "PlantCS3", "Fmi3Slave", "plant_cs"),
-    (3, "controller_cs"): ("controller", "ControllerCS3", "Fmi3Slave", "controller_cs"),
-    # extra roles an example declares in Example.fmu_roles (e.g. a signal source)
-    (2, "signals"): ("signals", "SignalsAdapter", "Fmi2Slave", "signals"),
-    (3, "signals_cs"): ("signals", "SignalsCS3", "Fmi3Slave", "signals_cs"),
-}
-_DEFAULT_ROLES = ("plant", "controller")
+# The parabolic controller's offline matrices grow like M^2 (and their set-up like M^3):
+# M = 1000 takes ~4 s and 0.3 GB, M = 2000 ~46 s and 0.5 GB on this machine.
+M_MAX = 1000
+# (fmi, interface) -> (adapter class, base named in the class statement of the slave)
+_ADAPTER_CLASS = {(2, "cs"): ("CoSimulation2", "Fmi2Slave"),
+                  (3, "cs"): ("CoSimulation3", "Fmi3Slave"),
+                  (3, "me"): ("ModelExchange3", "Fmi3SlaveBase")}
 _ADAPTER = {2: "adapter", 3: "adapter3"}
 # needsExecutionTool = false: the FMU contains its model (Python sources and offline data);
 # it needs a Python runtime with numpy/scipy/numba, not a tool it couples to (FMI 2.0
@@ -99,6 +101,7 @@ from fmus.{adapter} import {base} as {alias}  # noqa: E402
 
 
 class {cls}({alias}):
+    ROLE = {role!r}
     EXAMPLE = {example!r}
     EXAMPLE_MODULE = {module!r}
     M = {M}
@@ -123,7 +126,8 @@ def runtime_files(fmi=2):
     """(source path, path inside resources/) of every Python file an FMU runs."""
     files = [(p, Path("sbcontrol_core") / p.relative_to(CORE_DIR))
              for p in sorted(CORE_DIR.rglob("*.py")) if "__pycache__" not in p.parts]
-    for name in ("__init__.py", "binding.py", f"{_ADAPTER[fmi]}.py"):
+    for name in ("__init__.py", "binding.py", "state.py", "model_description.py",
+                 f"{_ADAPTER[fmi]}.py"):
         files.append((FMUS_DIR / name, Path("fmus") / name))
     return files
 
@@ -147,30 +151,28 @@ def source_hash(extra_files=(), fmi=2):
     return h.hexdigest()[:16]
 
 
-def _kinds(fmi, kinds=None, example=None):
-    """FMU kinds of FMI version ``fmi``: the plant and controller ones, plus those of the
-    extra roles ``example`` declares (``Example.fmu_roles``)."""
+def _kinds(example, fmi, kinds=None):
+    """{kind: (role, interface)} of the FMUs of ``example`` in FMI version ``fmi``
+    (``kinds``: only these)."""
     if fmi not in (2, 3):
         raise ValueError(f"fmi must be 2 or 3, got {fmi!r}")
-    extra = {r.name for r in (getattr(example, "fmu_roles", None) or ())}
-    all_kinds = [k for (v, k), spec in KINDS.items() if v == fmi
-                 and (spec[0] in _DEFAULT_ROLES or spec[0] in extra)]
-    return all_kinds if kinds is None else [k for k in kinds if k in all_kinds]
-
-
-def _example_or_none(name, module=None):
-    from sbcontrol_core.examples import get_example
-    try:
-        return get_example(name, module)
-    except Exception:
-        return None
+    out = {}
+    for role in example.role_names:
+        if fmi == 2:
+            out[role] = (role, "cs")
+            continue
+        if example.role(role).stepped:
+            out[f"{role}_me"] = (role, "me")
+        out[f"{role}_cs"] = (role, "cs")
+    return out if kinds is None else {k: v for k, v in out.items() if k in kinds}
 
 
 def fmu_paths(name, out_dir, fmi=2, kinds=None, module=None):
     """{kind: path} of the FMUs of ``name`` in ``out_dir``."""
+    from sbcontrol_core.examples import get_example
     out_dir = Path(out_dir)
-    return {k: out_dir / f"{sanitize(name)}_{KINDS[(fmi, k)][3]}.fmu"
-            for k in _kinds(fmi, kinds, _example_or_none(name, module))}
+    return {k: out_dir / f"{sanitize(name)}_{k}.fmu"
+            for k in _kinds(get_example(name, module), fmi, kinds)}
 
 
 def _stage(tmp, fmi):
@@ -186,11 +188,11 @@ def build_example(name, M=30, out_dir=None, fmi=2, module=None, extra_files=(), 
                   quiet=True):
     """Build the FMUs of example ``name`` into ``out_dir``; return {kind: path}.
 
-    ``fmi=2``: kinds ``plant``, ``controller`` (default ``out_dir``:
-    ``fmus/build/M<M>/``); ``fmi=3``: ``plant_me`` (only for a plant with a
-    continuous-state view), ``plant_cs``, ``controller_cs`` (default
-    ``fmus/build/M<M>/fmi3/``).  ``module`` registers the example (default: the
-    module it was registered from); ``extra_files`` are bundled too.
+    ``fmi=2``: one kind per role (``plant``, ``controller``, ...; default ``out_dir``:
+    ``fmus/build/M<M>/``); ``fmi=3``: ``<role>_cs`` and, for a stepped role whose core
+    has a continuous-state view, ``<role>_me`` (default ``fmus/build/M<M>/fmi3/``).
+    ``module`` registers the example (default: the module it was registered from);
+    ``extra_files`` are bundled too.
     """
     if fmi == 2:
         from pythonfmu import FmuBuilder
@@ -205,29 +207,32 @@ def build_example(name, M=30, out_dir=None, fmi=2, module=None, extra_files=(), 
     plant = example.make_plant(params)
     controller = example.make_controller(params, M)
     layout = layout_from_plant(plant, M, controller).to_dict()
-    kinds = _kinds(fmi, kinds, example)
-    if fmi == 3 and "plant_me" in kinds and not isinstance(plant, ContinuousStatePlant):
-        kinds.remove("plant_me")        # e.g. the hyperbolic plant: no ME variant
-        print(f"note: {name}: no model-exchange FMU ({type(plant).__name__} offers no "
-              f"continuous-state view)", file=sys.stderr)
+    kinds = _kinds(example, fmi, kinds)
+    for kind, (role, interface) in list(kinds.items()):
+        core = plant if role == "plant" else None
+        if interface == "me" and not isinstance(core or example.role(role).make(params, M),
+                                                ContinuousStatePlant):
+            del kinds[kind]             # e.g. the hyperbolic plant: no ME variant
+            print(f"note: {name}: no model-exchange FMU of the {role} (no continuous-state "
+                  f"view)", file=sys.stderr)
     if out_dir is None:
         out_dir = default_build_dir(M) / ("fmi3" if fmi == 3 else "")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    paths = {k: out_dir / f"{sanitize(name)}_{KINDS[(fmi, k)][3]}.fmu" for k in kinds}
+    paths = {k: out_dir / f"{sanitize(name)}_{k}.fmu" for k in kinds}
     with tempfile.TemporaryDirectory(prefix="sbcontrol_fmu_") as tmp:
         stage = Path(tmp) / "stage"
         project = _stage(stage, fmi) + [Path(f).resolve() for f in extra_files]
         if example.bundle_data is not None:   # offline data the FMU must not recompute
             example.bundle_data(str(stage / "sbcontrol_core"), params)
-        for kind in kinds:
-            role, base, alias, _ = KINDS[(fmi, kind)]
-            cls = class_name(name, role) + ("" if fmi == 2 else kind.split("_")[1].upper() + "3")
-            mod = module_name(name, role if fmi == 2 else kind + "3", M)
+        for kind, (role, interface) in kinds.items():
+            base, alias = _ADAPTER_CLASS[(fmi, interface)]
+            cls = class_name(name, role) + ("" if fmi == 2 else interface.upper() + "3")
+            mod = module_name(name, kind if fmi == 2 else kind + "3", M)
             script = Path(tmp) / f"{mod}.py"
             script.write_text(_SLAVE_TEMPLATE.format(
                 example=name, kind=kind, fmi=fmi, M=int(M), module=module, layout=layout,
-                adapter=_ADAPTER[fmi], base=base, alias=alias, cls=cls))
+                adapter=_ADAPTER[fmi], base=base, alias=alias, cls=cls, role=role))
             dest = Path(tmp) / f"out_{kind}"
             sys.modules.pop(mod, None)
             built = FmuBuilder.build_FMU(script, dest=dest, project_files=project,
@@ -296,15 +301,3 @@ def available_examples():
     """Every registered example of the package."""
     from sbcontrol_core.examples import example_names
     return list(example_names())
-
-
-def build_all(examples=None, Ms=(30,), out_root=None, fmi=2, quiet=True):
-    """Build every (example, M); ``out_root`` holds one ``M<M>`` folder per M."""
-    built = {}
-    for M in Ms:
-        out_dir = (Path(out_root) / f"M{int(M)}") if out_root else default_build_dir(M)
-        if fmi == 3:
-            out_dir = out_dir / "fmi3"
-        for name in examples or available_examples():
-            built[(name, int(M))] = build_example(name, M, out_dir, fmi=fmi, quiet=quiet)
-    return built

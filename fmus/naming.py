@@ -1,96 +1,52 @@
-"""The FMU variable interface of sbcontrol (kept stable: users and tests rely on it).
+"""Build-time naming of the FMUs: the layout baked into a generated slave module,
+its module and class names.  Pure Python, no FMI import, no runtime binding.
+
+The FMU variables themselves are named where they are defined: the plant outputs
+by :meth:`sbcontrol_core.base.PlantOutputs.groups`, the ports of a role by
+:class:`sbcontrol_core.examples.Port`, the parameters by
+:meth:`sbcontrol_core.examples.Parameter.names`.  With the default roles:
 
 Plant FMU
-    inputs      ``u`` (one input) or ``u[1]``..``u[m]``
-    outputs     ``w[1]``..``w[n]``                     ODE state
-                ``x[0]``..``x[M]`` (one PDE component) PDE state at z_j = j/M
-                or ``x[i,j]``, i = 1..n_x, j = 0..M
-                ``y`` or ``y[1]``..``y[p]``            boundary values the ODE sees
-                ``x_inf``                              sup_z |x(z, t)| (fine grid)
-                ``eta`` or ``eta[1]``..                (hyperbolic plants only)
+    input       ``u`` (one input) or ``u[1]``..``u[m]``
+    outputs     ``w[1]``..``w[n]``, ``x[0]``..``x[M]`` (or ``x[i,j]``), ``y`` (or
+                ``y[i]``), ``x_inf``, ``eta`` (hyperbolic), then the plant's extra outputs
 Controller FMU
     inputs      the plant's ``w[...]`` and ``x[...]`` (same names)
     output      ``u`` / ``u[i]``
-Parameters      every example parameter read by that side; a vector parameter
-                of size s becomes ``name[1]``..``name[s]``.
-
-An example with ``Example.fmu_roles`` declares its FMUs' inputs and outputs itself
-(e.g. automatica2023-regulation: plant ``u``, ``d`` -> the plant outputs above;
-controller ``eta``, ``r`` -> ``u`` and estimates; signals -> ``r``, ``d``); see
-:class:`sbcontrol_core.examples.FmuRole`.
-
-Pure Python (no FMI import): used by the builder, the fmpy orchestration, the SSP
-writer and the tests; the order itself is defined once, by
-:class:`sbcontrol_core.base.PlantOutputs`.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from sbcontrol_core.base import PlantOutputs
-
-from .binding import parameter_names
-
-__all__ = ["Layout", "layout_from_plant", "parameter_names", "module_name", "class_name",
-           "sanitize"]
+__all__ = ["Layout", "layout_from_plant", "module_name", "class_name", "sanitize"]
 
 
 @dataclass(frozen=True)
 class Layout:
-    """Sizes of one example's interface at sample count ``M``.
+    """Build-time start values of one example's FMUs at sample count M.
 
-    ``w_start``/``x_start``/``y_start``/``x_inf_start``/``eta_start`` hold the
-    plant outputs at t = 0 for the default parameters (start values of the
-    plant outputs and of the controller inputs).
+    ``outputs`` holds the plant outputs at t = 0 for the default parameters
+    (:meth:`~sbcontrol_core.base.PlantOutputs.to_data`: the start values of the plant
+    outputs and of the inputs of the same names), ``u_start`` the controller's first
+    input (the start of the plant's input ``u``).
     """
 
-    M: int
-    n_u: int
-    n_w: int
-    n_x: int
-    n_y: int
-    n_eta: int = 0
-    w_start: tuple = ()
-    x_start: tuple = ()          # flattened row-major (n_x, M + 1)
-    y_start: tuple = ()
-    x_inf_start: float = 0.0
-    eta_start: tuple = ()
-    u_start: tuple = field(default=())
-
-    # -- names (the order of PlantOutputs.vector) ------------------------------------
-    @property
-    def plant_output_names(self):
-        return PlantOutputs.output_names(self.n_w, self.n_x, self.M, self.n_y, self.n_eta)
-
-    @property
-    def controller_input_names(self):
-        return self.plant_output_names[:self.n_w + self.n_x * (self.M + 1)]
+    outputs: dict
+    u_start: tuple
 
     def to_dict(self):
-        return {k: getattr(self, k) for k in self.__dataclass_fields__}
-
-    @classmethod
-    def from_dict(cls, data):
-        return cls(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in data.items()})
+        return asdict(self)
 
 
-def layout_from_plant(plant, M, controller=None):
-    """Layout of ``plant`` (sampled with ``M``), start values from its current outputs."""
+def layout_from_plant(plant, M, controller):
+    """Layout of ``plant`` (sampled with ``M``) and ``controller``, from their values at
+    the plant's current time."""
     out = plant.outputs(M)
-    w = np.atleast_1d(np.asarray(out["w"], dtype=float))
-    x = np.asarray(out["x"], dtype=float).reshape(plant.n_x, M + 1)
-    y = np.atleast_1d(np.asarray(out["y"], dtype=float))
-    eta = np.atleast_1d(np.asarray(out["eta"], dtype=float)) if "eta" in out else np.zeros(0)
-    u0 = ()
-    if controller is not None:
-        u0 = tuple(float(v) for v in np.atleast_1d(controller.control(plant.t, w, x)))
-    return Layout(M=int(M), n_u=int(plant.n_u), n_w=int(w.size), n_x=int(plant.n_x),
-                  n_y=int(y.size), n_eta=int(eta.size),
-                  w_start=tuple(map(float, w)), x_start=tuple(map(float, x.ravel())),
-                  y_start=tuple(map(float, y)), x_inf_start=float(out["x_inf"]),
-                  eta_start=tuple(map(float, eta)), u_start=u0)
+    u0 = np.atleast_1d(controller.control(plant.t, np.asarray(out["w"], float),
+                                          np.asarray(out["x"], float)))
+    return Layout(outputs=out.to_data(), u_start=tuple(float(v) for v in u0))
 
 
 def sanitize(name):
@@ -98,13 +54,14 @@ def sanitize(name):
     return "".join(c if c.isalnum() else "_" for c in name).strip("_").lower()
 
 
-def module_name(example_name, role, M):
+def module_name(example_name, kind, M):
     """Unique Python module name of one FMU's slave script.
 
     pythonfmu FMUs share one interpreter per process; two FMUs whose slave
-    modules have the same name would silently get the first one's class.
+    modules have the same name would silently get the first one's class (hence M in
+    the name: FMUs of one example at two M may run in one process).
     """
-    return f"sbcontrol_{sanitize(example_name)}_{role}_m{int(M)}"
+    return f"sbcontrol_{sanitize(example_name)}_{kind}_m{int(M)}"
 
 
 def class_name(example_name, role):

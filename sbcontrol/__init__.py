@@ -3,7 +3,6 @@
 * :mod:`sbcontrol.cli`     - the ``sbcontrol`` command line
 * :mod:`sbcontrol.results` - result.csv, summary.json, closed_loop.png
 * :mod:`sbcontrol.cosim`   - the closed loop through the FMUs (fmpy) and the SSP writer
-* :mod:`sbcontrol.hosts`, :mod:`sbcontrol.c_host` - third-party FMI hosts
 
 Imports point one way: ``sbcontrol`` -> ``fmus`` -> ``sbcontrol_core``.
 """

@@ -16,6 +16,7 @@ import sys
 import tempfile
 from pathlib import Path
 
+from fmus.build import M_MAX      # the one limit of M, shared with build_fmu.py
 from sbcontrol_core.base import SbcontrolError
 from sbcontrol_core.examples import example_names, get_example, resolve_parameters
 
@@ -24,9 +25,6 @@ __all__ = ["main", "progress_bar", "build_parser", "M_MAX", "MAX_RECORDED_VALUES
 
 EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_DIVERGED = 0, 1, 2, 3
 
-# The parabolic controller's offline matrices grow like M^2 (and their set-up like M^3):
-# M = 1000 takes ~4 s and 0.3 GB, M = 2000 ~46 s and 0.5 GB on this machine.
-M_MAX = 1000
 # result arrays hold (samples) x (PDE components) x (M + 1) doubles: 1e8 values = 0.8 GB
 MAX_RECORDED_VALUES = 100_000_000
 

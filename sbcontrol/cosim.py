@@ -1,28 +1,32 @@
-"""Closed loop through the plant and controller FMUs (fmpy), and the SSP writer.
+"""Closed loop through the FMUs of an example (fmpy), and the SSP writer.
 
 Part of the application package (it imports fmpy and the FMU builder
 :mod:`fmus.build`); the master algorithm itself is the core's
-:func:`sbcontrol_core.loop.run_master`, driven here by the FMU I/O strategy :class:`FmuIO`.
+:func:`sbcontrol_core.loop.run_master`, driven here by the I/O strategy
+:class:`FmuIO` over every FMU of the example (one per role: plant, controller,
+and the roles the example declares), wired by name (:func:`wiring`).
 
 Master algorithm (fixed communication step dt, Gauss-Seidel, identical to the
 in-process loop of :mod:`sbcontrol_core.loop`): at t_k = k dt, k = 0..K,
 
-1. read the plant outputs w, x, y, x_inf (eta) at t_k,
-2. set them as controller inputs and read u_k (the controller FMU evaluates
-   control(t_k, w, x) on the first read after its inputs changed),
+1. read the stepped FMUs (plants: no direct feedthrough) and the sampled FMUs
+   without inputs (signal sources) at t_k,
+2. set the other sampled FMUs' (controllers') inputs from them and read their outputs
+   (a controller evaluates at the first read after its inputs changed),
 3. record row k (diagnostics from the plant outputs, as in-process),
-4. if k < K: set u_k on the plant, doStep(t_k, dt) on plant and controller.
+4. if k < K: set the stepped FMUs' inputs (held over the step), doStep(t_k, dt) on
+   every FMU.
 
 With ``hold_order`` p > 0 (an input polynomial over the sample, parabolic n_w = 0)
-the master also reads u', .., u^(p) at t_k from the controller
-(fmi2GetRealOutputDerivatives) and hands them to the plant
+the master also reads u', .., u^(p) at t_k from the source of every input of a
+stepped FMU (fmi2GetRealOutputDerivatives) and hands them to it
 (fmi2SetRealInputDerivatives) before its doStep, as the in-process loop does;
 ``hold_dt`` is set to dt.
 
 ``fast=True`` marshals through preallocated ctypes arrays and calls
-fmi2GetReal/fmi2SetReal directly; ``fast=False`` uses fmpy's per-call
-``getReal``/``setReal`` (list conversions each call).  Both give identical
-numbers.
+fmi2GetReal/fmi2SetReal/fmi2DoStep directly; ``fast=False`` uses fmpy's per-call
+``getReal``/``setReal``/``doStep`` (list conversions each call).  Both give
+identical numbers.
 """
 from __future__ import annotations
 
@@ -40,8 +44,8 @@ from sbcontrol_core.base import PlantOutputs, SbcontrolError
 from sbcontrol_core.examples import resolve_parameters
 from sbcontrol_core.loop import Recorder, run_master, sample_count, with_hold_span
 
-__all__ = ["run_fmu_closed_loop", "ensure_fmus", "FmuInstance", "FmuIO", "WiredFmuIO",
-           "wiring", "write_ssp", "ssp_parameter_set", "parameter_assignments"]
+__all__ = ["run_fmu_closed_loop", "ensure_fmus", "FmuInstance", "FmuIO", "wiring",
+           "write_ssp", "ssp_parameter_set", "parameter_assignments"]
 
 
 def ensure_fmus(example, M=30, fmu_dir=None, module=None, extra_files=(), rebuild=False):
@@ -50,21 +54,19 @@ def ensure_fmus(example, M=30, fmu_dir=None, module=None, extra_files=(), rebuil
     out_dir = Path(fmu_dir) if fmu_dir is not None else build.default_build_dir(M)
     if rebuild or not build.is_fresh(example.name, out_dir, extra_files):
         build.build_example(example.name, M, out_dir, module=module, extra_files=extra_files)
-    return build.fmu_paths(example.name, out_dir, module=module)  # {"plant": .., "controller": ..}
+    return build.fmu_paths(example.name, out_dir, module=module)   # {role: path}
 
 
 def parameter_assignments(example, values, role):
     """[(fmu variable name, value, is_integer)] for the parameters ``role`` reads."""
-    from fmus.naming import parameter_names
+    wanted = example.role(role).parameter_names(example)
     out = []
-    spec = example.fmu_role(role)
-    wanted = spec.parameter_names(example) if spec is not None else None
     for p in example.parameters:
-        if (p.name not in wanted) if wanted is not None else p.target not in (role, "both"):
+        if p.name not in wanted:
             continue
         vals = values[p.name] if p.size else (values[p.name],)
-        for name, v in zip(parameter_names(p), vals):
-            out.append((name, int(v) if p.integer else float(v), p.integer))
+        out += [(name, int(v) if p.integer else float(v), p.integer)
+                for name, v in zip(p.names(), vals)]
     return out
 
 
@@ -216,96 +218,15 @@ class FmuInstance:
         _LOG_SINKS.pop(self._instance_name, None)
 
 
-class FmuIO:
-    """I/O strategy of :func:`sbcontrol_core.loop.run_master` through a plant and a
-    controller FMU (Gauss-Seidel: the controller sees the plant outputs of t_k).
-
-    ``fast=True`` marshals through preallocated ctypes arrays and calls
-    fmi2GetReal/fmi2SetReal/fmi2DoStep directly; ``fast=False`` uses fmpy's
-    ``getReal``/``setReal``/``doStep`` (list conversions each call).  Both give
-    identical numbers.
-    """
-
-    def __init__(self, plant, ctrl, M, fast=True, hold_order=0):
-        self.plant, self.ctrl = plant, ctrl
-        names = [v.name for v in plant.md.modelVariables if v.causality == "output"]
-        c_in = [v.name for v in ctrl.md.modelVariables if v.causality == "input"]
-        u_names = [v.name for v in ctrl.md.modelVariables if v.causality == "output"]
-        count = lambda pred: sum(1 for n in names if pred(n))
-        n_x = count(lambda n: n.startswith("x[")) // (M + 1)
-        self.sizes = {"n_w": count(lambda n: n.startswith("w[")), "n_x": n_x, "M": int(M),
-                      "n_y": count(lambda n: n == "y" or n.startswith("y[")),
-                      "n_eta": count(lambda n: n == "eta" or n.startswith("eta["))}
-        if names != PlantOutputs.output_names(**self.sizes) or \
-                c_in != names[:len(c_in)]:
-            raise SbcontrolError(f"{plant.path.name} / {ctrl.path.name}: variables are not "
-                                 f"in the order of PlantOutputs (rebuild the FMUs)")
-        self.n_in = len(c_in)
-        if fast:
-            self._get_plant = plant.fast_getter(names)
-            self._set_ctrl = ctrl.fast_setter(c_in)
-            self._get_u = ctrl.fast_getter(u_names)
-            self._set_u = plant.fast_setter(u_names)
-            self._p_step, self._c_step = plant.raw("fmi2DoStep"), ctrl.raw("fmi2DoStep")
-        else:
-            p_vr, cin_vr = plant.vrs(names), ctrl.vrs(c_in)
-            u_vr_c, u_vr_p = ctrl.vrs(u_names), plant.vrs(u_names)
-            self._get_plant = lambda: np.array(plant.call("getReal", p_vr))
-            self._set_ctrl = lambda v: ctrl.call("setReal", cin_vr, v.tolist())
-            self._get_u = lambda: np.array(ctrl.call("getReal", u_vr_c))
-            self._set_u = lambda u: plant.call("setReal", u_vr_p, u.tolist())
-        self.fast = fast
-        self._pass_derivatives = self._derivative_passing(u_names, int(hold_order))
-
-    def _derivative_passing(self, u_names, p):
-        """None, or a callable that copies u^(1..p)(t_k) from the controller to the plant."""
-        if not p:
-            return None
-        check_derivative_capabilities(self.plant.md, self.ctrl.md, p)
-        vr_c = [v for v in self.ctrl.vrs(u_names) for _ in range(p)]
-        vr_p = [v for v in self.plant.vrs(u_names) for _ in range(p)]
-        orders = list(range(1, p + 1)) * len(u_names)
-
-        def pass_derivatives():
-            d = self.ctrl.call("getRealOutputDerivatives", vr_c, orders)
-            self.plant.call("setRealInputDerivatives", vr_p, orders, d)
-        return pass_derivatives
-
-    def outputs(self):
-        return PlantOutputs.from_vector(self._get_plant().copy(), **self.sizes)
-
-    def control(self, t, out):
-        self._set_ctrl(np.concatenate([np.ravel(out.w), np.ravel(out.x)]))
-        u = self._get_u().copy()
-        if not np.all(np.isfinite(u)):
-            raise SbcontrolError(f"controller FMU returned u = {u.tolist()} at t = {t}: "
-                                 f"{self.ctrl.messages[-1:]}")
-        return u
-
-    def step(self, t, u, dt):
-        self._set_u(u)
-        if self._pass_derivatives is not None:
-            self._pass_derivatives()
-        if self.fast:
-            st = self._p_step(self.plant.fmu.component, t, dt, 1)
-            sc = self._c_step(self.ctrl.fmu.component, t, dt, 1)
-            if st or sc:
-                raise SbcontrolError(
-                    f"doStep at t = {t} failed (plant {st}, controller {sc}): "
-                    f"{(self.plant.messages + self.ctrl.messages)[-2:]}")
-        else:
-            self.plant.call("doStep", currentCommunicationPoint=t, communicationStepSize=dt)
-            self.ctrl.call("doStep", currentCommunicationPoint=t, communicationStepSize=dt)
-
-
-def check_derivative_capabilities(plant_md, ctrl_md, p):
-    """SbcontrolError unless the FMUs can pass an input polynomial of degree ``p``."""
-    c_max = int(ctrl_md.coSimulation.maxOutputDerivativeOrder or 0)
-    if c_max < p or not plant_md.coSimulation.canInterpolateInputs:
+def check_derivative_capabilities(source_md, target_md, p):
+    """SbcontrolError unless ``source`` can give and ``target`` take an input polynomial
+    of degree ``p`` (maxOutputDerivativeOrder, canInterpolateInputs)."""
+    c_max = int(source_md.coSimulation.maxOutputDerivativeOrder or 0)
+    if c_max < p or not target_md.coSimulation.canInterpolateInputs:
         raise SbcontrolError(
             f"hold_order = {p} needs a controller FMU with maxOutputDerivativeOrder >= {p} "
             f"(has {c_max}) and a plant FMU with canInterpolateInputs "
-            f"(has {plant_md.coSimulation.canInterpolateInputs}): rebuild the FMUs with the "
+            f"(has {target_md.coSimulation.canInterpolateInputs}): rebuild the FMUs with the "
             f"native binary (a C compiler; not SBCONTROL_STOCK_BINARY=1)")
 
 
@@ -329,52 +250,43 @@ def wiring(mds):
     return conn
 
 
-class WiredFmuIO:
-    """I/O strategy of :func:`sbcontrol_core.loop.run_master` through the FMUs of an
-    example with ``fmu_roles`` (e.g. plant, controller, signals), wired by name
-    (:func:`wiring`); Gauss-Seidel like :class:`FmuIO`:
+def _groups(names, values):
+    """{group name: values} of FMU variables ``names`` (``x[1,0]`` -> group ``x``)."""
+    groups = {}
+    for n, v in zip(names, values):
+        groups.setdefault(n.split("[")[0], []).append(v)
+    return {g: np.array(v, dtype=float) for g, v in groups.items()}
 
-    at t_k read the sampled FMUs without inputs (signal sources) and the stepped ones
-    (plants: no direct feedthrough), set the other sampled FMUs' (controllers') inputs
-    and read their outputs; the step sets the stepped FMUs' inputs from the values of
-    t_k (held over the step) and steps every FMU.  The controller role's ``estimates``
-    hook turns its monitoring outputs into the diagnostics' ``estimates``.
+
+class FmuIO:
+    """I/O strategy of :func:`sbcontrol_core.loop.run_master` through the FMUs of an
+    example (one per role), wired by name (:func:`wiring`); see the module docstring.
+
+    The plant's outputs are decoded by their names (:meth:`PlantOutputs.from_groups`),
+    the controller's ``u`` is the input the loop records, and the controller role's
+    ``estimates`` hook turns its monitoring outputs into the diagnostics' ``estimates``.
     """
 
-    def __init__(self, example, instances, M, fast=True):
-        self.example, self.inst, self.M = example, dict(instances), int(M)
+    def __init__(self, example, instances, M, fast=True, hold_order=0):
+        self.example, self.inst, self.M, self.fast = example, dict(instances), int(M), fast
         mds = {r: i.md for r, i in self.inst.items()}
         self.conn = wiring(mds)
         self.outs = {r: [v.name for v in md.modelVariables if v.causality == "output"]
                      for r, md in mds.items()}
         self.ins = {r: [v.name for v in md.modelVariables if v.causality == "input"]
                     for r, md in mds.items()}
-        stepped = {r for r in self.inst
-                   if (example.fmu_role(r).step is not None if example.fmu_role(r)
-                       else r == "plant")}
+        stepped = {r for r in self.inst if example.role(r).stepped}
         self.first = [r for r in self.inst if r in stepped or not self.ins[r]]
         self.later = [r for r in self.inst if r not in self.first]
-        self.stepped = [r for r in self.inst if r in stepped]
+        self.stepped = [r for r in self.inst if r in stepped and self.ins[r]]
         pos = {r: {n: k for k, n in enumerate(self.outs[r])} for r in self.inst}
-        # inputs of role r: (source role, index array into its outputs), in input order
+        # inputs of role r: (source role, index into its outputs), in input order
         self.src = {r: [(self.conn[(r, n)][0], pos[self.conn[(r, n)][0]][n]) for n in self.ins[r]]
                     for r in self.inst}
-        plant_names = self.outs["plant"]
-        count = lambda pred: sum(1 for n in plant_names if pred(n))
-        self.sizes = {"n_w": count(lambda n: n.startswith("w[")),
-                      "n_x": count(lambda n: n.startswith("x[")) // (self.M + 1), "M": self.M,
-                      "n_y": count(lambda n: n == "y" or n.startswith("y[")),
-                      "n_eta": count(lambda n: n == "eta" or n.startswith("eta["))}
-        if plant_names[:len(PlantOutputs.output_names(**self.sizes))] != \
-                PlantOutputs.output_names(**self.sizes):
-            raise SbcontrolError("plant FMU outputs are not in the order of PlantOutputs")
-        self.n_plant = len(PlantOutputs.output_names(**self.sizes))
-        c_outs = self.outs["controller"]
-        self.u_idx = np.array([k for k, n in enumerate(c_outs) if n == "u" or n.startswith("u[")])
-        self.spec_c = example.fmu_role("controller")
-        self.vals = {}
-        self.estimates = None
-        self.fast = fast
+        self.u_idx = np.array([k for k, n in enumerate(self.outs["controller"])
+                               if n.split("[")[0] == "u"])
+        self.estimates_of = example.role("controller").estimates
+        self.vals, self.estimates = {}, None
         if fast:
             self._get = {r: i.fast_getter(self.outs[r]) for r, i in self.inst.items()}
             self._set = {r: i.fast_setter(self.ins[r]) for r, i in self.inst.items() if self.ins[r]}
@@ -384,6 +296,28 @@ class WiredFmuIO:
                          for r, i in self.inst.items()}
             self._set = {r: (lambda v, i=i, vr=i.vrs(self.ins[r]): i.call("setReal", vr, list(map(float, v))))
                          for r, i in self.inst.items() if self.ins[r]}
+        self._pass = [self._derivative_passing(r, int(hold_order)) for r in self.stepped]
+        self._pass = [f for f in self._pass if f is not None]
+
+    def _derivative_passing(self, role, p):
+        """None, or a callable that copies the derivatives 1..p of the inputs of the
+        stepped FMU ``role`` at t_k from their sources."""
+        if not p:
+            return None
+        target = self.inst[role]
+        calls = []
+        for src in dict.fromkeys(self.conn[(role, n)][0] for n in self.ins[role]):
+            names = [n for n in self.ins[role] if self.conn[(role, n)][0] == src]
+            check_derivative_capabilities(self.inst[src].md, target.md, p)
+            calls.append((self.inst[src], [v for v in self.inst[src].vrs(names) for _ in range(p)],
+                          [v for v in target.vrs(names) for _ in range(p)],
+                          list(range(1, p + 1)) * len(names)))
+
+        def pass_derivatives():
+            for source, vr_s, vr_t, orders in calls:
+                d = source.call("getRealOutputDerivatives", vr_s, orders)
+                target.call("setRealInputDerivatives", vr_t, orders, d)
+        return pass_derivatives
 
     def _gather(self, r):
         return np.array([self.vals[src][k] for src, k in self.src[r]], dtype=float)
@@ -391,7 +325,7 @@ class WiredFmuIO:
     def outputs(self):
         for r in self.first:
             self.vals[r] = np.array(self._get[r](), dtype=float)
-        return PlantOutputs.from_vector(self.vals["plant"][:self.n_plant], **self.sizes)
+        return PlantOutputs.from_groups(_groups(self.outs["plant"], self.vals["plant"]), self.M)
 
     def control(self, t, out):
         for r in self.later:
@@ -402,18 +336,15 @@ class WiredFmuIO:
         if not np.all(np.isfinite(u)):
             raise SbcontrolError(f"controller FMU returned u = {u.tolist()} at t = {t}: "
                                  f"{self.inst['controller'].messages[-1:]}")
-        if self.spec_c is not None and self.spec_c.estimates is not None:
-            groups = {}
-            for k, n in enumerate(self.outs["controller"]):
-                groups.setdefault(n.split("[")[0], []).append(c[k])
-            self.estimates = self.spec_c.estimates(
-                {g: np.array(v) for g, v in groups.items()}, self.M)
+        if self.estimates_of is not None:
+            self.estimates = self.estimates_of(_groups(self.outs["controller"], c), self.M)
         return u
 
     def step(self, t, u, dt):
         for r in self.stepped:
-            if self.ins[r]:
-                self._set[r](self._gather(r))
+            self._set[r](self._gather(r))
+        for f in self._pass:
+            f()
         for r in self.first + self.later:
             if self.fast:
                 fn, comp = self._do[r]
@@ -428,21 +359,12 @@ class WiredFmuIO:
 
 def _check_fmu_parameters(example, values):
     """Reject non-default values of parameters no FMU of the loop reads."""
-    read = set()
-    for role in _roles(example):
-        read.update(n for n, _, _ in parameter_assignments(example, values, role))
-    from fmus.naming import parameter_names
+    read = {n for role in example.role_names
+            for n, _, _ in parameter_assignments(example, values, role)}
     for p in example.parameters:
-        names = parameter_names(p)
-        unread = p.target == "in-process" or (example.fmu_roles and not set(names) & read)
-        if unread and values[p.name] != p.validate(p.default):
+        if not set(p.names()) & read and values[p.name] != p.validate(p.default):
             raise SbcontrolError(f"parameter {p.name} is not read by the FMUs (in-process "
                                  f"only); the FMU loop runs with its default {p.default!r}")
-
-
-def _roles(example):
-    extra = [r.name for r in (example.fmu_roles or ()) if r.name not in ("plant", "controller")]
-    return ["plant", "controller"] + extra
 
 
 def run_fmu_closed_loop(example, t_end=None, dt=None, M=30, params=None, progress=None,
@@ -459,25 +381,20 @@ def run_fmu_closed_loop(example, t_end=None, dt=None, M=30, params=None, progres
     values = with_hold_span(example, resolve_parameters(example, params), params, dt)
     _check_fmu_parameters(example, values)
     paths = ensure_fmus(example, M, fmu_dir, module=module, extra_files=extra_files)
-    if values.get("hold_order", 0) and not example.fmu_roles:   # refuse before loading
+    hold_order = int(values.get("hold_order", 0))
+    if hold_order:              # refuse before loading
         from fmpy import read_model_description
-        check_derivative_capabilities(read_model_description(str(paths["plant"])),
-                                      read_model_description(str(paths["controller"])),
-                                      int(values["hold_order"]))
-    if example.fmu_roles:
-        roles, make_io = _roles(example), (lambda inst: WiredFmuIO(example, inst, M, fast))
-    else:
-        roles = ["plant", "controller"]
-        make_io = lambda inst: FmuIO(inst["plant"], inst["controller"], M, fast,  # noqa: E731
-                                     values.get("hold_order", 0))
+        check_derivative_capabilities(read_model_description(str(paths["controller"])),
+                                      read_model_description(str(paths["plant"])), hold_order)
     inst = {}
     try:
-        for role in roles:
+        for role in example.role_names:
             inst[role] = FmuInstance(paths[role], role)
         for role, i in inst.items():
             i.initialize(parameter_assignments(example, values, role))
-        rec = run_master(make_io(inst), Recorder(example, values, K, dt, progress,
-                                                 label=f"{example.name} (FMU)"), dt)
+        rec = run_master(FmuIO(example, inst, M, fast, hold_order),
+                         Recorder(example, values, K, dt, progress,
+                                  label=f"{example.name} (FMU)"), dt)
     except SbcontrolError:
         raise
     except Exception as exc:
@@ -521,7 +438,7 @@ def ssp_parameter_set(example, values):
     """fmpy.ssp ParameterSet of the closed loop (fmpy.ssp ignores SSD ParameterBindings)."""
     from fmpy.ssp.ssd import Parameter, ParameterSet
     ps = ParameterSet(name="parameters")
-    for role in _roles(example):
+    for role in example.role_names:
         for name, value, is_int in parameter_assignments(example, values, role):
             p = Parameter(name=f"{role}.{name}")
             p.type, p.value = ("Integer" if is_int else "Real"), value
@@ -529,21 +446,18 @@ def ssp_parameter_set(example, values):
     return ps
 
 
-def write_ssp(example, path, M=30, params=None, fmu_dir=None, t_end=None, dt=None,
-              module=None, extra_files=()):
-    """Write an SSP 1.0 archive of the closed loop plant <-> controller.
+def write_ssp(example, path, M=30, params=None, fmu_dir=None, t_end=None, module=None,
+              extra_files=()):
+    """Write an SSP 1.0 archive of the closed loop.
 
-    SystemStructure.ssd: components ``plant`` and ``controller``
-    (resources/plant.fmu, resources/controller.fmu), connections plant.w/x ->
-    controller.w/x and controller.u -> plant.u, one ParameterBinding per
-    component referencing ``resources/<role>.ssv``, DefaultExperiment.  An example with
-    ``fmu_roles`` gets one component per role (e.g. also ``signals``), wired by name
-    (:func:`wiring`).
+    SystemStructure.ssd: one component per FMU role (``plant``, ``controller``, and the
+    roles the example declares; resources/<role>.fmu), wired by name (:func:`wiring`:
+    plant.w/x -> controller.w/x, controller.u -> plant.u, ...), one ParameterBinding
+    per component referencing ``resources/<role>.ssv``, DefaultExperiment.
     """
     values = resolve_parameters(example, params)
     paths = ensure_fmus(example, M, fmu_dir, module=module, extra_files=extra_files)
     t_end = example.t_end if t_end is None else t_end
-    dt = example.dt if dt is None else dt
     from fmpy import read_model_description
     mds = {r: read_model_description(str(p)) for r, p in paths.items()}
 
@@ -552,7 +466,7 @@ def write_ssp(example, path, M=30, params=None, fmu_dir=None, t_end=None, dt=Non
     system = ET.SubElement(root, f"{{{_SSD}}}System",
                            {"name": "closed_loop", "description": example.description})
     elements = ET.SubElement(system, f"{{{_SSD}}}Elements")
-    for role in _roles(example):
+    for role in example.role_names:
         comp = ET.SubElement(elements, f"{{{_SSD}}}Component",
                              {"name": role, "type": "application/x-fmu-sharedlibrary",
                               "source": f"resources/{role}.fmu"})
@@ -565,13 +479,7 @@ def write_ssp(example, path, M=30, params=None, fmu_dir=None, t_end=None, dt=Non
                               {"unit": v.unit} if getattr(v, "unit", None) else {})
         binds = ET.SubElement(comp, f"{{{_SSD}}}ParameterBindings")
         ET.SubElement(binds, f"{{{_SSD}}}ParameterBinding", {"source": f"resources/{role}.ssv"})
-    if example.fmu_roles:     # wired by name (e.g. signals -> plant.d, controller.r)
-        pairs = [(src, (role, name)) for (role, name), src in wiring(mds).items()]
-    else:
-        c_inputs = [v.name for v in mds["controller"].modelVariables if v.causality == "input"]
-        u_names = [v.name for v in mds["controller"].modelVariables if v.causality == "output"]
-        pairs = ([(("plant", n), ("controller", n)) for n in c_inputs]
-                 + [(("controller", n), ("plant", n)) for n in u_names])
+    pairs = [(src, (role, name)) for (role, name), src in wiring(mds).items()]
     connections = ET.SubElement(system, f"{{{_SSD}}}Connections")
     for (a, av), (b, bv) in pairs:
         ET.SubElement(connections, f"{{{_SSD}}}Connection",

@@ -13,13 +13,16 @@ vectors).  A plant that can be written as ``s' = F(s, u)`` (a semi-discretisatio
 also implements :class:`ContinuousStatePlant`, the view FMI model exchange needs.
 
 Errors: every rejected input raises :class:`SbcontrolError` (or a subclass) and
-leaves the object unchanged; any other exception is a bug.
+leaves the object unchanged; :class:`SbcontrolBug` marks a broken contract (a core
+object returning the wrong shape); any other exception is a bug as well.
 """
 from __future__ import annotations
 
 import copy
+import itertools
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
@@ -28,8 +31,11 @@ __all__ = [
     "ContinuousStatePlant",
     "Controller",
     "PlantOutputs",
+    "OutputGroup",
     "SbcontrolError",
+    "SbcontrolBug",
     "StepRejected",
+    "System",
     "as_finite_vector",
     "check_finite",
     "check_positive",
@@ -38,6 +44,8 @@ __all__ = [
     "flush_tiny",
     "MAX_SUBSTEPS",
     "vector_names",
+    "variable_names",
+    "entry_descriptions",
 ]
 
 
@@ -47,6 +55,13 @@ class SbcontrolError(ValueError):
     The object that raised it is unchanged.  The FMU binding catches this type (and
     only this type) as a rejection; any other exception is reported as a bug.
     """
+
+
+class SbcontrolBug(Exception):
+    """A broken contract inside sbcontrol (e.g. a controller returning u of the wrong
+    shape): a bug, never a rejected input.  The FMU binding logs it with its traceback
+    and puts the instance in error; distinct from :class:`RuntimeError` so that a
+    failure of Python itself and a contract check are told apart in the log."""
 
 
 class StepRejected(SbcontrolError):
@@ -80,6 +95,61 @@ def vector_names(base, size, scalar_if_one=True):
     return [f"{base}[{i + 1}]" for i in range(size)]
 
 
+def variable_names(base, shape, samples=False):
+    """Scalar (FMI 2) names of a variable group of ``shape``, row-major.
+
+    Parameters
+    ----------
+    base : str
+        Group name.
+    shape : tuple of int
+        () for one scalar ``base``; (n,) for ``base[1]``..``base[n]``; (n, m) for
+        ``base[i,j]``.
+    samples : bool
+        The last axis is the sample index j = 0..M of z_j = j/M (counted from 0);
+        every other axis counts from 1.
+
+    Examples
+    --------
+    >>> variable_names("x", (2, 3), samples=True)[:4]
+    ['x[1,0]', 'x[1,1]', 'x[1,2]', 'x[2,0]']
+    """
+    if not shape:
+        return [base]
+    axes = [range(n) if samples and k == len(shape) - 1 else range(1, n + 1)
+            for k, n in enumerate(shape)]
+    return [f"{base}[{','.join(map(str, idx))}]" for idx in itertools.product(*axes)]
+
+
+def entry_descriptions(description, shape, samples=False, note=""):
+    """Per-entry descriptions of a group of ``shape`` (see :func:`variable_names`): an
+    entry on the sample axis names its z_j = j/M (and its component), plus ``note``."""
+    size = int(np.prod(shape, dtype=int))
+    if not samples:
+        return [description] * size
+    M = shape[-1] - 1
+    n = size // (M + 1)
+    return [f"{description} at z = {j}/{M} = {j / M:.6g}"
+            + (f", component {i + 1}" if n > 1 else "") + note
+            for i in range(n) for j in range(M + 1)]
+
+
+@dataclass(frozen=True)
+class OutputGroup:
+    """One group of :meth:`PlantOutputs.groups`: an FMU variable (FMI 3 array of
+    ``shape``) or its scalar FMI 2 variables ``names``."""
+
+    name: str
+    values: np.ndarray        # of shape ``shape``
+    names: tuple
+    samples: bool             # the last axis is the sample index j of z_j = j/M
+    description: str
+
+    @property
+    def shape(self) -> tuple:
+        return tuple(np.shape(self.values))
+
+
 @dataclass
 class PlantOutputs:
     """What the sensors of a plant see at one instant.
@@ -92,11 +162,16 @@ class PlantOutputs:
     x_inf : float, sup_z |x(z, t)| over all components on the plant's own fine
         representation.
     eta : (n_eta,) collocated measurement (hyperbolic: x_+(1, t)); empty if none.
+    extra : dict
+        Further outputs of a plant, name -> float or (n,) array (e.g. an energy); each
+        becomes one more FMU output and reaches the example's diagnostics as
+        ``out["name"]``.
 
-    ``vector()`` flattens in the order ``w, x (row-major), y, x_inf, eta`` and
-    ``names()`` gives the matching FMI variable names; the controller inputs are the
-    first ``n_w + n_x (M + 1)`` entries (``w`` then ``x``).  Item access
-    ``out["w"]`` is supported for convenience.
+    :meth:`groups` is the one source of the order ``w, x (row-major), y, x_inf, eta,
+    extra...`` and of the FMI variable names: :meth:`vector` flattens in that order,
+    :meth:`names` gives the matching names and :meth:`from_groups` inverts both.  The
+    controller inputs are the groups ``w`` and ``x``.  Item access ``out["w"]`` works
+    for every group.
     """
 
     w: np.ndarray
@@ -104,57 +179,94 @@ class PlantOutputs:
     y: np.ndarray
     x_inf: float
     eta: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    extra: dict = field(default_factory=dict)
 
     GROUPS = ("w", "x", "y", "x_inf", "eta")
+    UNIT_OF = {"x_inf": "x"}     # a group without a unit of its own takes this one's
+    DESCRIPTIONS = {"w": "ODE state w(t)", "x": "PDE state x(z, t)",
+                    "y": "boundary value of the PDE seen by the ODE",
+                    "x_inf": "sup-norm sup_z |x(z, t)| of the PDE state (plant's fine "
+                             "representation)",
+                    "eta": "measurement eta(t) = x_+(1, t)"}
 
     def __getitem__(self, key):
-        if key not in self.GROUPS:
-            raise KeyError(key)
-        return getattr(self, key)
+        if key in self.GROUPS:
+            return getattr(self, key)
+        if key in self.extra:
+            return self.extra[key]
+        raise KeyError(key)
 
     def __contains__(self, key):
-        return key in self.GROUPS and (key != "eta" or np.size(self.eta) > 0)
+        if key == "eta":
+            return np.size(self.eta) > 0
+        return key in self.GROUPS or key in self.extra
 
     @property
     def M(self) -> int:
         return int(np.shape(self.x)[1]) - 1
 
-    @property
-    def sizes(self) -> dict:
-        """{"n_w", "n_x", "M", "n_y", "n_eta"} of this instant."""
-        return {"n_w": int(np.size(self.w)), "n_x": int(np.shape(self.x)[0]), "M": self.M,
-                "n_y": int(np.size(self.y)), "n_eta": int(np.size(self.eta))}
+    def groups(self, descriptions=None) -> list:
+        """The output groups in their one order, as :class:`OutputGroup`.
+
+        ``w`` is always indexed (``w[1]``), ``x`` by component and sample (``x[j]`` for
+        one component, else ``x[i,j]``), ``y``, ``eta`` and the extra outputs are scalar
+        when of size 1 (FMI 3 keeps ``y`` and ``eta`` as arrays), ``x_inf`` is a scalar;
+        ``eta`` is left out when empty.  ``descriptions`` (name -> text) describes the
+        extra outputs (default: ``"plant output <name>"``).
+        """
+        x = np.asarray(self.x, dtype=float)
+        xv = x[0] if x.shape[0] == 1 else x
+        out = [("w", np.ravel(self.w).astype(float), "indexed"), ("x", xv, "samples"),
+               ("y", np.ravel(self.y).astype(float), "array"),
+               ("x_inf", np.asarray(float(self.x_inf)), "scalar")]
+        if np.size(self.eta):
+            out.append(("eta", np.ravel(self.eta).astype(float), "array"))
+        for name, value in self.extra.items():
+            v = np.asarray(value, dtype=float)
+            out.append((name, v if v.ndim == 0 else v.ravel(), "array"))
+        descriptions = dict(descriptions or {}, **self.DESCRIPTIONS)
+        groups = []
+        for name, v, kind in out:
+            if kind == "array" and v.size == 1:
+                names = [name]
+            else:
+                names = variable_names(name, v.shape, samples=kind == "samples")
+            groups.append(OutputGroup(name, v, tuple(names), kind == "samples",
+                                      descriptions.get(name, f"plant output {name}")))
+        return groups
 
     def vector(self) -> np.ndarray:
-        """All outputs as one vector, order ``w, x (row-major), y, x_inf, eta``."""
-        return np.concatenate([np.ravel(self.w), np.ravel(self.x), np.ravel(self.y),
-                               [float(self.x_inf)], np.ravel(self.eta)])
+        """All outputs as one vector in the order of :meth:`groups`."""
+        return np.concatenate([np.ravel(g.values) for g in self.groups()])
 
     def names(self) -> list:
         """FMI variable names of :meth:`vector`, entry by entry."""
-        return self.output_names(**self.sizes)
-
-    @staticmethod
-    def output_names(n_w, n_x, M, n_y, n_eta=0) -> list:
-        """``w[i]``, ``x[j]`` (or ``x[i,j]`` for several components), ``y`` (or ``y[i]``),
-        ``x_inf``, ``eta`` (or ``eta[i]``) in the order of :meth:`vector`."""
-        if n_x == 1:
-            xs = [f"x[{j}]" for j in range(M + 1)]
-        else:
-            xs = [f"x[{i + 1},{j}]" for i in range(n_x) for j in range(M + 1)]
-        return (vector_names("w", n_w, scalar_if_one=False) + xs + vector_names("y", n_y)
-                + ["x_inf"] + (vector_names("eta", n_eta) if n_eta else []))
+        return [n for g in self.groups() for n in g.names]
 
     @classmethod
-    def from_vector(cls, v, n_w, n_x, M, n_y, n_eta=0) -> "PlantOutputs":
-        """Inverse of :meth:`vector`."""
-        v = np.asarray(v, dtype=float)
-        a = n_w + n_x * (M + 1)
-        if v.shape != (a + n_y + 1 + n_eta,):
-            raise SbcontrolError(f"output vector must have {a + n_y + 1 + n_eta} entries, "
-                                 f"got shape {v.shape}")
-        return cls(w=v[:n_w].copy(), x=v[n_w:a].reshape(n_x, M + 1).copy(),
-                   y=v[a:a + n_y].copy(), x_inf=float(v[a + n_y]), eta=v[a + n_y + 1:].copy())
+    def from_groups(cls, values, M=None) -> "PlantOutputs":
+        """Inverse of :meth:`groups`: ``values`` maps each group name to its values,
+        ``M`` the sample count of a flat ``x`` (default: ``x`` is (M + 1,) for one
+        component or (n_x, M + 1)); missing ``w`` and ``eta`` are empty."""
+        values = dict(values)
+        try:
+            x, y, x_inf = (np.asarray(values.pop(k), dtype=float) for k in ("x", "y", "x_inf"))
+        except KeyError as exc:
+            raise SbcontrolError(f"plant outputs lack the group {exc}") from None
+        # an empty group has no FMU variable: w without an ODE (n_w = 0), eta
+        w, eta = (np.ravel(np.asarray(values.pop(k, np.zeros(0)), dtype=float))
+                  for k in ("w", "eta"))
+        extra = {k: (float(np.ravel(v)[0]) if np.size(v) == 1 else np.ravel(np.asarray(v, float)))
+                 for k, v in values.items()}
+        x = x.reshape(-1, x.shape[-1] if M is None else int(M) + 1)
+        return cls(w=np.ravel(w).copy(), x=x.copy(), y=np.ravel(y).copy(),
+                   x_inf=float(np.ravel(x_inf)[0]), eta=eta.copy(), extra=extra)
+
+    def to_data(self) -> dict:
+        """Plain data (name -> list or float) for :meth:`from_groups`, e.g. to write the
+        start values of an FMU into its generated source."""
+        return {g.name: (float(g.values) if g.values.ndim == 0 else g.values.tolist())
+                for g in self.groups()}
 
 
 def check_finite(name, value):
@@ -278,6 +390,22 @@ class ContinuousStatePlant(ABC):
         """F(s, u), shape (n_s,)."""
 
 
+@runtime_checkable
+class System(Protocol):
+    """What every system description offers its users: sizes, labels and units.
+
+    Attributes
+    ----------
+    n_u, n_w, n_x : int
+        Number of inputs, ODE states and PDE components (the x samples have shape
+        (n_x, M + 1)).
+    """
+
+    n_u: int
+    n_w: int
+    n_x: int
+
+
 class Controller(_Snapshot, ABC):
     """A sampled state-feedback controller.
 
@@ -285,15 +413,44 @@ class Controller(_Snapshot, ABC):
     feedback ``kappa(t, w)``; the backstepping kernel is built from the system when
     not given.  ``control(t, w, x)`` is evaluated once per sample instant from the
     ODE state ``w`` (n_w,) and the PDE samples ``x`` (n_x, M + 1) at z_j = j / M,
-    and returns the input (n_u,) to be held until the next sample.
+    and returns the input (n_u,) to be held until the next sample (zero-order hold).
+
+    Attributes
+    ----------
+    M, n_u : int
+        Sample count and number of inputs.
+    hold_order : int
+        Degree p of the input polynomial over a sample (:meth:`control_hold`); 0: u is
+        held constant (the default).
+    max_hold_order : int
+        Highest ``hold_order`` the class supports (0: none); the FMU of a controller
+        with ``max_hold_order > 0`` declares output derivatives.
     """
 
     M: int
     n_u: int
+    hold_order: int = 0
+    max_hold_order: int = 0
 
     @abstractmethod
     def control(self, t: float, w, x) -> np.ndarray:
         """Return the input (n_u,) for the measurements at time ``t``."""
+
+    def control_hold(self, t: float, w, x, dt: float) -> np.ndarray:
+        """u(t_k) and its derivatives u', .., u^(p) at t_k of the input polynomial over
+        [t_k, t_k + dt], shape (1 + hold_order,) (n_u = 1).
+
+        Raises
+        ------
+        SbcontrolError
+            The controller has no input polynomial (``hold_order`` 0).
+        """
+        raise SbcontrolError(f"{type(self).__name__} has no input polynomial (hold_order 0)")
+
+    def estimates(self) -> dict | None:
+        """Estimates of an observer-based controller after the last :meth:`control`
+        (handed to the example's diagnostics), or None (the default: no observer)."""
+        return None
 
     def reset(self) -> None:
         """Forget any internal state (static controllers have none)."""

@@ -21,7 +21,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .base import PlantOutputs, SbcontrolError, check_positive
-from .examples import resolve_parameters
 
 __all__ = ["ClosedLoopResult", "ClosedLoopAborted", "Recorder", "CoreIO", "run_master",
            "run_closed_loop", "sample_count", "with_hold_span"]
@@ -167,6 +166,9 @@ class CoreIO:
 
     def __init__(self, plant, controller, M: int, dt: float | None = None):
         self.plant, self.controller, self.M = plant, controller, int(M)
+        self.estimates = None
+        # Controller.hold_order (0 by default); getattr only for OutputFeedbackRegulator,
+        # which does not derive from Controller yet
         self._hold = getattr(controller, "hold_order", 0) > 0
         if self._hold and dt is None:
             raise SbcontrolError("a controller with hold_order > 0 needs the sample period dt")
@@ -182,7 +184,7 @@ class CoreIO:
             return d[:1]
         u = np.asarray(self.controller.control(t, out.w, out.x), dtype=float)
         # an observer-based controller reports its estimates for the diagnostics
-        self.estimates = self.controller.estimates() if hasattr(self.controller, "estimates") else None
+        self.estimates = self.controller.estimates()
         return u
 
     def step(self, t: float, u, dt: float) -> None:
@@ -252,7 +254,7 @@ def run_closed_loop(example, t_end=None, dt=None, M=30, params=None, progress=No
     t_end = example.t_end if t_end is None else t_end
     dt = example.dt if dt is None else dt
     K = sample_count(t_end, dt)
-    values = with_hold_span(example, resolve_parameters(example, params), params, dt)
+    values = with_hold_span(example, example.resolve_parameters(params), params, dt)
     settings = {"t_end": float(t_end), "dt": float(dt), "M": int(M), "params": values,
                 "mode": "in-process"}
     io = CoreIO(example.make_plant(values), example.make_controller(values, M), M, dt)

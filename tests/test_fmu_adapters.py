@@ -477,15 +477,15 @@ os._exit(0)   # skip pythonfmu 0.7.0's rare teardown abort (README, known limits
 
 def test_binding_rejects_out_of_range_parameters_without_storing_them():
     """The binding (pythonfmu-free) keeps the previous value of a rejected parameter."""
-    from fmus.binding import ERROR, OK, Binding
+    from fmus.binding import ERROR, OK, make_binding
     from fmus.naming import layout_from_plant
     from sbcontrol_core.examples import resolve_parameters
     ex = example(REAL)
     values = resolve_parameters(ex)
     lay = layout_from_plant(ex.make_plant(values), 30, ex.make_controller(values, 30)).to_dict()
     logs = []
-    b = Binding(REAL, ex.module, "plant", 30, lay, lambda m, s: logs.append((s, m)))
-    g = b.g_N_plant
+    b = make_binding(REAL, ex.module, "plant", 30, lay, lambda m, s: logs.append((s, m)))
+    g = b.group("N_plant")
     before = b.values.copy()
     assert b.set([g.start], [1e6], want_real=False) == ERROR
     assert b.set([g.start], [float("nan")], want_real=False) == ERROR

@@ -21,7 +21,7 @@ def _reference(t_end):
 
 
 def test_native_c_host_closes_the_loop():
-    from sbcontrol.c_host import host_environment, libpython, write_host_config
+    from host_support import host_environment, libpython, write_host_config
     cc = shutil.which("cc") or shutil.which("gcc")
     if cc is None or libpython() is None:
         pytest.skip("needs a C compiler and a shared libpython")
@@ -150,7 +150,7 @@ def test_fmu_container_of_plant_and_controller_runs_in_fmpy():
         from fmu_manipulation_toolbox.assembly import Assembly  # noqa: F401
     except Exception as exc:   # pragma: no cover - CI installs it (extra "hosts")
         pytest.skip(f"fmu-manipulation-toolbox not installable here: {exc}")
-    from sbcontrol.hosts import build_container
+    from host_support import build_container
     paths = built(REAL, 30)
     ex = example(REAL)
     container = build_container(paths, tmpdir() / "csl2024_closed_loop.fmu", step_size=ex.dt)

@@ -9,9 +9,11 @@ import pytest
 from fmu_support import example
 
 
-@pytest.mark.parametrize("base", ["PlantAdapter", "ControllerAdapter", "PlantCS3",
-                                  "ControllerCS3", "PlantME3"])
-def test_adapter_frees_its_core_without_the_cycle_collector(base):
+@pytest.mark.parametrize("base, role", [("CoSimulation2", "plant"), ("CoSimulation2", "controller"),
+                                        ("CoSimulation3", "plant"),
+                                        ("CoSimulation3", "controller"),
+                                        ("ModelExchange3", "plant")])
+def test_adapter_frees_its_core_without_the_cycle_collector(base, role):
     import fmus.adapter as a2
     from fmus.naming import layout_from_plant
     from sbcontrol_core.examples import resolve_parameters
@@ -23,8 +25,8 @@ def test_adapter_frees_its_core_without_the_cycle_collector(base):
     ex = example("fmu-dummy")
     values = resolve_parameters(ex)
     lay = layout_from_plant(ex.make_plant(values), 10, ex.make_controller(values, 10)).to_dict()
-    slave = type("Slave", (cls,), {"EXAMPLE": "fmu-dummy", "EXAMPLE_MODULE": "fmu_dummy_example",
-                                   "M": 10, "LAYOUT": lay})
+    slave = type("Slave", (cls,), {"ROLE": role, "EXAMPLE": "fmu-dummy",
+                                   "EXAMPLE_MODULE": "fmu_dummy_example", "M": 10, "LAYOUT": lay})
     gc.disable()
     try:
         inst = slave(instance_name="x", resources=".", visible=False)

@@ -280,7 +280,7 @@ def _host_exe():
 
 
 def test_native_c_host_needs_no_preload_and_returns_from_main():
-    from sbcontrol.c_host import write_host_config
+    from host_support import write_host_config
     from sbcontrol_core.loop import run_closed_loop
     paths = native_fmus()
     exe = _host_exe()

@@ -7,8 +7,11 @@ call of :func:`get_example` / :func:`example_names`.  A module elsewhere (a user
 or a test's) registers its examples simply by being imported.
 
 An example knows its tunable parameters (these become FMU parameters), how to
-build its plant and its controller from them, default run settings and the
-diagnostic columns of ``result.csv`` computed from the plant outputs.
+build its plant and its controller from them, default run settings, the
+diagnostic columns of ``result.csv`` computed from the plant outputs, and its FMUs
+(:meth:`Example.role`: every FMU is an :class:`FmuRole`; the plant and the
+controller are made by :func:`plant_role` / :func:`controller_role` unless the
+example declares its own in ``fmu_roles``).
 """
 from __future__ import annotations
 
@@ -20,10 +23,12 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from ..base import SbcontrolError
+from ..base import PlantOutputs, SbcontrolError, entry_descriptions, variable_names
 
 __all__ = ["Parameter", "Port", "FmuRole", "Example", "register", "get_example", "example_names",
-           "resolve_parameters"]
+           "resolve_parameters", "plant_role", "controller_role", "DEFAULT_ROLES"]
+
+DEFAULT_ROLES = ("plant", "controller")
 
 
 @dataclass(frozen=True)
@@ -51,6 +56,10 @@ class Parameter:
     @property
     def size(self):
         return len(self.default) if isinstance(self.default, tuple) else 0
+
+    def names(self) -> list:
+        """FMU variable names: ``name``, or ``name[1]``..``name[s]`` of a vector."""
+        return variable_names(self.name, (self.size,) if self.size else ())
 
     def validate(self, value):
         """Return the checked value (float, int or tuple); raise SbcontrolError."""
@@ -81,9 +90,10 @@ class Parameter:
 class Port:
     """One input or output group of an FMU role declared by :class:`FmuRole`.
 
-    ``size`` 0: one scalar variable ``name``; s > 0: ``name[1]``..``name[s]``;
-    ``shape`` (n, m): ``name[i,j]``, i = 1..n, j = 0..m-1 (the x sample naming), with
-    ``m`` = M + 1 when given as None.
+    ``size`` 0: one scalar variable ``name``; s > 0: ``name[1]``..``name[s]``.  An
+    explicit ``shape`` overrides ``size``: a tuple of int, where None is the sample
+    axis of M + 1 entries (z_j = j/M, indexed from 0, last axis only): ``(None,)`` gives
+    ``name[0]``..``name[M]``, ``(n, None)`` gives ``name[i,j]``, i = 1..n, j = 0..M.
     """
 
     name: str
@@ -93,30 +103,40 @@ class Port:
     unit: str = "1"
     start: tuple | float = 0.0
 
+    @property
+    def samples(self) -> bool:
+        """The last axis is the sample axis z_j = j/M."""
+        return bool(self.shape) and self.shape[-1] is None
+
     def dims(self, M):
-        """Shape of the values at sample count M: () , (size,) or (n, m)."""
+        """Shape of the values at sample count M: (), (size,) or the resolved ``shape``."""
         if self.shape is not None:
-            n, m = self.shape
-            return (int(n), int(M) + 1 if m is None else int(m))
+            return tuple(int(M) + 1 if n is None else int(n) for n in self.shape)
         return (self.size,) if self.size else ()
+
+    def names(self, M) -> list:
+        """FMI 2 scalar names at sample count M (:func:`~sbcontrol_core.base.variable_names`)."""
+        return variable_names(self.name, self.dims(M), self.samples)
+
+    def descriptions(self, M, note="") -> list:
+        """Per-entry descriptions (:func:`~sbcontrol_core.base.entry_descriptions`)."""
+        return entry_descriptions(self.description, self.dims(M), self.samples, note)
 
 
 @dataclass(frozen=True)
 class FmuRole:
-    """An FMU of an example whose interface differs from the default plant/controller one.
-
-    Each FMU role maps its FMU variables to core calls, nothing else (no FMI here):
+    """One FMU of an example: its ports and how they map to core calls (no FMI here).
 
     ``make(params, M)`` builds the core object (``get_state``/``set_state`` for FMU
     states).  A *stepped* role (``step`` given, e.g. a plant) is advanced by
     ``step(core, t, dt, inputs)`` over each communication step with its inputs held
-    (``inputs``: dict port name -> array), and exposes the standard plant outputs
-    (``plant_outputs``) and/or ``evaluate(core, t, inputs)``.  A *sampled* role
-    (``step`` None, e.g. a controller or a signal source) computes its outputs
-    ``evaluate(core, t_k, inputs) -> {port name: values}`` from the inputs at the
-    communication point t_k and holds them over the step (sample and hold); a
-    re-evaluation at the same t_k (inputs changed after a read) starts again from the
-    core state before the first evaluation at t_k.
+    (``inputs``: dict port name -> array; ``derivatives=`` (p, size) array of the
+    ``derivatives`` port when the master set input derivatives), and exposes the
+    standard plant outputs (``plant_outputs``) and/or the outputs of
+    ``evaluate(core, t, inputs, params)``.  A *sampled* role (``step`` None, e.g. a
+    controller or a signal source) computes its outputs ``evaluate(core, t_k, inputs,
+    params) -> {port name: values}`` from the inputs at the communication point t_k and
+    holds them over the step (sample and hold); see :mod:`fmus.binding`.
 
     Parameters
     ----------
@@ -126,7 +146,8 @@ class FmuRole:
     inputs, outputs : tuple of Port
     make, evaluate, step : callable
     plant_outputs : bool
-        Also the default plant output groups w, x, y, x_inf, eta from ``core.outputs(M)``.
+        Also the plant output groups of :meth:`PlantOutputs.groups` from
+        ``core.outputs(M)``.
     parameters : tuple of str, optional
         Names of the example parameters this FMU reads (default: by ``Parameter.target``;
         a role other than plant/controller reads the ``"both"`` ones).
@@ -134,6 +155,18 @@ class FmuRole:
         Controller role: ``estimates(outputs, M) -> dict`` maps its output values (dict
         port name -> flat array) to the ``estimates`` the example's diagnostics take (the
         dict an observer-based core controller's ``estimates()`` returns in-process).
+    derivatives : str, optional
+        The port with derivatives: the input of a stepped role that accepts an input
+        polynomial (FMI 2 input derivatives), the output of a sampled role that provides
+        one (output derivatives; ``evaluate`` then returns them under the key
+        ``"derivatives"``, shape (p, size)).
+    derivative_order : callable, optional
+        ``derivative_order(core) -> int``: highest derivative order the core supports.
+    resample : bool
+        Sampled role: evaluate anew at every communication point (default: a core with
+        memory, e.g. an observer, or a signal source); False: only when the inputs were
+        set (a memoryless law of the sampled measurements, as the default controller:
+        its outputs stay held while no new sample arrives).
     """
 
     name: str
@@ -145,12 +178,85 @@ class FmuRole:
     plant_outputs: bool = False
     parameters: tuple | None = None
     estimates: Callable | None = None
+    derivatives: str | None = None
+    derivative_order: Callable | None = None
+    resample: bool = True
+
+    @property
+    def stepped(self) -> bool:
+        """Advanced by ``step`` (a plant), else sampled (a controller, a source)."""
+        return self.step is not None
 
     def parameter_names(self, example) -> tuple:
         if self.parameters is not None:
             return tuple(self.parameters)
-        target = self.name if self.name in ("plant", "controller") else "both"
+        target = self.name if self.name in DEFAULT_ROLES else "both"
         return tuple(p.name for p in example.parameters if p.target in (target, "both"))
+
+
+def _plant_step(plant, t, dt, inputs, derivatives=None):
+    """The default plant role: ``plant.step(u, dt)`` with u held, or the input
+    polynomial ``u + sum_m u^(m) s^m / m!`` over the step."""
+    u = np.atleast_1d(inputs["u"]).astype(float)
+    if derivatives is None:
+        plant.step(u, dt)
+    else:
+        plant.step(u, dt, derivatives[:, 0] if derivatives.shape[1] == 1 else derivatives)
+
+
+def _control(controller, t, inputs, params):
+    """The default controller role: u_k = control(t_k, w, x), or u_k and the
+    derivatives of the input polynomial over ``hold_dt`` (``control_hold``)."""
+    w = np.asarray(inputs["w"], dtype=float).ravel()
+    x = np.asarray(inputs["x"], dtype=float).reshape(-1, controller.M + 1)
+    if controller.hold_order:
+        d = np.asarray(controller.control_hold(t, w, x, params["hold_dt"]), dtype=float)
+        return {"u": d[:1], "derivatives": d[1:, None]}
+    return {"u": np.asarray(controller.control(t, w, x), dtype=float).ravel()}
+
+
+def _u_port(example, layout, description):
+    n_u = len(layout["u_start"])
+    return Port("u", description, size=0 if n_u == 1 else n_u,
+                unit=example.units.get("u", "1"), start=tuple(layout["u_start"]))
+
+
+def plant_role(example, layout=None) -> FmuRole:
+    """The default plant FMU of ``example``: input ``u``, the outputs of
+    :meth:`PlantOutputs.groups`; ``doStep`` = ``plant.step(u, dt)`` (or with the input
+    polynomial when the plant accepts one).  ``layout`` (see
+    :func:`fmus.naming.layout_from_plant`) sizes the ports; without it the role has
+    none (enough for its name, parameters and kind)."""
+    inputs = () if layout is None else (_u_port(
+        example, layout, "boundary input u(t), held constant over each communication step "
+                         "(zero-order hold) unless input derivatives are set"),)
+    return FmuRole("plant", inputs=inputs, plant_outputs=True,
+                   make=lambda params, M: example.make_plant(params), step=_plant_step,
+                   derivatives="u",
+                   derivative_order=lambda plant: plant.max_input_derivative_order)
+
+
+def controller_role(example, layout=None) -> FmuRole:
+    """The default controller FMU of ``example``: inputs ``w``, ``x`` (the plant
+    outputs of the same names), output ``u`` = control(t_k, w, x) sampled at the
+    communication points and held (with output derivatives when the controller has
+    an input polynomial, ``max_hold_order`` > 0)."""
+    ports = ((), ())
+    if layout is not None:
+        out = {g.name: g for g in PlantOutputs.from_groups(layout["outputs"]).groups()}
+        ins = tuple(Port(n, "measured " + out[n].description,
+                         shape=out[n].shape[:-1] + (None,) if out[n].samples else out[n].shape,
+                         unit=example.units.get(n, "1")) for n in ("w", "x"))
+        ports = (ins, (_u_port(example, layout, "control input u(t_k) = control(t_k, w, x) "
+                                                "at the communication point t_k, held over "
+                                                "the step"),))
+    return FmuRole("controller", inputs=ports[0], outputs=ports[1],
+                   make=example.make_controller, evaluate=_control, derivatives="u",
+                   derivative_order=lambda controller: controller.max_hold_order,
+                   resample=False)
+
+
+_ROLE_FACTORIES = {"plant": plant_role, "controller": controller_role}
 
 
 @dataclass(frozen=True)
@@ -192,8 +298,10 @@ class Example:
         (n_w,): the planned ODE reference the loop tracks (figures, tracking error).
     fmu_roles : tuple of FmuRole, optional
         FMUs with their own interface (e.g. a controller reading measurements only and a
-        signal-source FMU); None (default): the plant and controller FMUs of
-        :mod:`fmus.naming`.
+        signal-source FMU); the plant and controller it does not declare are the
+        default ones (:func:`plant_role`, :func:`controller_role`).
+    output_descriptions : mapping
+        Descriptions of the plant's extra outputs (``PlantOutputs.extra``), by name.
     module : str
         The module that registered the example (filled in by :func:`register`).
     """
@@ -216,14 +324,51 @@ class Example:
     x0: Callable | None = None
     w_reference: Callable | None = None
     fmu_roles: tuple | None = None
+    output_descriptions: Mapping[str, str] = field(default_factory=dict)
     module: str = ""
 
     def fmu_role(self, name: str):
-        """The :class:`FmuRole` called ``name``, or None (default interface)."""
+        """The :class:`FmuRole` called ``name`` the example declares, or None."""
         for r in self.fmu_roles or ():
             if r.name == name:
                 return r
         return None
+
+    @property
+    def role_names(self) -> tuple:
+        """Names of every FMU of the example: plant, controller, then declared others."""
+        extra = [r.name for r in self.fmu_roles or () if r.name not in DEFAULT_ROLES]
+        return DEFAULT_ROLES + tuple(extra)
+
+    def role(self, name: str, layout=None) -> FmuRole:
+        """The FMU role ``name``: declared in ``fmu_roles``, else the default plant or
+        controller (sized by ``layout`` when given).
+
+        Raises
+        ------
+        SbcontrolError
+            The example has no FMU role ``name``.
+        """
+        declared = self.fmu_role(name)
+        if declared is not None:
+            return declared
+        if name not in _ROLE_FACTORIES:
+            raise SbcontrolError(f"example {self.name} has no FMU role {name!r}; "
+                                 f"known: {list(self.role_names)}")
+        return _ROLE_FACTORIES[name](self, layout)
+
+    def resolve_parameters(self, overrides: Mapping[str, Any] | None = None) -> dict:
+        """The defaults updated by ``overrides``, every value validated.
+
+        Raises
+        ------
+        SbcontrolError
+            An unknown parameter name or a rejected value.
+        """
+        params = {p.name: p.validate(p.default) for p in self.parameters}
+        for name, value in (overrides or {}).items():
+            params[name] = self.parameter(name).validate(value)
+        return params
 
     def parameter(self, name: str) -> Parameter:
         for p in self.parameters:
@@ -234,11 +379,9 @@ class Example:
 
 
 def resolve_parameters(example: Example, overrides: Mapping[str, Any] | None = None) -> dict:
-    """Defaults of ``example`` updated by ``overrides``, every value validated."""
-    params = {p.name: p.validate(p.default) for p in example.parameters}
-    for name, value in (overrides or {}).items():
-        params[name] = example.parameter(name).validate(value)
-    return params
+    """Defaults of ``example`` updated by ``overrides``, every value validated
+    (:meth:`Example.resolve_parameters`)."""
+    return example.resolve_parameters(overrides)
 
 
 _REGISTRY: dict[str, Example] = {}

@@ -254,7 +254,7 @@ def _make_regulator_fmu(params, M):
     return make_controller(dict(params, feedback=0), M)
 
 
-def _regulator_fmu_evaluate(reg, t, inputs):
+def _regulator_fmu_evaluate(reg, t, inputs, params):
     """u = control_measured(t, eta, r) (59) and the estimates (monitoring outputs)."""
     u = reg.control_measured(t, inputs["eta"], inputs["r"])
     est = reg.estimates()
@@ -284,7 +284,7 @@ class _SignalFmuCore:
         pass
 
 
-def _signals_fmu_evaluate(core, t, inputs):
+def _signals_fmu_evaluate(core, t, inputs, params):
     return {"r": core.source.r(t), "d": core.source.d(t)}
 
 

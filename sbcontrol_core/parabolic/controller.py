@@ -134,6 +134,8 @@ class SolutionBasedController(Controller):
         Dirichlet actuation only; default 0: zero-order hold).
     """
 
+    max_hold_order = 8      # the plant's max_input_derivative_order
+
     def __init__(self, system, kappa, M=30, n_fit=12, n_series=60, gamma=1.0, hold_order=0):
         if not isinstance(system, ParabolicSystem):
             raise SbcontrolError("system must be a ParabolicSystem")
