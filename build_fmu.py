@@ -30,14 +30,15 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 def main(argv=None):
     from fmus import build
     from fmus.build import M_MAX
+    from sbcontrol_core.base import DEFAULT_M
 
     available = build.available_examples()
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                      epilog=__doc__.split("\n\n")[2].replace("``", ""))
     parser.add_argument("examples", nargs="*", help=f"examples (default: all of {available})")
-    parser.add_argument("--M", type=int, nargs="+", default=[30],
+    parser.add_argument("--M", type=int, nargs="+", default=[DEFAULT_M],
                         help="sensor resolution: the FMUs exchange the PDE state at the M+1 "
-                             f"points z = j/M, 2 <= M <= {M_MAX} (default 30)")
+                             f"points z = j/M, 2 <= M <= {M_MAX} (default {DEFAULT_M})")
     parser.add_argument("--out", default=None, metavar="ROOT",
                         help="output root: the FMUs go to ROOT/M<M>/ (default fmus/build)")
     parser.add_argument("--fmi3", action="store_true", help="also build the FMI 3.0 FMUs")

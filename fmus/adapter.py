@@ -20,7 +20,7 @@ from pythonfmu.enums import Fmi2Status
 
 from .binding import ERROR, OK, fmi_call, make_binding, weak_logger
 from .model_description import add_bounds, reproducible_xml
-from .state import encode_state, state_from_bytes
+from .state import StateBytes
 
 __all__ = ["CoSimulation2"]
 
@@ -50,13 +50,14 @@ def _zeros(self, status, vrs, *rest):
     return [0] * len(vrs)
 
 
-class CoSimulation2(Fmi2Slave):
+class CoSimulation2(StateBytes, Fmi2Slave):
     """FMI 2 co-simulation FMU of one role of an example (set by the generated slave)."""
 
+    DESERIALIZE = "fmi2DeSerializeFMUstate"
     ROLE = ""
     EXAMPLE = None
     EXAMPLE_MODULE = None
-    M = 30
+    M = None          # set by the generated slave, as ROLE, EXAMPLE, LAYOUT
     LAYOUT = None
     author = "sbcontrol"
     license = "MIT"
@@ -186,15 +187,6 @@ class CoSimulation2(Fmi2Slave):
         # a rejected state is fmi2Error: FMI 2.0 has no Discard for fmi2SetFMUstate
         status = self.b.set_state(state)
         return ERROR if status != OK else status
-
-    # pythonfmu calls these two on the class (static methods)
-    @staticmethod
-    def _fmu_state_to_bytes(state):
-        return encode_state(state)
-
-    @staticmethod
-    def _fmu_state_from_bytes(data):
-        return state_from_bytes(data, "fmi2DeSerializeFMUstate")
 
     def to_xml(self, model_options=dict()):
         root = super().to_xml(model_options)

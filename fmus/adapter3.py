@@ -24,7 +24,7 @@ from sbcontrol_core.base import ContinuousStatePlant, SbcontrolError
 
 from .binding import ERROR, OK, fmi_call, make_binding, weak_logger
 from .model_description import add_bounds, reproducible_xml
-from .state import encode_state, state_from_bytes
+from .state import StateBytes
 
 __all__ = ["CoSimulation3", "ModelExchange3"]
 
@@ -59,11 +59,20 @@ class _DiscreteStatesResult(Fmi3UpdateDiscreteStatesResult):
     nominalContinuousStatesChanged: bool = False
 
 
-class _Base3(Fmi3SlaveBase):
+def _fast(where, method, real):
+    """A method of the native binary's fast protocol: ``method(vrs, values, real)``."""
+    @fmi_call(where)
+    def call(self, vrs, values):
+        return getattr(self, method)(vrs, values, real)
+    return call
+
+
+class _Base3(StateBytes, Fmi3SlaveBase):
+    DESERIALIZE = "fmi3DeserializeFMUState"
     ROLE = ""
     EXAMPLE = None
     EXAMPLE_MODULE = None
-    M = 30
+    M = None          # set by the generated slave, as ROLE, EXAMPLE, LAYOUT
     LAYOUT = None
 
     def __init__(self, **kwargs):
@@ -169,15 +178,6 @@ class _Base3(Fmi3SlaveBase):
     def _set_extra(self, extra):
         pass
 
-    # pythonfmu calls these two on the class (static methods)
-    @staticmethod
-    def _fmu_state_to_bytes(state):
-        return encode_state(state)
-
-    @staticmethod
-    def _fmu_state_from_bytes(data):
-        return state_from_bytes(data, "DeserializeFMUState")
-
     # -- fast array protocol of the native binary (fmus/native/fmi3.c) --------------
     # vrs / values are memoryviews over the host's C arrays (uint32 / float64 or int32),
     # valid during the call only: nothing may keep them.  Results are statuses.
@@ -220,21 +220,10 @@ class _Base3(Fmi3SlaveBase):
         self._after_set()
         return status
 
-    @fmi_call("fmi3GetFloat64")
-    def fmi3_get_float64_into(self, vrs, values):
-        return self._get_into(vrs, values, True)
-
-    @fmi_call("fmi3GetInt32")
-    def fmi3_get_int32_into(self, vrs, values):
-        return self._get_into(vrs, values, False)
-
-    @fmi_call("fmi3SetFloat64")
-    def fmi3_set_float64_from(self, vrs, values):
-        return self._set_from(vrs, values, True)
-
-    @fmi_call("fmi3SetInt32")
-    def fmi3_set_int32_from(self, vrs, values):
-        return self._set_from(vrs, values, False)
+    fmi3_get_float64_into = _fast("fmi3GetFloat64", "_get_into", True)
+    fmi3_get_int32_into = _fast("fmi3GetInt32", "_get_into", False)
+    fmi3_set_float64_from = _fast("fmi3SetFloat64", "_set_from", True)
+    fmi3_set_int32_from = _fast("fmi3SetInt32", "_set_from", False)
 
     def to_xml(self, model_options=dict()):
         root = super().to_xml(model_options)

@@ -13,7 +13,7 @@ without a compiler or with ``SBCONTROL_STOCK_BINARY=1``).
 
 An FMU bundles what runs inside it and nothing else (``resources/``): the generated
 slave module, ``sbcontrol_core`` (the numerics, plus offline data such as kernels),
-``fmus/__init__.py``, ``fmus/binding.py``, ``fmus/state.py``,
+``fmus/__init__.py``, ``fmus/variables.py``, ``fmus/binding.py``, ``fmus/state.py``,
 ``fmus/model_description.py`` and the adapter of its FMI version.  The
 staleness hash (``build_info.json``) covers exactly those files, the template and
 the pythonfmu version, so editing the command line or the SSP writer never marks
@@ -30,6 +30,8 @@ import sys
 import tempfile
 import zipfile
 from pathlib import Path
+
+from sbcontrol_core.base import DEFAULT_M
 
 from .naming import class_name, layout_from_plant, module_name, sanitize
 
@@ -109,7 +111,7 @@ class {cls}({alias}):
 '''
 
 
-def default_build_dir(M=30):
+def default_build_dir(M=DEFAULT_M):
     """``fmus/build/M<M>/`` next to this package (override: SBCONTROL_FMU_DIR)."""
     base = os.environ.get("SBCONTROL_FMU_DIR") or str(FMUS_DIR / "build")
     return Path(base) / f"M{int(M)}"
@@ -126,8 +128,8 @@ def runtime_files(fmi=2):
     """(source path, path inside resources/) of every Python file an FMU runs."""
     files = [(p, Path("sbcontrol_core") / p.relative_to(CORE_DIR))
              for p in sorted(CORE_DIR.rglob("*.py")) if "__pycache__" not in p.parts]
-    for name in ("__init__.py", "binding.py", "state.py", "model_description.py",
-                 f"{_ADAPTER[fmi]}.py"):
+    for name in ("__init__.py", "variables.py", "binding.py", "state.py",
+                 "model_description.py", f"{_ADAPTER[fmi]}.py"):
         files.append((FMUS_DIR / name, Path("fmus") / name))
     return files
 
@@ -184,15 +186,33 @@ def _stage(tmp, fmi):
     return [tmp / "sbcontrol_core", tmp / "fmus"]
 
 
-def build_example(name, M=30, out_dir=None, fmi=2, module=None, extra_files=(), kinds=None,
+def build_example(name, M=DEFAULT_M, out_dir=None, fmi=2, module=None, extra_files=(), kinds=None,
                   quiet=True):
-    """Build the FMUs of example ``name`` into ``out_dir``; return {kind: path}.
+    """Build the FMUs of example ``name`` into ``out_dir``, one per role and interface.
 
-    ``fmi=2``: one kind per role (``plant``, ``controller``, ...; default ``out_dir``:
-    ``fmus/build/M<M>/``); ``fmi=3``: ``<role>_cs`` and, for a stepped role whose core
-    has a continuous-state view, ``<role>_me`` (default ``fmus/build/M<M>/fmi3/``).
-    ``module`` registers the example (default: the module it was registered from);
-    ``extra_files`` are bundled too.
+    Parameters
+    ----------
+    name : str
+        A registered example.
+    M : int
+        Sample count of the interface (z_j = j/M).
+    out_dir : path, optional
+        Default ``fmus/build/M<M>/`` (FMI 3: its ``fmi3/`` folder).
+    fmi : {2, 3}
+        FMI 2: one kind per role (``plant``, ``controller``, ...); FMI 3: ``<role>_cs``
+        and, for a stepped role whose core has a continuous-state view, ``<role>_me``.
+    module : str, optional
+        The module registering the example (default: the one it was registered from).
+    extra_files : sequence of path
+        Bundled too (e.g. a test's example module).
+    kinds : sequence of str, optional
+        Only these kinds.
+
+    Returns
+    -------
+    dict
+        {kind: path of the .fmu}; ``build_info.json`` in ``out_dir`` records the source
+        hash (:func:`is_fresh`).
     """
     if fmi == 2:
         from pythonfmu import FmuBuilder

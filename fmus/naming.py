@@ -41,8 +41,21 @@ class Layout:
 
 
 def layout_from_plant(plant, M, controller):
-    """Layout of ``plant`` (sampled with ``M``) and ``controller``, from their values at
-    the plant's current time."""
+    """The layout of an example's FMUs from its core objects.
+
+    Parameters
+    ----------
+    plant : Plant
+        Sampled with ``M``: its outputs are the start values of the plant outputs and of
+        the inputs of the same names.
+    M : int
+    controller : Controller
+        ``control(t, w, x)`` on those outputs is the start value of ``u``.
+
+    Returns
+    -------
+    Layout
+    """
     out = plant.outputs(M)
     u0 = np.atleast_1d(controller.control(plant.t, np.asarray(out["w"], float),
                                           np.asarray(out["x"], float)))

@@ -13,7 +13,8 @@ import numpy as np
 
 from sbcontrol_core.base import SbcontrolError
 
-__all__ = ["STATE_FORMAT", "encode_state", "decode_state", "state_from_bytes", "check_state"]
+__all__ = ["STATE_FORMAT", "encode_state", "decode_state", "state_from_bytes", "check_state",
+           "StateBytes"]
 
 STATE_FORMAT = 3            # version of the serialized FMU state (data only, no pickle)
 _STATE_MAGIC = "sbcontrol-fmu-state"
@@ -133,3 +134,19 @@ def decode_state(data) -> dict:
     return state
 
 
+
+
+class StateBytes:
+    """Mixin of the adapters: the serialized FMU state in the data-only format
+    (pythonfmu and pythonfmu3 call these two on the class)."""
+
+    #: the FMI function a rejected state is logged under
+    DESERIALIZE = "DeserializeFMUState"
+
+    @staticmethod
+    def _fmu_state_to_bytes(state):
+        return encode_state(state)
+
+    @classmethod
+    def _fmu_state_from_bytes(cls, data):
+        return state_from_bytes(data, cls.DESERIALIZE)

@@ -40,7 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sbcontrol_core.base import PlantOutputs, SbcontrolError
+from sbcontrol_core.base import DEFAULT_M, PlantOutputs, SbcontrolError
 from sbcontrol_core.examples import resolve_parameters
 from sbcontrol_core.loop import Recorder, run_master, sample_count, with_hold_span
 
@@ -48,8 +48,9 @@ __all__ = ["run_fmu_closed_loop", "ensure_fmus", "FmuInstance", "FmuIO", "wiring
            "write_ssp", "ssp_parameter_set", "parameter_assignments"]
 
 
-def ensure_fmus(example, M=30, fmu_dir=None, module=None, extra_files=(), rebuild=False):
-    """Paths {role: fmu} of ``example``'s FMUs at ``M``; (re)build if missing or stale."""
+def ensure_fmus(example, M=DEFAULT_M, fmu_dir=None, module=None, extra_files=(), rebuild=False):
+    """Paths {kind: fmu} of ``example``'s FMI 2 FMUs at ``M`` (kind = role name);
+    (re)build them if missing, stale or ``rebuild``."""
     from fmus import build
     out_dir = Path(fmu_dir) if fmu_dir is not None else build.default_build_dir(M)
     if rebuild or not build.is_fresh(example.name, out_dir, extra_files):
@@ -169,6 +170,16 @@ class FmuInstance:
 
     def vrs(self, names):
         return [self.vr[n] for n in names]
+
+    def getter(self, names):
+        """Callable returning the values of ``names`` through fmpy's ``getReal``."""
+        vr = self.vrs(names)
+        return lambda: np.array(self.call("getReal", vr))
+
+    def setter(self, names):
+        """Callable setting the values of ``names`` through fmpy's ``setReal``."""
+        vr = self.vrs(names)
+        return lambda values: self.call("setReal", vr, [float(v) for v in values])
 
     # -- fast path -----------------------------------------------------------------
     def raw(self, fname):
@@ -292,10 +303,8 @@ class FmuIO:
             self._set = {r: i.fast_setter(self.ins[r]) for r, i in self.inst.items() if self.ins[r]}
             self._do = {r: (i.raw("fmi2DoStep"), i.fmu.component) for r, i in self.inst.items()}
         else:
-            self._get = {r: (lambda i=i, vr=i.vrs(self.outs[r]): np.array(i.call("getReal", vr)))
-                         for r, i in self.inst.items()}
-            self._set = {r: (lambda v, i=i, vr=i.vrs(self.ins[r]): i.call("setReal", vr, list(map(float, v))))
-                         for r, i in self.inst.items() if self.ins[r]}
+            self._get = {r: i.getter(self.outs[r]) for r, i in self.inst.items()}
+            self._set = {r: i.setter(self.ins[r]) for r, i in self.inst.items() if self.ins[r]}
         self._pass = [self._derivative_passing(r, int(hold_order)) for r in self.stepped]
         self._pass = [f for f in self._pass if f is not None]
 
@@ -367,13 +376,35 @@ def _check_fmu_parameters(example, values):
                                  f"only); the FMU loop runs with its default {p.default!r}")
 
 
-def run_fmu_closed_loop(example, t_end=None, dt=None, M=30, params=None, progress=None,
+def run_fmu_closed_loop(example, t_end=None, dt=None, M=DEFAULT_M, params=None, progress=None,
                         fmu_dir=None, fast=True, module=None, extra_files=()):
     """Sampled closed loop of ``example`` through its FMUs (see module docstring).
 
-    Same signature and result as :func:`sbcontrol_core.loop.run_closed_loop`
-    (``settings["mode"] == "fmu"``); FMUs are taken from ``fmu_dir`` (default
-    ``fmus/build/M<M>``) and built first if missing or stale.
+    Parameters
+    ----------
+    example : Example
+    t_end, dt, M, params, progress
+        As :func:`sbcontrol_core.loop.run_closed_loop`.
+    fmu_dir : path, optional
+        Folder of the FMUs (default ``fmus/build/M<M>``); built first if missing or stale.
+    fast : bool
+        Marshal through preallocated ctypes arrays (else fmpy's per-call functions);
+        the numbers are identical.
+    module, extra_files
+        The module registering the example and files to bundle (see
+        :func:`fmus.build.build_example`).
+
+    Returns
+    -------
+    ClosedLoopResult
+        As in-process, with ``settings["mode"] == "fmu"`` and the FMU paths.
+
+    Raises
+    ------
+    SbcontrolError
+        Bad settings, a parameter no FMU reads set to a non-default value, FMUs that
+        cannot pass the input polynomial of ``hold_order``, or a failing FMU call
+        (:class:`~sbcontrol_core.loop.ClosedLoopAborted` mid-run).
     """
     t_end = example.t_end if t_end is None else t_end
     dt = example.dt if dt is None else dt
@@ -446,7 +477,7 @@ def ssp_parameter_set(example, values):
     return ps
 
 
-def write_ssp(example, path, M=30, params=None, fmu_dir=None, t_end=None, module=None,
+def write_ssp(example, path, M=DEFAULT_M, params=None, fmu_dir=None, t_end=None, module=None,
               extra_files=()):
     """Write an SSP 1.0 archive of the closed loop.
 

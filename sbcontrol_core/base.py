@@ -43,6 +43,7 @@ __all__ = [
     "check_substeps",
     "flush_tiny",
     "MAX_SUBSTEPS",
+    "DEFAULT_M",
     "vector_names",
     "variable_names",
     "entry_descriptions",
@@ -68,6 +69,7 @@ class StepRejected(SbcontrolError):
     """A plant refused a step (e.g. too large to be done in bounded work); state unchanged."""
 
 
+DEFAULT_M = 30              # default sample count (z_j = j/M) of loops, FMUs, controllers
 MAX_SUBSTEPS = 100_000      # bound on the work (and memory) of one plant step
 _TINY = 1e-200              # |values| below this are zero: keeps hot paths out of subnormals
 

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .base import PlantOutputs, SbcontrolError, check_positive
+from .base import DEFAULT_M, PlantOutputs, SbcontrolError, check_positive
 
 __all__ = ["ClosedLoopResult", "ClosedLoopAborted", "Recorder", "CoreIO", "run_master",
            "run_closed_loop", "sample_count", "with_hold_span"]
@@ -159,7 +159,7 @@ class CoreIO:
     """I/O strategy of the in-process loop: the core plant and controller themselves.
 
     A controller with an input polynomial (``hold_order`` > 0: parabolic, n_w = 0,
-    see ``SolutionBasedController.control_hold``) hands the plant u_k and its
+    see ``Controller.control_hold``) hands the plant u_k and its
     derivatives over the sample period ``dt``, as FMI 2 input derivatives would; the
     recorded u_k is the value at t_k.
     """
@@ -218,7 +218,7 @@ def run_master(io, recorder: Recorder, dt: float) -> Recorder:
 
 def with_hold_span(example, values, overrides, dt):
     """``values`` with the input polynomial's span ``hold_dt`` = the loop's sample period
-    ``dt`` (examples with an input polynomial, see ``SolutionBasedController.control_hold``);
+    ``dt`` (examples with an input polynomial, see ``Controller.control_hold``);
     an explicit ``hold_dt`` in ``overrides`` that differs from ``dt`` is an error."""
     if "hold_dt" not in values:
         return values
@@ -229,7 +229,7 @@ def with_hold_span(example, values, overrides, dt):
     return dict(values, hold_dt=float(dt))
 
 
-def run_closed_loop(example, t_end=None, dt=None, M=30, params=None, progress=None):
+def run_closed_loop(example, t_end=None, dt=None, M=DEFAULT_M, params=None, progress=None):
     """Run the sampled closed loop of ``example`` in-process.
 
     Parameters

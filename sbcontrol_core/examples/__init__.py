@@ -1,7 +1,8 @@
 """The paper examples, each defined in one file as data plus functions.
 
 An example module of this package ends with ``EXAMPLE = register(Example(...))``
-(or a builder such as :func:`~sbcontrol_core.examples.parabolic.parabolic_example`);
+(or a builder: ``parabolic_example`` of ``_parabolic.py``, ``hyperbolic_example`` of
+``_hyperbolic.py``);
 every module here whose name does not start with ``_`` is discovered on the first
 call of :func:`get_example` / :func:`example_names`.  A module elsewhere (a user's
 or a test's) registers its examples simply by being imported.
@@ -23,7 +24,7 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from ..base import PlantOutputs, SbcontrolError, entry_descriptions, variable_names
+from ..base import DEFAULT_M, PlantOutputs, SbcontrolError, entry_descriptions, variable_names
 
 __all__ = ["Parameter", "Port", "FmuRole", "Example", "register", "get_example", "example_names",
            "resolve_parameters", "plant_role", "controller_role", "DEFAULT_ROLES"]
@@ -315,7 +316,7 @@ class Example:
     diagnostic_names: tuple
     t_end: float = 5.0
     dt: float = 1e-3
-    M: int = 30
+    M: int = DEFAULT_M
     units: Mapping[str, str] = field(default_factory=dict)
     sample_note: str = ""
     bundle_data: Callable | None = None

@@ -14,8 +14,8 @@ from typing import Callable
 
 import numpy as np
 
-from ..hyperbolic.controller import SolutionBasedController
-from ..hyperbolic.kernel import load_or_solve_kernel
+from ..hyperbolic.controller import HyperbolicController
+from ..hyperbolic.kernel import KERNEL_N, load_or_solve_kernel
 from ..hyperbolic.plant import HyperbolicPlant
 from . import Example, Parameter
 
@@ -32,7 +32,7 @@ def kernel_path(name: str, N: int, folder: str | None = None) -> str:
 
 
 def hyperbolic_example(name: str, description: str, system: Callable, kappa: Callable,
-                       w0: tuple, x0: Callable, *, kernel_N: int = 100, plant_h: float = 2e-3,
+                       w0: tuple, x0: Callable, *, kernel_N: int = KERNEL_N, plant_h: float = 2e-3,
                        dtau: float = 2e-3, x0_amplitude: float | None = None,
                        extra_parameters: tuple = (), kappa_of: Callable | None = None,
                        t_end: float = 3.0, dt: float = 2e-3, M: int = 400,
@@ -91,7 +91,7 @@ def hyperbolic_example(name: str, description: str, system: Callable, kappa: Cal
 
     def make_controller(p, M):
         tracking = "_tracking" if ("tracking" in p and int(p["tracking"])) else ""
-        return SolutionBasedController(system(), kappa_of(p), M, kernel=make_kernel(p),
+        return HyperbolicController(system(), kappa_of(p), M, kernel=make_kernel(p),
                                        dtau=p["dtau"], cascaded=bool(p["cascaded"]),
                                        average=bool(p["average"]),
                                        scheme="euler" if int(p["euler"]) else "heun",

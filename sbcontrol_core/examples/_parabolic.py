@@ -3,8 +3,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..parabolic.controller import SolutionBasedController
-from ..parabolic.kernel import Kernel, volterra_integral
+from ..parabolic.controller import ParabolicController
+from ..parabolic.kernel import ParabolicKernel, volterra_integral
 from ..parabolic.plant import ParabolicPlant
 from ..parabolic.reference import GevreyStep
 from ..parabolic.system import ParabolicSystem
@@ -52,7 +52,7 @@ def parabolic_example(name, description, f, make_kappa, boundary0, actuation="di
         return ParabolicPlant(system(p), p["w0"], x0, N=p["N_plant"], h_max=p["h_max"])
 
     def make_controller(p, M):
-        return SolutionBasedController(system(p), make_kappa(p), M=M, n_fit=p["n_fit"],
+        return ParabolicController(system(p), make_kappa(p), M=M, n_fit=p["n_fit"],
                                        n_series=p["n_series"],
                                        **{k: p[k] for k in robin})
 
@@ -87,7 +87,7 @@ def inverse_profile(r, boundary0, xt):
 
     With this initial profile the target (error) system starts from x̃0 exactly.
     """
-    inverse = Kernel(r, boundary0, inverse=True)
+    inverse = ParabolicKernel(r, boundary0, inverse=True)
 
     def x0(z):
         z = np.asarray(z, dtype=float)
@@ -149,7 +149,7 @@ def rd_example(name, description, boundary0, r, x0, reference=None, t_end=5.0, d
         return kappa
 
     def make_controller(p, M):
-        return SolutionBasedController(system(p), make_kappa(p), M=M, n_fit=p["n_fit"],
+        return ParabolicController(system(p), make_kappa(p), M=M, n_fit=p["n_fit"],
                                        **{k: p[k] for k in ("n_series",) if k in p},
                                        hold_order=p["hold_order"])
 

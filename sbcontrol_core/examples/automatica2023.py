@@ -39,7 +39,7 @@ from dataclasses import replace
 import numpy as np
 from numba import njit
 
-from ..hyperbolic.kernel import load_or_solve_kernel
+from ..hyperbolic.kernel import KERNEL_N, load_or_solve_kernel
 from ..hyperbolic.system import HyperbolicSystem
 from . import Parameter, register, resolve_parameters
 from ._hyperbolic import hyperbolic_example, kernel_path
@@ -173,18 +173,18 @@ def x0_profile(amplitude=0.4):
     return x0
 
 
-def kernel_file(N=100):
+def kernel_file(N=KERNEL_N):
     """Path of the shipped kernel ``.npz`` for grid N (``$SBCONTROL_KERNEL_DIR`` or the package
     ``examples/data`` folder); it may not exist, then the cache or a solve is used."""
     return kernel_path("automatica2023", N)
 
 
-def make_kernel(N=100):
+def make_kernel(N=KERNEL_N):
     """The backstepping kernel (2.10) of the example on grid N (shipped/cached/solved)."""
     return load_or_solve_kernel(system(), int(N), shipped=kernel_file(N))
 
 
-def write_kernel_file(path=None, N=100):
+def write_kernel_file(path=None, N=KERNEL_N):
     """Solve (or load) the kernel and write it to ``path`` (default :func:`kernel_file`)."""
     path = path or kernel_file(N)
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
@@ -223,6 +223,6 @@ if __name__ == "__main__":   # pragma: no cover
     import argparse
     ap = argparse.ArgumentParser(description="write the shipped kernel file of automatica2023")
     ap.add_argument("--write-kernel", metavar="PATH", default=None)
-    ap.add_argument("--N", type=int, default=100)
+    ap.add_argument("--N", type=int, default=KERNEL_N)
     a = ap.parse_args()
     print(write_kernel_file(a.write_kernel, a.N))

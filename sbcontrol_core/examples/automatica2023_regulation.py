@@ -33,6 +33,7 @@ from numba import njit
 
 from ..hyperbolic.observer import (LinearReferenceObserver, PDEObserver, RetardedObserver,
                                    observer_gain)
+from ..hyperbolic.kernel import KERNEL_N
 from ..hyperbolic.observer_kernel import load_or_solve_observer_kernel
 from ..hyperbolic.plant import HyperbolicPlant
 from ..hyperbolic.regulator import (OutputFeedbackRegulator, StateFeedbackRegulator,
@@ -365,7 +366,7 @@ EXAMPLE = register(Example(
         Parameter("observer_dt", 2e-3, "observer sample time (s); any loop step is accepted "
                   "(u is held between observer samples)", unit="s", target="controller",
                   lower=1e-5, upper=0.05),
-        Parameter("kernel_N", 100, "backstepping kernel grid N (solve ~1.3 s at 100, "
+        Parameter("kernel_N", KERNEL_N, "backstepping kernel grid N (solve ~1.3 s at 100, "
                   "~8 s at 200, growing ~N^3)", target="controller", lower=8, upper=400,
                   integer=True),
         Parameter("dtau", 2e-3, "predictor step (s)", unit="s", target="controller",

@@ -28,7 +28,7 @@ from ..base import (Controller, SbcontrolError, as_finite_vector, check_finite, 
 from ..linalg import matvec
 from .predictor import make_predictor, tau_grid
 
-__all__ = ["SolutionBasedController", "pl_hat_weights"]
+__all__ = ["HyperbolicController", "SolutionBasedController", "pl_hat_weights"]
 
 
 def pl_hat_weights(b, v, M):
@@ -83,7 +83,7 @@ def _hat_matrix(z, M):
     return H
 
 
-class SolutionBasedController(Controller):
+class HyperbolicController(Controller):
     """Minimum-time (thesis) or cascaded (paper) solution-based controller.
 
     Parameters
@@ -95,7 +95,7 @@ class SolutionBasedController(Controller):
         The controller receives x at z_j = j/M, j = 0..M (shape (n, M+1)).
     kernel : BacksteppingKernel, optional
         Rows 1..n_- of the kernel (2.10) of ``system``; default
-        ``load_or_solve_kernel(system, 100)`` (disk cache, else a solve of ~1.5 s).
+        ``load_or_solve_kernel(system, KERNEL_N)`` (disk cache, else a solve of ~1.5 s).
     dtau : float
         Nominal predictor step (s); the tau grid has a node at every Delta_i^-.
     cascaded : bool
@@ -121,8 +121,8 @@ class SolutionBasedController(Controller):
         if not callable(kappa):
             raise SbcontrolError("kappa must be a callable kappa(t, w) -> (n_-,)")
         if kernel is None:
-            from .kernel import load_or_solve_kernel
-            kernel = load_or_solve_kernel(system, 100)
+            from .kernel import KERNEL_N, load_or_solve_kernel
+            kernel = load_or_solve_kernel(system, KERNEL_N)
         self.system = system
         self.kernel = kernel
         self.M = int(M)
@@ -263,3 +263,6 @@ class SolutionBasedController(Controller):
         for i in range(s.n_minus):
             out[i] = _hat_matrix(zg, M) @ x[i] - self._I_grid[i] @ X
         return out
+
+
+SolutionBasedController = HyperbolicController  # the former name (one release)

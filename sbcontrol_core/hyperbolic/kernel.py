@@ -38,9 +38,10 @@ from numba import njit, prange
 
 from ..base import SbcontrolError
 
-__all__ = ["BacksteppingKernel", "solve_kernel", "load_or_solve_kernel", "cache_dir",
+__all__ = ["KERNEL_N", "BacksteppingKernel", "solve_kernel", "load_or_solve_kernel", "cache_dir",
            "characteristic_residual"]
 
+KERNEL_N = 100  # default kernel grid N of the controllers and examples (solve ~1.3 s)
 _FINE = 16385   # uniform tables for lambda, a/lambda and the diagonal data
 
 

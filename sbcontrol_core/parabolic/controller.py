@@ -58,14 +58,15 @@ import math
 
 import numpy as np
 
-from ..base import Controller, SbcontrolError, as_finite_vector, check_finite
+from ..base import DEFAULT_M, Controller, SbcontrolError, as_finite_vector, check_finite
 from ..linalg import matvec
 from .taylor import TaylorODE
 from .flat import FlatCoordinateFit, SampleQuadrature, sample_grid
-from .kernel import Kernel, volterra_integral
+from .kernel import ParabolicKernel, volterra_integral
 from .system import ParabolicSystem
 
-__all__ = ["SolutionBasedController", "SampledTransformation", "series_weights"]
+__all__ = ["ParabolicController", "SolutionBasedController", "SampledTransformation",
+           "series_weights"]
 
 
 
@@ -100,7 +101,7 @@ class SampledTransformation:
 
     def __init__(self, r, boundary0, M, quadrature=None):
         self.M = int(M)
-        self.kernel = Kernel(r, boundary0)
+        self.kernel = ParabolicKernel(r, boundary0)
         self.quadrature = quadrature or SampleQuadrature(self.M)
         self.T = np.eye(self.M + 1) - self.quadrature.volterra_matrix(self.kernel)
         self.integral = self.quadrature.weights(lambda zeta: self.kernel(1.0, zeta))
@@ -108,7 +109,7 @@ class SampledTransformation:
         self.k11 = float(self.kernel(1.0, 1.0))
 
 
-class SolutionBasedController(Controller):
+class ParabolicController(Controller):
     """u = χ(1, t) + ∫_0^1 k(1, ζ) x(ζ, t) dζ from samples of x at z_j = j / M.
 
     Parameters
@@ -136,7 +137,7 @@ class SolutionBasedController(Controller):
 
     max_hold_order = 8      # the plant's max_input_derivative_order
 
-    def __init__(self, system, kappa, M=30, n_fit=12, n_series=60, gamma=1.0, hold_order=0):
+    def __init__(self, system, kappa, M=DEFAULT_M, n_fit=12, n_series=60, gamma=1.0, hold_order=0):
         if not isinstance(system, ParabolicSystem):
             raise SbcontrolError("system must be a ParabolicSystem")
         if kappa is None and system.n_w:
@@ -196,7 +197,7 @@ class SolutionBasedController(Controller):
         n = np.arange(1, n_modes + 1)
         mu = n * np.pi if sysm.odd else (n - 0.5) * np.pi         # φ_n = sin(μz) / cos(μz)
         phi = (lambda zz, m: np.sin(m * zz)) if sysm.odd else (lambda zz, m: np.cos(m * zz))
-        inverse = Kernel(sysm.r, sysm.boundary0, inverse=True)
+        inverse = ParabolicKernel(sysm.r, sysm.boundary0, inverse=True)
         xg, wg = np.polynomial.legendre.leggauss(96)
         zg = 0.5 * (xg + 1.0)
         l1 = inverse(np.ones_like(zg), zg) * 0.5 * wg              # ∫_0^1 l(1, ζ) · dζ
@@ -295,3 +296,6 @@ class SolutionBasedController(Controller):
                 f"controller output is not finite at t={t} (series diverged: increase "
                 f"n_series relative to n_fit={self.n_fit})")
         return u
+
+
+SolutionBasedController = ParabolicController   # the former name (one release)

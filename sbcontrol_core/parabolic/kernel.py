@@ -21,7 +21,7 @@ from scipy import special
 
 from ..base import SbcontrolError
 
-__all__ = ["bessel_g", "bessel_g_prime", "Kernel", "volterra_integral"]
+__all__ = ["bessel_g", "bessel_g_prime", "ParabolicKernel", "Kernel", "volterra_integral"]
 
 
 def bessel_g(a):
@@ -52,7 +52,7 @@ def bessel_g_prime(a):
     return out
 
 
-class Kernel:
+class ParabolicKernel:
     """Backstepping kernel k(z, ζ) of the preliminary transformation.
 
     Parameters
@@ -118,3 +118,6 @@ def volterra_integral(kernel, x, z, order=48):
     zeta = 0.5 * z[:, None] * (nodes[None, :] + 1.0)
     vals = kernel(z[:, None], zeta) * x(zeta)
     return 0.5 * z * (vals @ weights)
+
+
+Kernel = ParabolicKernel     # the former name (one release)

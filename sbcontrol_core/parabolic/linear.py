@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import expm
 
-from ..base import Controller, SbcontrolError, as_finite_vector, check_finite
+from ..base import DEFAULT_M, Controller, SbcontrolError, as_finite_vector, check_finite
 from .controller import SampledTransformation
 from .system import ParabolicSystem
 
@@ -63,11 +63,11 @@ class LinearBacksteppingController(Controller):
 
     u = ∫_0^1 k(1,ζ) x dζ + nᵀ(1) w + ∫_0^1 p(1-ζ) x̄(ζ) dζ  (Dirichlet actuation),
     with p = nᵀb (Dirichlet at z = 0) or mᵀb (Neumann).  For Neumann actuation
-    the Robin target law (3.15) is used as in :class:`SolutionBasedController`.
+    the Robin target law (3.15) is used as in :class:`ParabolicController`.
     A static feedback: u = K_w w + K_x x with precomputed gains.
     """
 
-    def __init__(self, system, F, b, k, M=30, gamma=1.0):
+    def __init__(self, system, F, b, k, M=DEFAULT_M, gamma=1.0):
         if not isinstance(system, ParabolicSystem):
             raise SbcontrolError("system must be a ParabolicSystem")
         F, b, k = _check_linear(system, F, b, k)

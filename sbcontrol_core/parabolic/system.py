@@ -24,7 +24,8 @@ BOUNDARY_TYPES = ("dirichlet", "neumann")
 
 @dataclass(frozen=True)
 class ParabolicSystem:
-    """Reaction-diffusion equation with a nonlinear ODE at z = 0.
+    """Reaction-diffusion equation with a nonlinear ODE at z = 0 (one PDE component, one
+    input: ``n_x = n_u = 1``, the :class:`~sbcontrol_core.base.System` protocol).
 
     Parameters
     ----------
@@ -50,6 +51,7 @@ class ParabolicSystem:
     n_w: int
     boundary0: str = "dirichlet"
     actuation: str = "dirichlet"
+    n_x = n_u = 1               # one PDE component, one input (not fields)
 
     def __post_init__(self):
         try:
