@@ -167,9 +167,10 @@ class CoreIO:
     def __init__(self, plant, controller, M: int, dt: float | None = None):
         self.plant, self.controller, self.M = plant, controller, int(M)
         self.estimates = None
-        # Controller.hold_order (0 by default); getattr only for OutputFeedbackRegulator,
-        # which does not derive from Controller yet
+        # the Controller contract (hold_order, estimates); an object offering control()
+        # only (a user's wrapper, OutputFeedbackRegulator) holds u and has no estimates
         self._hold = getattr(controller, "hold_order", 0) > 0
+        self._estimates = getattr(controller, "estimates", lambda: None)
         if self._hold and dt is None:
             raise SbcontrolError("a controller with hold_order > 0 needs the sample period dt")
         self.dt, self._derivatives = dt, None
@@ -184,7 +185,7 @@ class CoreIO:
             return d[:1]
         u = np.asarray(self.controller.control(t, out.w, out.x), dtype=float)
         # an observer-based controller reports its estimates for the diagnostics
-        self.estimates = self.controller.estimates()
+        self.estimates = self._estimates()
         return u
 
     def step(self, t: float, u, dt: float) -> None:
