@@ -1,5 +1,5 @@
 #!/usr/bin/env python
-"""Build the sbcontrol plant and controller FMUs (FMI 2.0 co-simulation, pythonfmu).
+"""Build the sbcontrol FMUs, one per FMU role of an example (FMI 2.0 co-simulation, pythonfmu).
 
     python build_fmu.py                      # every example at its default M (sbcontrol show)
     python build_fmu.py csl2024 --M 30 60    # selected examples and sample counts
@@ -54,10 +54,10 @@ def _missing_dependencies(fmi3, validate):
 def main(argv=None):
     """Build the FMUs; every argument and dependency is checked before anything is built.
     Returns the exit status (0, 1 when --validate found problems, 2 bad input, 130 Ctrl-C)."""
-    from sbcontrol.cli import M_MAX
     from sbcontrol_core.examples import get_example
 
     from fmus import build
+    from fmus.build import M_MAX
 
     available = build.available_examples()
     parser = argparse.ArgumentParser(prog="build_fmu.py", description=__doc__.split("\n\n")[0],

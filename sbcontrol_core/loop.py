@@ -21,8 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .base import PlantOutputs, SbcontrolError, check_positive
-from .examples import plant_parameters, resolve_parameters
+from .base import DEFAULT_M, PlantOutputs, SbcontrolError, check_positive
 from .sampling import Sampling
 
 __all__ = ["ClosedLoopResult", "ClosedLoopAborted", "ClosedLoopDiverged", "Recorder", "CoreIO",
@@ -221,14 +220,18 @@ class CoreIO:
     """I/O strategy of the in-process loop: the core plant and controller themselves.
 
     A controller with an input polynomial (``hold_order`` > 0: parabolic, n_w = 0,
-    see ``SolutionBasedController.control_hold``) hands the plant u_k and its
+    see ``Controller.control_hold``) hands the plant u_k and its
     derivatives over the sample period ``dt``, as FMI 2 input derivatives would; the
     recorded u_k is the value at t_k.
     """
 
     def __init__(self, plant, controller, M: int, dt: float | None = None):
         self.plant, self.controller, self.M = plant, controller, int(M)
+        self.estimates = None
+        # the Controller contract (hold_order, estimates); an object offering control()
+        # only (a user's wrapper, OutputFeedbackRegulator) holds u and has no estimates
         self._hold = getattr(controller, "hold_order", 0) > 0
+        self._estimates = getattr(controller, "estimates", lambda: None)
         if self._hold and dt is None:
             raise SbcontrolError("a controller with hold_order > 0 needs the sample period dt")
         self.dt, self._derivatives = dt, None
@@ -243,7 +246,7 @@ class CoreIO:
             return d[:1]
         u = np.asarray(self.controller.control(t, out.w, out.x), dtype=float)
         # an observer-based controller reports its estimates for the diagnostics
-        self.estimates = self.controller.estimates() if hasattr(self.controller, "estimates") else None
+        self.estimates = self._estimates()
         return u
 
     def step(self, t: float, u, dt: float) -> None:
@@ -292,7 +295,7 @@ def with_hold_span(example, values, overrides, dt):
     return Sampling(dt).apply(example, values, overrides)
 
 
-def run_closed_loop(example, t_end=None, dt=None, M=30, params=None, progress=None,
+def run_closed_loop(example, t_end=None, dt=None, M=DEFAULT_M, params=None, progress=None,
                     plant_params=None):
     """Run the sampled closed loop of ``example`` in-process.
 
@@ -323,8 +326,8 @@ def run_closed_loop(example, t_end=None, dt=None, M=30, params=None, progress=No
     t_end = example.t_end if t_end is None else t_end
     dt = example.dt if dt is None else dt
     K = sample_count(t_end, dt)
-    values = with_hold_span(example, resolve_parameters(example, params), params, dt)
-    plant_values = plant_parameters(example, values, plant_params)
+    values = with_hold_span(example, example.resolve_parameters(params), params, dt)
+    plant_values = example.plant_parameters(values, plant_params)
     settings = {"t_end": float(t_end), "dt": float(dt), "M": int(M), "params": values,
                 "plant_params": plant_values, "mode": "in-process"}
     io = CoreIO(example.make_plant(plant_values), example.make_controller(values, M), M, dt)

@@ -48,7 +48,7 @@ def relocated():
     """(host executable, config) of FMUs built by venv A's Python, A removed."""
     need_compiler()
     from fmus.native import find_compiler
-    from sbcontrol.c_host import write_host_config
+    from host_support import write_host_config
     work = tmpdir()
     python_a = _venv(work / "venv_a")
     out = work / "fmus"

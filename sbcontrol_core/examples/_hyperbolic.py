@@ -14,6 +14,7 @@ from typing import Callable
 
 import numpy as np
 
+from ..base import KERNEL_N
 from . import Diagnostic, Example, Parameter
 
 # The numerics (scipy, numba) are imported by the builders when a loop is built, never
@@ -46,7 +47,7 @@ def bundle_kernel(name: str, core_dir: str, N: int, make: Callable) -> str:
 
 
 def hyperbolic_example(name: str, description: str, system: Callable, kappa: Callable,
-                       w0: tuple, x0: Callable, *, kernel_N: int = 100, plant_h: float = 2e-3,
+                       w0: tuple, x0: Callable, *, kernel_N: int = KERNEL_N, plant_h: float = 2e-3,
                        dtau: float = 2e-3, x0_amplitude: float | None = None,
                        extra_parameters: tuple = (), kappa_of: Callable | None = None,
                        t_end: float = 3.0, dt: float = 2e-3, M: int = 400,
@@ -116,6 +117,7 @@ def hyperbolic_example(name: str, description: str, system: Callable, kappa: Cal
             return system()
         if factor not in scaled:
             s = system()
+            from ..hyperbolic.system import HyperbolicSystem
             scaled[factor] = HyperbolicSystem(
                 s.n_minus, s.n_plus, lambda z: factor * s.lam(z), s.A, s.Q0, s.Q1, s.f, s.c,
                 s.n_w, s.n_d, s.G, s.g, s.c_depends_on_xm0, s.name)
@@ -127,9 +129,9 @@ def hyperbolic_example(name: str, description: str, system: Callable, kappa: Cal
                                sensor_average=bool(p["sensor_average"]))
 
     def make_controller(p, M):
-        from ..hyperbolic.controller import SolutionBasedController
+        from ..hyperbolic.controller import HyperbolicController
         tracking = "_tracking" if ("tracking" in p and int(p["tracking"])) else ""
-        return SolutionBasedController(system(), kappa_of(p), M, kernel=make_kernel(p),
+        return HyperbolicController(system(), kappa_of(p), M, kernel=make_kernel(p),
                                        dtau=p["dtau"], cascaded=bool(p["cascaded"]),
                                        average=bool(p["average"]),
                                        scheme="euler" if int(p["euler"]) else "heun",

@@ -63,8 +63,8 @@ def parabolic_example(name, description, f, make_kappa, boundary0, actuation="di
         return ParabolicPlant(system(p), p["w0"], x0, N=p["N_plant"], h_max=p["h_max"])
 
     def make_controller(p, M):
-        from ..parabolic.controller import SolutionBasedController
-        return SolutionBasedController(system(p), make_kappa(p), M=M, n_fit=p["n_fit"],
+        from ..parabolic.controller import ParabolicController
+        return ParabolicController(system(p), make_kappa(p), M=M, n_fit=p["n_fit"],
                                        n_series=p["n_series"],
                                        **{k: p[k] for k in robin})
 
@@ -108,9 +108,9 @@ def inverse_profile(r, boundary0, xt):
     inverse = []
 
     def x0(z):
-        from ..parabolic.kernel import Kernel, volterra_integral
+        from ..parabolic.kernel import ParabolicKernel, volterra_integral
         if not inverse:
-            inverse.append(Kernel(r, boundary0, inverse=True))
+            inverse.append(ParabolicKernel(r, boundary0, inverse=True))
         z = np.asarray(z, dtype=float)
         flat = z.reshape(-1)
         return (xt(flat) + volterra_integral(inverse[0], xt, flat, order=48)).reshape(z.shape)
@@ -182,8 +182,8 @@ def rd_example(name, description, boundary0, r, x0, reference=None, t_end=5.0, d
         return kappa
 
     def make_controller(p, M):
-        from ..parabolic.controller import SolutionBasedController
-        return SolutionBasedController(system(p), make_kappa(p), M=M, n_fit=p["n_fit"],
+        from ..parabolic.controller import ParabolicController
+        return ParabolicController(system(p), make_kappa(p), M=M, n_fit=p["n_fit"],
                                        **{k: p[k] for k in ("n_series",) if k in p},
                                        hold_order=p["hold_order"])
 

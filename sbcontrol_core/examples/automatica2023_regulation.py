@@ -30,6 +30,7 @@ import os
 
 import numpy as np
 
+from ..base import KERNEL_N
 from . import Diagnostic, Example, FmuRole, Parameter, Port, register, resolve_parameters
 from . import automatica2023 as base
 from ._hyperbolic import W0_MAX, X0_MAX, kernel_path
@@ -184,7 +185,7 @@ def _make_regulator_fmu(params, M):
     return make_controller(dict(params, feedback=0), M)
 
 
-def _regulator_fmu_evaluate(reg, t, inputs):
+def _regulator_fmu_evaluate(reg, t, inputs, params):
     """u = control_measured(t, eta, r) (59) and the estimates (monitoring outputs)."""
     u = reg.control_measured(t, inputs["eta"], inputs["r"])
     est = reg.estimates()
@@ -214,7 +215,7 @@ class _SignalFmuCore:
         pass
 
 
-def _signals_fmu_evaluate(core, t, inputs):
+def _signals_fmu_evaluate(core, t, inputs, params):
     return {"r": core.source.r(t), "d": core.source.d(t)}
 
 
@@ -300,7 +301,7 @@ EXAMPLE = register(Example(
         Parameter("observer_dt", 2e-3, "observer sample time (s); unset: the sample time; an "
                   "integer multiple n dt samples every n-th instant (u held between)", unit="s",
                   target="controller", lower=1e-5, upper=0.05, step="multiple"),
-        Parameter("kernel_N", 100, "backstepping kernel grid N (solve ~1.3 s at 100, "
+        Parameter("kernel_N", KERNEL_N, "backstepping kernel grid N (solve ~1.3 s at 100, "
                   "~8 s at 200, growing ~N^3)", target="controller", lower=8, upper=400,
                   integer=True),
         Parameter("dtau", 2e-3, "predictor step (s), second order (Heun); unset: the sample "

@@ -38,9 +38,10 @@ from numba import njit, prange
 
 from ..base import SbcontrolError
 
-__all__ = ["BacksteppingKernel", "solve_kernel", "load_or_solve_kernel", "cache_dir",
+__all__ = ["KERNEL_N", "BacksteppingKernel", "solve_kernel", "load_or_solve_kernel", "cache_dir",
            "characteristic_residual"]
 
+from ..base import KERNEL_N  # noqa: E402  default kernel grid N (solve ~1.3 s), one home: base
 _FINE = 16385   # uniform tables for lambda, a/lambda and the diagonal data
 
 
