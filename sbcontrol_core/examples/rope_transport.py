@@ -40,7 +40,7 @@ PARAMETERS = (
               lower=0.01, upper=1000.0),
     Parameter("w0", (-0.25, 0.0, float(np.pi / 6), 0.0, 0.0, 0.0),
               "initial rod state (x_m, y_m, theta, x_m', y_m', theta') (m, rad, m/s, rad/s)",
-              target="plant"),
+              target="plant", lower=-10.0, upper=10.0),
     Parameter("x0_amplitude", 0.05, "initial half-sine deflection of each rope (direction "
               "(1, 1)/sqrt 2, at rest)", unit="m", target="plant", lower=0.0, upper=0.5),
     Parameter("plant_h", 5e-3, "plant sub-step (s); any communication step >= plant_h/16 is "
