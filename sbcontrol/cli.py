@@ -371,7 +371,8 @@ def _publish(tmp, out):
     written = {p.name for p in Path(tmp).iterdir() if p.is_file()}
     for name in written:
         os.replace(Path(tmp) / name, Path(out) / name)
-    for name in set(OUTPUTS) - written:
+    from .rope_figures import FILES as example_figures     # rope-transport's own figures
+    for name in (set(OUTPUTS) | set(example_figures)) - written:
         if (Path(out) / name).is_file():
             (Path(out) / name).unlink()
     shutil.rmtree(tmp, ignore_errors=True)

@@ -9,7 +9,7 @@ import numpy as np
 from sbcontrol_core.loop import GROWTH_FLOOR, PEAK_LIMIT
 
 __all__ = ["write_results", "write_csv", "summary", "assess", "plot_closed_loop", "read_csv",
-           "log_limits", "log_floor", "diagnostic_info", "GROWTH_LIMIT", "PEAK_LIMIT", "GROWTH_FLOOR", "FIGURE_STEMS",
+           "log_limits", "log_floor", "diagnostic_info", "column_info", "GROWTH_LIMIT", "PEAK_LIMIT", "GROWTH_FLOOR", "FIGURE_STEMS",
            "FORMATS"]
 
 # The loop is reported as diverged when its state (max of |w - w_r| and x_inf) at t_end
@@ -53,16 +53,16 @@ def diagnostic_info(result, example=None):
     them (``Example.diagnostic_info``).  A result of an unregistered example (a user's
     ClosedLoopResult) gets signals for ``y``/``y_ref``/``y[i]``/``r[i]``/``w_ref[i]`` and
     errors for the rest."""
-    from sbcontrol_core.examples import Diagnostic
     example = example if example is not None else _example(result)
+    return column_info(example, result.diagnostics)
+
+
+def column_info(example, names):
+    """{name: Diagnostic} of the diagnostic columns ``names`` as ``example`` (or None)
+    declares them, inferred (see :func:`diagnostic_info`) where it does not."""
+    from sbcontrol_core.examples import Diagnostic
     declared = {d.name: d for d in getattr(example, "diagnostic_info", ()) or ()}
-    info = {}
-    for name in result.diagnostics:
-        d = declared.get(name)
-        if d is None:
-            d = _inferred(name, Diagnostic)
-        info[name] = d
-    return info
+    return {name: declared.get(name) or _inferred(name, Diagnostic) for name in names}
 
 
 def _inferred(name, Diagnostic):

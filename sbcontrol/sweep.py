@@ -173,7 +173,7 @@ def error_diagnostic(example):
     """(label, names) of the example's own error diagnostic: the per-sample error of a run
     is the largest |column| of ``names`` (e.g. ``varpi``, ``e_y``, ``inv[1..n]``); names
     () -> the PDE state's sup-norm x_inf."""
-    from .results import _is_signal
+    from .results import column_info
     names = tuple(example.diagnostic_names)
     for name in ("e_y", "e_exact", "e_w", "varpi"):
         if name in names:
@@ -181,7 +181,8 @@ def error_diagnostic(example):
     inv = tuple(n for n in names if n.startswith("inv["))
     if inv:
         return "inv", inv
-    other = tuple(n for n in names if not _is_signal(n))
+    info = column_info(example, names)
+    other = tuple(n for n in names if info[n].kind == "error")
     return (other[0], other[:1]) if other else ("x_inf", ())
 
 

@@ -100,8 +100,9 @@ def test_diverging_and_rejected_runs_are_rows(tmp_path, capsys):
                  "--out", str(out), "--no-plot"]) == 0
     rows = _rows(out)
     assert [r["status"] for r in rows] == ["diverged", "ok"]
-    assert "grew from" in rows[0]["reason"] and rows[1]["reason"] == ""
-    assert rows[0]["max_abs_u"] > 100 * rows[1]["max_abs_u"]     # u ~ 1.8e3 against 6
+    # the loop stops at the first sample beyond its bound (issue 21) and says which signal
+    assert "unstable: x_inf" in rows[0]["reason"] and rows[1]["reason"] == ""
+    assert rows[0]["final_x_inf"] > 100 * rows[1]["final_x_inf"]
     capsys.readouterr()
     out = tmp_path / "r"
     assert main(["sweep", EX, "--grid", "n_fit=0,2.5,12", "--t-end", "0.02", "--workers", "1",

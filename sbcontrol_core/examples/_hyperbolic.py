@@ -116,6 +116,7 @@ def hyperbolic_example(name: str, description: str, system: Callable, kappa: Cal
             return system()
         if factor not in scaled:
             s = system()
+            from ..hyperbolic.system import HyperbolicSystem
             scaled[factor] = HyperbolicSystem(
                 s.n_minus, s.n_plus, lambda z: factor * s.lam(z), s.A, s.Q0, s.Q1, s.f, s.c,
                 s.n_w, s.n_d, s.G, s.g, s.c_depends_on_xm0, s.name)
