@@ -262,7 +262,8 @@ class Binding(Variables):
         params = np.flatnonzero(self.is_param)
         bad = self._out_of_range(params, np.asarray(state["values"])[params])
         if bad:
-            raise SbcontrolError(f"FMU state rejected: parameter values {'; '.join(bad)}")
+            raise SbcontrolError("FMU state rejected: parameter values "
+                                 + "; ".join(message for _, message in bad))
 
     def _core_parts(self, state):
         """The parts of ``state`` restored into the core (checked against its layout)."""

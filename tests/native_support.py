@@ -116,7 +116,7 @@ def seal_state(header, payload):
 def craft_state_bytes(data, edit):
     """Serialized FMU-state bytes whose decoded state is ``edit(state)`` (the binding's
     data-only format: sha256 line + JSON), with every checksum recomputed."""
-    from fmus.binding import decode_state, encode_state
+    from fmus.state import decode_state, encode_state
     state = edit(decode_state(data[STATE_HDR:]))
     return seal_state(data[:STATE_HDR], encode_state(state))
 
