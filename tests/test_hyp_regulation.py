@@ -161,3 +161,62 @@ def test_estimates_reuse_the_pde_estimate_of_the_last_control_call():
     state = c.get_state()
     c.set_state(state)
     np.testing.assert_array_equal(c.estimates()["x_hat"], c.pde.outputs(40)["x"])
+
+
+@pytest.fixture(scope="module")
+def counting_regulator():
+    """The output-feedback regulator with its numerics replaced by counters: what is
+    left is its sample clock."""
+    from sbcontrol_core.examples import get_example, resolve_parameters
+    ex = get_example("automatica2023-regulation")
+    c = ex.make_controller(resolve_parameters(ex), 10)
+    calls = {"advance": 0, "sample": []}
+
+    def advance():
+        calls["advance"] += 1
+
+    def sample(t):
+        calls["sample"].append(t)
+    c._advance, c._sample = advance, sample
+    c.reg = type("Reg", (), {"control": staticmethod(lambda t, w, x, v: np.zeros(2)),
+                             "signal": c.reg.signal})()
+    c.pde = type("Pde", (), {"outputs": staticmethod(lambda M: {"x": np.zeros((4, M + 1))}),
+                             "reset": staticmethod(lambda: None)})()
+    return c, calls
+
+
+@pytest.mark.parametrize("dt", [5e-4, 2e-3, 1e-5])
+def test_sample_clock_never_skips_a_sample(counting_regulator, dt):
+    """A loop at t_k = k dt samples once per call for 40 000 calls: the grid instants are
+    t_0 + m dt, not a running sum (8000 sums of 5e-4 drifted past the tolerance, skipped
+    the sample at t = 3.992 s and broke the 0.5 ms loop; docs/sampling.md)."""
+    c, calls = counting_regulator
+    c.t, c.t0, c.m, c.dt = None, None, 0, dt
+    calls["advance"], calls["sample"] = 0, []
+    eta, r = np.zeros(2), np.zeros(2)
+    K = 40000
+    for k in range(K):
+        c.control_measured(k * dt, eta, r)
+        if k % 997 == 0:
+            assert calls["advance"] == k
+            assert c.m == k
+    assert calls["advance"] == K - 1 and len(calls["sample"]) == K
+    assert np.allclose(np.diff(calls["sample"]), dt, rtol=1e-9, atol=0)
+    assert abs(c.t - (K - 1) * dt) <= 1e-12 * K * dt
+
+
+def test_sample_clock_holds_between_instants_and_tolerates_master_rounding(counting_regulator):
+    """A master three times faster than the sample time gets the held input between the
+    grid instants; a master whose times carry relative rounding of 1e-12 hits every
+    instant; a time before the last instant is rejected."""
+    c, calls = counting_regulator
+    dt = 1e-3
+    c.t, c.t0, c.m, c.dt = None, None, 0, dt
+    calls["advance"], calls["sample"] = 0, []
+    eta, r = np.zeros(2), np.zeros(2)
+    for k in range(3000):
+        c.control_measured(k * dt / 3 * (1 - 1e-12), eta, r)
+        assert c.m == k // 3
+    assert len(calls["sample"]) == 1000
+    with pytest.raises(SbcontrolError, match="before the last sample"):
+        c.control_measured(c.t - 0.5 * dt, eta, r)

@@ -414,7 +414,7 @@ class RetardedObserver:
     def sample(self, t, e_eta, xm0_hat):
         """Store the samples at t and return wh_o(t) (55), shape (n_o,)."""
         t = float(t)
-        if self.t is not None and abs(t - self.t - self.dt) > 1e-9 * self.dt:
+        if self.t is not None and abs(t - self.t - self.dt) > 1e-6 * self.dt:
             raise SbcontrolError(f"samples must be dt={self.dt} apart (got t={t} after {self.t})")
         e_eta = as_finite_vector("e_eta", e_eta, self.system.n_plus)
         xm0_hat = as_finite_vector("xm0_hat", xm0_hat, self.system.n_minus)

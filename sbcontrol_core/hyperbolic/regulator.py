@@ -363,7 +363,10 @@ class OutputFeedbackRegulator:
     see :meth:`control_measured` for calls at other instants.
     """
 
-    _state_keys = ("t", "u", "eta", "r", "c_hat", "w_o_hat", "e_eta")
+    _state_keys = ("t", "t0", "m", "u", "eta", "r", "c_hat", "w_o_hat", "e_eta")
+    # a call within this fraction of dt of a grid instant is at that instant (a master's
+    # time may carry rounding of its own; the grid itself is never accumulated)
+    GRID_TOLERANCE = 1e-6
 
     def __init__(self, regulator, pde_observer, ref_observer, ode_observer, c_o, r_of_t=None):
         self.reg, self.pde, self.ref, self.ode = regulator, pde_observer, ref_observer, ode_observer
@@ -381,7 +384,8 @@ class OutputFeedbackRegulator:
         self.pde.reset()
         self.ode.reset()
         self.ref.reset()
-        self.t = None
+        self.t = None               # last sample instant t0 + m dt
+        self.t0, self.m = None, 0   # first call, index of the last sample instant
         self.u = np.zeros(self.n_u)
         self.eta = np.zeros(self.system.n_plus)
         self.r = np.zeros(self.reg.signal.n_r)
@@ -417,23 +421,30 @@ class OutputFeedbackRegulator:
         advances them to the last grid instant <= t (eta, r and u held over the skipped
         samples) and samples the measurements there; a call between two grid instants
         returns the held input unchanged (sample and hold), so any master step works.
+        The grid instants are t_0 + m dt with an integer m, never a running sum of dt:
+        8000 sums of 5e-4 drift by 4e-12, and a clock that drifts past its tolerance
+        skips a sample (the late "instability" of the 0.5 ms loop, docs/sampling.md).
         """
         t = float(t)
         eta = as_finite_vector("eta", eta, self.system.n_plus)
         r = as_finite_vector("r", r, self.reg.signal.n_r)
         if not np.isfinite(t):
             raise SbcontrolError(f"t must be finite, got {t}")
-        if self.t is not None:
-            if t < self.t - 1e-9 * self.dt:
+        if self.t is None:
+            self.t0, self.m = t, 0
+        else:
+            pos = (t - self.t0) / self.dt                  # position on the sample grid
+            if pos < self.m - self.GRID_TOLERANCE:
                 raise SbcontrolError(f"t = {t} is before the last sample instant {self.t}")
-            nsteps = int(np.floor((t - self.t) / self.dt + 1e-9))
-            if nsteps < 1:
+            m_new = int(np.floor(pos + self.GRID_TOLERANCE))
+            if m_new <= self.m:
                 return self.u.copy()
-            for m in range(nsteps):
+            for m in range(self.m + 1, m_new + 1):
                 self._advance()
-                if m < nsteps - 1:
-                    self._sample(self.t + (m + 1) * self.dt)   # eta, r held in between
-            t = self.t + nsteps * self.dt
+                if m < m_new:
+                    self._sample(self._instant(m))         # eta, r held in between
+            self.m = m_new
+            t = self._instant(m_new)
         self.eta, self.r, self.t = eta, r, t
         self._sample(t)
         nvd = self.reg.signal.n_vd
@@ -442,6 +453,10 @@ class OutputFeedbackRegulator:
         self._x_hat = x_hat                    # estimates() reuses it until the next advance
         self.u = np.asarray(self.reg.control(t, self.w_o_hat[nvd:], x_hat, v_hat), float)
         return self.u.copy()
+
+    def _instant(self, m):
+        """Sample instant t_0 + m dt."""
+        return self.t0 + m * self.dt
 
     def observe(self, t, eta, r, u):
         """Run the observers only, one sample after the other: advance them to ``t`` (one
@@ -452,11 +467,15 @@ class OutputFeedbackRegulator:
         eta = as_finite_vector("eta", eta, self.system.n_plus)
         r = as_finite_vector("r", r, self.reg.signal.n_r)
         u = as_finite_vector("u", u, self.n_u)
-        if self.t is not None:
-            if abs(t - self.t - self.dt) > 1e-9 * self.dt:
+        if self.t is None:
+            self.t0, self.m = t, 0
+        else:
+            if abs(t - self._instant(self.m + 1)) > self.GRID_TOLERANCE * self.dt:
                 raise SbcontrolError(f"observe: t = {t} is not one sample time dt = {self.dt} "
                                      f"after the last call at {self.t}")
             self._advance()
+            self.m += 1
+            t = self._instant(self.m)
         self.eta, self.r, self.t = eta, r, t
         self._sample(t)
         self.u = u.copy()
@@ -482,6 +501,7 @@ class OutputFeedbackRegulator:
                 else getattr(self, name).get_state())
         template = self.get_state()
         template["own"]["t"] = Optional(0.0)
+        template["own"]["t0"] = Optional(0.0)
         template.update(pde=part("pde"), ode=part("ode"), ref=part("ref"))
         return template
 
