@@ -12,7 +12,7 @@ import pytest
 from fmu_support import REAL, Instance, built, example, has_example, tmpdir
 
 CASES = [("fmu-dummy", 10)] + ([(REAL, 30)] if has_example(REAL) else []) + \
-    ([("automatica2023", 20)] if has_example("automatica2023") else [])   # hyperbolic pair
+    ([("automatica2023", 30)] if has_example("automatica2023") else [])   # hyperbolic pair (M as test_fmu_cosim: one build)
 IDS = [c[0] for c in CASES]
 
 
@@ -454,7 +454,7 @@ def test_hyperbolic_controller_fmu_ships_its_kernel(tmp_path):
     """Loading the automatica2023 controller FMU never waits for a kernel solve: the
     kernel is bundled (resources/.../examples/data), so a fresh process with an empty
     kernel cache instantiates it and writes nothing to the cache."""
-    paths = built("automatica2023", 20)
+    paths = built("automatica2023", 30)
     names = zipfile.ZipFile(paths["controller"]).namelist()
     assert any(n.startswith("resources/sbcontrol_core/examples/data/automatica2023_kernel_N")
                and n.endswith(".npz") for n in names), names

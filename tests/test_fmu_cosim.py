@@ -54,8 +54,10 @@ def _every_example():
     """Every registered example with the plant/controller pair (the three-FMU regulation
     loop has its own tests in test_fmu_regulation.py), and the test dummy."""
     from sbcontrol_core.examples import example_names, get_example
-    return ["fmu-dummy"] + [n for n in example_names()
-                            if n != REAL and not get_example(n).fmu_roles]
+    names = [n for n in example_names() if n != REAL and not get_example(n).fmu_roles]
+    # rope-transport's FMU loop = in-process has its own test (test_ropes_fmu.py)
+    return ["fmu-dummy"] + [pytest.param(n, marks=pytest.mark.slow) if n == "rope-transport" else n
+                            for n in names]
 
 
 @pytest.mark.parametrize("name", _every_example())

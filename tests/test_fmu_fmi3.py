@@ -148,6 +148,7 @@ def test_fmi3_state_bytes_are_data_only_and_checked():
         p.close()
 
 
+@pytest.mark.slow       # the FMI 2 twin (test_fmu_adapters) runs by default
 @pytest.mark.skipif(not has_example("automatica2023"), reason="hyperbolic example missing")
 def test_fmi3_hyperbolic_controller_loads_its_bundled_kernel(tmp_path):
     """The FMI 3 build bundles the kernel like the FMI 2 one: a fresh process with an

@@ -27,7 +27,7 @@ pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="x8
 
 OK, WARNING, DISCARD, ERROR, FATAL = range(5)
 DUMMY = "fmu-dummy"
-N_PROCESSES = 10
+N_PROCESSES = 5          # one per host-script mode (-m slow: 40)
 
 
 _STOCK = {}

@@ -127,6 +127,35 @@ def test_regulation_error_refinement(feedback, t_end, window, e_max):
     assert 0.8 < np.log2(errs[0] / errs[1]) < 1.5, errs
 
 
+@pytest.mark.slow
+def test_output_feedback_converges_under_refinement_without_late_growth():
+    """The output-feedback loop with every internal step at the sample time (the default):
+    the late error shrinks with dt at first order down to 0.5 ms, and it does not grow
+    (the 0.5 ms loop used to break at 3.99 s, when its running-sum clock skipped a sample;
+    docs/sampling.md).  ~30 min."""
+    late, early = [], []
+    for dt in (2e-3, 1e-3, 5e-4):
+        r = run_closed_loop(EXAMPLE, t_end=8.0, dt=dt, M=100)
+        e = r.diagnostics["e_y"]
+        early.append(e[(r.time >= 4.0) & (r.time < 6.0)].max())
+        late.append(e[r.time >= 6.0].max())
+    assert late[0] < 7e-3
+    for a, b in zip(late, late[1:]):
+        assert 0.8 < np.log2(a / b) < 1.5, late
+    for a, b in zip(early, late):
+        assert b < 1.1 * a, (early, late)           # no late growth
+
+
+@pytest.mark.slow
+def test_output_feedback_has_no_late_growth_to_20_s():
+    """dt = 2 ms to t = 20 s (the old clock skipped its sample at 15.97 s): the error of
+    [16, 20] s is that of [4, 8] s."""
+    r = run_closed_loop(EXAMPLE, t_end=20.0, dt=2e-3, M=100)
+    e = r.diagnostics["e_y"]
+    a, b = e[(r.time >= 4.0) & (r.time < 8.0)].max(), e[r.time >= 16.0].max()
+    assert b < 1.05 * a, (a, b)
+
+
 def test_nonlinear_flow_and_choices():
     """The RK4 flow of a signal model given by s(v) only matches the closed form of (65);
     enumeration parameters accept their names and reject others."""
