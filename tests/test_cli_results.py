@@ -186,7 +186,7 @@ def test_tracking_reports_the_tracking_error(tmp_path, capsys):
     from sbcontrol_core.examples.automatica2023 import flat_reference
     out = tmp_path / "o"
     assert main(["run", "automatica2023", "--set", "tracking=1", "--M", "30",
-                 "--out", str(out)]) == 0
+                 "--out", str(out), "--no-plot"]) == 0
     line = capsys.readouterr().out
     cols = read_csv(out / "result.csv")
     w = np.column_stack([cols[f"w[{i}]"] for i in (1, 2, 3)])

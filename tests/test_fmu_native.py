@@ -32,7 +32,7 @@ pytestmark = [pytest.mark.skipif(not has_example(REAL), reason="csl2024 not writ
 OK, WARNING, DISCARD, ERROR, FATAL = range(5)
 DO_STEP_STATUS, PENDING_STATUS, LAST_SUCCESSFUL_TIME, TERMINATED = range(4)
 CO_SIMULATION, MODEL_EXCHANGE = 1, 0
-N_PROCESSES = 10         # two per host-script mode (-m slow: 60)
+N_PROCESSES = 5          # one per host-script mode (-m slow: 60); C host: 4 plain + 1 threaded
 
 
 _NATIVE = {}
