@@ -39,7 +39,7 @@ import numpy as np
 from numba import njit
 from scipy.optimize import least_squares
 
-from ..base import SbcontrolError, as_finite_vector, check_finite, check_positive
+from ..base import Controller, SbcontrolError, as_finite_vector, check_finite, check_positive
 from ..linalg import matvec
 from .controller import SolutionBasedController
 from .predictor import _code_hash, _is_jitted
@@ -334,7 +334,7 @@ class StateFeedbackRegulator(SolutionBasedController):
         return QT[0]
 
 
-class OutputFeedbackRegulator:
+class OutputFeedbackRegulator(Controller):
     """Output-feedback regulator (59), (60) (Theorem 16): the state-feedback regulator (31)
     fed with the estimates of the reference observer (5), the PDE observer (32) and the
     retarded ODE observer (43) with its predictor (55), (56) (Fig. 5).
