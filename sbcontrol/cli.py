@@ -303,6 +303,11 @@ def _range_note(par):
     return f" ({par.name}: {par.description}{unit})"
 
 
+# PDE components assumed before an example's system is built (the registered examples have
+# at most 8, rope-transport; tests/test_cli_input.py checks that every one stays below)
+N_X_BOUND = 16
+
+
 def _check_sizes(example, values, M, t_end, dt):
     """The sample count and the size of the recorded arrays, before anything is built."""
     from sbcontrol_core.loop import sample_count
@@ -310,11 +315,13 @@ def _check_sizes(example, values, M, t_end, dt):
         raise SbcontrolError(f"--M {M}: must be between 2 and {M_MAX} (the controller's "
                              f"offline matrices grow like M^2)")
     K = sample_count(t_end, dt)
-    n_x_max = 4                                # PDE components of the examples here
+    n_x_max = N_X_BOUND
     if (K + 1) * n_x_max * (M + 1) <= MAX_RECORDED_VALUES:
         return K                               # small enough whatever the example
-    system = example.make_system(values) if example.make_system else None
-    n_x = int(getattr(system, "n", 1))         # PDE components (hyperbolic: n- + n+)
+    if example.make_system is None:            # no system to ask: the bound of the examples
+        n_x = n_x_max
+    else:
+        n_x = int(example.make_system(values).n_x)    # the System protocol (base.System)
     n_values = (K + 1) * n_x * (M + 1)
     if n_values > MAX_RECORDED_VALUES:
         raise SbcontrolError(

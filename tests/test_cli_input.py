@@ -118,6 +118,17 @@ def test_recorded_size_is_bounded(tmp_path, capsys, no_simulation):
     assert "100000001 samples x 1604 PDE values" in msg and "GiB" in msg
 
 
+def test_every_example_has_fewer_pde_components_than_the_size_bound():
+    """The size check skips building the system when (K+1) N_X_BOUND (M+1) values fit:
+    a bound only if no registered example has more PDE components (rope-transport: 8)."""
+    from sbcontrol.cli import N_X_BOUND
+    from sbcontrol_core.examples import example_names, get_example, resolve_parameters
+    for name in example_names():
+        ex = get_example(name)
+        if ex.make_system is not None:
+            assert ex.make_system(resolve_parameters(ex)).n_x <= N_X_BOUND, name
+
+
 @pytest.mark.parametrize("opt,value", [("--dt", "-1e-3"), ("--dt", "-0.001"),
                                        ("--t-end", "-1e-3"), ("--t-end", "-2"),
                                        ("--dt", "0"), ("--dt", "nan"), ("--dt", "inf")])
