@@ -423,13 +423,23 @@ def test_plant_and_controller_fmus_share_a_process():
             c.close()
 
 
-def test_fmu_runs_its_bundled_code_in_a_fresh_process():
+def test_fmu_runs_its_bundled_code_in_a_fresh_process(tmp_path):
     """In a process without sbcontrol imported, the FMU imports its own bundled
     copy of the core (resources/), runs, and removing the first FMU's folder does
-    not break a second FMU loaded afterwards."""
+    not break a second FMU loaded afterwards.  The hyperbolic controller never waits
+    for a kernel solve: its kernel is bundled (resources/.../examples/data), so with an
+    empty kernel cache it instantiates and writes nothing to the cache."""
+    import os
+    import zipfile
     name, M = CASES[-1]
     paths = built(name, M)
     dummy = built("fmu-dummy", 10)
+    if name == "automatica2023":
+        names = zipfile.ZipFile(paths["controller"]).namelist()
+        assert any(n.startswith("resources/sbcontrol_core/examples/data/automatica2023_kernel_N")
+                   and n.endswith(".npz") for n in names), names
+    cache = tmp_path / "empty_cache"
+    cache.mkdir()
     script = f"""
 import shutil, sys
 from fmpy import simulate_fmu, extract
@@ -445,34 +455,10 @@ import os
 os._exit(0)   # skip pythonfmu 0.7.0's rare teardown abort (README, known limits)
 """
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
-                         cwd=str(tmpdir()), timeout=300)
+                         cwd=str(tmpdir()), timeout=300,
+                         env={**os.environ, "SBCONTROL_CACHE": str(cache)})
     assert out.returncode == 0 and "OK" in out.stdout, out.stdout[-2000:] + out.stderr[-2000:]
-
-
-@pytest.mark.skipif(not has_example("automatica2023"), reason="hyperbolic example missing")
-def test_hyperbolic_controller_fmu_ships_its_kernel(tmp_path):
-    """Loading the automatica2023 controller FMU never waits for a kernel solve: the
-    kernel is bundled (resources/.../examples/data), so a fresh process with an empty
-    kernel cache instantiates it and writes nothing to the cache."""
-    paths = built("automatica2023", 30)
-    names = zipfile.ZipFile(paths["controller"]).namelist()
-    assert any(n.startswith("resources/sbcontrol_core/examples/data/automatica2023_kernel_N")
-               and n.endswith(".npz") for n in names), names
-    cache = tmp_path / "empty_cache"
-    cache.mkdir()
-    script = f"""
-import os, sys, time
-from fmpy import simulate_fmu
-t0 = time.perf_counter()
-r = simulate_fmu({str(paths['controller'])!r}, stop_time=0.004, output_interval=0.002)
-print('OK', len(r), flush=True)
-os._exit(0)   # skip pythonfmu 0.7.0's rare teardown abort (README, known limits)
-"""
-    env = {**__import__("os").environ, "SBCONTROL_CACHE": str(cache)}
-    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
-                         cwd=str(tmpdir()), timeout=300, env=env)
-    assert out.returncode == 0 and "OK" in out.stdout, out.stdout[-2000:] + out.stderr[-2000:]
-    assert list(cache.iterdir()) == [], "the FMU solved a kernel instead of loading the bundled one"
+    assert list(cache.iterdir()) == [], "an FMU solved a kernel instead of loading the bundled one"
 
 
 def test_binding_rejects_out_of_range_parameters_without_storing_them():
