@@ -70,6 +70,7 @@ def _fast(where, method, real):
 
 class _Base3(StateBytes, Fmi3SlaveBase):
     DESERIALIZE = "fmi3DeserializeFMUState"
+    INPUT_DERIVATIVES = True  # co-simulation: der(u) inputs of a stepped role with derivatives
     ROLE = ""
     EXAMPLE = None
     EXAMPLE_MODULE = None
@@ -100,6 +101,9 @@ class _Base3(StateBytes, Fmi3SlaveBase):
         for g in self.b.groups:
             if g.size:                  # n_w = 0 (no ODE): no zero-size array variable
                 self._register(g)
+        self._derivative_inputs = []    # value references of der(u), der(u,2), ...
+        if self.b.derivative_order and self.b.role.stepped and self.INPUT_DERIVATIVES:
+            self._register_input_derivatives(self.b.group(self.b.role.derivatives))
 
     def _register(self, g):
         idx = np.arange(g.start, g.start + g.size)
@@ -133,6 +137,42 @@ class _Base3(StateBytes, Fmi3SlaveBase):
                  getter=get, setter=set_, **dims)
         self.register_variable(v)
         self._vr_idx[v.value_reference] = idx
+
+    def _register_input_derivatives(self, g):
+        """FMI 3 has no fmi2SetRealInputDerivatives: u^(m) are input variables
+        ``der(u)``, ``der(u,2)``, ... whose ``derivative`` attribute names u^(m-1) (FMI 3.0
+        2.4.7.4).  Their values are u^(m)(t_k) at the current communication point and,
+        as FMI 2's input derivatives, belong to the next doStep, which consumes them (zero
+        afterwards: a master that sets none gets the zero-order hold)."""
+        me, b = self._me, self.b
+        idx = np.arange(g.start, g.start + g.size)
+        dims = {"dimensions": [Dimension(start=str(n)) for n in g.shape]} if g.shape else {}
+        below = self.vars[self._vr_of(g.name)].value_reference
+        for m in range(1, b.derivative_order + 1):
+            name = f"der({g.name})" if m == 1 else f"der({g.name},{m})"
+
+            def get(m=m):
+                vals = b.derivatives[m - 1].tolist()
+                return vals if g.shape else vals[0]
+
+            def set_(v, m=m):
+                vals = np.ravel(np.asarray(v, dtype=float))
+                if b.set_input_derivatives(idx, np.full(idx.size, m), vals) != OK:
+                    raise SbcontrolError(f"{name}: input derivative rejected (logged)")
+                me()._after_set()
+
+            kind = _ArrayDerivative if g.shape else Float64
+            v = kind(name, causality=Fmi3Causality.input, variability=Fmi3Variability.continuous,
+                     start=[0.0] * g.size if g.shape else 0.0, derivative=below,
+                     description=(f"order-{m} time derivative of {g.name} at the communication "
+                                  f"point, for the next doStep only (consumed by it)"),
+                     getter=get, setter=set_, **dims)
+            self.register_variable(v)
+            self._derivative_inputs.append(v.value_reference)
+            below = v.value_reference
+
+    def _vr_of(self, name):
+        return next(vr for vr, v in self.vars.items() if v.name == name)
 
     def _before_get(self):
         pass
@@ -223,6 +263,26 @@ class _Base3(StateBytes, Fmi3SlaveBase):
         self._after_set()
         return status
 
+    @fmi_call("fmi3GetOutputDerivatives")
+    def fmi3_get_output_derivatives_into(self, vrs, orders, values):
+        """fmi3GetOutputDerivatives: u^(order)(t_k) of the output polynomial, one block of
+        the variable's size per (reference, order) pair (FMI 3.0 4.1.2)."""
+        if not (self.b.derivative_order and not self.b.role.stepped):
+            self.b.log("output derivatives: not supported by this FMU", ERROR)
+            return ERROR
+        refs = np.frombuffer(vrs, dtype=np.uint32).tolist()
+        order = np.frombuffer(orders, dtype=np.int32)
+        parts = [self._vr_idx.get(r) for r in refs]
+        if any(p is None for p in parts):
+            self.b.log(f"output derivatives: value references {refs} are not all outputs "
+                       f"of the binding", ERROR)
+            return ERROR
+        idx = np.concatenate(parts) if parts else np.zeros(0, dtype=np.int64)
+        out, status = self.b.get_output_derivatives(
+            idx, np.repeat(order, [p.size for p in parts]))
+        np.frombuffer(values, dtype=np.float64)[:] = out
+        return status
+
     fmi3_get_float64_into = _fast("fmi3GetFloat64", "_get_into", True)
     fmi3_get_int32_into = _fast("fmi3GetInt32", "_get_into", False)
     fmi3_set_float64_from = _fast("fmi3SetFloat64", "_set_from", True)
@@ -233,6 +293,13 @@ class _Base3(StateBytes, Fmi3SlaveBase):
         cs = root.find("CoSimulation")
         if cs is not None:  # pythonfmu3 0.3.4 writes false; the binding takes any step > 0
             cs.set("canHandleVariableCommunicationStepSize", "true")
+            if self.b.derivative_order and not self.b.role.stepped:
+                cs.set("maxOutputDerivativeOrder", str(self.b.derivative_order))
+        if self._derivative_inputs:   # pythonfmu3 lists every Float64 with a derivative as a
+            ms = root.find("ModelStructure")    # continuous state: der(u) inputs are not
+            drop = {str(vr) for vr in self._derivative_inputs}
+            for node in [n for n in ms if n.get("valueReference") in drop]:
+                ms.remove(node)
         add_bounds(root, 3, self.b.bounds())
         return reproducible_xml(root, 3)
 
@@ -246,6 +313,7 @@ class ModelExchange3(_Base3, ModelExchange):
     the role (a stepped one, usually the plant) has the input ``u``."""
 
     ROLE = "plant"
+    INPUT_DERIVATIVES = False  # the importer's integrator sets u itself
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -253,21 +321,36 @@ class ModelExchange3(_Base3, ModelExchange):
         if not isinstance(core, ContinuousStatePlant):
             raise TypeError(f"{type(core).__name__} offers no continuous-state view")
         s0 = np.asarray(core.continuous_state(), dtype=float)
-        me = self._me
         self._n_s = s0.size
         self.s = s0.copy()
-        svar = Float64("s", causality=Fmi3Causality.local, variability=Fmi3Variability.continuous,
-                       initial=Fmi3Initial.exact,
-                       description="continuous state of the semi-discretized PDE-ODE "
-                                   "(plant-specific order, e.g. [w, interior nodal values of x])",
-                       dimensions=[Dimension(start=str(self._n_s))],
-                       getter=lambda: np.asarray(me().s, dtype=float).tolist(),
-                       setter=lambda v: me().set_continuous_states(v))
+        # one scalar state s_i per entry (FMI 3.0 allows an array state, but FMIL and so
+        # pyfmi count one continuous state per <ContinuousStateDerivative> element)
+        self._given = {}        # s_i set before fmi3ExitInitializationMode (initial exact)
+        self._started = False
+        for i in range(self._n_s):
+            self._register_state(i)
+        self._dirty = True
+
+    def _register_state(self, i):
+        me = self._me
+        first = i == 0
+        svar = Float64(f"s_{i + 1}", causality=Fmi3Causality.local,
+                       variability=Fmi3Variability.continuous, initial=Fmi3Initial.exact,
+                       description=("continuous state of the semi-discretized PDE-ODE, entry 1 "
+                                    "(plant-specific order, e.g. [w, interior nodal values "
+                                    "of x])" if first else f"continuous state, entry {i + 1}"),
+                       getter=lambda: float(me().s[i]),
+                       setter=lambda v: me()._set_state_entry(i, v))
         self.register_variable(svar)
-        self.register_variable(_ArrayDerivative(
-            "der(s)", causality=Fmi3Causality.local, variability=Fmi3Variability.continuous,
-            description="time derivative of s", dimensions=[Dimension(start=str(self._n_s))],
-            derivative=svar.value_reference, getter=lambda: me()._derivs().tolist()))
+        self.register_variable(Float64(
+            f"der(s_{i + 1})", causality=Fmi3Causality.local,
+            variability=Fmi3Variability.continuous, description=f"time derivative of s_{i + 1}",
+            derivative=svar.value_reference, getter=lambda: float(me()._derivs()[i])))
+
+    def _set_state_entry(self, i, v):
+        self.s[i] = float(v)
+        if not self._started:
+            self._given[i] = float(v)
         self._dirty = True
 
     def _after_init(self):
@@ -279,7 +362,10 @@ class ModelExchange3(_Base3, ModelExchange):
                 f"these parameters give {s.size} continuous states, the FMU declares "
                 f"{self._n_s}: resolution parameters are structural in model exchange "
                 f"(rebuild with other defaults)"), sticky=True)
+        for i, v in self._given.items():     # start values the importer set win
+            s[i] = v
         self.s = s
+        self._started = True
         self._dirty = True
         return OK
 

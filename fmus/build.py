@@ -265,7 +265,7 @@ def build_example(name, M=DEFAULT_M, out_dir=None, fmi=2, module=None, extra_fil
             if native_binary_wanted(fmi):
                 from .native import install_into_fmu
                 native = install_into_fmu(paths[kind])   # False (warned): stock binary kept
-            if fmi == 2 and not native:
+            if not native:      # FMI 3: der(u) inputs stay (plain variables)
                 _drop_derivative_capabilities(paths[kind])
             _check_zip(paths[kind])
     info_path = out_dir / "build_info.json"
@@ -284,7 +284,8 @@ _DERIVATIVE_CAPABILITIES = re.compile(rb'\s(canInterpolateInputs="true"|maxOutpu
 
 def _drop_derivative_capabilities(path):
     """pythonfmu's stock binary implements neither fmi2SetRealInputDerivatives nor
-    fmi2GetRealOutputDerivatives: an FMU that keeps it must not declare them."""
+    fmi2GetRealOutputDerivatives, pythonfmu3's no fmi3GetOutputDerivatives: an FMU that
+    keeps it must not declare them."""
     with zipfile.ZipFile(path) as zf:
         md = zf.read("modelDescription.xml")
         if not _DERIVATIVE_CAPABILITIES.search(md):

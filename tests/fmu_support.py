@@ -136,8 +136,11 @@ class Instance3:
         return np.array(self.fmu.getFloat64([self.var[name].valueReference], self.size(name)))
 
     def set(self, name, values):
-        self.fmu.setFloat64([self.var[name].valueReference],
-                            [float(v) for v in np.ravel(values)])
+        v = self.var[name]
+        if v.type == "Int32":
+            self.fmu.setInt32([v.valueReference], [int(x) for x in np.ravel(values)])
+        else:
+            self.fmu.setFloat64([v.valueReference], [float(x) for x in np.ravel(values)])
 
     def close(self):
         try:

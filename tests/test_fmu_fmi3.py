@@ -231,3 +231,174 @@ def test_fmi3_cs_fmus_declare_and_take_variable_steps():
         np.testing.assert_allclose(p.get("x"), core.outputs(30).x.ravel(), rtol=0, atol=1e-12)
     finally:
         p.close()
+
+
+# ------------------------------------------------ input polynomial (issue 17 item 8)
+def _derivative_loop(paths, K, dt, order):
+    """Gauss-Seidel FMI 3 loop: the controller's u and, for order p > 0, u'..u^(p) at t_k
+    (fmi3GetOutputDerivatives) handed to the plant's der(u), der(u,2), ... inputs."""
+    p = Instance3(paths["plant_cs"], "p3")
+    c = Instance3(paths["controller_cs"], "c3", params={"hold_order": 3, "hold_dt": dt})
+    vu = c.var["u"].valueReference
+    try:
+        us, consumed = [], []
+        for k in range(K + 1):
+            c.set("x", p.get("x"))
+            u = c.get("u")
+            us.append(u[0])
+            if k == K:
+                break
+            p.set("u", u)
+            if order:
+                d = c.fmu.getOutputDerivatives([vu] * order, list(range(1, order + 1)))
+                for m, dm in enumerate(d, 1):
+                    p.set("der(u)" if m == 1 else f"der(u,{m})", [dm])
+            p.fmu.doStep(k * dt, dt)
+            c.fmu.doStep(k * dt, dt)
+            consumed.append(p.get("der(u)")[0])
+        return np.array(us), np.array(consumed)
+    finally:
+        p.close()
+        c.close()
+
+
+def test_fmi3_input_polynomial_through_output_derivatives_equals_in_process():
+    """hold_order = 3 through the FMI 3 FMUs: the controller declares
+    maxOutputDerivativeOrder and gives u', u'', u''' at t_k (fmi3GetOutputDerivatives),
+    the plant takes them as the inputs der(u), der(u,2), der(u,3) (FMI 3.0 has no
+    fmi2SetRealInputDerivatives: input derivatives are variables whose derivative
+    attribute names u^(m-1)), and the loop equals the in-process one -- as the FMI 2
+    loop does (tests/test_par_rd_fmu.py, 1e-12) -- where the zero-order hold diverges."""
+    from fmpy import read_model_description
+    from fmus.native import is_native
+
+    from sbcontrol_core.loop import run_closed_loop
+    name = "rd-dirichlet"
+    ex = example(name)
+    paths = built3(name, 30)
+    if not is_native(paths["controller_cs"]):
+        pytest.skip("no C compiler: pythonfmu3's binary has no fmi3GetOutputDerivatives")
+    cmd = read_model_description(str(paths["controller_cs"]))
+    assert cmd.coSimulation.maxOutputDerivativeOrder == 8
+    pmd = read_model_description(str(paths["plant_cs"]))
+    pv = {v.name: v for v in pmd.modelVariables}
+    below = pv["u"]
+    for m in range(1, 9):                       # der(u,m) is the derivative of der(u,m-1)
+        v = pv["der(u)" if m == 1 else f"der(u,{m})"]
+        assert v.causality == "input" and v.derivative is below, m
+        below = v
+    assert pmd.derivatives == []                # input derivatives are no continuous states
+    dt, K = 0.01, 100
+    ref = run_closed_loop(ex, t_end=K * dt, dt=dt, M=30, params={"hold_order": 3})
+    u3, consumed = _derivative_loop(paths, K, dt, 3)
+    assert np.max(np.abs(u3 - ref.u[:, 0])) <= 1e-12
+    assert not np.any(consumed)                 # each doStep consumed its derivatives
+    u0, _ = _derivative_loop(paths, K, dt, 0)   # no derivatives set: zero-order hold
+    assert np.max(np.abs(u0 - ref.u[:, 0])) > 1e-3
+
+
+def test_fmi3_output_derivative_calls_follow_the_standard():
+    """fmi3GetOutputDerivatives: one block per (reference, order) pair; equal to the
+    core's control_hold; an input, order 0, a wrong nValues, the plant (no output
+    derivatives) and a model-exchange instance are fmi3Error with a logged reason."""
+    import ctypes as C
+
+    from fmpy.fmi1 import FMICallException
+    from fmus.native import is_native
+
+    from sbcontrol_core.examples import resolve_parameters
+    name = "rd-dirichlet"
+    ex = example(name)
+    paths = built3(name, 30)
+    if not is_native(paths["controller_cs"]):
+        pytest.skip("no C compiler")
+    c = Instance3(paths["controller_cs"], "c3", params={"hold_order": 3, "hold_dt": 0.01})
+    p = Instance3(paths["plant_cs"], "p3")
+    try:
+        x = p.get("x")
+        c.set("x", x)
+        u = c.get("u")
+        vu, vx = c.var["u"].valueReference, c.var["x"].valueReference
+        d = c.fmu.getOutputDerivatives([vu] * 4, [1, 2, 3, 4])
+        core = ex.make_controller(resolve_parameters(ex, {"hold_order": 3, "hold_dt": 0.01}),
+                                  30)
+        expect = core.control_hold(0.0, np.zeros(0), x.reshape(1, 31), 0.01)
+        assert u[0] == pytest.approx(expect[0], abs=1e-14)
+        np.testing.assert_allclose(d, np.r_[expect[1:], 0.0], rtol=0, atol=1e-12)
+
+        def status(inst, vrs, orders, n_values):
+            vals = (C.c_double * max(n_values, 1))()
+            try:
+                inst.fmu.fmi3GetOutputDerivatives(
+                    inst.fmu.component, (C.c_uint32 * len(vrs))(*vrs), len(vrs),
+                    (C.c_int32 * len(vrs))(*orders), vals, n_values)
+                return 0
+            except FMICallException as exc:
+                return exc.status
+
+        for vrs, orders, n, why in (([vx], [1], 31, "continuous outputs only"),
+                                    ([vu], [0], 1, "order >= 1"),
+                                    ([vu, vu], [1, 2], 1, "nValues is 1")):
+            assert status(c, vrs, orders, n) == 3, why
+            c.fmu.reset()
+            c.fmu.enterInitializationMode(startTime=0.0)
+            c.set("hold_order", [3])
+            c.fmu.exitInitializationMode()
+        assert status(p, [p.var["x"].valueReference], [1], 31) == 3
+    finally:
+        c.close()
+        p.close()
+
+
+# ------------------------------------------------ scalar continuous states (item 8)
+ME_CASES = [c for c in ALL if c[0] in ("fmu-dummy", REAL, "rd-dirichlet")]
+
+
+@pytest.mark.parametrize("name,M", ME_CASES, ids=[c[0] for c in ME_CASES])
+def test_model_exchange_states_are_counted_alike_by_every_rule(name, M):
+    """FMI 3.0 counts the continuous states as the sum of the sizes of the variables the
+    <ContinuousStateDerivative> elements reference (2.3, fmi3GetNumberOfContinuousStates);
+    FMIL (so pyfmi) counts the elements themselves.  The ME plant declares one scalar
+    state s_i per entry, so both counts, the binary's fmi3GetNumberOfContinuousStates and
+    the core's continuous_state() agree, and s_i is entry i of fmi3GetContinuousStates."""
+    import xml.etree.ElementTree as ET
+    import zipfile
+    from ctypes import byref, c_double, c_size_t
+
+    from fmpy import extract
+    from fmpy.fmi3 import FMU3Model
+
+    from sbcontrol_core.examples import resolve_parameters
+    path = built3(name, M).get("plant_me")
+    if path is None:
+        pytest.skip(f"{name}: no model-exchange plant")
+    root = ET.fromstring(zipfile.ZipFile(path).read("modelDescription.xml"))
+    var = {int(v.get("valueReference")): v for v in root.find("ModelVariables")}
+    elements = root.find("ModelStructure").findall("ContinuousStateDerivative")
+    size = [int(np.prod([int(d.get("start")) for d in var[int(e.get("valueReference"))]
+                         .findall("Dimension")])) for e in elements]
+    states = [var[int(var[int(e.get("valueReference"))].get("derivative"))] for e in elements]
+    ex = example(name)
+    n_core = np.asarray(ex.make_plant(resolve_parameters(ex)).continuous_state()).size
+    assert len(elements) == sum(size) == n_core > 0          # FMIL's rule = FMI 3.0's
+    assert [s.get("name") for s in states] == [f"s_{i + 1}" for i in range(n_core)]
+    fmu = FMU3Model(guid=root.get("instantiationToken"), unzipDirectory=extract(str(path)),
+                    modelIdentifier=root.find("ModelExchange").get("modelIdentifier"),
+                    instanceName="me")
+    fmu.instantiate()
+    try:
+        vrs = [int(s.get("valueReference")) for s in states]
+        fmu.enterInitializationMode(startTime=0.0)
+        start = fmu.getFloat64(vrs)
+        fmu.setFloat64([vrs[-1]], [start[-1] + 0.5])          # a start value of s_n
+        fmu.exitInitializationMode()
+        n = c_size_t()
+        fmu.fmi3GetNumberOfContinuousStates(fmu.component, byref(n))
+        assert n.value == n_core
+        x = (c_double * n_core)()
+        fmu.getContinuousStates(x, n_core)
+        np.testing.assert_array_equal(fmu.getFloat64(vrs), list(x))
+        assert x[-1] == start[-1] + 0.5 and list(x[:-1]) == start[:-1]
+    finally:
+        fmu.terminate()
+        fmu.freeInstance()

@@ -8,6 +8,7 @@ statuses FMI 3.0 prescribes (raw C API through ctypes).
 from __future__ import annotations
 
 import ctypes as C
+import re
 import shutil
 import sys
 import zipfile
@@ -316,8 +317,8 @@ def test_cs_calls_outside_their_states_are_errors(plant):
 def test_me_state_machine(me):
     nx = C.c_size_t(0)
     assert me.lib.fmi3GetNumberOfContinuousStates(me.c, C.byref(nx)) == OK
-    n = sum(me.size(v.name) for v in me.md.modelVariables if v.name == "s")
-    assert nx.value == n > 0
+    n = len([v for v in me.md.modelVariables if re.fullmatch(r"s_\d+", v.name)])
+    assert nx.value == n == len(me.md.derivatives) > 0      # one scalar state s_i each
     x = (D * n)()
     assert me.lib.fmi3SetContinuousStates(me.c, x, n) == ERROR         # Instantiated
     assert me.lib.fmi3Reset(me.c) == OK

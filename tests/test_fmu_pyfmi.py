@@ -22,7 +22,8 @@ of the master algorithm, not of the FMUs).
 FMI 3.0: pyfmi 2.21 imports only Model Exchange FMUs (our FMI 3 CS FMUs are refused
 with "not yet supported"); it sizes the continuous-state vector from the number of
 <ContinuousStateDerivative> elements (FMIL's XML count before instantiation), so our
-ME plants' single array state ``s`` becomes 1 state (csl2024: of 41 values): an xfail below.
+ME plants declare one scalar state ``s_i`` per entry (an array state ``s`` of 41 values
+was 1 state to pyfmi and never simulated).
 pyfmi's ``__dealloc__`` after an explicit ``free_instance()`` calls terminate/free again
 with a NULL instance: our native binaries return an error, pythonfmu3's stock FMI 3
 binary segfaults (xfail where an FMU keeps it); FMI 3 runs go to subprocesses for that
@@ -531,16 +532,12 @@ print(json.dumps({"n_states": int(n_states), "errors": errors[:2], "n_errors": l
 """
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "pyfmi 2.21 / FMIL 3.0.4 count the continuous states from the XML before "
-    "instantiation: one <ContinuousStateDerivative> per array variable, so our ME "
-    "plant's array state s (41 values for csl2024) is passed as 1 value and every "
-    "derivatives call is rejected; simulate() still returns, with w frozen at w0"))
 def test_fmi3_me_plant_simulates_in_pyfmi():
     """In a subprocess: see test_dealloc_after_free_instance (pyfmi's dealloc after an
     explicit free_instance crashed the pythonfmu3 binary inside a later garbage
     collection of this test session)."""
     import json
+    import re
     import subprocess
     import sys
     from fmpy import read_model_description
@@ -550,9 +547,10 @@ def test_fmi3_me_plant_simulates_in_pyfmi():
                          capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stderr[-2000:]
     got = json.loads(out.stdout.strip().splitlines()[-1])
-    s = {v.name: v for v in read_model_description(str(path)).modelVariables}["s"]
+    md = read_model_description(str(path))
     assert got["n_errors"] == 0, got["errors"]
-    assert got["n_states"] == int(np.prod([int(d.start) for d in s.dimensions]))
+    assert got["n_states"] == len(md.derivatives) == len(
+        [v for v in md.modelVariables if re.fullmatch(r"s_\d+", v.name)])
     assert got["w_ptp"] > 0
 
 

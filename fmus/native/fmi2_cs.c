@@ -198,9 +198,18 @@ typedef struct {
 
 
 #define INSTANCE_MAGIC 0x53424349u /* "SBCI" */
-/* fast-protocol methods, in the order of method_names from N_FGET0 */
+/* fast-protocol methods, in the order of method_names from N_FGET0: fast[F_x] says the
+ * slave has the method names[FAST_NAME(F_x)] */
 enum { F_GET_REAL, F_GET_INTEGER, F_SET_REAL, F_SET_INTEGER, F_SET_DERIVATIVES,
        F_GET_DERIVATIVES, F_COUNT };
+#define FAST_NAME(f) (N_FGET0 + (f))
+typedef char fast_order_matches_names[N_COUNT - N_FGET0 == F_COUNT ? 1 : -1];
+/* the fast getter / setter of a type, or -1 */
+static int fast_accessor(int type, int setting) {
+    if (type == T_REAL) return setting ? F_SET_REAL : F_GET_REAL;
+    if (type == T_INTEGER) return setting ? F_SET_INTEGER : F_GET_INTEGER;
+    return -1;
+}
 
 typedef struct {
     uint32_t magic;
@@ -237,7 +246,32 @@ static const char *const phase_names[] = {"state instantiated", "initialization 
 #define phase_name(ph) sbc_phase_name(phase_names, 5, ph)
 #define settle(I, st) ((fmi2Status)sbc_settle(&(I)->phase, (int)(st)))
 #define as_instance(c) ((Instance *)sbc_instance(c, INSTANCE_MAGIC))
-#define BEGIN(fn, mask) SBC_BEGIN(fmi2Status, fn, mask, "co-simulation")
+
+/* what the shared layer needs to know of this binary (sbc_native.h SbcBinary) */
+static void state_fields(const void *inst, uint32_t f[3]);
+static void restore_fields(void *inst, const SbcState *S);
+static const char *fields_problem(const void *inst, const uint32_t f[3]);
+static const char *machine(const void *inst) {
+    (void)inst;
+    return "co-simulation";
+}
+#define STATE_TAG "SBCFMU2" /* with its NUL: 8 bytes */
+static const SbcBinary BINARY = {
+    .magic = INSTANCE_MAGIC, .slave_at = offsetof(Instance, s),
+    .phase_at = offsetof(Instance, phase), .clock_at = offsetof(Instance, k),
+    .phase_names = phase_names, .n_phases = sizeof phase_names / sizeof *phase_names,
+    .machine = machine, .names = names, .get_state = N_GETSTATE, .set_state = N_SETSTATE,
+    .to_bytes = N_TOBYTES, .from_bytes = N_FROMBYTES, .any_phase = PH_ANY_BUT_FATAL,
+    .state_tag = STATE_TAG, .state_fields = state_fields, .restore_fields = restore_fields,
+    .fields_problem = fields_problem};
+
+/* the start of every instance function: the instance, or NULL and *st to return */
+static Instance *begin(fmi2Component c, const char *fn, int mask, fmi2Status *st) {
+    int status;
+    Instance *I = sbc_begin(&BINARY, c, fn, mask, &status);
+    *st = (fmi2Status)status;
+    return I;
+}
 
 /* ------------------------------------------------------ instance lifecycle */
 static void free_vars(Instance *I) {
@@ -297,17 +331,17 @@ done:
     if (rc != 0 && err[0] == '\0') snprintf(err, n, "cannot read the modelDescription's variables");
     if (py.PyErr_Occurred()) py.PyErr_Clear();
     sbc_free_rows(r, nrows);
-    if (g) py.Py_DecRef(g);
-    if (cs) py.Py_DecRef(cs);
-    if (rows) py.Py_DecRef(rows);
-    if (cats) py.Py_DecRef(cats);
+    sbc_drop(g);
+    sbc_drop(cs);
+    sbc_drop(rows);
+    sbc_drop(cats);
     return rc;
 }
 
 /* the slave object was (re)installed: fast protocol, phase, clock; GIL held */
 static void adopted(void *inst) {
     Instance *I = inst;
-    sbc_has_methods(I->s.obj, method_names + N_FGET0, F_COUNT, I->fast);
+    sbc_has_methods(I->s.obj, method_names + FAST_NAME(0), F_COUNT, I->fast);
     I->phase = PH_INSTANTIATED;
     I->terminated = I->k.gave_up = 0;
     I->k.last_step = fmi2OK;
@@ -363,7 +397,9 @@ EXPORT const char *fmi2GetVersion(void) { return "2.0"; }
 
 EXPORT fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nCategories,
                                       const fmi2String categories[]) {
-    BEGIN("fmi2SetDebugLogging", PH_ANY_BUT_FATAL);
+    fmi2Status st_;
+    Instance *I = begin(c, "fmi2SetDebugLogging", PH_ANY_BUT_FATAL, &st_);
+    if (!I) return st_;
     return settle(I, (fmi2Status)sbc_set_debug_logging(&I->s, "fmi2SetDebugLogging",
                                                        loggingOn != fmi2False, nCategories,
                                                        categories));
@@ -375,7 +411,9 @@ EXPORT fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefi
     PyGILState_STATE g;
     PyObject *a, *b, *t, *res = NULL;
     fmi2Status s;
-    BEGIN("fmi2SetupExperiment", PH_INSTANTIATED);
+    fmi2Status st_;
+    Instance *I = begin(c, "fmi2SetupExperiment", PH_INSTANTIATED, &st_);
+    if (!I) return st_;
     if (!isfinite(startTime) || (stopTimeDefined && !(stopTime >= startTime))) {
         logf_(I, fmi2Error, "fmi2SetupExperiment: invalid startTime %.17g / stopTime %.17g",
               startTime, stopTime);
@@ -383,13 +421,13 @@ EXPORT fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefi
     }
     g = py.PyGILState_Ensure();
     a = py.PyFloat_FromDouble(startTime);
-    b = stopTimeDefined ? py.PyFloat_FromDouble(stopTime) : (py.Py_IncRef(py.None), py.None);
-    t = toleranceDefined ? py.PyFloat_FromDouble(tolerance) : (py.Py_IncRef(py.None), py.None);
+    b = stopTimeDefined ? py.PyFloat_FromDouble(stopTime) : sbc_keep(py.None);
+    t = toleranceDefined ? py.PyFloat_FromDouble(tolerance) : sbc_keep(py.None);
     if (a && b && t) res = py.PyObject_CallMethodObjArgs(I->s.obj, names[N_SETUP], a, b, t, NULL);
     s = finish(I, "fmi2SetupExperiment", res, R_PLAIN);
-    if (a) py.Py_DecRef(a);
-    if (b) py.Py_DecRef(b);
-    if (t) py.Py_DecRef(t);
+    sbc_drop(a);
+    sbc_drop(b);
+    sbc_drop(t);
     py.PyGILState_Release(g);
     if (s <= fmi2Warning) I->k.time = I->k.last_ok = startTime;
     return settle(I, s);
@@ -397,7 +435,9 @@ EXPORT fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefi
 
 EXPORT fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
     fmi2Status s;
-    BEGIN("fmi2EnterInitializationMode", PH_INSTANTIATED);
+    fmi2Status st_;
+    Instance *I = begin(c, "fmi2EnterInitializationMode", PH_INSTANTIATED, &st_);
+    if (!I) return st_;
     s = call0(I, "fmi2EnterInitializationMode", N_ENTER);
     if (s <= fmi2Warning) I->phase = PH_INIT;
     return settle(I, s);
@@ -405,7 +445,9 @@ EXPORT fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
 
 EXPORT fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
     fmi2Status s;
-    BEGIN("fmi2ExitInitializationMode", PH_INIT);
+    fmi2Status st_;
+    Instance *I = begin(c, "fmi2ExitInitializationMode", PH_INIT, &st_);
+    if (!I) return st_;
     s = call0(I, "fmi2ExitInitializationMode", N_EXIT);
     if (s <= fmi2Warning) I->phase = PH_STEP_COMPLETE;
     return settle(I, s);
@@ -423,7 +465,9 @@ EXPORT fmi2Status fmi2Terminate(fmi2Component c) {
               "terminated without calling the slave's terminate()");
         return fmi2Warning;
     }
-    BEGIN("fmi2Terminate", PH_STEP_COMPLETE | PH_STEP_FAILED);
+    fmi2Status st_;
+    Instance *I = begin(c, "fmi2Terminate", PH_STEP_COMPLETE | PH_STEP_FAILED, &st_);
+    if (!I) return st_;
     s = call0(I, "fmi2Terminate", N_TERMINATE);
     if (s <= fmi2Warning) {
         I->phase = PH_TERMINATED;
@@ -433,7 +477,9 @@ EXPORT fmi2Status fmi2Terminate(fmi2Component c) {
 }
 
 EXPORT fmi2Status fmi2Reset(fmi2Component c) {
-    BEGIN("fmi2Reset", PH_ANY_BUT_FATAL);
+    fmi2Status st_;
+    Instance *I = begin(c, "fmi2Reset", PH_ANY_BUT_FATAL, &st_);
+    if (!I) return st_;
     return settle(I, (fmi2Status)sbc_reset(&I->s, "fmi2Reset", adopted, I));
 }
 
@@ -486,24 +532,27 @@ static fmi2Status get_values(fmi2Component c, const char *fn, int type,
     PyObject *vrs, *res = NULL;
     fmi2Status s;
     size_t i;
-    BEGIN(fn, PH_GETTABLE);
+    int f;
+    fmi2Status st_;
+    Instance *I = begin(c, fn, PH_GETTABLE, &st_);
+    if (!I) return st_;
     if ((s = check_refs(I, fn, type, vr, nvr, value, 0)) != fmi2OK) return settle(I, s);
     if (nvr == 0) return fmi2OK;
     g = py.PyGILState_Ensure();
-    if (type <= T_INTEGER && I->fast[F_GET_REAL + type]) { /* T_REAL, T_INTEGER */
-        s = fast_call(I, fn, N_FGET0 + type, vr, nvr, value,
+    if ((f = fast_accessor(type, 0)) >= 0 && I->fast[f]) { /* T_REAL, T_INTEGER */
+        s = fast_call(I, fn, FAST_NAME(f), vr, nvr, value,
                       type == T_REAL ? sizeof(fmi2Real) : sizeof(fmi2Integer), 1);
         py.PyGILState_Release(g);
         return settle(I, s);
     }
     vrs = sbc_uint_list(vr, nvr);
     if (vrs) res = py.PyObject_CallMethodObjArgs(I->s.obj, names[N_GET0 + type], vrs, NULL);
-    if (vrs) py.Py_DecRef(vrs);
+    sbc_drop(vrs);
     if (res) {
         Py_ssize_t n = py.PySequence_Size(res);
         if (n != (Py_ssize_t)nvr) {
             if (n < 0) py.PyErr_Clear();
-            py.Py_DecRef(res);
+            sbc_drop(res);
             drain_log(I);
             logf_(I, fmi2Error, "%s: the slave returned %zd values for %zu references", fn,
                   (ssize_t)n, nvr);
@@ -511,7 +560,7 @@ static fmi2Status get_values(fmi2Component c, const char *fn, int type,
             return settle(I, fmi2Error);
         }
         if (type == T_STRING && !sbc_string_slots(&I->s, nvr)) {
-            py.Py_DecRef(res);
+            sbc_drop(res);
             py.PyGILState_Release(g);
             logf_(I, fmi2Error, "%s: out of memory", fn);
             return settle(I, fmi2Error);
@@ -526,7 +575,7 @@ static fmi2Status get_values(fmi2Component c, const char *fn, int type,
                 long long v = 0;
                 if (ix && sbc_int_in(ix, INT32_MIN, INT32_MAX, "fmi2Integer", &v) == 0)
                     ((fmi2Integer *)value)[i] = (fmi2Integer)v;
-                if (ix) py.Py_DecRef(ix);
+                sbc_drop(ix);
             } else if (type == T_BOOLEAN) {
                 int t = py.PyObject_IsTrue(x);
                 ((fmi2Boolean *)value)[i] = t > 0 ? fmi2True : fmi2False;
@@ -534,12 +583,11 @@ static fmi2Status get_values(fmi2Component c, const char *fn, int type,
                 if (py.PyUnicode_AsUTF8AndSize(x, NULL)) /* a str (else the error path) */
                     ((fmi2String *)value)[i] = I->s.strs[i] = sbc_utf8_copy(x);
             }
-            py.Py_DecRef(x);
+            sbc_drop(x);
             if (py.PyErr_Occurred()) break;
         }
         if (py.PyErr_Occurred()) {
-            py.Py_DecRef(res);
-            res = NULL; /* -> exception path in finish */
+            sbc_clear(&res); /* -> exception path in finish */
         }
     }
     s = finish(I, fn, res, R_VALUE);
@@ -553,7 +601,10 @@ static fmi2Status set_values(fmi2Component c, const char *fn, int type,
     PyObject *vrs, *vals = NULL, *res = NULL;
     fmi2Status s;
     size_t i;
-    BEGIN(fn, PH_SETTABLE);
+    int f;
+    fmi2Status st_;
+    Instance *I = begin(c, fn, PH_SETTABLE, &st_);
+    if (!I) return st_;
     if ((s = check_refs(I, fn, type, vr, nvr, value, 1)) != fmi2OK) return settle(I, s);
     if (nvr == 0) return fmi2OK;
     if (type == T_STRING)
@@ -563,8 +614,8 @@ static fmi2Status set_values(fmi2Component c, const char *fn, int type,
                 return settle(I, fmi2Error);
             }
     g = py.PyGILState_Ensure();
-    if (type <= T_INTEGER && I->fast[F_SET_REAL + type]) {
-        s = fast_call(I, fn, N_FSET0 + type, vr, nvr, (void *)value,
+    if ((f = fast_accessor(type, 1)) >= 0 && I->fast[f]) {
+        s = fast_call(I, fn, FAST_NAME(f), vr, nvr, (void *)value,
                       type == T_REAL ? sizeof(fmi2Real) : sizeof(fmi2Integer), 0);
         py.PyGILState_Release(g);
         return settle(I, s);
@@ -577,16 +628,15 @@ static fmi2Status set_values(fmi2Component c, const char *fn, int type,
         else if (type == T_INTEGER) x = py.PyLong_FromLong(((const fmi2Integer *)value)[i]);
         else if (type == T_BOOLEAN) {
             x = ((const fmi2Boolean *)value)[i] ? py.True : py.False;
-            py.Py_IncRef(x);
+            sbc_keep(x);
         } else x = py.PyUnicode_FromString(((const fmi2String *)value)[i]);
         if (!x || py.PyList_SetItem(vals, (Py_ssize_t)i, x) != 0) {
-            py.Py_DecRef(vals);
-            vals = NULL;
+            sbc_clear(&vals);
         }
     }
     if (vrs && vals) res = py.PyObject_CallMethodObjArgs(I->s.obj, names[N_SET0 + type], vrs, vals, NULL);
-    if (vrs) py.Py_DecRef(vrs);
-    if (vals) py.Py_DecRef(vals);
+    sbc_drop(vrs);
+    sbc_drop(vals);
     s = finish(I, fn, res, R_PLAIN);
     py.PyGILState_Release(g);
     return settle(I, s);
@@ -627,15 +677,15 @@ EXPORT fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], 
 
 /* -------------------------------------------------------------- FMU state */
 /* SbcState fields: phase, terminated, last doStep status */
-#define STATE_TAG "SBCFMU2" /* with its NUL: 8 bytes */
-
-static void state_fields(const Instance *I, uint32_t f[3]) {
+static void state_fields(const void *inst, uint32_t f[3]) {
+    const Instance *I = inst;
     f[0] = (uint32_t)I->phase;
     f[1] = (uint32_t)I->terminated;
     f[2] = (uint32_t)I->k.last_step;
 }
 
-static void restore_fields(Instance *I, const SbcState *S) {
+static void restore_fields(void *inst, const SbcState *S) {
+    Instance *I = inst;
     I->phase = (int)S->f[0];
     I->terminated = (int)S->f[1];
     I->k.last_step = (int)S->f[2];
@@ -649,15 +699,43 @@ static const char *fields_problem(const void *inst, const uint32_t f[3]) {
     return NULL;
 }
 
-SBC_STATE_FUNCTIONS(fmi2Status, fmi2Component, fmi2Byte, fmi2GetFMUstate, fmi2SetFMUstate,
-                    fmi2FreeFMUstate, fmi2SerializedFMUstateSize, fmi2SerializeFMUstate,
-                    fmi2DeSerializeFMUstate, PH_ANY_BUT_FATAL, STATE_TAG)
+EXPORT fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
+    return (fmi2Status)sbc_get_fmu_state(&BINARY, c, "fmi2GetFMUstate", FMUstate);
+}
+
+EXPORT fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate) {
+    return (fmi2Status)sbc_set_fmu_state(&BINARY, c, "fmi2SetFMUstate", FMUstate);
+}
+
+EXPORT fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
+    return (fmi2Status)sbc_free_fmu_state(&BINARY, c, "fmi2FreeFMUstate", FMUstate);
+}
+
+EXPORT fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate,
+                                             size_t *size) {
+    return (fmi2Status)sbc_fmu_state_size(&BINARY, c, "fmi2SerializedFMUstateSize", FMUstate,
+                                          size);
+}
+
+EXPORT fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate,
+                                        fmi2Byte serializedState[], size_t size) {
+    return (fmi2Status)sbc_serialize_fmu_state(&BINARY, c, "fmi2SerializeFMUstate", FMUstate,
+                                               serializedState, size);
+}
+
+EXPORT fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedState[],
+                                          size_t size, fmi2FMUstate *FMUstate) {
+    return (fmi2Status)sbc_deserialize_fmu_state(&BINARY, c, "fmi2DeSerializeFMUstate",
+                                                 serializedState, size, FMUstate);
+}
 
 EXPORT fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference vUnknown[],
                                                size_t nUnknown, const fmi2ValueReference vKnown[],
                                                size_t nKnown, const fmi2Real dvKnown[],
                                                fmi2Real dvUnknown[]) {
-    BEGIN("fmi2GetDirectionalDerivative", PH_ANY_BUT_FATAL);
+    fmi2Status st_;
+    Instance *I = begin(c, "fmi2GetDirectionalDerivative", PH_ANY_BUT_FATAL, &st_);
+    if (!I) return st_;
     (void)vUnknown; (void)nUnknown; (void)vKnown; (void)nKnown; (void)dvKnown; (void)dvUnknown;
     logf_(I, fmi2Error, "fmi2GetDirectionalDerivative: not provided "
                         "(providesDirectionalDerivative is false)");
@@ -677,8 +755,11 @@ static fmi2Status derivative_call(fmi2Component c, const char *fn, int setting,
     fmi2Status s;
     size_t i;
     int want = setting ? C_INPUT : C_OUTPUT;
-    BEGIN(fn, setting ? PH_SETTABLE : PH_GETTABLE);
-    if (!I->fast[setting ? F_SET_DERIVATIVES : F_GET_DERIVATIVES]) {
+    int derivatives = setting ? F_SET_DERIVATIVES : F_GET_DERIVATIVES;
+    fmi2Status st_;
+    Instance *I = begin(c, fn, setting ? PH_SETTABLE : PH_GETTABLE, &st_);
+    if (!I) return st_;
+    if (!I->fast[derivatives]) {
         logf_(I, fmi2Error, "%s: not supported by this FMU (%s)", fn,
               setting ? "canInterpolateInputs is false" : "maxOutputDerivativeOrder is 0");
         return settle(I, fmi2Error);
@@ -699,7 +780,7 @@ static fmi2Status derivative_call(fmi2Component c, const char *fn, int setting,
     }
     if (nvr == 0) return fmi2OK;
     g = py.PyGILState_Ensure();
-    s = (fmi2Status)sbc_fast_call_orders(&I->s, fn, names[setting ? N_DSET : N_DGET], vr,
+    s = (fmi2Status)sbc_fast_call_orders(&I->s, fn, names[FAST_NAME(derivatives)], vr,
                                          nvr * sizeof *vr, order, nvr * sizeof *order, value,
                                          nvr * sizeof(fmi2Real), !setting);
     py.PyGILState_Release(g);
@@ -724,7 +805,9 @@ EXPORT fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint
                              fmi2Boolean noSetFMUStatePriorToCurrentPoint) {
     fmi2Status s;
     int term;
-    BEGIN("fmi2DoStep", PH_STEP_COMPLETE | PH_STEP_FAILED);
+    fmi2Status st_;
+    Instance *I = begin(c, "fmi2DoStep", PH_STEP_COMPLETE | PH_STEP_FAILED, &st_);
+    if (!I) return st_;
     (void)noSetFMUStatePriorToCurrentPoint;
     s = (fmi2Status)sbc_do_step(&I->s, &I->k, "fmi2DoStep", names[N_DOSTEP],
                                 currentCommunicationPoint, communicationStepSize, "fmi2Terminated",
@@ -735,7 +818,9 @@ EXPORT fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint
 }
 
 EXPORT fmi2Status fmi2CancelStep(fmi2Component c) {
-    BEGIN("fmi2CancelStep", PH_ANY_BUT_FATAL);
+    fmi2Status st_;
+    Instance *I = begin(c, "fmi2CancelStep", PH_ANY_BUT_FATAL, &st_);
+    if (!I) return st_;
     logf_(I, fmi2Error, "fmi2CancelStep: no asynchronous step is pending (fmi2DoStep never "
                         "returns fmi2Pending)");
     return settle(I, fmi2Error);
@@ -744,7 +829,9 @@ EXPORT fmi2Status fmi2CancelStep(fmi2Component c) {
 #define STATUS_PHASES (PH_STEP_COMPLETE | PH_STEP_FAILED | PH_TERMINATED | PH_ERROR)
 
 EXPORT fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value) {
-    BEGIN("fmi2GetStatus", STATUS_PHASES);
+    fmi2Status st_;
+    Instance *I = begin(c, "fmi2GetStatus", STATUS_PHASES, &st_);
+    if (!I) return st_;
     if (!value) return settle(I, fmi2Error);
     if (s == fmi2DoStepStatus) {
         *value = I->k.last_step;
@@ -755,7 +842,9 @@ EXPORT fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Sta
 }
 
 EXPORT fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value) {
-    BEGIN("fmi2GetRealStatus", STATUS_PHASES);
+    fmi2Status st_;
+    Instance *I = begin(c, "fmi2GetRealStatus", STATUS_PHASES, &st_);
+    if (!I) return st_;
     if (!value) return settle(I, fmi2Error);
     if (s == fmi2LastSuccessfulTime) {
         *value = I->k.last_ok;
@@ -766,14 +855,18 @@ EXPORT fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi
 }
 
 EXPORT fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *value) {
-    BEGIN("fmi2GetIntegerStatus", STATUS_PHASES);
+    fmi2Status st_;
+    Instance *I = begin(c, "fmi2GetIntegerStatus", STATUS_PHASES, &st_);
+    if (!I) return st_;
     (void)value;
     logf_(I, fmi2Discard, "fmi2GetIntegerStatus: status kind %d is not an Integer status", (int)s);
     return fmi2Discard;
 }
 
 EXPORT fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value) {
-    BEGIN("fmi2GetBooleanStatus", STATUS_PHASES);
+    fmi2Status st_;
+    Instance *I = begin(c, "fmi2GetBooleanStatus", STATUS_PHASES, &st_);
+    if (!I) return st_;
     if (!value) return settle(I, fmi2Error);
     if (s == fmi2Terminated) {
         *value = (I->terminated || I->k.gave_up) ? fmi2True : fmi2False;
@@ -784,7 +877,9 @@ EXPORT fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, 
 }
 
 EXPORT fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value) {
-    BEGIN("fmi2GetStringStatus", STATUS_PHASES);
+    fmi2Status st_;
+    Instance *I = begin(c, "fmi2GetStringStatus", STATUS_PHASES, &st_);
+    if (!I) return st_;
     if (value) *value = "";
     logf_(I, fmi2Discard, "fmi2GetStringStatus: status kind %d is not available (no pending "
                           "step)", (int)s);

@@ -28,6 +28,7 @@
  *     fmi3_get_int32_into(vrs, values)     fmi3_set_int32_from(vrs, values)
  *     fmi3_get_continuous_states_into(values)  fmi3_set_continuous_states_from(values)
  *     fmi3_get_continuous_state_derivatives_into(values)
+ *     fmi3_get_output_derivatives_into(vrs, orders, values)   fmi3GetOutputDerivatives
  * vrs: read-only memoryview (format 'B') over the host's uint32 value references,
  * values: memoryview over the host's nValues float64 / int32 (writable for *_into),
  * valid during the call only (a view the slave keeps is an fmi3Error).  Value
@@ -144,7 +145,7 @@ enum {
     N_SETUP, N_ENTER, N_EXIT, N_DOSTEP, N_TERMINATE, N_GETSTATE, N_SETSTATE, N_TOBYTES,
     N_FROMBYTES, N_UPDATE, N_SETTIME, N_GETX, N_SETX, N_DERIV, N_INDICATORS, N_NOMINALS,
     N_GET0, N_SET0 = N_GET0 + 6, N_FGET_F64 = N_SET0 + 6, N_FGET_I32, N_FSET_F64, N_FSET_I32,
-    N_FGETX, N_FSETX, N_FDERIV, N_COUNT
+    N_FGETX, N_FSETX, N_FDERIV, N_FDOUT, N_COUNT
 };
 static const char *const method_names[N_COUNT] = {
     "setup_experiment", "enter_initialization_mode", "exit_initialization_mode", "do_step",
@@ -156,7 +157,8 @@ static const char *const method_names[N_COUNT] = {
     "set_float64", "set_int32", "set_int64", "set_uint64", "set_boolean", "set_string",
     "fmi3_get_float64_into", "fmi3_get_int32_into", "fmi3_set_float64_from",
     "fmi3_set_int32_from", "fmi3_get_continuous_states_into",
-    "fmi3_set_continuous_states_from", "fmi3_get_continuous_state_derivatives_into"};
+    "fmi3_set_continuous_states_from", "fmi3_get_continuous_state_derivatives_into",
+    "fmi3_get_output_derivatives_into"};
 static PyObject *names[N_COUNT];
 
 /* ----------------------------------------------------------------- instance */
@@ -175,9 +177,12 @@ typedef struct {
 } Var;
 
 #define INSTANCE_MAGIC 0x53424933u /* "SBI3" */
-/* fast-protocol methods, in the order of method_names from N_FGET_F64 */
+/* fast-protocol methods, in the order of method_names from N_FGET_F64: fast[F_x] says
+ * the slave has the method names[FAST_NAME(F_x)] */
 enum { F_GET_F64, F_GET_I32, F_SET_F64, F_SET_I32, F_GET_STATES, F_SET_STATES,
-       F_GET_DERIVATIVES, F_COUNT };
+       F_GET_DERIVATIVES, F_GET_OUTPUT_DERIVATIVES, F_COUNT };
+#define FAST_NAME(f) (N_FGET_F64 + (f))
+typedef char fast_order_matches_names[N_COUNT - N_FGET_F64 == F_COUNT ? 1 : -1];
 enum { F_ME = 1, F_GAVE_UP = 2 };
 
 typedef struct {
@@ -205,8 +210,31 @@ static const char *const phase_names[] = {"Instantiated", "Initialization Mode",
 #define phase_name(ph) sbc_phase_name(phase_names, 6, ph)
 #define settle(I, st) ((fmi3Status)sbc_settle(&(I)->phase, (int)(st)))
 #define as_instance(c) ((Instance *)sbc_instance(c, INSTANCE_MAGIC))
-#define BEGIN(fn, mask) \
-    SBC_BEGIN(fmi3Status, fn, mask, I->me ? "model-exchange" : "co-simulation")
+
+/* what the shared layer needs to know of this binary (sbc_native.h SbcBinary) */
+static void state_fields(const void *inst, uint32_t f[3]);
+static void restore_fields(void *inst, const SbcState *S);
+static const char *fields_problem(const void *inst, const uint32_t f[3]);
+static const char *machine(const void *inst) {
+    return ((const Instance *)inst)->me ? "model-exchange" : "co-simulation";
+}
+#define STATE_TAG "SBCFMU3" /* with its NUL: 8 bytes */
+static const SbcBinary BINARY = {
+    .magic = INSTANCE_MAGIC, .slave_at = offsetof(Instance, s),
+    .phase_at = offsetof(Instance, phase), .clock_at = offsetof(Instance, k),
+    .phase_names = phase_names, .n_phases = sizeof phase_names / sizeof *phase_names,
+    .machine = machine, .names = names, .get_state = N_GETSTATE, .set_state = N_SETSTATE,
+    .to_bytes = N_TOBYTES, .from_bytes = N_FROMBYTES, .any_phase = P_ANY_BUT_FATAL,
+    .state_tag = STATE_TAG, .state_fields = state_fields, .restore_fields = restore_fields,
+    .fields_problem = fields_problem};
+
+/* the start of every instance function: the instance, or NULL and *st to return */
+static Instance *begin(fmi3Instance c, const char *fn, int mask, fmi3Status *st) {
+    int status;
+    Instance *I = sbc_begin(&BINARY, c, fn, mask, &status);
+    *st = (fmi3Status)status;
+    return I;
+}
 
 /* the interface check of model-exchange-only and co-simulation-only functions */
 static fmi3Status need_interface(Instance *I, const char *fn, int me) {
@@ -218,7 +246,9 @@ static fmi3Status need_interface(Instance *I, const char *fn, int me) {
 }
 
 static fmi3Status unsupported(fmi3Instance c, const char *fn, const char *why) {
-    BEGIN(fn, P_ANY_BUT_FATAL);
+    fmi3Status st_;
+    Instance *I = begin(c, fn, P_ANY_BUT_FATAL, &st_);
+    if (!I) return st_;
     logf_(I, fmi3Error, "%s: not supported (%s)", fn, why);
     return settle(I, fmi3Error);
 }
@@ -279,15 +309,14 @@ done:
     if (rc != 0 && err[0] == '\0') snprintf(err, n, "cannot read the modelDescription's variables");
     if (py.PyErr_Occurred()) py.PyErr_Clear();
     sbc_free_rows(r, nrows);
-    for (k = 0; k < 8; k++)
-        if (f[k]) py.Py_DecRef(f[k]);
+    sbc_drop_all(f, 8);
     return rc;
 }
 
 /* the slave object was (re)installed; GIL held */
 static void adopted(void *inst) {
     Instance *I = inst;
-    sbc_has_methods(I->s.obj, method_names + N_FGET_F64, F_COUNT, I->fast);
+    sbc_has_methods(I->s.obj, method_names + FAST_NAME(0), F_COUNT, I->fast);
     I->phase = P_INSTANTIATED;
     I->k.gave_up = 0;
     I->k.last_step = fmi3OK;
@@ -380,7 +409,9 @@ EXPORT void fmi3FreeInstance(fmi3Instance c) {
 
 EXPORT fmi3Status fmi3SetDebugLogging(fmi3Instance c, fmi3Boolean loggingOn, size_t nCategories,
                                       const fmi3String categories[]) {
-    BEGIN("fmi3SetDebugLogging", P_ANY_BUT_FATAL);
+    fmi3Status st_;
+    Instance *I = begin(c, "fmi3SetDebugLogging", P_ANY_BUT_FATAL, &st_);
+    if (!I) return st_;
     return settle(I, (fmi3Status)sbc_set_debug_logging(&I->s, "fmi3SetDebugLogging", loggingOn,
                                                        nCategories, categories));
 }
@@ -392,7 +423,7 @@ static fmi3Status call_with_float(Instance *I, const char *fn, int name, double 
     fmi3Status s;
     if (a) res = py.PyObject_CallMethodObjArgs(I->s.obj, names[name], a, NULL);
     s = finish(I, fn, res, SBC_R_PLAIN);
-    if (a) py.Py_DecRef(a);
+    sbc_drop(a);
     py.PyGILState_Release(g);
     return s;
 }
@@ -401,7 +432,9 @@ EXPORT fmi3Status fmi3EnterInitializationMode(fmi3Instance c, fmi3Boolean tolera
                                               fmi3Float64 tolerance, fmi3Float64 startTime,
                                               fmi3Boolean stopTimeDefined, fmi3Float64 stopTime) {
     fmi3Status s;
-    BEGIN("fmi3EnterInitializationMode", P_INSTANTIATED);
+    fmi3Status st_;
+    Instance *I = begin(c, "fmi3EnterInitializationMode", P_INSTANTIATED, &st_);
+    if (!I) return st_;
     if (!isfinite(startTime) || (stopTimeDefined && !(stopTime >= startTime)) ||
         (toleranceDefined && !(tolerance > 0.0))) {
         logf_(I, fmi3Error, "fmi3EnterInitializationMode: invalid startTime %.17g, stopTime "
@@ -422,7 +455,9 @@ EXPORT fmi3Status fmi3EnterInitializationMode(fmi3Instance c, fmi3Boolean tolera
 
 EXPORT fmi3Status fmi3ExitInitializationMode(fmi3Instance c) {
     fmi3Status s;
-    BEGIN("fmi3ExitInitializationMode", P_INIT);
+    fmi3Status st_;
+    Instance *I = begin(c, "fmi3ExitInitializationMode", P_INIT, &st_);
+    if (!I) return st_;
     s = (fmi3Status)sbc_call0(&I->s, "fmi3ExitInitializationMode", names[N_EXIT]);
     if (s <= fmi3Warning) I->phase = I->me ? P_EVENT : P_STEP;
     return settle(I, s);
@@ -430,7 +465,9 @@ EXPORT fmi3Status fmi3ExitInitializationMode(fmi3Instance c) {
 
 EXPORT fmi3Status fmi3EnterEventMode(fmi3Instance c) {
     fmi3Status s;
-    BEGIN("fmi3EnterEventMode", P_CONTINUOUS | P_STEP);
+    fmi3Status st_;
+    Instance *I = begin(c, "fmi3EnterEventMode", P_CONTINUOUS | P_STEP, &st_);
+    if (!I) return st_;
     if ((s = need_interface(I, "fmi3EnterEventMode", 1)) != fmi3OK) return s;
     I->phase = P_EVENT;
     return fmi3OK;
@@ -445,14 +482,18 @@ EXPORT fmi3Status fmi3Terminate(fmi3Instance c) {
               "terminated without calling the slave's terminate()");
         return fmi3Warning;
     }
-    BEGIN("fmi3Terminate", P_STEP | P_EVENT | P_CONTINUOUS);
+    fmi3Status st_;
+    Instance *I = begin(c, "fmi3Terminate", P_STEP | P_EVENT | P_CONTINUOUS, &st_);
+    if (!I) return st_;
     s = (fmi3Status)sbc_call0(&I->s, "fmi3Terminate", names[N_TERMINATE]);
     if (s <= fmi3Warning) I->phase = P_TERMINATED;
     return settle(I, s);
 }
 
 EXPORT fmi3Status fmi3Reset(fmi3Instance c) {
-    BEGIN("fmi3Reset", P_ANY_BUT_FATAL);
+    fmi3Status st_;
+    Instance *I = begin(c, "fmi3Reset", P_ANY_BUT_FATAL, &st_);
+    if (!I) return st_;
     return settle(I, (fmi3Status)sbc_reset(&I->s, "fmi3Reset", adopted, I));
 }
 
@@ -546,18 +587,18 @@ static int store(int type, PyObject *x, void *values, size_t i, char **strs) {
             PyObject *val = py.PyObject_GetAttrString(x, "value");
             py.PyErr_Clear();
             ix = val ? py.PyNumber_Index(val) : NULL;
-            if (val) py.Py_DecRef(val);
+            sbc_drop(val);
         }
         if (!ix) return -1;
         if (type == T_I32) {
             rc = sbc_int_in(ix, INT32_MIN, INT32_MAX, "fmi3Int32", &v);
             if (rc == 0) ((int32_t *)values)[i] = (int32_t)v;
-            py.Py_DecRef(ix);
+            sbc_drop(ix);
             return rc;
         }
         if (type == T_I64) ((int64_t *)values)[i] = (int64_t)py.PyLong_AsLongLong(ix);
         else ((uint64_t *)values)[i] = (uint64_t)py.PyLong_AsUnsignedLongLong(ix);
-        py.Py_DecRef(ix);
+        sbc_drop(ix);
         return py.PyErr_Occurred() ? -1 : 0;
     }
 }
@@ -571,7 +612,7 @@ static PyObject *load(int type, const void *values, size_t i) {
     case T_U64: return py.PyLong_FromUnsignedLongLong(((const uint64_t *)values)[i]);
     case T_BOOL: {
         PyObject *b = ((const bool *)values)[i] ? py.True : py.False;
-        py.Py_IncRef(b);
+        sbc_keep(b);
         return b;
     }
     default: return py.PyUnicode_FromString(((const char *const *)values)[i]);
@@ -586,13 +627,16 @@ static fmi3Status access(fmi3Instance c, const char *fn, int type, const fmi3Val
     Py_ssize_t n = 0;
     fmi3Status s;
     size_t i;
-    int fast = type == T_F64 ? 0 : type == T_I32 ? 1 : -1;
-    BEGIN(fn, setting ? P_SETTABLE : P_GETTABLE);
+    int fast = type == T_F64 ? (setting ? F_SET_F64 : F_GET_F64)
+             : type == T_I32 ? (setting ? F_SET_I32 : F_GET_I32) : -1;
+    fmi3Status st_;
+    Instance *I = begin(c, fn, setting ? P_SETTABLE : P_GETTABLE, &st_);
+    if (!I) return st_;
     if ((s = check_refs(I, fn, type, vr, nvr, values, nValues, setting)) != fmi3OK || nvr == 0)
         return settle(I, s);
     g = py.PyGILState_Ensure();
-    if (fast >= 0 && I->fast[(setting ? F_SET_F64 : F_GET_F64) + fast]) { /* fast: F64 0, I32 1 */
-        s = (fmi3Status)sbc_fast_call(&I->s, fn, names[(setting ? N_FSET_F64 : N_FGET_F64) + fast],
+    if (fast >= 0 && I->fast[fast]) {
+        s = (fmi3Status)sbc_fast_call(&I->s, fn, names[FAST_NAME(fast)],
                                       vr, nvr * sizeof *vr, values, nValues * width(type),
                                       !setting);
         py.PyGILState_Release(g);
@@ -604,8 +648,7 @@ static fmi3Status access(fmi3Instance c, const char *fn, int type, const fmi3Val
         for (i = 0; vals && i < nValues; i++) {
             PyObject *x = load(type, values, i);
             if (!x || py.PyList_SetItem(vals, (Py_ssize_t)i, x) != 0) {
-                py.Py_DecRef(vals);
-                vals = NULL;
+                sbc_clear(&vals);
             }
         }
         if (vals)
@@ -615,15 +658,14 @@ static fmi3Status access(fmi3Instance c, const char *fn, int type, const fmi3Val
         res = py.PyObject_CallMethodObjArgs(I->s.obj, names[N_GET0 + accessor[type]], vrs, NULL);
         if (res && (n = py.PySequence_Size(res)) != (Py_ssize_t)nValues) {
             if (n < 0) py.PyErr_Clear();
-            py.Py_DecRef(res);
-            res = NULL;
+            sbc_clear(&res);
             sbc_drain_log(&I->s);
             logf_(I, fmi3Error, "%s: the slave returned %zd values for %zu elements", fn,
                   (ssize_t)n, nValues);
             s = fmi3Error;
         }
         if (res && type == T_STR && !sbc_string_slots(&I->s, nValues)) {
-            py.Py_DecRef(res); /* strings valid until the next fmi3GetString */
+            sbc_drop(res); /* strings valid until the next fmi3GetString */
             res = NULL;
             logf_(I, fmi3Error, "%s: out of memory", fn);
             s = fmi3Error;
@@ -631,15 +673,14 @@ static fmi3Status access(fmi3Instance c, const char *fn, int type, const fmi3Val
         for (i = 0; res && i < nValues; i++) {
             PyObject *x = py.PySequence_GetItem(res, (Py_ssize_t)i);
             int bad = !x || store(type, x, values, i, I->s.strs) != 0;
-            if (x) py.Py_DecRef(x);
+            sbc_drop(x);
             if (bad) {
-                py.Py_DecRef(res);
-                res = NULL; /* -> exception path in finish */
+                sbc_clear(&res); /* -> exception path in finish */
             }
         }
     }
-    if (vrs) py.Py_DecRef(vrs);
-    if (vals) py.Py_DecRef(vals);
+    sbc_drop(vrs);
+    sbc_drop(vals);
     if (s == fmi3OK) s = finish(I, fn, res, setting ? SBC_R_PLAIN : SBC_R_VALUE);
     py.PyGILState_Release(g);
     return settle(I, s);
@@ -663,7 +704,9 @@ TYPES(ACCESSORS)
 
 EXPORT fmi3Status fmi3GetBinary(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr,
                                 size_t valueSizes[], fmi3Binary values[], size_t nValues) {
-    BEGIN("fmi3GetBinary", P_GETTABLE);
+    fmi3Status st_;
+    Instance *I = begin(c, "fmi3GetBinary", P_GETTABLE, &st_);
+    if (!I) return st_;
     (void)valueSizes;
     return settle(I, check_refs(I, "fmi3GetBinary", T_BIN, vr, nvr, values, nValues, 0));
 }
@@ -671,18 +714,65 @@ EXPORT fmi3Status fmi3GetBinary(fmi3Instance c, const fmi3ValueReference vr[], s
 EXPORT fmi3Status fmi3SetBinary(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr,
                                 const size_t valueSizes[], const fmi3Binary values[],
                                 size_t nValues) {
-    BEGIN("fmi3SetBinary", P_SETTABLE);
+    fmi3Status st_;
+    Instance *I = begin(c, "fmi3SetBinary", P_SETTABLE, &st_);
+    if (!I) return st_;
     (void)valueSizes;
     return settle(I, check_refs(I, "fmi3SetBinary", T_BIN, vr, nvr, values, nValues, 1));
 }
 
+/* fmi3GetOutputDerivatives (FMI 3.0 4.1.2): continuous Float64 outputs, orders >= 1 (the
+ * slave checks its maxOutputDerivativeOrder), nValues = the sum of the listed variables'
+ * sizes (a reference repeated for each order); forwarded to the slave's
+ * fmi3_get_output_derivatives_into(vrs, orders, values) (fast array protocol; orders is a
+ * view over the host's fmi3Int32 array).  A slave without it: fmi3Error. */
+EXPORT fmi3Status fmi3GetOutputDerivatives(fmi3Instance c, const fmi3ValueReference vr[],
+                                           size_t nvr, const fmi3Int32 orders[],
+                                           fmi3Float64 values[], size_t nValues) {
+    static const char fn[] = "fmi3GetOutputDerivatives";
+    PyGILState_STATE g;
+    fmi3Status s;
+    size_t i;
+    fmi3Status st_;
+    Instance *I = begin(c, fn, P_GETTABLE, &st_);
+    if (!I) return st_;
+    if ((s = need_interface(I, fn, 0)) != fmi3OK) return s;
+    if (!I->fast[F_GET_OUTPUT_DERIVATIVES]) {
+        logf_(I, fmi3Error, "%s: not supported by this FMU (maxOutputDerivativeOrder is 0)", fn);
+        return settle(I, fmi3Error);
+    }
+    if ((s = check_refs(I, fn, T_F64, vr, nvr, values, nValues, 0)) != fmi3OK)
+        return settle(I, s);
+    if (nvr && !orders) {
+        logf_(I, fmi3Error, "%s: orders is NULL with nValueReferences = %zu", fn, nvr);
+        return settle(I, fmi3Error);
+    }
+    for (i = 0; i < nvr; i++) {
+        const Var *v = &I->vars[vr[i]];
+        if (v->causality != C_OUTPUT || v->variability != V_CONTINUOUS || orders[i] < 1) {
+            logf_(I, fmi3Error, "%s: variable '%s' (value reference %u) with order %d: "
+                  "derivatives of order >= 1 of continuous outputs only", fn, v->name, vr[i],
+                  (int)orders[i]);
+            return settle(I, fmi3Error);
+        }
+    }
+    if (nvr == 0) return fmi3OK;
+    g = py.PyGILState_Ensure();
+    s = (fmi3Status)sbc_fast_call_orders(&I->s, fn, names[FAST_NAME(F_GET_OUTPUT_DERIVATIVES)],
+                                         vr, nvr * sizeof *vr,
+                                         orders, nvr * sizeof *orders, values,
+                                         nValues * sizeof *values, 1);
+    py.PyGILState_Release(g);
+    return settle(I, s);
+}
+
 /* ------------------------------------------------------------ model exchange */
-#define ME_BEGIN(fn, mask)                                                             \
-    BEGIN(fn, mask);                                                                   \
-    if ((st_ = need_interface(I, fn, 1)) != fmi3OK) return st_;
 
 EXPORT fmi3Status fmi3EnterContinuousTimeMode(fmi3Instance c) {
-    ME_BEGIN("fmi3EnterContinuousTimeMode", P_EVENT);
+    fmi3Status st_;
+    Instance *I = begin(c, "fmi3EnterContinuousTimeMode", P_EVENT, &st_);
+    if (!I) return st_;
+    if ((st_ = need_interface(I, "fmi3EnterContinuousTimeMode", 1)) != fmi3OK) return st_;
     I->phase = P_CONTINUOUS;
     return fmi3OK;
 }
@@ -691,7 +781,10 @@ EXPORT fmi3Status fmi3CompletedIntegratorStep(fmi3Instance c,
                                               fmi3Boolean noSetFMUStatePriorToCurrentPoint,
                                               fmi3Boolean *enterEventMode,
                                               fmi3Boolean *terminateSimulation) {
-    ME_BEGIN("fmi3CompletedIntegratorStep", P_CONTINUOUS);
+    fmi3Status st_;
+    Instance *I = begin(c, "fmi3CompletedIntegratorStep", P_CONTINUOUS, &st_);
+    if (!I) return st_;
+    if ((st_ = need_interface(I, "fmi3CompletedIntegratorStep", 1)) != fmi3OK) return st_;
     (void)noSetFMUStatePriorToCurrentPoint;
     if (!enterEventMode || !terminateSimulation) {
         logf_(I, fmi3Error, "fmi3CompletedIntegratorStep: an output argument is NULL");
@@ -704,7 +797,10 @@ EXPORT fmi3Status fmi3CompletedIntegratorStep(fmi3Instance c,
 
 EXPORT fmi3Status fmi3SetTime(fmi3Instance c, fmi3Float64 time) {
     fmi3Status s;
-    ME_BEGIN("fmi3SetTime", P_EVENT | P_CONTINUOUS);
+    fmi3Status st_;
+    Instance *I = begin(c, "fmi3SetTime", P_EVENT | P_CONTINUOUS, &st_);
+    if (!I) return st_;
+    if ((st_ = need_interface(I, "fmi3SetTime", 1)) != fmi3OK) return st_;
     if (!isfinite(time)) {
         logf_(I, fmi3Error, "fmi3SetTime: time %.17g is not finite", time);
         return settle(I, fmi3Error);
@@ -719,12 +815,15 @@ EXPORT fmi3Status fmi3SetTime(fmi3Instance c, fmi3Float64 time) {
 enum { A_GETX, A_SETX, A_DERIV, A_INDICATORS, A_NOMINALS };
 static fmi3Status me_array(fmi3Instance c, const char *fn, int what, double *values, size_t n) {
     static const int masks[] = {P_EVALUATE, P_CONTINUOUS, P_EVALUATE, P_EVALUATE, P_EVALUATE};
-    static const int fast_names[] = {N_FGETX, N_FSETX, N_FDERIV, 0, 0};
+    static const int fast_of[] = {F_GET_STATES, F_SET_STATES, F_GET_DERIVATIVES, -1, -1};
     static const int slow_names[] = {N_GETX, N_SETX, N_DERIV, N_INDICATORS, N_NOMINALS};
     PyGILState_STATE g;
     PyObject *res = NULL, *arg = NULL;
     size_t expected, i;
-    ME_BEGIN(fn, masks[what]);
+    fmi3Status st_;
+    Instance *I = begin(c, fn, masks[what], &st_);
+    if (!I) return st_;
+    if ((st_ = need_interface(I, fn, 1)) != fmi3OK) return st_;
     expected = what == A_INDICATORS ? I->n_indicators : I->n_states;
     if (n != expected || (n && !values)) {
         logf_(I, fmi3Error, "%s: the array has %zu elements%s, the FMU has %zu", fn, n,
@@ -733,16 +832,15 @@ static fmi3Status me_array(fmi3Instance c, const char *fn, int what, double *val
     }
     if (!n) return fmi3OK;
     g = py.PyGILState_Ensure();
-    if (what <= A_DERIV && I->fast[F_GET_STATES + what]) { /* A_GETX, A_SETX, A_DERIV */
-        st_ = (fmi3Status)sbc_fast_call(&I->s, fn, names[fast_names[what]], NULL, 0, values,
+    if (fast_of[what] >= 0 && I->fast[fast_of[what]]) { /* A_GETX, A_SETX, A_DERIV */
+        st_ = (fmi3Status)sbc_fast_call(&I->s, fn, names[FAST_NAME(fast_of[what])], NULL, 0, values,
                                         n * 8, what != A_SETX);
     } else if (what == A_SETX) {
         arg = py.PyList_New((Py_ssize_t)n);
         for (i = 0; arg && i < n; i++) {
             PyObject *x = py.PyFloat_FromDouble(values[i]);
             if (!x || py.PyList_SetItem(arg, (Py_ssize_t)i, x) != 0) {
-                py.Py_DecRef(arg);
-                arg = NULL;
+                sbc_clear(&arg);
             }
         }
         if (arg) res = py.PyObject_CallMethodObjArgs(I->s.obj, names[N_SETX], arg, NULL);
@@ -753,7 +851,7 @@ static fmi3Status me_array(fmi3Instance c, const char *fn, int what, double *val
             res = py.PyObject_CallMethodObjArgs(I->s.obj, names[slow_names[what]], arg, NULL);
         st_ = (fmi3Status)sbc_read_doubles(&I->s, fn, res, values, n);
     }
-    if (arg) py.Py_DecRef(arg);
+    sbc_drop(arg);
     py.PyGILState_Release(g);
     return settle(I, st_);
 }
@@ -769,14 +867,18 @@ ME_ARRAY(GetEventIndicators, A_INDICATORS, )
 ME_ARRAY(GetNominalsOfContinuousStates, A_NOMINALS, )
 
 EXPORT fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance c, size_t *nEventIndicators) {
-    BEGIN("fmi3GetNumberOfEventIndicators", P_ANY_BUT_FATAL);
+    fmi3Status st_;
+    Instance *I = begin(c, "fmi3GetNumberOfEventIndicators", P_ANY_BUT_FATAL, &st_);
+    if (!I) return st_;
     if (!nEventIndicators) return settle(I, fmi3Error);
     *nEventIndicators = I->n_indicators;
     return fmi3OK;
 }
 
 EXPORT fmi3Status fmi3GetNumberOfContinuousStates(fmi3Instance c, size_t *nContinuousStates) {
-    BEGIN("fmi3GetNumberOfContinuousStates", P_ANY_BUT_FATAL);
+    fmi3Status st_;
+    Instance *I = begin(c, "fmi3GetNumberOfContinuousStates", P_ANY_BUT_FATAL, &st_);
+    if (!I) return st_;
     if (!nContinuousStates) return settle(I, fmi3Error);
     *nContinuousStates = I->n_states;
     return fmi3OK;
@@ -792,7 +894,7 @@ static int flag(PyObject *res, const char *a, const char *b, int *out) {
         if (!nm[k] || !py.PyObject_HasAttrString(res, nm[k])) continue;
         if (!(v = py.PyObject_GetAttrString(res, nm[k]))) return -1;
         t = py.PyObject_IsTrue(v);
-        py.Py_DecRef(v);
+        sbc_drop(v);
         if (t < 0) return -1;
         *out |= t;
     }
@@ -810,7 +912,9 @@ EXPORT fmi3Status fmi3UpdateDiscreteStates(fmi3Instance c, fmi3Boolean *discrete
     int f[5] = {0, 0, 0, 0, 0};
     double next = 0.0;
     fmi3Status s;
-    BEGIN("fmi3UpdateDiscreteStates", P_EVENT);
+    fmi3Status st_;
+    Instance *I = begin(c, "fmi3UpdateDiscreteStates", P_EVENT, &st_);
+    if (!I) return st_;
     if (!discreteStatesNeedUpdate || !terminateSimulation || !nominalsOfContinuousStatesChanged ||
         !valuesOfContinuousStatesChanged || !nextEventTimeDefined || !nextEventTime) {
         logf_(I, fmi3Error, "fmi3UpdateDiscreteStates: an output argument is NULL");
@@ -825,16 +929,14 @@ EXPORT fmi3Status fmi3UpdateDiscreteStates(fmi3Instance c, fmi3Boolean *discrete
               &f[2]) != 0 ||
          flag(res, "valuesOfContinuousStatesChanged", NULL, &f[3]) != 0 ||
          flag(res, "nextEventTimeDefined", NULL, &f[4]) != 0)) {
-        py.Py_DecRef(res);
-        res = NULL;
+        sbc_clear(&res);
     }
     if (res && f[4]) {
         PyObject *t = py.PyObject_GetAttrString(res, "nextEventTime");
         next = t ? py.PyFloat_AsDouble(t) : NAN;
-        if (t) py.Py_DecRef(t);
+        sbc_drop(t);
         if (py.PyErr_Occurred()) {
-            py.Py_DecRef(res);
-            res = NULL;
+            sbc_clear(&res);
         }
     }
     s = finish(I, "fmi3UpdateDiscreteStates", res, SBC_R_VALUE);
@@ -868,7 +970,9 @@ EXPORT fmi3Status fmi3DoStep(fmi3Instance c, fmi3Float64 currentCommunicationPoi
                              fmi3Boolean *earlyReturn, fmi3Float64 *lastSuccessfulTime) {
     fmi3Status s;
     int term = 0;
-    BEGIN("fmi3DoStep", P_STEP);
+    fmi3Status st_;
+    Instance *I = begin(c, "fmi3DoStep", P_STEP, &st_);
+    if (!I) return st_;
     (void)noSetFMUStatePriorToCurrentPoint;
     if (!eventHandlingNeeded || !terminateSimulation || !earlyReturn || !lastSuccessfulTime) {
         logf_(I, fmi3Error, "fmi3DoStep: an output argument is NULL");
@@ -885,15 +989,15 @@ EXPORT fmi3Status fmi3DoStep(fmi3Instance c, fmi3Float64 currentCommunicationPoi
 
 /* ------------------------------------------------------------ FMU state */
 /* SbcState fields: state-machine state, flags (F_*), last doStep status */
-#define STATE_TAG "SBCFMU3" /* with its NUL: 8 bytes */
-
-static void state_fields(const Instance *I, uint32_t f[3]) {
+static void state_fields(const void *inst, uint32_t f[3]) {
+    const Instance *I = inst;
     f[0] = (uint32_t)I->phase;
     f[1] = (uint32_t)((I->me ? F_ME : 0) | (I->k.gave_up ? F_GAVE_UP : 0));
     f[2] = (uint32_t)I->k.last_step;
 }
 
-static void restore_fields(Instance *I, const SbcState *S) {
+static void restore_fields(void *inst, const SbcState *S) {
+    Instance *I = inst;
     I->phase = (int)S->f[0];
     I->k.gave_up = (S->f[1] & F_GAVE_UP) != 0;
     I->k.last_step = (int)S->f[2];
@@ -908,9 +1012,35 @@ static const char *fields_problem(const void *inst, const uint32_t f[3]) {
     return NULL;
 }
 
-SBC_STATE_FUNCTIONS(fmi3Status, fmi3Instance, fmi3Byte, fmi3GetFMUState, fmi3SetFMUState,
-                    fmi3FreeFMUState, fmi3SerializedFMUStateSize, fmi3SerializeFMUState,
-                    fmi3DeserializeFMUState, P_ANY_BUT_FATAL, STATE_TAG)
+EXPORT fmi3Status fmi3GetFMUState(fmi3Instance c, fmi3FMUState *FMUState) {
+    return (fmi3Status)sbc_get_fmu_state(&BINARY, c, "fmi3GetFMUState", FMUState);
+}
+
+EXPORT fmi3Status fmi3SetFMUState(fmi3Instance c, fmi3FMUState FMUState) {
+    return (fmi3Status)sbc_set_fmu_state(&BINARY, c, "fmi3SetFMUState", FMUState);
+}
+
+EXPORT fmi3Status fmi3FreeFMUState(fmi3Instance c, fmi3FMUState *FMUState) {
+    return (fmi3Status)sbc_free_fmu_state(&BINARY, c, "fmi3FreeFMUState", FMUState);
+}
+
+EXPORT fmi3Status fmi3SerializedFMUStateSize(fmi3Instance c, fmi3FMUState FMUState,
+                                             size_t *size) {
+    return (fmi3Status)sbc_fmu_state_size(&BINARY, c, "fmi3SerializedFMUStateSize", FMUState,
+                                          size);
+}
+
+EXPORT fmi3Status fmi3SerializeFMUState(fmi3Instance c, fmi3FMUState FMUState,
+                                        fmi3Byte serializedState[], size_t size) {
+    return (fmi3Status)sbc_serialize_fmu_state(&BINARY, c, "fmi3SerializeFMUState", FMUState,
+                                               serializedState, size);
+}
+
+EXPORT fmi3Status fmi3DeserializeFMUState(fmi3Instance c, const fmi3Byte serializedState[],
+                                          size_t size, fmi3FMUState *FMUState) {
+    return (fmi3Status)sbc_deserialize_fmu_state(&BINARY, c, "fmi3DeserializeFMUState",
+                                                 serializedState, size, FMUState);
+}
 
 /* ------------------------------------------------------- not provided */
 #define NOT_PROVIDED(Name, why, ...)                              \
@@ -936,8 +1066,6 @@ NOT_PROVIDED(GetAdjointDerivative, "providesAdjointDerivatives is false",
              const fmi3ValueReference unknowns[], size_t nUnknowns,
              const fmi3ValueReference knowns[], size_t nKnowns, const fmi3Float64 seed[],
              size_t nSeed, fmi3Float64 sensitivity[], size_t nSensitivity)
-NOT_PROVIDED(GetOutputDerivatives, "maxOutputDerivativeOrder is 0", const fmi3ValueReference vr[],
-             size_t nvr, const fmi3Int32 orders[], fmi3Float64 values[], size_t nValues)
 NOT_PROVIDED(ActivateModelPartition, "no scheduled execution", fmi3ValueReference clockReference,
              fmi3Float64 activationTime)
 NOT_PROVIDED(GetClock, NO_CLOCKS, const fmi3ValueReference vr[], size_t nvr, fmi3Clock values[])

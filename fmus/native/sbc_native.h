@@ -177,19 +177,6 @@ SBC_HIDDEN int sbc_live(const void *p, int kind);        /* 1 if p is live */
 SBC_HIDDEN void sbc_clear_magic(uint32_t *magic);        /* a store the compiler keeps */
 /* the live instance behind a handle whose first field is `magic`, or NULL */
 SBC_HIDDEN void *sbc_instance(void *handle, uint32_t magic);
-/* the start of every instance function: Instance *I from c, or return the status */
-#define SBC_BEGIN(Status, fn, mask, machine)                                       \
-    Instance *I = sbc_instance(c, INSTANCE_MAGIC);                                \
-    Status st_;                                                                   \
-    if (!I) return (Status)SBC_ERROR;                                             \
-    if (!sbc_python_alive()) {                                                    \
-        sbc_log(&I->s, SBC_ERROR, "%s: the Python interpreter is shutting down", fn); \
-        return (Status)SBC_ERROR;                                                 \
-    }                                                                             \
-    if ((st_ = (Status)sbc_allowed(&I->s, &I->phase, fn, mask, phase_names,       \
-                                   sizeof phase_names / sizeof *phase_names, machine)) != 0) \
-        return st_;
-
 /* the co-simulation clock: time = start + accepted steps; a discarded step commits
  * nothing; gave_up: the same step (t, h) was discarded twice in a row */
 typedef struct {
@@ -331,59 +318,60 @@ SBC_HIDDEN int sbc_state_deserialize(const SbcSlave *s, const char *fn, PyObject
                                      const char *p, size_t size, const char magic[8],
                                      sbc_fields_fn check, const void *inst, void **FMUstate);
 
-/* The six FMU-state functions of a binary, which defines BEGIN, settle, the
- * instance's SbcSlave s and SbcClock k, names[N_GETSTATE, N_SETSTATE, N_TOBYTES,
- * N_FROMBYTES] and
- *   static void state_fields(const Instance *I, uint32_t f[3]);   what is saved
- *   static void restore_fields(Instance *I, const SbcState *S);   after a restore
- *   static const char *fields_problem(const void *I, const uint32_t f[3]); NULL: valid */
-#define SBC_STATE_FUNCTIONS(Status, Handle, Byte, GetN, SetN, FreeN, SizeN, SerN, DeserN, ANY, \
-                            TAG)                                                             \
-    SBC_EXPORT Status GetN(Handle c, void **FMUstate) {                                     \
-        uint32_t f[3];                                                                      \
-        BEGIN(#GetN, ANY);                                                                  \
-        state_fields(I, f);                                                                 \
-        return settle(I, (Status)sbc_state_get(&I->s, #GetN, names[N_GETSTATE], FMUstate,  \
-                                               I->k.time, I->k.last_ok, f));                \
-    }                                                                                       \
-    SBC_EXPORT Status SetN(Handle c, void *FMUstate) {                                      \
-        SbcState *S;                                                                        \
-        const char *why;                                                                    \
-        int st;                                                                             \
-        BEGIN(#SetN, ANY);                                                                  \
-        if (!(S = sbc_state_of(&I->s, #SetN, FMUstate))) return settle(I, SBC_ERROR);       \
-        if ((why = fields_problem(I, S->f)) != NULL) {                                      \
-            sbc_log(&I->s, SBC_ERROR, "%s: %s", #SetN, why);                                \
-            return settle(I, SBC_ERROR);                                                    \
-        }                                                                                   \
-        st = sbc_state_restore(&I->s, #SetN, names[N_SETSTATE], S);                         \
-        if (st <= SBC_WARNING) {                                                            \
-            I->k.time = S->time;                                                            \
-            I->k.last_ok = S->last_ok;                                                      \
-            restore_fields(I, S);                                                           \
-        }                                                                                   \
-        return settle(I, st);                                                               \
-    }                                                                                       \
-    SBC_EXPORT Status FreeN(Handle c, void **FMUstate) {                                    \
-        Instance *I = sbc_instance(c, INSTANCE_MAGIC);                                      \
-        if (!I) return (Status)SBC_ERROR;                                                   \
-        return settle(I, sbc_state_free(&I->s, #FreeN, FMUstate));                          \
-    }                                                                                       \
-    SBC_EXPORT Status SizeN(Handle c, void *FMUstate, size_t *size) {                       \
-        BEGIN(#SizeN, ANY);                                                                 \
-        return settle(I, sbc_state_size(&I->s, #SizeN, names[N_TOBYTES], FMUstate, size));  \
-    }                                                                                       \
-    SBC_EXPORT Status SerN(Handle c, void *FMUstate, Byte serializedState[], size_t size) { \
-        BEGIN(#SerN, ANY);                                                                  \
-        return settle(I, sbc_state_serialize(&I->s, #SerN, names[N_TOBYTES], FMUstate,      \
-                                             (char *)serializedState, size, TAG));          \
-    }                                                                                       \
-    SBC_EXPORT Status DeserN(Handle c, const Byte serializedState[], size_t size,           \
-                             void **FMUstate) {                                             \
-        BEGIN(#DeserN, ANY);                                                                \
-        return settle(I, sbc_state_deserialize(&I->s, #DeserN, names[N_FROMBYTES],          \
-                                               (const char *)serializedState, size, TAG,    \
-                                               fields_problem, I, FMUstate));               \
-    }
+/* ------------------------------------------------- a binary's descriptor
+ * What the shared layer needs to know of a binary's instances and FMU states, stated
+ * once per binary (a const object) instead of names the includer must define.  Every
+ * instance struct starts with its uint32_t magic and holds an SbcSlave, its state-machine
+ * state (int) and an SbcClock at the given offsets. */
+typedef struct SbcBinary {
+    uint32_t magic;                    /* the instance's first field */
+    size_t slave_at, phase_at, clock_at; /* offsetof(Instance, s / phase / k) */
+    const char *const *phase_names;    /* names of the state bits 1 << i */
+    int n_phases;
+    const char *(*machine)(const void *inst); /* "co-simulation", "model-exchange" */
+    /* FMU states */
+    PyObject **names;                  /* the binary's interned method names */
+    int get_state, set_state, to_bytes, from_bytes; /* indices into names */
+    int any_phase;                     /* the states where the FMU-state functions run */
+    const char *state_tag;             /* 8 bytes with the NUL: "SBCFMU2", "SBCFMU3" */
+    void (*state_fields)(const void *inst, uint32_t f[3]);    /* what a state saves */
+    void (*restore_fields)(void *inst, const SbcState *S);    /* after a restore */
+    sbc_fields_fn fields_problem;      /* NULL if a state's fields are valid */
+} SbcBinary;
+
+static inline SbcSlave *sbc_slave(const SbcBinary *b, void *inst) {
+    return (SbcSlave *)(void *)((char *)inst + b->slave_at);
+}
+static inline int *sbc_phase(const SbcBinary *b, void *inst) {
+    return (int *)(void *)((char *)inst + b->phase_at);
+}
+static inline SbcClock *sbc_clock(const SbcBinary *b, void *inst) {
+    return (SbcClock *)(void *)((char *)inst + b->clock_at);
+}
+/* The start of every instance function: the live instance behind the handle c if fn
+ * may run in its state (mask), else NULL with *status the status to return (logged;
+ * a foreign or freed handle: Error, nothing read). */
+SBC_HIDDEN void *sbc_begin(const SbcBinary *b, void *c, const char *fn, int mask, int *status);
+/* Error -> the error state, Fatal -> the fatal state; returns status */
+SBC_HIDDEN int sbc_settle_in(const SbcBinary *b, void *inst, int status);
+
+/* The six FMU-state functions (fmiXGetFMUstate ... fmiXDeSerializeFMUstate) of a binary,
+ * whose exported functions forward to them with their own name fn. */
+SBC_HIDDEN int sbc_get_fmu_state(const SbcBinary *b, void *c, const char *fn, void **FMUstate);
+SBC_HIDDEN int sbc_set_fmu_state(const SbcBinary *b, void *c, const char *fn, void *FMUstate);
+SBC_HIDDEN int sbc_free_fmu_state(const SbcBinary *b, void *c, const char *fn, void **FMUstate);
+SBC_HIDDEN int sbc_fmu_state_size(const SbcBinary *b, void *c, const char *fn, void *FMUstate,
+                                  size_t *size);
+SBC_HIDDEN int sbc_serialize_fmu_state(const SbcBinary *b, void *c, const char *fn,
+                                       void *FMUstate, void *buf, size_t size);
+SBC_HIDDEN int sbc_deserialize_fmu_state(const SbcBinary *b, void *c, const char *fn,
+                                         const void *buf, size_t size, void **FMUstate);
+
+/* ------------------------------------------------------ Python references
+ * Every reference this layer and the binaries give up goes through these. */
+SBC_HIDDEN void sbc_drop(PyObject *o);           /* release o (NULL: nothing) */
+SBC_HIDDEN void sbc_clear(PyObject **o);         /* release *o and set it NULL */
+SBC_HIDDEN void sbc_drop_all(PyObject **o, size_t n); /* release o[0..n) (NULLs skipped) */
+SBC_HIDDEN PyObject *sbc_keep(PyObject *o);      /* a new reference to o (NULL: NULL) */
 
 #endif

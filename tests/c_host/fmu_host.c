@@ -12,7 +12,8 @@
  *
  * FMUs carrying the sbcontrol native binary (fmus/native/fmi2_cs.c) load and
  * initialize libpython themselves: run with --native (no preload, no
- * environment needed, main returns normally).  --thread runs the whole
+ * environment needed).  main returns normally unless a stock pythonfmu binary was
+ * loaded (then _exit, see the end of main).  --thread runs the whole
  * simulation in a second host thread (the FMU must take the GIL itself).
  *
  * Build:  cc -O2 -o fmu_host fmu_host.c -ldl -lpthread
@@ -86,6 +87,9 @@ static void *sym(void *lib, const char *name) {
 
 static fmi2CallbackFunctions callbacks = {logger, calloc, free, NULL, NULL};
 
+/* a loaded FMU binary is not the sbcontrol native one (which exports this symbol) */
+static int stock_loaded;
+
 static void load(Fmu *f, const char *dir, const char *id, const char *guid, const char *inst) {
     char path[4096], uri[4096];
     snprintf(path, sizeof path, "%s/binaries/linux64/%s.so", dir, id);
@@ -94,6 +98,7 @@ static void load(Fmu *f, const char *dir, const char *id, const char *guid, cons
         fprintf(stderr, "dlopen %s: %s\n", path, dlerror());
         exit(3);
     }
+    if (!dlsym(f->lib, "sbcontrol_fmi2_native_version")) stock_loaded = 1;
     f->instantiate = (Instantiate_t)sym(f->lib, "fmi2Instantiate");
     f->setup = (Setup_t)sym(f->lib, "fmi2SetupExperiment");
     f->enter_init = (Comp_t)sym(f->lib, "fmi2EnterInitializationMode");
@@ -247,9 +252,13 @@ int main(int argc, char **argv) {
     }
     fflush(stdout);
     fflush(stderr);
-    if (native_mode) return rc; /* the native binary leaves nothing to tear down */
-    /* Exit without running the FMU libraries' destructors: each pythonfmu 0.7.0
-     * binary finalizes "its" interpreter when unloaded, and with two of them in one
-     * process the second one touches a finalized interpreter (segfault at exit). */
+    if (!stock_loaded) return rc; /* native binaries: main returns, destructors run */
+    /* A stock pythonfmu 0.7.0 binary is loaded (SBCONTROL_STOCK_BINARY=1 FMUs): each
+     * finalizes "its" interpreter in its library destructor, so with two of them the
+     * second touches a finalized interpreter and the process crashes at exit, after the
+     * simulation's result is complete (docs/fmus.md, known limits).  That teardown is
+     * pythonfmu's, not under test here: end without library destructors, saying so. */
+    fprintf(stderr, "fmu_host: a stock pythonfmu binary is loaded: exiting by _exit(%d) "
+                    "(its destructor would finalize Python twice)\n", rc);
     _exit(rc);
 }
