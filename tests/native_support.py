@@ -44,9 +44,17 @@ def stock_build(name, M, out_dir, **kwargs):
 def stock_numbers(code, **values):
     """Run ``code`` in a fresh process with SBCONTROL_STOCK_BINARY=1 and return the dict
     ``result`` of arrays it defines: the stock pythonfmu(3) binaries never load into the
-    test process, whose exit they could abort (their teardown is not under test: the
-    helper process leaves by os._exit once the result is saved).  ``values`` become
-    variables of the code (by repr)."""
+    test process, whose exit they could abort.  ``values`` become variables of the code
+    (by repr).
+
+    The helper ends by ``os._exit(0)`` right after saving the result, on purpose: its
+    numbers are the reference, the stock binaries' teardown is not under test, and that
+    teardown does fail -- 1 of 8 fmpy processes that simulated the stock pythonfmu 0.7.0
+    csl2024 plant and then exited normally aborted after printing its result ("corrupted
+    double-linked list", status 134; 0 of 16 with pythonfmu3 0.3.4's CS and ME, measured
+    2026-12-18).  A normal exit would make the comparison tests flaky for a reason
+    outside them; our binaries' exit is tested by the fresh-process tests instead
+    (test_fresh_fmpy_processes_exit_with_their_own_status, the C hosts)."""
     import numpy as np
     out = tmpdir() / "stock_result.npz"
     script = "\n".join([
@@ -55,7 +63,7 @@ def stock_numbers(code, **values):
         *(f"{k} = {v!r}" for k, v in values.items()),
         code,
         f"np.savez({str(out)!r}, **{{k: np.asarray(v) for k, v in result.items()}})",
-        "sys.stdout.flush(); sys.stderr.flush(); os._exit(0)"])
+        "sys.stdout.flush(); sys.stderr.flush(); os._exit(0)  # see the docstring"])
     r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
                        timeout=900, cwd=str(TESTS.parent),
                        env={**os.environ, "SBCONTROL_STOCK_BINARY": "1"})

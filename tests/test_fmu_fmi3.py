@@ -165,16 +165,18 @@ def test_fmi3_hyperbolic_controller_loads_its_bundled_kernel(tmp_path):
     cache = tmp_path / "empty_cache"
     cache.mkdir()
     script = f"""
-import os
 from fmpy import simulate_fmu
 r = simulate_fmu({str(paths['controller_cs'])!r}, stop_time=0.004, output_interval=0.002)
 print('OK', len(r), flush=True)
-os._exit(0)
 """
     env = {**os.environ, "SBCONTROL_CACHE": str(cache)}
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
                          cwd=str(tmpdir()), timeout=300, env=env)
-    assert out.returncode == 0 and "OK" in out.stdout, out.stdout[-2000:] + out.stderr[-2000:]
+    from fmus.native import is_native
+    assert "OK" in out.stdout, out.stdout[-2000:] + out.stderr[-2000:]
+    # the process ends by itself: with the native binary with status 0 (pythonfmu3's
+    # stock binary, kept without a C compiler, may abort at exit: not under test here)
+    assert out.returncode == 0 or not is_native(paths["controller_cs"]), out.stderr[-2000:]
     assert list(cache.iterdir()) == [], "the FMU solved a kernel instead of loading the bundled one"
 
 

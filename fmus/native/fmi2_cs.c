@@ -699,35 +699,9 @@ static const char *fields_problem(const void *inst, const uint32_t f[3]) {
     return NULL;
 }
 
-EXPORT fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
-    return (fmi2Status)sbc_get_fmu_state(&BINARY, c, "fmi2GetFMUstate", FMUstate);
-}
-
-EXPORT fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate) {
-    return (fmi2Status)sbc_set_fmu_state(&BINARY, c, "fmi2SetFMUstate", FMUstate);
-}
-
-EXPORT fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
-    return (fmi2Status)sbc_free_fmu_state(&BINARY, c, "fmi2FreeFMUstate", FMUstate);
-}
-
-EXPORT fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate,
-                                             size_t *size) {
-    return (fmi2Status)sbc_fmu_state_size(&BINARY, c, "fmi2SerializedFMUstateSize", FMUstate,
-                                          size);
-}
-
-EXPORT fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate,
-                                        fmi2Byte serializedState[], size_t size) {
-    return (fmi2Status)sbc_serialize_fmu_state(&BINARY, c, "fmi2SerializeFMUstate", FMUstate,
-                                               serializedState, size);
-}
-
-EXPORT fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedState[],
-                                          size_t size, fmi2FMUstate *FMUstate) {
-    return (fmi2Status)sbc_deserialize_fmu_state(&BINARY, c, "fmi2DeSerializeFMUstate",
-                                                 serializedState, size, FMUstate);
-}
+SBC_FMU_STATE_EXPORTS(fmi2Status, fmi2Component, fmi2FMUstate, fmi2Byte, &BINARY, fmi2GetFMUstate,
+                      fmi2SetFMUstate, fmi2FreeFMUstate, fmi2SerializedFMUstateSize,
+                      fmi2SerializeFMUstate, fmi2DeSerializeFMUstate)
 
 EXPORT fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference vUnknown[],
                                                size_t nUnknown, const fmi2ValueReference vKnown[],

@@ -733,10 +733,8 @@ EXPORT fmi3Status fmi3GetOutputDerivatives(fmi3Instance c, const fmi3ValueRefere
     PyGILState_STATE g;
     fmi3Status s;
     size_t i;
-    fmi3Status st_;
-    Instance *I = begin(c, fn, P_GETTABLE, &st_);
-    if (!I) return st_;
-    if ((s = need_interface(I, fn, 0)) != fmi3OK) return s;
+    Instance *I = begin(c, fn, P_GETTABLE, &s);
+    if (!I || (s = need_interface(I, fn, 0)) != fmi3OK) return s;
     if (!I->fast[F_GET_OUTPUT_DERIVATIVES]) {
         logf_(I, fmi3Error, "%s: not supported by this FMU (maxOutputDerivativeOrder is 0)", fn);
         return settle(I, fmi3Error);
@@ -1012,35 +1010,9 @@ static const char *fields_problem(const void *inst, const uint32_t f[3]) {
     return NULL;
 }
 
-EXPORT fmi3Status fmi3GetFMUState(fmi3Instance c, fmi3FMUState *FMUState) {
-    return (fmi3Status)sbc_get_fmu_state(&BINARY, c, "fmi3GetFMUState", FMUState);
-}
-
-EXPORT fmi3Status fmi3SetFMUState(fmi3Instance c, fmi3FMUState FMUState) {
-    return (fmi3Status)sbc_set_fmu_state(&BINARY, c, "fmi3SetFMUState", FMUState);
-}
-
-EXPORT fmi3Status fmi3FreeFMUState(fmi3Instance c, fmi3FMUState *FMUState) {
-    return (fmi3Status)sbc_free_fmu_state(&BINARY, c, "fmi3FreeFMUState", FMUState);
-}
-
-EXPORT fmi3Status fmi3SerializedFMUStateSize(fmi3Instance c, fmi3FMUState FMUState,
-                                             size_t *size) {
-    return (fmi3Status)sbc_fmu_state_size(&BINARY, c, "fmi3SerializedFMUStateSize", FMUState,
-                                          size);
-}
-
-EXPORT fmi3Status fmi3SerializeFMUState(fmi3Instance c, fmi3FMUState FMUState,
-                                        fmi3Byte serializedState[], size_t size) {
-    return (fmi3Status)sbc_serialize_fmu_state(&BINARY, c, "fmi3SerializeFMUState", FMUState,
-                                               serializedState, size);
-}
-
-EXPORT fmi3Status fmi3DeserializeFMUState(fmi3Instance c, const fmi3Byte serializedState[],
-                                          size_t size, fmi3FMUState *FMUState) {
-    return (fmi3Status)sbc_deserialize_fmu_state(&BINARY, c, "fmi3DeserializeFMUState",
-                                                 serializedState, size, FMUState);
-}
+SBC_FMU_STATE_EXPORTS(fmi3Status, fmi3Instance, fmi3FMUState, fmi3Byte, &BINARY, fmi3GetFMUState,
+                      fmi3SetFMUState, fmi3FreeFMUState, fmi3SerializedFMUStateSize,
+                      fmi3SerializeFMUState, fmi3DeserializeFMUState)
 
 /* ------------------------------------------------------- not provided */
 #define NOT_PROVIDED(Name, why, ...)                              \

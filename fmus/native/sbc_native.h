@@ -367,6 +367,29 @@ SBC_HIDDEN int sbc_serialize_fmu_state(const SbcBinary *b, void *c, const char *
 SBC_HIDDEN int sbc_deserialize_fmu_state(const SbcBinary *b, void *c, const char *fn,
                                          const void *buf, size_t size, void **FMUstate);
 
+/* The six exported FMU-state functions of a binary, every name given: the status,
+ * instance, state and byte types, the descriptor B and the six function names. */
+#define SBC_FMU_STATE_EXPORTS(Status, Handle, State, Byte, B, GetN, SetN, FreeN, SizeN, SerN,  \
+                              DeserN)                                                        \
+    SBC_EXPORT Status GetN(Handle c, State *st) {                                           \
+        return (Status)sbc_get_fmu_state(B, c, #GetN, st);                                  \
+    }                                                                                       \
+    SBC_EXPORT Status SetN(Handle c, State st) {                                            \
+        return (Status)sbc_set_fmu_state(B, c, #SetN, st);                                  \
+    }                                                                                       \
+    SBC_EXPORT Status FreeN(Handle c, State *st) {                                          \
+        return (Status)sbc_free_fmu_state(B, c, #FreeN, st);                                \
+    }                                                                                       \
+    SBC_EXPORT Status SizeN(Handle c, State st, size_t *size) {                             \
+        return (Status)sbc_fmu_state_size(B, c, #SizeN, st, size);                          \
+    }                                                                                       \
+    SBC_EXPORT Status SerN(Handle c, State st, Byte serialized[], size_t size) {            \
+        return (Status)sbc_serialize_fmu_state(B, c, #SerN, st, serialized, size);          \
+    }                                                                                       \
+    SBC_EXPORT Status DeserN(Handle c, const Byte serialized[], size_t size, State *st) {   \
+        return (Status)sbc_deserialize_fmu_state(B, c, #DeserN, serialized, size, st);      \
+    }
+
 /* ------------------------------------------------------ Python references
  * Every reference this layer and the binaries give up goes through these. */
 SBC_HIDDEN void sbc_drop(PyObject *o);           /* release o (NULL: nothing) */
