@@ -256,8 +256,10 @@ int main(int argc, char **argv) {
     /* A stock pythonfmu 0.7.0 binary is loaded (SBCONTROL_STOCK_BINARY=1 FMUs): each
      * finalizes "its" interpreter in its library destructor, so with two of them the
      * second touches a finalized interpreter and the process crashes at exit, after the
-     * simulation's result is complete (docs/fmus.md, known limits).  That teardown is
-     * pythonfmu's, not under test here: end without library destructors, saying so. */
+     * simulation's result is complete (docs/fmus.md, known limits; returning from main
+     * instead: SIGSEGV in 3 of 5 runs of the stock csl2024 plant and controller, measured
+     * 2026-12-18).  That teardown is pythonfmu's, not under test here: end without
+     * library destructors, saying so. */
     fprintf(stderr, "fmu_host: a stock pythonfmu binary is loaded: exiting by _exit(%d) "
                     "(its destructor would finalize Python twice)\n", rc);
     _exit(rc);
