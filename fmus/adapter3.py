@@ -3,12 +3,15 @@
 * :class:`CoSimulation3`  - co-simulation FMU of any role (plant, controller,
   signals, ...), the same semantics as FMI 2 (:mod:`fmus.binding`)
 * :class:`ModelExchange3` - model-exchange plant: the semi-discretized PDE-ODE
-  (:class:`sbcontrol_core.base.ContinuousStatePlant`) as continuous states ``s``
-  with derivatives ``der(s)``; the importer's integrator advances it
+  (:class:`sbcontrol_core.base.ContinuousStatePlant`) as scalar continuous states
+  ``s_1 .. s_n`` with derivatives ``der(s_i)``; the importer's integrator advances it
 
 Each :class:`fmus.binding.Group` becomes one variable (``u``, ``w`` [n_w], ``x``
 [M+1] or [n_x, M+1], ``y``, ``x_inf``, ``eta``, parameters as scalars or arrays);
-values, semantics, errors and the FMU state live in the shared binding.
+values, semantics, errors and the FMU state live in the shared binding.  With the
+input polynomial (a core with derivative orders) the controller gives output
+derivatives (fmi3GetOutputDerivatives, native binary) and the co-simulation plant has
+the inputs ``der(u)``, ``der(u,2)``, ... (FMI 3 has no SetInputDerivatives).
 """
 from __future__ import annotations
 
@@ -242,7 +245,7 @@ class _Base3(StateBytes, Fmi3SlaveBase):
 
     def _get_into(self, vrs, values, real):
         idx, refs = self._plan(vrs)
-        if idx is None:             # time, s, der(s): the pythonfmu3 getters
+        if idx is None:             # time, s_i, der(s_i), der(u,m): the pythonfmu3 getters
             out, status = (self.get_float64(refs) if real else self.get_int32(refs)), OK
         else:
             self._before_get()
@@ -309,8 +312,9 @@ class CoSimulation3(_Base3, CoSimulation):
 
 
 class ModelExchange3(_Base3, ModelExchange):
-    """Model exchange: continuous state ``s`` = the plant's continuous_state(), ``der(s)``;
-    the role (a stepped one, usually the plant) has the input ``u``."""
+    """Model exchange: continuous states ``s_1 .. s_n`` = the plant's continuous_state()
+    entry by entry, ``der(s_i)``; the role (a stepped one, usually the plant) has the
+    input ``u``."""
 
     ROLE = "plant"
     INPUT_DERIVATIVES = False  # the importer's integrator sets u itself
