@@ -347,6 +347,9 @@ def test_fmi3_output_derivative_calls_follow_the_standard():
             c.set("hold_order", [3])
             c.fmu.exitInitializationMode()
         assert status(p, [p.var["x"].valueReference], [1], 31) == 3
+        p.fmu.reset()                           # fmi3Error is sticky until fmi3Reset
+        p.fmu.enterInitializationMode(startTime=0.0)
+        p.fmu.exitInitializationMode()
     finally:
         c.close()
         p.close()
