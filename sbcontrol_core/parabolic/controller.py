@@ -57,10 +57,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 from ..base import DEFAULT_M, Controller, SbcontrolError, as_finite_vector, check_finite
 from ..linalg import matvec
-from .taylor import TaylorODE
+from .taylor import TaylorODE, taylor_recurrence
 from .flat import FlatCoordinateFit, SampleQuadrature, sample_grid
 from .kernel import ParabolicKernel, volterra_integral
 from .system import ParabolicSystem
@@ -68,7 +69,51 @@ from .system import ParabolicSystem
 __all__ = ["ParabolicController", "SolutionBasedController", "SampledTransformation",
            "series_weights"]
 
+_F64 = np.dtype(np.float64)
+# ints of the compiled call: n_w, N (highest Taylor coefficient), kappa slot, n_fit,
+# Neumann actuation (0/1), Taylor arithmetic (0: no κ, c = 0)
+_NW, _N, _KAPPA, _NFIT, _NEUMANN, _TAYLOR = range(6)
 
+
+@njit(cache=True, error_model="numpy", fastmath={"reassoc", "contract"})
+def _control_kernel(L, x, w, code, cs, f_slots, S, sig, omega, ints, t0, gamma, lin, c):
+    """The whole evaluation (module docstring, steps 1-3) in one compiled call.
+
+    lin = L x (flat coordinates, backstepping integrals), c = Taylor coefficients of
+    κ(t0 + s, w(t0 + s)) (zero without κ), returns u ((3) / (3.47), or the Robin law
+    (3.15) for Neumann actuation); NaN if x or w is not finite (the caller then
+    names the bad input).  omega (2, n_series + 1): the series weights of χ(1) and
+    χ_z(1).  Sums reassociated (vectorised): equal to the program-order reference
+    :meth:`ParabolicController.control_reference` to round-off.
+    """
+    ok = True
+    for v in x:
+        ok &= math.isfinite(v)
+    for v in w:
+        ok &= math.isfinite(v)
+    if not ok:
+        return math.nan
+    n, m = L.shape
+    for i in range(n):
+        s = 0.0
+        for j in range(m):
+            s += L[i, j] * x[j]
+        lin[i] = s
+    n_fit = ints[_NFIT]
+    if ints[_TAYLOR]:
+        taylor_recurrence(code, cs, ints[_NW], w, lin[:n_fit], ints[_N], f_slots,
+                          ints[_KAPPA], S, t0, sig, c)
+    else:
+        c[:] = 0.0
+    K = omega.shape[1]
+    chi1 = 0.0
+    chi1_z = 0.0
+    for k in range(K):
+        chi1 += omega[0, k] * c[k]
+        chi1_z += omega[1, k] * c[k]
+    if ints[_NEUMANN]:
+        return lin[n_fit + 2] + chi1_z - gamma * (lin[n_fit + 1] - chi1)    # (3.15)
+    return chi1 + lin[n_fit]                                               # (3), (3.47)
 
 
 def series_weights(n_series, odd, derivative=False):
@@ -175,6 +220,7 @@ class ParabolicController(Controller):
             self._check_kappa()
         self._hold_cache = {}
         self._modal = self._modal_data() if self.hold_order else None
+        self._compiled_call()
 
     def _check_kappa(self):
         w = np.zeros(self.system.n_w)
@@ -241,6 +287,30 @@ class ParabolicController(Controller):
         return data
 
     # ------------------------------------------------------------------
+    def _compiled_call(self):
+        """Arguments of :func:`_control_kernel` (buffers reused by every call)."""
+        N = self.n_series + self.hold_order
+        tay = self.taylor
+        if tay is not None:
+            code, cs = tay._arrays
+            f_slots, S, sig = tay.f_slots, tay._work, tay._sig
+            kappa_slot = tay.kappa_slot
+        else:
+            code, cs = np.zeros((0, 5), dtype=np.int64), np.zeros(0)
+            f_slots, S, sig = np.zeros(0, dtype=np.int64), np.zeros((1, 1)), np.zeros((0, 1))
+            kappa_slot = 0
+        ints = np.array([self.system.n_w, N, kappa_slot, self.n_fit,
+                         int(self.system.actuation == "neumann"), int(tay is not None)],
+                        dtype=np.int64)
+        omega = np.ascontiguousarray(np.vstack([self._omega, self._omega_dz]))
+        self._lin, self._c = np.empty(self._L.shape[0]), np.zeros(N + 1)
+        self._kernel_args = (code, cs, f_slots, S, sig, omega, ints)
+        self._signals = () if tay is None else tay.signals
+        self._n_w = self.system.n_w
+        # compile / load now, not inside the first control step
+        _control_kernel(self._L, np.zeros(self.M + 1), np.zeros(self._n_w), *self._kernel_args,
+                        0.0, self.gamma, self._lin, self._c)
+
     def _inputs(self, w, x):
         w = as_finite_vector("w", w, self.system.n_w)
         x = check_finite("x", x).reshape(-1)
@@ -248,19 +318,53 @@ class ParabolicController(Controller):
             raise SbcontrolError(f"x must hold the M+1={self.M + 1} samples, got {x.size}")
         return w, x
 
+    def _evaluate(self, t, w, x):
+        """u at t from one compiled call (fills ``self._lin``, ``self._c``).
+
+        The hot path checks only types and sizes in Python (a few attribute reads);
+        finiteness is checked inside the compiled call, which returns NaN on a bad
+        sample, and only then are the inputs inspected for the error message."""
+        if not (type(x) is np.ndarray and x.dtype is _F64 and x.size == self.M + 1
+                and type(w) is np.ndarray and w.dtype is _F64 and w.ndim == 1
+                and w.size == self._n_w):
+            w, x = self._inputs(w, x)
+        t = float(t)
+        if self._signals:
+            sig = self._kernel_args[4]
+            for i, signal in enumerate(self._signals):
+                sig[i] = signal.taylor(t, sig.shape[1] - 1)
+        u = _control_kernel(self._L, x.reshape(-1), w, *self._kernel_args, t, self.gamma,
+                            self._lin, self._c)
+        if not math.isfinite(u):
+            self._inputs(w, x)              # names a non-finite sample
+            raise SbcontrolError(
+                f"controller output is not finite at t={t} (series diverged: increase "
+                f"n_series relative to n_fit={self.n_fit})")
+        return u
+
     def kappa_taylor(self, t, w, x):
         """Taylor coefficients c_0..c_N of κ(t+s, w(t+s)) and the linear terms L x.
 
         N = n_series + hold_order; c is zero if there is no κ (n_w = 0, y_r = 0).
         """
+        self._evaluate(t, w, x)
+        return self._c.copy(), self._lin.copy()
+
+    def control(self, t, w, x):
+        return np.array([self._evaluate(t, w, x)])
+
+    def kappa_taylor_reference(self, t, w, x):
+        """:meth:`kappa_taylor` step by step (numpy, the Taylor kernel with its sums in
+        program order): the reference the one compiled call is tested against."""
         w, x = self._inputs(w, x)
         lin = matvec(self._L, x)
         if self.taylor is None:
             return np.zeros(self.n_series + self.hold_order + 1), lin
         return self.taylor.coefficients(w, lin[: self.n_fit], float(t)), lin
 
-    def control(self, t, w, x):
-        c, lin = self.kappa_taylor(t, w, x)
+    def control_reference(self, t, w, x):
+        """:meth:`control` by the step-by-step reference path (for tests)."""
+        c, lin = self.kappa_taylor_reference(t, w, x)
         return np.array([self._u(t, c, lin)])
 
     def control_hold(self, t, w, x, dt):
@@ -275,10 +379,20 @@ class ParabolicController(Controller):
         dt = float(dt)
         if not (math.isfinite(dt) and dt > 0):
             raise SbcontrolError(f"dt must be finite and positive, got {dt!r}")
-        c, lin = self.kappa_taylor(t, w, x)
+        u = self._evaluate(t, w, x)
+        return self._hold_polynomial(t, x, dt, u, self._c)
+
+    def control_hold_reference(self, t, w, x, dt):
+        """:meth:`control_hold` by the step-by-step reference path (for tests)."""
+        c, lin = self.kappa_taylor_reference(t, w, x)
+        return self._hold_polynomial(t, x, float(dt), self._u(t, c, lin), c)
+
+    def _hold_polynomial(self, t, x, dt, u, c):
+        if not self.hold_order:
+            raise SbcontrolError("control_hold needs hold_order > 0")
         D_x, D_c = self._hold_data(dt)
         out = matvec(D_x, np.asarray(x, dtype=float).reshape(-1)) + D_c @ c
-        out[0] += self._u(t, c, lin)
+        out[0] += u
         if not np.all(np.isfinite(out)):
             raise SbcontrolError(f"input polynomial is not finite at t={t}")
         return out

@@ -323,20 +323,21 @@ def _dconv(S, a, b, j):
     return s / j
 
 
-@njit(cache=True, error_model="numpy")
-def taylor_kernel(code, cs, n_w, w0, ycoef, N, f_slots, kappa_slot, S, t0, sig):
-    """Taylor coefficients of κ(t0 + s, w(t0 + s)) for w' = f(w, y), w(t0) = w0.
+def _taylor_recurrence(code, cs, n_w, w0, ycoef, N, f_slots, kappa_slot, S, t0, sig, c):
+    """Taylor coefficients c[0..N] of κ(t0 + s, w(t0 + s)) for w' = f(w, y), w(t0) = w0.
 
     ``code`` (n_ops, 5) holds (opcode, a, b, out, aux) per tape entry, ``cs`` the
     constants; ycoef[j] is the j-th Taylor coefficient of y (zero beyond its
     length); sig (n_signals, N + 1) the Taylor coefficients of the signals at t0;
-    S (n_slots, N + 1) is workspace.  Returns c[0..N].
+    S (n_slots, N + 1) is workspace; c (>= N + 1,) receives the result.  Plain
+    Python: compiled as :func:`taylor_kernel` (summation in program order) and
+    inlined into the controller's one compiled call (``parabolic.controller``,
+    reassociated sums).
     """
     ny = ycoef.shape[0]
     for i in range(n_w):
         S[i, 0] = w0[i]
     n_ops = code.shape[0]
-    c = np.empty(N + 1)
     for j in range(N + 1):
         S[n_w, j] = ycoef[j] if j < ny else 0.0
         S[n_w + 1, j] = t0 if j == 0 else (1.0 if j == 1 else 0.0)     # t' = 1
@@ -434,6 +435,16 @@ def taylor_kernel(code, cs, n_w, w0, ycoef, N, f_slots, kappa_slot, S, t0, sig):
             for i in range(n_w):
                 S[i, j + 1] = S[f_slots[i], j] / (j + 1)
     return c
+
+
+taylor_recurrence = njit(inline="always", error_model="numpy")(_taylor_recurrence)
+
+
+@njit(cache=True, error_model="numpy")
+def taylor_kernel(code, cs, n_w, w0, ycoef, N, f_slots, kappa_slot, S, t0, sig):
+    """:func:`_taylor_recurrence` compiled with the sums in program order; returns c[0..N]."""
+    return taylor_recurrence(code, cs, n_w, w0, ycoef, N, f_slots, kappa_slot, S, t0, sig,
+                             np.empty(N + 1))
 
 
 class Signal:
