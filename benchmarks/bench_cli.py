@@ -26,6 +26,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from _common import load, machine  # benchmarks/_common.py
+
 ROOT = Path(__file__).resolve().parents[1]
 PY = sys.executable
 
@@ -166,4 +168,6 @@ def main():
 
 
 if __name__ == "__main__":
+    print(machine())
     main()
+    print(f"after: {load()}")

@@ -18,12 +18,19 @@ the model-exchange plant.  Timing only - no assertions.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import os
 import sys
 import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from _common import interleaved, load, machine  # noqa: E402
 
 
 def _best(fn, repeat):
@@ -188,17 +195,111 @@ def bench_fmi3(example_name="csl2024", M=30, steps=1000, out_dir=None):
     return rows
 
 
-def _native_copy(fmu_dir):
-    """Copy of ``fmu_dir`` whose FMUs carry the native binary (None without compiler)."""
-    import shutil
+@contextlib.contextmanager
+def stock_binary(on):
+    """SBCONTROL_STOCK_BINARY=1 while building *and* running the stock FMUs (the build's
+    freshness check hashes the binary choice: without it the stock folder is rebuilt
+    native)."""
+    old = os.environ.get("SBCONTROL_STOCK_BINARY")
+    if on:
+        os.environ["SBCONTROL_STOCK_BINARY"] = "1"
+    else:
+        os.environ.pop("SBCONTROL_STOCK_BINARY", None)
+    try:
+        yield
+    finally:
+        if old is None:
+            os.environ.pop("SBCONTROL_STOCK_BINARY", None)
+        else:
+            os.environ["SBCONTROL_STOCK_BINARY"] = old
 
-    from fmus.native import install_into_fmu
-    dest = Path(str(fmu_dir) + "_native")
-    shutil.copytree(fmu_dir, dest, dirs_exist_ok=True)
-    for fmu in dest.glob("*.fmu"):
-        if not install_into_fmu(fmu):
-            return None
-    return dest
+
+def _build(example, M, fmu_dir, stock, **kw):
+    """Build (and warm) the FMUs of one binary; True if every FMU carries that binary."""
+    from fmus.native import is_native
+    from sbcontrol.cosim import run_fmu_closed_loop
+    with stock_binary(stock):
+        run_fmu_closed_loop(example, t_end=10 * kw.get("dt", example.dt), M=M, fmu_dir=fmu_dir,
+                            **kw)
+    fmus = list(Path(fmu_dir).glob("*.fmu"))
+    return bool(fmus) and all(is_native(f) != stock for f in fmus)
+
+
+def closed_loop_table(example, Ms, steps, repeat, with_stock=True):
+    """us per communication step, in-process and through the FMUs, interleaved."""
+    from sbcontrol.cosim import run_fmu_closed_loop
+    from sbcontrol_core.loop import run_closed_loop
+    t_end = steps * example.dt
+    n = steps + 1
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for M in Ms:
+            dirs = {"native": Path(tmp) / f"native_M{M}", "stock": Path(tmp) / f"stock_M{M}"}
+            binaries = ["native"] + (["stock"] if with_stock else [])
+            for b in binaries:
+                if not _build(example, M, dirs[b], b == "stock"):
+                    raise SystemExit(f"the {b} FMUs do not carry the {b} binary")
+            run_closed_loop(example, t_end=10 * example.dt, M=M)          # numba warm
+
+            def fmu(b, fast, M=M):
+                def run():
+                    with stock_binary(b == "stock"):
+                        return run_fmu_closed_loop(example, t_end=t_end, M=M,
+                                                   fmu_dir=dirs[b], fast=fast)
+                return run
+            cands = {"in-process": lambda M=M: run_closed_loop(example, t_end=t_end, M=M)}
+            for b in binaries:
+                cands[f"{b} fmpy"] = fmu(b, False)
+                cands[f"{b} fast"] = fmu(b, True)
+            best = interleaved(cands, repeat, measure=lambda res, wall: res.wall_time)
+            split = {}
+            for b in binaries:
+                with stock_binary(b == "stock"):
+                    split[b] = _split(example, M, dirs[b], min(steps, 1000))
+            rows.append((M, {k: 1e6 * v / n for k, v in best.items()}, split))
+    print(f"{example.name}: {steps} steps of dt = {example.dt:g} s, best of {repeat} "
+          f"interleaved runs (sample loop only, us per communication step); {load()}")
+    names = list(rows[0][1])
+    print(f"{'M':>5} " + " ".join(f"{k:>12}" for k in names) + "   "
+          + " ".join(f"{k + '/in':>13}" for k in names[1:]))
+    for M, us, _ in rows:
+        base = us["in-process"]
+        print(f"{M:5d} " + " ".join(f"{us[k]:12.1f}" for k in names) + "   "
+              + " ".join(f"{us[k] / base:13.2f}" for k in names[1:]))
+    for M, _, split in rows:
+        for binary, parts in split.items():
+            print(f"  M={M} {binary} binary, fast-path split (us/step): "
+                  + ", ".join(f"{k} {v:.1f}" for k, v in parts.items()))
+    return rows
+
+
+RD_ROW = {"N_plant": 24, "hold_order": 3, "n_fit": 12}    # the README's best row
+
+
+def rd_best_row(repeat, dt=2e-2, M=30, t_end=5.0):
+    """rd-dirichlet's best row (N = 24, M = 30, dt = 0.02 s, p = 3: the derivatives of u
+    passed as FMI 2 output / input derivatives, native binary only) through the FMUs
+    and in-process, interleaved."""
+    from sbcontrol.cosim import run_fmu_closed_loop
+    from sbcontrol_core.examples import get_example
+    from sbcontrol_core.loop import run_closed_loop
+    ex = get_example("rd-dirichlet")
+    kw = {"dt": dt, "params": RD_ROW}
+    with tempfile.TemporaryDirectory() as tmp:
+        if not _build(ex, M, tmp, False, **kw):
+            raise SystemExit("the rd-dirichlet FMUs do not carry the native binary")
+        run_closed_loop(ex, t_end=10 * dt, M=M, **kw)
+        cands = {"in-process": lambda: run_closed_loop(ex, t_end=t_end, M=M, **kw),
+                 "native fast": lambda: run_fmu_closed_loop(ex, t_end=t_end, M=M, fmu_dir=tmp,
+                                                            **kw)}
+        res = {k: f() for k, f in cands.items()}
+        best = interleaved(cands, repeat, measure=lambda r, wall: r.wall_time)
+    diff = float(np.max(np.abs(res["native fast"].u - res["in-process"].u)))
+    a, b = best["in-process"] / t_end, best["native fast"] / t_end
+    print(f"rd-dirichlet best row (N = 24, M = 30, dt = {dt:g} s, p = 3), {t_end:g} s, best of "
+          f"{repeat} interleaved: in-process {a:.4f} s / sim s, FMUs (native, fast) {b:.4f} "
+          f"s / sim s, ratio {b / a:.2f}; max |u_fmu - u_in| = {diff:.1e}; {load()}")
+    return a, b
 
 
 def main(argv=None):
@@ -207,54 +308,22 @@ def main(argv=None):
     parser.add_argument("--M", type=int, nargs="+", default=[30, 200])
     parser.add_argument("--steps", type=int, default=2000)
     parser.add_argument("--repeat", type=int, default=3)
-    parser.add_argument("--no-native", dest="native", action="store_false",
-                        help="skip the native-binary columns")
+    parser.add_argument("--no-stock", dest="stock", action="store_false",
+                        help="skip the stock-binary columns (SBCONTROL_STOCK_BINARY=1 FMUs)")
+    parser.add_argument("--no-rd", dest="rd", action="store_false",
+                        help="skip the rd-dirichlet best row")
     parser.add_argument("--fmi3", action="store_true",
                         help="FMI 3 per-call overhead, stock vs native binary (first M)")
     args = parser.parse_args(argv)
+    print(machine())
     if args.fmi3:
         bench_fmi3(args.example, args.M[0], min(args.steps, 2000))
         return 0
-    import numpy as np
-
-    from sbcontrol.cosim import run_fmu_closed_loop
     from sbcontrol_core.examples import get_example
-    from sbcontrol_core.loop import run_closed_loop
-    ex = get_example(args.example)
-    t_end = args.steps * ex.dt
-    rows = []
-    with tempfile.TemporaryDirectory() as tmp:
-        for M in args.M:
-            fmu_dir = Path(tmp) / f"M{M}"
-            run_fmu_closed_loop(ex, t_end=10 * ex.dt, M=M, fmu_dir=fmu_dir)   # build + warm
-            run_closed_loop(ex, t_end=10 * ex.dt, M=M)                          # numba warm
-            t_in = _best(lambda: run_closed_loop(ex, t_end=t_end, M=M), args.repeat)
-            t_slow = _best(lambda: run_fmu_closed_loop(ex, t_end=t_end, M=M, fmu_dir=fmu_dir,
-                                                       fast=False), args.repeat)
-            t_fast = _best(lambda: run_fmu_closed_loop(ex, t_end=t_end, M=M, fmu_dir=fmu_dir,
-                                                       fast=True), args.repeat)
-            n = args.steps + 1
-            split = {"stock": _split(ex, M, fmu_dir, min(args.steps, 1000))}
-            nat = (np.nan, np.nan)
-            native_dir = _native_copy(fmu_dir) if args.native else None
-            if native_dir is not None:
-                run_fmu_closed_loop(ex, t_end=10 * ex.dt, M=M, fmu_dir=native_dir)
-                nat = tuple(1e6 * _best(lambda f=f: run_fmu_closed_loop(
-                    ex, t_end=t_end, M=M, fmu_dir=native_dir, fast=f), args.repeat) / n
-                    for f in (False, True))
-                split["native"] = _split(ex, M, native_dir, min(args.steps, 1000))
-            rows.append((M, 1e6 * t_in / n, 1e6 * t_slow / n, 1e6 * t_fast / n, nat, split))
-    print(f"{args.example}: {args.steps} steps of dt = {ex.dt:g} s, best of {args.repeat} "
-          f"(sample loop only, us per communication step)")
-    print(f"{'M':>5} {'in-process':>11} {'FMU fmpy':>10} {'FMU fast':>10} "
-          f"{'fmpy/in':>8} {'fast/in':>8} {'nat fmpy':>9} {'nat fast':>9} {'natfast/in':>10}")
-    for M, a, b, c, (nb, nc), _ in rows:
-        print(f"{M:5d} {a:11.1f} {b:10.1f} {c:10.1f} {b / a:8.2f} {c / a:8.2f} "
-              f"{nb:9.1f} {nc:9.1f} {nc / a:10.2f}")
-    for M, *_, split in rows:
-        for binary, parts in split.items():
-            print(f"  M={M} {binary} binary, fast-path split (us/step): "
-                  + ", ".join(f"{k} {v:.1f}" for k, v in parts.items()))
+    closed_loop_table(get_example(args.example), args.M, args.steps, args.repeat, args.stock)
+    if args.rd:
+        rd_best_row(args.repeat)
+    print(f"after: {load()}")
     return 0
 
 

@@ -24,6 +24,7 @@ from sbcontrol_core.hyperbolic.controller import SolutionBasedController  # noqa
 from sbcontrol_core.hyperbolic.kernel import solve_kernel  # noqa: E402
 from sbcontrol_core.hyperbolic.system import HyperbolicSystem  # noqa: E402
 from sbcontrol_core.loop import run_closed_loop  # noqa: E402
+from _common import load, machine  # noqa: E402  benchmarks/_common.py
 
 
 def _timeit(fn, repeat=3):
@@ -143,4 +144,6 @@ def main():
 
 
 if __name__ == "__main__":
+    print(machine())
     main()
+    print(f"after: {load()}")

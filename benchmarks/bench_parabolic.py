@@ -1,66 +1,82 @@
 """Speed of the parabolic solution-based controller and closed loop (printed, not asserted).
 
-Side by side in one run:
-* one controller evaluation for csl2024 at the default orders: compiled Taylor
-  kernel vs the identical algorithm interpreted by Python (numba's ``py_func``:
-  the naive baseline);
+Side by side in one run, interleaved (benchmarks/_common.py), with the machine's load:
+* one controller evaluation for csl2024 at the default orders (n_fit = 12,
+  n_series = 60, M = 30): ``control`` (the one compiled call, issue 20) against
+  ``control_reference`` (the step-by-step path it replaced: input checks in Python,
+  matvec, the Taylor kernel with its sums in program order, the series by numpy);
+  the Taylor kernel alone, compiled and interpreted by Python (the naive baseline);
+* the same for csl2024-tracking (a Gevrey reference: its Taylor coefficients come
+  from Python at every call) and thesis-neumann (Robin law);
 * the plant step (dt = 1 ms) and the 5 s closed loop in-process.
-Targets (issue #2): <= 100 us per evaluation, <= 2 s for the 5 s loop.
+Targets: <= 15 us per csl2024 evaluation (issue 20; issue 2: <= 100 us), <= 2 s for the
+5 s loop.
+
+Baseline (e430a64, before issue 20; load 0.8-2 on the 2 cores): csl2024 evaluation
+149 us (issue 20 measured 38-60 us on a quieter machine), Taylor kernel 77 us
+(21 us quieter), 5 s loop 2.7 s.
 
 Run:  python benchmarks/bench_parabolic.py
 """
 import os
+import sys
 import time
+from pathlib import Path
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import numpy as np  # noqa: E402
+from _common import load, machine, per_call  # noqa: E402
 
 from sbcontrol_core.examples import get_example, resolve_parameters  # noqa: E402
 from sbcontrol_core.loop import run_closed_loop  # noqa: E402
 from sbcontrol_core.parabolic import taylor  # noqa: E402
 
 
-def per_call(fn, n):
-    fn()
-    t0 = time.perf_counter()
-    for _ in range(n):
-        fn()
-    return (time.perf_counter() - t0) / n
-
-
-def main():
-    ex = get_example("csl2024")
+def _setup(name):
+    ex = get_example(name)
     p = resolve_parameters(ex)
     plant = ex.make_plant(p)
     ctrl = ex.make_controller(p, 30)
-    plant.step(-1.0, 0.05)
+    plant.step(np.array([-1.0]), 0.05)
     out = plant.outputs(30)
-    w, x = out["w"], out["x"]
-    t_eval = per_call(lambda: ctrl.control(0.0, w, x), 3000)
-    c, lin = ctrl.kappa_taylor(0.0, w, x)
+    return ex, plant, ctrl, out["w"], out["x"]
+
+
+def main():
+    print(machine())
+    print("one controller evaluation (us, best of 5 interleaved blocks):")
+    print(f"{'example':>18} {'compiled call':>14} {'reference':>10} {'ratio':>6}")
+    for name in ("csl2024", "csl2024-tracking", "thesis-neumann"):
+        ex, plant, ctrl, w, x = _setup(name)
+        t = per_call({"fast": lambda: ctrl.control(0.0, w, x),
+                      "ref": lambda: ctrl.control_reference(0.0, w, x)}, 2000)
+        print(f"{name:>18} {1e6 * t['fast']:14.1f} {1e6 * t['ref']:10.1f} "
+              f"{t['ref'] / t['fast']:6.1f}x   (target <= 15 us for csl2024)")
+        if name == "csl2024":
+            csl = (ex, plant, ctrl, w, x)
+    ex, plant, ctrl, w, x = csl
+    c, lin = ctrl.kappa_taylor_reference(0.0, w, x)
     code, cs = ctrl.taylor._arrays
     args = (code, cs, ctrl.taylor.n_w, w, lin[:ctrl.n_fit], ctrl.n_series,
             ctrl.taylor.f_slots, ctrl.taylor.kappa_slot, ctrl.taylor._work, 0.0,
             ctrl.taylor._sig)
-    t_kernel = per_call(lambda: taylor.taylor_kernel(*args), 3000)
-    t_naive = per_call(lambda: taylor.taylor_kernel.py_func(*args), 5)
-    print(f"csl2024, n_fit={ctrl.n_fit}, n_series={ctrl.n_series}, tape {len(ctrl.taylor.tape.ops)} ops")
-    print(f"  controller evaluation          {1e6 * t_eval:9.1f} us   (target <= 100 us)")
-    print(f"    Taylor kernel, compiled      {1e6 * t_kernel:9.1f} us")
-    print(f"    Taylor kernel, pure Python   {1e6 * t_naive:9.1f} us   "
-          f"(naive baseline, x{t_naive / t_kernel:.0f})")
-    t_step = per_call(lambda: plant.step(0.0, 1e-3), 2000)
-    t_out = per_call(lambda: plant.outputs(30), 2000)
-    print(f"  plant step (1 ms, N=40)        {1e6 * t_step:9.1f} us;  outputs(30) {1e6 * t_out:.1f} us")
+    k = per_call({"kernel": lambda: taylor.taylor_kernel(*args)}, 2000)["kernel"]
+    naive = per_call({"py": lambda: taylor._taylor_recurrence(*args, np.empty(ctrl.n_series + 1))},
+                     3, repeat=2)["py"]
+    print(f"csl2024 Taylor kernel (program order, tape {len(ctrl.taylor.tape.ops)} ops): "
+          f"{1e6 * k:.1f} us compiled, {1e6 * naive:.0f} us in pure Python (x{naive / k:.0f})")
+    t_step = per_call({"step": lambda: plant.step(0.0, 1e-3)}, 1000)["step"]
+    t_out = per_call({"out": lambda: plant.outputs(30)}, 1000)["out"]
+    print(f"plant step (1 ms, N = 40) {1e6 * t_step:.1f} us; outputs(30) {1e6 * t_out:.1f} us")
     t0 = time.perf_counter()
     res = run_closed_loop(ex, t_end=5.0, dt=1e-3)
     wall = time.perf_counter() - t0
-    print(f"  5 s closed loop, dt = 1 ms     {wall:9.2f} s    (target <= 2 s; "
-          f"{res.time.size} samples, controller {1e6 * res.controller_time:.1f} us/eval)")
-    print(f"  naive-baseline estimate for the loop: {res.time.size * t_naive:.1f} s "
-          f"of Taylor arithmetic alone")
-    print(f"  (sanity: |w(5)| = {np.linalg.norm(res.w[-1]):.3e})")
+    print(f"5 s closed loop, dt = 1 ms: {wall:.2f} s (target <= 2 s; {res.time.size} samples, "
+          f"controller {1e6 * res.controller_time:.1f} us/eval in the loop); "
+          f"|w(5)| = {np.linalg.norm(res.w[-1]):.3e}")
+    print(f"after: {load()}")
 
 
 if __name__ == "__main__":

@@ -28,6 +28,7 @@ import numpy as np
 from sbcontrol_core.examples import get_example, resolve_parameters
 from sbcontrol_core.examples import rd_dirichlet as rd
 from sbcontrol_core.loop import run_closed_loop
+from _common import load, machine  # noqa: E402  benchmarks/_common.py
 
 T_END = 5.0
 LADDER = [  # (N_plant, M, dt, hold_order); p = 3 loses stability near dt = 0.1 at M = 30
@@ -113,14 +114,19 @@ def fmu_row(N, M, dt, p, repeat=3):
     params = _params(N, M, p)
     with tempfile.TemporaryDirectory() as tmp:
         run_fmu_closed_loop(ex, t_end=dt, dt=dt, M=M, params=params, fmu_dir=tmp)  # build
-        fmu = [run_fmu_closed_loop(ex, t_end=T_END, dt=dt, M=M, params=params, fmu_dir=tmp)
-               for _ in range(repeat)]
-    core = [run_closed_loop(ex, t_end=T_END, dt=dt, M=M, params=params) for _ in range(repeat)]
+        fmu, core = [], []
+        for _ in range(repeat):                    # interleaved: a load spike hits both
+            fmu.append(run_fmu_closed_loop(ex, t_end=T_END, dt=dt, M=M, params=params,
+                                           fmu_dir=tmp))
+            core.append(run_closed_loop(ex, t_end=T_END, dt=dt, M=M, params=params))
     diff = float(np.max(np.abs(fmu[0].u - core[0].u)))
     f, c = (min(r.wall_time for r in rs) / T_END for rs in (fmu, core))
     print(f"through the FMUs (N={N}, M={M}, dt={dt:g}, p={p}): {f:.4f} s / sim s "
-          f"(in-process {c:.4f}, ratio {f / c:.2f}); max |u_fmu - u_in-process| = {diff:.1e}")
+          f"(in-process {c:.4f}, ratio {f / c:.2f}, interleaved, {load()}); "
+          f"max |u_fmu - u_in-process| = {diff:.1e}")
 
 
 if __name__ == "__main__":
+    print(machine())
     main()
+    print(f"after: {load()}")

@@ -21,6 +21,7 @@ import time
 import numpy as np
 
 from sbcontrol_core.examples import get_example, resolve_parameters
+from _common import load, machine  # noqa: E402  benchmarks/_common.py
 
 
 def _time(fn, repeat):
@@ -83,4 +84,6 @@ def main():
 
 
 if __name__ == "__main__":
+    print(machine())
     main()
+    print(f"after: {load()}")

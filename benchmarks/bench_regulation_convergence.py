@@ -29,6 +29,7 @@ from sbcontrol_core.examples import automatica2023 as base
 from sbcontrol_core.examples import automatica2023_regulation as R
 from sbcontrol_core.hyperbolic.plant import HyperbolicPlant
 from sbcontrol_core.loop import run_closed_loop
+from _common import load, machine  # noqa: E402  benchmarks/_common.py
 
 EX = get_example("automatica2023-regulation")
 
@@ -154,4 +155,6 @@ def main():
 
 
 if __name__ == "__main__":
+    print(machine())
     main()
+    print(f"after: {load()}")

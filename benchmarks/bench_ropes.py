@@ -28,6 +28,7 @@ from sbcontrol_core.hyperbolic.plant import HyperbolicPlant  # noqa: E402
 from sbcontrol_core.hyperbolic.ropes import (RopePlant, clamped_rope_mode,  # noqa: E402
                                              rope_block_system)
 from sbcontrol_core.loop import run_closed_loop  # noqa: E402
+from _common import load, machine  # noqa: E402  benchmarks/_common.py
 
 EX = get_example("rope-transport")
 PARAMS = resolve_parameters(EX)
@@ -110,7 +111,9 @@ def refinement():
 
 
 if __name__ == "__main__":
+    print(machine())
     invariants()
     loops()
     if "--quick" not in sys.argv:
         refinement()
+    print(f"after: {load()}")

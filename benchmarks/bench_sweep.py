@@ -20,6 +20,7 @@ import time
 
 from sbcontrol import sweep
 from sbcontrol_core.examples import get_example
+from _common import load, machine  # noqa: E402  benchmarks/_common.py
 
 
 def main():
@@ -54,4 +55,6 @@ def main():
 
 
 if __name__ == "__main__":
+    print(machine())
     main()
+    print(f"after: {load()}")

@@ -22,6 +22,7 @@ from sbcontrol_core.examples import get_example, resolve_parameters  # noqa: E40
 from sbcontrol_core.examples import parabolic_linear as lin  # noqa: E402
 from sbcontrol_core.loop import run_closed_loop  # noqa: E402
 from sbcontrol_core.parabolic.linear import LinearBacksteppingController  # noqa: E402
+from _common import load, machine  # noqa: E402  benchmarks/_common.py
 
 CONFIGS = [(6, 24), (8, 16), (8, 24), (8, 32), (10, 20), (10, 30), (10, 40), (10, 60),
            (12, 24), (12, 36), (12, 48), (12, 60), (14, 56)]
@@ -83,4 +84,6 @@ def main():
 
 
 if __name__ == "__main__":
+    print(machine())
     main()
+    print(f"after: {load()}")

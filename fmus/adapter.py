@@ -154,15 +154,16 @@ class CoSimulation2(StateBytes, Fmi2Slave):
                 cache[key] = hit
         return hit
 
+    # get / set: the host's bytes are the lookup key (a cache hit converts nothing)
     @fmi_call("fmi2GetReal")
     def fmi2_get_real_into(self, vrs, values):
-        out, status = self.b.get(self._native_vrs(vrs), True)
+        out, status = self.b.get(vrs.cast("I"), True, bytes(vrs))
         values.cast("d")[:] = np.ascontiguousarray(out, dtype=float)
         return status
 
     @fmi_call("fmi2SetReal")
     def fmi2_set_real_from(self, vrs, values):
-        return self.b.set(self._native_vrs(vrs), np.frombuffer(values, dtype=np.float64))
+        return self.b.set(vrs.cast("I"), values.cast("d"), True, bytes(vrs))
 
     # input / output derivatives (native binary only: pythonfmu's does not support them);
     # orders is a memoryview over the host's fmi2Integer (int32) array

@@ -114,6 +114,8 @@ class Binding(Variables):
                                  if self.role.derivatives and order is not None else 0)
         n = self.group(self.role.derivatives).size if self.derivative_order else 0
         self.derivatives = np.zeros((MAX_DERIVATIVE_ORDER, n))
+        self._derivatives_set = False       # input derivatives set since the last step
+        self._request_cache = {}
 
     # -- errors ----------------------------------------------------------------------
     def fail(self, where: str, exc: BaseException, sticky: bool | None = None,
@@ -167,6 +169,7 @@ class Binding(Variables):
         self._vr_cache.clear()
         self.error, self.initialized, self.t, self.dirty = None, False, 0.0, True
         self.derivatives[:] = 0.0
+        self._derivatives_set = False
         self._built_key = None
         self._forget()
         try:
@@ -199,7 +202,17 @@ class Binding(Variables):
 
     # -- derivatives (FMI 2 CS 4.2.1) ------------------------------------------------
     def _derivative_request(self, vrs, orders, what):
-        """(order index, entry index) arrays of a derivative call, or None (logged)."""
+        """(order index, entry index) arrays of a derivative call, or None (logged);
+        cached by the references and orders (a master asks the same every step)."""
+        key = (tuple(vrs), bytes(np.asarray(orders, dtype=np.int64).ravel()), what)
+        hit = self._request_cache.get(key)
+        if hit is None:
+            hit = self._derivative_request_checked(vrs, orders, what)
+            if hit is not None and len(self._request_cache) < 64:
+                self._request_cache[key] = hit
+        return hit
+
+    def _derivative_request_checked(self, vrs, orders, what):
         vrs = np.asarray(vrs, dtype=np.int64).ravel()
         orders = np.asarray(orders, dtype=np.int64).ravel()
         if not self.derivative_order:
@@ -293,6 +306,7 @@ class Binding(Variables):
             self.error = state["error"]
             self.dirty = bool(state["dirty"])
             self.derivatives = np.asarray(state["derivatives"], dtype=float).copy()
+            self._derivatives_set = bool(self.derivatives.any())
             self._restore_extra(state.get("extra"))
             self._vr_cache.clear()
         except Exception as exc:
@@ -322,7 +336,8 @@ class SteppedBinding(Binding):
         """Outputs from the core: the plant outputs and the role's evaluated ports."""
         if self.role.plant_outputs:
             vec = self.core.outputs(self.M).vector()
-            self.values[self.out_slice.start:self.out_slice.start + vec.size] = vec
+            start = self.out_slice.start
+            self.values[start:start + vec.size] = vec
         if self.role.evaluate is not None:
             self._store_outputs(self.role.evaluate(self.core, self.t, self._inputs(),
                                                    self.params))
@@ -343,6 +358,7 @@ class SteppedBinding(Binding):
         self.t = t + h
         if p:                      # derivatives belong to one communication point
             self.derivatives[:] = 0.0
+            self._derivatives_set = False
         try:
             self.refresh_outputs()
         except Exception as exc:
@@ -351,6 +367,8 @@ class SteppedBinding(Binding):
 
     def _polynomial_degree(self) -> int:
         """Highest order with a non-zero input derivative set for the next step (0: hold)."""
+        if not self._derivatives_set:
+            return 0
         nz = np.flatnonzero(np.any(self.derivatives != 0.0, axis=1))
         return int(nz[-1]) + 1 if nz.size else 0
 
@@ -366,6 +384,7 @@ class SteppedBinding(Binding):
                      f"or not finite ({vals.tolist()}); nothing set", ERROR)
             return ERROR
         self.derivatives[req] = vals
+        self._derivatives_set = True
         return OK
 
 
@@ -411,16 +430,15 @@ class SampledBinding(Binding):
     def _initialized(self):
         self.evaluate(self.t)
 
-    def _before_read(self, idx):
-        if self.dirty and self.initialized and self.error is None \
-                and self.is_output[idx].any():
+    def _before_read(self, hit):
+        if self.dirty and self.initialized and self.error is None and hit[6]:
             self.evaluate(self.t)
 
     def evaluate(self, t: float) -> bool:
         """Outputs (and output derivatives) at t from the current inputs (False: logged)."""
-        outs = self.is_output
-        bad = [k for k, v in self._inputs().items() if not np.isfinite(v).all()]
-        if bad:
+        outs = self._out_block
+        if not self._inputs_finite():
+            bad = [k for k, v in self._inputs().items() if not np.isfinite(v).all()]
             self.values[outs] = np.nan
             self.derivatives[:] = np.nan
             self.log(f"inputs {bad} at t = {t} are not finite; outputs set to NaN and the "
@@ -434,13 +452,15 @@ class SampledBinding(Binding):
                 self._snap, self._snap_t = self._core_state(), t
             out = self.role.evaluate(self.core, t, self._inputs(), self.params)
             self._store_outputs(out)
-            if not np.isfinite(self.values[outs]).all():
+            if not self._outputs_finite():
                 raise SbcontrolError(f"{self.role.name} returned non-finite outputs "
                                      f"{self.values[outs].tolist()[:8]} at t = {t}")
-            d = np.asarray(out.get("derivatives", ()), dtype=float)
+            d = out.get("derivatives")
             self.derivatives[:] = 0.0
-            if d.size:
-                self.derivatives[:len(d)] = d.reshape(len(d), -1)
+            if d is not None:
+                d = np.asarray(d, dtype=float)
+                if d.size:
+                    self.derivatives[:len(d)] = d.reshape(len(d), -1)
         except Exception as exc:
             self.values[outs] = np.nan
             self.derivatives[:] = np.nan
@@ -460,7 +480,7 @@ class SampledBinding(Binding):
             return DISCARD
         if self.dirty and not self.evaluate(t):
             return DISCARD
-        if not np.isfinite(self.values[self.is_output]).all():
+        if not self._outputs_finite():
             self.log(f"{self.role.name} outputs are not finite (invalid inputs); step "
                      f"discarded", DISCARD)
             return DISCARD

@@ -15,12 +15,21 @@ import numpy as np
 
 from sbcontrol_core.base import PlantOutputs, SbcontrolBug, entry_descriptions
 from sbcontrol_core.examples import Parameter
+from sbcontrol_core.linalg import all_finite
 
 from .model_description import round_start
 
 __all__ = ["Variables", "Group", "OK", "WARNING", "DISCARD", "ERROR", "FATAL"]
 
 OK, WARNING, DISCARD, ERROR, FATAL = range(5)    # fmi2Status / fmi3Status values
+
+
+def _block(mask):
+    """A slice over the True entries of ``mask`` if they are consecutive, else indices."""
+    idx = np.flatnonzero(mask)
+    if idx.size and idx[-1] - idx[0] + 1 == idx.size:
+        return slice(int(idx[0]), int(idx[-1]) + 1)
+    return idx
 
 
 @dataclass(frozen=True)
@@ -85,6 +94,13 @@ class Variables:
         self._index_values()
         self.initialized, self.dirty = False, True
         self._vr_cache: dict = {}
+        # per-step work reads these (no group search by name, no boolean-mask indexing)
+        self._in_ports = [(p.name, self.group(p.name).slice, p.dims(self.M))
+                          for p in self.role.inputs]
+        self._out_ports = [(p.name, self.group(p.name).slice, self.group(p.name).size)
+                           for p in self.role.outputs]
+        self._in_block = _block(self.is_input)
+        self._out_block = _block(self.is_output)
 
     def _group(self, name, shape, causality, names, descriptions, starts, unit=None,
                integer=False, parameter=None):
@@ -160,29 +176,33 @@ class Variables:
         """FMI 2 scalar names by value reference."""
         return [n for g in self.groups for n in g.names]
 
-    def _port_values(self, ports) -> dict:
-        return {p.name: self.values[self.group(p.name).slice].reshape(p.dims(self.M)).copy()
-                for p in ports}
-
     def _inputs(self) -> dict:
-        return self._port_values(self.role.inputs)
+        """{input port name: a copy of its values, shaped as the port}."""
+        v = self.values
+        return {name: v[sl].reshape(dims).copy() for name, sl, dims in self._in_ports}
+
+    def _inputs_finite(self) -> bool:
+        return all_finite(self.values[self._in_block])
+
+    def _outputs_finite(self) -> bool:
+        return all_finite(self.values[self._out_block])
 
     def _store_outputs(self, out) -> None:
-        for port in self.role.outputs:
-            g = self.group(port.name)
-            vals = np.asarray(out[port.name], dtype=float).ravel()
-            if vals.size != g.size:
-                raise SbcontrolBug(f"output {g.name} has {vals.size} values, expected {g.size}")
-            self.values[g.slice] = vals
+        for name, sl, size in self._out_ports:
+            vals = np.asarray(out[name], dtype=float).ravel()
+            if vals.size != size:
+                raise SbcontrolBug(f"output {name} has {vals.size} values, expected {size}")
+            self.values[sl] = vals
 
     def _bad_inputs(self, t, status) -> bool:
         """Log the non-finite inputs (with ``status``); True if there are any."""
+        if self._inputs_finite():
+            return False
         bad = [f"input {k} = {v.tolist()}" for k, v in self._inputs().items()
                if not np.isfinite(v).all()]
-        if bad:
-            self.log(f"doStep at t = {t}: {', '.join(bad)} is not finite; step discarded, "
-                     f"state unchanged", status)
-        return bool(bad)
+        self.log(f"doStep at t = {t}: {', '.join(bad)} is not finite; step discarded, "
+                 f"state unchanged", status)
+        return True
 
     def log(self, message: str, status: int = OK) -> None:
         try:
@@ -190,9 +210,13 @@ class Variables:
         except Exception:           # a host logger must never break a call
             pass
 
-    def lookup(self, vrs, want_real: bool):
-        """Cached (indices, settable mask, all settable, touches an input) or None."""
-        key = (tuple(vrs), want_real, self.initialized)
+    def lookup(self, vrs, want_real: bool, key=None):
+        """Cached (indices, settable mask, all settable, touches an input, touches a
+        parameter, selection, touches an output) or None; ``selection`` is a slice when the indices are
+        consecutive (a view, no fancy indexing), else the indices.  ``key``: a hashable
+        standing for ``vrs`` (the adapter passes the host's bytes, so that a hit converts
+        nothing)."""
+        key = (tuple(vrs) if key is None else key, want_real, self.initialized)
         hit = self._vr_cache.get(key)
         if hit is not None:
             return hit
@@ -205,33 +229,49 @@ class Variables:
                      f"{'Real' if want_real else 'Integer'}", ERROR)
             return None
         ok = self.is_input[arr] | (self.is_param[arr] & (not self.initialized))
-        hit = (arr, ok, bool(ok.all()), bool(self.is_input[arr].any()))
+        sel = arr
+        if arr.size and (arr == np.arange(arr[0], arr[0] + arr.size)).all():
+            sel = slice(int(arr[0]), int(arr[0]) + arr.size)
+        hit = (arr, ok, bool(ok.all()), bool(self.is_input[arr].any()),
+               bool(self.is_param[arr].any()), sel, bool(self.is_output[arr].any()))
         if len(self._vr_cache) < 256:
             self._vr_cache[key] = hit
         return hit
 
-    def get(self, vrs, want_real=True):
-        """Values of ``vrs`` (array) and a status."""
-        hit = self.lookup(vrs, want_real)
+    def get(self, vrs, want_real=True, key=None):
+        """Values of ``vrs`` (array; a view for consecutive references, valid until the
+        next call) and a status."""
+        hit = self.lookup(vrs, want_real, key)
         if hit is None:
             return np.full(len(vrs), np.nan), ERROR
-        self._before_read(hit[0])
-        return self.values[hit[0]], OK
+        self._before_read(hit)
+        return self.values[hit[5]], OK
 
-    def _before_read(self, idx):
-        """Hook before values are read (a sampled role evaluates stale outputs)."""
+    def _before_read(self, hit):
+        """Hook before the values of a :meth:`lookup` hit are read (a sampled role
+        evaluates stale outputs)."""
 
-    def set(self, vrs, values, want_real=True) -> int:
-        hit = self.lookup(vrs, want_real)
+    def set(self, vrs, values, want_real=True, key=None) -> int:
+        hit = self.lookup(vrs, want_real, key)
         if hit is None:
             return ERROR
-        arr, ok, all_ok, any_input = hit
+        arr, ok, all_ok, any_input, any_param, sel, _ = hit
         vals = np.asarray(values, dtype=float).ravel()
         if vals.size != arr.size:
             self.log(f"{arr.size} value references but {vals.size} values", ERROR)
             return ERROR
+        if all_ok and not any_param:            # inputs: the per-step case
+            self.values[sel] = vals
+            if any_input:
+                self.dirty = True
+            if all_finite(self.values[sel]):
+                return OK
+            bad = [self.names()[v] for v, x in zip(arr, vals) if not math.isfinite(x)]
+            self.log(f"non-finite value set for {bad}; the next doStep will return "
+                     f"Discard unless valid values are set", WARNING)
+            return WARNING
         status = OK
-        if self.is_param[arr].any():
+        if any_param:
             bad = self._out_of_range(arr, vals)
             if bad:
                 self.log(f"parameter values rejected (unchanged): "

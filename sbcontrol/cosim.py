@@ -42,6 +42,7 @@ import numpy as np
 
 from sbcontrol_core.base import DEFAULT_M, PlantOutputs, SbcontrolError
 from sbcontrol_core.examples import plant_parameters, resolve_parameters
+from sbcontrol_core.linalg import all_finite
 from sbcontrol_core.loop import Recorder, run_master, sample_count, with_hold_span
 
 __all__ = ["run_fmu_closed_loop", "ensure_fmus", "FmuInstance", "FmuIO", "wiring",
@@ -261,12 +262,13 @@ def wiring(mds):
     return conn
 
 
-def _groups(names, values):
-    """{group name: values} of FMU variables ``names`` (``x[1,0]`` -> group ``x``)."""
+def _group_index(names):
+    """[(group name, indices)] of FMU variables ``names`` (``x[1,0]`` -> group ``x``), in
+    order of appearance: ``{g: values[idx] for g, idx in ...}`` are the groups' values."""
     groups = {}
-    for n, v in zip(names, values):
-        groups.setdefault(n.split("[")[0], []).append(v)
-    return {g: np.array(v, dtype=float) for g, v in groups.items()}
+    for k, n in enumerate(names):
+        groups.setdefault(n.split("[")[0], []).append(k)
+    return [(g, np.array(idx, dtype=np.intp)) for g, idx in groups.items()]
 
 
 class FmuIO:
@@ -294,6 +296,19 @@ class FmuIO:
         # inputs of role r: (source role, index into its outputs), in input order
         self.src = {r: [(self.conn[(r, n)][0], pos[self.conn[(r, n)][0]][n]) for n in self.ins[r]]
                     for r in self.inst}
+        # ... and as one index array per source (every step gathers with these)
+        self._gathers = {r: [(s, np.array([k for s2, k in self.src[r] if s2 == s], dtype=np.intp),
+                              np.array([i for i, (s2, _) in enumerate(self.src[r]) if s2 == s],
+                                       dtype=np.intp))
+                             for s in dict.fromkeys(s for s, _ in self.src[r])]
+                         for r in self.inst}
+        self._plant_groups = _group_index(self.outs["plant"])
+        idx = dict(self._plant_groups)
+        self._plain_plant = None                 # (w, x, y indices, x_inf index)
+        if sorted(idx) in (["w", "x", "x_inf", "y"], ["x", "x_inf", "y"]):
+            self._plain_plant = (idx.get("w", np.zeros(0, dtype=np.intp)), idx["x"], idx["y"],
+                                 int(idx["x_inf"][0]))
+        self._controller_groups = _group_index(self.outs["controller"])
         self.u_idx = np.array([k for k, n in enumerate(self.outs["controller"])
                                if n.split("[")[0] == "u"])
         self.estimates_of = example.role("controller").estimates
@@ -301,7 +316,8 @@ class FmuIO:
         if fast:
             self._get = {r: i.fast_getter(self.outs[r]) for r, i in self.inst.items()}
             self._set = {r: i.fast_setter(self.ins[r]) for r, i in self.inst.items() if self.ins[r]}
-            self._do = {r: (i.raw("fmi2DoStep"), i.fmu.component) for r, i in self.inst.items()}
+            self._do = [(r, self.inst[r].raw("fmi2DoStep"), self.inst[r].fmu.component)
+                        for r in self.first + self.later]
         else:
             self._get = {r: i.getter(self.outs[r]) for r, i in self.inst.items()}
             self._set = {r: i.setter(self.ins[r]) for r, i in self.inst.items() if self.ins[r]}
@@ -322,31 +338,80 @@ class FmuIO:
                           [v for v in target.vrs(names) for _ in range(p)],
                           list(range(1, p + 1)) * len(names)))
 
+        if self.fast:
+            return self._fast_passing(target, calls)
+
         def pass_derivatives():
             for source, vr_s, vr_t, orders in calls:
                 d = source.call("getRealOutputDerivatives", vr_s, orders)
                 target.call("setRealInputDerivatives", vr_t, orders, d)
         return pass_derivatives
 
+    @staticmethod
+    def _fast_passing(target, calls):
+        """The derivative passing on preallocated ctypes arrays (raw FMI calls)."""
+        from fmpy.fmi2 import fmi2Integer, fmi2Real, fmi2ValueReference
+        raw = []
+        for source, vr_s, vr_t, orders in calls:
+            n = len(orders)
+            raw.append((source, source.raw("fmi2GetRealOutputDerivatives"), source.fmu.component,
+                        target.raw("fmi2SetRealInputDerivatives"), target.fmu.component,
+                        (fmi2ValueReference * n)(*vr_s), (fmi2ValueReference * n)(*vr_t),
+                        (fmi2Integer * n)(*orders), (fmi2Real * n)(), n))
+
+        def pass_derivatives():
+            for source, get, sc, set_, tc, vr_s, vr_t, orders, buf, n in raw:
+                st = get(sc, vr_s, n, orders, buf)
+                if st > 1:                          # as fmpy: a warning is no failure
+                    raise SbcontrolError(f"{source.md.modelName}.getRealOutputDerivatives "
+                                         f"failed ({st}): {source.messages[-2:]}")
+                st = set_(tc, vr_t, n, orders, buf)
+                if st > 1:
+                    raise SbcontrolError(f"{target.md.modelName}.setRealInputDerivatives "
+                                         f"failed ({st}): {target.messages[-2:]}")
+        return pass_derivatives
+
     def _gather(self, r):
-        return np.array([self.vals[src][k] for src, k in self.src[r]], dtype=float)
+        gathers = self._gathers[r]
+        if len(gathers) == 1:                       # one source (the usual case)
+            src, idx, _ = gathers[0]
+            return self.vals[src][idx]
+        out = np.empty(len(self.src[r]))
+        for src, idx, dest in gathers:
+            out[dest] = self.vals[src][idx]
+        return out
 
     def outputs(self):
+        # the fast getters return a view of their buffer, rewritten only by the next
+        # read of the same FMU (next step): everything read from vals is used before
+        copy = not self.fast
         for r in self.first:
-            self.vals[r] = np.array(self._get[r](), dtype=float)
-        return PlantOutputs.from_groups(_groups(self.outs["plant"], self.vals["plant"]), self.M)
+            self.vals[r] = np.array(self._get[r](), dtype=float) if copy else self._get[r]()
+        return self._decode_plant(self.vals["plant"])
+
+    def _decode_plant(self, v):
+        """:meth:`PlantOutputs.from_groups` of the plant's output vector, by the index
+        arrays of its groups (fancy indexing copies: nothing aliases ``v``)."""
+        plain = self._plain_plant
+        if plain is not None:                    # w, x, y, x_inf only: built directly
+            iw, ix, iy, k = plain
+            return PlantOutputs(w=v[iw], x=v[ix].reshape(-1, self.M + 1), y=v[iy],
+                                x_inf=float(v[k]))
+        return PlantOutputs.from_groups({g: v[idx] for g, idx in self._plant_groups}, self.M)
 
     def control(self, t, out):
+        copy = not self.fast
         for r in self.later:
             self._set[r](self._gather(r))
-            self.vals[r] = np.array(self._get[r](), dtype=float)
+            self.vals[r] = np.array(self._get[r](), dtype=float) if copy else self._get[r]()
         c = self.vals["controller"]
-        u = c[self.u_idx].copy()
-        if not np.all(np.isfinite(u)):
+        u = c[self.u_idx]
+        if not all_finite(u):
             raise SbcontrolError(f"controller FMU returned u = {u.tolist()} at t = {t}: "
                                  f"{self.inst['controller'].messages[-1:]}")
         if self.estimates_of is not None:
-            self.estimates = self.estimates_of(_groups(self.outs["controller"], c), self.M)
+            self.estimates = self.estimates_of({g: c[idx] for g, idx in self._controller_groups},
+                                               self.M)
         return u
 
     def step(self, t, u, dt):
@@ -354,16 +419,15 @@ class FmuIO:
             self._set[r](self._gather(r))
         for f in self._pass:
             f()
-        for r in self.first + self.later:
-            if self.fast:
-                fn, comp = self._do[r]
+        if self.fast:
+            for r, fn, comp in self._do:
                 st = fn(comp, t, dt, 1)
                 if st:
                     raise SbcontrolError(f"{r}: doStep at t = {t} failed ({st}): "
                                          f"{self.inst[r].messages[-2:]}")
-            else:
-                self.inst[r].call("doStep", currentCommunicationPoint=t,
-                                  communicationStepSize=dt)
+            return
+        for r in self.first + self.later:
+            self.inst[r].call("doStep", currentCommunicationPoint=t, communicationStepSize=dt)
 
 
 def _check_fmu_parameters(example, values):

@@ -286,6 +286,9 @@ _DARK = {"tab:blue": "#0b3c68", "tab:orange": "#8a4200", "tab:green": "#145214",
          "tab:red": "#6e1010"}
 _MAX_PANELS = 4               # signal panels per page; heat maps go to a second page then
 _HEAT_PIXELS = (1200, 240)    # (time, z) resolution of a heat map image (300 dpi: ~ device)
+# "none": PDF and SVG embed the image as it is (no resampling to the output dpi, a
+# viewer scales it); the PNG resamples it once, nearest neighbour
+_HEAT_INTERPOLATION = "none"
 _TITLE_WIDTH = 95             # characters per title line
 
 
@@ -340,7 +343,7 @@ def _heat_map(fig, ax, result, i, sym, example, info):
     image = _resample_heat(t, z, data, *_HEAT_PIXELS)
     dt_half = 0.5 * (t[1] - t[0]) if t.size > 1 else 0.5
     mesh = ax.imshow(image, origin="lower", aspect="auto", cmap="RdBu_r", vmin=-vmax,
-                     vmax=vmax, interpolation="nearest",
+                     vmax=vmax, interpolation=_HEAT_INTERPOLATION,
                      extent=(t[0] - dt_half * (t.size == 1), t[-1] + dt_half * (t.size == 1),
                              0.0, 1.0))
     fig.colorbar(mesh, ax=ax, extend=extend, pad=0.01,

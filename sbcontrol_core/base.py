@@ -218,6 +218,19 @@ class PlantOutputs:
         ``eta`` is left out when empty.  ``descriptions`` (name -> text) describes the
         extra outputs (default: ``"plant output <name>"``).
         """
+        descriptions = dict(descriptions or {}, **self.DESCRIPTIONS)
+        groups = []
+        for name, v, kind in self._group_values():
+            if kind == "array" and v.size == 1:
+                names = [name]
+            else:
+                names = variable_names(name, v.shape, samples=kind == "samples")
+            groups.append(OutputGroup(name, v, tuple(names), kind == "samples",
+                                      descriptions.get(name, f"plant output {name}")))
+        return groups
+
+    def _group_values(self) -> list:
+        """(name, values, kind) of :meth:`groups`, without names and descriptions."""
         x = np.asarray(self.x, dtype=float)
         xv = x[0] if x.shape[0] == 1 else x
         out = [("w", np.ravel(self.w).astype(float), "indexed"), ("x", xv, "samples"),
@@ -228,20 +241,17 @@ class PlantOutputs:
         for name, value in self.extra.items():
             v = np.asarray(value, dtype=float)
             out.append((name, v if v.ndim == 0 else v.ravel(), "array"))
-        descriptions = dict(descriptions or {}, **self.DESCRIPTIONS)
-        groups = []
-        for name, v, kind in out:
-            if kind == "array" and v.size == 1:
-                names = [name]
-            else:
-                names = variable_names(name, v.shape, samples=kind == "samples")
-            groups.append(OutputGroup(name, v, tuple(names), kind == "samples",
-                                      descriptions.get(name, f"plant output {name}")))
-        return groups
+        return out
 
     def vector(self) -> np.ndarray:
-        """All outputs as one vector in the order of :meth:`groups`."""
-        return np.concatenate([np.ravel(g.values) for g in self.groups()])
+        """All outputs as one vector in the order of :meth:`groups` (every step of a plant
+        FMU: no names built, no copies but the result)."""
+        parts = [np.asarray(self.w, dtype=float).ravel(), np.asarray(self.x, dtype=float).ravel(),
+                 np.asarray(self.y, dtype=float).ravel(), (float(self.x_inf),)]
+        if np.size(self.eta):
+            parts.append(np.asarray(self.eta, dtype=float).ravel())
+        parts += [np.asarray(v, dtype=float).ravel() for v in self.extra.values()]
+        return np.concatenate(parts)
 
     def names(self) -> list:
         """FMI variable names of :meth:`vector`, entry by entry."""
