@@ -476,12 +476,15 @@ class _DerivedSignal(Signal):
         if m < 0:
             raise SbcontrolError(f"derivative order must be >= 0, got {m}")
         self.parent, self.m = parent, m
+        self._fall = {}
 
     def taylor(self, t, order):
         c = self.parent.taylor(t, order + self.m)
-        j = np.arange(order + 1)
-        # coefficient j of r^(m)(t + s) is (j + m)! / j! r_{j+m}
-        fall = np.exp(np.array([math.lgamma(jj + self.m + 1) - math.lgamma(jj + 1) for jj in j]))
+        fall = self._fall.get(order)
+        if fall is None:         # once per order: the controller asks at every sample
+            # coefficient j of r^(m)(t + s) is (j + m)! / j! r_{j+m}
+            fall = self._fall[order] = np.exp(np.array(
+                [math.lgamma(jj + self.m + 1) - math.lgamma(jj + 1) for jj in range(order + 1)]))
         return fall * c[self.m:]
 
 
