@@ -8,9 +8,11 @@ command line's default), the cases interleaved over ``--repeat`` rounds (best CP
 of each; peak RSS added by the plot).  "heat maps add" = full - 3 points: what drawing
 x costs; "whole figure" includes matplotlib's import and the signal panels.
 
-Baseline (e430a64, load 9-12 on the 2 cores, bench_cli.py part 3): the heat maps add
-1.6 s CPU and 5 MB to PNG + PDF + SVG; the whole figure 14-16 s CPU and +260 MB peak
-RSS (issue 21, quieter: heat maps +2.2 s).
+Baseline (e430a64, this script, best of 1, load 9): PNG + PDF + SVG whole figure 16.4 s
+CPU, +286 MB peak RSS, heat maps add 2.6 s and ~0 MB; PNG alone 5.8 s, +170 MB, heat maps
+0.5 s (issue 21, quieter: heat maps +2.2 s).  After (heat maps embedded unresampled in
+PDF/SVG, same load): PNG + PDF + SVG 12.5 s, +225 MB, heat maps 1.3 s and +5 MB; PNG
+alone 5.7 s, +170 MB, heat maps ~0 s.  The noise at this load is +-1.5 s.
 
     python benchmarks/bench_figures.py [--repeat 2]
 """

@@ -2,18 +2,30 @@
 """Cost per communication step: in-process closed loop vs the FMU loop via fmpy.
 
     python benchmarks/bench_fmu.py [--example csl2024] [--M 30 200] [--steps 2000]
+                                   [--repeat 3] [--no-stock] [--no-rd] [--fmi3]
 
-For each M: the in-process loop (loop.run_closed_loop), the FMU loop with
-fmpy's getReal/setReal (lists converted each call) and with the preallocated
-ctypes fast path (cosim.run_fmu_closed_loop(fast=True)); best of --repeat runs,
-microseconds per step, and the ratio to in-process (target <= 1.5 at M = 30).
-With --native (default when a C compiler is found) the same FMUs with the
-sbcontrol native binary (fmus/native) instead of pythonfmu's stock one.
-Also the split of one FMU step: plant outputs get, controller set+get, plant set
-+ 2 doStep.  ``--fmi3``: the same per-call split for the FMI 3 FMUs (fmpy FMU3Slave
-on the raw C functions, arrays in one call each) with pythonfmu3's stock binary and
-with the native one (fmus/native/fmi3.c), plus fmi3GetContinuousStateDerivatives of
-the model-exchange plant.  Timing only - no assertions.
+For each M, interleaved (benchmarks/_common.py: the candidates in turns, best of
+--repeat), CPU us per communication step of the sample loop (ClosedLoopResult.cpu_time:
+on the shared machine the wall time also holds the waits for a core): the in-process
+loop (loop.run_closed_loop) and the FMU loop with fmpy's getReal/setReal (lists
+converted each call) and with the preallocated ctypes fast path
+(cosim.run_fmu_closed_loop(fast=True)), once with FMUs carrying the sbcontrol native
+binary (fmus/native, the default build) and once with FMUs built *and run* with
+SBCONTROL_STOCK_BINARY=1 (pythonfmu's stock binary; checked with
+fmus.native.is_native), each ratio to in-process (targets, issue 20: native fast <= 1.3
+at M = 30).  Also the split of one FMU step (plant outputs get, controller set+get, plant
+set, 2 doStep), and rd-dirichlet's best row (N = 24, M = 30, dt = 0.02 s, p = 3: the input
+polynomial passed as FMI 2 derivatives, native binary only; target <= 1.5).
+``--fmi3``: the per-call split for the FMI 3 FMUs (fmpy FMU3Slave on the raw C
+functions) with pythonfmu3's stock binary and with the native one (fmus/native/fmi3.c),
+plus fmi3GetContinuousStateDerivatives of the model-exchange plant.  Timing only - no
+assertions.
+
+Baseline (e430a64, the code before issue 20, this script, M = 30, load 8.3 on the 2
+cores, CPU us per step): in-process 355, native fmpy 1470 (4.14x), native fast 1514
+(4.26x); rd-dirichlet best row 4.62x (issue 20, wall time on a quieter machine: 2.0x and
+3.3x).  After (the same load): in-process 365, native fast 652 (1.78x), stock fast 632
+(1.73x); rd-dirichlet 2.89x.
 """
 from __future__ import annotations
 
@@ -21,6 +33,8 @@ import argparse
 import contextlib
 import os
 import sys
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import tempfile
 import time
 from pathlib import Path
@@ -195,6 +209,14 @@ def bench_fmi3(example_name="csl2024", M=30, steps=1000, out_dir=None):
     return rows
 
 
+def _cpu(res, wall):
+    """CPU time of the sample loop (ClosedLoopResult.cpu_time; its wall time where the
+    loop code predates it): on a shared machine the wall time also holds the waits for
+    a core, which hit the longer FMU runs more."""
+    cpu = getattr(res, "cpu_time", float("nan"))
+    return cpu if cpu == cpu else res.wall_time
+
+
 @contextlib.contextmanager
 def stock_binary(on):
     """SBCONTROL_STOCK_BINARY=1 while building *and* running the stock FMUs (the build's
@@ -251,14 +273,14 @@ def closed_loop_table(example, Ms, steps, repeat, with_stock=True):
             for b in binaries:
                 cands[f"{b} fmpy"] = fmu(b, False)
                 cands[f"{b} fast"] = fmu(b, True)
-            best = interleaved(cands, repeat, measure=lambda res, wall: res.wall_time)
+            best = interleaved(cands, repeat, measure=_cpu)
             split = {}
             for b in binaries:
                 with stock_binary(b == "stock"):
                     split[b] = _split(example, M, dirs[b], min(steps, 1000))
             rows.append((M, {k: 1e6 * v / n for k, v in best.items()}, split))
     print(f"{example.name}: {steps} steps of dt = {example.dt:g} s, best of {repeat} "
-          f"interleaved runs (sample loop only, us per communication step); {load()}")
+          f"interleaved runs (sample loop only, CPU us per communication step); {load()}")
     names = list(rows[0][1])
     print(f"{'M':>5} " + " ".join(f"{k:>12}" for k in names) + "   "
           + " ".join(f"{k + '/in':>13}" for k in names[1:]))
@@ -293,12 +315,12 @@ def rd_best_row(repeat, dt=2e-2, M=30, t_end=5.0):
                  "native fast": lambda: run_fmu_closed_loop(ex, t_end=t_end, M=M, fmu_dir=tmp,
                                                             **kw)}
         res = {k: f() for k, f in cands.items()}
-        best = interleaved(cands, repeat, measure=lambda r, wall: r.wall_time)
+        best = interleaved(cands, repeat, measure=_cpu)
     diff = float(np.max(np.abs(res["native fast"].u - res["in-process"].u)))
     a, b = best["in-process"] / t_end, best["native fast"] / t_end
     print(f"rd-dirichlet best row (N = 24, M = 30, dt = {dt:g} s, p = 3), {t_end:g} s, best of "
-          f"{repeat} interleaved: in-process {a:.4f} s / sim s, FMUs (native, fast) {b:.4f} "
-          f"s / sim s, ratio {b / a:.2f}; max |u_fmu - u_in| = {diff:.1e}; {load()}")
+          f"{repeat} interleaved: in-process {a:.4f} CPU s / sim s, FMUs (native, fast) "
+          f"{b:.4f}, ratio {b / a:.2f}; max |u_fmu - u_in| = {diff:.1e}; {load()}")
     return a, b
 
 

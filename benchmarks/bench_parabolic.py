@@ -12,9 +12,11 @@ Side by side in one run, interleaved (benchmarks/_common.py), with the machine's
 Targets: <= 15 us per csl2024 evaluation (issue 20; issue 2: <= 100 us), <= 2 s for the
 5 s loop.
 
-Baseline (e430a64, before issue 20; load 0.8-2 on the 2 cores): csl2024 evaluation
-149 us (issue 20 measured 38-60 us on a quieter machine), Taylor kernel 77 us
-(21 us quieter), 5 s loop 2.7 s.
+Baseline (e430a64, before issue 20 = the "reference" column, which is that code path):
+csl2024 evaluation 149 us at load 0.8-2 on the 2 cores, 202 us at load 8 (issue 20: 38-60
+us on a quieter machine), Taylor kernel 77 us (21 us quieter), 5 s loop 2.7 s.  After
+(load 8, interleaved with the reference): csl2024 75.6 us (2.7x), csl2024-tracking 123 us
+(2.0x), thesis-neumann 105 us (2.1x).
 
 Run:  python benchmarks/bench_parabolic.py
 """

@@ -50,6 +50,8 @@ class ClosedLoopResult:
     diagnostics : dict name -> (K+1,) extra columns (e.g. ``varpi``)
     x : (K+1, n_x, M+1) PDE samples at z_j = j/M (for the heat-map plot)
     wall_time : s for the whole loop; controller_time : s per evaluation
+    cpu_time : CPU s of the process over the loop (user + system, every thread: what a
+        benchmark on a shared machine compares; the wall time also holds the waits)
     """
 
     example: str
@@ -62,6 +64,7 @@ class ClosedLoopResult:
     wall_time: float = float("nan")
     controller_time: float = float("nan")
     settings: dict = field(default_factory=dict)
+    cpu_time: float = float("nan")
 
     def columns(self):
         """Ordered result columns: name -> (K+1,) array (the CSV layout)."""
@@ -133,6 +136,7 @@ class Recorder:
         # progress: factory (total, label) -> object with update(n) and close(), e.g. tqdm
         self._bar = progress(K + 1, label or example.name) if progress else None
         self._wall0 = _time.perf_counter()
+        self._cpu0 = _time.process_time()
 
     def record(self, k, out, u, estimates=None):
         """Store row k from the plant outputs ``out`` (dict of Plant.outputs) and u_k.
@@ -188,6 +192,7 @@ class Recorder:
     def result(self, settings):
         """The :class:`ClosedLoopResult` of the rows recorded so far (closes the bar)."""
         wall = _time.perf_counter() - self._wall0
+        cpu = _time.process_time() - self._cpu0
         if self._bar is not None:
             self._bar.close()
             self._bar = None
@@ -206,7 +211,8 @@ class Recorder:
             w=np.array(self.w[:n]), x_inf=np.array(self.x_inf[:n], dtype=float),
             diagnostics={k: np.array(v[:n], dtype=float) for k, v in diag.items()},
             x=np.array(self.x[:n]), wall_time=wall,
-            controller_time=self.controller_time / n if n else float("nan"), settings=settings)
+            controller_time=self.controller_time / n if n else float("nan"), settings=settings,
+            cpu_time=cpu)
 
     def aborted(self, exc):
         """:class:`ClosedLoopAborted` for ``exc``, keeping the rows recorded before it."""
