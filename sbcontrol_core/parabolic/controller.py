@@ -60,7 +60,7 @@ import numpy as np
 from numba import njit
 
 from ..base import DEFAULT_M, Controller, SbcontrolError, as_finite_vector, check_finite
-from ..linalg import matvec
+from ..linalg import _matvec, matvec
 from .taylor import TaylorODE, taylor_recurrence
 from .flat import FlatCoordinateFit, SampleQuadrature, sample_grid
 from .kernel import ParabolicKernel, volterra_integral
@@ -93,12 +93,7 @@ def _control_kernel(L, x, w, code, cs, f_slots, S, sig, omega, ints, t0, gamma, 
         ok &= math.isfinite(v)
     if not ok:
         return math.nan
-    n, m = L.shape
-    for i in range(n):
-        s = 0.0
-        for j in range(m):
-            s += L[i, j] * x[j]
-        lin[i] = s
+    _matvec(L, x, lin)                          # the reference's own product: same bits
     n_fit = ints[_NFIT]
     if ints[_TAYLOR]:
         taylor_recurrence(code, cs, ints[_NW], w, lin[:n_fit], ints[_N], f_slots,
