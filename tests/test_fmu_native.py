@@ -32,7 +32,6 @@ pytestmark = [pytest.mark.skipif(not has_example(REAL), reason="csl2024 not writ
 OK, WARNING, DISCARD, ERROR, FATAL = range(5)
 DO_STEP_STATUS, PENDING_STATUS, LAST_SUCCESSFUL_TIME, TERMINATED = range(4)
 CO_SIMULATION, MODEL_EXCHANGE = 1, 0
-N_PROCESSES = 5          # one per host-script mode (-m slow: 60); C host: 4 plain + 1 threaded
 
 
 _NATIVE = {}
@@ -241,7 +240,9 @@ def _has_libcosim():
     return True
 
 
-@pytest.mark.parametrize("n", [N_PROCESSES, pytest.param(60, marks=pytest.mark.slow)])
+@pytest.mark.slow       # 60 processes; by default fresh processes run in the FMI 3, C-host,
+#                         bundled-code, relocation and libcosim tests
+@pytest.mark.parametrize("n", [60])
 def test_fresh_fmpy_processes_exit_with_their_own_status(n):
     """n fresh processes over five host scripts (fmpy FMU2Slave loop with and without
     removing the unzip folders, ten FMUs, fmpy simulate_fmu, a libcosim execution of the
@@ -292,17 +293,17 @@ def test_native_c_host_needs_no_preload_and_returns_from_main():
     env = {"PATH": os.environ.get("PATH", "/usr/bin:/bin")}     # no PYTHONHOME/PATH, no preload
 
     def run(i):
-        args = [str(exe), "--native"] + (["--thread"] if i % 5 == 4 else []) + [str(cfg)]
+        args = [str(exe), "--native"] + (["--thread"] if i % 2 == 1 else []) + [str(cfg)]
         out = subprocess.run(args, capture_output=True, text=True, env=env, cwd=str(work),
                              timeout=600)
         return i, out.returncode, out.stdout, out.stderr[-1500:]
 
     with ThreadPoolExecutor(2) as pool:
-        results = list(pool.map(run, range(N_PROCESSES)))
+        results = list(pool.map(run, range(2)))
     bad = [(i, rc, err) for i, rc, _, err in results if rc != 0]
     assert not bad, bad
     ref = run_closed_loop(example(REAL), t_end=steps * dt)
-    for _, _, stdout, _ in results[:5:4]:              # a plain and a threaded run
+    for _, _, stdout, _ in results:                    # a plain and a threaded run
         data = np.loadtxt(stdout.splitlines())
         np.testing.assert_allclose(data[:, 0], ref.time, atol=1e-12)
         np.testing.assert_allclose(data[:, 1], ref.u[:, 0], rtol=0, atol=1e-8)

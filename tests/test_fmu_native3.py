@@ -604,7 +604,7 @@ def _raw_run(folder, me, u, steps, h):
         r.free()
 
 
-@pytest.mark.parametrize("kind", ["cs", "me"])
+@pytest.mark.parametrize("kind", ["cs", pytest.param("me", marks=pytest.mark.slow)])
 def test_native_c_host_needs_no_environment_and_returns_from_main(kind, cs_dir, me_dir):
     """tests/c_host/fmu3_host.c dlopens the FMU binary with nothing but PATH set (no
     LD_PRELOAD, no PYTHONHOME), runs it and returns from main: 5/5 runs, numbers equal

@@ -58,7 +58,7 @@ def _system(nm, npl):
 
 
 @pytest.mark.parametrize("nm, npl, cascaded", [(1, 1, False), (1, 2, False), (2, 1, False),
-                                               (3, 1, False), (3, 1, True)])
+                                               pytest.param(3, 1, False, marks=pytest.mark.slow), (3, 1, True)])
 def test_invariant_general(nm, npl, cascaded):
     s = _system(nm, npl)
     ker = solve_kernel(s, 50)

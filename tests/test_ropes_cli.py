@@ -2,8 +2,10 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 
+@pytest.mark.slow   # ~30 s: the four figures and the GIF; test_ropes_control / _fmu run by default
 def test_cli_rope_transport_writes_columns_figures_and_animation(tmp_path, capsys):
     from sbcontrol.cli import main
     from sbcontrol.results import read_csv
