@@ -62,10 +62,12 @@ def test_reference_observer_order(hold, order):
     assert errs[0] < (3e-3 if hold == "zoh" else 3e-5)
 
 
-def _pde_observer_error(dt):
+def _pde_observer_error(dt, both_ends=False):
     """Error of the PDE observer (32) fed with the exact c_o(w_o(t)): min over t < 0.6 and
     max over [1.2, 2] of the RMS over the characteristic-grid nodes (the jumps of the
-    incompatible initial data leave sample-short pulses in the sup norm)."""
+    incompatible initial data leave sample-short pulses in the sup norm).  ``both_ends``:
+    each update also gets eta and c_o at its end (as :class:`OutputFeedbackRegulator` does);
+    otherwise they are held over the sample, as in the paper."""
     params = resolve_parameters(EXAMPLE, {"feedback": "state", "plant_h": dt, "dtau": dt})
     plant = EXAMPLE.make_plant(params)
     ctl = EXAMPLE.make_controller(params, 60)
@@ -78,19 +80,37 @@ def _pde_observer_error(dt):
         u = ctl.control(t, out["w"], out["x"])
         err = np.sqrt(np.mean((plant.X - obs.X) ** 2))      # same characteristic grids
         (early if t < 0.6 else late if t >= 1.2 else []).append(err)
-        obs.update(out["eta"], u, ex.c(plant.w, None, src.d(t)), dt)
+        c = ex.c(plant.w, None, src.d(t))
         plant.step(u, dt)
+        if both_ends:
+            obs.update(out["eta"], u, c, dt, eta_end=plant.outputs(60)["eta"],
+                       c_end=ex.c(plant.w, None, src.d(t + dt)))
+        else:
+            obs.update(out["eta"], u, c, dt)
     return min(early), max(late)
 
 
 def test_pde_observer_finite_time():
-    """With the exact ODE output the PDE observer error drops from ~0.4 to the (first order)
-    discretisation error of the sampled eta and c_o (finite-time convergence of (37))."""
+    """With the exact ODE output the PDE observer error drops from ~0.1 to the (first order)
+    discretisation error of the sampled eta and c_o held over the sample (finite-time
+    convergence of (37))."""
     e0, e1 = _pde_observer_error(2e-3)
     f0, f1 = _pde_observer_error(1e-3)
     assert e0 > 0.05 and f0 > 0.05
     assert e1 < 0.03 * e0
     assert 1.6 < e1 / f1 < 2.6, (e1, f1)
+
+
+def test_pde_observer_has_no_first_order_term_with_both_ends():
+    """Given eta and c_o at both ends of each update (eta linear, injection (32a) at the
+    state, Heun), the dt part of the PDE observer's error is gone: at 4 ms and at 2 ms the
+    late error is the observer kernel's floor (measured 5.1e-6, 3.5e-6 at N = 50; 1.6e-6
+    at N = 100), against 3.8e-3, 2.1e-3 with the inputs held."""
+    e0, e1 = _pde_observer_error(4e-3, both_ends=True)
+    f0, f1 = _pde_observer_error(2e-3, both_ends=True)
+    assert e0 > 0.05 and f0 > 0.05
+    assert max(e1, f1) < 1e-5, (e1, f1)
+    assert f1 < e1 < 2.0 * f1, (e1, f1)            # no term that halves with dt is left
 
 
 def test_observer_kernel_structure():
@@ -183,18 +203,20 @@ def test_output_feedback_regulation(output_run):
     R, _ = output_run
     t, ey = R[:, 0], R[:, 1]
     assert ey[t < 1.5].max() > 0.3
-    assert ey[t >= 4.0].max() < 1e-2
+    assert ey[t >= 4.5].max() < 2e-4               # measured 7.0e-5 (the paper's Euler: 6e-3)
 
 
 def test_observer_errors(output_run):
     """e_wo large before Delta_2^- + Delta_1^+ ~ 0.76 (delta_1, delta_2 != 0), after that the
     retarded error omega_o - omega_hat_o follows the assigned linear error dynamics
-    e' = (A_o + L0 C) e (eigenvalues -7/2, -4, -9/2, -19, (67)) to 2 % of its size, until the
-    discretisation floor (~3e-3 at dt = 2e-3); eps = x - xh -> 0."""
+    e' = (A_o + L0 C) e (eigenvalues -7/2, -4, -9/2, -19, (67)) to 2 % of its size, down to
+    the discretisation floor (1.3e-5 at dt = 2e-3; 3e-3 with the paper's Euler); eps = x - xh
+    -> 0."""
     R, _ = output_run
     t, ewo, exx, E = R[:, 0], R[:, 2], R[:, 3], R[:, 4:]
     assert ewo[t < 0.76].min() > 0.2
     assert ewo[t >= 2.5].max() < 5e-3
+    assert ewo[t >= 4.5].max() < 4e-5
     assert exx[t < 0.4].min() > 0.3 and exx[t >= 2.5].max() < 1e-2
     F = ex.A_O + ex.L0 @ ex.C_O
 
@@ -334,15 +356,28 @@ def test_observe_runs_the_observers_of_control_measured():
         b.observe(450.5 * DT, eta, r, u)
 
 
-@pytest.mark.slow
-def test_observer_error_refinement():
-    """The observer's own discretisation error (plant driven by the state feedback, aligned
-    grids) halves with dt from 2 ms to 0.5 ms, monotonically, and does not grow late
-    (measured 2.99e-3, 1.49e-3, 7.4e-4 on [3.5, 4] s, docs/sampling.md)."""
-    errs = [_observer_error(dt, 4.0) for dt in (2e-3, 1e-3, 5e-4)]
+def _observer_orders(dts, t_end):
+    errs = [_observer_error(dt, t_end) for dt in dts]
     late = [max(e[-2:]) for e in errs]
-    assert late[0] < 4e-3
-    for a, b in zip(late, late[1:]):
-        assert 0.8 < np.log2(a / b) < 1.3, late
     for e in errs:
         assert e[-1] < 1.3 * e[-2], errs           # no growth over the last second
+    return late, [np.log2(a / b) / np.log2(da / db)
+                  for a, b, da, db in zip(late, late[1:], dts, dts[1:])]
+
+
+def test_observer_error_is_second_order():
+    """The observers' own discretisation error (plant driven by the state feedback, aligned
+    grids) drops fourfold from dt = 4 ms to 2 ms once the error dynamics have decayed
+    (measured 5.2e-5, 1.28e-5 on [4.5, 5.5] s; the paper's Euler scheme gave 6.1e-3,
+    3.1e-3: first order, docs/sampling.md §4)."""
+    late, orders = _observer_orders((4e-3, 2e-3), 5.5)
+    assert late[1] < 2.5e-5, late
+    assert 1.7 < orders[0] < 2.4, (late, orders)
+
+
+@pytest.mark.slow
+def test_observer_error_refinement():
+    """As above, down to 0.5 ms and to 8 s (measured 5.2e-5, 1.28e-5, 3.1e-6 at 4, 2, 1 ms)."""
+    late, orders = _observer_orders((4e-3, 2e-3, 1e-3, 5e-4), 8.0)
+    assert late[1] < 2.5e-5, late
+    assert all(1.7 < p < 2.4 for p in orders), (late, orders)

@@ -201,7 +201,7 @@ def counting_regulator():
     c = ex.make_controller(resolve_parameters(ex), 10)
     calls = {"advance": 0, "sample": []}
 
-    def advance():
+    def advance(eta_end):
         calls["advance"] += 1
 
     def sample(t):

@@ -55,8 +55,13 @@ class PDEObserver(HyperbolicPlant):
 
     Notes
     -----
-    ``eta``, ``u`` and ``c_o(wh_o)`` are held over an update (zero-order hold of the
-    samples); so is the injection e_eta = eta - xh_+(1) at the update's start.
+    An update over [t_k, t_k + dt] is taken once eta(t_k + dt) is known (the sample that
+    arrives at the end of the interval), so that eta is linear in time over it, u is the
+    held input (exact for a zero-order hold), c_o(wh_o) is linear between its values at
+    the two ends, and the injection e_eta = eta - xh_+(1) of (32a) is evaluated at the
+    state in Heun's two stages: second order in dt (the paper holds eta, c_o and e_eta
+    over the sample: first order).  The inflow value (32b) at t_k + dt is set again by
+    :meth:`set_inflow` once c_o(wh_o(t_k + dt)) is known.
     """
 
     _state_attrs = ("t", "X", "w", "_held")
@@ -67,8 +72,10 @@ class PDEObserver(HyperbolicPlant):
                                _zero_f, lambda w, x, d: np.zeros(system.n_plus), n_w=0, n_d=0,
                                c_depends_on_xm0=False, name=system.name + "-observer")
         x0 = x0 if x0 is not None else (lambda z: np.zeros((n, np.size(z))))
-        self._held = (np.zeros(system.n_plus), np.zeros(nm), np.zeros(system.n_plus),
-                      np.zeros(system.n_plus))
+        npl = system.n_plus
+        # the update interval: (t_a, t_b, eta(t_a), eta(t_b), u, c_o(t_a), c_o(t_b))
+        self._held = (0.0, 1.0, np.zeros(npl), np.zeros(npl), np.zeros(nm), np.zeros(npl),
+                      np.zeros(npl))
         super().__init__(pde, w0=np.zeros(0), x0=x0, h=h, sensor_average=sensor_average)
         self.plant_system = system
         # injection gain at every node of the characteristic grids: (L, n_+)
@@ -77,39 +84,63 @@ class PDEObserver(HyperbolicPlant):
             Pk = kernel.gain(self.z_nodes[k])          # (m, n, n_+)
             self._Pn[self.off[k]:self.off[k + 1]] = Pk[:, k, :]
 
-    def _source(self, X):
-        S = super()._source(X)
-        return S + self._Pn @ self._held[3]
+    def _inputs_at(self, t):
+        """eta(t), u, c_o(t) on the update interval (linear in time between its ends)."""
+        t_a, t_b, eta_a, eta_b, u, c_a, c_b = self._held
+        s = min(max((t - t_a) / (t_b - t_a), 0.0), 1.0)
+        return eta_a + s * (eta_b - eta_a), u, c_a + s * (c_b - c_a)
+
+    def _source(self, X, t):
+        eta = self._inputs_at(t)[0]
+        e_eta = eta - X[self.i_out[self.system.n_minus:]]          # (32a) at the state
+        return super()._source(X, t) + self._Pn @ e_eta
 
     def _set_boundary(self, X, w, u, t):
         nm = self.system.n_minus
-        eta, uu, ch, _ = self._held
-        X[self.i_bnd[nm:]] = self.system.Q0 @ X[self.i_out[:nm]] + ch
-        X[self.i_bnd[:nm]] = self.system.Q1 @ eta + uu
+        eta, uu, ch = self._inputs_at(t)
+        X[self.i_bnd[nm:]] = self.system.Q0 @ X[self.i_out[:nm]] + ch         # (32b)
+        X[self.i_bnd[:nm]] = self.system.Q1 @ eta + uu                          # (32c)
 
-    def update(self, eta, u, c_hat, dt):
-        """Advance the estimate over ``dt`` with eta(t), u(t), c_o(wh_o(t)) held.
+    def update(self, eta, u, c_hat, dt, eta_end=None, c_end=None):
+        """Advance the estimate from t over ``dt`` with u (n_-,) held.
 
-        Returns e_eta(t) = eta(t) - xh_+(1, t) (the injection used).
+        Parameters
+        ----------
+        eta, c_hat : (n_+,)
+            eta(t) and c_o(wh_o(t)) at the start.
+        eta_end, c_end : (n_+,), optional
+            eta(t + dt) and c_o at t + dt (an extrapolation is fine: :meth:`set_inflow`
+            corrects the inflow value once the estimate is known).  Default: held.
+
+        Returns e_eta(t) = eta(t) - xh_+(1, t).
         """
         dt = check_positive("dt", dt)
-        eta = as_finite_vector("eta", eta, self.system.n_plus)
-        u = as_finite_vector("u", u, self.system.n_minus)
-        c_hat = as_finite_vector("c_hat", c_hat, self.system.n_plus)
+        npl, nm = self.system.n_plus, self.system.n_minus
+        eta = as_finite_vector("eta", eta, npl)
+        u = as_finite_vector("u", u, nm)
+        c_hat = as_finite_vector("c_hat", c_hat, npl)
+        eta_end = eta if eta_end is None else as_finite_vector("eta_end", eta_end, npl)
+        c_end = c_hat if c_end is None else as_finite_vector("c_end", c_end, npl)
         nsub = int(round(dt / self.h))
         if nsub < 1 or abs(nsub * self.h - dt) > 1e-9 * dt + 1e-13:
             raise SbcontrolError(f"dt={dt} must be a positive integer multiple of h={self.h}")
-        nm = self.system.n_minus
         e_eta = eta - self.X[self.i_out[nm:]]
-        self._held = (eta, u, c_hat, e_eta)
-        t_end = self.t + dt
-        self.X[self.i_bnd[:nm]] = self.system.Q1 @ eta + u
+        t0 = self.t
+        self._held = (t0, t0 + dt, eta, eta_end, u, c_hat, c_end)
+        self.X[self.i_bnd[:nm]] = self.system.Q1 @ eta + u        # right limit at t
         for _ in range(nsub):
             self._substep(u)
-        self.t = t_end
+        self.t = t0 + dt
         if not np.all(np.isfinite(self.X)):
             raise SbcontrolError(f"PDE observer state became non-finite at t={self.t}")
         return e_eta
+
+    def set_inflow(self, c_hat):
+        """Set the inflow value (32b) xh_+(0, t) = Q0 xh_-(0, t) + c_o(wh_o(t)) of the
+        current time with the estimate c_hat (n_+,) (it does not change xh_+(1, t))."""
+        npl, nm = self.system.n_plus, self.system.n_minus
+        c_hat = as_finite_vector("c_hat", c_hat, npl)
+        self.X[self.i_bnd[nm:]] = self.system.Q0 @ self.X[self.i_out[:nm]] + c_hat
 
     def eta_hat(self):
         """xh_+(1, t), (n_+,)."""
@@ -221,17 +252,20 @@ def _conv(Wc, i, j, E, idx):
     return s
 
 
-def _retarded_core(omega, Bx, Bw, Be, lagD, dlag, Kp, K, rlast, dt, W1, W2, active):
-    """Inputs of the retarded observer (43) at t and the prediction (55)/(56).
+def _retarded_core(omega, rhs_prev, step43, Bx, Bw, Be, lagD, dlag, Kp, K, rlast, dt, W1, W2,
+                   active):
+    """The retarded observer (43) stepped to t and the prediction (55)/(56) at t.
 
     ``_FO, _CO, _FB`` (globals bound by :func:`make_retarded`) are f_o(w_o, xm0), c_o(w_o)
     and fbar_o(wh_o, xm0, co).
 
     Parameters
     ----------
-    omega : (n_o,) retarded estimate wh_o-hat(t) of w_o(t - Delta_1^+) (43)
-    Bx, Bw, Be : (Nb, .) buffers of xh_-(0), wh_o (current-time estimates (55)) and e_eta,
-        row m = time t - m dt
+    omega : (n_o,) retarded estimate wh_o-hat(t - dt) of w_o(t - dt - Delta_1^+) (43)
+    rhs_prev : (n_o,) fbar_o of (43) at t - dt;  step43 : integrate (43) from t - dt to t
+        (Heun: the inputs of (43) at t are known now, they are past values of the buffers)
+    Bx, Bw, Be : (Nb, .) buffers of xh_-(0), wh_o (current-time estimates (55); row 0, the
+        one computed here, holds an extrapolation) and e_eta, row m = time t - m dt
     lagD : Delta_1^+ / dt;  dlag : (n_+,) (Delta_1^+ - Delta_j^+) / dt
     Kp, K : past / future extent of the shifted grids (indices); rlast : last partial step (s)
     W1 : (n_+, n_+, D) weights of e_eta,j(s - d dt), d = 0..D-1, in the Ab0_+ integral of
@@ -242,6 +276,7 @@ def _retarded_core(omega, Bx, Bw, Be, lagD, dlag, Kp, K, rlast, dt, W1, W2, acti
     -------
     w_hat : (n_o,) wh_o(t) = wh_o,p(Delta_1^+; t) (55) (zeros when not active)
     rhs : (n_o,) fbar_o of (43) at t (zeros when not active)
+    omega : (n_o,) wh_o-hat(t)
     """
     npl = Be.shape[1]
     nm = W2.shape[0]
@@ -256,8 +291,8 @@ def _retarded_core(omega, Bx, Bw, Be, lagD, dlag, Kp, K, rlast, dt, W1, W2, acti
     w_hat = np.zeros(no)
     rhs = np.zeros(no)
     if not active:
-        return w_hat, rhs
-    # ---- (43): inputs at t (index k = 0, past values only)
+        return w_hat, rhs, omega.copy()
+    # ---- inputs of (43) at t (index k = 0, past values only)
     C1 = np.zeros(npl)
     C2 = np.zeros(nm)
     for i in range(npl):
@@ -278,13 +313,23 @@ def _retarded_core(omega, Bx, Bw, Be, lagD, dlag, Kp, K, rlast, dt, W1, W2, acti
     for i in range(nm):
         xarg[i] = _buf_interp(Bx, lagD, i) - C2[i]
     carg = C1 + co_d
-    rhs = _FB(omega, xarg, carg)
-    # ---- prediction (56) with S_o (B.7): explicit Euler on tau_k = k dt, k = 0..K, last
-    # partial step rlast; future e_eta from (49) (delta_1 neglected), lower triangular
-    W = omega.copy()
+    om = omega.copy()
+    if step43:                 # (43) by Heun over [t - dt, t]
+        pred = omega + dt * rhs_prev
+        om = omega + 0.5 * dt * (rhs_prev + _FB(pred, xarg, carg))
+    rhs = _FB(om, xarg, carg)
+    # ---- prediction (56) with S_o (B.7): Heun on tau_k = k dt, k = 0..K, last partial
+    # step rlast (explicit Euler); future e_eta from (49) (delta_1 neglected), lower
+    # triangular.  One pass evaluates node k at the state X: the corrected state (stage 0)
+    # or Heun's predictor (stage 1); the corrected pass rewrites the future e_eta of node k.
+    X = om.copy()
+    Wk = om.copy()
+    fk = np.zeros(no)
     So = np.zeros(nm)
-    for k in range(K + 1):
-        cp = _CO(W)
+    k = 0
+    stage = 0
+    while True:
+        cp = _CO(X)
         for l in range(no):
             wd[l] = _buf_interp(Bw, lagD - k, l)
         cd = _CO(wd)
@@ -299,12 +344,22 @@ def _retarded_core(omega, Bx, Bw, Be, lagD, dlag, Kp, K, rlast, dt, W1, W2, acti
             for j in range(npl):
                 s += _conv(W2, i, j, E, o + k)
             So[i] = _buf_interp(Bx, lagD - k, i) - s
-        h = dt if k < K else rlast
-        if h > 0.0:
-            fk = _FO(W, So)
+        fX = _FO(X, So)
+        if stage == 1:                         # corrector of the step k-1 -> k
             for l in range(no):
-                W[l] += h * fk[l]
-    return W, rhs
+                X[l] = Wk[l] + 0.5 * dt * (fk[l] + fX[l])
+            stage = 0
+            continue
+        if k == K:
+            for l in range(no):
+                X[l] += rlast * fX[l]
+            return X, rhs, om
+        for l in range(no):                    # predictor of the step k -> k+1
+            Wk[l] = X[l]
+            fk[l] = fX[l]
+            X[l] = Wk[l] + dt * fk[l]
+        k += 1
+        stage = 1
 
 
 def make_retarded(f_o, c_o, fbar_o, tag=None):
@@ -326,9 +381,10 @@ def make_retarded(f_o, c_o, fbar_o, tag=None):
 class RetardedObserver:
     """Retarded ODE observer (43) with the prediction (55), (56) and the buffers of Fig. 5.
 
-    Per sample instant t_k = t_0 + k dt: :meth:`sample` stores e_eta(t_k) and xh_-(0, t_k)
-    and returns the current estimate wh_o(t_k) (zero until t_k > Delta_1^+, Section 6.4);
-    :meth:`advance` integrates (43) (explicit Euler, as in the paper) to t_k + dt.
+    Per sample instant t_k = t_0 + k dt, :meth:`sample` stores e_eta(t_k) and xh_-(0, t_k),
+    integrates (43) from t_(k-1) to t_k and returns the current estimate wh_o(t_k) (zero
+    until t_k > Delta_1^+, Section 6.4).  (43) and (56) take Heun steps (the paper: explicit
+    Euler): the inputs of (43) at t_k are past values of the buffers, so they are known.
 
     Parameters
     ----------
@@ -344,7 +400,7 @@ class RetardedObserver:
         numba disk-cache name.
     """
 
-    _state_attrs = ("t", "omega", "Bx", "Bw", "Be", "count", "_rhs")
+    _state_attrs = ("t", "omega", "Bx", "Bw", "Be", "count", "_rhs", "_stepping")
 
     def __init__(self, system, kernel, f_o, c_o, fbar_o, n_o, dt, tag=None):
         self.system = system
@@ -406,13 +462,15 @@ class RetardedObserver:
         self.Bw = np.zeros((self.Nb, self.n_o))
         self.Be = np.zeros((self.Nb, npl))
         self._rhs = np.zeros(self.n_o)
+        self._stepping = False      # (43) runs from the last sample on (it was active there)
 
     @property
     def active(self):
         return self.t is not None and self.t > self.Delta1 + 1e-12 and self.count > self.lagD + 1
 
     def sample(self, t, e_eta, xm0_hat):
-        """Store the samples at t and return wh_o(t) (55), shape (n_o,)."""
+        """Store the samples at t, integrate (43) from the last sample to t (Heun: its
+        inputs at t are past values of the buffers) and return wh_o(t) (55), (n_o,)."""
         t = float(t)
         if self.t is not None and abs(t - self.t - self.dt) > 1e-6 * self.dt:
             raise SbcontrolError(f"samples must be dt={self.dt} apart (got t={t} after {self.t})")
@@ -421,21 +479,22 @@ class RetardedObserver:
         for B, val in ((self.Be, e_eta), (self.Bx, xm0_hat)):
             B[1:] = B[:-1].copy()
             B[0] = val
+        # row m of every buffer is the value at t - m dt; wh_o(t) is what the core computes,
+        # its row holds the linear extrapolation from t - dt, t - 2 dt meanwhile
+        self.Bw[1:] = self.Bw[:-1].copy()
+        self.Bw[0] = 2.0 * self.Bw[1] - self.Bw[2]
         self.t = t
         self.count += 1
-        w_hat, rhs = self._core(self.omega, self.Bx, self.Bw, self.Be, self.lagD, self.dlag, self.Kp,
-                                self.K, self.rlast, self.dt, self.W1, self.W2, self.active)
-        self.Bw[1:] = self.Bw[:-1].copy()
+        w_hat, rhs, omega = self._core(self.omega, self._rhs, self._stepping, self.Bx, self.Bw,
+                                       self.Be, self.lagD, self.dlag, self.Kp, self.K, self.rlast,
+                                       self.dt, self.W1, self.W2, self.active)
+        if not (np.all(np.isfinite(omega)) and np.all(np.isfinite(w_hat))):
+            raise SbcontrolError(f"retarded observer state became non-finite at t={t}")
         self.Bw[0] = w_hat
+        self.omega = np.asarray(omega, float)
         self._rhs = np.asarray(rhs, float)
+        self._stepping = self.active
         return np.asarray(w_hat, float).copy()
-
-    def advance(self):
-        """Integrate (43) over one sample time (explicit Euler with the inputs at t)."""
-        if self.active:
-            self.omega = self.omega + self.dt * self._rhs
-            if not np.all(np.isfinite(self.omega)):
-                raise SbcontrolError(f"retarded observer state became non-finite at t={self.t}")
 
     def get_state(self):
         import copy

@@ -223,8 +223,9 @@ class HyperbolicPlant(Plant):
                 others = np.delete(nodes, a_)
                 self.w_foot[k, a_] = np.prod((h - others) / (nodes[a_] - others))
 
-    def _source(self, X):
-        """S_k = sum_j a_kj x_j at the nodes of every k (cubic Lagrange interpolation)."""
+    def _source(self, X, t):
+        """S_k = sum_j a_kj x_j at the nodes of every k (cubic Lagrange interpolation); ``t``
+        is the time of X (a subclass's source may depend on it)."""
         if self._cT is None:
             return np.zeros(self.L)
         return np.bincount(self._cT, weights=self._cC * X[self._cI0], minlength=self.L)
@@ -287,7 +288,7 @@ class HyperbolicPlant(Plant):
     def _substep(self, u):
         sys_, h, nm = self.system, self.h, self.system.n_minus
         X, w, t = self.X, self.w, self.t
-        S0 = self._source(X)
+        S0 = self._source(X, t)
         d0 = self._dist(t)
         f0 = np.asarray(sys_.f(w, X[self.i_out[:nm]], d0), float)
         Xo = np.sum(self.w_foot * X[self.i_foot], axis=1)       # foot of the outflow characteristic
@@ -299,7 +300,7 @@ class HyperbolicPlant(Plant):
         wp = w + h * f0
         self._set_boundary(Xp, wp, u, t + h)
         # corrector (trapezoid along the characteristics, Heun for the ODE)
-        S1 = self._source(Xp)
+        S1 = self._source(Xp, t + h)
         Xn = np.empty_like(X)
         Xn[self.i_tgt] = X[self.i_src] + 0.5 * h * (S0[self.i_src] + S1[self.i_tgt])
         Xn[self.i_out] = Xo + 0.5 * h * (So + S1[self.i_out])

@@ -360,10 +360,14 @@ class OutputFeedbackRegulator(Controller):
     Notes
     -----
     The observers run on their own sample grid (the sample time dt of ``ode_observer``);
-    see :meth:`control_measured` for calls at other instants.
+    see :meth:`control_measured` for calls at other instants.  At a sample instant t_k
+    the observers are first advanced over [t_(k-1), t_k] with eta(t_k) already known
+    (eta linear over the interval, u held: second order, docs/sampling.md §4), then
+    sampled at t_k, and only then is u(t_k) computed: the paper's explicit Euler with the
+    samples of t_(k-1) held is first order (e_y 6e-3 at dt = 2 ms against 7e-5 now).
     """
 
-    _state_keys = ("t", "t0", "m", "u", "eta", "r", "c_hat", "w_o_hat", "e_eta")
+    _state_keys = ("t", "t0", "m", "u", "eta", "r", "c_hat", "c_hat_prev", "w_o_hat", "e_eta")
     # a call within this fraction of dt of a grid instant is at that instant (a master's
     # time may carry rounding of its own; the grid itself is never accumulated)
     GRID_TOLERANCE = 1e-6
@@ -390,6 +394,7 @@ class OutputFeedbackRegulator(Controller):
         self.eta = np.zeros(self.system.n_plus)
         self.r = np.zeros(self.reg.signal.n_r)
         self.c_hat = np.zeros(self.system.n_plus)
+        self.c_hat_prev = np.zeros(self.system.n_plus)
         self.w_o_hat = np.zeros(self.ode.n_o)
         self.e_eta = np.zeros(self.system.n_plus)
         self._x_hat = None          # PDE estimate samples of the last control_measured
@@ -397,12 +402,17 @@ class OutputFeedbackRegulator(Controller):
     def _sample(self, t):
         self.e_eta = self.eta - self.pde.eta_hat()
         self.w_o_hat = self.ode.sample(t, self.e_eta, self.pde.xm0_hat())
-        self.c_hat = np.asarray(self.c_o(self.w_o_hat), float)
+        c_new = np.asarray(self.c_o(self.w_o_hat), float)
+        self.c_hat_prev = self.c_hat if self.ode.count > 1 else c_new   # for the extrapolation
+        self.c_hat = c_new
+        self.pde.set_inflow(self.c_hat)                    # (32b) at t with c_o(wh_o(t))
 
-    def _advance(self):
+    def _advance(self, eta_end):
+        """The observers over [t, t + dt] once eta(t + dt) is known: eta linear, u held,
+        c_o extrapolated linearly (its inflow value is set again at the next sample)."""
         self._x_hat = None
-        self.pde.update(self.eta, self.u, self.c_hat, self.dt)
-        self.ode.advance()
+        self.pde.update(self.eta, self.u, self.c_hat, self.dt, eta_end=eta_end,
+                        c_end=2.0 * self.c_hat - self.c_hat_prev)
         self.ref.step(self.r, self.dt)
 
     def estimates(self):
@@ -440,9 +450,11 @@ class OutputFeedbackRegulator(Controller):
             if m_new <= self.m:
                 return self.u.copy()
             for m in range(self.m + 1, m_new + 1):
-                self._advance()
-                if m < m_new:
-                    self._sample(self._instant(m))         # eta, r held in between
+                if m < m_new:                              # eta, r held in between
+                    self._advance(self.eta)
+                    self._sample(self._instant(m))
+                else:
+                    self._advance(eta)
             self.m = m_new
             t = self._instant(m_new)
         self.eta, self.r, self.t = eta, r, t
@@ -473,7 +485,7 @@ class OutputFeedbackRegulator(Controller):
             if abs(t - self._instant(self.m + 1)) > self.GRID_TOLERANCE * self.dt:
                 raise SbcontrolError(f"observe: t = {t} is not one sample time dt = {self.dt} "
                                      f"after the last call at {self.t}")
-            self._advance()
+            self._advance(eta)
             self.m += 1
             t = self._instant(self.m)
         self.eta, self.r, self.t = eta, r, t
