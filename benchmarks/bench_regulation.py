@@ -8,7 +8,7 @@ output-feedback regulator (59), in the order of one sample (Fig. 5):
 
     pde_update     PDE observer (32) over one sample (MOC sub-step, injection P(z) e_eta)
     ref_step       reference observer (5)
-    retarded       retarded observer inputs (43) + prediction (55)/(56) with S_o (B.7)
+    retarded       retarded observer (43) Heun step + prediction (55)/(56) (Heun) with S_o (B.7)
     pde_samples    estimate samples xh(z_j), j = 0..M (sensor model)
     regulator      state-feedback regulator (31) on the estimates: v_p, q~, GNVIDE (60)
     total          OutputFeedbackRegulator.control (all of the above + bookkeeping)
@@ -62,8 +62,9 @@ def main():
     parts = {
         "pde_update": lambda: ctl.pde.update(out["eta"], u, np.zeros(2), dt),
         "ref_step": lambda: ctl.ref.step(np.zeros(2), dt),
-        "retarded": lambda: ode._core(ode.omega, ode.Bx, ode.Bw, ode.Be, ode.lagD, ode.dlag,
-                                      ode.Kp, ode.K, ode.rlast, ode.dt, ode.W1, ode.W2, True),
+        "retarded": lambda: ode._core(ode.omega, ode._rhs, True, ode.Bx, ode.Bw, ode.Be, ode.lagD,
+                                      ode.dlag, ode.Kp, ode.K, ode.rlast, ode.dt, ode.W1, ode.W2,
+                                      True),
         "pde_samples": lambda: ctl.pde.outputs(a.M),
         "regulator": lambda: ctl.reg.control(0.7, w, x, np.array([0.4, 0.0, 0.25])),
     }

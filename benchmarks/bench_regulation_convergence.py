@@ -1,8 +1,9 @@
 """Convergence study of automatica2023-regulation under refinement (issue 15, docs/sampling.md).
 
-    python benchmarks/bench_regulation_convergence.py loop     [--dt 2e-3 1e-3 5e-4] [--t-end 6] [--set dtau=5e-4]
-    python benchmarks/bench_regulation_convergence.py observer [--dt ...] [--t-end 4]
-    python benchmarks/bench_regulation_convergence.py plant    [--plant-h 2e-3 5e-4] [--t-end 3]
+    python benchmarks/bench_regulation_convergence.py loop     [--dt 4e-3 2e-3 1e-3 5e-4] [--t-end 8] [--M 400]
+    python benchmarks/bench_regulation_convergence.py observer [--dt ...] [--t-end 8]
+    python benchmarks/bench_regulation_convergence.py plant    [--plant-h 2e-3 1e-3 5e-4 2.5e-4] [--t-end 6]
+    python benchmarks/bench_regulation_convergence.py resolution [--dt 2e-3] [--t-end 8]
 
 ``loop``: the output-feedback (or ``--feedback state``) loop with every internal step at
 the sample time (the default of ``run_closed_loop`` since the Sampling change); prints the
@@ -10,9 +11,13 @@ max |y - r| and ||w_o - wh_o|| per 0.5 s window, the observed order between neig
 dt of the late window, and the wall time per simulated second.
 ``observer``: the plant driven by the state-feedback regulator (31), the observers of (59)
 running alongside on eta, r and the applied u: the observer's own discretisation error.
-``plant``: state feedback at dt = 2 ms on plants resolved at ``--plant-h``, with the
-example's initial data and with initial data made compatible with the first input
-(x_-(1, 0) = Q1 x_+(1, 0) + u(0), a smooth bump on [0.9, 1]).
+``plant``: state feedback at dt = 2 ms on plants resolved at ``--plant-h``, the input held
+or first-order extrapolated, with and without a soft start from the compatible value
+(docs/sampling.md §3: the reflection cancellation has no robustness to the sub-sample
+lag of any hold).
+``resolution``: the output-feedback loop at one sample time with each resolution knob
+refined on its own (M; kernel_N and observer_kernel_N at M = 100): the late max |y - r|
+and ||w_o - wh_o|| and the CPU time per simulated second (issue 15 item 5: the defaults).
 Every number docs/sampling.md quotes is printed by one of these.  Slow: minutes per run
 on an unloaded 2-core machine (the 0.5 ms output-feedback loop ~10 min).
 """
@@ -25,9 +30,7 @@ import time
 import numpy as np
 
 from sbcontrol_core.examples import get_example, resolve_parameters
-from sbcontrol_core.examples import automatica2023 as base
 from sbcontrol_core.examples import automatica2023_regulation as R
-from sbcontrol_core.hyperbolic.plant import HyperbolicPlant
 from sbcontrol_core.loop import run_closed_loop
 from _common import load, machine  # noqa: E402  benchmarks/_common.py
 
@@ -51,6 +54,9 @@ def _table(rows, late):
     print(f"late max |y - r| (t >= {late:g}): " + ", ".join(f"{v:.3e}" for v in lates))
     for (d0, e0), (d1, e1) in zip(zip(dts, lates), list(zip(dts, lates))[1:]):
         print(f"observed order {d0:.1e} -> {d1:.1e}: {np.log(e0 / e1) / np.log(d0 / d1):.2f}")
+    if len(dts) > 2:
+        print(f"observed order {dts[0]:.1e} -> {dts[-1]:.1e}: "
+              f"{np.log(lates[0] / lates[-1]) / np.log(dts[0] / dts[-1]):.2f}")
     print("wall time per simulated second: " + ", ".join(f"{rows[dt][2]:.0f} s" for dt in dts))
 
 
@@ -99,48 +105,76 @@ def study_observer(args):
     print("late max ||w_o - wh_o||: " + ", ".join(f"dt={d:g}: {v:.3e}" for d, v in zip(args.dt, lates)))
 
 
-def study_plant(args):
+def _fine_plant_run(h, hold, soft, t_end, M):
+    """State feedback (31) at dt = 2 ms on a plant resolved at h; the input reaches the
+    plant held (``zoh``) or as the line through the last two samples (``foh``, continuous;
+    the plant takes one step per sub-step with the input at its start, which its
+    characteristic grid interpolates linearly), after a soft start of ``soft`` seconds from
+    the value compatible with the initial data (x_-(1, 0) = Q1 x_+(1, 0) + u(0)).
+    Returns max |y - r| per 1 s window."""
     dt = 2e-3
-    for h in args.plant_h:
-        for compat in (0, 1):
-            v = resolve_parameters(EX, {"feedback": "state", "plant_h": h, "dtau": dt})
-            ctrl = EX.make_controller(v, args.M)
-            p0 = EX.make_plant(v)
-            o = p0.outputs(args.M)
-            u0 = np.asarray(ctrl.control(0.0, o.w, o.x), float)
-            x0b = base.x0_profile(v["x0_amplitude"])
+    v = resolve_parameters(EX, {"feedback": "state", "plant_h": h, "dtau": dt})
+    plant, ctrl, src = EX.make_plant(v), EX.make_controller(v, M), R.signal_source(v)
+    n, K, nm = int(round(dt / h)), int(round(t_end / dt)), plant.system.n_minus
+    o = plant.outputs(M)
+    u_c = o.x[:nm, -1] - plant.system.Q1 @ o.x[nm:, -1]
+    T, E, u_prev = [], [], None
+    for k in range(K + 1):
+        t = k * dt
+        o = plant.outputs(M)
+        u = np.asarray(ctrl.control(t, o.w, o.x), float)
+        if soft > 0:
+            s = min(t / soft, 1.0)
+            u = u_c + s * s * (3 - 2 * s) * (u - u_c)
+        T.append(t)
+        E.append(np.max(np.abs(o.y - src.r(t))))
+        if k == K:
+            break
+        slope = (u - u_prev) / dt if hold == "foh" and u_prev is not None else 0.0 * u
+        for j in range(n):
+            plant.step(u + slope * j * h, h)
+        u_prev = u
+    T, E = np.array(T), np.array(E)
+    return [float(E[(T >= a) & (T < a + 1.0)].max()) for a in range(int(t_end))]
 
-            def x0(z, u0=u0, compat=compat):
-                X = x0b(z)
-                s = np.clip((np.asarray(z, float) - 0.9) / 0.1, 0.0, 1.0)
-                if compat:                          # x_-(1, 0) = Q1 x_+(1, 0) + u(0), Q1 x_+(1, 0) = 0
-                    X[:2] += np.outer(u0, s * s * (3 - 2 * s))
-                return X
-            plant = HyperbolicPlant(R.system(), x0=x0, w0=v["w0"], h=h, d=R.signal_source(v).d,
-                                    d_hold=True, sensor_average=True)
-            ctrl = EX.make_controller(v, args.M)
-            src = R.signal_source(v)
-            K = int(round(args.t_end / dt))
-            T, E = [], []
-            for k in range(K + 1):
-                t = k * dt
-                out = plant.outputs(args.M)
-                u = ctrl.control(t, out.w, out.x)
-                T.append(t)
-                E.append(np.max(np.abs(out.y - src.r(t))))
-                if k < K:
-                    plant.step(u, dt)
-            e = windows(np.array(T), np.array(E), 0.0, args.t_end)
-            print(f"state feedback dt = 2e-3, plant_h = {h:g}, u(0) = {np.round(u0, 3)}, "
-                  f"{'compatible' if compat else 'example'} initial data: max |y - r| " +
-                  " ".join(f"[{a:.1f}] {val:.2e}" for a, val in e), flush=True)
+
+def study_plant(args):
+    print("state feedback (31), dt = 2 ms; max |y - r| per 1 s window")
+    print("plant h    hold  soft start  " + "  ".join(f"[{a},{a + 1})  " for a in range(int(args.t_end))))
+    for h in args.plant_h:
+        for hold, soft in (("zoh", 0.0), ("foh", 0.0), ("zoh", 0.3), ("foh", 0.3)):
+            e = _fine_plant_run(h, hold, soft, args.t_end, args.M)
+            print(f"{h:8.2e}   {hold}  {soft:4.1f} s      " + "  ".join(f"{x:.2e}" for x in e), flush=True)
+
+
+RESOLUTION_LADDER = (("M", (50, 100, 200, 400)), ("kernel_N", (50, 100, 200)),
+                     ("observer_kernel_N", (25, 50, 100)))
+
+
+def study_resolution(args):
+    dt = args.dt[0]
+    late = args.t_end - 2.0
+    print(f"dt = {dt:g}, late window [{late:g}, {args.t_end:g}] s, output feedback")
+    print("knob               value  max|y - r|   ||w_o - wh_o||  CPU s per simulated s")
+    for knob, values in RESOLUTION_LADDER:
+        for value in values:
+            M = value if knob == "M" else args.M
+            params = dict(args.set, feedback="output")
+            if knob != "M":
+                params[knob] = value
+            t0 = time.process_time()
+            r = run_closed_loop(EX, t_end=args.t_end, dt=dt, M=M, params=params)
+            cpu = (time.process_time() - t0) / args.t_end
+            m = r.time >= late
+            print(f"{knob:18s} {value:5d}  {r.diagnostics['e_y'][m].max():.3e}    "
+                  f"{r.diagnostics['e_wo'][m].max():.3e}       {cpu:.2f}", flush=True)
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("study", choices=("loop", "observer", "plant"))
-    ap.add_argument("--dt", type=float, nargs="+", default=[2e-3, 1e-3, 5e-4])
-    ap.add_argument("--plant-h", type=float, nargs="+", default=[2e-3, 5e-4])
+    ap.add_argument("study", choices=("loop", "observer", "plant", "resolution"))
+    ap.add_argument("--dt", type=float, nargs="+", default=[4e-3, 2e-3, 1e-3, 5e-4])
+    ap.add_argument("--plant-h", type=float, nargs="+", default=[2e-3, 1e-3, 5e-4, 2.5e-4])
     ap.add_argument("--t-end", type=float, default=None)
     ap.add_argument("--M", type=int, default=100)
     ap.add_argument("--feedback", default="output", choices=("output", "state"))
@@ -148,10 +182,12 @@ def main():
                     help="loop study: explicit parameters, e.g. dtau=5e-4 (one knob at a time)")
     args = ap.parse_args()
     args.set = {k: float(v) for k, v in (a.split("=", 1) for a in args.set)}
-    args.t_end = args.t_end or {"loop": 6.0, "observer": 4.0, "plant": 3.0}[args.study]
+    args.t_end = args.t_end or {"loop": 8.0, "observer": 8.0, "plant": 6.0,
+                                "resolution": 8.0}[args.study]
     print(f"# {platform.processor() or platform.machine()}, {platform.python_version()}; "
           f"M = {args.M}", flush=True)
-    {"loop": study_loop, "observer": study_observer, "plant": study_plant}[args.study](args)
+    {"loop": study_loop, "observer": study_observer, "plant": study_plant,
+     "resolution": study_resolution}[args.study](args)
 
 
 if __name__ == "__main__":

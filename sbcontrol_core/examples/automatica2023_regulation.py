@@ -325,7 +325,10 @@ EXAMPLE = register(Example(
                    description="PDE observer error (32) at the samples")),
     t_end=6.0,
     dt=2e-3,
-    M=400,
+    # the accuracy at dt = 2 ms needs no more (docs/sampling.md §5): max|y - r| on [6, 8] s
+    # 7.0e-5 at M = 100, 4.8e-5 at 400 (the dt part), 1.3e-4 at 50; the controller's cost
+    # grows with M
+    M=100,
     bundle_data=bundle_data,
     make_system=lambda params: system(),
     make_kappa=lambda params: base.kappa,

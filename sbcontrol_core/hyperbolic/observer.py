@@ -252,6 +252,15 @@ def _conv(Wc, i, j, E, idx):
     return s
 
 
+@njit(cache=True, inline="always", fastmath={"reassoc", "contract"})
+def _conv_past(Wc, i, j, E, idx):
+    """:func:`_conv` without its newest term d = 0 (the one the prediction writes)."""
+    s = 0.0
+    for d in range(1, Wc.shape[2]):
+        s += Wc[i, j, d] * E[j, idx - d]
+    return s
+
+
 def _retarded_core(omega, rhs_prev, step43, Bx, Bw, Be, lagD, dlag, Kp, K, rlast, dt, W1, W2,
                    active):
     """The retarded observer (43) stepped to t and the prediction (55)/(56) at t.
@@ -320,30 +329,45 @@ def _retarded_core(omega, rhs_prev, step43, Bx, Bw, Be, lagD, dlag, Kp, K, rlast
     rhs = _FB(om, xarg, carg)
     # ---- prediction (56) with S_o (B.7): Heun on tau_k = k dt, k = 0..K, last partial
     # step rlast (explicit Euler); future e_eta from (49) (delta_1 neglected), lower
-    # triangular.  One pass evaluates node k at the state X: the corrected state (stage 0)
-    # or Heun's predictor (stage 1); the corrected pass rewrites the future e_eta of node k.
+    # triangular.  One pass evaluates node k at the state X: Heun's predictor (stage 1)
+    # or the corrected state (stage 0), which rewrites the future e_eta of the node.  Of
+    # the zeta convolutions only the newest term (d = 0) differs between the two passes:
+    # the rest (and the buffer values of the node) is computed once per node.
     X = om.copy()
     Wk = om.copy()
     fk = np.zeros(no)
     So = np.zeros(nm)
+    R1 = np.zeros((npl, npl))
+    R2 = np.zeros((nm, npl))
+    bx = np.zeros(nm)
     k = 0
     stage = 0
+    new_node = True
     while True:
+        if new_node:
+            for l in range(no):
+                wd[l] = _buf_interp(Bw, lagD - k, l)
+            cd = _CO(wd)
+            for i in range(npl):
+                for j in range(i):
+                    R1[i, j] = _conv_past(W1, i, j, E, o + k)
+            for i in range(nm):
+                bx[i] = _buf_interp(Bx, lagD - k, i)
+                for j in range(npl):
+                    R2[i, j] = _conv_past(W2, i, j, E, o + k)
+            new_node = False
         cp = _CO(X)
-        for l in range(no):
-            wd[l] = _buf_interp(Bw, lagD - k, l)
-        cd = _CO(wd)
         for i in range(npl):
             if k > dlag[i] + 1e-12:
                 s = cp[i] - cd[i]
                 for j in range(i):
-                    s -= _conv(W1, i, j, E, o + k)
+                    s -= R1[i, j] + W1[i, j, 0] * E[j, o + k]
                 E[i, o + k] = s
         for i in range(nm):
             s = 0.0
             for j in range(npl):
-                s += _conv(W2, i, j, E, o + k)
-            So[i] = _buf_interp(Bx, lagD - k, i) - s
+                s += R2[i, j] + W2[i, j, 0] * E[j, o + k]
+            So[i] = bx[i] - s
         fX = _FO(X, So)
         if stage == 1:                         # corrector of the step k-1 -> k
             for l in range(no):
@@ -360,6 +384,7 @@ def _retarded_core(omega, rhs_prev, step43, Bx, Bw, Be, lagD, dlag, Kp, K, rlast
             X[l] = Wk[l] + dt * fk[l]
         k += 1
         stage = 1
+        new_node = True
 
 
 def make_retarded(f_o, c_o, fbar_o, tag=None):
