@@ -173,7 +173,8 @@ def study_resolution(args):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("study", choices=("loop", "observer", "plant", "resolution"))
-    ap.add_argument("--dt", type=float, nargs="+", default=[4e-3, 2e-3, 1e-3, 5e-4])
+    ap.add_argument("--dt", type=float, nargs="+", default=None,
+                    help="sample times (default 4e-3 2e-3 1e-3 5e-4; resolution: 2e-3)")
     ap.add_argument("--plant-h", type=float, nargs="+", default=[2e-3, 1e-3, 5e-4, 2.5e-4])
     ap.add_argument("--t-end", type=float, default=None)
     ap.add_argument("--M", type=int, default=100)
@@ -182,6 +183,7 @@ def main():
                     help="loop study: explicit parameters, e.g. dtau=5e-4 (one knob at a time)")
     args = ap.parse_args()
     args.set = {k: float(v) for k, v in (a.split("=", 1) for a in args.set)}
+    args.dt = args.dt or ([2e-3] if args.study == "resolution" else [4e-3, 2e-3, 1e-3, 5e-4])
     args.t_end = args.t_end or {"loop": 8.0, "observer": 8.0, "plant": 6.0,
                                 "resolution": 8.0}[args.study]
     print(f"# {platform.processor() or platform.machine()}, {platform.python_version()}; "

@@ -109,50 +109,51 @@ def test_state_feedback_disturbance_step():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("feedback,t_end,window,e_max", [("state", 4.0, (3.0, 4.0), 1e-4),
-                                                         ("output", 5.0, (4.0, 5.0), 1e-2)])
-def test_regulation_error_refinement(feedback, t_end, window, e_max):
-    """Halving the sample time (plant sub-step, predictor and observer steps with it) halves
-    the late tracking error e_y: first order (measured 1.18 state, 0.94 output feedback), set
-    by the held input (and, for the observer, the held eta, c_o and the explicit Euler steps
-    of the retarded observer and its predictor, as in the paper)."""
+@pytest.mark.parametrize("feedback,e_max", [("state", 1e-4), ("output", 1e-4)])
+def test_regulation_error_refinement(feedback, e_max):
+    """Halving the sample time (plant sub-step, predictor and observer steps with it) from
+    4 ms to 2 ms quarters the late tracking error e_y at M = 400 (measured output feedback
+    1.73e-4 -> 4.80e-5, order 1.85; docs/sampling.md §4); at M = 100 the M part of the error
+    (~2.4e-5) masks it."""
     errs = []
-    for dt in (2e-3, 1e-3):
-        r = run_closed_loop(EXAMPLE, t_end=t_end, dt=dt, M=100,
-                            params={"feedback": feedback, "plant_h": dt, "dtau": dt,
-                                    "observer_dt": dt})
-        m = (r.time >= window[0]) & (r.time <= window[1])
-        errs.append(r.diagnostics["e_y"][m].max())
-    assert errs[0] < e_max
-    assert 0.8 < np.log2(errs[0] / errs[1]) < 1.5, errs
+    for dt in (4e-3, 2e-3):
+        r = run_closed_loop(EXAMPLE, t_end=8.0, dt=dt, M=400, params={"feedback": feedback})
+        errs.append(r.diagnostics["e_y"][r.time >= 6.0].max())
+    assert errs[1] < e_max, errs
+    assert 1.5 < np.log2(errs[0] / errs[1]) < 2.5, errs
 
 
 @pytest.mark.slow
 def test_output_feedback_converges_under_refinement_without_late_growth():
-    """The output-feedback loop with every internal step at the sample time (the default):
-    the late error shrinks with dt at first order down to 0.5 ms, and it does not grow
-    (the 0.5 ms loop used to break at 3.99 s, when its running-sum clock skipped a sample;
-    docs/sampling.md).  ~30 min."""
+    """The output-feedback loop with every internal step at the sample time (the default),
+    M = 400: the late error shrinks monotonically from 4 ms to 0.5 ms at an order >= 1.5
+    overall (measured 1.73e-4, 4.80e-5, 1.47e-5, 6.5e-6: 1.58), and it does not grow (the
+    0.5 ms loop used to break at 3.99 s, when its running-sum clock skipped a sample;
+    docs/sampling.md).  ~15 min."""
+    dts = (4e-3, 2e-3, 1e-3, 5e-4)
     late, early = [], []
-    for dt in (2e-3, 1e-3, 5e-4):
-        r = run_closed_loop(EXAMPLE, t_end=8.0, dt=dt, M=100)
+    for dt in dts:
+        r = run_closed_loop(EXAMPLE, t_end=8.0, dt=dt, M=400)
         e = r.diagnostics["e_y"]
         early.append(e[(r.time >= 4.0) & (r.time < 6.0)].max())
         late.append(e[r.time >= 6.0].max())
-    assert late[0] < 7e-3
-    for a, b in zip(late, late[1:]):
-        assert 0.8 < np.log2(a / b) < 1.5, late
+    assert late[1] < 1e-4, late
+    assert all(b < a for a, b in zip(late, late[1:])), late
+    assert np.log(late[0] / late[-1]) / np.log(dts[0] / dts[-1]) >= 1.5, late
     for a, b in zip(early, late):
         assert b < 1.1 * a, (early, late)           # no late growth
 
 
 @pytest.mark.slow
-def test_output_feedback_has_no_late_growth_to_20_s():
+@pytest.mark.parametrize("feedback", ["output", "state"])
+def test_regulation_has_no_late_growth_to_20_s(feedback):
     """dt = 2 ms to t = 20 s (the old clock skipped its sample at 15.97 s): the error of
-    [16, 20] s is that of [4, 8] s."""
-    r = run_closed_loop(EXAMPLE, t_end=20.0, dt=2e-3, M=100)
+    [16, 20] s is that of [6, 8) s, once the transient has decayed (output feedback:
+    measured 6.99e-5 in both; 4 ms: 1.96e-4 in both)."""
+    r = run_closed_loop(EXAMPLE, t_end=20.0, dt=2e-3, M=100, params={"feedback": feedback})
     e = r.diagnostics["e_y"]
-    a, b = e[(r.time >= 4.0) & (r.time < 8.0)].max(), e[r.time >= 16.0].max()
+    a, b = e[(r.time >= 6.0) & (r.time < 8.0)].max(), e[r.time >= 16.0].max()
+    assert a < 1e-4
     assert b < 1.05 * a, (a, b)
 
 

@@ -389,18 +389,8 @@ def _retarded_core(omega, rhs_prev, step43, Bx, Bw, Be, lagD, dlag, Kp, K, rlast
 
 def make_retarded(f_o, c_o, fbar_o, tag=None):
     """Bind f_o, c_o, fbar_o into :func:`_retarded_core` (numba when all are jitted)."""
-    import types
-    from .predictor import _code_hash, _is_jitted
-    g = dict(_retarded_core.__globals__)
-    g.update(_FO=f_o, _CO=c_o, _FB=fbar_o)
-    name = "retarded_" + ("".join(ch if ch.isalnum() else "_" for ch in tag) if tag else "anon")
-    if tag:
-        name += "_" + _code_hash((f_o, c_o, fbar_o))
-    code = _retarded_core.__code__.replace(co_name=name, co_qualname=name)
-    fn = types.FunctionType(code, g, name)
-    if all(_is_jitted(h) for h in (f_o, c_o, fbar_o)):
-        return njit(cache=tag is not None)(fn)
-    return fn
+    from .specialise import compile_specialised
+    return compile_specialised(_retarded_core, "retarded", tag, {"_FO": f_o, "_CO": c_o, "_FB": fbar_o})
 
 
 class RetardedObserver:

@@ -21,6 +21,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from .specialise import is_jitted as _is_jitted
+from .specialise import specialise
+
 __all__ = ["tau_grid", "make_predictor"]
 
 
@@ -232,38 +235,6 @@ def _eps_cascade(i, k1, taus, kI, A0P, XR, KP, xi_new, kq):
     return acc
 
 
-def _code_hash(fns):
-    import hashlib
-    h = hashlib.sha1()
-    seen = set()
-
-    def visit(fn):
-        py = getattr(fn, "py_func", fn)
-        code = getattr(py, "__code__", None)
-        if code is None or id(code) in seen:
-            return
-        seen.add(id(code))
-        h.update(code.co_code)
-        h.update(repr(code.co_consts).encode())
-        h.update(repr(code.co_names).encode())
-        glob = getattr(py, "__globals__", {})
-        for nm in code.co_names:
-            obj = glob.get(nm)
-            if _is_jitted(obj) or isinstance(obj, (tuple, float, int)):
-                if _is_jitted(obj):
-                    visit(obj)
-                else:
-                    h.update(repr(obj).encode())
-    for fn in fns:
-        visit(fn)
-    return h.hexdigest()[:10]
-
-
-def _is_jitted(fn):
-    from numba.core.registry import CPUDispatcher
-    return isinstance(fn, CPUDispatcher)
-
-
 _PREDICTORS: dict = {}      # (tag, ids of f, c, kappa) -> (predictor, f, c, kappa)
 
 
@@ -322,19 +293,11 @@ def make_predictor(f, c, kappa, tag=None):
     hit = _PREDICTORS.get(key)
     if hit is not None and hit[1] is f and hit[2] is c and hit[3] is kappa:
         return hit[0]
-    import types
     all_jitted = _is_jitted(f) and _is_jitted(c) and _is_jitted(kappa)
-    name = "predict_" + ("".join(ch if ch.isalnum() else "_" for ch in tag) if tag else "anon")
-    if tag:
-        # numba only watches predictor.py for cache invalidation: put a hash of the user
-        # functions' code (and of the jitted functions they call) into the cached name
-        name += "_" + _code_hash((f, c, kappa))
 
-    def bind(ff, cc, kk):
-        g = dict(_core.__globals__)
-        g.update(_F=ff, _C=cc, _KAP=kk)
-        code = _core.__code__.replace(co_name=name, co_qualname=name)
-        return types.FunctionType(code, g, name)
+    def bind(ff, cc, kk):               # named after the user's f, c, kappa (specialise.py)
+        return specialise(_core, "predict", tag, {"_F": ff, "_C": cc, "_KAP": kk},
+                          hashed=(f, c, kappa))
 
     compiled = njit(cache=tag is not None and all_jitted)(
         bind(_auto_jit(f), _auto_jit(c), _auto_jit(kappa)))

@@ -33,7 +33,6 @@ of the observers of :mod:`.observer` (Fig. 5), reading only eta = x_+(1) and r.
 from __future__ import annotations
 
 import itertools
-import types
 
 import numpy as np
 from numba import njit
@@ -42,7 +41,7 @@ from scipy.optimize import least_squares
 from ..base import Controller, SbcontrolError, as_finite_vector, check_finite, check_positive
 from ..linalg import matvec
 from .controller import SolutionBasedController
-from .predictor import _code_hash, _is_jitted
+from .specialise import compile_specialised
 
 __all__ = ["PolynomialMap", "solve_centre_manifold", "make_qtilde", "StateFeedbackRegulator",
            "OutputFeedbackRegulator"]
@@ -221,16 +220,7 @@ def make_qtilde(p, q, g, kappa, tag=None):
     Returns ``qtilde(t, taus, VP, EXPO, COEF, GINV, has_g) -> (QT, D)``.
     """
     g = _no_g if g is None else g
-    gl = dict(_qtilde_core.__globals__)
-    gl.update(_P=p, _Q=q, _G=g, _KAP=kappa)
-    name = "qtilde_" + ("".join(ch if ch.isalnum() else "_" for ch in tag) if tag else "anon")
-    if tag:
-        name += "_" + _code_hash((p, q, g, kappa))
-    code = _qtilde_core.__code__.replace(co_name=name, co_qualname=name)
-    fn = types.FunctionType(code, gl, name)
-    if all(_is_jitted(h) for h in (p, q, g, kappa)):
-        return njit(cache=tag is not None)(fn)
-    return fn
+    return compile_specialised(_qtilde_core, "qtilde", tag, {"_P": p, "_Q": q, "_G": g, "_KAP": kappa})
 
 
 class StateFeedbackRegulator(SolutionBasedController):

@@ -1,0 +1,82 @@
+"""Specialise a numba core on the user's functions (one compiled copy per f, c, kappa).
+
+The online cores (:mod:`.predictor`, :mod:`.observer`, :mod:`.regulator`) call the user's
+functions through module globals (``_F``, ``_CO``, ...).  :func:`specialise` makes a copy
+of a core whose globals are bound to given functions, under a name that carries the tag
+and a hash of the functions' code, so that numba's disk cache keeps one entry per
+specialisation and notices when a user edits a function (numba itself watches only the
+core's own file).
+"""
+from __future__ import annotations
+
+import hashlib
+import types
+
+from numba import njit
+
+__all__ = ["is_jitted", "code_hash", "specialise", "compile_specialised"]
+
+
+def is_jitted(fn):
+    """True for a numba CPU dispatcher (an ``@njit`` function)."""
+    from numba.core.registry import CPUDispatcher
+    return isinstance(fn, CPUDispatcher)
+
+
+def code_hash(fns):
+    """10 hex digits over the byte code, constants and names of ``fns`` and of the jitted
+    functions (and numeric constants) they reach through their globals."""
+    h = hashlib.sha1()
+    seen = set()
+
+    def visit(fn):
+        py = getattr(fn, "py_func", fn)
+        code = getattr(py, "__code__", None)
+        if code is None or id(code) in seen:
+            return
+        seen.add(id(code))
+        h.update(code.co_code)
+        h.update(repr(code.co_consts).encode())
+        h.update(repr(code.co_names).encode())
+        glob = getattr(py, "__globals__", {})
+        for nm in code.co_names:
+            obj = glob.get(nm)
+            if is_jitted(obj):
+                visit(obj)
+            elif isinstance(obj, (tuple, float, int)):
+                h.update(repr(obj).encode())
+    for fn in fns:
+        visit(fn)
+    return h.hexdigest()[:10]
+
+
+def specialise(core, prefix, tag, bound, hashed=None):
+    """A plain-Python copy of ``core`` with the globals ``bound`` (name -> function).
+
+    Parameters
+    ----------
+    core : function
+    prefix : str
+        Start of the copy's name (numba's cache index is keyed by it).
+    tag : str or None
+        Unique name (e.g. the example's); with it the name also carries
+        :func:`code_hash` of ``hashed`` (default: the bound functions).
+    bound : dict
+    hashed : sequence of functions, optional
+    """
+    name = prefix + "_" + ("".join(ch if ch.isalnum() else "_" for ch in tag) if tag else "anon")
+    if tag:
+        name += "_" + code_hash(tuple(bound.values()) if hashed is None else hashed)
+    g = dict(core.__globals__)
+    g.update(bound)
+    code = core.__code__.replace(co_name=name, co_qualname=name)
+    return types.FunctionType(code, g, name)
+
+
+def compile_specialised(core, prefix, tag, bound):
+    """:func:`specialise`, compiled by numba (disk-cached when ``tag`` is given) when every
+    bound function is jitted; otherwise the plain-Python copy."""
+    fn = specialise(core, prefix, tag, bound)
+    if all(is_jitted(h) for h in bound.values()):
+        return njit(cache=tag is not None)(fn)
+    return fn
