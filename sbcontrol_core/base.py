@@ -48,6 +48,7 @@ __all__ = [
     "vector_names",
     "variable_names",
     "entry_descriptions",
+    "KernelError",
 ]
 
 
@@ -64,6 +65,11 @@ class SbcontrolBug(Exception):
     shape): a bug, never a rejected input.  The FMU binding logs it with its traceback
     and puts the instance in error; distinct from :class:`RuntimeError` so that a
     failure of Python itself and a contract check are told apart in the log."""
+
+
+class KernelError(SbcontrolError):
+    """A backstepping or observer kernel solve failed (no convergence, non-finite values):
+    the numerical method, not the loop; the message names the equation and the grid."""
 
 
 class StepRejected(SbcontrolError):

@@ -149,3 +149,26 @@ def test_cache_and_shipped_file(tmp_path, monkeypatch, kernels):
     # a shipped file for another grid is ignored (key mismatch) -> solved
     k4 = load_or_solve_kernel(s, 25, shipped=str(shipped), use_cache=False)
     assert k4.N == 25
+
+
+@pytest.mark.parametrize("which", ["backstepping", "observer"])
+def test_kernel_failures_have_their_own_message(which):
+    """A kernel solve that stops short (here: one sweep allowed) or becomes non-finite
+    raises KernelError naming the equation, the grid and what to look at; the CLI prints
+    it as one line (it is an SbcontrolError)."""
+    from sbcontrol_core.base import KernelError, SbcontrolError
+    from sbcontrol_core.hyperbolic.kernel import solve_kernel
+    from sbcontrol_core.hyperbolic.observer_kernel import solve_observer_kernel
+    solve, eq = ((solve_kernel, r"backstepping kernel \(2\.10\)") if which == "backstepping"
+                 else (solve_observer_kernel, r"observer kernel \(38\)"))
+    with pytest.raises(KernelError, match=eq + r": the Picard iteration did not converge in 1 "
+                                          r"sweeps on the N = 8 grid .*nearly equal speeds"):
+        solve(ex.system(), 8, max_iter=1)
+    import copy
+    huge = copy.copy(ex.system())                     # the example's system is shared
+    A0 = huge.A
+    huge.A = lambda z: 1e200 * np.asarray(A0(z), float)      # overflows in the first sweeps
+    with np.errstate(all="ignore"), \
+            pytest.raises(KernelError, match=eq + r": the iteration became non-finite at sweep \d"):
+        solve(huge, 8, max_iter=5)
+    assert issubclass(KernelError, SbcontrolError)

@@ -36,7 +36,7 @@ import os
 import numpy as np
 from numba import njit, prange
 
-from ..base import SbcontrolError
+from ..base import KernelError, SbcontrolError
 
 __all__ = ["KERNEL_N", "BacksteppingKernel", "solve_kernel", "load_or_solve_kernel", "cache_dir",
            "characteristic_residual"]
@@ -384,6 +384,22 @@ def fine_tables(system, N, n_fine, what="kernel"):
             np.ascontiguousarray(system.coupling(zf)))
 
 
+def check_kernel_iteration(what, N, it, diff, G):
+    """Raise :class:`KernelError` as soon as an iterate is not finite."""
+    if not (np.isfinite(diff) and np.all(np.isfinite(G))):
+        raise KernelError(f"{what}: the iteration became non-finite at sweep {it} on the "
+                          f"N = {N} grid (an A(z) too large for the grid, or two speeds "
+                          f"lambda_i, lambda_j nearly equal where a_ij != 0)")
+
+
+def kernel_not_converged(what, N, max_iter, diff, tol):
+    """Raise :class:`KernelError` for an iteration that stopped short of ``tol``."""
+    raise KernelError(f"{what}: the Picard iteration did not converge in {max_iter} sweeps "
+                      f"on the N = {N} grid (last change {diff:.3g}, relative tolerance "
+                      f"{tol:g}); it contracts for bounded A(z): look for very large "
+                      f"couplings or nearly equal speeds, or pass a larger max_iter")
+
+
 def solve_kernel(system, N, tol=1e-13, max_iter=200):
     """Solve the kernel equations (2.10) for rows 1..n_- on an N x N triangular grid.
 
@@ -395,9 +411,17 @@ def solve_kernel(system, N, tol=1e-13, max_iter=200):
     tol : float
         Stop when max |G^{m+1} - G^m| <= tol * max |G|.
 
+    max_iter : int
+        Picard sweeps allowed.
+
     Returns
     -------
     BacksteppingKernel
+
+    Raises
+    ------
+    KernelError
+        The iteration became non-finite or did not reach ``tol`` in ``max_iter`` sweeps.
     """
     N, zf, lamf, Af = fine_tables(system, N, _FINE)
     s = system
@@ -433,11 +457,11 @@ def solve_kernel(system, N, tol=1e-13, max_iter=200):
         _sweep(G, G, typ, zb, eb, n, nm, N, *args_tab, phig, lamf, Bf, Gdf, Kc, Q0)
         diff = float(np.max(np.abs(Gn - G)))
         hist.append(diff)
+        check_kernel_iteration("backstepping kernel (2.10)", N, it, diff, G)
         if diff <= tol * max(1.0, float(np.max(np.abs(G)))):
             break
     else:
-        raise SbcontrolError(f"kernel Picard iteration did not converge in {max_iter} iterations "
-                             f"(last change {hist[-1]:.3g})")
+        kernel_not_converged("backstepping kernel (2.10)", N, max_iter, hist[-1], tol)
     rates = [b / a for a, b in zip(hist[1:], hist[2:]) if a > 0 and b > 1e-300]
     contraction = float(np.median(rates[: max(1, len(rates) // 2)])) if rates else float("nan")
     lamg = s.speeds(zg)

@@ -28,8 +28,8 @@ import numpy as np
 from numba import njit
 
 
-from ..base import SbcontrolError
-from .kernel import _herm, _lin, _phi as _phi_, _psi as _psi_, fine_tables, load_or_solve
+from .kernel import (_herm, _lin, _phi as _phi_, _psi as _psi_, check_kernel_iteration,
+                     fine_tables, kernel_not_converged, load_or_solve)
 
 __all__ = ["ObserverKernel", "solve_observer_kernel", "load_or_solve_observer_kernel"]
 
@@ -246,7 +246,10 @@ class ObserverKernel:
 
 
 def solve_observer_kernel(system, N=50, tol=1e-12, max_iter=100):
-    """Solve (38) by Picard iteration on an N x N triangular grid (cost ~ N^3 per sweep)."""
+    """Solve (38) by Picard iteration on an N x N triangular grid (cost ~ N^3 per sweep).
+
+    Raises :class:`~sbcontrol_core.base.KernelError` when the iteration becomes non-finite
+    or does not reach ``tol`` in ``max_iter`` sweeps."""
     N, zf, lamf, Af = fine_tables(system, N, _FINE, "observer kernel")
     s = system
     n, nm = s.n, s.n_minus
@@ -270,10 +273,11 @@ def solve_observer_kernel(system, N=50, tol=1e-12, max_iter=100):
         _sweep(G, Gn, n, nm, N, *args, sgn, s.phi1, lamf, Af, Q0, Kart, diag_c)
         diff = float(np.max(np.abs(Gn - G)))
         G, Gn = Gn, G
+        check_kernel_iteration("observer kernel (38)", N, it, diff, G)
         if diff <= tol * max(1.0, float(np.max(np.abs(G)))):
             break
     else:
-        raise SbcontrolError(f"observer kernel iteration did not converge (last change {diff:.3g})")
+        kernel_not_converged("observer kernel (38)", N, max_iter, diff, tol)
     zg = np.arange(N + 1) / N
     lamg = s.speeds(zg)
     K = G / lamg[None, :, None, :]
