@@ -87,16 +87,23 @@ def _psi(k, s, ps, dps, s0, hs):
     return _herm(ps[k], dps[k], s0[k], hs[k], s)
 
 
+@njit(cache=True, inline="always")
+def _grid_cell(x, N, lo):
+    """Grid cell of x in [0, 1] on z_p = p/N: (p0, s) with p0 clamped to [lo, N - 1] and
+    s = x / (1 / N) (the local coordinate is s - p0; computed as before, bit for bit)."""
+    s = x / (1.0 / N)
+    p0 = int(np.floor(s))
+    if p0 < lo:
+        p0 = lo
+    if p0 > N - 1:
+        p0 = N - 1
+    return p0, s
+
+
 @njit(cache=True)
 def _row_interp(G, i, k, r, z, N, jump, phig, phi_iz, phi_kr):
     """G[i, k] on grid row r (zeta = r/N) at z, one-sided at the jump line of (i, k)."""
-    h = 1.0 / N
-    s = z / h
-    p0 = int(np.floor(s))
-    if p0 < r:
-        p0 = r
-    if p0 > N - 1:
-        p0 = N - 1
+    p0, s = _grid_cell(z, N, r)
     if r == N:
         return G[i, k, N, N]
     t = s - p0
@@ -121,13 +128,7 @@ def _row_interp(G, i, k, r, z, N, jump, phig, phi_iz, phi_kr):
 @njit(cache=True)
 def _col_interp(G, i, k, zeta, N, jump, phig, phi_i1, phi_kz):
     """G[i, k] on the column z = 1 at zeta, one-sided at the jump line of (i, k)."""
-    h = 1.0 / N
-    s = zeta / h
-    q0 = int(np.floor(s))
-    if q0 < 0:
-        q0 = 0
-    if q0 > N - 1:
-        q0 = N - 1
+    q0, s = _grid_cell(zeta, N, 0)
     t = s - q0
     if not jump:
         return (1.0 - t) * G[i, k, N, q0] + t * G[i, k, N, q0 + 1]
@@ -148,13 +149,7 @@ def _col_interp(G, i, k, zeta, N, jump, phig, phi_i1, phi_kz):
 
 @njit(cache=True)
 def _diag_interp(G, i, k, z, N, jump):
-    h = 1.0 / N
-    s = z / h
-    p0 = int(np.floor(s))
-    if p0 < 0:
-        p0 = 0
-    if p0 > N - 1:
-        p0 = N - 1
+    p0, s = _grid_cell(z, N, 0)
     if jump and p0 == 0 and N >= 2:      # the corner node belongs to the bottom side
         t = s - 1.0
         return (1.0 - t) * G[i, k, 1, 1] + t * G[i, k, 2, 2]
