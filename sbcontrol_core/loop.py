@@ -235,7 +235,7 @@ class CoreIO:
         self.plant, self.controller, self.M = plant, controller, int(M)
         self.estimates = None
         # the Controller contract (hold_order, estimates); an object offering control()
-        # only (a user's wrapper, OutputFeedbackRegulator) holds u and has no estimates
+        # only (a user's wrapper) holds u and has no estimates
         self._hold = getattr(controller, "hold_order", 0) > 0
         self._estimates = getattr(controller, "estimates", lambda: None)
         if self._hold and dt is None:
