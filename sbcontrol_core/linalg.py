@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["matvec", "all_finite"]
+__all__ = ["matvec", "all_finite", "RowBands", "row_bands"]
 
 
 @njit(cache=True, fastmath={"reassoc", "contract"})
@@ -33,8 +33,56 @@ def _matvec(A, x, out):
     return out
 
 
+@njit(cache=True, fastmath={"reassoc", "contract"})
+def _matvec_bands(A, lo, hi, x, out):
+    for i in range(A.shape[0]):
+        s = 0.0
+        for j in range(lo[i], hi[i]):
+            s += A[i, j] * x[j]
+        out[i] = s
+    return out
+
+
+class RowBands:
+    """A matrix whose rows are zero outside one contiguous column range each (a sampling
+    matrix: every sample reads a few neighbouring nodes), for :func:`matvec`.
+
+    Attributes
+    ----------
+    A : (n, m) C-contiguous float64 array (the full matrix)
+    lo, hi : (n,) int64 arrays, row i is zero outside columns lo[i]:hi[i]
+    shape : (n, m)
+    """
+
+    def __init__(self, A):
+        A = np.ascontiguousarray(A, dtype=float)
+        nz = A != 0.0
+        rows = nz.any(axis=1)
+        self.lo = np.where(rows, np.argmax(nz, axis=1), 0).astype(np.int64)
+        self.hi = np.where(rows, A.shape[1] - np.argmax(nz[:, ::-1], axis=1), 0).astype(np.int64)
+        self.A, self.shape = A, A.shape
+
+    @property
+    def fill(self):
+        """Fraction of the entries inside the bands."""
+        return float((self.hi - self.lo).sum()) / max(1, self.A.size)
+
+    def toarray(self):
+        return self.A
+
+
+def row_bands(A, max_fill=0.25):
+    """``RowBands(A)`` when its bands hold at most ``max_fill`` of the entries (so that
+    :func:`matvec` skips the rest), else ``A`` itself (C-contiguous)."""
+    B = RowBands(A)
+    return B if B.fill <= max_fill else B.A
+
+
 def matvec(A, x):
-    """A @ x for a C-contiguous float64 matrix A (n, m) and a float64 vector x (m,)."""
+    """A @ x for a C-contiguous float64 matrix A (n, m) or :class:`RowBands`, and a
+    float64 vector x (m,); shape (n,)."""
+    if isinstance(A, RowBands):
+        return _matvec_bands(A.A, A.lo, A.hi, x, np.empty(A.shape[0]))
     return _matvec(A, x, np.empty(A.shape[0]))
 
 

@@ -23,7 +23,7 @@ from scipy.interpolate import CubicSpline
 from ..base import (Plant, PlantOutputs, SbcontrolError, as_finite_vector, check_finite,
                     StepRejected, check_positive, check_sample_count, check_substeps,
                     flush_tiny)
-from ..linalg import matvec
+from ..linalg import matvec, row_bands
 
 __all__ = ["HyperbolicPlant"]
 
@@ -413,7 +413,7 @@ class HyperbolicPlant(Plant):
             else:
                 rows = point
             S[k][:, cols] = rows
-        S = S.reshape(self.n_x * (M + 1), self.X.size)
+        S = row_bands(S.reshape(self.n_x * (M + 1), self.X.size))   # a few nodes per sample
         if len(self._sample_cache) > 8:
             self._sample_cache.clear()
         self._sample_cache[(self.h, M)] = S
