@@ -1,9 +1,10 @@
 """Wall time of a 20-run sweep on 2 local worker processes against 1 (serial), side by side.
 
-    PYTHONPATH=$PWD python benchmarks/bench_sweep.py [--runs 20] [--t-end 1] [--workers 2]
+    PYTHONPATH=$PWD python benchmarks/bench_sweep.py [--runs 20] [--t-end 5] [--workers 2]
 
 The sweep is csl2024's plant-only reaction coefficient r = 15..25 (model error), each run
-of --t-end seconds.  Both sweeps go through :func:`sbcontrol.sweep.run_sweep` with the same
+of --t-end seconds (default: the example's own 5 s, the sweep a user runs; with 1 s runs
+the fixed costs of the pool and the table weigh more).  Both sweeps go through :func:`sbcontrol.sweep.run_sweep` with the same
 plan (pool start, per-run overhead and the table included), serial first, then parallel,
 then serial again (the machine's load drifts); the ratio uses the faster serial time.  The
 two tables must agree (apart from wall times).  Target on a 2-core machine: ratio <= 0.6.
@@ -26,10 +27,11 @@ from _common import load, machine  # noqa: E402  benchmarks/_common.py
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--runs", type=int, default=20)
-    ap.add_argument("--t-end", type=float, default=1.0)
+    ap.add_argument("--t-end", type=float, default=None, help="run length (default: the example's t_end)")
     ap.add_argument("--workers", type=int, default=2)
     a = ap.parse_args()
     ex = get_example("csl2024")
+    a.t_end = ex.t_end if a.t_end is None else a.t_end
     axes = [sweep.parse_axis(f"r=15:25:{a.runs}", "--plant-grid", ex)]
     kw = dict(axes=axes, t_end=a.t_end, progress=False, plot=False)
     sweep._warm_up({"example": ex.name, "params": {}, "plant_params": {}, "dt": ex.dt,
