@@ -83,7 +83,20 @@ _TINY = 1e-200              # |values| below this are zero: keeps hot paths out 
 
 
 def check_substeps(n, dt, h):
-    """Raise :class:`StepRejected` if a step of ``dt`` needs more than MAX_SUBSTEPS of ``h``."""
+    """Raise :class:`StepRejected` if a step of ``dt`` needs more than MAX_SUBSTEPS of ``h``.
+
+    Parameters
+    ----------
+    n : int
+        Number of sub-steps the step needs.
+    dt, h : float
+        Step and sub-step length (s); only used in the message.
+
+    Raises
+    ------
+    StepRejected
+        ``n > MAX_SUBSTEPS`` (100 000).
+    """
     if n > MAX_SUBSTEPS:
         raise StepRejected(f"step dt={dt:g} needs {n} sub-steps of {h:g} (limit "
                            f"{MAX_SUBSTEPS}); take smaller communication steps")
@@ -93,13 +106,43 @@ def flush_tiny(arr):
     """Set entries with |x| < 1e-200 to zero in place (returns ``arr``).
 
     A decaying closed loop otherwise drifts into subnormal numbers (~1e-320 after a few
-    hundred seconds), on which floating-point arithmetic is 10-30x slower."""
+    hundred seconds), on which floating-point arithmetic is 10-30x slower.
+
+    Parameters
+    ----------
+    arr : float ndarray
+        Modified in place.
+
+    Returns
+    -------
+    ndarray
+        ``arr`` itself.
+    """
     arr[np.abs(arr) < _TINY] = 0.0
     return arr
 
 
 def vector_names(base, size, scalar_if_one=True):
-    """``base`` for size 1 (if ``scalar_if_one``), else ``base[1]``..``base[size]``."""
+    """Scalar names of a vector: ``base[1]``..``base[size]``, or ``base`` alone for size 1.
+
+    Parameters
+    ----------
+    base : str
+        Vector name.
+    size : int
+        Number of entries.
+    scalar_if_one : bool
+        Name a vector of size 1 ``base`` (not ``base[1]``).
+
+    Returns
+    -------
+    list of str
+
+    Examples
+    --------
+    >>> vector_names("u", 2), vector_names("u", 1), vector_names("w", 1, False)
+    (['u[1]', 'u[2]'], ['u'], ['w[1]'])
+    """
     if size == 1 and scalar_if_one:
         return [base]
     return [f"{base}[{i + 1}]" for i in range(size)]
@@ -119,6 +162,11 @@ def variable_names(base, shape, samples=False):
         The last axis is the sample index j = 0..M of z_j = j/M (counted from 0);
         every other axis counts from 1.
 
+    Returns
+    -------
+    list of str
+        One name per entry, ``prod(shape)`` in all.
+
     Examples
     --------
     >>> variable_names("x", (2, 3), samples=True)[:4]
@@ -133,7 +181,29 @@ def variable_names(base, shape, samples=False):
 
 def entry_descriptions(description, shape, samples=False, note=""):
     """Per-entry descriptions of a group of ``shape`` (see :func:`variable_names`): an
-    entry on the sample axis names its z_j = j/M (and its component), plus ``note``."""
+    entry on the sample axis names its z_j = j/M (and its component), plus ``note``.
+
+    Parameters
+    ----------
+    description : str
+        Text of the group.
+    shape : tuple of int
+        Shape of the group; with ``samples`` the last axis has M + 1 entries.
+    samples : bool
+        The last axis is the sample index j of z_j = j/M.
+    note : str
+        Appended to every description of a sampled entry.
+
+    Returns
+    -------
+    list of str
+        ``prod(shape)`` descriptions, row-major as :func:`variable_names`.
+
+    Examples
+    --------
+    >>> entry_descriptions("PDE state", (3,), samples=True)
+    ['PDE state at z = 0/2 = 0', 'PDE state at z = 1/2 = 0.5', 'PDE state at z = 2/2 = 1']
+    """
     size = int(np.prod(shape, dtype=int))
     if not samples:
         return [description] * size
@@ -147,7 +217,21 @@ def entry_descriptions(description, shape, samples=False, note=""):
 @dataclass(frozen=True)
 class OutputGroup:
     """One group of :meth:`PlantOutputs.groups`: an FMU variable (FMI 3 array of
-    ``shape``) or its scalar FMI 2 variables ``names``."""
+    ``shape``) or its scalar FMI 2 variables ``names``.
+
+    Attributes
+    ----------
+    name : str
+        Group name (``"w"``, ``"x"``, ``"y"``, ``"x_inf"``, ``"eta"`` or an extra output).
+    values : ndarray
+        Values, of shape :attr:`shape`.
+    names : tuple of str
+        Scalar FMI 2 names, one per entry (row-major).
+    samples : bool
+        The last axis is the sample index j of z_j = j/M.
+    description : str
+        Text of the FMU variable.
+    """
 
     name: str
     values: np.ndarray        # of shape ``shape``
@@ -157,6 +241,7 @@ class OutputGroup:
 
     @property
     def shape(self) -> tuple:
+        """Shape of :attr:`values`."""
         return tuple(np.shape(self.values))
 
 
@@ -213,6 +298,7 @@ class PlantOutputs:
 
     @property
     def M(self) -> int:
+        """Sample count: ``x`` has M + 1 columns."""
         return int(np.shape(self.x)[1]) - 1
 
     def groups(self, descriptions=None) -> list:
@@ -223,6 +309,22 @@ class PlantOutputs:
         when of size 1 (FMI 3 keeps ``y`` and ``eta`` as arrays), ``x_inf`` is a scalar;
         ``eta`` is left out when empty.  ``descriptions`` (name -> text) describes the
         extra outputs (default: ``"plant output <name>"``).
+
+        Parameters
+        ----------
+        descriptions : dict, optional
+            Extra output name -> description; the descriptions of the five standard
+            groups cannot be overridden.
+
+        Returns
+        -------
+        list of OutputGroup
+
+        Examples
+        --------
+        >>> out = PlantOutputs(w=np.zeros(2), x=np.zeros((1, 3)), y=np.zeros(1), x_inf=0.0)
+        >>> [(g.name, g.names) for g in out.groups()][:2]
+        [('w', ('w[1]', 'w[2]')), ('x', ('x[0]', 'x[1]', 'x[2]'))]
         """
         descriptions = dict(descriptions or {}, **self.DESCRIPTIONS)
         groups = []
@@ -251,7 +353,13 @@ class PlantOutputs:
 
     def vector(self) -> np.ndarray:
         """All outputs as one vector in the order of :meth:`groups` (every step of a plant
-        FMU: no names built, no copies but the result)."""
+        FMU: no names built, no copies but the result).
+
+        Returns
+        -------
+        (n_out,) float ndarray
+            ``n_out = len(self.names())``.
+        """
         parts = [np.asarray(self.w, dtype=float).ravel(), np.asarray(self.x, dtype=float).ravel(),
                  np.asarray(self.y, dtype=float).ravel(), (float(self.x_inf),)]
         if np.size(self.eta):
@@ -260,14 +368,38 @@ class PlantOutputs:
         return np.concatenate(parts)
 
     def names(self) -> list:
-        """FMI variable names of :meth:`vector`, entry by entry."""
+        """FMI variable names of :meth:`vector`, entry by entry.
+
+        Returns
+        -------
+        list of str
+        """
         return [n for g in self.groups() for n in g.names]
 
     @classmethod
     def from_groups(cls, values, M=None) -> "PlantOutputs":
         """Inverse of :meth:`groups`: ``values`` maps each group name to its values,
         ``M`` the sample count of a flat ``x`` (default: ``x`` is (M + 1,) for one
-        component or (n_x, M + 1)); missing ``w`` and ``eta`` are empty."""
+        component or (n_x, M + 1)); missing ``w`` and ``eta`` are empty.
+
+        Parameters
+        ----------
+        values : mapping
+            Group name -> values (arrays, lists or floats); names other than the five
+            standard groups become :attr:`extra` outputs.
+        M : int, optional
+            Sample count, to reshape a flat ``x`` of n_x (M + 1) entries.
+
+        Returns
+        -------
+        PlantOutputs
+            With copies of the values.
+
+        Raises
+        ------
+        SbcontrolError
+            ``values`` lacks ``x``, ``y`` or ``x_inf``.
+        """
         values = dict(values)
         try:
             x, y, x_inf = (np.asarray(values.pop(k), dtype=float) for k in ("x", "y", "x_inf"))
@@ -284,13 +416,37 @@ class PlantOutputs:
 
     def to_data(self) -> dict:
         """Plain data (name -> list or float) for :meth:`from_groups`, e.g. to write the
-        start values of an FMU into its generated source."""
+        start values of an FMU into its generated source.
+
+        Returns
+        -------
+        dict
+            Group name -> float (scalar group) or nested list (array group).
+        """
         return {g.name: (float(g.values) if g.values.ndim == 0 else g.values.tolist())
                 for g in self.groups()}
 
 
 def check_finite(name, value):
-    """Return ``value`` as float array, raising if any entry is NaN or inf."""
+    """Return ``value`` as float array, raising if any entry is NaN or inf.
+
+    Parameters
+    ----------
+    name : str
+        Name used in the message.
+    value : array_like
+        Converted with ``np.asarray(value, dtype=float)`` (a non-numeric value raises
+        numpy's TypeError or ValueError).
+
+    Returns
+    -------
+    float ndarray
+
+    Raises
+    ------
+    SbcontrolError
+        An entry is NaN or inf.
+    """
     arr = np.asarray(value, dtype=float)
     if not np.all(np.isfinite(arr)):
         raise SbcontrolError(f"{name} contains non-finite values (NaN or inf): {arr!r}")
@@ -298,7 +454,31 @@ def check_finite(name, value):
 
 
 def as_finite_vector(name, value, size=None):
-    """Return ``value`` as a finite 1-D float array of length ``size``."""
+    """Return ``value`` as a finite 1-D float array of length ``size``.
+
+    Parameters
+    ----------
+    name : str
+        Name used in the messages.
+    value : scalar or array_like
+        A scalar becomes a vector of length 1.
+    size : int, optional
+        Required length (default: any).
+
+    Returns
+    -------
+    (size,) float ndarray
+
+    Raises
+    ------
+    SbcontrolError
+        ``value`` is not numeric, not 1-D, not of length ``size`` or not finite.
+
+    Examples
+    --------
+    >>> as_finite_vector("u", 2.0)
+    array([2.])
+    """
     try:
         arr = np.atleast_1d(np.asarray(value, dtype=float))
     except (TypeError, ValueError) as exc:
@@ -311,7 +491,23 @@ def as_finite_vector(name, value, size=None):
 
 
 def check_positive(name, value):
-    """Return ``value`` as float, raising unless it is finite and > 0."""
+    """Return ``value`` as float, raising unless it is finite and > 0.
+
+    Parameters
+    ----------
+    name : str
+        Name used in the messages.
+    value : float
+
+    Returns
+    -------
+    float
+
+    Raises
+    ------
+    SbcontrolError
+        ``value`` is not a number, not finite or not > 0.
+    """
     try:
         val = float(value)
     except (TypeError, ValueError) as exc:
@@ -327,12 +523,30 @@ class _Snapshot:
     _state_attrs: tuple = ()
 
     def get_state(self):
-        """Return a deep copy of the complete mutable state (picklable dict)."""
+        """Return a deep copy of the complete mutable state.
+
+        Returns
+        -------
+        dict
+            Attribute name -> deep copy, for every name in ``_state_attrs`` (picklable).
+        """
         return {name: copy.deepcopy(getattr(self, name)) for name in self._state_attrs}
 
     def set_state(self, state):
         """Restore a state returned by :meth:`get_state` (checked first: same keys, types,
-        array dtypes and shapes; a mismatch raises and changes nothing)."""
+        array dtypes and shapes; a mismatch raises and changes nothing).
+
+        Parameters
+        ----------
+        state : dict
+            As returned by :meth:`get_state` of an object of the same configuration;
+            deep-copied in.
+
+        Raises
+        ------
+        SbcontrolError
+            ``state`` does not match this object (see :func:`state.check_object_state`).
+        """
         from .state import check_object_state
         check_object_state(self, state)
         for name in self._state_attrs:
@@ -340,7 +554,24 @@ class _Snapshot:
 
 
 def check_sample_count(M, minimum=1):
-    """Return ``M`` as int, raising unless it is an integer >= ``minimum``."""
+    """Return ``M`` as int, raising unless it is an integer >= ``minimum``.
+
+    Parameters
+    ----------
+    M : int
+        Sample count (samples at z_j = j/M, j = 0..M); a float equal to an integer is
+        accepted.
+    minimum : int
+
+    Returns
+    -------
+    int
+
+    Raises
+    ------
+    SbcontrolError
+        ``M`` is not an integer or is below ``minimum``.
+    """
     try:
         m = int(M)
     except (TypeError, ValueError) as exc:
@@ -377,13 +608,35 @@ class Plant(_Snapshot, ABC):
 
     @abstractmethod
     def step(self, u, dt: float) -> None:
-        """Advance by ``dt`` > 0 with the input ``u`` (shape (n_u,)) held constant.
+        """Advance by ``dt`` > 0 with the input ``u`` held constant.
 
-        Raises :class:`SbcontrolError` (state unchanged) on a rejected input or step."""
+        Parameters
+        ----------
+        u : (n_u,) array_like
+            Input over the step.
+        dt : float
+            Step length (s), > 0.
+
+        Raises
+        ------
+        SbcontrolError
+            Rejected input or step (:class:`StepRejected`); the state is unchanged.
+        """
 
     @abstractmethod
     def outputs(self, M: int) -> PlantOutputs:
-        """Sampled outputs at z_j = j / M."""
+        """Sampled outputs at z_j = j / M.
+
+        Parameters
+        ----------
+        M : int
+            Sample count (>= 1).
+
+        Returns
+        -------
+        PlantOutputs
+            ``x`` of shape (n_x, M + 1).
+        """
 
     @abstractmethod
     def reset(self) -> None:
@@ -399,15 +652,38 @@ class ContinuousStatePlant(ABC):
 
     @abstractmethod
     def continuous_state(self) -> np.ndarray:
-        """Current continuous state s, shape (n_s,)."""
+        """Current continuous state s.
+
+        Returns
+        -------
+        (n_s,) float ndarray
+        """
 
     @abstractmethod
     def set_continuous_state(self, s, u) -> None:
-        """Set s (n_s,) and the input u (n_u,)."""
+        """Set the continuous state and the input.
+
+        Parameters
+        ----------
+        s : (n_s,) array_like
+            Continuous state.
+        u : (n_u,) array_like
+            Input.
+        """
 
     @abstractmethod
     def state_derivative(self, u) -> np.ndarray:
-        """F(s, u), shape (n_s,)."""
+        """F(s, u) at the current state s.
+
+        Parameters
+        ----------
+        u : (n_u,) array_like
+            Input.
+
+        Returns
+        -------
+        (n_s,) float ndarray
+        """
 
 
 @runtime_checkable
@@ -454,11 +730,46 @@ class Controller(_Snapshot, ABC):
 
     @abstractmethod
     def control(self, t: float, w, x) -> np.ndarray:
-        """Return the input (n_u,) for the measurements at time ``t``."""
+        """Return the input for the measurements at time ``t``.
+
+        Parameters
+        ----------
+        t : float
+            Sample instant (s).
+        w : (n_w,) array_like
+            ODE state.
+        x : (n_x, M + 1) array_like
+            PDE samples at z_j = j/M.
+
+        Returns
+        -------
+        (n_u,) float ndarray
+            Input held until the next sample.
+
+        Raises
+        ------
+        SbcontrolError
+            Measurements of the wrong shape or not finite.
+        """
 
     def control_hold(self, t: float, w, x, dt: float) -> np.ndarray:
         """u(t_k) and its derivatives u', .., u^(p) at t_k of the input polynomial over
         [t_k, t_k + dt], shape (1 + hold_order,) (n_u = 1).
+
+        Parameters
+        ----------
+        t : float
+            Sample instant t_k (s).
+        w : (n_w,) array_like
+            ODE state.
+        x : (n_x, M + 1) array_like
+            PDE samples at z_j = j/M.
+        dt : float
+            Sample period (s).
+
+        Returns
+        -------
+        (1 + hold_order,) float ndarray
 
         Raises
         ------
@@ -469,7 +780,13 @@ class Controller(_Snapshot, ABC):
 
     def estimates(self) -> dict | None:
         """Estimates of an observer-based controller after the last :meth:`control`
-        (handed to the example's diagnostics), or None (the default: no observer)."""
+        (handed to the example's diagnostics), or None (the default: no observer).
+
+        Returns
+        -------
+        dict or None
+            Estimate name -> array.
+        """
         return None
 
     def reset(self) -> None:

@@ -39,6 +39,11 @@ class Sampling:
     dt : float
         Controller sample time (s), > 0.
 
+    Raises
+    ------
+    SbcontrolError
+        ``dt`` is not finite and positive.
+
     Examples
     --------
     >>> s = Sampling(1e-3)
@@ -55,7 +60,18 @@ class Sampling:
         return f"Sampling(dt={self.dt!r})"
 
     def multiple(self, value):
-        """n with value = n dt (n >= 1), or None."""
+        """n with value = n dt (n >= 1), or None.
+
+        Parameters
+        ----------
+        value : float
+            Step (s).
+
+        Returns
+        -------
+        int or None
+            n >= 1 with ``|n dt - value| <= 1e-9 value``, else None.
+        """
         n = int(round(float(value) / self.dt))
         if n >= 1 and abs(n * self.dt - float(value)) <= 1e-9 * float(value):
             return n
@@ -63,7 +79,28 @@ class Sampling:
 
     def step(self, name, kind, value=None):
         """The internal step ``name`` of kind ``kind`` (see the module docstring): the
-        sample time when ``value`` is None, else ``value`` checked against its rule."""
+        sample time when ``value`` is None, else ``value`` checked against its rule.
+
+        Parameters
+        ----------
+        name : str
+            Parameter name, for the messages.
+        kind : {"free", "multiple", "equal"}
+            Rule of the step.
+        value : float, optional
+            Given step (s); None: unset.
+
+        Returns
+        -------
+        float
+            The step (s).
+
+        Raises
+        ------
+        SbcontrolError
+            Unknown ``kind``; ``value`` not positive; for ``"equal"`` differing from dt
+            (relative 1e-12); for ``"multiple"`` no integer multiple of dt.
+        """
         if kind not in STEP_KINDS:
             raise SbcontrolError(f"step kind of {name} must be one of {STEP_KINDS}, got {kind!r}")
         if value is None:
@@ -81,7 +118,27 @@ class Sampling:
     def apply(self, example, values, overrides=None):
         """``values`` (resolved parameters of ``example``) with every step parameter derived
         from the sample time, or, where ``overrides`` sets it, checked (raises
-        :class:`SbcontrolError` with the reason)."""
+        :class:`SbcontrolError` with the reason).
+
+        Parameters
+        ----------
+        example : Example
+            Its ``parameters`` with a ``step`` kind are the step parameters.
+        values : dict
+            Resolved parameter values (name -> value).
+        overrides : dict, optional
+            Parameters the user set; a step parameter not set here is replaced by dt.
+
+        Returns
+        -------
+        dict
+            A copy of ``values`` with the step parameters set.
+
+        Raises
+        ------
+        SbcontrolError
+            A set step parameter breaks its rule (see :meth:`step`).
+        """
         overrides = overrides or {}
         out = dict(values)
         for p in example.parameters:

@@ -32,7 +32,13 @@ __all__ = ["Optional", "Range", "check_state", "check_object_state", "is_dict", 
 
 
 class Optional:
-    """Template of a value that may also be None (e.g. a time before the first sample)."""
+    """Template of a value that may also be None (e.g. a time before the first sample).
+
+    Parameters
+    ----------
+    template : object
+        Template the value must match when it is not None.
+    """
 
     def __init__(self, template):
         self.template = template
@@ -40,7 +46,15 @@ class Optional:
 
 class Range:
     """Template of a scalar that must also lie in [lo, hi] (the limits the object's own
-    step methods enforce, e.g. a plant's sub-step)."""
+    step methods enforce, e.g. a plant's sub-step).
+
+    Parameters
+    ----------
+    template : int or float
+        Template the value must match first.
+    lo, hi : float
+        Inclusive limits.
+    """
 
     def __init__(self, template, lo, hi):
         self.template, self.lo, self.hi = template, lo, hi
@@ -48,7 +62,20 @@ class Range:
 
 def is_dict(value, where):
     """Template callable: any dict (its content checked elsewhere, e.g. by the object
-    it is restored into)."""
+    it is restored into).
+
+    Parameters
+    ----------
+    value : object
+        Value found in the state.
+    where : str
+        Its location, for the message.
+
+    Raises
+    ------
+    SbcontrolError
+        ``value`` is not a dict.
+    """
     if not isinstance(value, dict):
         _fail(where, f"must be a dict, got {type(value).__name__}")
 
@@ -62,7 +89,31 @@ def _is_real(v):
 
 
 def check_state(state, template, where="state"):
-    """Raise SbcontrolError unless ``state`` has the layout of ``template`` (rules above)."""
+    """Raise SbcontrolError unless ``state`` has the layout of ``template`` (rules above).
+
+    Parameters
+    ----------
+    state : object
+        State to be restored.
+    template : object
+        Layout it must have (see the module docstring).
+    where : str
+        Location of ``state``, the start of the message (nested keys and indices are
+        appended, e.g. ``state['x'][0]``).
+
+    Raises
+    ------
+    SbcontrolError
+        The first mismatch, or a template of an unsupported type.
+
+    Examples
+    --------
+    >>> check_state({"t": 0.5, "k": 3}, {"t": 0.0, "k": Range(0, 0, 10)})
+    >>> check_state({"t": 0.5}, {"t": 0.0, "k": 0})
+    Traceback (most recent call last):
+    ...
+    sbcontrol_core.base.SbcontrolError: state rejected: state lacks the keys ['k']
+    """
     if isinstance(template, Optional):
         if state is not None:
             check_state(state, template.template, where)
@@ -130,11 +181,39 @@ def check_state(state, template, where="state"):
 def state_template(obj, state=None):
     """The template of ``obj``'s states: ``obj.state_template(state)`` if the class
     defines it (layouts that depend on the state, e.g. a plant's sub-step grid), else
-    ``obj.get_state()``."""
+    ``obj.get_state()``.
+
+    Parameters
+    ----------
+    obj : object
+        Object with ``get_state()``.
+    state : dict, optional
+        The state to be checked (passed to ``obj.state_template``).
+
+    Returns
+    -------
+    object
+        The template, for :func:`check_state`.
+    """
     own = getattr(obj, "state_template", None)
     return own(state) if own is not None else obj.get_state()
 
 
 def check_object_state(obj, state, where=None):
-    """Raise SbcontrolError unless ``state`` can be restored into ``obj`` (nothing changed)."""
+    """Raise SbcontrolError unless ``state`` can be restored into ``obj`` (nothing changed).
+
+    Parameters
+    ----------
+    obj : object
+        Receiving object (see :func:`state_template`).
+    state : object
+        State to be restored.
+    where : str, optional
+        Start of the message (default: the class name of ``obj``).
+
+    Raises
+    ------
+    SbcontrolError
+        ``state`` does not match the template of ``obj``.
+    """
     check_state(state, state_template(obj, state), where or type(obj).__name__)
