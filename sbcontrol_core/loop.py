@@ -52,6 +52,10 @@ class ClosedLoopResult:
     wall_time : s for the whole loop; controller_time : s per evaluation
     cpu_time : CPU s of the process over the loop (user + system, every thread: what a
         benchmark on a shared machine compares; the wall time also holds the waits)
+    example : str
+        Name of the example.
+    settings : dict
+        Run settings (``t_end``, ``dt``, ``M``, ``params``, ``plant_params``, ``mode``).
     """
 
     example: str
@@ -67,7 +71,14 @@ class ClosedLoopResult:
     cpu_time: float = float("nan")
 
     def columns(self):
-        """Ordered result columns: name -> (K+1,) array (the CSV layout)."""
+        """Ordered result columns: name -> (K+1,) array (the CSV layout).
+
+        Returns
+        -------
+        dict
+            ``time``, ``u`` (``u[i]`` for n_u > 1), ``w[1]``..``w[n_w]``, ``x_inf``, then
+            the diagnostics in their order.
+        """
         cols = {"time": self.time}
         m, n = self.u.shape[1], self.w.shape[1]
         for i in range(m):
@@ -80,7 +91,29 @@ class ClosedLoopResult:
 
 
 def sample_count(t_end, dt):
-    """Number K of sample periods; t_end must be an integer multiple of dt."""
+    """Number K of sample periods; t_end must be an integer multiple of dt.
+
+    Parameters
+    ----------
+    t_end, dt : float
+        Final time and sample period (s), > 0.
+
+    Returns
+    -------
+    int
+        K = t_end / dt >= 1.
+
+    Raises
+    ------
+    SbcontrolError
+        ``t_end`` or ``dt`` not positive, or ``t_end`` no integer multiple of ``dt``
+        (relative tolerance 1e-9).
+
+    Examples
+    --------
+    >>> sample_count(5.0, 1e-3)
+    5000
+    """
     t_end = check_positive("t_end", t_end)
     dt = check_positive("dt", dt)
     K = int(round(t_end / dt))
@@ -100,6 +133,13 @@ class ClosedLoopAborted(SbcontrolError):
         The error of the failing call.
     settings : dict
         Run settings for :attr:`result` (filled in by the caller of run_master).
+
+    Parameters
+    ----------
+    message : str
+    recorder : Recorder
+    cause : SbcontrolError or None
+        None for :class:`ClosedLoopDiverged` (no call failed).
     """
 
     def __init__(self, message, recorder, cause):
@@ -122,6 +162,21 @@ class Recorder:
 
     Row k = (t_k, u_k, w(t_k), x_inf(t_k), diagnostics(t_k), x samples), see the
     module docstring.
+
+    Parameters
+    ----------
+    example : Example
+        Gives ``diagnostic_names``, ``diagnostics`` and (optional) ``w_reference``.
+    values : dict
+        Resolved parameters, handed to the diagnostics.
+    K : int
+        Number of sample periods: rows at t_k = k dt, k = 0..K.
+    dt : float
+        Sample period (s).
+    progress : callable, optional
+        ``progress(total, label)`` returns a bar with ``update(n)`` and ``close()``.
+    label : str, optional
+        Label of the bar (default: the example's name).
     """
 
     def __init__(self, example, values, K, dt, progress=None, label=None):
@@ -144,6 +199,24 @@ class Recorder:
         ``estimates``: the controller's estimates (an observer-based controller's
         ``estimates()`` dict), handed to the example's diagnostics as the keyword
         ``estimates`` (so that they can be compared with the plant's true state).
+
+        Parameters
+        ----------
+        k : int
+            Row index (t_k = k dt).
+        out : PlantOutputs or mapping
+            Plant outputs at t_k (groups ``w``, ``x``, ``x_inf`` at least).
+        u : (n_u,) array_like
+            Input u_k.
+        estimates : dict, optional
+
+        Raises
+        ------
+        SbcontrolError
+            The diagnostics returned a name not in ``example.diagnostic_names``.
+        ClosedLoopDiverged
+            w or x_inf is not finite, or max(|w - w_r|, x_inf) exceeds PEAK_LIMIT times
+            its value at row 0 (at least GROWTH_FLOOR).
         """
         extra = {} if estimates is None else {"estimates": estimates}
         diag = self.example.diagnostics(self.times[k], out, u, self.values, **extra)
@@ -190,7 +263,24 @@ class Recorder:
                 f"x_inf) = {self._size0:.3g} (stopped there)", self, None)
 
     def result(self, settings):
-        """The :class:`ClosedLoopResult` of the rows recorded so far (closes the bar)."""
+        """The :class:`ClosedLoopResult` of the rows recorded so far (closes the bar).
+
+        Parameters
+        ----------
+        settings : dict
+            Stored as ``result.settings``.
+
+        Returns
+        -------
+        ClosedLoopResult
+            The complete rows only (a row cut by a Ctrl-C is dropped); a diagnostic that
+            recorded nothing is left out.
+
+        Raises
+        ------
+        SbcontrolError
+            A diagnostic column lacks values in more than the last row.
+        """
         wall = _time.perf_counter() - self._wall0
         cpu = _time.process_time() - self._cpu0
         if self._bar is not None:
@@ -215,7 +305,18 @@ class Recorder:
             cpu_time=cpu)
 
     def aborted(self, exc):
-        """:class:`ClosedLoopAborted` for ``exc``, keeping the rows recorded before it."""
+        """:class:`ClosedLoopAborted` for ``exc``, keeping the rows recorded before it.
+
+        Parameters
+        ----------
+        exc : SbcontrolError
+            The error of the failing call.
+
+        Returns
+        -------
+        ClosedLoopAborted
+            Not raised here: the caller raises it.
+        """
         n = len(self.u)
         rows = f"after {n} recorded samples (t = 0..{self.times[n - 1]:g} s)" if n else \
             "before the first sample"
@@ -229,6 +330,21 @@ class CoreIO:
     see ``Controller.control_hold``) hands the plant u_k and its
     derivatives over the sample period ``dt``, as FMI 2 input derivatives would; the
     recorded u_k is the value at t_k.
+
+    Parameters
+    ----------
+    plant : Plant
+    controller : Controller
+        Or any object with ``control(t, w, x)``.
+    M : int
+        Sample count of the measurements (z_j = j/M).
+    dt : float, optional
+        Sample period (s); required when ``controller.hold_order > 0``.
+
+    Raises
+    ------
+    SbcontrolError
+        ``hold_order > 0`` and no ``dt``.
     """
 
     def __init__(self, plant, controller, M: int, dt: float | None = None):
@@ -243,9 +359,29 @@ class CoreIO:
         self.dt, self._derivatives = dt, None
 
     def outputs(self) -> PlantOutputs:
+        """The plant's outputs at its current time, sampled with ``M``.
+
+        Returns
+        -------
+        PlantOutputs
+        """
         return self.plant.outputs(self.M)
 
     def control(self, t: float, out: PlantOutputs) -> np.ndarray:
+        """u_k of the controller for the outputs ``out`` at ``t``.
+
+        Parameters
+        ----------
+        t : float
+            Sample instant (s).
+        out : PlantOutputs
+
+        Returns
+        -------
+        (n_u,) float ndarray
+            With an input polynomial its value at t_k (the derivatives are kept for
+            :meth:`step`); otherwise ``estimates`` is updated from the controller.
+        """
         if self._hold:
             d = self.controller.control_hold(t, out.w, out.x, self.dt)
             self._derivatives = d[1:]
@@ -256,6 +392,17 @@ class CoreIO:
         return u
 
     def step(self, t: float, u, dt: float) -> None:
+        """Advance the plant over [t, t + dt] with u (and the derivatives of the last
+        :meth:`control` when the controller has an input polynomial).
+
+        Parameters
+        ----------
+        t : float
+            Start of the step (s); unused in-process.
+        u : (n_u,) array_like
+        dt : float
+            Step (s).
+        """
         if self._hold:
             self.plant.step(u, dt, self._derivatives)
         else:
@@ -269,6 +416,28 @@ def run_master(io, recorder: Recorder, dt: float) -> Recorder:
     raises :class:`SbcontrolError` mid-run, :class:`ClosedLoopDiverged` at the first
     sample beyond the bound; a KeyboardInterrupt leaves with the recorder attached
     (``exc.recorder``), so that the caller can keep the rows.
+
+    Parameters
+    ----------
+    io : CoreIO or FMU strategy
+        Offers ``outputs()``, ``control(t, out)``, ``step(t, u, dt)`` (and optionally
+        ``estimates``).
+    recorder : Recorder
+        Gives the sample instants and receives the rows.
+    dt : float
+        Sample period (s).
+
+    Returns
+    -------
+    Recorder
+        ``recorder``, with all K + 1 rows.
+
+    Raises
+    ------
+    ClosedLoopAborted
+        A call of ``io`` raised :class:`SbcontrolError`.
+    ClosedLoopDiverged
+        A row is not finite or beyond the bound.
     """
     times = recorder.times
     K = times.size - 1
@@ -297,7 +466,27 @@ def with_hold_span(example, values, overrides, dt):
     the observer step, the plant resolution, the input polynomial's span ``hold_dt``); a
     step set explicitly in ``overrides`` is checked against its rule (an ``hold_dt`` that
     differs from dt, an observer step that is no multiple of it: :class:`SbcontrolError`
-    with the reason)."""
+    with the reason).
+
+    Parameters
+    ----------
+    example : Example
+    values : dict
+        Resolved parameters.
+    overrides : dict or None
+        Parameters the user set.
+    dt : float
+        Sample time (s).
+
+    Returns
+    -------
+    dict
+
+    Raises
+    ------
+    SbcontrolError
+        ``dt`` not positive or an explicit step breaking its rule.
+    """
     return Sampling(dt).apply(example, values, overrides)
 
 
@@ -323,11 +512,28 @@ def run_closed_loop(example, t_end=None, dt=None, M=DEFAULT_M, params=None, prog
         :func:`~sbcontrol_core.examples.plant_parameters`); ``settings["plant_params"]``
         records the plant's values.
 
+    Returns
+    -------
+    ClosedLoopResult
+        K + 1 = t_end / dt + 1 rows.
+
     Raises
     ------
+    SbcontrolError
+        Bad ``t_end``, ``dt``, ``M`` or parameters (before the run).
     ClosedLoopAborted
         A plant or controller call raised :class:`SbcontrolError` mid-run; its
         ``result`` holds the rows recorded before.
+    ClosedLoopDiverged
+        The loop left its bound (see :data:`PEAK_LIMIT`); a subclass of
+        :class:`ClosedLoopAborted`.
+
+    Examples
+    --------
+    >>> from sbcontrol_core.examples import get_example
+    >>> res = run_closed_loop(get_example("parabolic-linear"), t_end=0.003, dt=1e-3, M=20)
+    >>> res.time.shape, res.u.shape, res.w.shape, res.x.shape
+    ((4,), (4, 1), (4, 2), (4, 1, 21))
     """
     t_end = example.t_end if t_end is None else t_end
     dt = example.dt if dt is None else dt
