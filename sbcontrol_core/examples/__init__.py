@@ -51,6 +51,30 @@ class Parameter:
     (:class:`~sbcontrol_core.sampling.Sampling`): ``"free"`` (any value works, unset: the
     sample time), ``"multiple"`` (an integer multiple of it) or ``"equal"`` (exactly it);
     ``default`` is then its value at the example's default sample time.
+
+    Parameters
+    ----------
+    name : str
+    default : float or tuple of float
+        A tuple makes a vector parameter of that size.
+    description : str
+    unit : str
+        Unit of the value (``"1"``: dimensionless).
+    target : {"both", "plant", "controller", "in-process"}
+    lower, upper : float
+        Inclusive bounds of every entry.
+    integer : bool
+        The value is an integer (validated to int).
+    choices : tuple of str
+        Names of the integer values 0, 1, ...
+    physical : bool
+    step : {"", "free", "multiple", "equal"}
+
+    Examples
+    --------
+    >>> p = Parameter("feedback", 0, "kind of feedback", integer=True, choices=("state", "output"))
+    >>> p.validate("output"), p.names()
+    (1, ['feedback'])
     """
 
     name: str
@@ -72,14 +96,37 @@ class Parameter:
 
     @property
     def size(self):
+        """Vector size s, or 0 for a scalar parameter."""
         return len(self.default) if isinstance(self.default, tuple) else 0
 
     def names(self) -> list:
-        """FMU variable names: ``name``, or ``name[1]``..``name[s]`` of a vector."""
+        """FMU variable names: ``name``, or ``name[1]``..``name[s]`` of a vector.
+
+        Returns
+        -------
+        list of str
+        """
         return variable_names(self.name, (self.size,) if self.size else ())
 
     def validate(self, value):
-        """Return the checked value (float, int or tuple); raise SbcontrolError."""
+        """Return the checked value.
+
+        Parameters
+        ----------
+        value : float, int, str or sequence
+            A str must be one of ``choices`` (replaced by its index).
+
+        Returns
+        -------
+        float, int or tuple
+            int for an ``integer`` parameter; a tuple (of float or int) for a vector.
+
+        Raises
+        ------
+        SbcontrolError
+            Unknown choice, wrong number of entries, not finite, outside
+            [lower, upper], or not an integer where one is required.
+        """
         if isinstance(value, str):
             if value not in self.choices:
                 raise SbcontrolError(f"parameter {self.name} must be a number"
@@ -112,6 +159,21 @@ class Diagnostic:
     ``"estimate"`` (an estimation error, log axis too) or ``"signal"`` (linear axis: an
     output or a reference); ``reference_of`` names the column a reference signal belongs
     to (``"w[1]"``, ``"y"``), drawn dashed in its colour on top of it.
+
+    Parameters
+    ----------
+    name : str
+        Column name (one of the example's ``diagnostic_names``).
+    label : str
+    unit : str
+    kind : {"error", "estimate", "signal"}
+    reference_of : str
+    description : str
+
+    Raises
+    ------
+    SbcontrolError
+        Unknown ``kind``.
     """
 
     name: str
@@ -135,6 +197,20 @@ class Port:
     explicit ``shape`` overrides ``size``: a tuple of int, where None is the sample
     axis of M + 1 entries (z_j = j/M, indexed from 0, last axis only): ``(None,)`` gives
     ``name[0]``..``name[M]``, ``(n, None)`` gives ``name[i,j]``, i = 1..n, j = 0..M.
+
+    Parameters
+    ----------
+    name, description : str
+    size : int
+    shape : tuple of (int or None), optional
+    unit : str
+    start : float or tuple of float
+        Start value(s) of the FMU variables.
+
+    Examples
+    --------
+    >>> Port("x", "measured PDE state", shape=(2, None)).names(2)
+    ['x[1,0]', 'x[1,1]', 'x[1,2]', 'x[2,0]', 'x[2,1]', 'x[2,2]']
     """
 
     name: str
@@ -150,17 +226,47 @@ class Port:
         return bool(self.shape) and self.shape[-1] is None
 
     def dims(self, M):
-        """Shape of the values at sample count M: (), (size,) or the resolved ``shape``."""
+        """Shape of the values at sample count M: (), (size,) or the resolved ``shape``.
+
+        Parameters
+        ----------
+        M : int
+            Sample count (the sample axis has M + 1 entries).
+
+        Returns
+        -------
+        tuple of int
+        """
         if self.shape is not None:
             return tuple(int(M) + 1 if n is None else int(n) for n in self.shape)
         return (self.size,) if self.size else ()
 
     def names(self, M) -> list:
-        """FMI 2 scalar names at sample count M (:func:`~sbcontrol_core.base.variable_names`)."""
+        """FMI 2 scalar names at sample count M (:func:`~sbcontrol_core.base.variable_names`).
+
+        Parameters
+        ----------
+        M : int
+
+        Returns
+        -------
+        list of str
+        """
         return variable_names(self.name, self.dims(M), self.samples)
 
     def descriptions(self, M, note="") -> list:
-        """Per-entry descriptions (:func:`~sbcontrol_core.base.entry_descriptions`)."""
+        """Per-entry descriptions (:func:`~sbcontrol_core.base.entry_descriptions`).
+
+        Parameters
+        ----------
+        M : int
+        note : str
+            Appended to the description of every sample.
+
+        Returns
+        -------
+        list of str
+        """
         return entry_descriptions(self.description, self.dims(M), self.samples, note)
 
 
@@ -229,6 +335,18 @@ class FmuRole:
         return self.step is not None
 
     def parameter_names(self, example) -> tuple:
+        """Names of the parameters of ``example`` this FMU reads.
+
+        Parameters
+        ----------
+        example : Example
+
+        Returns
+        -------
+        tuple of str
+            ``parameters`` if given, else those with target ``"both"`` or this role's
+            name (plant/controller; any other role: ``"both"`` only).
+        """
         if self.parameters is not None:
             return tuple(self.parameters)
         target = self.name if self.name in DEFAULT_ROLES else "both"
@@ -267,7 +385,18 @@ def plant_role(example, layout=None) -> FmuRole:
     :meth:`PlantOutputs.groups`; ``doStep`` = ``plant.step(u, dt)`` (or with the input
     polynomial when the plant accepts one).  ``layout`` (see
     :func:`fmus.naming.layout_from_plant`) sizes the ports; without it the role has
-    none (enough for its name, parameters and kind)."""
+    none (enough for its name, parameters and kind).
+
+    Parameters
+    ----------
+    example : Example
+    layout : dict, optional
+        Needs ``"u_start"`` (start value of u, (n_u,)).
+
+    Returns
+    -------
+    FmuRole
+    """
     inputs = () if layout is None else (_u_port(
         example, layout, "boundary input u(t), held constant over each communication step "
                          "(zero-order hold) unless input derivatives are set"),)
@@ -281,7 +410,19 @@ def controller_role(example, layout=None) -> FmuRole:
     """The default controller FMU of ``example``: inputs ``w``, ``x`` (the plant
     outputs of the same names), output ``u`` = control(t_k, w, x) sampled at the
     communication points and held (with output derivatives when the controller has
-    an input polynomial, ``max_hold_order`` > 0)."""
+    an input polynomial, ``max_hold_order`` > 0).
+
+    Parameters
+    ----------
+    example : Example
+    layout : dict, optional
+        Needs ``"outputs"`` (plant output groups for :meth:`PlantOutputs.from_groups`)
+        and ``"u_start"``; without it the role has no ports.
+
+    Returns
+    -------
+    FmuRole
+    """
     ports = ((), ())
     if layout is not None:
         out = {g.name: g for g in PlantOutputs.from_groups(layout["outputs"]).groups()}
@@ -372,7 +513,17 @@ class Example:
     module: str = ""
 
     def fmu_role(self, name: str):
-        """The :class:`FmuRole` called ``name`` the example declares, or None."""
+        """The :class:`FmuRole` called ``name`` the example declares, or None.
+
+        Parameters
+        ----------
+        name : str
+
+        Returns
+        -------
+        FmuRole or None
+            None also for the default plant and controller (see :meth:`role`).
+        """
         for r in self.fmu_roles or ():
             if r.name == name:
                 return r
@@ -387,6 +538,16 @@ class Example:
     def role(self, name: str, layout=None) -> FmuRole:
         """The FMU role ``name``: declared in ``fmu_roles``, else the default plant or
         controller (sized by ``layout`` when given).
+
+        Parameters
+        ----------
+        name : str
+        layout : dict, optional
+            See :func:`plant_role` and :func:`controller_role`.
+
+        Returns
+        -------
+        FmuRole
 
         Raises
         ------
@@ -404,6 +565,16 @@ class Example:
     def resolve_parameters(self, overrides: Mapping[str, Any] | None = None) -> dict:
         """The defaults updated by ``overrides``, every value validated.
 
+        Parameters
+        ----------
+        overrides : mapping, optional
+            Parameter name -> value (a str for a parameter with ``choices``).
+
+        Returns
+        -------
+        dict
+            Every parameter name -> validated value (see :meth:`Parameter.validate`).
+
         Raises
         ------
         SbcontrolError
@@ -418,6 +589,17 @@ class Example:
                          plant_overrides: Mapping[str, Any] | None = None) -> dict:
         """The plant's parameter values: ``values`` with ``plant_overrides`` (physical or
         plant-only parameters, :attr:`Parameter.may_differ`) replaced, validated.
+
+        Parameters
+        ----------
+        values : mapping
+            Resolved parameters (of the controller).
+        plant_overrides : mapping, optional
+            Name -> plant's own value.
+
+        Returns
+        -------
+        dict
 
         Raises
         ------
@@ -438,6 +620,21 @@ class Example:
         return out
 
     def parameter(self, name: str) -> Parameter:
+        """The :class:`Parameter` called ``name``.
+
+        Parameters
+        ----------
+        name : str
+
+        Returns
+        -------
+        Parameter
+
+        Raises
+        ------
+        SbcontrolError
+            The example has no such parameter.
+        """
         for p in self.parameters:
             if p.name == name:
                 return p
@@ -447,13 +644,54 @@ class Example:
 
 def resolve_parameters(example: Example, overrides: Mapping[str, Any] | None = None) -> dict:
     """Defaults of ``example`` updated by ``overrides``, every value validated
-    (:meth:`Example.resolve_parameters`)."""
+    (:meth:`Example.resolve_parameters`).
+
+    Parameters
+    ----------
+    example : Example
+    overrides : mapping, optional
+        Parameter name -> value.
+
+    Returns
+    -------
+    dict
+        Every parameter name -> validated value.
+
+    Raises
+    ------
+    SbcontrolError
+        An unknown parameter name or a rejected value.
+
+    Examples
+    --------
+    >>> values = resolve_parameters(get_example("csl2024"), {"k0": 2.0})
+    >>> values["k0"]
+    2.0
+    """
     return example.resolve_parameters(overrides)
 
 
 def plant_parameters(example: Example, values: Mapping[str, Any],
                      plant_overrides: Mapping[str, Any] | None = None) -> dict:
-    """The plant's parameter values (:meth:`Example.plant_parameters`)."""
+    """The plant's parameter values (:meth:`Example.plant_parameters`).
+
+    Parameters
+    ----------
+    example : Example
+    values : mapping
+        Resolved parameters.
+    plant_overrides : mapping, optional
+        Name -> plant's own value of a physical or plant-only parameter.
+
+    Returns
+    -------
+    dict
+
+    Raises
+    ------
+    SbcontrolError
+        A parameter that may not differ, an unknown name or a rejected value.
+    """
     return example.plant_parameters(values, plant_overrides)
 
 
@@ -466,6 +704,22 @@ def register(example: Example, module: str | None = None) -> Example:
 
     ``module`` defaults to the calling module, whose import re-creates the example in
     another process (the FMUs import it by this name).
+
+    Parameters
+    ----------
+    example : Example
+    module : str, optional
+        Importable module name that registers ``example``.
+
+    Returns
+    -------
+    Example
+        A copy of ``example`` with ``module`` set (the registered object).
+
+    Raises
+    ------
+    SbcontrolError
+        An example of the same name is registered from another module.
     """
     if module is None:
         module = sys._getframe(1).f_globals.get("__name__", "")
@@ -491,7 +745,12 @@ def _discover() -> None:
 def example_names() -> tuple:
     """Names of every registered example: the package's own first, sorted by name (not by
     import order: importing one example module early must not reorder the list), then
-    the others in registration order."""
+    the others in registration order.
+
+    Returns
+    -------
+    tuple of str
+    """
     _discover()
     own = sorted(n for n, ex in _REGISTRY.items() if ex.module.startswith(__name__ + "."))
     return tuple(own) + tuple(n for n in _REGISTRY if n not in own)
@@ -500,7 +759,27 @@ def example_names() -> tuple:
 def get_example(name: str, module: str | None = None) -> Example:
     """Return the registered :class:`Example` called ``name``.
 
-    ``module``: import this module first (it registers the example), e.g. in an FMU.
+    Parameters
+    ----------
+    name : str
+        Example name (see :func:`example_names`).
+    module : str, optional
+        Import this module first (it registers the example), e.g. in an FMU.
+
+    Returns
+    -------
+    Example
+
+    Raises
+    ------
+    SbcontrolError
+        No example of that name is registered.
+
+    Examples
+    --------
+    >>> ex = get_example("csl2024")
+    >>> ex.dt, ex.t_end, ex.role_names
+    (0.001, 5.0, ('plant', 'controller'))
     """
     if module:
         importlib.import_module(module)
