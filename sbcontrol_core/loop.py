@@ -154,7 +154,15 @@ class ClosedLoopAborted(SbcontrolError):
 
 class ClosedLoopDiverged(ClosedLoopAborted):
     """The closed loop left its bound (see :data:`PEAK_LIMIT`): stopped at that sample,
-    which is the last recorded row; the message names the signal and the time."""
+    which is the last recorded row; the message names the signal and the time.
+
+    Parameters
+    ----------
+    message : str
+    recorder : Recorder
+        Its last row is the one beyond the bound.
+    cause : None
+    """
 
 
 class Recorder:
