@@ -25,7 +25,22 @@ __all__ = ["bessel_g", "bessel_g_prime", "ParabolicKernel", "Kernel", "volterra_
 
 
 def bessel_g(a):
-    """g(a) = I1(√a)/√a for a >= 0, J1(√-a)/√-a for a < 0 (g(0) = 1/2)."""
+    """g(a) = I1(√a)/√a for a >= 0, J1(√-a)/√-a for a < 0 (g(0) = 1/2).
+
+    Parameters
+    ----------
+    a : float or array_like
+
+    Returns
+    -------
+    float ndarray
+        Of the shape of ``a``; for |a| < 1e-6 the Taylor value 1/2 + a/16.
+
+    Examples
+    --------
+    >>> bessel_g([0.0, 4.0])
+    array([0.5       , 0.79531843])
+    """
     a = np.asarray(a, dtype=float)
     out = np.empty_like(a)
     small = np.abs(a) < 1e-6
@@ -40,7 +55,17 @@ def bessel_g(a):
 
 
 def bessel_g_prime(a):
-    """g'(a) = I2(√a)/(2a) (a > 0), J2(√-a)/(-2a) (a < 0); g'(0) = 1/16."""
+    """g'(a) = I2(√a)/(2a) (a > 0), J2(√-a)/(-2a) (a < 0); g'(0) = 1/16.
+
+    Parameters
+    ----------
+    a : float or array_like
+
+    Returns
+    -------
+    float ndarray
+        Of the shape of ``a``; for |a| < 1e-6 the Taylor value 1/16 + a/384.
+    """
     a = np.asarray(a, dtype=float)
     out = np.empty_like(a)
     small = np.abs(a) < 1e-6
@@ -63,6 +88,17 @@ class ParabolicKernel:
         Boundary condition at z = 0.
     inverse : bool
         If True, the kernel l(z, ζ) of the inverse transformation.
+
+    Raises
+    ------
+    SbcontrolError
+        Unknown ``boundary0``.
+
+    Examples
+    --------
+    >>> k = ParabolicKernel(2.0, "dirichlet")
+    >>> float(k(1.0, 1.0))              # 2 k(z, z) = -r z
+    -1.0
     """
 
     def __init__(self, r, boundary0, inverse=False):
@@ -81,7 +117,17 @@ class ParabolicKernel:
         return -self.r * front * g                       # (A.21b) / (3.11b)
 
     def dz(self, z, zeta):
-        """∂k/∂z (z, ζ)."""
+        """∂k/∂z (z, ζ).
+
+        Parameters
+        ----------
+        z, zeta : float or array_like
+            0 <= ζ <= z <= 1, broadcast together.
+
+        Returns
+        -------
+        float ndarray
+        """
         z, zeta = np.broadcast_arrays(np.asarray(z, float), np.asarray(zeta, float))
         a = self._s * (z * z - zeta * zeta)
         gp = bessel_g_prime(a) * 2.0 * self._s * z
@@ -90,7 +136,17 @@ class ParabolicKernel:
         return -self.r * (bessel_g(a) + z * gp)
 
     def dzeta(self, z, zeta):
-        """∂k/∂ζ (z, ζ)."""
+        """∂k/∂ζ (z, ζ).
+
+        Parameters
+        ----------
+        z, zeta : float or array_like
+            0 <= ζ <= z <= 1, broadcast together.
+
+        Returns
+        -------
+        float ndarray
+        """
         z, zeta = np.broadcast_arrays(np.asarray(z, float), np.asarray(zeta, float))
         a = self._s * (z * z - zeta * zeta)
         gp = bessel_g_prime(a) * (-2.0 * self._s * zeta)
@@ -99,7 +155,19 @@ class ParabolicKernel:
         return -self.r * z * gp
 
     def series(self, z, zeta, terms=60):
-        """The kernel as the series (A.9)/(A.22) of a_k (A.8a)/(A.20a) (for checks)."""
+        """The kernel as the series (A.9)/(A.22) of a_k (A.8a)/(A.20a) (for checks).
+
+        Parameters
+        ----------
+        z, zeta : float or array_like
+            Broadcast together.
+        terms : int
+            Number of series terms summed.
+
+        Returns
+        -------
+        float ndarray
+        """
         z, zeta = np.broadcast_arrays(np.asarray(z, float), np.asarray(zeta, float))
         q = self._s * (z * z - zeta * zeta) / 4.0
         total = np.zeros_like(z)
@@ -112,7 +180,24 @@ class ParabolicKernel:
 
 
 def volterra_integral(kernel, x, z, order=48):
-    """∫_0^z kernel(z, ζ) x(ζ) dζ for a callable ``x`` by Gauss–Legendre (per z)."""
+    """∫_0^z kernel(z, ζ) x(ζ) dζ for a callable ``x`` by Gauss–Legendre (per z).
+
+    Parameters
+    ----------
+    kernel : callable
+        ``kernel(z, zeta)`` broadcasting, e.g. a :class:`ParabolicKernel`.
+    x : callable
+        Vectorised profile x(ζ).
+    z : float or array_like
+        Upper limits.
+    order : int
+        Gauss–Legendre points per integral.
+
+    Returns
+    -------
+    (n_z,) float ndarray
+        One integral per entry of ``z`` (a scalar z gives shape (1,)).
+    """
     z = np.atleast_1d(np.asarray(z, dtype=float))
     nodes, weights = np.polynomial.legendre.leggauss(order)
     zeta = 0.5 * z[:, None] * (nodes[None, :] + 1.0)

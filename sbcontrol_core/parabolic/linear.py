@@ -29,7 +29,29 @@ __all__ = ["gain_profiles", "LinearBacksteppingController", "LinearTransformatio
 
 
 def gain_profiles(F, k, boundary0, z):
-    """n(z), n'(z), m(z) (each (len(z), n_w)) of (26) / (3.25)-(3.26)."""
+    """n(z), n'(z), m(z) (each (len(z), n_w)) of (26) / (3.25)-(3.26).
+
+    Parameters
+    ----------
+    F : (n_w, n_w) array_like
+        ODE matrix of w' = F w + b y.
+    k : (n_w,) array_like
+        ODE feedback gain, κ = kᵀ w.
+    boundary0 : {'dirichlet', 'neumann'}
+        Boundary condition at z = 0 (any other value is taken as Neumann).
+    z : float or array_like
+        Points (one matrix exponential each).
+
+    Returns
+    -------
+    n, dn, m : (len(z), n_w) float ndarray
+        n(z), n'(z) and m(z) = ∫_0^z n.
+
+    Raises
+    ------
+    SbcontrolError
+        F is not n_w x n_w with n_w = len(k).
+    """
     F = np.atleast_2d(np.asarray(F, dtype=float))
     k = np.asarray(k, dtype=float).reshape(-1)
     n = k.size
@@ -65,6 +87,23 @@ class LinearBacksteppingController(Controller):
     with p = nᵀb (Dirichlet at z = 0) or mᵀb (Neumann).  For Neumann actuation
     the Robin target law (3.15) is used as in :class:`ParabolicController`.
     A static feedback: u = K_w w + K_x x with precomputed gains.
+
+    Parameters
+    ----------
+    system : ParabolicSystem
+        Its f must be the linear w' = F w + b y (not checked).
+    F : (n_w, n_w) array_like
+    b, k : (n_w,) array_like
+        Input vector of the ODE and feedback gain κ = kᵀ w.
+    M : int
+        The controller sees the PDE at z_j = j/M.
+    gamma : float
+        Robin coefficient of the target law (Neumann actuation only).
+
+    Raises
+    ------
+    SbcontrolError
+        ``system`` not a ParabolicSystem, or F, b, k of the wrong shape or not finite.
     """
 
     def __init__(self, system, F, b, k, M=DEFAULT_M, gamma=1.0):
@@ -98,6 +137,25 @@ class LinearBacksteppingController(Controller):
             self.K_x = boundary + dchi_x - self.gamma * (tr.T[-1] - chi_x)
 
     def control(self, t, w, x):
+        """u = K_w w + K_x x.
+
+        Parameters
+        ----------
+        t : float
+            Sample instant (s); unused (static feedback).
+        w : (n_w,) array_like
+        x : (M + 1,) or (1, M + 1) array_like
+            PDE samples at z_j = j/M.
+
+        Returns
+        -------
+        (1,) float ndarray
+
+        Raises
+        ------
+        SbcontrolError
+            Wrong sizes or non-finite values.
+        """
         w = as_finite_vector("w", w, self.system.n_w)
         x = check_finite("x", x).reshape(-1)
         if x.size != self.M + 1:
@@ -110,6 +168,19 @@ class LinearTransformation:
 
     Acts on callables of z (exact quadrature by Gauss–Legendre); with the
     preliminary kernel this gives the full maps x <-> x̌.
+
+    Parameters
+    ----------
+    system : ParabolicSystem
+    F : (n_w, n_w) array_like
+    b, k : (n_w,) array_like
+    order : int
+        Gauss–Legendre points per integral.
+
+    Raises
+    ------
+    SbcontrolError
+        F, b, k of the wrong shape or not finite.
     """
 
     def __init__(self, system, F, b, k, order=64):
@@ -137,9 +208,33 @@ class LinearTransformation:
         return out
 
     def forward(self, w, xbar, z):
-        """x̌(z) = x̄(z) - nᵀ(z) w - ∫_0^z pᵀ(z-ζ) b x̄(ζ) dζ  (27)/(3.27)."""
+        """x̌(z) = x̄(z) - nᵀ(z) w - ∫_0^z pᵀ(z-ζ) b x̄(ζ) dζ  (27)/(3.27).
+
+        Parameters
+        ----------
+        w : (n_w,) array_like
+        xbar : callable
+            Vectorised x̄(ζ).
+        z : float or array_like
+
+        Returns
+        -------
+        (n_z,) float ndarray
+        """
         return self._apply(self.F, -1.0, np.asarray(w, float), xbar, z)
 
     def inverse(self, w, xcheck, z):
-        """x̄(z) = x̌(z) + ñᵀ(z) w + ∫_0^z p̃ᵀ(z-ζ) b x̌(ζ) dζ  (3.28)-(3.30)."""
+        """x̄(z) = x̌(z) + ñᵀ(z) w + ∫_0^z p̃ᵀ(z-ζ) b x̌(ζ) dζ  (3.28)-(3.30).
+
+        Parameters
+        ----------
+        w : (n_w,) array_like
+        xcheck : callable
+            Vectorised x̌(ζ).
+        z : float or array_like
+
+        Returns
+        -------
+        (n_z,) float ndarray
+        """
         return self._apply(self.Ft, +1.0, np.asarray(w, float), xcheck, z)

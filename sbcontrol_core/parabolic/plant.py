@@ -39,6 +39,20 @@ def chebyshev_weights(N):
     Closed form (Berrut & Trefethen 2004): exact and deterministic (scipy would
     otherwise compute them with a random node ordering, changing the last bits
     from one construction to the next).
+
+    Parameters
+    ----------
+    N : int
+        Chebyshev degree.
+
+    Returns
+    -------
+    (N + 1,) float ndarray
+
+    Examples
+    --------
+    >>> chebyshev_weights(3)
+    array([ 0.5, -1. ,  1. , -0.5])
     """
     w = (-1.0) ** np.arange(N + 1)
     w[[0, -1]] *= 0.5
@@ -46,7 +60,20 @@ def chebyshev_weights(N):
 
 
 def chebyshev_grid(N):
-    """Gauss–Lobatto points z_i = (1 - cos(iπ/N))/2 on [0, 1] and d/dz matrix."""
+    """Gauss–Lobatto points z_i = (1 - cos(iπ/N))/2 on [0, 1] and d/dz matrix.
+
+    Parameters
+    ----------
+    N : int
+        Chebyshev degree (N + 1 points).
+
+    Returns
+    -------
+    z : (N + 1,) float ndarray
+        Increasing, z_0 = 0, z_N = 1.
+    D : (N + 1, N + 1) float ndarray
+        Differentiation matrix: ``D @ p(z)`` is p'(z) for polynomials of degree <= N.
+    """
     i = np.arange(N + 1)
     xi = np.cos(np.pi * i / N)                     # 1 .. -1
     c = np.where((i == 0) | (i == N), 2.0, 1.0) * (-1.0) ** i
@@ -78,6 +105,12 @@ class ParabolicPlant(Plant, ContinuousStatePlant):
     u0 : float, optional
         Boundary value assumed before the first step (only used for the outputs
         at t = 0); defaults to the boundary value of x0 (compatible data).
+
+    Raises
+    ------
+    SbcontrolError
+        ``system`` not a ParabolicSystem, N not an integer >= 4, h_max not positive,
+        w0/x0 of the wrong size or not finite, or f(w, y) failing on the initial data.
     """
 
     #: exact for any input polynomial (nilpotent chain, module docstring); bounded so a
@@ -145,21 +178,60 @@ class ParabolicPlant(Plant, ContinuousStatePlant):
         self.u_last = self._initial[2]
 
     def nodal_values(self):
-        """x at the Chebyshev nodes ``z_nodes`` (boundaries from the held input)."""
+        """x at the Chebyshev nodes ``z_nodes`` (boundaries from the held input).
+
+        Returns
+        -------
+        (N + 1,) float ndarray
+        """
         return self._P @ self.v + self._q * self.u_last
 
     def y(self):
-        """Boundary signal driving the ODE: x_z(0, t) (Dirichlet) or x(0, t)."""
+        """Boundary signal driving the ODE: x_z(0, t) (Dirichlet) or x(0, t).
+
+        Returns
+        -------
+        float
+        """
         return float(self._cy_i @ self.v + self._cy_u * self.u_last)
 
     def _interpolator(self, values):
         return BarycentricInterpolator(self.z_nodes, values, wi=self._bary)
 
     def evaluate(self, z):
-        """x(z, t) at arbitrary points z in [0, 1] (spectral interpolation)."""
+        """x(z, t) at arbitrary points z in [0, 1] (spectral interpolation).
+
+        Parameters
+        ----------
+        z : float or array_like
+            Points in [0, 1].
+
+        Returns
+        -------
+        float ndarray
+            Of the shape of ``z``.
+        """
         return self._interpolator(self.nodal_values())(np.asarray(z, float))
 
     def outputs(self, M):
+        """Sampled outputs at z_j = j/M (see :meth:`Plant.outputs`).
+
+        Parameters
+        ----------
+        M : int
+            Sample count, >= 1.
+
+        Returns
+        -------
+        PlantOutputs
+            ``x`` (1, M + 1) interpolated from the nodes, ``y`` (1,), ``x_inf`` the max of
+            |x| on 401 equidistant points.
+
+        Raises
+        ------
+        SbcontrolError
+            M not an integer >= 1.
+        """
         M = check_sample_count(M)
         S = self._sample_cache.get(M)
         if S is None:
@@ -172,11 +244,27 @@ class ParabolicPlant(Plant, ContinuousStatePlant):
 
     # continuous-state view (FMI model exchange) ------------------------------
     def continuous_state(self):
-        """Continuous state s = [w, interior nodal values v] of the semi-discretisation."""
+        """Continuous state s = [w, interior nodal values v] of the semi-discretisation.
+
+        Returns
+        -------
+        (n_w + N - 1,) float ndarray
+        """
         return np.concatenate([self.w, self.v])
 
     def set_continuous_state(self, s, u):
-        """Set s = [w, v] and the boundary input u (outputs follow them)."""
+        """Set s = [w, v] and the boundary input u (outputs follow them).
+
+        Parameters
+        ----------
+        s : (n_w + N - 1,) array_like
+        u : float or (1,) array_like
+
+        Raises
+        ------
+        SbcontrolError
+            Wrong size or not finite.
+        """
         s = check_finite("state", s).reshape(-1)
         if s.size != self.n_w + self.v.size:
             raise SbcontrolError(f"state must have {self.n_w + self.v.size} entries, got {s.size}")
@@ -184,7 +272,22 @@ class ParabolicPlant(Plant, ContinuousStatePlant):
         self.u_last = float(as_finite_vector("u", u, 1)[0])
 
     def state_derivative(self, u):
-        """ds/dt = [f(w, y), A v + B u] with y = c·v + c_u u (what ``step`` integrates)."""
+        """ds/dt = [f(w, y), A v + B u] with y = c·v + c_u u (what ``step`` integrates).
+
+        Parameters
+        ----------
+        u : float or (1,) array_like
+            Boundary input.
+
+        Returns
+        -------
+        (n_w + N - 1,) float ndarray
+
+        Raises
+        ------
+        SbcontrolError
+            u not finite, or f(w, y) raising or returning a bad value.
+        """
         u = float(as_finite_vector("u", u, 1)[0])
         y = float(self._cy_i @ self.v + self._cy_u * u)
         return np.concatenate([self.system.rhs(self.w, y), self.A @ self.v + self.B * u])
@@ -248,6 +351,23 @@ class ParabolicPlant(Plant, ContinuousStatePlant):
 
         ``derivatives`` (p,), optional: u', u'', ..., u^(p) at the step start; the
         input is then the polynomial u(t + s) = u + Σ_m u^(m) s^m / m! over the step.
+
+        Parameters
+        ----------
+        u : float or (1,) array_like
+            Boundary input.
+        dt : float
+            Step (s), > 0; the ODE takes ceil(dt / h_max) RK4 sub-steps.
+        derivatives : (p,) array_like, optional
+            p <= ``max_input_derivative_order`` (8).
+
+        Raises
+        ------
+        SbcontrolError
+            Non-finite input, dt not positive, more than 8 derivatives, or a
+            non-finite state after the step (state unchanged).
+        StepRejected
+            More than MAX_SUBSTEPS sub-steps needed.
         """
         u = float(as_finite_vector("u", u, 1)[0])
         dt = check_positive("dt", dt)
