@@ -31,7 +31,27 @@ __all__ = ["SampleQuadrature", "FlatCoordinateFit", "sample_grid"]
 
 
 def sample_grid(M):
-    """z_j = j / M, j = 0..M."""
+    """z_j = j / M, j = 0..M.
+
+    Parameters
+    ----------
+    M : int
+        Sample count, >= 2.
+
+    Returns
+    -------
+    (M + 1,) float ndarray
+
+    Raises
+    ------
+    SbcontrolError
+        M not an integer >= 2.
+
+    Examples
+    --------
+    >>> sample_grid(4)
+    array([0.  , 0.25, 0.5 , 0.75, 1.  ])
+    """
     if int(M) != M or M < 2:
         raise SbcontrolError(f"M must be an integer >= 2, got {M!r}")
     return np.arange(int(M) + 1) / int(M)
@@ -48,6 +68,17 @@ class SampleQuadrature:
         Spline degree of the interpolant of the samples (odd, <= M).
     gauss : int
         Gauss–Legendre points per cell.
+
+    Raises
+    ------
+    SbcontrolError
+        M not an integer >= 2.
+
+    Examples
+    --------
+    >>> q = SampleQuadrature(10)
+    >>> round(float(q.weights(lambda zeta: 1.0 + 0 * zeta) @ q.z ** 2), 12)   # ∫_0^1 z² dz
+    0.333333333333
     """
 
     def __init__(self, M, degree=5, gauss=8):
@@ -66,7 +97,19 @@ class SampleQuadrature:
         self._basis = spline(self._zeta.ravel()).reshape(self.M, gauss, self.M + 1)
 
     def weights(self, K, upper_index=None):
-        """Row q with q @ x ≈ ∫_0^{z_upper} K(ζ) x(ζ) dζ; K a callable of ζ."""
+        """Row q with q @ x ≈ ∫_0^{z_upper} K(ζ) x(ζ) dζ; K a callable of ζ.
+
+        Parameters
+        ----------
+        K : callable
+            Vectorised K(ζ), called on an array of Gauss points.
+        upper_index : int, optional
+            Index of the upper limit z_upper (default M: z = 1).
+
+        Returns
+        -------
+        (M + 1,) float ndarray
+        """
         upper = self.M if upper_index is None else int(upper_index)
         if upper == 0:
             return np.zeros(self.M + 1)
@@ -83,6 +126,16 @@ class SampleQuadrature:
         using only the cells below its last row: the O(M³) setup runs in BLAS (M = 1000:
         2.1-2.4x faster than row by row, measured side by side).  ``kernel`` broadcasts;
         its values above the diagonal are not used.
+
+        Parameters
+        ----------
+        kernel : callable
+            ``kernel(z, zeta)``, broadcasting (z a column, ζ a row).
+
+        Returns
+        -------
+        (M + 1, M + 1) float ndarray
+            Row 0 is zero.
         """
         M, G = self._zeta.shape
         zeta, w = self._zeta.reshape(-1), self._w.reshape(-1)            # (M G,)
@@ -118,6 +171,12 @@ class FlatCoordinateFit:
         output (y_k = d^k/dt^k of the flat output, thesis (3.41)).
     condition : float
         Condition number of the Chebyshev least-squares problem.
+
+    Raises
+    ------
+    SbcontrolError
+        M not an integer >= 2, ``n_fit`` not a positive integer or larger than the
+        usable samples (M + 1, or M when odd).
     """
 
     def __init__(self, M, n_fit, odd=True):
@@ -148,12 +207,35 @@ class FlatCoordinateFit:
         self.monomial_matrix = mono_matrix
 
     def flat_coordinates(self, xbar):
-        """Flat coordinates y_k (time derivatives of the flat output) from samples."""
+        """Flat coordinates y_k (time derivatives of the flat output) from samples.
+
+        Parameters
+        ----------
+        xbar : (M + 1,) array_like
+            Samples of x̄ at z_j = j/M.
+
+        Returns
+        -------
+        (n_fit,) float ndarray
+            y_0..y_{n_fit - 1}.
+        """
         Y = self.matrix @ np.asarray(xbar, dtype=float)
         return Y * np.array([math.factorial(k) for k in range(self.n_fit)], dtype=float)
 
     def evaluate(self, xbar, z):
-        """The fitted polynomial at ``z`` (for checks)."""
+        """The fitted polynomial at ``z`` (for checks).
+
+        Parameters
+        ----------
+        xbar : (M + 1,) array_like
+            Samples of x̄ at z_j = j/M.
+        z : float or array_like
+
+        Returns
+        -------
+        float or ndarray
+            Of the shape of ``z``.
+        """
         a = self.monomial_matrix @ np.asarray(xbar, dtype=float)
         z = np.asarray(z, dtype=float)
         return sum(a[k] * z ** d for k, d in enumerate(self.degrees))

@@ -42,6 +42,17 @@ class GevreyStep(Signal):
         Gevrey parameter σ > 1 (order α = 1 + 1/σ < 2: the series (3.3) converges).
     t0 : float
         Start of the transition (s).
+
+    Raises
+    ------
+    SbcontrolError
+        A parameter not finite, T <= 0 or sigma <= 1.
+
+    Examples
+    --------
+    >>> y_r = GevreyStep(0.0, 1.0, T=2.0)
+    >>> y_r(-1.0), round(y_r(1.0), 12), y_r(3.0)    # at rest, half-way, at rest
+    (0.0, 0.5, 1.0)
     """
 
     def __init__(self, y_a=0.0, y_b=1.0, T=1.0, sigma=1.1, t0=0.0):
@@ -88,7 +99,19 @@ class GevreyStep(Signal):
         return eng
 
     def taylor(self, t, order):
-        """Taylor coefficients of y_r(t + s) up to s^order."""
+        """Taylor coefficients of y_r(t + s) up to s^order.
+
+        Parameters
+        ----------
+        t : float
+            Expansion point (s).
+        order : int
+
+        Returns
+        -------
+        (order + 1,) float ndarray
+            Exact zeros beyond c_0 outside (t0, t0 + T) and where h underflows.
+        """
         order = int(order)
         key, cached = self._cache
         if key == t and cached.size > order:

@@ -198,6 +198,11 @@ class Tape:
     operation writes one slot (sin/cos-like pairs also an auxiliary slot).
     ``signals`` are the :class:`Signal` objects read by OP_SIGNAL entries (the
     entry's constant is the index into this list).
+
+    Parameters
+    ----------
+    n_w : int
+        ODE order (number of w slots).
     """
 
     def __init__(self, n_w):
@@ -209,7 +214,24 @@ class Tape:
         self.signals = []
 
     def emit_signal(self, signal, t):
-        """Slot holding ``signal(t)``; ``t`` must be the traced time itself."""
+        """Slot holding ``signal(t)``; ``t`` must be the traced time itself.
+
+        Parameters
+        ----------
+        signal : Signal
+        t : traced node
+            The time slot of this tape.
+
+        Returns
+        -------
+        traced node
+            The node of ``signal(t)``.
+
+        Raises
+        ------
+        SbcontrolError
+            ``t`` is not this tape's time itself (an expression of t or of the state).
+        """
         if not (isinstance(t, _Node) and t.tape is self and t.slot == self.t_slot):
             raise SbcontrolError(
                 f"{type(signal).__name__} must be called with the time t itself (got an "
@@ -221,6 +243,22 @@ class Tape:
         return self.emit(OP_SIGNAL, t, None, float(len(self.signals) - 1))
 
     def emit(self, op, a, b=None, const=0.0):
+        """Record ``out = op(a, b, const)`` once (a repeated operation returns its node).
+
+        Parameters
+        ----------
+        op : int
+            Opcode (``OP_*`` of this module).
+        a, b : traced node
+            Operands (``b`` None for unary operations).
+        const : float
+            Constant operand (e.g. of OP_MULC, OP_ADDC, an index for OP_SIGNAL).
+
+        Returns
+        -------
+        traced node
+            The node of the result.
+        """
         key = (op, a.slot, -1 if b is None else b.slot, const)
         if op in (OP_ADD, OP_MUL) and key[2] < key[1]:
             key = (op, key[2], key[1], const)       # commutative: one canonical order
@@ -238,7 +276,23 @@ class Tape:
         return node
 
     def slot_of(self, value, name):
-        """Slot of a traced output; constants get a slot of their own."""
+        """Slot of a traced output; constants get a slot of their own.
+
+        Parameters
+        ----------
+        value : traced node or float
+        name : str
+            Function that returned ``value`` (``"f"``, ``"kappa"``), for the messages.
+
+        Returns
+        -------
+        int
+
+        Raises
+        ------
+        SbcontrolError
+            ``value`` is neither a traced node nor a finite number.
+        """
         if isinstance(value, _Node):
             return value.slot
         try:
@@ -252,7 +306,14 @@ class Tape:
         return self.emit(OP_ADDC, zero, None, c).slot
 
     def arrays(self):
-        """(code (n_ops, 5) int64: opcode, a, b, out, aux; constants (n_ops,))."""
+        """The tape as arrays for the compiled recurrence.
+
+        Returns
+        -------
+        code : (n_ops, 5) int64 ndarray
+            Opcode, a, b, out, aux per operation (a missing operand is 0).
+        constants : (n_ops,) float ndarray
+        """
         code = np.array([o[:5] for o in self.ops], dtype=np.int64).reshape(-1, 5)
         # a missing second operand points at slot 0 (never read)
         code[code < 0] = 0
@@ -264,6 +325,20 @@ def trace(f, kappa, n_w):
     """Record ``f(w, y)`` (R^n x R -> R^n) and ``kappa(t, w)`` (R x R^n -> R) on a tape.
 
     ``f`` may be None if n_w = 0 (no ODE: κ(t) is then a reference of the flat output).
+
+    Parameters
+    ----------
+    f : callable or None
+        ``f(w, y) -> (n_w,)`` written with numpy functions (traced, not evaluated).
+    kappa : callable
+        ``kappa(t, w) -> scalar``.
+    n_w : int
+
+    Raises
+    ------
+    SbcontrolError
+        ``f`` missing for n_w > 0, ``f`` or ``kappa`` raising while traced, returning
+        the wrong number of values or a non-finite constant.
 
     Returns
     -------
@@ -456,7 +531,19 @@ class Signal:
     """
 
     def taylor(self, t, order):
-        """(order + 1,) Taylor coefficients r_j of r(t + s) = Σ r_j s^j."""
+        """(order + 1,) Taylor coefficients r_j of r(t + s) = Σ r_j s^j.
+
+        Parameters
+        ----------
+        t : float
+            Expansion point (s).
+        order : int
+            Highest coefficient.
+
+        Returns
+        -------
+        (order + 1,) float ndarray
+        """
         raise NotImplementedError
 
     def __call__(self, t):
@@ -467,7 +554,22 @@ class Signal:
         return float(self.taylor(float(t), 0)[0])
 
     def derivative(self, m=1):
-        """The signal d^m r / dt^m (a :class:`Signal` too)."""
+        """The signal d^m r / dt^m (a :class:`Signal` too).
+
+        Parameters
+        ----------
+        m : int
+            Derivative order, >= 0 (0: the signal itself).
+
+        Returns
+        -------
+        Signal
+
+        Raises
+        ------
+        SbcontrolError
+            m < 0.
+        """
         return _DerivedSignal(self, int(m)) if m else self
 
 
@@ -498,6 +600,11 @@ class TaylorODE:
     n_w : int
     order : int
         Highest coefficient N computed.
+
+    Raises
+    ------
+    SbcontrolError
+        ``order`` not a non-negative integer, or tracing failed (see :func:`trace`).
     """
 
     def __init__(self, f, kappa, n_w, order):
@@ -518,6 +625,19 @@ class TaylorODE:
 
         ``w`` and ``ycoef`` must be float64 arrays (every entry of the workspace
         read at order j is written before, so it is not cleared).
+
+        Parameters
+        ----------
+        w : (n_w,) float64 ndarray
+            ODE state at t.
+        ycoef : (>= N,) float64 ndarray
+            Taylor coefficients y_0, y_1, .. of y(t + s).
+        t : float
+            Expansion time (s), read by the traced signals.
+
+        Returns
+        -------
+        (N + 1,) float ndarray
         """
         code, cs = self._arrays
         for i, signal in enumerate(self.signals):
@@ -527,6 +647,30 @@ class TaylorODE:
 
 
 def taylor_coefficients(f, kappa, w, ycoef, order, t=0.0):
-    """One-shot convenience wrapper around :class:`TaylorODE`."""
+    """One-shot convenience wrapper around :class:`TaylorODE`.
+
+    Parameters
+    ----------
+    f, kappa : callable
+        See :class:`TaylorODE` (``f`` None if n_w = 0).
+    w : (n_w,) array_like
+        ODE state at t; n_w = len(w).
+    ycoef : array_like
+        Taylor coefficients of y(t + s).
+    order : int
+    t : float
+
+    Returns
+    -------
+    (order + 1,) float ndarray
+        c_j of κ(t + s, w(t + s)) = Σ c_j s^j.
+
+    Examples
+    --------
+    w' = -w, κ = w: the coefficients of e^{-s}.
+
+    >>> taylor_coefficients(lambda w, y: -w, lambda t, w: w[0], [1.0], [0.0] * 4, 3)
+    array([ 1.        , -1.        ,  0.5       , -0.16666667])
+    """
     w = np.asarray(w, dtype=float)
     return TaylorODE(f, kappa, w.size, order).coefficients(w, np.asarray(ycoef, dtype=float), t)
