@@ -23,10 +23,20 @@ MODULES = [
     "sbcontrol_core.sampling",
     "sbcontrol_core.state",
     "sbcontrol_core.examples",
+    "sbcontrol_core.parabolic.system",
+    "sbcontrol_core.parabolic.plant",
+    "sbcontrol_core.parabolic.kernel",
+    "sbcontrol_core.parabolic.controller",
+    "sbcontrol_core.parabolic.linear",
+    "sbcontrol_core.parabolic.flat",
+    "sbcontrol_core.parabolic.reference",
+    "sbcontrol_core.parabolic.taylor",
 ]
 
 # Exempt, each for a stated reason (keep this short).
 ALLOW = {
+    # returns None: ``return self._step_poly(...)`` only delegates (the AST sees a value)
+    "sbcontrol_core.parabolic.plant.ParabolicPlant.step",
 }
 
 

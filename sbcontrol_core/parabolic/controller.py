@@ -116,6 +116,24 @@ def series_weights(n_series, odd, derivative=False):
 
     c_k are Taylor coefficients (d^k/dt^k κ = k! c_k); (33) gives
     ω_k = k!/(2k+1)! (odd), k!/(2k)! (even); derivatives lower the factorial.
+
+    Parameters
+    ----------
+    n_series : int
+        Highest k.
+    odd : bool
+        Odd powers (Dirichlet at z = 0) or even (Neumann).
+    derivative : bool
+        Weights of χ_z(1) instead of χ(1) (ω_0 = 0 for even powers).
+
+    Returns
+    -------
+    (n_series + 1,) float ndarray
+
+    Examples
+    --------
+    >>> series_weights(2, odd=True)                 # 0!/1!, 1!/3!, 2!/5!
+    array([1.        , 0.16666667, 0.01666667])
     """
     w = np.zeros(n_series + 1)
     for k in range(n_series + 1):
@@ -137,6 +155,21 @@ class SampledTransformation:
     integral : (M+1,) ∫_0^1 k(1, ζ) x(ζ) dζ ≈ integral @ x
     integral_dz : (M+1,) ∫_0^1 k_z(1, ζ) x(ζ) dζ ≈ integral_dz @ x
     k11 : float  k(1, 1) = -r/2
+
+    Parameters
+    ----------
+    r : float
+        Reaction coefficient.
+    boundary0 : {'dirichlet', 'neumann'}
+    M : int
+        Samples at z_j = j/M.
+    quadrature : SampleQuadrature, optional
+        Default: ``SampleQuadrature(M)``.
+
+    Raises
+    ------
+    SbcontrolError
+        Unknown ``boundary0`` or M not an integer >= 2.
     """
 
     def __init__(self, r, boundary0, M, quadrature=None):
@@ -173,6 +206,14 @@ class ParabolicController(Controller):
     hold_order : int
         Degree p of the input polynomial of :meth:`control_hold` (n_w = 0 and
         Dirichlet actuation only; default 0: zero-order hold).
+
+    Raises
+    ------
+    SbcontrolError
+        ``system`` not a ParabolicSystem; kappa missing (n_w > 0), not callable, raising
+        or not scalar at (0, 0); n_series or hold_order not an integer of their range;
+        hold_order > 0 without n_w = 0 and Dirichlet actuation; gamma not > 0 (Neumann
+        actuation); M or n_fit rejected by the sample fit.
     """
 
     max_hold_order = 8      # the plant's max_input_derivative_order
@@ -341,16 +382,74 @@ class ParabolicController(Controller):
         """Taylor coefficients c_0..c_N of κ(t+s, w(t+s)) and the linear terms L x.
 
         N = n_series + hold_order; c is zero if there is no κ (n_w = 0, y_r = 0).
+
+        Parameters
+        ----------
+        t : float
+            Sample instant (s).
+        w : (n_w,) array_like
+            ODE state.
+        x : (M + 1,) or (1, M + 1) array_like
+            PDE samples at z_j = j/M.
+
+        Returns
+        -------
+        c : (N + 1,) float ndarray
+        lin : (n_fit + 1,) or (n_fit + 3,) float ndarray
+            Flat coordinates' Taylor coefficients, ∫k(1, ζ)x, and for Neumann actuation
+            x̄(1) and the boundary term.
+
+        Raises
+        ------
+        SbcontrolError
+            Bad inputs, or a non-finite output (series diverged).
         """
         self._evaluate(t, w, x)
         return self._c.copy(), self._lin.copy()
 
     def control(self, t, w, x):
+        """u = χ(1, t) + ∫_0^1 k(1, ζ) x(ζ, t) dζ (Dirichlet actuation; the Robin law
+        (3.15) for Neumann) from one compiled call.
+
+        Parameters
+        ----------
+        t : float
+            Sample instant (s).
+        w : (n_w,) array_like
+            ODE state.
+        x : (M + 1,) or (1, M + 1) array_like
+            PDE samples at z_j = j/M.
+
+        Returns
+        -------
+        (1,) float ndarray
+
+        Raises
+        ------
+        SbcontrolError
+            Wrong sizes, non-finite samples, or a non-finite output (series diverged:
+            increase n_series relative to n_fit).
+        """
         return np.array([self._evaluate(t, w, x)])
 
     def kappa_taylor_reference(self, t, w, x):
         """:meth:`kappa_taylor` step by step (numpy, the Taylor kernel with its sums in
-        program order): the reference the one compiled call is tested against."""
+        program order): the reference the one compiled call is tested against.
+
+        Parameters
+        ----------
+        t : float
+            Sample instant (s).
+        w : (n_w,) array_like
+            ODE state.
+        x : (M + 1,) or (1, M + 1) array_like
+            PDE samples at z_j = j/M.
+
+        Returns
+        -------
+        c, lin : float ndarray
+            As :meth:`kappa_taylor`.
+        """
         w, x = self._inputs(w, x)
         lin = matvec(self._L, x)
         if self.taylor is None:
@@ -358,7 +457,21 @@ class ParabolicController(Controller):
         return self.taylor.coefficients(w, lin[: self.n_fit], float(t)), lin
 
     def control_reference(self, t, w, x):
-        """:meth:`control` by the step-by-step reference path (for tests)."""
+        """:meth:`control` by the step-by-step reference path (for tests).
+
+        Parameters
+        ----------
+        t : float
+            Sample instant (s).
+        w : (n_w,) array_like
+            ODE state.
+        x : (M + 1,) or (1, M + 1) array_like
+            PDE samples at z_j = j/M.
+
+        Returns
+        -------
+        (1,) float ndarray
+        """
         c, lin = self.kappa_taylor_reference(t, w, x)
         return np.array([self._u(t, c, lin)])
 
@@ -368,6 +481,26 @@ class ParabolicController(Controller):
         u is :meth:`control`'s value; the derivatives describe the input the
         continuous-time closed loop applies over the next sample period (module
         docstring); pass them to ``ParabolicPlant.step(u, dt, derivatives)``.
+
+        Parameters
+        ----------
+        t : float
+            Sample instant (s).
+        w : (n_w,) array_like
+            ODE state.
+        x : (M + 1,) or (1, M + 1) array_like
+            PDE samples at z_j = j/M.
+        dt : float
+            Sample period (s), > 0.
+
+        Returns
+        -------
+        (hold_order + 1,) float ndarray
+
+        Raises
+        ------
+        SbcontrolError
+            hold_order 0, dt not positive, bad inputs or a non-finite result.
         """
         if not self.hold_order:
             raise SbcontrolError("control_hold needs hold_order > 0")
@@ -378,7 +511,23 @@ class ParabolicController(Controller):
         return self._hold_polynomial(t, x, dt, u, self._c)
 
     def control_hold_reference(self, t, w, x, dt):
-        """:meth:`control_hold` by the step-by-step reference path (for tests)."""
+        """:meth:`control_hold` by the step-by-step reference path (for tests).
+
+        Parameters
+        ----------
+        t : float
+            Sample instant (s).
+        w : (n_w,) array_like
+            ODE state.
+        x : (M + 1,) or (1, M + 1) array_like
+            PDE samples at z_j = j/M.
+        dt : float
+            Sample period (s).
+
+        Returns
+        -------
+        (hold_order + 1,) float ndarray
+        """
         c, lin = self.kappa_taylor_reference(t, w, x)
         return self._hold_polynomial(t, x, float(dt), self._u(t, c, lin), c)
 

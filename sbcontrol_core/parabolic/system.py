@@ -44,6 +44,19 @@ class ParabolicSystem:
     
     With ``n_w = 0`` (``f = None``) the system is the pure reaction-diffusion
     equation of thesis Section 3.1 / Appendix A.1.2 and y is its flat output.
+
+    Raises
+    ------
+    SbcontrolError
+        r not a finite number, n_w not a non-negative integer, an unknown boundary type,
+        f missing for n_w > 0 or not callable.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> sys = ParabolicSystem(r=2.0, f=lambda w, y: np.array([w[1], y]), n_w=2)
+    >>> sys.rhs(np.array([1.0, 2.0]), 3.0)
+    array([2., 3.])
     """
 
     r: float
@@ -80,7 +93,24 @@ class ParabolicSystem:
             raise SbcontrolError("f must be callable f(w, y) (or None if n_w = 0)")
 
     def rhs(self, w, y):
-        """Evaluate f(w, y) and check shape and finiteness."""
+        """Evaluate f(w, y) and check shape and finiteness.
+
+        Parameters
+        ----------
+        w : (n_w,) array_like
+        y : float
+            Boundary value the ODE sees.
+
+        Returns
+        -------
+        (n_w,) float ndarray
+            Empty when n_w = 0.
+
+        Raises
+        ------
+        SbcontrolError
+            f raised, or returned a value of the wrong size or not finite.
+        """
         if self.f is None:
             return np.zeros(0)
         try:
