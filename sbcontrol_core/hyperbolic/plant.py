@@ -76,6 +76,12 @@ class HyperbolicPlant(Plant):
         the interior points (a sensor with aperture 1/M, i.e. an anti-aliasing filter when
         M is coarser than the plant grid) instead of point values; z = 0 and z = 1 stay
         point values.
+
+    Raises
+    ------
+    SbcontrolError
+        h not positive or larger than a third of the shortest travel time, w0 of the
+        wrong size, x0 not callable or returning the wrong shape or non-finite values.
     """
 
     _state_attrs = ("t", "X", "w", "h")
@@ -256,7 +262,23 @@ class HyperbolicPlant(Plant):
     def state_template(self, state=None):
         """Layout of a state to restore: its sub-step ``h`` within the range :meth:`step`
         uses ([h/16, h] of the nominal h; a smaller one would build arbitrarily large
-        grids) and ``X`` of the node count of that sub-step's grids."""
+        grids) and ``X`` of the node count of that sub-step's grids.
+
+        Parameters
+        ----------
+        state : dict, optional
+            The state to be restored (its ``h`` decides the size of ``X``).
+
+        Returns
+        -------
+        dict
+            Template for :func:`~sbcontrol_core.state.check_state`.
+
+        Raises
+        ------
+        SbcontrolError
+            ``state["h"]`` outside [h/16, h].
+        """
         from ..state import Range, check_state
         h0 = self._h0
         h_range = Range(h0, self.MIN_SUBSTEP_FRACTION * h0 * (1 - 1e-12), h0 * (1 + 1e-12))
@@ -278,7 +300,18 @@ class HyperbolicPlant(Plant):
 
     def set_state(self, state):
         """Restore :meth:`get_state` (also onto the grids of the sub-step it was taken on);
-        checked first (:meth:`state_template`), a bad state changes nothing."""
+        checked first (:meth:`state_template`), a bad state changes nothing.
+
+        Parameters
+        ----------
+        state : dict
+            As returned by :meth:`get_state` (keys ``t``, ``X``, ``w``, ``h``).
+
+        Raises
+        ------
+        SbcontrolError
+            The state does not match (keys, types, shapes, ``h`` range).
+        """
         from ..state import check_object_state
         check_object_state(self, state)
         if "h" in self._state_attrs:
@@ -314,6 +347,22 @@ class HyperbolicPlant(Plant):
 
         ``d`` (n_d,), optional: the disturbance held constant over the step (fed from
         outside, e.g. a signal-source FMU) instead of the plant's own ``d(t)``.
+
+        Parameters
+        ----------
+        u : (n_-,) array_like
+            Input of (2.1d).
+        dt : float
+            Step (s), > 0; done in sub-steps (see the class docstring).
+        d : (n_d,) array_like, optional
+
+        Raises
+        ------
+        StepRejected
+            dt needs a sub-step below h/16 or more than MAX_SUBSTEPS sub-steps.
+        SbcontrolError
+            dt not positive, u or d of the wrong size or not finite, or a non-finite
+            state after the step; the state is unchanged (also on any other exception).
         """
         dt = check_positive("dt", dt)
         u = as_finite_vector("u", u, self.n_u)
@@ -347,7 +396,18 @@ class HyperbolicPlant(Plant):
         self.t = t_end
 
     def component(self, k):
-        """(z, x_k) on the characteristic grid of component k (z ascending)."""
+        """(z, x_k) on the characteristic grid of component k (z ascending).
+
+        Parameters
+        ----------
+        k : int
+            Component index 0..n-1.
+
+        Returns
+        -------
+        z, x_k : (K_k + 2,) float ndarray
+            Nodes of the current grid and the values there (views, not copies).
+        """
         z = self.z_nodes[k]
         v = self.X[self.off[k]:self.off[k + 1]]
         if z[0] > z[-1]:
@@ -360,6 +420,16 @@ class HyperbolicPlant(Plant):
         ``cubic`` (default: the plant's ``cubic_outputs``) selects a cubic spline through
         the characteristic-grid nodes (fourth order where the state is smooth) instead of
         linear interpolation (second order, no overshoot at jumps).
+
+        Parameters
+        ----------
+        z : float or (m,) array_like
+            Points in [0, 1].
+        cubic : bool, optional
+
+        Returns
+        -------
+        (n, m) float ndarray
         """
         z = np.atleast_1d(np.asarray(z, dtype=float))
         cubic = self.cubic_outputs if cubic is None else cubic
@@ -420,6 +490,25 @@ class HyperbolicPlant(Plant):
         return S
 
     def outputs(self, M):
+        """Sampled outputs at z_j = j/M (see :meth:`Plant.outputs`).
+
+        Parameters
+        ----------
+        M : int
+            Sample count, >= 1.
+
+        Returns
+        -------
+        PlantOutputs
+            ``x`` (n, M + 1) (cubic/linear/averaged, see the class parameters), ``y`` =
+            x_-(0, t) (n_-,), ``eta`` = x_+(1, t) (n_+,), ``x_inf`` the max of |x| over
+            the grid nodes.
+
+        Raises
+        ------
+        SbcontrolError
+            M not an integer >= 1.
+        """
         M = check_sample_count(M)
         nm = self.system.n_minus
         x = matvec(self._sample_matrix(M), self.X).reshape(self.n_x, M + 1)

@@ -44,6 +44,17 @@ def herm_eval(ytab, dtab, x0, hx, x):
     ytab, dtab : (T,) values and derivatives at x0 + k*hx
     x0, hx : float
     x : array_like
+
+    Returns
+    -------
+    float ndarray
+        Of the shape of ``x``; exact for cubics within the table.
+
+    Examples
+    --------
+    >>> z = np.linspace(0.0, 1.0, 5)
+    >>> herm_eval(z ** 3, 3 * z ** 2, 0.0, 0.25, [0.3, 2.0])    # clamped beyond 1
+    array([0.027, 1.   ])
     """
     x = np.asarray(x, dtype=float)
     T = ytab.shape[0]
@@ -96,6 +107,14 @@ class HyperbolicSystem:
         Q0, Q1 must not couple different blocks (checked); every block needs an x_-
         component.  Default: one block (2.2b) over all components.  The kernel of such a
         system is block diagonal (:func:`~sbcontrol_core.hyperbolic.blocks.solve_block_kernel`).
+
+    Raises
+    ------
+    SbcontrolError
+        Bad sizes or block labels; Q0, Q1, G not finite or of the wrong shape; f or c
+        not callable or returning the wrong shape at the origin; lam(z), A(z) (checked
+        on 1001 points of [0, 1]) not finite, of the wrong shape, violating the speed
+        ordering (2.2b), with a nonzero diagonal of A or coupling different blocks.
     """
 
     def __init__(self, n_minus, n_plus, lam, A, Q0, Q1, f, c, n_w, n_d=0, G=None, g=None,
@@ -161,7 +180,17 @@ class HyperbolicSystem:
         return np.unique(self.blocks)
 
     def block_components(self, label):
-        """Indices (ascending) of the components of block ``label``."""
+        """Indices (ascending) of the components of block ``label``.
+
+        Parameters
+        ----------
+        label : int
+
+        Returns
+        -------
+        int ndarray
+            Empty for an unknown label.
+        """
         return np.flatnonzero(self.blocks == label)
 
     # ------------------------------------------------------------------ validation
@@ -247,23 +276,85 @@ class HyperbolicSystem:
         self.Delta_plus = -self.phi1[self.n_minus:].copy()         # (2.4d)
 
     def phi(self, k, z):
-        """Signed travel time phi_k(z) = int_0^z dxi / lambda_k(xi) (s), z in [0, 1]."""
+        """Signed travel time phi_k(z) = int_0^z dxi / lambda_k(xi) (s), z in [0, 1].
+
+        Parameters
+        ----------
+        k : int
+            Component index 0..n-1.
+        z : float or array_like
+            Clamped to [0, 1].
+
+        Returns
+        -------
+        float ndarray
+            Of the shape of ``z``: > 0 for x_- components, < 0 for x_+ ones (z > 0).
+        """
         return herm_eval(self.phi_tab[k], self.dphi_tab[k], 0.0, self.hz_tab, z)
 
     def psi(self, k, s):
-        """Inverse of :meth:`phi`: the z with phi_k(z) = s."""
+        """Inverse of :meth:`phi`: the z with phi_k(z) = s.
+
+        Parameters
+        ----------
+        k : int
+            Component index 0..n-1.
+        s : float or array_like
+            Signed travel time (s), clamped to the range of phi_k.
+
+        Returns
+        -------
+        float ndarray
+            z in [0, 1], of the shape of ``s``.
+        """
         return herm_eval(self.psi_tab[k], self.dpsi_tab[k], self.psi_s0[k], self.psi_hs[k], s)
 
     def speeds(self, z):
-        """Speeds lambda_k(z), shape (n, m)."""
+        """Speeds lambda_k(z).
+
+        Parameters
+        ----------
+        z : float or (m,) array_like
+
+        Returns
+        -------
+        (n, m) float ndarray
+        """
         return self.lam(np.atleast_1d(np.asarray(z, dtype=float)))
 
     def coupling(self, z):
-        """In-domain coupling A(z), shape (n, n, m)."""
+        """In-domain coupling A(z).
+
+        Parameters
+        ----------
+        z : float or (m,) array_like
+
+        Returns
+        -------
+        (n, n, m) float ndarray
+        """
         return self.A(np.atleast_1d(np.asarray(z, dtype=float)))
 
     def output(self, w, xm0, d=None):
-        """Controlled output y = G x_-(0) + g(w, d) (paper (2e)); needs ``G`` (and ``g``)."""
+        """Controlled output y = G x_-(0) + g(w, d) (paper (2e)); needs ``G`` (and ``g``).
+
+        Parameters
+        ----------
+        w : (n_w,) array_like
+        xm0 : (n_-,) array_like
+            x_-(0, t).
+        d : (n_d,) array_like, optional
+            Disturbance (default zero).
+
+        Returns
+        -------
+        (n_y,) float ndarray
+
+        Raises
+        ------
+        SbcontrolError
+            The system has no output (G is None).
+        """
         if self.G is None:
             raise SbcontrolError("this system defines no output (G is None)")
         d = np.zeros(self.n_d) if d is None else np.asarray(d, float)
@@ -273,7 +364,21 @@ class HyperbolicSystem:
         return y
 
     def key(self, extra=()):
-        """A hash of the linear data (Lambda, A, Q0, Q1) for kernel caching."""
+        """A hash of the linear data (Lambda, A, Q0, Q1) for kernel caching.
+
+        Lambda and A are sampled on 257 points of [0, 1]; all values are rounded to 14
+        decimals before hashing (SHA-256).
+
+        Parameters
+        ----------
+        extra : array_like of float
+            Further numbers hashed with them (e.g. the kernel grid N).
+
+        Returns
+        -------
+        str
+            20 hex digits.
+        """
         import hashlib
         z = np.linspace(0.0, 1.0, 257)
         h = hashlib.sha256()
