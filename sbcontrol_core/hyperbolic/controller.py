@@ -112,6 +112,15 @@ class HyperbolicController(Controller):
     scheme : {"heun", "euler"}
         Predictor discretisation: Heun + trapezoid (second order, default) or the paper's
         explicit Euler + rectangle rule (first order, for comparison).
+
+    Raises
+    ------
+    SbcontrolError
+        kappa not callable, M < 2, dtau not positive, the cascaded variant for a c
+        depending on x_-(0), a kernel of other dimensions, an unknown scheme or d of the
+        wrong size.
+    KernelError
+        No kernel given and its solve failed.
     """
 
     _state_attrs = ()
@@ -230,6 +239,26 @@ class HyperbolicController(Controller):
 
     # ------------------------------------------------------------------ evaluation
     def control(self, t, w, x):
+        """u(t) of (2.21): the predicted chi~_-(1, t), -Q1 x_+(1, t) and the kernel integral.
+
+        Parameters
+        ----------
+        t : float
+            Sample instant (s), finite.
+        w : (n_w,) array_like
+            ODE state.
+        x : (n, M + 1) array_like
+            PDE samples at z_j = j/M.
+
+        Returns
+        -------
+        (n_-,) float ndarray
+
+        Raises
+        ------
+        SbcontrolError
+            t not finite, w or x of the wrong shape or not finite.
+        """
         s = self.system
         t = float(t)
         if not np.isfinite(t):
@@ -246,7 +275,30 @@ class HyperbolicController(Controller):
         return chi1 + matvec(self._R, X)
 
     def prediction(self, t, w, x):
-        """Predicted (w_p(tau_k; t), x~_-(0, t + tau_k)) on the tau nodes (for diagnostics)."""
+        """Predicted (w_p(tau_k; t), x~_-(0, t + tau_k)) on the tau nodes (for diagnostics).
+
+        Parameters
+        ----------
+        t : float
+            Sample instant (s).
+        w : (n_w,) array_like
+        x : (n, M + 1) array_like
+            PDE samples at z_j = j/M.
+
+        Returns
+        -------
+        taus : (T + 1,) float ndarray
+            tau nodes (s), a copy.
+        W : (T + 1, n_w) float ndarray
+            w_p(tau_k; t).
+        XL : (T + 1, n_-) float ndarray
+            x~_-(0, t + tau_k) (left limits at the branch switches).
+
+        Raises
+        ------
+        SbcontrolError
+            w or x not finite or w of the wrong size.
+        """
         X = np.ascontiguousarray(check_finite("x", x)).ravel()
         xin = matvec(self._Sin, X).reshape(self.system.n_minus, -1)
         _, W, XL = self._predict(float(t), as_finite_vector("w", w, self.system.n_w), xin, self.taus,
@@ -255,7 +307,22 @@ class HyperbolicController(Controller):
         return self.taus.copy(), W, XL
 
     def transform(self, x):
-        """x~_- = T_b[x]_- (2.9) on the kernel grid z_p = p/N from samples x (n, M+1)."""
+        """x~_- = T_b[x]_- (2.9) on the kernel grid z_p = p/N from samples x (n, M+1).
+
+        Parameters
+        ----------
+        x : (n, M + 1) array_like
+            PDE samples at z_j = j/M.
+
+        Returns
+        -------
+        (n_-, N + 1) float ndarray
+
+        Raises
+        ------
+        SbcontrolError
+            x not finite.
+        """
         X = check_finite("x", x).ravel()
         s, N, M = self.system, self.kernel.N, self.M
         zg = np.arange(N + 1) / N

@@ -311,6 +311,17 @@ class BacksteppingKernel:
         E_-^T H(z_p) = E_-^T K(z_p, 0) Lambda(0) E_+ (2.12).
     iterations : int, contraction : float
         Picard iterations to convergence and the measured contraction factor.
+
+    Parameters
+    ----------
+    N, K, A0, H, iterations, contraction
+        As the attributes (made by :func:`solve_kernel` or :meth:`load`).
+    phig : (n, N+1) array
+        phi_k(z_p) on the grid.
+    n, n_minus : int
+        Numbers of all and of the x_- components.
+    key : str
+        ``system.key((N,))`` of the system it was solved for (cache check).
     """
 
     def __init__(self, N, K, A0, H, phig, n, n_minus, iterations=0, contraction=float("nan"),
@@ -323,8 +334,22 @@ class BacksteppingKernel:
     def column_pieces(self, system, p, i, j):
         """Piecewise-linear representation of zeta -> K_ij(z_p, zeta) on [0, z_p].
 
-        Returns breakpoints ``b`` (ascending, a jump appears as a repeated breakpoint)
-        and values ``v`` (one-sided at a jump, linearly extrapolated from its side).
+        Parameters
+        ----------
+        system : HyperbolicSystem
+            The system the kernel was solved for (locates the jump).
+        p : int
+            Grid row, z_p = p/N.
+        i, j : int
+            Kernel entry, 0 <= i < n_-, 0 <= j < n.
+
+        Returns
+        -------
+        b : (p + 1,) or (p + 3,) float ndarray
+            Breakpoints, ascending; a jump (only for i < j < n_-) appears as a repeated
+            breakpoint.
+        v : float ndarray
+            Values at ``b`` (one-sided at a jump, linearly extrapolated from its side).
         """
         N = self.N
         zq = np.arange(p + 1) / N
@@ -346,12 +371,33 @@ class BacksteppingKernel:
         return b, v
 
     def save(self, path):
+        """Write the kernel to a compressed ``.npz`` file (read back by :meth:`load`).
+
+        Parameters
+        ----------
+        path : str or path-like
+        """
         np.savez_compressed(path, N=self.N, K=self.K, A0=self.A0, H=self.H, phig=self.phig,
                             n=self.n, n_minus=self.n_minus, iterations=self.iterations,
                             contraction=self.contraction, key=self.key)
 
     @classmethod
     def load(cls, path):
+        """Read a kernel written by :meth:`save`.
+
+        Parameters
+        ----------
+        path : str or path-like
+
+        Returns
+        -------
+        BacksteppingKernel
+
+        Raises
+        ------
+        OSError, KeyError, ValueError
+            Unreadable file or missing entries (:func:`load_or_solve_kernel` then solves).
+        """
         d = np.load(path, allow_pickle=False)
         return cls(int(d["N"]), d["K"], d["A0"], d["H"], d["phig"], int(d["n"]),
                    int(d["n_minus"]), int(d["iterations"]), float(d["contraction"]), str(d["key"]))
@@ -475,7 +521,13 @@ def solve_kernel(system, N, tol=1e-13, max_iter=200):
 
 
 def cache_dir():
-    """Kernel cache directory: ``$SBCONTROL_CACHE`` or ``~/.cache/sbcontrol``."""
+    """Kernel cache directory: ``$SBCONTROL_CACHE`` or ``~/.cache/sbcontrol``.
+
+    Returns
+    -------
+    str
+        Not created here.
+    """
     d = os.environ.get("SBCONTROL_CACHE") or os.path.join(os.path.expanduser("~"), ".cache", "sbcontrol")
     return d
 
@@ -492,6 +544,17 @@ def load_or_solve_kernel(system, N, shipped=None, use_cache=True):
         (hash of Lambda, A, Q0, Q1 and N) matches.
     use_cache : bool
         Read/write ``cache_dir()/kernel-<key>.npz``.
+
+    Returns
+    -------
+    BacksteppingKernel
+        A file that does not load or has another key is ignored; a cache write that
+        fails (OSError) is skipped.
+
+    Raises
+    ------
+    KernelError
+        The kernel had to be solved and the solve failed (see :func:`solve_kernel`).
     """
     key = system.key((int(N),))
     return load_or_solve(key, "kernel", BacksteppingKernel.load, lambda: solve_kernel(system, N),
@@ -532,6 +595,14 @@ def characteristic_residual(kernel, system, margin=2):
     from the corner (0, 0)) exceeds ``margin`` cells (across them K jumps or has a kink), and,
     for j < i, to the characteristic of K_ij into the corner (1, 1) (a kink: the constant
     artificial boundary value meets the diagonal data there with a different slope).
+
+    Parameters
+    ----------
+    kernel : BacksteppingKernel
+    system : HyperbolicSystem
+        The system it was solved for.
+    margin : int
+        Distance in cells to the jump and kink lines below which no residual is formed.
 
     Returns
     -------

@@ -30,6 +30,19 @@ __all__ = ["tau_grid", "make_predictor"]
 def tau_grid(Delta, dtau):
     """Tau nodes on [0, Delta[-1]] with a node at every Delta_i; steps <= dtau.
 
+    Parameters
+    ----------
+    Delta : (n_-,) array_like
+        Ascending travel times Delta_i^- (s); equal neighbours share a node.
+    dtau : float
+        Largest step (s); each interval [Delta_{i-1}, Delta_i] is divided evenly.
+
+    Examples
+    --------
+    >>> taus, kI = tau_grid([0.5, 1.0], 0.3)
+    >>> taus, kI
+    (array([0.  , 0.25, 0.5 , 0.75, 1.  ]), array([2, 4]))
+
     Returns
     -------
     taus : (T+1,) array
