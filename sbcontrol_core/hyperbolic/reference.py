@@ -42,7 +42,23 @@ class ReferenceTrajectory:
     u: np.ndarray
 
     def profile(self, t):
-        """x_r(., t) as a callable z -> (n, m) (linear in z and t), e.g. a plant initial state."""
+        """x_r(., t) as a callable z -> (n, m) (linear in z and t), e.g. a plant initial state.
+
+        Parameters
+        ----------
+        t : float
+            Time (s) within the window [t[0], t[-1]].
+
+        Returns
+        -------
+        callable
+            ``x0(z)`` for z of shape (m,) returns (n, m).
+
+        Raises
+        ------
+        SbcontrolError
+            t outside the window.
+        """
         t = float(t)
         if not (self.t[0] - 1e-12 <= t <= self.t[-1] + 1e-12):
             raise SbcontrolError(f"t={t} outside the reference window [{self.t[0]}, {self.t[-1]}]")
@@ -56,7 +72,19 @@ class ReferenceTrajectory:
         return x0
 
     def at(self, t):
-        """(w_r(t), u_r(t), x_r(z_p, t)) by linear interpolation in t."""
+        """(w_r(t), u_r(t), x_r(z_p, t)) by linear interpolation in t.
+
+        Parameters
+        ----------
+        t : float
+            Time (s); clamped to the window (np.interp).
+
+        Returns
+        -------
+        w : (n_w,) float ndarray
+        u : (n_-,) float ndarray
+        x : (n, N + 1) float ndarray
+        """
         w = np.array([np.interp(t, self.t, self.w[:, i]) for i in range(self.w.shape[1])])
         u = np.array([np.interp(t, self.t, self.u[:, i]) for i in range(self.u.shape[1])])
         x = np.array([[np.interp(t, self.t, self.x[k, p]) for p in range(self.z.size)]
@@ -81,9 +109,19 @@ def reference_trajectory(system, w_r, xm0_r, t0, t1, dt=1e-3, N=100, tol=1e-12, 
     N : int
         z grid z_p = p/N.
 
+    tol : float
+        Stop the successive approximation when the change is <= tol * max |x_r|.
+    max_iter : int
+
     Returns
     -------
     ReferenceTrajectory on [t0, t1].
+
+    Raises
+    ------
+    SbcontrolError
+        dt not positive, t1 <= t0, w_r or xm0_r of the wrong shape, or no convergence
+        in ``max_iter`` sweeps.
     """
     dt = check_positive("dt", dt)
     if not t1 > t0:

@@ -38,6 +38,21 @@ class SignalModel:
         manifold for polynomial f, see :mod:`.regulator`).
     rk4_step : float
         Step (s) of the RK4 flow of a nonlinear model.
+
+    Raises
+    ------
+    SbcontrolError
+        Bad sizes, S of the wrong shape or not finite, neither s nor S, p or q not
+        callable, or s, p, q not finite at v = 0 (s of the wrong shape).
+
+    Examples
+    --------
+    A harmonic reference r = v_1 (v_1'' = -v_1) and a constant disturbance d = v_3:
+
+    >>> S = np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    >>> model = SignalModel(None, lambda v: v[2:], lambda v: v[:1], n_vr=2, n_vd=1, S=S)
+    >>> np.round(model.advance([1.0, 0.0, 0.5], np.pi), 12) + 0.0     # half a period
+    array([-1. ,  0. ,  0.5])
     """
 
     def __init__(self, s, p, q, n_vr, n_vd, S=None, rk4_step=1e-3):
@@ -71,6 +86,7 @@ class SignalModel:
 
     @property
     def linear(self):
+        """True for a linear model s(v) = S v (S given)."""
         return self.S is not None
 
     def _expm(self, sigma):
@@ -80,13 +96,45 @@ class SignalModel:
         return expm(self.S * sigma)
 
     def flow_matrices(self, taus):
-        """expm(S tau_k), shape (T+1, n_v, n_v), for a linear model."""
+        """expm(S tau_k) for a linear model.
+
+        Parameters
+        ----------
+        taus : (T + 1,) array_like
+            Times (s).
+
+        Returns
+        -------
+        (T + 1, n_v, n_v) float ndarray
+
+        Raises
+        ------
+        SbcontrolError
+            The model is not linear.
+        """
         if not self.linear:
             raise SbcontrolError("flow matrices need a linear signal model (S given)")
         return np.ascontiguousarray(np.array([self._expm(float(tk)) for tk in np.asarray(taus)]))
 
     def flow(self, v, taus):
-        """phi_s(tau_k, v) for ascending taus >= 0 starting at taus[0] = 0, shape (T+1, n_v)."""
+        """phi_s(tau_k, v) for ascending taus >= 0 starting at taus[0] = 0.
+
+        Parameters
+        ----------
+        v : (n_v,) array_like
+            Start value v at tau = 0.
+        taus : (T + 1,) array_like
+            Ascending times (s), taus[0] = 0.
+
+        Returns
+        -------
+        (T + 1, n_v) float ndarray
+
+        Raises
+        ------
+        SbcontrolError
+            v of the wrong size or not finite.
+        """
         v = as_finite_vector("v", v, self.n_v)
         taus = np.asarray(taus, float)
         if self.linear:
@@ -115,7 +163,23 @@ class SignalModel:
         return v
 
     def advance(self, v, sigma):
-        """phi_s(sigma, v), sigma >= 0 (s)."""
+        """phi_s(sigma, v), sigma >= 0 (s).
+
+        Parameters
+        ----------
+        v : (n_v,) array_like
+        sigma : float
+            Time span (s), >= 0 (a nonlinear model returns v for sigma <= 0).
+
+        Returns
+        -------
+        (n_v,) float ndarray
+
+        Raises
+        ------
+        SbcontrolError
+            v of the wrong size or not finite.
+        """
         v = as_finite_vector("v", v, self.n_v)
         if self.linear:
             return self._expm(float(sigma)) @ v
@@ -133,6 +197,12 @@ class SignalSource:
     steps : sequence of (t_s, v_d_new), optional
         At t_s (s, > 0) the disturbance part v_d is replaced by ``v_d_new`` (n_vd,)
         (right-continuous: v(t_s) already has the new value); between steps v follows (4a).
+
+    Raises
+    ------
+    SbcontrolError
+        v0 or a step value of the wrong size or not finite, or a step time not finite
+        and > 0.
     """
 
     def __init__(self, model, v0, steps=()):
@@ -153,7 +223,22 @@ class SignalSource:
             self._v0.append(vs)
 
     def v(self, t):
-        """v(t), shape (n_v,)."""
+        """v(t).
+
+        Parameters
+        ----------
+        t : float
+            Time (s), finite and >= 0.
+
+        Returns
+        -------
+        (n_v,) float ndarray
+
+        Raises
+        ------
+        SbcontrolError
+            t not finite or negative.
+        """
         t = float(t)
         if not np.isfinite(t) or t < 0.0:
             raise SbcontrolError(f"t must be finite and >= 0, got {t}")
@@ -161,9 +246,29 @@ class SignalSource:
         return self.model.advance(self._v0[j], t - self._t0[j])
 
     def d(self, t):
-        """d(t) = p(v(t)), shape (n_d,)."""
+        """d(t) = p(v(t)).
+
+        Parameters
+        ----------
+        t : float
+            Time (s), >= 0.
+
+        Returns
+        -------
+        (n_d,) float ndarray
+        """
         return np.atleast_1d(np.asarray(self.model.p(self.v(t)), float))
 
     def r(self, t):
-        """r(t) = q(v(t)), shape (n_r,)."""
+        """r(t) = q(v(t)).
+
+        Parameters
+        ----------
+        t : float
+            Time (s), >= 0.
+
+        Returns
+        -------
+        (n_r,) float ndarray
+        """
         return np.atleast_1d(np.asarray(self.model.q(self.v(t)), float))
