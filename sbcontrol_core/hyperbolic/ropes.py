@@ -36,6 +36,17 @@ class RopeParameters:
     ----------
     L : rope length (m); rho : linear density (kg/m); m : rod mass (kg), carried half by
     each rope; l : rod length (m); g : gravity (m/s^2).
+
+    Raises
+    ------
+    SbcontrolError
+        A value not finite and positive.
+
+    Examples
+    --------
+    >>> P = RopeParameters()
+    >>> P.s0, P.sL, round(float(P.Delta), 6)     # m_i / rho, s0 + L, travel time (s)
+    (2.5, 4.5, 0.344933)
     """
 
     L: float = 2.0
@@ -65,6 +76,7 @@ class RopeParameters:
 
     @property
     def sL(self):
+        """Effective length s0 + L at the tricopter (m)."""
         return self.s0 + self.L
 
     @property
@@ -78,17 +90,52 @@ class RopeParameters:
         return 2.0 * (np.sqrt(self.sL) - np.sqrt(self.s0)) / np.sqrt(self.g)
 
     def s(self, z):
-        """s(L z) (m)."""
+        """s(L z) = s0 + L z (m).
+
+        Parameters
+        ----------
+        z : float or array_like
+            Scaled arc length in [0, 1].
+
+        Returns
+        -------
+        float ndarray
+        """
         return self.s0 + self.L * np.asarray(z, dtype=float)
 
     def speed(self, z):
-        """c(L z) = sqrt(g s) (m/s)."""
+        """c(L z) = sqrt(g s) (m/s).
+
+        Parameters
+        ----------
+        z : float or array_like
+            Scaled arc length in [0, 1].
+
+        Returns
+        -------
+        float ndarray
+        """
         return np.sqrt(self.g * self.s(z))
 
 
 def rope_block_system(P, f=None, c=None, n_w=0, name="heavy-rope"):
     """The 2x2 system (2.1c) of one rope direction (Q0 = Q1 = -1); default without ODE and
-    with c = 0 (the load held fixed: q(0, t) = 0)."""
+    with c = 0 (the load held fixed: q(0, t) = 0).
+
+    Parameters
+    ----------
+    P : RopeParameters
+    f, c : callable, optional
+        ``f(w, xm0, d)`` -> (n_w,) and ``c(w, xm0, d)`` -> (1,) of (2.1a), (2.1b); c must
+        not depend on xm0 (the system is built with ``c_depends_on_xm0=False``).
+    n_w : int
+    name : str
+
+    Returns
+    -------
+    HyperbolicSystem
+        n_- = n_+ = 1, Lambda = diag(c/L, -c/L), A = [[0, -g/(4c)], [g/(4c), 0]].
+    """
     lam = lambda z: np.array([P.speed(z) / P.L, -P.speed(z) / P.L])
 
     def A(z):
@@ -110,6 +157,12 @@ def clamped_rope_mode(P, n=1):
     g (s X')' + omega^2 X = 0 on [s0, sL], X(s0) = X(sL) = 0 (from (R1) with q = X cos wt);
     with a(s) = 2 omega sqrt(s/g): X = Y0(a0) J0(a) - J0(a0) Y0(a), the frequency the n-th
     root of Y0(a0) J0(aL) - J0(a0) Y0(aL).
+
+    Parameters
+    ----------
+    P : RopeParameters
+    n : int
+        Mode number, >= 1 (roots are bracketed on a grid up to 50 n pi / Delta rad/s).
 
     Returns
     -------
@@ -136,7 +189,17 @@ def clamped_rope_mode(P, n=1):
 @njit(cache=True)
 def smoothstep9(tau):
     """phi(tau) = tau^5 (126 - 420 tau + 540 tau^2 - 315 tau^3 + 70 tau^4) on [0, 1] and its
-    first two derivatives (phi' .. phi'''' vanish at both ends; clamped outside)."""
+    first two derivatives (phi' .. phi'''' vanish at both ends; clamped outside).
+
+    Parameters
+    ----------
+    tau : float
+
+    Returns
+    -------
+    p, dp, ddp : float
+        phi(tau), phi'(tau), phi''(tau) (0 or 1 and zeros outside (0, 1)).
+    """
     if tau <= 0.0:
         return 0.0, 0.0, 0.0
     if tau >= 1.0:
@@ -281,6 +344,12 @@ class RopeModel:
     f, c, kappa : numba functions f(w, xm0, d), c(w, xm0, d), kappa(t, w)
     pdot : numba function w -> (4,) attachment-point velocities (p1x, p1y, p2x, p2y)'
     pose_reference : numba function t -> (pos (3,), vel (3,), acc (3,))
+
+    Raises
+    ------
+    SbcontrolError
+        A pose of the wrong size or not finite, t0 >= t1 (or not finite), k0 or k1 not
+        positive, or a bad RopeParameters.
     """
 
     def __init__(self, P=None, pose_a=(0.0, 0.0, 0.0), pose_b=(1.0, 2.0, -np.pi / 2),
@@ -313,7 +382,14 @@ class RopeModel:
 
     # ------------------------------------------------------------------ the system (2.1)
     def system(self):
-        """The stacked 8-component system with blocks (rope, direction), built once."""
+        """The stacked 8-component system with blocks (rope, direction), built once.
+
+        Returns
+        -------
+        HyperbolicSystem
+            n_- = n_+ = 4, n_w = 6, block b = components b and 4 + b; the same object on
+            every call.
+        """
         if self._system is None:
             P = self.P
             lam = lambda z: np.repeat(np.array([P.speed(z) / P.L, -P.speed(z) / P.L]), 4, axis=0)
@@ -332,18 +408,44 @@ class RopeModel:
         return self._system
 
     def w_reference(self, t):
-        """w_r(t) = (pose_r, pose_r') (6,)."""
+        """w_r(t) = (pose_r, pose_r').
+
+        Parameters
+        ----------
+        t : float
+            Time (s).
+
+        Returns
+        -------
+        (6,) float ndarray
+        """
         pos, vel, _ = self.pose_reference(float(t))
         return np.concatenate([pos, vel])
 
     def attachment_points(self, w):
-        """(2, 2) attachment points p_1, p_2 of pose w (m)."""
+        """Attachment points p_1, p_2 of pose w (m).
+
+        Parameters
+        ----------
+        w : array_like
+            Rod state; its first three entries (x_m, y_m, theta) are read.
+
+        Returns
+        -------
+        (2, 2) float ndarray
+            Rows p_1 = centre + (l/2)(cos, sin) theta and p_2 = centre - (l/2)(cos, sin).
+        """
         x, y, th = float(w[0]), float(w[1]), float(w[2])
         d = 0.5 * self.P.l * np.array([np.cos(th), np.sin(th)])
         return np.array([[x, y] + d, [x, y] - d])
 
     def input_scale(self):
-        """u = input_scale * r' (2.1d): 2 sL^{1/4}."""
+        """u = input_scale * r' (2.1d): 2 sL^{1/4}.
+
+        Returns
+        -------
+        float
+        """
         return 2.0 * self.P.sL ** 0.25
 
     def riemann_from_rope(self, slope, velocity=None):
@@ -353,6 +455,11 @@ class RopeModel:
         ----------
         slope, velocity : callables z -> (4, m) in the order (1x, 1y, 2x, 2y) (1 and m/s);
             ``velocity`` default zero (rope at rest).
+
+        Returns
+        -------
+        callable
+            ``x0(z)`` for z of shape (m,) returns (8, m), as :class:`RopePlant` takes it.
         """
         P = self.P
 
@@ -366,25 +473,79 @@ class RopeModel:
         return x0
 
     def half_sine_deflection(self, amplitude):
-        """x0 of ropes at rest deflected by q(zeta) - q(0) = a sin(pi zeta/L)(1, 1)/sqrt 2."""
+        """x0 of ropes at rest deflected by q(zeta) - q(0) = a sin(pi zeta/L)(1, 1)/sqrt 2.
+
+        Parameters
+        ----------
+        amplitude : float
+            a (m), the same for both ropes.
+
+        Returns
+        -------
+        callable
+            ``x0(z)`` -> (8, m) (see :meth:`riemann_from_rope`).
+        """
         P = self.P
         e = np.array([1.0, 1.0, 1.0, 1.0]) / np.sqrt(2.0)
         return self.riemann_from_rope(
             lambda z: e[:, None] * (amplitude * np.pi / P.L) * np.cos(np.pi * np.atleast_1d(z))[None, :])
 
     def rope_slope(self, x, z):
-        """q_zeta = (alpha - beta)/(2c) at z from Riemann samples x (8, m): (4, m)."""
+        """q_zeta = (alpha - beta)/(2c) at z from Riemann samples x (8, m): (4, m).
+
+        Parameters
+        ----------
+        x : (8, m) array_like
+            Riemann samples (x_- then x_+, each in the order 1x, 1y, 2x, 2y).
+        z : (m,) array_like
+            Their points in [0, 1].
+
+        Returns
+        -------
+        (4, m) float ndarray
+            Slopes (1) in the order (1x, 1y, 2x, 2y).
+        """
         P = self.P
         z = np.asarray(z, dtype=float)
         return P.s(z) ** -0.25 * (x[:4] - x[4:]) / (2.0 * P.speed(z))
 
     def rope_velocity(self, x, z):
-        """q_t = (alpha + beta)/2 at z from Riemann samples x (8, m): (4, m)."""
+        """q_t = (alpha + beta)/2 at z from Riemann samples x (8, m): (4, m).
+
+        Parameters
+        ----------
+        x : (8, m) array_like
+            Riemann samples (x_- then x_+, each in the order 1x, 1y, 2x, 2y).
+        z : (m,) array_like
+            Their points in [0, 1].
+
+        Returns
+        -------
+        (4, m) float ndarray
+            Velocities (m/s) in the order (1x, 1y, 2x, 2y).
+        """
         return self.P.s(np.asarray(z, float)) ** -0.25 * (x[:4] + x[4:]) / 2.0
 
     def rope_offsets(self, x, z):
         """q(L z) - q(0) = int_0^{L z} q_zeta (trapezoid on the ascending samples z, from 0):
-        (4, m) in the order (1x, 1y, 2x, 2y) (m)."""
+        (4, m) in the order (1x, 1y, 2x, 2y) (m).
+
+        Parameters
+        ----------
+        x : (8, m) array_like
+            Riemann samples (x_- then x_+, each in the order 1x, 1y, 2x, 2y).
+        z : (m,) array_like
+            Their points in [0, 1].
+
+        Returns
+        -------
+        (4, m) float ndarray
+
+        Raises
+        ------
+        SbcontrolError
+            z not ascending or not starting at 0.
+        """
         z = np.asarray(z, dtype=float)
         if z[0] != 0.0 or np.any(np.diff(z) <= 0):
             raise SbcontrolError("rope_offsets needs ascending samples starting at z = 0")
@@ -395,13 +556,35 @@ class RopeModel:
 
     def rope_energy(self, x, z):
         """sum over the ropes of (rho L / 4) int_0^1 s^{-1/2} (x_-^2 + x_+^2) dz (J), trapezoid
-        on the samples z (m,) of x (8, m) (ascending)."""
+        on the samples z (m,) of x (8, m) (ascending).
+
+        Parameters
+        ----------
+        x : (8, m) array_like
+            Riemann samples (x_- then x_+, each in the order 1x, 1y, 2x, 2y).
+        z : (m,) array_like
+            Their points in [0, 1].
+
+        Returns
+        -------
+        float
+        """
         P = self.P
         dens = P.s(z) ** -0.5 * np.sum(np.asarray(x) ** 2, axis=0)
         return 0.25 * P.rho * P.L * float(np.sum(0.5 * (dens[1:] + dens[:-1]) * np.diff(z)))
 
     def rod_energy(self, w):
-        """Kinetic energy of the rod (J)."""
+        """Kinetic energy of the rod (J).
+
+        Parameters
+        ----------
+        w : (6,) array_like
+            Rod state (x_m, y_m, theta, x_m', y_m', theta').
+
+        Returns
+        -------
+        float
+        """
         return 0.5 * self.P.m * (w[3] ** 2 + w[4] ** 2) + 0.5 * self.P.J * w[5] ** 2
 
 
@@ -421,6 +604,11 @@ class RopePlant(HyperbolicPlant):
     r0 : (4,) initial tricopter positions, default the rope ends q(L, 0) = p(w0) + int q_zeta.
     sensor_average : bool
         As :class:`HyperbolicPlant`.
+
+    Raises
+    ------
+    SbcontrolError
+        As :class:`HyperbolicPlant`, or r0 of the wrong size or not finite.
     """
 
     _state_attrs = HyperbolicPlant._state_attrs + ("r",)
@@ -441,19 +629,57 @@ class RopePlant(HyperbolicPlant):
         self.r = getattr(self, "_r0", np.zeros(4)).copy()
 
     def step(self, u, dt, d=None):
-        """Advance by ``dt`` with the tricopter velocities ``u`` (4,) (m/s) held."""
+        """Advance by ``dt`` with the tricopter velocities ``u`` (4,) (m/s) held.
+
+        Parameters
+        ----------
+        u : (4,) array_like
+            Tricopter velocities r' (m/s); the PDE input is 2 sL^{1/4} u.
+        dt : float
+            Step (s), > 0.
+        d : array_like, optional
+            As :meth:`HyperbolicPlant.step`.
+
+        Raises
+        ------
+        SbcontrolError
+            As :meth:`HyperbolicPlant.step` (state, including r, unchanged).
+        """
         v = as_finite_vector("u (tricopter velocities)", u, 4)
         r = self.r + check_positive("dt", dt) * v
         super().step(self._scale * v, dt, d)
         self.r = r
 
     def fine_state(self, n=2001):
-        """(z (n,), x (8, n)) on a uniform fine grid (cubic interpolation of the nodes)."""
+        """(z (n,), x (8, n)) on a uniform fine grid (by :meth:`evaluate`).
+
+        Parameters
+        ----------
+        n : int
+            Number of points of [0, 1].
+
+        Returns
+        -------
+        z : (n,) float ndarray
+        x : (8, n) float ndarray
+        """
         z = np.linspace(0.0, 1.0, int(n))
         return z, self.evaluate(z)
 
     def energy(self, n=4001):
-        """Total energy (J) of ropes and rod (conserved with the tricopters at rest)."""
+        """Total energy (J) of ropes and rod (conserved with the tricopters at rest).
+
+        The rope part is the trapezoid rule on the characteristic-grid nodes.
+
+        Parameters
+        ----------
+        n : int
+            Unused (kept for the callers' signature).
+
+        Returns
+        -------
+        float
+        """
         out = 0.0
         P = self.model.P
         for k in range(self.n_x):
@@ -463,7 +689,17 @@ class RopePlant(HyperbolicPlant):
         return out + self.model.rod_energy(self.w)
 
     def closure_defect(self, n=4001):
-        """r - p(w) - int_0^L q_zeta (4,) (m): zero for the exact solution (q(L) = r)."""
+        """r - p(w) - int_0^L q_zeta (4,) (m): zero for the exact solution (q(L) = r).
+
+        Parameters
+        ----------
+        n : int
+            Points of the fine grid of the integral (:meth:`fine_state`).
+
+        Returns
+        -------
+        (4,) float ndarray
+        """
         z, x = self.fine_state(n)
         return (self.r - self.model.attachment_points(self.w).ravel()
                 - self.model.rope_offsets(x, z)[:, -1])
@@ -481,7 +717,14 @@ class RopeController(Controller):
     kernel : BacksteppingKernel, optional
         Default :func:`~sbcontrol_core.hyperbolic.blocks.load_or_solve_block_kernel` (N=100).
     **options
-        ``dtau``, ``cascaded``, ``average``, ``scheme`` of :class:`SolutionBasedController`.
+        ``dtau``, ``cascaded``, ``average``, ``scheme`` of :class:`HyperbolicController`.
+
+    Raises
+    ------
+    SbcontrolError
+        As :class:`HyperbolicController`.
+    KernelError
+        No kernel given and its solve failed.
     """
 
     _state_attrs = ()
@@ -497,6 +740,27 @@ class RopeController(Controller):
                                              tag=model.tag, **options)
 
     def control(self, t, w, x):
+        """Tricopter velocities r' = u / (2 sL^{1/4}) with u of (2.21).
+
+        Parameters
+        ----------
+        t : float
+            Sample instant (s).
+        w : (6,) array_like
+            Rod state.
+        x : (8, M + 1) array_like
+            Riemann samples at z_j = j/M.
+
+        Returns
+        -------
+        (4,) float ndarray
+            m/s.
+
+        Raises
+        ------
+        SbcontrolError
+            As :meth:`HyperbolicController.control`.
+        """
         return self.inner.control(t, w, x) / self._scale
 
 
@@ -529,14 +793,54 @@ class NominalInputController(Controller):
         self._t, self._u = 0.0, None
 
     def get_state(self):
+        """The nominal loop's state.
+
+        Returns
+        -------
+        dict
+            ``t`` (time of the nominal plant), ``u`` (its held input or None) and
+            ``plant`` (the nominal plant's :meth:`~HyperbolicPlant.get_state`).
+        """
         return {"t": self._t, "u": None if self._u is None else self._u.copy(),
                 "plant": self.nominal.get_state()}
 
     def set_state(self, state):
+        """Restore a state of :meth:`get_state`.
+
+        Parameters
+        ----------
+        state : dict
+            Only ``state["plant"]`` is checked (by the nominal plant's ``set_state``).
+
+        Raises
+        ------
+        SbcontrolError
+            The plant state does not match.
+        """
         self.nominal.set_state(state["plant"])
         self._t, self._u = state["t"], None if state["u"] is None else np.array(state["u"])
 
     def control(self, t, w, x):
+        """The nominal input at ``t`` (the measurements are ignored).
+
+        Parameters
+        ----------
+        t : float
+            Sample instant (s), finite and >= 0; an earlier t than the last restarts the
+            nominal loop from 0.
+        w, x : array_like
+            Ignored.
+
+        Returns
+        -------
+        (4,) float ndarray
+            Tricopter velocities (m/s).
+
+        Raises
+        ------
+        SbcontrolError
+            t not finite or negative.
+        """
         t = float(t)
         if not np.isfinite(t) or t < 0.0:
             raise SbcontrolError(f"t must be finite and >= 0, got {t}")
