@@ -31,6 +31,15 @@ MODULES = [
     "sbcontrol_core.parabolic.flat",
     "sbcontrol_core.parabolic.reference",
     "sbcontrol_core.parabolic.taylor",
+    "sbcontrol_core.hyperbolic.system",
+    "sbcontrol_core.hyperbolic.plant",
+    "sbcontrol_core.hyperbolic.kernel",
+    "sbcontrol_core.hyperbolic.blocks",
+    "sbcontrol_core.hyperbolic.controller",
+    "sbcontrol_core.hyperbolic.predictor",
+    "sbcontrol_core.hyperbolic.signal_model",
+    "sbcontrol_core.hyperbolic.reference",
+    "sbcontrol_core.hyperbolic.ropes",
 ]
 
 # Exempt, each for a stated reason (keep this short).
@@ -130,7 +139,7 @@ def test_public_definitions_have_parameters_and_returns_sections():
             lacks.append("Returns")
         if lacks and qualname not in ALLOW:
             missing.append(f"{qualname}: {', '.join(lacks)}")
-    assert count > 80, count       # the walk found the API (not an empty module list)
+    assert count > 250, count      # the walk found the API (not an empty module list)
     assert not missing, "\n".join(missing)
 
 

@@ -27,6 +27,13 @@ __all__ = ["block_subsystem", "solve_block_kernel", "load_or_solve_block_kernel"
 def block_subsystem(system, label):
     """Block ``label`` of ``system`` as a HyperbolicSystem of its own (no ODE; f, c zero).
 
+    Parameters
+    ----------
+    system : HyperbolicSystem
+        Built with ``blocks``.
+    label : int
+        One of ``system.block_ids``.
+
     Returns
     -------
     sub : HyperbolicSystem
@@ -52,7 +59,19 @@ def block_subsystem(system, label):
 
 
 def block_kernel_key(system, N):
-    """Cache key of the assembled kernel: the linear data, N and the block labels."""
+    """Cache key of the assembled kernel: the linear data, N and the block labels.
+
+    Parameters
+    ----------
+    system : HyperbolicSystem
+    N : int
+        Kernel grid.
+
+    Returns
+    -------
+    str
+        20 hex digits.
+    """
     h = hashlib.sha256((system.key((int(N),)) + repr(system.blocks.tolist())).encode())
     return h.hexdigest()[:20]
 
@@ -62,6 +81,25 @@ def solve_block_kernel(system, N, use_cache=True):
 
     Each distinct block (by its own kernel key) is solved once (or loaded from the cache
     with ``use_cache``); the assembled kernel is block diagonal.
+
+    Parameters
+    ----------
+    system : HyperbolicSystem
+    N : int
+        Grid z_p = p/N.
+    use_cache : bool
+        Load/store every block kernel in the disk cache.
+
+    Returns
+    -------
+    BacksteppingKernel
+        K_ij = 0 across blocks; ``iterations`` and ``contraction`` the largest over the
+        blocks; ``key`` = :func:`block_kernel_key`.
+
+    Raises
+    ------
+    KernelError
+        A block's kernel solve failed.
     """
     N = int(N)
     n, nm, npl = system.n, system.n_minus, system.n_plus
@@ -90,6 +128,25 @@ def solve_block_kernel(system, N, use_cache=True):
 
 
 def load_or_solve_block_kernel(system, N, shipped=None, use_cache=True):
-    """As :func:`~sbcontrol_core.hyperbolic.kernel.load_or_solve_kernel` for a block system."""
+    """As :func:`~sbcontrol_core.hyperbolic.kernel.load_or_solve_kernel` for a block system.
+
+    Parameters
+    ----------
+    system : HyperbolicSystem
+    N : int
+    shipped : str, optional
+        Path of a precomputed ``.npz``, used when its key matches.
+    use_cache : bool
+        Read/write ``cache_dir()/blockkernel-<key>.npz`` (and the block kernels).
+
+    Returns
+    -------
+    BacksteppingKernel
+
+    Raises
+    ------
+    KernelError
+        The kernel had to be solved and a block's solve failed.
+    """
     return load_or_solve(block_kernel_key(system, N), "blockkernel", BacksteppingKernel.load,
                          lambda: solve_block_kernel(system, N, use_cache), shipped, use_cache)
