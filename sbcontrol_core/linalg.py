@@ -80,7 +80,25 @@ def row_bands(A, max_fill=0.25):
 
 def matvec(A, x):
     """A @ x for a C-contiguous float64 matrix A (n, m) or :class:`RowBands`, and a
-    float64 vector x (m,); shape (n,)."""
+    float64 vector x (m,); shape (n,).
+
+    Parameters
+    ----------
+    A : (n, m) float64 ndarray or RowBands
+        C-contiguous; not checked (numba's dispatch rejects other dtypes and ranks).  A
+        :class:`RowBands` sums only the columns inside each row's band.
+    x : (m,) float64 ndarray
+
+    Returns
+    -------
+    (n,) float64 ndarray
+        Summation order fixed at compile time: the same for every call (no BLAS).
+
+    Examples
+    --------
+    >>> matvec(np.eye(2), np.array([1.0, 2.0]))
+    array([1., 2.])
+    """
     if isinstance(A, RowBands):
         return _matvec_bands(A.A, A.lo, A.hi, x, np.empty(A.shape[0]))
     return _matvec(A, x, np.empty(A.shape[0]))
@@ -89,7 +107,16 @@ def matvec(A, x):
 @njit(cache=True)
 def all_finite(x):
     """``np.isfinite(x).all()`` for a float64 array in one compiled call (~4x cheaper for
-    the few values an FMU call checks at every step)."""
+    the few values an FMU call checks at every step).
+
+    Parameters
+    ----------
+    x : float64 ndarray
+
+    Returns
+    -------
+    bool
+    """
     for v in x.flat:
         if not np.isfinite(v):
             return False
