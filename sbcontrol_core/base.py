@@ -749,7 +749,8 @@ class Controller(_Snapshot, ABC):
         Raises
         ------
         SbcontrolError
-            Measurements of the wrong shape or not finite.
+            Rejected measurements (the core controllers check shapes and finiteness) or a
+            non-finite result; the controller's state is unchanged.
         """
 
     def control_hold(self, t: float, w, x, dt: float) -> np.ndarray:

@@ -86,7 +86,26 @@ def __getattr__(name):
 
 
 def reference(t0=0.0, t1=4.0, dt=1e-3, N=50):
-    """Reference (w_r, x_r, u_r) of (2.6) for the planned flat output on [t0, t1]."""
+    """Reference (w_r, x_r, u_r) of (2.6) for the planned flat output on [t0, t1].
+
+    Parameters
+    ----------
+    t0, t1 : float
+        Window (s).
+    dt : float
+        Time grid step (s).
+    N : int
+        z grid z_p = p/N.
+
+    Returns
+    -------
+    ReferenceTrajectory
+
+    Raises
+    ------
+    SbcontrolError
+        See :func:`~sbcontrol_core.hyperbolic.reference.reference_trajectory`.
+    """
     from ..hyperbolic.reference import reference_trajectory
     flat = _jit().flat_reference
     return reference_trajectory(system(), lambda t: flat(t)[0], lambda t: flat(t)[1],
@@ -109,7 +128,13 @@ _SYSTEM = None
 
 
 def system():
-    """The :class:`HyperbolicSystem` of paper Section 6 (built once)."""
+    """The :class:`HyperbolicSystem` of paper Section 6 (built once).
+
+    Returns
+    -------
+    HyperbolicSystem
+        n_- = n_+ = 2, n_w = 3, G = I; the same object on every call.
+    """
     global _SYSTEM
     if _SYSTEM is None:
         from ..hyperbolic.system import HyperbolicSystem
@@ -131,18 +156,53 @@ def x0_profile(amplitude=0.4):
 
 def kernel_file(N=KERNEL_N):
     """Path of the shipped kernel ``.npz`` for grid N (``$SBCONTROL_KERNEL_DIR`` or the package
-    ``examples/data`` folder); it may not exist, then the cache or a solve is used."""
+    ``examples/data`` folder); it may not exist, then the cache or a solve is used.
+
+    Parameters
+    ----------
+    N : int
+        Kernel grid.
+
+    Returns
+    -------
+    str
+    """
     return kernel_path("automatica2023", N)
 
 
 def make_kernel(N=KERNEL_N):
-    """The backstepping kernel (2.10) of the example on grid N (shipped/cached/solved)."""
+    """The backstepping kernel (2.10) of the example on grid N (shipped/cached/solved).
+
+    Parameters
+    ----------
+    N : int
+
+    Returns
+    -------
+    BacksteppingKernel
+
+    Raises
+    ------
+    KernelError
+        The kernel had to be solved and the solve failed.
+    """
     from ..hyperbolic.kernel import load_or_solve_kernel
     return load_or_solve_kernel(system(), int(N), shipped=kernel_file(N))
 
 
 def write_kernel_file(path=None, N=KERNEL_N):
-    """Solve (or load) the kernel and write it to ``path`` (default :func:`kernel_file`)."""
+    """Solve (or load) the kernel and write it to ``path`` (default :func:`kernel_file`).
+
+    Parameters
+    ----------
+    path : str, optional
+    N : int
+
+    Returns
+    -------
+    str
+        The path written.
+    """
     path = path or kernel_file(N)
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     make_kernel(N).save(path)
@@ -162,17 +222,66 @@ EXAMPLE = register(replace(hyperbolic_example(
 
 
 def make_plant(params):
-    """MOC plant with initial data (68); missing parameters take their defaults."""
+    """MOC plant with initial data (68); missing parameters take their defaults.
+
+    Parameters
+    ----------
+    params : dict or None
+        Parameter overrides; missing ones take their defaults (validated).
+
+    Returns
+    -------
+    HyperbolicPlant
+
+    Raises
+    ------
+    SbcontrolError
+        A rejected parameter.
+    """
     return EXAMPLE.make_plant(resolve_parameters(EXAMPLE, params))
 
 
 def make_controller(params, M):
-    """Solution-based controller on M+1 samples per component (defaults filled in)."""
+    """Solution-based controller on M+1 samples per component (defaults filled in).
+
+    Parameters
+    ----------
+    params : dict or None
+        Parameter overrides; missing ones take their defaults (validated).
+    M : int
+        Samples at z_j = j/M.
+
+    Returns
+    -------
+    HyperbolicController
+
+    Raises
+    ------
+    SbcontrolError
+        A rejected parameter or M.
+    """
     return EXAMPLE.make_controller(resolve_parameters(EXAMPLE, params), M)
 
 
 def diagnostics(t, outputs, u, params):
-    """inv = x_-(0, t) - kappa(t, w(t)) from the plant outputs; zero for t > Delta_2^-."""
+    """inv = x_-(0, t) - kappa(t, w(t)) from the plant outputs; zero for t > Delta_2^-
+    in continuous time (the sampled loop: small, see the module docstring).
+
+    Parameters
+    ----------
+    t : float
+        Time (s).
+    outputs : PlantOutputs
+    u : (2,) array_like
+        Input (unused by this example).
+    params : dict or None
+        Parameter overrides; missing ones take their defaults (validated).
+
+    Returns
+    -------
+    dict
+        ``inv[1]``, ``inv[2]`` -> float.
+    """
     return EXAMPLE.diagnostics(t, outputs, u, resolve_parameters(EXAMPLE, params))
 
 

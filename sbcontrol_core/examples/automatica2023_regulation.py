@@ -68,7 +68,13 @@ _CACHE = {}
 
 
 def system():
-    """The :class:`HyperbolicSystem` (62)-(64) with d (n_d = 1), G = I, g = 0 (built once)."""
+    """The :class:`HyperbolicSystem` (62)-(64) with d (n_d = 1), G = I, g = 0 (built once).
+
+    Returns
+    -------
+    HyperbolicSystem
+        The same object on every call.
+    """
     if "system" not in _CACHE:
         from ..hyperbolic.system import HyperbolicSystem
         j = _jit()
@@ -79,7 +85,13 @@ def system():
 
 
 def signal_model():
-    """Signal model (65): v_r = (v1, v2), v_d = v3."""
+    """Signal model (65): v_r = (v1, v2), v_d = v3.
+
+    Returns
+    -------
+    SignalModel
+        Linear (S = :data:`S_SIGNAL`); built once.
+    """
     if "signal" not in _CACHE:
         from ..hyperbolic.signal_model import SignalModel
         j = _jit()
@@ -88,7 +100,14 @@ def signal_model():
 
 
 def gamma():
-    """gamma(v) of the regulator equations (21), (22) (cubic, exact)."""
+    """gamma(v) of the regulator equations (21), (22) (cubic, exact).
+
+    Returns
+    -------
+    PolynomialMap
+        From :func:`~sbcontrol_core.hyperbolic.regulator.solve_centre_manifold`
+        (degree 3, radius 0.5); built once.
+    """
     if "gamma" not in _CACHE:
         from ..hyperbolic.regulator import solve_centre_manifold
         _CACHE["gamma"] = solve_centre_manifold(system(), signal_model(), degree=3, radius=0.5)
@@ -102,7 +121,23 @@ def _resolved(params):
 
 
 def signal_source(params=None):
-    """v(t) from v(0) = ``v0`` with the optional disturbance step."""
+    """v(t) from v(0) = ``v0`` with the optional disturbance step.
+
+    Parameters
+    ----------
+    params : dict or None
+        Parameter overrides; missing ones take their defaults (validated).
+        ``d_step_time`` > 0 steps v_d to ``d_step_value`` there.
+
+    Returns
+    -------
+    SignalSource
+
+    Raises
+    ------
+    SbcontrolError
+        A rejected parameter.
+    """
     from ..hyperbolic.signal_model import SignalSource
     p = _resolved(params)
     ts = float(p["d_step_time"])
@@ -111,7 +146,23 @@ def signal_source(params=None):
 
 
 def make_plant(params=None):
-    """MOC plant (62)-(64) with initial data (68) and d(t) = p(v(t)) (defaults filled in)."""
+    """MOC plant (62)-(64) with initial data (68) and d(t) = p(v(t)) (defaults filled in).
+
+    Parameters
+    ----------
+    params : dict or None
+        Parameter overrides; missing ones take their defaults (validated).
+
+    Returns
+    -------
+    HyperbolicPlant
+        d sampled and held over every step (``d_hold=True``).
+
+    Raises
+    ------
+    SbcontrolError
+        A rejected parameter.
+    """
     from ..hyperbolic.plant import HyperbolicPlant
     p = _resolved(params)
     return HyperbolicPlant(system(), x0=base.x0_profile(p["x0_amplitude"]), w0=p["w0"],
@@ -147,7 +198,24 @@ def bundle_data(core_dir, params=None):
 def make_controller(params, M):
     """Output-feedback regulator (59) (``feedback=output``, default) or the state-feedback
     regulator (31) (``feedback=state``) on M+1 samples (observer sample time ``observer_dt``;
-    defaults filled in)."""
+    defaults filled in).
+
+    Parameters
+    ----------
+    params : dict or None
+        Parameter overrides; missing ones take their defaults (validated).
+    M : int
+        Samples at z_j = j/M.
+
+    Returns
+    -------
+    OutputFeedbackRegulator or StateFeedbackRegulator
+
+    Raises
+    ------
+    SbcontrolError
+        A rejected parameter or M.
+    """
     from ..hyperbolic.observer import LinearReferenceObserver, PDEObserver, RetardedObserver
     from ..hyperbolic.regulator import OutputFeedbackRegulator, StateFeedbackRegulator
     p = _resolved(params)
@@ -259,7 +327,25 @@ def diagnostics(t, outputs, u, params, estimates=None):
     """y = x_-(0) (G = I, g = 0), r = q(v(t)), e_y = max_i |y_i - r_i|; with the observer's
     ``estimates`` (``OutputFeedbackRegulator.estimates()``) also e_wo = ||w_o - wh_o||
     (w_o = col(v_d(t), w)) and e_x = max |x - xh| over the samples.  Without estimates
-    (state feedback) e_wo and e_x do not apply and are left out (no NaN column)."""
+    (state feedback) e_wo and e_x do not apply and are left out (no NaN column).
+
+    Parameters
+    ----------
+    t : float
+        Time (s).
+    outputs : PlantOutputs
+    u : array_like
+        Input (unused).
+    params : dict
+        Resolved parameters (they select the signal source).
+    estimates : dict, optional
+        Needs ``w_o_hat`` (4,) and ``x_hat`` (4, M + 1).
+
+    Returns
+    -------
+    dict
+        ``y[1]``, ``y[2]``, ``r[1]``, ``r[2]``, ``e_y`` (and ``e_wo``, ``e_x``) -> float.
+    """
     y = np.asarray(outputs["y"], float)
     src = _source_cached(params)
     r = src.r(t)

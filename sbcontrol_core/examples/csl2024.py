@@ -20,13 +20,35 @@ __all__ = ["f", "make_kappa", "make_reference", "make_kappa_tracking", "make_w_r
 
 
 def f(w, y):
-    """ODE (29): y = x_z(0, t)."""
+    """ODE (29): y = x_z(0, t).
+
+    Parameters
+    ----------
+    w : (2,) array_like
+    y : float
+
+    Returns
+    -------
+    (2,) ndarray
+        Of the operand type (float, or traced nodes inside the Taylor engine).
+    """
     return np.array([w[0] * np.sin(2 * w[0]) + w[1],
                      y - np.log(1 + w[0] ** 2) + 2 * np.sin(3 * w[1])])
 
 
 def make_kappa(p):
-    """κ (31) with gains k0, k1 (eigenvalues -2, -3 for k0 = 6, k1 = 5)."""
+    """κ (31) with gains k0, k1 (eigenvalues -2, -3 for k0 = 6, k1 = 5).
+
+    Parameters
+    ----------
+    p : dict
+        Resolved parameters of the example.
+
+    Returns
+    -------
+    callable
+        ``kappa(t, w)`` -> scalar.
+    """
     k0, k1 = p["k0"], p["k1"]
 
     def kappa(t, w):
@@ -37,13 +59,35 @@ def make_kappa(p):
 
 
 def make_reference(p):
-    """The planned w1 transition w_r(t) (a Gevrey step, Signal of t)."""
+    """The planned w1 transition w_r(t) (a Gevrey step, Signal of t).
+
+    Parameters
+    ----------
+    p : dict
+        Resolved parameters of the example.
+        Reads ``w1_a``, ``w1_b``, ``T_ref``, ``sigma``, ``t_ref``.
+
+    Returns
+    -------
+    GevreyStep
+    """
     from ..parabolic.reference import GevreyStep
     return GevreyStep(p["w1_a"], p["w1_b"], p["T_ref"], p["sigma"], p["t_ref"])
 
 
 def make_kappa_tracking(p):
-    """κ(t, w) with w1'' = w_r'' - k1 (w1' - w_r') - k0 (w1 - w_r) when y = κ."""
+    """κ(t, w) with w1'' = w_r'' - k1 (w1' - w_r') - k0 (w1 - w_r) when y = κ.
+
+    Parameters
+    ----------
+    p : dict
+        Resolved parameters of the example.
+
+    Returns
+    -------
+    callable
+        ``kappa(t, w)`` -> scalar.
+    """
     k0, k1 = p["k0"], p["k1"]
     w_r = make_reference(p)
     dw_r, ddw_r = w_r.derivative(1), w_r.derivative(2)
@@ -57,7 +101,18 @@ def make_kappa_tracking(p):
 
 
 def make_w_ref(p):
-    """w_ref(t) = (w_r, w_r' - w_r sin 2 w_r): the ODE state along the planned motion."""
+    """w_ref(t) = (w_r, w_r' - w_r sin 2 w_r): the ODE state along the planned motion.
+
+    Parameters
+    ----------
+    p : dict
+        Resolved parameters of the example.
+
+    Returns
+    -------
+    callable
+        ``w_ref(t)`` -> (2,) float ndarray.
+    """
     w_r = make_reference(p)
     dw_r = w_r.derivative(1)
 

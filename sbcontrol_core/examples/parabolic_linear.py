@@ -19,16 +19,55 @@ b = np.array([0.0, 1.0])
 
 
 def place_gains(p1, p2):
-    """kᵀ with det(sI - F - b kᵀ) = s² + p1 s + p2 for this (F, b)."""
+    """kᵀ with det(sI - F - b kᵀ) = s² + p1 s + p2 for this (F, b).
+
+    Parameters
+    ----------
+    p1, p2 : float
+        Coefficients of the closed-loop characteristic polynomial.
+
+    Returns
+    -------
+    (2,) float ndarray
+
+    Examples
+    --------
+    >>> k = place_gains(5.0, 6.0)                  # eigenvalues -2, -3
+    >>> k, np.round(np.sort(np.linalg.eigvals(F + np.outer(b, k))), 12)
+    (array([-8., -4.]), array([-3., -2.]))
+    """
     # F + b k^T = [[0, 1], [2 + k1, -1 + k2]] -> s^2 + (1 - k2) s - (2 + k1)
     return np.array([-(2.0 + p2), 1.0 - p1])
 
 
 def f(w, y):
+    """w' = F w + b y.
+
+    Parameters
+    ----------
+    w : (2,) array_like
+    y : float
+
+    Returns
+    -------
+    (2,) ndarray
+    """
     return F @ w + b * y
 
 
 def make_kappa(p):
+    """κ(t, w) = kᵀ w placing s² + k1 s + k0.
+
+    Parameters
+    ----------
+    p : dict
+        Resolved parameters (``k0``, ``k1``).
+
+    Returns
+    -------
+    callable
+        ``kappa(t, w)`` -> float.
+    """
     k = place_gains(p["k1"], p["k0"])
 
     def kappa(t, w):

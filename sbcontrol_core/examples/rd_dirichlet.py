@@ -39,7 +39,20 @@ def __getattr__(name):
 
 
 def exact_solution(t, z):
-    """x(z, t) = e^{-π² t} T⁻¹[sin(πz)] of the continuous-time closed loop."""
+    """x(z, t) = e^{-π² t} T⁻¹[sin(πz)] of the continuous-time closed loop.
+
+    Parameters
+    ----------
+    t : float
+        Time (s).
+    z : float or array_like
+        Points in [0, 1].
+
+    Returns
+    -------
+    float ndarray
+        Of the shape of ``z``.
+    """
     return np.exp(-np.pi ** 2 * t) * x0(z)
 
 

@@ -66,7 +66,19 @@ _MODELS: dict = {}
 
 
 def model_of(params) -> RopeModel:
-    """The :class:`RopeModel` of the (resolved) parameters (one per parameter set)."""
+    """The :class:`RopeModel` of the (resolved) parameters (one per parameter set).
+
+    Parameters
+    ----------
+    params : dict
+        Resolved parameters (``L``, ``rho``, ``m``, ``l``, ``g``, ``k0``, ``k1``, ``t0``,
+        ``t1`` are read).
+
+    Returns
+    -------
+    RopeModel
+        Cached: the same object for the same numbers (at most 17 kept).
+    """
     p = params
     key = tuple(float(p[k]) for k in ("L", "rho", "m", "l", "g", "k0", "k1", "t0", "t1"))
     model = _MODELS.get(key)
@@ -102,6 +114,13 @@ def make_controller(p, M):
 
 
 def diagnostic_names():
+    """Names of the result columns: pose, its reference, pose error, tricopter positions
+    and the rope deflections at :data:`DEFLECTION_Z`.
+
+    Returns
+    -------
+    tuple of str
+    """
     defl = [f"dq{r}@{z:g}" for z in DEFLECTION_Z for r in _ROPES]
     return ("x_m", "y_m", "theta", "x_m_ref", "y_m_ref", "theta_ref", "e_pose",
             "r1x", "r1y", "r2x", "r2y", *defl)
