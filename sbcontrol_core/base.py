@@ -749,8 +749,8 @@ class Controller(_Snapshot, ABC):
         Raises
         ------
         SbcontrolError
-            Rejected measurements (the core controllers check shapes and finiteness) or a
-            non-finite result; the controller's state is unchanged.
+            Rejected measurements (the core controllers check shapes and finiteness; the
+            parabolic one also rejects a non-finite result).
         """
 
     def control_hold(self, t: float, w, x, dt: float) -> np.ndarray:
