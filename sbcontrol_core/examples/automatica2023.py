@@ -42,7 +42,7 @@ from ..base import KERNEL_N
 from . import Parameter, register, resolve_parameters
 from ._hyperbolic import hyperbolic_example, kernel_path
 
-__all__ = ["EXAMPLE", "system", "kappa", "kappa_tracking", "flat_reference", "reference", "f", "c", "kernel_file", "write_kernel_file", "make_kernel",
+__all__ = ["EXAMPLE", "lam", "A", "x0_profile", "system", "kappa", "kappa_tracking", "flat_reference", "reference", "f", "c", "kernel_file", "write_kernel_file", "make_kernel",
            "make_plant", "make_controller", "diagnostics"]
 
 DELTA_MINUS_PAPER = (0.3083, 0.3812)      # paper / issue figures, for the tests
@@ -50,13 +50,35 @@ REFERENCE_W_NORM = {0.5: 0.129, 1.0: 0.0715, 2.0: 5.8e-3, 3.0: 3.3e-4}   # paper
 
 
 def lam(z):
-    """Transport speeds (1/s), shape (4, m)."""
+    """Transport speeds (1/s), shape (4, m).
+
+    Parameters
+    ----------
+    z : (m,) array_like
+        Points in [0, 1].
+
+    Returns
+    -------
+    (4, m) float ndarray
+        3 + z/2, 5/2 + z/4, -5/2 - z/4, -3 - z/2.
+    """
     z = np.asarray(z, dtype=float)
     return np.array([3.0 + z / 2, 2.5 + z / 4, -2.5 - z / 4, -3.0 - z / 2])
 
 
 def A(z):
-    """In-domain coupling (62), shape (4, 4, m)."""
+    """In-domain coupling (62), shape (4, 4, m).
+
+    Parameters
+    ----------
+    z : float or (m,) array_like
+        Points in [0, 1].
+
+    Returns
+    -------
+    (4, 4, m) float ndarray
+        Zero diagonal.
+    """
     z = np.atleast_1d(np.asarray(z, dtype=float))
     a = np.zeros((4, 4, z.size))
     e1, e2 = 0.3 * np.exp(z / 3), 1.0 / 6 + z / 5
@@ -145,7 +167,18 @@ def system():
 
 
 def x0_profile(amplitude=0.4):
-    """Initial profile (68a) as a callable z -> (4, m)."""
+    """Initial profile (68a) as a callable z -> (4, m).
+
+    Parameters
+    ----------
+    amplitude : float
+        a in x_{-,i} = a sin^2(2 pi i z), x_{+,i} = -a sin^2(2 pi i z) (0.4 in (68a)).
+
+    Returns
+    -------
+    callable
+        ``x0(z)`` for z of shape (m,) returns (4, m).
+    """
     def x0(z):
         z = np.asarray(z, dtype=float)
         s1 = amplitude * np.sin(2 * np.pi * z) ** 2
