@@ -282,7 +282,7 @@ def make_controller(params, M):
     params : dict or None
         Parameter overrides; missing ones take their defaults (validated).
     M : int
-        Samples at z_j = j/M.
+        The controller sees the PDE at z_j = j/M, j = 0..M.
 
     Returns
     -------

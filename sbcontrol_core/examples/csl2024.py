@@ -64,7 +64,7 @@ def make_reference(p):
     Parameters
     ----------
     p : dict
-        Resolved parameters of the example.
+        As :func:`make_kappa`.
         Reads ``w1_a``, ``w1_b``, ``T_ref``, ``sigma``, ``t_ref``.
 
     Returns
@@ -81,7 +81,7 @@ def make_kappa_tracking(p):
     Parameters
     ----------
     p : dict
-        Resolved parameters of the example.
+        As :func:`make_kappa`.
 
     Returns
     -------
@@ -106,7 +106,7 @@ def make_w_ref(p):
     Parameters
     ----------
     p : dict
-        Resolved parameters of the example.
+        As :func:`make_kappa`.
 
     Returns
     -------

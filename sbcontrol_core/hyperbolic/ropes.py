@@ -109,7 +109,7 @@ class RopeParameters:
         Parameters
         ----------
         z : float or array_like
-            Scaled arc length in [0, 1].
+            As :meth:`s`.
 
         Returns
         -------
@@ -514,10 +514,8 @@ class RopeModel:
 
         Parameters
         ----------
-        x : (8, m) array_like
-            Riemann samples (x_- then x_+, each in the order 1x, 1y, 2x, 2y).
-        z : (m,) array_like
-            Their points in [0, 1].
+        x, z
+            As :meth:`rope_slope`.
 
         Returns
         -------
@@ -532,10 +530,8 @@ class RopeModel:
 
         Parameters
         ----------
-        x : (8, m) array_like
-            Riemann samples (x_- then x_+, each in the order 1x, 1y, 2x, 2y).
-        z : (m,) array_like
-            Their points in [0, 1].
+        x, z
+            As :meth:`rope_slope`.
 
         Returns
         -------
@@ -560,10 +556,8 @@ class RopeModel:
 
         Parameters
         ----------
-        x : (8, m) array_like
-            Riemann samples (x_- then x_+, each in the order 1x, 1y, 2x, 2y).
-        z : (m,) array_like
-            Their points in [0, 1].
+        x, z
+            As :meth:`rope_slope`.
 
         Returns
         -------

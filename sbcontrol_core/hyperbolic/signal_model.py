@@ -251,7 +251,7 @@ class SignalSource:
         Parameters
         ----------
         t : float
-            Time (s), >= 0.
+            Time (s), finite and >= 0.
 
         Returns
         -------
@@ -265,7 +265,7 @@ class SignalSource:
         Parameters
         ----------
         t : float
-            Time (s), >= 0.
+            As :meth:`v`.
 
         Returns
         -------

@@ -385,12 +385,8 @@ class ParabolicController(Controller):
 
         Parameters
         ----------
-        t : float
-            Sample instant (s).
-        w : (n_w,) array_like
-            ODE state.
-        x : (M + 1,) or (1, M + 1) array_like
-            PDE samples at z_j = j/M.
+        t, w, x
+            As :meth:`control`.
 
         Returns
         -------
@@ -438,12 +434,8 @@ class ParabolicController(Controller):
 
         Parameters
         ----------
-        t : float
-            Sample instant (s).
-        w : (n_w,) array_like
-            ODE state.
-        x : (M + 1,) or (1, M + 1) array_like
-            PDE samples at z_j = j/M.
+        t, w, x
+            As :meth:`control`.
 
         Returns
         -------
@@ -461,12 +453,8 @@ class ParabolicController(Controller):
 
         Parameters
         ----------
-        t : float
-            Sample instant (s).
-        w : (n_w,) array_like
-            ODE state.
-        x : (M + 1,) or (1, M + 1) array_like
-            PDE samples at z_j = j/M.
+        t, w, x
+            As :meth:`control`.
 
         Returns
         -------
@@ -484,12 +472,8 @@ class ParabolicController(Controller):
 
         Parameters
         ----------
-        t : float
-            Sample instant (s).
-        w : (n_w,) array_like
-            ODE state.
-        x : (M + 1,) or (1, M + 1) array_like
-            PDE samples at z_j = j/M.
+        t, w, x
+            As :meth:`control`.
         dt : float
             Sample period (s), > 0.
 
@@ -515,12 +499,8 @@ class ParabolicController(Controller):
 
         Parameters
         ----------
-        t : float
-            Sample instant (s).
-        w : (n_w,) array_like
-            ODE state.
-        x : (M + 1,) or (1, M + 1) array_like
-            PDE samples at z_j = j/M.
+        t, w, x
+            As :meth:`control`.
         dt : float
             Sample period (s).
 

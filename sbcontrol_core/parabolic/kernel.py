@@ -60,6 +60,7 @@ def bessel_g_prime(a):
     Parameters
     ----------
     a : float or array_like
+        As :func:`bessel_g`.
 
     Returns
     -------
