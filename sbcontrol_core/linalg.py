@@ -52,6 +52,18 @@ class RowBands:
     A : (n, m) C-contiguous float64 array (the full matrix)
     lo, hi : (n,) int64 arrays, row i is zero outside columns lo[i]:hi[i]
     shape : (n, m)
+
+    Parameters
+    ----------
+    A : (n, m) array_like
+        Copied to a C-contiguous float64 array when it is not one; a row of zeros gets
+        the empty band 0:0.
+
+    Examples
+    --------
+    >>> B = RowBands([[1.0, 2.0, 0.0], [0.0, 0.0, 3.0]])
+    >>> B.lo, B.hi, B.fill
+    (array([0, 2]), array([2, 3]), 0.5)
     """
 
     def __init__(self, A):
@@ -68,12 +80,30 @@ class RowBands:
         return float((self.hi - self.lo).sum()) / max(1, self.A.size)
 
     def toarray(self):
+        """The full matrix.
+
+        Returns
+        -------
+        (n, m) float64 ndarray
+            :attr:`A` itself (not a copy).
+        """
         return self.A
 
 
 def row_bands(A, max_fill=0.25):
     """``RowBands(A)`` when its bands hold at most ``max_fill`` of the entries (so that
-    :func:`matvec` skips the rest), else ``A`` itself (C-contiguous)."""
+    :func:`matvec` skips the rest), else ``A`` itself (C-contiguous).
+
+    Parameters
+    ----------
+    A : (n, m) array_like
+    max_fill : float
+        Largest fraction of the entries inside the bands for which the bands pay.
+
+    Returns
+    -------
+    RowBands or (n, m) float64 ndarray
+    """
     B = RowBands(A)
     return B if B.fill <= max_fill else B.A
 
