@@ -349,7 +349,7 @@ class RopeModel:
     ------
     SbcontrolError
         A pose of the wrong size or not finite, t0 >= t1 (or not finite), k0 or k1 not
-        positive, or a bad RopeParameters.
+        positive.
     """
 
     def __init__(self, P=None, pose_a=(0.0, 0.0, 0.0), pose_b=(1.0, 2.0, -np.pi / 2),
@@ -804,7 +804,8 @@ class NominalInputController(Controller):
         Parameters
         ----------
         state : dict
-            Only ``state["plant"]`` is checked (by the nominal plant's ``set_state``).
+            Only ``state["plant"]`` is checked (by the nominal plant's ``set_state``); a
+            missing key raises KeyError.
 
         Raises
         ------

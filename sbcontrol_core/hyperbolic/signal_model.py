@@ -201,8 +201,8 @@ class SignalSource:
     Raises
     ------
     SbcontrolError
-        v0 or a step value of the wrong size or not finite, or a step time not finite
-        and > 0.
+        v0 or a step value of the wrong size or not finite, or a step time that is not
+        finite or not > 0.
     """
 
     def __init__(self, model, v0, steps=()):
