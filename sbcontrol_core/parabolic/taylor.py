@@ -630,8 +630,8 @@ class TaylorODE:
         ----------
         w : (n_w,) float64 ndarray
             ODE state at t.
-        ycoef : (>= N,) float64 ndarray
-            Taylor coefficients y_0, y_1, .. of y(t + s).
+        ycoef : (n_y,) float64 ndarray
+            Taylor coefficients y_0, y_1, .. of y(t + s); those beyond n_y are zero.
         t : float
             Expansion time (s), read by the traced signals.
 
