@@ -47,6 +47,10 @@ MODULES = [
     "sbcontrol_core.hyperbolic.signal_model",
     "sbcontrol_core.hyperbolic.reference",
     "sbcontrol_core.hyperbolic.ropes",
+    "sbcontrol_core.hyperbolic.observer",
+    "sbcontrol_core.hyperbolic.observer_kernel",
+    "sbcontrol_core.hyperbolic.regulator",
+    "sbcontrol_core.hyperbolic.specialise",
 ]
 
 # Exempt, each for a stated reason (keep this short).

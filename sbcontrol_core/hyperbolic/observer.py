@@ -23,7 +23,24 @@ __all__ = ["PDEObserver", "LinearReferenceObserver", "RetardedObserver", "observ
 
 
 def observer_gain(A, C, poles):
-    """L such that A + L C has the eigenvalues ``poles`` (error dynamics e' = (A + L C) e)."""
+    """Observer gain L such that A + L C has the eigenvalues ``poles``.
+
+    Parameters
+    ----------
+    A : (n, n) array_like
+    C : (p, n) array_like
+    poles : (n,) array_like
+        Eigenvalues of the error dynamics e' = (A + L C) e (real or conjugate pairs).
+
+    Returns
+    -------
+    L : (n, p) ndarray
+
+    Raises
+    ------
+    SbcontrolError
+        Non-finite A or C.
+    """
     A = check_finite("A", A)
     C = check_finite("C", C)
     res = place_poles(A.T, C.T, np.asarray(poles, float))
@@ -106,13 +123,27 @@ class PDEObserver(HyperbolicPlant):
 
         Parameters
         ----------
-        eta, c_hat : (n_+,)
-            eta(t) and c_o(wh_o(t)) at the start.
-        eta_end, c_end : (n_+,), optional
+        eta : (n_+,) array_like
+            eta(t), the measurement at the start.
+        u : (n_-,) array_like
+            The input applied over the update (zero-order hold).
+        c_hat : (n_+,) array_like
+            c_o(wh_o(t)) at the start.
+        dt : float
+            Update length (s), an integer multiple of the sub-step h.
+        eta_end, c_end : (n_+,) array_like, optional
             eta(t + dt) and c_o at t + dt (an extrapolation is fine: :meth:`set_inflow`
             corrects the inflow value once the estimate is known).  Default: held.
 
-        Returns e_eta(t) = eta(t) - xh_+(1, t).
+        Returns
+        -------
+        e_eta : (n_+,) ndarray
+            e_eta(t) = eta(t) - xh_+(1, t) at the start (the injection of (32a) there).
+
+        Raises
+        ------
+        SbcontrolError
+            Wrong shapes, non-finite values, dt no multiple of h, or a non-finite estimate.
         """
         dt = check_positive("dt", dt)
         npl, nm = self.system.n_plus, self.system.n_minus
@@ -137,17 +168,40 @@ class PDEObserver(HyperbolicPlant):
 
     def set_inflow(self, c_hat):
         """Set the inflow value (32b) xh_+(0, t) = Q0 xh_-(0, t) + c_o(wh_o(t)) of the
-        current time with the estimate c_hat (n_+,) (it does not change xh_+(1, t))."""
+        current time (it does not change xh_+(1, t)).
+
+        Parameters
+        ----------
+        c_hat : (n_+,) array_like
+            c_o(wh_o(t)), the estimate of the ODE's boundary output at t.
+
+        Raises
+        ------
+        SbcontrolError
+            Wrong shape or non-finite values.
+        """
         npl, nm = self.system.n_plus, self.system.n_minus
         c_hat = as_finite_vector("c_hat", c_hat, npl)
         self.X[self.i_bnd[nm:]] = self.system.Q0 @ self.X[self.i_out[:nm]] + c_hat
 
     def eta_hat(self):
-        """xh_+(1, t), (n_+,)."""
+        """The estimated measurement.
+
+        Returns
+        -------
+        (n_+,) ndarray
+            xh_+(1, t).
+        """
         return self.X[self.i_out[self.system.n_minus:]].copy()
 
     def xm0_hat(self):
-        """xh_-(0, t), (n_-,)."""
+        """The estimated ODE input.
+
+        Returns
+        -------
+        (n_-,) ndarray
+            xh_-(0, t).
+        """
         return self.X[self.i_out[:self.system.n_minus]].copy()
 
 
@@ -203,7 +257,25 @@ class LinearReferenceObserver:
         return self._cache[key]
 
     def step(self, r, dt):
-        """Advance vh_r over dt from the sample r(t); returns the new vh_r."""
+        """Advance vh_r over one step from the sample r(t).
+
+        Parameters
+        ----------
+        r : (n_r,) array_like
+            The reference sampled at the start of the step.
+        dt : float
+            Step (s) (the matrices are cached per dt).
+
+        Returns
+        -------
+        (n_vr,) ndarray
+            The new estimate vh_r(t + dt).
+
+        Raises
+        ------
+        SbcontrolError
+            Wrong shape, non-finite r or a non-positive dt.
+        """
         r = as_finite_vector("r", r, self.C.shape[0])
         dt = check_positive("dt", dt)
         Phi, Gam, Gam1 = self._matrices(dt)
@@ -214,13 +286,43 @@ class LinearReferenceObserver:
         return self.v.copy()
 
     def get_state(self):
+        """The estimate and the last reference sample.
+
+        Returns
+        -------
+        dict
+            ``{"v": (n_vr,), "r_prev": (n_r,) or None}`` (copies).
+        """
         return {"v": self.v.copy(), "r_prev": None if self.r_prev is None else self.r_prev.copy()}
 
     def state_template(self, state=None):
+        """The layout a state must have (:mod:`sbcontrol_core.state`).
+
+        Parameters
+        ----------
+        state : dict, optional
+            Unused (the layout does not depend on it).
+
+        Returns
+        -------
+        dict
+        """
         from ..state import Optional
         return {"v": self.v, "r_prev": Optional(np.zeros(self.C.shape[0]))}
 
     def set_state(self, state):
+        """Restore :meth:`get_state`.
+
+        Parameters
+        ----------
+        state : dict
+            As returned by :meth:`get_state` of an observer of the same sizes.
+
+        Raises
+        ------
+        SbcontrolError
+            ``state`` does not match this observer (nothing changed).
+        """
         from ..state import check_object_state
         check_object_state(self, state)
         self.v = as_finite_vector("v", state["v"], self.S.shape[0])
@@ -388,7 +490,21 @@ def _retarded_core(omega, rhs_prev, step43, Bx, Bw, Be, lagD, dlag, Kp, K, rlast
 
 
 def make_retarded(f_o, c_o, fbar_o, tag=None):
-    """Bind f_o, c_o, fbar_o into :func:`_retarded_core` (numba when all are jitted)."""
+    """Bind f_o, c_o, fbar_o into :func:`_retarded_core` (:mod:`.specialise`).
+
+    Parameters
+    ----------
+    f_o, c_o, fbar_o : callables
+        The retarded ODE's f_o(w_o, xm0), its output c_o(w_o) and the observer's right-hand
+        side fbar_o(wh_o, xm0, co) (6), (67).
+    tag : str, optional
+        Unique name enabling numba's disk cache.
+
+    Returns
+    -------
+    callable
+        The core, compiled by numba when all three functions are jitted.
+    """
     from .specialise import compile_specialised
     return compile_specialised(_retarded_core, "retarded", tag, {"_FO": f_o, "_CO": c_o, "_FB": fbar_o})
 
@@ -485,7 +601,28 @@ class RetardedObserver:
 
     def sample(self, t, e_eta, xm0_hat):
         """Store the samples at t, integrate (43) from the last sample to t (Heun: its
-        inputs at t are past values of the buffers) and return wh_o(t) (55), (n_o,)."""
+        inputs at t are past values of the buffers) and predict wh_o(t) (55), (56).
+
+        Parameters
+        ----------
+        t : float
+            The sample instant (s), one sample time after the last.
+        e_eta : (n_+,) array_like
+            e_eta(t) = eta(t) - xh_+(1, t).
+        xm0_hat : (n_-,) array_like
+            xh_-(0, t) of the PDE observer.
+
+        Returns
+        -------
+        (n_o,) ndarray
+            The current estimate wh_o(t) (zeros until t > Delta_1^+).
+
+        Raises
+        ------
+        SbcontrolError
+            t not one sample time after the last, wrong shapes, non-finite values or a
+            non-finite estimate.
+        """
         t = float(t)
         if self.t is not None and abs(t - self.t - self.dt) > 1e-6 * self.dt:
             raise SbcontrolError(f"samples must be dt={self.dt} apart (got t={t} after {self.t})")
@@ -512,18 +649,46 @@ class RetardedObserver:
         return np.asarray(w_hat, float).copy()
 
     def get_state(self):
+        """Buffers, estimate and clock.
+
+        Returns
+        -------
+        dict
+            Deep copies of ``t, omega, Bx, Bw, Be, count, _rhs, _stepping``.
+        """
         import copy
         return {a: copy.deepcopy(getattr(self, a)) for a in self._state_attrs}
 
     def state_template(self, state=None):
         """Buffers, omega and _rhs of exactly this observer's shapes (the numba core
-        indexes them by its own sizes), t None before the first sample."""
+        indexes them by its own sizes), t None before the first sample.
+
+        Parameters
+        ----------
+        state : dict, optional
+            Unused (the layout does not depend on it).
+
+        Returns
+        -------
+        dict
+        """
         from ..state import Optional
         template = self.get_state()
         template["t"] = Optional(0.0)
         return template
 
     def set_state(self, state):
+        """Restore :meth:`get_state` (checked first against this observer's layout).
+
+        Parameters
+        ----------
+        state : dict
+
+        Raises
+        ------
+        SbcontrolError
+            ``state`` does not match this observer (nothing changed).
+        """
         import copy
 
         from ..state import check_object_state

@@ -209,14 +209,27 @@ def _sweep(G, Gn, n, nm, N, ph, dph, hz, ps, dps, s0, hs, sgn, phi1, lamf, Af, Q
 class ObserverKernel:
     """Solved observer kernel (38) on z_p = p/N <= zeta_q = q/N.
 
-    Attributes
+    Parameters
     ----------
     N : int
-    K : (n, n, N+1, N+1) Kb[i, j, p, q] = Kb_ij(z_p, zeta_q) for p <= q
-    P : (N+1, n, n_+) injection gain P(z_p) (35)
-    Ab0 : (N+1, n_+, n) Ab0(zeta_q) (38c); Ab0[:, :, n_-:] strictly lower triangular
-    K0m : (N+1, n_-, n) Kb_{-,.}(0, zeta_q) (rows of x_-, used by C_2 (53))
+    K : (n, n, N+1, N+1) ndarray
+        Kb[i, j, p, q] = Kb_ij(z_p, zeta_q) for p <= q.
+    P : (N+1, n, n_+) ndarray
+        Injection gain P(z_p) (35).
+    Ab0 : (N+1, n_+, n) ndarray
+        Ab0(zeta_q) (38c); Ab0[:, :, n_-:] strictly lower triangular.
+    K0m : (N+1, n_-, n) ndarray
+        Kb_{-,.}(0, zeta_q) (rows of x_-, used by C_2 (53)).
+    n, n_minus : int
+        Sizes of the system.
     iterations : int
+        Picard sweeps the solve took.
+    key : str
+        Cache key of the system and grid it was solved for.
+
+    Attributes
+    ----------
+    The parameters, under the same names.
     """
 
     def __init__(self, N, K, P, Ab0, K0m, n, n_minus, iterations=0, key=""):
@@ -225,17 +238,43 @@ class ObserverKernel:
         self.key = key
 
     def save(self, path):
+        """Write the kernel as a compressed ``.npz`` (data only).
+
+        Parameters
+        ----------
+        path : str or path-like
+        """
         np.savez_compressed(path, N=self.N, K=self.K, P=self.P, Ab0=self.Ab0, K0m=self.K0m,
                             n=self.n, n_minus=self.n_minus, iterations=self.iterations, key=self.key)
 
     @classmethod
     def load(cls, path):
+        """Read a kernel written by :meth:`save` (no pickles).
+
+        Parameters
+        ----------
+        path : str or path-like
+
+        Returns
+        -------
+        ObserverKernel
+        """
         d = np.load(path, allow_pickle=False)
         return cls(int(d["N"]), d["K"], d["P"], d["Ab0"], d["K0m"], int(d["n"]), int(d["n_minus"]),
                    int(d["iterations"]), str(d["key"]))
 
     def gain(self, z):
-        """P(z) (35) by linear interpolation, z (m,) -> (m, n, n_+)."""
+        """The injection gain P(z) (35), linear between the grid nodes.
+
+        Parameters
+        ----------
+        z : (m,) array_like
+            Positions, clipped to [0, 1].
+
+        Returns
+        -------
+        (m, n, n_+) ndarray
+        """
         z = np.clip(np.atleast_1d(np.asarray(z, float)), 0.0, 1.0)
         zg = np.arange(self.N + 1) / self.N
         out = np.empty((z.size,) + self.P.shape[1:])
@@ -248,8 +287,27 @@ class ObserverKernel:
 def solve_observer_kernel(system, N=50, tol=1e-12, max_iter=100):
     """Solve (38) by Picard iteration on an N x N triangular grid (cost ~ N^3 per sweep).
 
-    Raises :class:`~sbcontrol_core.base.KernelError` when the iteration becomes non-finite
-    or does not reach ``tol`` in ``max_iter`` sweeps."""
+    Parameters
+    ----------
+    system : HyperbolicSystem
+    N : int
+        Grid z_p = p/N (>= 4).
+    tol : float
+        Stop when max |G^{m+1} - G^m| <= tol * max |G|.
+    max_iter : int
+        Sweeps allowed.
+
+    Returns
+    -------
+    ObserverKernel
+
+    Raises
+    ------
+    KernelError
+        The iteration became non-finite or did not reach ``tol`` in ``max_iter`` sweeps.
+    SbcontrolError
+        N < 4.
+    """
     N, zf, lamf, Af = fine_tables(system, N, _FINE, "observer kernel")
     s = system
     n, nm = s.n, s.n_minus
@@ -293,6 +351,26 @@ def solve_observer_kernel(system, N=50, tol=1e-12, max_iter=100):
 
 
 def load_or_solve_observer_kernel(system, N=50, shipped=None, use_cache=True):
-    """Observer kernel from a shipped ``.npz``, the disk cache (``cache_dir()``) or solved."""
+    """Observer kernel from a shipped ``.npz``, the disk cache (``cache_dir()``) or solved.
+
+    Parameters
+    ----------
+    system : HyperbolicSystem
+    N : int
+        Grid size.
+    shipped : path-like, optional
+        A kernel file bundled with the caller (used when its key matches).
+    use_cache : bool
+        Read and write the disk cache.
+
+    Returns
+    -------
+    ObserverKernel
+
+    Raises
+    ------
+    KernelError
+        As :func:`solve_observer_kernel` when it has to be solved.
+    """
     return load_or_solve(system.key((-1.0, int(N))), "obskernel", ObserverKernel.load,
                          lambda: solve_observer_kernel(system, N), shipped, use_cache)

@@ -50,10 +50,19 @@ __all__ = ["PolynomialMap", "solve_centre_manifold", "make_qtilde", "StateFeedba
 class PolynomialMap:
     """A polynomial map v -> sum_m coef[m] * prod_l v_l^expo[m, l] (no constant term).
 
+    Parameters
+    ----------
+    expo : (n_mon, n_v) array_like of int
+        Exponents, one monomial per row (e.g. :meth:`monomials`).
+    coef : (n_mon, n_out) array_like
+        Coefficients.
+    residual : float, optional
+        Max |residual| of the defining equation at check points (if solved).
+
     Attributes
     ----------
-    expo : (n_mon, n_v) int exponents, coef : (n_mon, n_out) coefficients
-    residual : float, max |residual| of the defining equation at check points (if solved)
+    expo, coef, residual
+        As given (contiguous int64 / float64 arrays).
     """
 
     def __init__(self, expo, coef, residual=float("nan")):
@@ -63,7 +72,25 @@ class PolynomialMap:
 
     @staticmethod
     def monomials(n_v, degree):
-        """Exponents of all monomials of total degree 1..degree in n_v variables, (n_mon, n_v)."""
+        """Exponents of all monomials of total degree 1..degree in n_v variables.
+
+        Parameters
+        ----------
+        n_v : int
+            Number of variables.
+        degree : int
+            Highest total degree.
+
+        Returns
+        -------
+        (n_mon, n_v) int64 ndarray
+            One row of exponents per monomial, by degree.
+
+        Examples
+        --------
+        >>> PolynomialMap.monomials(2, 2).tolist()
+        [[1, 0], [0, 1], [2, 0], [1, 1], [0, 2]]
+        """
         rows = []
         for deg in range(1, int(degree) + 1):
             for combo in itertools.combinations_with_replacement(range(n_v), deg):
@@ -74,12 +101,31 @@ class PolynomialMap:
         return np.array(rows, dtype=np.int64).reshape(-1, n_v)
 
     def basis(self, V):
-        """Monomial values, V (m, n_v) -> (m, n_mon)."""
+        """Monomial values at the points V.
+
+        Parameters
+        ----------
+        V : (m, n_v) or (n_v,) array_like
+
+        Returns
+        -------
+        (m, n_mon) ndarray
+        """
         V = np.atleast_2d(np.asarray(V, float))
         return np.prod(V[:, None, :] ** self.expo[None, :, :], axis=2)
 
     def basis_derivative(self, V, Sv):
-        """Directional derivatives d_v m(V) . Sv for V, Sv (m, n_v) -> (m, n_mon)."""
+        """Directional derivatives d_v m(V) . Sv of every monomial.
+
+        Parameters
+        ----------
+        V, Sv : (m, n_v) array_like
+            Points and directions (e.g. s(v) of the signal model).
+
+        Returns
+        -------
+        (m, n_mon) ndarray
+        """
         V = np.atleast_2d(np.asarray(V, float))
         out = np.zeros((V.shape[0], self.expo.shape[0]))
         for l in range(V.shape[1]):
@@ -215,9 +261,24 @@ def _no_g(w, d):
 
 
 def make_qtilde(p, q, g, kappa, tag=None):
-    """Bind p, q, g, kappa into :func:`_qtilde_core` (numba when all are jitted).
+    """Bind p, q, g, kappa into :func:`_qtilde_core` (:mod:`.specialise`).
 
-    Returns ``qtilde(t, taus, VP, EXPO, COEF, GINV, has_g) -> (QT, D)``.
+    Parameters
+    ----------
+    p, q : callables
+        The signal model's disturbance p(v) and reference q(v).
+    g : callable or None
+        g(w, d) of the output (paper (2e)); None: no g.
+    kappa : callable
+        kappa(t, w), the stabilising feedback k(w).
+    tag : str, optional
+        Unique name enabling numba's disk cache.
+
+    Returns
+    -------
+    callable
+        ``qtilde(t, taus, VP, EXPO, COEF, GINV, has_g) -> (QT, D)``, compiled by numba when
+        all functions are jitted.
     """
     g = _no_g if g is None else g
     return compile_specialised(_qtilde_core, "qtilde", tag, {"_P": p, "_Q": q, "_G": g, "_KAP": kappa})
@@ -290,7 +351,29 @@ class StateFeedbackRegulator(SolutionBasedController):
         return as_finite_vector("v", v, self.signal.n_v)
 
     def control(self, t, w, x, v=None):
-        """u(t) of (31) from w(t), the samples x(z_j, t) and the signal state v(t)."""
+        """u(t) of (31) from w(t), the samples x(z_j, t) and the signal state v(t).
+
+        Parameters
+        ----------
+        t : float
+            Time (s).
+        w : (n_w,) array_like
+            ODE state w(t).
+        x : (n, M + 1) array_like
+            PDE samples x(z_j, t), z_j = j/M.
+        v : (n_v,) array_like, optional
+            Signal model state v(t) (default: ``v_of_t(t)``, else zero).
+
+        Returns
+        -------
+        (n_-,) ndarray
+            The input u(t).
+
+        Raises
+        ------
+        SbcontrolError
+            Wrong shapes or non-finite values.
+        """
         s = self.system
         t = float(t)
         if not np.isfinite(t):
@@ -308,7 +391,21 @@ class StateFeedbackRegulator(SolutionBasedController):
         return chi1 + matvec(self._R, X)
 
     def prediction(self, t, w, x, v=None):
-        """(taus, v_p, w_p, x_-(0, t + tau)) on the tau nodes (diagnostics, Corollary 11)."""
+        """The predicted trajectories on the tau nodes (diagnostics, Corollary 11).
+
+        Parameters
+        ----------
+        t, w, x, v
+            As for :meth:`control`.
+
+        Returns
+        -------
+        taus : (T+1,) ndarray
+        v_p : (T+1, n_v) ndarray
+        w_p : (T+1, n_w) ndarray
+        x_m0 : (T+1, n_-) ndarray
+            x_-(0, t + tau_k) (left limits).
+        """
         X = np.ascontiguousarray(check_finite("x", x)).ravel()
         xin = matvec(self._Sin, X).reshape(self.system.n_minus, -1)
         VP, QT, D = self._nodes(float(t), self._v(t, v))
@@ -317,7 +414,18 @@ class StateFeedbackRegulator(SolutionBasedController):
         return self.taus.copy(), VP, W, XL
 
     def q_tilde(self, t, v):
-        """q~(v) of (22), (n_-,)."""
+        """q~(v) of (22).
+
+        Parameters
+        ----------
+        t : float
+            Time (s) (for a time-varying kappa).
+        v : (n_v,) array_like
+
+        Returns
+        -------
+        (n_-,) ndarray
+        """
         V = np.atleast_2d(as_finite_vector("v", v, self.signal.n_v))
         QT, _ = self._qtilde(float(t), np.zeros(1), np.ascontiguousarray(V), self.gamma.expo,
                              self.gamma.coef, self._Ginv, self._has_g)
@@ -406,7 +514,14 @@ class OutputFeedbackRegulator(Controller):
         self.ref.step(self.r, self.dt)
 
     def estimates(self):
-        """Current estimates: w_o_hat = col(vh_d, wh), v_hat = col(vh_r, vh_d), x_hat samples."""
+        """The current estimates (after the last sample).
+
+        Returns
+        -------
+        dict
+            ``w_o_hat`` (n_o,) = col(vh_d, wh), ``w_hat`` (n_w,), ``v_hat`` (n_v,) =
+            col(vh_r, vh_d), ``x_hat`` (n, M + 1) PDE estimate samples, ``e_eta`` (n_+,).
+        """
         nvd = self.reg.signal.n_vd
         return {"w_o_hat": self.w_o_hat.copy(), "w_hat": self.w_o_hat[nvd:].copy(),
                 "v_hat": np.concatenate([self.ref.v, self.w_o_hat[:nvd]]),
@@ -424,6 +539,25 @@ class OutputFeedbackRegulator(Controller):
         The grid instants are t_0 + m dt with an integer m, never a running sum of dt:
         8000 sums of 5e-4 drift by 4e-12, and a clock that drifts past its tolerance
         skips a sample (the late "instability" of the 0.5 ms loop, docs/sampling.md).
+
+        Parameters
+        ----------
+        t : float
+            Time (s), not before the last sample instant.
+        eta : (n_+,) array_like
+            The measurement eta(t) = x_+(1, t).
+        r : (n_r,) array_like
+            The reference r(t).
+
+        Returns
+        -------
+        (n_-,) ndarray
+            u(t), held until the next sample instant.
+
+        Raises
+        ------
+        SbcontrolError
+            t before the last sample instant, wrong shapes or non-finite values.
         """
         t = float(t)
         eta = as_finite_vector("eta", eta, self.system.n_plus)
@@ -464,7 +598,26 @@ class OutputFeedbackRegulator(Controller):
         """Run the observers only, one sample after the other: advance them to ``t`` (one
         sample time after the last call) with the input of the last call held, sample eta(t)
         (n_+,) and r(t) (n_r,) and take ``u`` (n_-,) as the input applied from t on (e.g. by
-        another controller driving the plant).  Returns :meth:`estimates`."""
+        another controller driving the plant).
+
+        Parameters
+        ----------
+        t : float
+            The next sample instant (s).
+        eta : (n_+,) array_like
+        r : (n_r,) array_like
+        u : (n_-,) array_like
+
+        Returns
+        -------
+        dict
+            :meth:`estimates`.
+
+        Raises
+        ------
+        SbcontrolError
+            t not one sample time after the last call, wrong shapes or non-finite values.
+        """
         t = float(t)
         eta = as_finite_vector("eta", eta, self.system.n_plus)
         r = as_finite_vector("r", r, self.reg.signal.n_r)
@@ -484,19 +637,57 @@ class OutputFeedbackRegulator(Controller):
         return self.estimates()
 
     def control(self, t, w, x):
-        """Loop interface: eta = x[n_-:, M] (point samples at z = 1), r = r_of_t(t); w unused."""
+        """Loop interface: eta = x[n_-:, M] (point samples at z = 1), r = r_of_t(t).
+
+        Parameters
+        ----------
+        t : float
+            Time (s).
+        w : array_like or None
+            Unused (the ODE state is estimated).
+        x : (n, M + 1) array_like
+            Plant samples; only x[n_-:, M] is read.
+
+        Returns
+        -------
+        (n_-,) ndarray
+            :meth:`control_measured` (t, eta, r_of_t(t)).
+
+        Raises
+        ------
+        SbcontrolError
+            No ``r_of_t``, or as :meth:`control_measured`.
+        """
         if self.r_of_t is None:
             raise SbcontrolError("control(t, w, x) needs r_of_t; use control_measured(t, eta, r)")
         x = check_finite("x", x)
         return self.control_measured(t, x[self.system.n_minus:, -1], self.r_of_t(float(t)))
 
     def get_state(self):
+        """The regulator's clock and held values and the states of its three observers.
+
+        Returns
+        -------
+        dict
+            ``{"own": {...}, "pde": ..., "ode": ..., "ref": ...}`` (deep copies).
+        """
         import copy
         return {"own": {k: copy.deepcopy(getattr(self, k)) for k in self._state_keys},
                 "pde": self.pde.get_state(), "ode": self.ode.get_state(),
                 "ref": self.ref.get_state()}
 
     def state_template(self, state=None):
+        """The layout a state must have (the observers' layouts nested).
+
+        Parameters
+        ----------
+        state : dict, optional
+            The state to be checked (its parts select the observers' layouts).
+
+        Returns
+        -------
+        dict
+        """
         from ..state import Optional, state_template
         part = (lambda name: state_template(getattr(self, name), state.get(name))
                 if isinstance(state, dict) and isinstance(state.get(name), dict)
@@ -508,6 +699,17 @@ class OutputFeedbackRegulator(Controller):
         return template
 
     def set_state(self, state):
+        """Restore :meth:`get_state` (checked first; a mismatch changes nothing).
+
+        Parameters
+        ----------
+        state : dict
+
+        Raises
+        ------
+        SbcontrolError
+            ``state`` does not match this regulator.
+        """
         import copy
 
         from ..state import check_object_state

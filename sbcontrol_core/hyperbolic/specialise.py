@@ -18,14 +18,34 @@ __all__ = ["is_jitted", "code_hash", "specialise", "compile_specialised"]
 
 
 def is_jitted(fn):
-    """True for a numba CPU dispatcher (an ``@njit`` function)."""
+    """Whether ``fn`` is a numba CPU dispatcher (an ``@njit`` function).
+
+    Parameters
+    ----------
+    fn : object
+
+    Returns
+    -------
+    bool
+    """
     from numba.core.registry import CPUDispatcher
     return isinstance(fn, CPUDispatcher)
 
 
 def code_hash(fns):
-    """10 hex digits over the byte code, constants and names of ``fns`` and of the jitted
-    functions (and numeric constants) they reach through their globals."""
+    """A hash of the code of ``fns`` and of what they reach through their globals.
+
+    Parameters
+    ----------
+    fns : sequence of callables
+        Plain or jitted functions.
+
+    Returns
+    -------
+    str
+        10 hex digits over the byte code, constants and names of ``fns`` and of the
+        jitted functions (and numeric constants) their globals name.
+    """
     h = hashlib.sha1()
     seen = set()
 
@@ -63,6 +83,11 @@ def specialise(core, prefix, tag, bound, hashed=None):
         :func:`code_hash` of ``hashed`` (default: the bound functions).
     bound : dict
     hashed : sequence of functions, optional
+
+    Returns
+    -------
+    function
+        The copy, named ``prefix_tag_hash`` (``prefix_anon`` without a tag).
     """
     name = prefix + "_" + ("".join(ch if ch.isalnum() else "_" for ch in tag) if tag else "anon")
     if tag:
@@ -74,8 +99,19 @@ def specialise(core, prefix, tag, bound, hashed=None):
 
 
 def compile_specialised(core, prefix, tag, bound):
-    """:func:`specialise`, compiled by numba (disk-cached when ``tag`` is given) when every
-    bound function is jitted; otherwise the plain-Python copy."""
+    """:func:`specialise`, compiled by numba when every bound function is jitted.
+
+    Parameters
+    ----------
+    core, prefix, tag, bound
+        As :func:`specialise`.
+
+    Returns
+    -------
+    callable
+        The numba dispatcher (disk-cached when ``tag`` is given), or the plain-Python copy
+        when a bound function is not jitted.
+    """
     fn = specialise(core, prefix, tag, bound)
     if all(is_jitted(h) for h in bound.values()):
         return njit(cache=tag is not None)(fn)
