@@ -235,17 +235,13 @@ def _unit(example, group):
 
 
 def _state_labels(example, result, n_x):
-    """Symbols of the PDE components: x, or x_{-,i} / x_{+,i} for a hyperbolic system."""
-    if n_x == 1:
-        return ["x"]
-    system = None
+    """Symbols of the PDE components: the system's ``x_labels`` (the System protocol),
+    x_1, x_2, ... when the example gives no system."""
     if example is not None and example.make_system is not None:
-        system = example.make_system(result.settings.get("params", {}))
-    n_minus = getattr(system, "n_minus", None)
-    if n_minus is None:
-        return [f"x_{i + 1}" for i in range(n_x)]
-    return ([f"x_{{-,{i + 1}}}" for i in range(n_minus)]
-            + [f"x_{{+,{i + 1}}}" for i in range(n_x - n_minus)])
+        labels = list(example.make_system(result.settings.get("params", {})).x_labels)
+        if len(labels) == n_x:
+            return labels
+    return ["x"] if n_x == 1 else [f"x_{i + 1}" for i in range(n_x)]
 
 
 def changed_parameters(result, example=None):

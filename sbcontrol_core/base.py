@@ -695,11 +695,17 @@ class System(Protocol):
     n_u, n_w, n_x : int
         Number of inputs, ODE states and PDE components (the x samples have shape
         (n_x, M + 1)).
+    x_labels : tuple of str
+        Symbol of each PDE component, n_x entries, TeX without the dollars (``x``;
+        ``x_{-,1}``, ..., ``x_{+,1}``, ... for a hyperbolic system); figures and tables
+        use them.  Units are the example's (``Example.units``): one system serves
+        examples of different physical scaling.
     """
 
     n_u: int
     n_w: int
     n_x: int
+    x_labels: tuple
 
 
 class Controller(_Snapshot, ABC):

@@ -135,3 +135,22 @@ def test_example_defaults_live_only_in_their_parameters():
     import sbcontrol_core.examples.automatica2023_regulation as R
     assert R.make_plant({"plant_h": 1e-3}).h == 1e-3
     assert R.make_plant({}).h == R.EXAMPLE.parameter("plant_h").default
+
+
+def test_every_system_offers_the_system_protocol():
+    """make_system of every registered example returns a System (sizes and one label per
+    PDE component, distinct); the figures take their component symbols from it."""
+    from sbcontrol_core.base import System
+    from sbcontrol_core.examples import example_names, get_example, resolve_parameters
+    seen = 0
+    for name in example_names():
+        ex = get_example(name)
+        if ex.make_system is None:
+            continue
+        s = ex.make_system(resolve_parameters(ex))
+        assert isinstance(s, System), name
+        assert len(s.x_labels) == s.n_x and len(set(s.x_labels)) == s.n_x, (name, s.x_labels)
+        seen += 1
+    assert seen >= 10
+    hyp = get_example("automatica2023").make_system({})
+    assert hyp.x_labels == ("x_{-,1}", "x_{-,2}", "x_{+,1}", "x_{+,2}")

@@ -125,6 +125,8 @@ class HyperbolicSystem:
             raise SbcontrolError(f"need n_minus >= 1 and n_plus >= 0, got {n_minus}, {n_plus}")
         self.n = self.n_minus + self.n_plus
         self.n_x, self.n_u = self.n, self.n_minus     # the System protocol (base.System)
+        self.x_labels = (tuple(f"x_{{-,{i + 1}}}" for i in range(self.n_minus))
+                         + tuple(f"x_{{+,{i + 1}}}" for i in range(self.n_plus)))
         self.n_w = int(n_w)
         self.n_d = int(n_d)
         if self.n_w < 0 or self.n_d < 0:

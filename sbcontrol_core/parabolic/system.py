@@ -65,6 +65,7 @@ class ParabolicSystem:
     boundary0: str = "dirichlet"
     actuation: str = "dirichlet"
     n_x = n_u = 1               # one PDE component, one input (not fields)
+    x_labels = ("x",)           # the System protocol's symbol of the component
 
     def __post_init__(self):
         try:
