@@ -37,7 +37,7 @@ from typing import Callable
 
 import numpy as np
 
-from sbcontrol_core.base import SbcontrolError
+from sbcontrol_core.base import Controller, SbcontrolError
 from sbcontrol_core.examples import get_example
 from sbcontrol_core.state import Optional, check_object_state, is_dict
 from sbcontrol_core.state import check_state as check_layout
@@ -116,6 +116,7 @@ class Binding(Variables):
         self.derivatives = np.zeros((MAX_DERIVATIVE_ORDER, n))
         self._derivatives_set = False       # input derivatives set since the last step
         self._request_cache = {}
+        self._checked_steps = set()         # master step sizes checked (check_master_step)
 
     # -- errors ----------------------------------------------------------------------
     def fail(self, where: str, exc: BaseException, sticky: bool | None = None,
@@ -180,6 +181,29 @@ class Binding(Variables):
 
     def _forget(self):
         """Drop what a subclass remembers between calls (reset, restored state)."""
+
+    def check_master_step(self, h: float) -> None:
+        """Log a warning, once per step size, when the master's communication step ``h``
+        breaks the rule of a step parameter of this FMU (``Parameter.step``
+        "multiple" or "equal", :class:`~sbcontrol_core.sampling.Sampling`): e.g. an
+        observer step that is no multiple of the master's step samples the measurement
+        at instants the master does not offer.  The FMU runs on with its parameters as
+        set (sample and hold); the message says which to set.  An "equal" step (the span
+        of an input polynomial) matters only to a controller with a polynomial
+        (``Controller.hold_order`` > 0)."""
+        if h in self._checked_steps:
+            return
+        self._checked_steps.add(h)
+        from sbcontrol_core.sampling import Sampling
+        polynomial = isinstance(self.core, Controller) and self.core.hold_order > 0
+        kinds = ("multiple", "equal") if polynomial else ("multiple",)
+        for p in self.parameters:
+            if p.step in kinds and p.name in self.params:
+                try:
+                    Sampling(h).step(p.name, p.step, float(self.params[p.name]))
+                except SbcontrolError as exc:
+                    self.log(f"the master's communication step {h:g} s does not fit this "
+                             f"FMU: {exc}; the FMU runs on as set (docs/sampling.md)", WARNING)
 
     def setup_experiment(self, start_time: float) -> int:
         self.t = float(start_time)
@@ -346,6 +370,7 @@ class SteppedBinding(Binding):
         t, h = current_time, step_size
         if self._in_error("doStep"):
             return DISCARD
+        self.check_master_step(h)
         if self._bad_inputs(t, DISCARD):
             return DISCARD
         inputs = self._inputs()
@@ -478,6 +503,7 @@ class SampledBinding(Binding):
         t, h = current_time, step_size
         if self._in_error("doStep"):
             return DISCARD
+        self.check_master_step(h)
         if self.dirty and not self.evaluate(t):
             return DISCARD
         if not self._outputs_finite():

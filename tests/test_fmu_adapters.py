@@ -503,3 +503,36 @@ def test_input_start_values_in_the_xml_are_the_fmus_own():
         finally:
             f.terminate()
             f.freeInstance()
+
+
+@pytest.mark.parametrize("name,hold_order,fit,misfit", [
+    ("automatica2023-regulation", None, (2e-3, 1e-3), (1.5e-3, 4e-3)),   # observer_dt
+    ("rd-dirichlet", 3, (1e-3,), (2e-3,)),          # hold_dt of an input polynomial
+    ("rd-dirichlet", 0, (1e-3, 2e-3), ()),          # no polynomial: hold_dt is not used
+])
+def test_a_master_step_that_does_not_fit_a_step_parameter_is_logged(name, hold_order, fit,
+                                                                    misfit):
+    """The controller FMU says when the master's communication step breaks the rule of
+    one of its step parameters (observer_dt a multiple of it; hold_dt equal to it where an
+    input polynomial is given; Sampling), once per step size, and steps on; a fitting step
+    logs nothing (docs/sampling.md §1)."""
+    from fmus.binding import OK, WARNING, make_binding
+    from fmus.naming import layout_from_plant
+    from sbcontrol_core.examples import resolve_parameters
+    ex = example(name)
+    values = resolve_parameters(ex)
+    lay = layout_from_plant(ex.make_plant(values), 20, ex.make_controller(values, 20)).to_dict()
+    logs = []
+    b = make_binding(name, ex.module, "controller", 20, lay, lambda m, s: logs.append((s, m)))
+    if hold_order is not None:
+        g = b.group("hold_order")
+        assert b.set([g.start], [hold_order], want_real=False) == OK
+    assert b.setup_experiment(0.0) == OK and b.exit_initialization() == OK
+    t = 0.0
+    for h in fit + misfit + misfit:
+        assert b.do_step(t, h) == OK
+        t += h
+    warned = [m for s, m in logs if s == WARNING and "master's communication step" in m]
+    assert len(warned) == len(misfit), logs
+    for h, m in zip(misfit, warned):
+        assert f"step {h:g} s does not fit" in m and ("observer_dt" in m or "hold_dt" in m), m
