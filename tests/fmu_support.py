@@ -57,6 +57,16 @@ def tmpdir():
     return Path(tempfile.mkdtemp(dir=_TMP))
 
 
+@functools.lru_cache(maxsize=None)
+def host_unzipped(path):
+    """One unzipped folder per FMU file and session for the native C hosts, which only
+    read it: the numba cache that the first host process writes into its resources/
+    serves the later ones (a fresh unzip costs each C-host run ~7 s of CPU compiling the
+    csl2024 controller again).  Tests that check a fresh unzip extract their own."""
+    from fmpy import extract
+    return Path(extract(str(path), unzipdir=tempfile.mkdtemp(dir=_TMP, prefix="host_")))
+
+
 class Instance:
     """Minimal fmpy wrapper: name-based get/set, captured log, status codes."""
 

@@ -34,14 +34,16 @@ def host_environment():
     return {"PYTHONHOME": sys.base_prefix, "PYTHONPATH": os.pathsep.join(paths)}
 
 
-def write_host_config(plant, controller, work, dt, steps, libpy=None):
-    """Unzip the FMUs into ``work`` and write ``work/host.cfg``; return its path."""
+def write_host_config(plant, controller, work, dt, steps, libpy=None, unzipped=None):
+    """Unzip the FMUs into ``work`` and write ``work/host.cfg``; return its path.
+    ``unzipped(fmu) -> folder``: use those folders instead of unzipping into ``work``."""
     from fmpy import extract, read_model_description
     work = Path(work)
     work.mkdir(parents=True, exist_ok=True)
     paths = {"plant": plant, "controller": controller}
     md = {r: read_model_description(str(p)) for r, p in paths.items()}
-    dirs = {r: extract(str(p), unzipdir=str(work / r)) for r, p in paths.items()}
+    dirs = {r: unzipped(p) if unzipped else extract(str(p), unzipdir=str(work / r))
+            for r, p in paths.items()}
     vr = {r: {v.name: v.valueReference for v in m.modelVariables} for r, m in md.items()}
     c_in = [v.name for v in md["controller"].modelVariables if v.causality == "input"]
     u = [v.name for v in md["controller"].modelVariables if v.causality == "output"]

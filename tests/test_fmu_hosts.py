@@ -9,7 +9,7 @@ import zipfile
 import numpy as np
 import pytest
 
-from fmu_support import REAL, TESTS, built, example, fmu_dir, has_example, tmpdir
+from fmu_support import REAL, TESTS, built, example, fmu_dir, has_example, host_unzipped, tmpdir
 
 pytestmark = pytest.mark.skipif(not has_example(REAL), reason="csl2024 not written yet")
 K_STEPS = 50
@@ -31,7 +31,8 @@ def test_native_c_host_closes_the_loop():
                    check=True)
     paths = built(REAL, 30)
     dt = example(REAL).dt
-    cfg = write_host_config(paths["plant"], paths["controller"], work, dt, K_STEPS)
+    cfg = write_host_config(paths["plant"], paths["controller"], work, dt, K_STEPS,
+                            unzipped=host_unzipped)
     out = subprocess.run([str(exe), str(cfg)], capture_output=True, text=True,
                          env={**os.environ, **host_environment()}, cwd=str(work), timeout=300)
     assert out.returncode == 0, out.stderr[-3000:]

@@ -14,13 +14,12 @@ import subprocess
 import sys
 import textwrap
 import zipfile
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from fmu_support import REAL, TESTS, example, has_example, tmpdir
+from fmu_support import REAL, TESTS, built, example, has_example, host_unzipped, tmpdir
 from native_support import (HOST_SCRIPT, RawCalls, check_deserialize_reuses_the_state,
                             check_double_free_is_an_error, check_every_bit_flip_rejected,
                             check_state_bytes_rejected, check_sys_path_stable, need_compiler,
@@ -48,12 +47,13 @@ def stock_fmus():
 
 def native_fmus():
     """{role: path} of csl2024 FMUs as the builder makes them (native binary installed by
-    fmus.build.build_example), in their own folder with build_info.json."""
+    fmus.build.build_example, with build_info.json): the session's build of
+    fmu_support.built, which the C hosts of test_fmu_hosts.py run too (one unzip)."""
     need_compiler()
     if not _NATIVE:
-        from fmus.build import build_example, native_binary_wanted
+        from fmus.build import native_binary_wanted
         assert native_binary_wanted(2), "SBCONTROL_STOCK_BINARY is set"
-        _NATIVE.update(build_example(REAL, 30, tmpdir() / "native"))  # installs the binary
+        _NATIVE.update(built(REAL, 30))                                 # installs the binary
     return dict(_NATIVE)
 
 
@@ -289,7 +289,7 @@ def test_native_c_host_needs_no_preload_and_returns_from_main():
     work = tmpdir()
     dt, steps = example(REAL).dt, 10
     cfg = write_host_config(paths["plant"], paths["controller"], work, dt, steps,
-                            libpy="/nonexistent/libpython.so")
+                            libpy="/nonexistent/libpython.so", unzipped=host_unzipped)
     env = {"PATH": os.environ.get("PATH", "/usr/bin:/bin")}     # no PYTHONHOME/PATH, no preload
 
     def run(i):
@@ -298,8 +298,9 @@ def test_native_c_host_needs_no_preload_and_returns_from_main():
                              timeout=600)
         return i, out.returncode, out.stdout, out.stderr[-1500:]
 
-    with ThreadPoolExecutor(2) as pool:
-        results = list(pool.map(run, range(2)))
+    # one after the other: the threaded run finds the numba cache the plain one wrote into
+    # the shared unzip (two cold runs side by side compiled the controller twice)
+    results = [run(i) for i in range(2)]
     bad = [(i, rc, err) for i, rc, _, err in results if rc != 0]
     assert not bad, bad
     ref = run_closed_loop(example(REAL), t_end=steps * dt)
