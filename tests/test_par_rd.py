@@ -66,9 +66,14 @@ def test_gevrey_step_taylor_coefficients_match_sympy():
     t = sp.symbols("t")
     tau = (t - sp.Rational(1, 2)) / 2
     h = sp.exp(-(tau * (1 - tau)) ** sp.Rational(-5, 4))
+    dh = [h]                                            # h, h', ..., h^(6), derived once
+    for _ in range(6):
+        dh.append(sp.diff(dh[-1], t))
     for tt in (0.62, 1.1, 1.7, 2.35):
         c = g.taylor(tt, 7)
-        ref = [3.0 * float(sp.diff(h, t, k - 1).evalf(30, subs={t: tt})) / (2 * g._norm)
+        # 30 digits at exactly the float tt (sp.Rational(tt) is its binary value): the
+        # numbers of evalf(30, subs={t: tt}), ~8x faster
+        ref = [3.0 * float(dh[k - 1].subs(t, sp.Rational(tt)).evalf(30)) / (2 * g._norm)
                / math.factorial(k) for k in range(1, 8)]
         np.testing.assert_allclose(c[1:], ref, rtol=1e-10, atol=1e-12 * np.max(np.abs(ref)))
         phi = quad(g._scalar_h, 0.0, (tt - 0.5) / 2, epsabs=0, epsrel=1e-13, limit=200)[0]

@@ -24,9 +24,10 @@ def _sympy_series(f_sym, kappa_sym, w0, ycoef, order):
     values = {w[i]: w0[i] for i in range(n)}
     values.update({ys[j]: (math.factorial(j) * ycoef[j] if j < len(ycoef) else 0.0)
                    for j in range(order + 1)})
+    exact = {sym: sp.Rational(v) for sym, v in values.items()}   # the floats' binary values
     out = []
     for k in range(order + 1):
-        out.append(float(phi.evalf(30, subs=values)) / math.factorial(k))
+        out.append(float(phi.subs(exact).evalf(30)) / math.factorial(k))   # 30 digits
         if k < order:
             phi = (sum(sp.diff(phi, w[i]) * rhs[i] for i in range(n))
                    + sum(sp.diff(phi, ys[j]) * ys[j + 1] for j in range(order)))
@@ -144,11 +145,13 @@ def test_time_varying_kappa_matches_sympy():
     values = {t: t0, w[0]: w0[0], w[1]: w0[1]}
     values.update({ys[j]: (math.factorial(j) * ycoef[j] if j < len(ycoef) else 0.0)
                    for j in range(order + 1)})
+    exact = {sym: sp.Rational(v) for sym, v in values.items()}   # the floats' binary values
     ref = []
     for k in range(order + 1):
-        ref.append(float(phi.evalf(30, subs=values)) / math.factorial(k))
-        phi = (sp.diff(phi, t) + sum(sp.diff(phi, w[i]) * rhs[i] for i in range(2))
-               + sum(sp.diff(phi, ys[j]) * ys[j + 1] for j in range(order)))
+        ref.append(float(phi.subs(exact).evalf(30)) / math.factorial(k))
+        if k < order:                     # (the derivative after the last is not needed)
+            phi = (sp.diff(phi, t) + sum(sp.diff(phi, w[i]) * rhs[i] for i in range(2))
+                   + sum(sp.diff(phi, ys[j]) * ys[j + 1] for j in range(order)))
     got = taylor_coefficients(f, kappa, w0, ycoef, order, t=t0)
     np.testing.assert_allclose(got, ref, rtol=1e-11, atol=1e-13)
 
