@@ -78,9 +78,13 @@ def _target_residual(ker, h, M, T=0.9):
 
     x~_-,i(0, t + Delta_i) = x~_-,i(1, t) + int_0^Delta_i c~_i(psi_i(Delta_i - s), w, x_-(0)) ds
     with x~ = T_b[x] (2.9) computed from the plant samples and c~ from A0, H (2.31).
+    ``ker``: a kernel or a list of kernels (then the list of their residuals, from one
+    simulation: the open loop does not depend on the kernel, and sampling the plant
+    costs ~4x the transforms).
     """
+    kers = list(ker) if isinstance(ker, (list, tuple)) else [ker]
     s = ex.system()
-    ctrl = SolutionBasedController(s, ex.kappa, M, kernel=ker, dtau=4e-3)
+    ctrls = [SolutionBasedController(s, ex.kappa, M, kernel=k, dtau=4e-3) for k in kers]
     p = ex.make_plant({"plant_h": h})
     K = int(round(T / h))
     ts, ys, ws, x1 = [], [], [], []
@@ -89,11 +93,17 @@ def _target_residual(ker, h, M, T=0.9):
         ts.append(p.t)
         ys.append(o["y"])
         ws.append(o["w"])
-        x1.append(ctrl.transform(o["x"])[:, -1])
+        x1.append([c.transform(o["x"])[:, -1] for c in ctrls])
         if k < K:
             p.step(np.zeros(2), h)
     ts = np.array(ts)
-    Y, W, X1 = CubicSpline(ts, np.array(ys)), CubicSpline(ts, np.array(ws)), np.array(x1)
+    Y, W = CubicSpline(ts, np.array(ys)), CubicSpline(ts, np.array(ws))
+    x1 = np.array(x1)
+    out = [_target_worst(kk, s, ts, Y, W, x1[:, j], K, h, T) for j, kk in enumerate(kers)]
+    return out if isinstance(ker, (list, tuple)) else out[0]
+
+
+def _target_worst(ker, s, ts, Y, W, X1, K, h, T):
     zg = np.arange(ker.N + 1) / ker.N
     worst = 0.0
     for i in range(2):
@@ -119,13 +129,13 @@ def _target_residual(ker, h, M, T=0.9):
 
 def test_target_property(kernels):
     r_coarse = _target_residual(kernels[50], 2e-3, 400)
-    r_fine = _target_residual(kernels[100], 1e-3, 800)
-    assert r_fine < 1e-5, r_fine
-    assert r_coarse / r_fine > 2.5, (r_coarse, r_fine)
-    # a wrong kernel (A0 of the wrong sign) violates it grossly
+    # a wrong kernel (A0 of the wrong sign) on the same open-loop run violates it grossly
     bad = BacksteppingKernel(kernels[100].N, kernels[100].K, -kernels[100].A0, kernels[100].H,
                              kernels[100].phig, 4, 2)
-    assert _target_residual(bad, 1e-3, 800) > 100 * r_fine
+    r_fine, r_bad = _target_residual([kernels[100], bad], 1e-3, 800)
+    assert r_fine < 1e-5, r_fine
+    assert r_coarse / r_fine > 2.5, (r_coarse, r_fine)
+    assert r_bad > 100 * r_fine, (r_bad, r_fine)
 
 
 @pytest.mark.slow
