@@ -84,7 +84,10 @@ def _target_residual(ker, h, M, T=0.9):
     """
     kers = list(ker) if isinstance(ker, (list, tuple)) else [ker]
     s = ex.system()
-    ctrls = [SolutionBasedController(s, ex.kappa, M, kernel=k, dtau=4e-3) for k in kers]
+    # tag: the example's own predictor (the on-disk numba cache of make_controller; an
+    # untagged predictor is compiled anew in every process, ~2.5 s)
+    ctrls = [SolutionBasedController(s, ex.kappa, M, kernel=k, dtau=4e-3, tag="automatica2023")
+             for k in kers]
     p = ex.make_plant({"plant_h": h})
     K = int(round(T / h))
     ts, ys, ws, x1 = [], [], [], []
