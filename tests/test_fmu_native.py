@@ -206,6 +206,28 @@ def test_simulate_fmu_gives_the_stock_binary_numbers():
     assert np.ptp(runs[1]["w[1]"]) > 0
 
 
+_STOCK_LOOPS = {}
+
+
+def _stock_closed_loops():
+    """{fast: {'time', 'u', 'w'}} of the stock binaries' closed loop, both master paths in
+    one stock process (SBCONTROL_STOCK_BINARY=1 there: the stock folder is fresh)."""
+    if not _STOCK_LOOPS:
+        ref = stock_numbers(
+            "from sbcontrol.cosim import run_fmu_closed_loop\n"
+            "from sbcontrol_core.examples import get_example\n"
+            "ex = get_example(name)\n"
+            "result = {}\n"
+            "for fast in (True, False):\n"
+            "    r = run_fmu_closed_loop(ex, t_end=30 * ex.dt, M=30, fmu_dir=d, fast=fast)\n"
+            "    result.update({f'{k}_{fast}': v for k, v in (('time', r.time), ('u', r.u),\n"
+            "                                                ('w', r.w))})",
+            name=REAL, d=str(stock_fmus()["plant"].parent))
+        for fast in (True, False):
+            _STOCK_LOOPS[fast] = {k: ref[f"{k}_{fast}"] for k in ("time", "u", "w")}
+    return _STOCK_LOOPS
+
+
 @pytest.mark.parametrize("fast", [True, False])
 def test_closed_fmu_loop_gives_the_stock_binary_numbers(fast):
     from fmus.native import is_native
@@ -214,13 +236,7 @@ def test_closed_fmu_loop_gives_the_stock_binary_numbers(fast):
     native, stock = native_fmus(), stock_fmus()
     res = run_fmu_closed_loop(ex, t_end=30 * ex.dt, M=30, fmu_dir=native["plant"].parent,
                               fast=fast)
-    ref = stock_numbers(       # SBCONTROL_STOCK_BINARY=1 there: the stock folder is fresh
-        "from sbcontrol.cosim import run_fmu_closed_loop\n"
-        "from sbcontrol_core.examples import get_example\n"
-        "ex = get_example(name)\n"
-        "r = run_fmu_closed_loop(ex, t_end=30 * ex.dt, M=30, fmu_dir=d, fast=fast)\n"
-        "result = {'time': r.time, 'u': r.u, 'w': r.w}",
-        name=REAL, d=str(stock["plant"].parent), fast=fast)
+    ref = _stock_closed_loops()[fast]
     assert is_native(native["plant"]) and not is_native(stock["plant"])
     np.testing.assert_array_equal(res.time, ref["time"])
     np.testing.assert_array_equal(res.u, ref["u"])
@@ -261,7 +277,12 @@ def test_terminate_at_interpreter_shutdown_is_a_warning_not_an_error():
     binary ends the instance with fmi2Warning and a reason (it said fmi2Error before)."""
     if not _has_libcosim():
         pytest.skip("libcosimpy not installed")
-    paths = native_fmus()
+    # the dummy pair: the same native binary, whose terminate path is under test, without
+    # the ~7 s of CPU the csl2024 controller spends compiling in libcosim's fresh unzip;
+    # csl2024 under libcosim: test_fmu_hosts.py (in process) and -m slow (fresh processes)
+    paths = built("fmu-dummy", 10)
+    from fmus.native import is_native
+    assert is_native(paths["plant"]) and is_native(paths["controller"])
     script = tmpdir() / "cosim_host.py"
     script.write_text(HOST_SCRIPT)
     r = subprocess.run([sys.executable, str(script), "2", str(paths["plant"]),
