@@ -86,10 +86,12 @@ def _strict(text):
 def test_state_feedback_reports_the_columns_that_apply(tmp_path):
     """feedback=state: no observer, so no e_wo / e_x columns (not NaN columns counted as
     divergence): exit status 0, summary.json strict JSON."""
+    from sbcontrol.cli import main
     out = tmp_path / "state"
-    r = _cli("run", REG, "--out", str(out), "--t-end", "0.1", "--M", "20", "--no-plot",
-             "--set", "feedback=state", cwd=tmp_path)
-    assert r.returncode == 0, r.stdout + r.stderr
+    # in this process (the exit status is main's return value; a fresh interpreter cost
+    # ~2 s of imports and cache loads): the fresh-process CLI run is the test above
+    assert main(["run", REG, "--out", str(out), "--t-end", "0.1", "--M", "20", "--no-plot",
+                 "--set", "feedback=state"]) == 0
     with open(out / "result.csv") as fh:
         header = next(csv.reader(fh))
     assert "e_y" in header and "e_wo" not in header and "e_x" not in header
