@@ -26,6 +26,7 @@ import json
 import os
 import re
 import shutil
+import subprocess
 import sys
 import tempfile
 import zipfile
@@ -90,6 +91,30 @@ def _graft(roots=("sbcontrol_core", "fmus")):
 
 
 _graft()
+
+
+def _jit_cache(folder=_os.path.join(_HERE, "sbcontrol_core", "_numba_cache")):
+    """Put the numba cache compiled when the FMU was built where numba looks for it, the
+    __pycache__ beside each source (numba keys it by the source's content), so that the
+    first doStep does not compile for seconds.  Any failure (a read-only folder) leaves
+    numba to compile; another numba or CPU ignores the files and compiles."""
+    import json
+    import shutil
+    try:
+        with open(_os.path.join(folder, "manifest.json")) as f:
+            manifest = json.load(f)
+        for rel in manifest["files"]:
+            src = _os.path.normpath(_os.path.join(folder, rel))
+            dest = _os.path.normpath(_os.path.join(_HERE, _os.path.dirname(rel), "__pycache__",
+                                                   _os.path.basename(rel)))
+            if dest.startswith(_HERE + _os.sep) and not _os.path.exists(dest):
+                _os.makedirs(_os.path.dirname(dest), exist_ok=True)
+                shutil.copyfile(src, dest)
+    except (OSError, ValueError, KeyError, TypeError):
+        pass
+
+
+_jit_cache()
 
 if {fmi} == 2 and locals() is not globals():
     # pythonfmu 0.7.0's findClass() re-executes this file with separate locals on
@@ -186,6 +211,85 @@ def _stage(tmp, fmi):
     return [tmp / "sbcontrol_core", tmp / "fmus"]
 
 
+# a few samples of the in-process loop from the staged copy: numba compiles (or loads) into
+# the stage's __pycache__ what the FMUs run
+_JIT_WARMUP = """
+import sys
+import numpy as np
+from sbcontrol_core.examples import get_example
+from sbcontrol_core.linalg import all_finite
+from sbcontrol_core.loop import run_closed_loop
+ex = get_example(sys.argv[1], sys.argv[2] or None)
+run_closed_loop(ex, t_end=3 * ex.dt, dt=ex.dt, M=int(sys.argv[3]))
+all_finite(np.zeros(3))
+"""
+# numba's cache log (NUMBA_DEBUG_CACHE=1) names every index a run loads or saves, also
+# those of functions only called from compiled code
+_CACHE_LOG = re.compile(r"\[cache\] index (?:loaded from|saved to) '([^']+\.nbi)'")
+
+
+def _fresh_numba_files(pycache, used):
+    """The numba index files in ``pycache`` whose source stamp (numba >= 0.59: the SHA-256
+    of the source file) is that of their source file now, and the data files they list
+    (a __pycache__ also holds the entries of older versions of a file, named after old
+    line numbers: left out); only indexes in ``used`` (of the functions the example ran)."""
+    import pickle
+    keep = []
+    for nbi in sorted(pycache.glob("*.nbi")):
+        if nbi.resolve() not in used:
+            continue
+        src = pycache.parent / (nbi.name.split(".")[0] + ".py")
+        try:        # our own build's files (numba's format: version, then (stamp, overloads))
+            with open(nbi, "rb") as f:
+                pickle.load(f)
+                stamp, overloads = pickle.loads(f.read())
+            digest = hashlib.sha256(src.read_bytes()).digest()
+        except Exception:                  # noqa: BLE001 - not ours to ship then
+            continue
+        if stamp == digest:
+            keep.append(nbi)
+            keep += [pycache / str(name) for name in overloads.values()
+                     if (pycache / str(name)).is_file()]
+    return keep
+
+
+def bundle_jit_cache(stage, name, module, M, extra_files=(), fmi=2):
+    """Compile the numba functions of example ``name`` in the staged copy ``stage`` and
+    move the cache files to ``sbcontrol_core/_numba_cache`` with a manifest (pythonfmu
+    leaves ``__pycache__`` out of an FMU); the generated slave puts them back at load
+    (``_jit_cache``).  The numba cache files of this tree are copied in first (numba keys
+    them by the source's content: valid for the staged copy), so the warm-up only compiles
+    what this tree never ran.  Best effort: a failing warm-up ships no cache (the FMU then
+    compiles at its first step, as without)."""
+    stage = Path(stage)
+    for src, rel in runtime_files(fmi):
+        for f in src.parent.glob(f"__pycache__/{src.stem}.*.nb[ic]"):
+            dest = stage / rel.parent / "__pycache__" / f.name
+            dest.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(f, dest)
+    paths = [str(stage)] + sorted({str(Path(f).resolve().parent) for f in extra_files})
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(paths), PYTHONDONTWRITEBYTECODE="1",
+               NUMBA_DEBUG_CACHE="1")
+    try:
+        run = subprocess.run([sys.executable, "-c", _JIT_WARMUP, name, module or "",
+                              str(int(M))], cwd=stage, env=env, capture_output=True, text=True,
+                             timeout=900, check=True)
+    except (OSError, subprocess.SubprocessError):
+        return False
+    used = {Path(p).resolve() for p in _CACHE_LOG.findall(run.stdout + run.stderr)}
+    cache = stage / "sbcontrol_core" / "_numba_cache"
+    files = []
+    fresh = [f for d in stage.rglob("__pycache__") for f in _fresh_numba_files(d, used)]
+    for f in sorted(fresh):
+        rel = f.parent.parent.relative_to(stage) / f.name
+        (cache / rel.parent).mkdir(parents=True, exist_ok=True)
+        shutil.move(str(f), cache / rel)
+        files.append(rel.as_posix())
+    cache.mkdir(parents=True, exist_ok=True)
+    (cache / "manifest.json").write_text(json.dumps({"files": files}))
+    return True
+
+
 def build_example(name, M=DEFAULT_M, out_dir=None, fmi=2, module=None, extra_files=(), kinds=None,
                   quiet=True):
     """Build the FMUs of example ``name`` into ``out_dir``, one per role and interface.
@@ -245,6 +349,7 @@ def build_example(name, M=DEFAULT_M, out_dir=None, fmi=2, module=None, extra_fil
         project = _stage(stage, fmi) + [Path(f).resolve() for f in extra_files]
         if example.bundle_data is not None:   # offline data the FMU must not recompute
             example.bundle_data(str(stage / "sbcontrol_core"), params)
+        bundle_jit_cache(stage, name, module, M, extra_files, fmi)
         for kind, (role, interface) in kinds.items():
             base, alias = _ADAPTER_CLASS[(fmi, interface)]
             cls = class_name(name, role) + ("" if fmi == 2 else interface.upper() + "3")

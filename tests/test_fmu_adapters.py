@@ -428,7 +428,10 @@ def test_fmu_runs_its_bundled_code_in_a_fresh_process(tmp_path):
     copy of the core (resources/), runs, and removing the first FMU's folder does
     not break a second FMU loaded afterwards.  The hyperbolic controller never waits
     for a kernel solve: its kernel is bundled (resources/.../examples/data), so with an
-    empty kernel cache it instantiates and writes nothing to the cache."""
+    empty kernel cache it instantiates and writes nothing to the cache; nor for numba:
+    the cache compiled at build time is bundled (resources/sbcontrol_core/_numba_cache),
+    so the fresh process loads every compiled function and compiles none (numba's cache
+    log, NUMBA_DEBUG_CACHE=1: loads, no save)."""
     import os
     import zipfile
     name, M = CASES[-1]
@@ -452,13 +455,18 @@ r2 = simulate_fmu({str(paths['controller'])!r}, stop_time=0.01, output_interval=
 r3 = simulate_fmu({str(dummy['plant'])!r}, stop_time=0.02, output_interval=0.01)
 print('OK', len(r), len(r2), len(r3), flush=True)
 import os
+sys.stdout.flush()
 os._exit(0)   # skip pythonfmu 0.7.0's rare teardown abort (README, known limits)
 """
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
                          cwd=str(tmpdir()), timeout=300,
-                         env={**os.environ, "SBCONTROL_CACHE": str(cache)})
+                         env={**os.environ, "SBCONTROL_CACHE": str(cache),
+                              "NUMBA_DEBUG_CACHE": "1"})
     assert out.returncode == 0 and "OK" in out.stdout, out.stdout[-2000:] + out.stderr[-2000:]
     assert list(cache.iterdir()) == [], "an FMU solved a kernel instead of loading the bundled one"
+    log = out.stdout + out.stderr
+    assert "[cache] index loaded from" in log and "/_numba_cache/" not in log, log[-2000:]
+    assert "[cache] data saved" not in log, [ln for ln in log.splitlines() if "saved" in ln]
 
 
 def test_binding_rejects_out_of_range_parameters_without_storing_them():
