@@ -23,7 +23,10 @@ FMI 3.0: pyfmi 2.21 imports only Model Exchange FMUs (our FMI 3 CS FMUs are refu
 with "not yet supported"); it sizes the continuous-state vector from the number of
 <ContinuousStateDerivative> elements (FMIL's XML count before instantiation), so our
 ME plants declare one scalar state ``s_i`` per entry (an array state ``s`` of 41 values
-was 1 state to pyfmi and never simulated).
+was 1 state to pyfmi and never simulated); every ME plant simulates in pyfmi and equals
+fmpy's CVode run to the solver tolerance.  pyfmi 2.21 reads an FMI 3 array variable as
+one value (our FMU refuses nValues = 1 for an array of 2), so its result filter holds
+the scalar variables only.
 pyfmi's ``__dealloc__`` after an explicit ``free_instance()`` calls terminate/free again
 with a NULL instance: our native binaries return an error, pythonfmu3's stock FMI 3
 binary segfaults (xfail where an FMU keeps it); FMI 3 runs go to subprocesses for that
@@ -436,9 +439,13 @@ def _master(dt):
 
 
 def _jacobi_fmpy(dt, K):
-    """pyfmi's Master (master.pyx jacobi_algorithm, initialize without algebraic
-    loops) replayed through fmpy: step every FMU, read all connected outputs, then
-    set all inputs; the result row is read after the exchange."""
+    """pyfmi's Master (master.pyx jacobi_algorithm) replayed through fmpy: step every
+    FMU, read all connected outputs, then set all inputs; the result row is read after
+    the exchange.  The controller's u depends on its inputs without delay, so pyfmi's
+    check_algebraic_loops reports a loop and initialize() solves it (scipy root): the
+    plant starts with u of the plant's initial outputs, not u of the controller's input
+    start values (rounded to 8 digits in the modelDescription: x differs by 4e-9, u by
+    3.5e-10); the initial exchange here does the same."""
     from sbcontrol.cosim import FmuInstance
     paths = built(REAL, M)
     plant, ctrl = FmuInstance(paths["plant"], "plant"), FmuInstance(paths["controller"], "ctrl")
@@ -453,14 +460,16 @@ def _jacobi_fmpy(dt, K):
         xi = p_out.index("x_inf")
         rows = {"u": [], "w": [], "x_inf": []}
 
-        def exchange():
+        def exchange(initial=False):
             y, u = get_p().copy(), get_u().copy()
             set_c(y[:len(c_in)])
+            if initial:         # the "algebraic loop" solved: u of the plant's outputs
+                u = get_u().copy()
             set_u(u)
             rows["u"].append(get_u()[0])
             rows["w"].append(y[w_idx])
             rows["x_inf"].append(y[xi])
-        exchange()
+        exchange(initial=True)
         for k in range(K):
             assert plant.raw("fmi2DoStep")(plant.fmu.component, k * dt, dt, 1) == OK
             assert ctrl.raw("fmi2DoStep")(ctrl.fmu.component, k * dt, dt, 1) == OK
@@ -519,47 +528,101 @@ _ME3_SIMULATE = """
 import json, sys
 import numpy as np
 import pyfmi
-m = pyfmi.load_fmu(sys.argv[1], log_level=7, log_file_name=sys.argv[2])
+path, log, result, t_end, ncp = sys.argv[1], sys.argv[2], sys.argv[3], float(sys.argv[4]), int(sys.argv[5])
+m = pyfmi.load_fmu(path, log_level=7, log_file_name=log)
 n_states, _ = m.get_ode_sizes()
+scalars = json.loads(sys.argv[6])     # the scalar outputs
+names = [n for n in m.get_model_variables() if n.startswith("s_") or n in scalars]
 opts = m.simulate_options()
 opts["solver"] = "Radau5ODE"          # our Assimulo is built without SUNDIALS (no CVode)
-opts["ncp"] = 50
-opts["result_file_name"] = sys.argv[3]
-res = m.simulate(final_time=0.1, options=opts)
+opts["Radau5ODE_options"]["rtol"] = 1e-10
+opts["Radau5ODE_options"]["atol"] = 1e-12
+opts["ncp"] = ncp
+opts["filter"] = names                # pyfmi 2.21 reads FMI 3 arrays as one value each
+opts["result_file_name"] = result
+res = m.simulate(final_time=t_end, options=opts)
 errors = [l for l in m.get_log() if "module = Model" in l and "Error" in l]
 print(json.dumps({"n_states": int(n_states), "errors": errors[:2], "n_errors": len(errors),
-                  "w_ptp": float(np.ptp(np.array(res["w"], dtype=float)))}))
+                  "time": list(map(float, res["time"])),
+                  "values": {n: list(map(float, res[n])) for n in names}}))
 """
 
 
-def test_fmi3_me_plant_simulates_in_pyfmi():
-    """In a subprocess: see test_dealloc_after_free_instance (pyfmi's dealloc after an
-    explicit free_instance crashed the pythonfmu3 binary inside a later garbage
-    collection of this test session)."""
+def _me3_plants():
+    return [n for n in _names() if any(example(n).role(r).stepped for r in _roles(n))]
+
+
+@pytest.mark.parametrize("name", _me3_plants())
+def test_fmi3_me_plant_simulates_in_pyfmi_as_in_fmpy(name):
+    """pyfmi's FMI 3 ME simulate (Assimulo Radau5, rtol 1e-10) of the ME plant, inputs at
+    their start values, 0.1 s, equals fmpy's simulate_fmu (CVode, rtol 1e-8, as in the
+    host campaign of docs/native.md; tighter, its default mxstep gives up on the stiff
+    plants) on every state s_i and scalar output at every 1 ms sample, to the solver
+    tolerance (measured in docs/pyfmi.md).  pyfmi reads an FMI 3 array variable as one value (nValues = number of
+    value references, FMI 3.0 wants the sum of the sizes; our FMU refuses that call), so
+    the result filter holds the scalars only.  In a subprocess: see
+    test_dealloc_after_free_instance."""
     import json
     import re
     import subprocess
     import sys
-    from fmpy import read_model_description
-    path = _fmi3("plant_me")
+    from fmpy import read_model_description, simulate_fmu
+    path = built3(name, M).get("plant_me")
+    if path is None:
+        pytest.skip(f"{name}: no model-exchange plant")
+    md = read_model_description(str(path))
+    scalars = [v.name for v in md.modelVariables
+               if v.causality == "output" and not v.dimensions]
+    t_end, ncp = 0.1, 100
     out = subprocess.run([sys.executable, "-c", _ME3_SIMULATE, str(path),
-                          str(LOGDIR / "me3_log.txt"), str(LOGDIR / "me3_result.mat")],
+                          str(LOGDIR / f"me3_{name}.txt"), str(LOGDIR / f"me3_{name}.mat"),
+                          str(t_end), str(ncp), json.dumps(scalars)],
                          capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stderr[-2000:]
     got = json.loads(out.stdout.strip().splitlines()[-1])
-    md = read_model_description(str(path))
     assert got["n_errors"] == 0, got["errors"]
-    assert got["n_states"] == len(md.derivatives) == len(
-        [v for v in md.modelVariables if re.fullmatch(r"s_\d+", v.name)])
-    assert got["w_ptp"] > 0
+    states = [v.name for v in md.modelVariables if re.fullmatch(r"s_\d+", v.name)]
+    assert got["n_states"] == len(md.derivatives) == len(states) > 0
+    names = states + scalars
+    assert sorted(got["values"]) == sorted(names)
+    ref = simulate_fmu(str(path), stop_time=t_end, output_interval=t_end / ncp,
+                       relative_tolerance=1e-8, output=names)
+    t = np.array(got["time"])
+    keep = [int(np.argmin(np.abs(t - tr))) for tr in ref["time"]]
+    np.testing.assert_allclose(t[keep], ref["time"], rtol=0, atol=1e-12)
+    mine = np.column_stack([np.array(got["values"][n])[keep] for n in names])
+    theirs = np.column_stack([np.array(ref[n], dtype=float) for n in names])
+    assert np.ptp(mine[:, :len(states)], axis=0).max() > 0          # the state moves
+    scale = np.max(np.abs(theirs))
+    dev = np.max(np.abs(mine - theirs))
+    print(f"{name}: {len(states)} states, max |pyfmi - fmpy| {dev:.2g} "
+          f"(relative {dev / scale:.2g}), max |value| {scale:.3g}")
+    assert dev <= 1e-5 * scale, (dev, scale)
+
+
+def _parameters_at(name, dt):
+    """{role: [(name, value, is_integer)]}: the parameters ``sbcontrol run`` assigns at
+    sample time dt (Sampling derives the internal steps from dt, e.g. the regulation
+    example's plant_h, observer_dt, dtau; the FMUs' start values are those at the
+    example's own dt)."""
+    from sbcontrol.cosim import parameter_assignments
+    from sbcontrol_core.examples import resolve_parameters
+    from sbcontrol_core.loop import with_hold_span
+    ex = example(name)
+    values = with_hold_span(ex, resolve_parameters(ex), None, dt)
+    return {role: parameter_assignments(ex, values, role) for role in ex.role_names}
 
 
 def _master_wired(name, dt, t_end):
-    """pyfmi.Master over all FMUs of ``name``, connected by name (sbcontrol.cosim.wiring)."""
+    """pyfmi.Master over all FMUs of ``name``, connected by name (sbcontrol.cosim.wiring),
+    with the parameters sbcontrol run assigns at dt."""
     from fmpy import read_model_description
     from sbcontrol.cosim import wiring
     paths = built(name, M)
     models = {r: load(p, "_wired") for r, p in paths.items()}
+    for role, assignments in _parameters_at(name, dt).items():
+        for var, value, _ in assignments:
+            models[role].set(var, value)
     conn = wiring({r: read_model_description(str(p)) for r, p in paths.items()})
     master = pyfmi.Master(list(models.values()),
                           [(models[src], out, models[role], inp)
@@ -578,8 +641,10 @@ def _master_wired(name, dt, t_end):
 @pytest.mark.skipif(not has_example("automatica2023-regulation"), reason="example missing")
 def test_pyfmi_master_closes_three_fmu_regulation_loop():
     """plant, observer-based controller and signal source wired by name; pyfmi's Jacobi
-    master vs the Gauss-Seidel loop of sbcontrol run: the distance vanishes with dt (at
-    least first order; measured 1.58e-6 at 2 ms, 3.96e-7 at 1 ms on t <= 1 s)."""
+    master vs the Gauss-Seidel loop of sbcontrol run, both with the internal steps of dt:
+    the distance vanishes with dt (at least first order; measured 1.48e-4 at 2 ms,
+    7.17e-5 at 1 ms on t <= 1 s; with the FMUs' default 2 ms internal steps at dt = 1 ms
+    it was 1.22e-3, no convergence)."""
     name, t_end = "automatica2023-regulation", 1.0
     dist = {}
     for dt in (0.002, 0.001):
