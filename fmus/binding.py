@@ -393,7 +393,10 @@ class SampledBinding(Binding):
     t_k, inputs, params)`` at the communication point t_k, held over the step.
 
     The outputs are evaluated on the first read after the inputs were set
-    (Gauss-Seidel masters) or at the start of ``doStep`` (Jacobi masters), and, for a
+    (Gauss-Seidel masters) or at the start of ``doStep`` (Jacobi masters), both at the
+    FMU's time (start time plus the accepted steps; a master's t_k may differ from it in
+    the last bits, e.g. k h against (k-1) h + h), so the numbers do not depend on whether
+    the master reads the outputs before it steps; and, for a
     role with ``resample`` (the default: a core with memory, a signal source), at every
     new communication point; the default controller holds them until new inputs
     arrive.  A re-evaluation at the
@@ -478,7 +481,7 @@ class SampledBinding(Binding):
         t, h = current_time, step_size
         if self._in_error("doStep"):
             return DISCARD
-        if self.dirty and not self.evaluate(t):
+        if self.dirty and not self.evaluate(self.t):     # the time a read would use
             return DISCARD
         if not self._outputs_finite():
             self.log(f"{self.role.name} outputs are not finite (invalid inputs); step "

@@ -638,6 +638,42 @@ def _master_wired(name, dt, t_end):
     return w
 
 
+def _jacobi_wired_fmpy(name, dt, K):
+    """``_jacobi_fmpy`` for the FMUs of ``name`` wired by name: the plant's w rows.
+    Unlike pyfmi's Master, this replay reads no controller or signal output after the
+    exchange (the FMUs evaluate at doStep, at the same FMU time a read uses)."""
+    from sbcontrol.cosim import FmuInstance, wiring
+    params = _parameters_at(name, dt)
+    inst = {r: FmuInstance(p, r) for r, p in built(name, M).items()}
+    try:
+        conn = wiring({r: i.md for r, i in inst.items()})
+        outs = {r: [v.name for v in i.md.modelVariables if v.causality == "output"]
+                for r, i in inst.items()}
+        ins = {r: [n for (dst, n) in conn if dst == r] for r in inst}
+        get = {r: inst[r].fast_getter(outs[r]) for r in inst}
+        put = {r: inst[r].fast_setter(ins[r]) for r in inst if ins[r]}
+        for r, i in inst.items():
+            i.initialize(params[r])
+        w_idx = [k for k, n in enumerate(outs["plant"]) if n.startswith("w[")]
+
+        def exchange():
+            y = {(r, n): v for r in inst for n, v in zip(outs[r], get[r]().copy())}
+            for r in put:
+                put[r](np.array([y[conn[(r, n)]] for n in ins[r]]))
+        exchange()
+        exchange()          # the loop pyfmi's initialize solves (plants: no feedthrough)
+        rows = [get["plant"]()[w_idx].copy()]
+        for k in range(K):
+            for i in inst.values():
+                assert i.raw("fmi2DoStep")(i.fmu.component, k * dt, dt, 1) == OK
+            exchange()
+            rows.append(get["plant"]()[w_idx].copy())
+    finally:
+        for i in inst.values():
+            i.close()
+    return np.array(rows)
+
+
 @pytest.mark.skipif(not has_example("automatica2023-regulation"), reason="example missing")
 def test_pyfmi_master_closes_three_fmu_regulation_loop():
     """plant, observer-based controller and signal source wired by name; pyfmi's Jacobi
@@ -649,6 +685,7 @@ def test_pyfmi_master_closes_three_fmu_regulation_loop():
     dist = {}
     for dt in (0.002, 0.001):
         w = _master_wired(name, dt, t_end)
+        assert np.array_equal(w, _jacobi_wired_fmpy(name, dt, int(round(t_end / dt)))), dt
         ref = _reference_run(dt, name, t_end)
         assert w.shape == ref.w.shape and np.all(np.isfinite(w))
         dist[dt] = np.max(np.abs(w - ref.w))

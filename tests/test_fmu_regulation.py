@@ -208,6 +208,41 @@ def test_controller_re_evaluation_at_the_same_instant_starts_from_the_same_state
     assert np.array_equal(a, np.array(rows))
 
 
+def test_controller_numbers_do_not_depend_on_reads_before_the_step():
+    """Jacobi use (outputs read with the old inputs, new inputs set, doStep): a master
+    that does not read again before doStep (the controller evaluates there) gets the
+    numbers of one that does.  The stale read evaluates at the FMU's time (the master's
+    previous point plus the step); the re-evaluation on the new inputs must start from
+    the state before it, which the binding recognises by the same t.  doStep evaluated
+    at its currentCommunicationPoint k dt, which differs from (k-1) dt + dt in the last
+    bit at k = 10, 14, 19, ...: there the stale evaluation stayed in the observer (found
+    with pyfmi's Master, which reads every output after the exchange, against an fmpy
+    replay that did not: w 8e-16 apart at t = 0.322 s, 4.9e-4 by t = 1 s)."""
+    n = 200
+    eta, r = _recorded_measurements(n + 1)
+    path = built(NAME, M)["controller"]
+    reading, blind = Instance(path, "ctrl_read"), Instance(path, "ctrl_blind")
+    names = ["eta[1]", "eta[2]", "r[1]", "r[2]"]
+    try:
+        outs = reading.names("output")
+        for k in range(n):
+            for c in (reading, blind):
+                c.get(outs)             # Jacobi: outputs read before the new inputs
+                c.set(names, np.concatenate([eta[k], r[k]]))
+            reading.get(outs)
+            for c in (reading, blind):
+                assert c.step(k * DT, DT) == 0
+        last = []
+        for c in (reading, blind):
+            c.set(names, np.concatenate([eta[n], r[n]]))
+            last.append(c.get(outs))
+    finally:
+        reading.close()
+        blind.close()
+    assert np.all(np.isfinite(last[0]))
+    assert np.array_equal(last[0], last[1])
+
+
 def _jacobi_emulation(K):
     """libcosim's fixed-step (Jacobi) master from the core objects: after each step every
     FMU's outputs are read (the controller is evaluated at t_{k+1} on the inputs of t_k),
