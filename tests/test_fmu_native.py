@@ -179,9 +179,13 @@ def test_install_swaps_the_binary_and_keeps_everything_else():
         assert is_native(paths[role]) and not is_native(stock[role])
         with zipfile.ZipFile(paths[role]) as a, zipfile.ZipFile(stock[role]) as b:
             names_a, names_b = set(a.namelist()), set(b.namelist())
-            assert names_a - names_b == {MD_COPY}
+            jit = "resources/sbcontrol_core/_numba_cache/"
+            assert {n for n in names_a - names_b if not n.startswith(jit)} == {MD_COPY}
+            # the bundled numba cache is derived data: which overloads it holds depends on
+            # what the building tree had compiled before (fmus.build.bundle_jit_cache)
+            assert jit + "manifest.json" in names_a and jit + "manifest.json" in names_b
             for n in names_b:
-                if not n.endswith(".so") and n != "modelDescription.xml":
+                if not n.endswith(".so") and n != "modelDescription.xml" and not n.startswith(jit):
                     assert a.read(n) == b.read(n), n
             # the derivative capabilities only with the binary that implements them
             md_a, md_b = a.read("modelDescription.xml"), b.read("modelDescription.xml")
