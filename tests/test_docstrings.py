@@ -51,6 +51,7 @@ MODULES = [
     "sbcontrol_core.hyperbolic.observer_kernel",
     "sbcontrol_core.hyperbolic.regulator",
     "sbcontrol_core.hyperbolic.specialise",
+    "sbcontrol_core.hyperbolic.tables",
 ]
 
 # Exempt, each for a stated reason (keep this short).

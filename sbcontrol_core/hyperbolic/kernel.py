@@ -39,52 +39,16 @@ from numba import njit, prange
 from ..base import KernelError, SbcontrolError
 
 __all__ = ["KERNEL_N", "BacksteppingKernel", "solve_kernel", "load_or_solve_kernel", "cache_dir",
-           "characteristic_residual"]
+           "characteristic_residual", "fine_tables", "check_kernel_iteration",
+           "kernel_not_converged", "load_or_solve"]
 
 from ..base import KERNEL_N  # noqa: E402  default kernel grid N (solve ~1.3 s), one home: base
 _FINE = 16385   # uniform tables for lambda, a/lambda and the diagonal data
 
 
 # ---------------------------------------------------------------------------- numba helpers
-@njit(cache=True, inline="always")
-def _cell(s, T):
-    """Cell index k and local coordinate t in [0, 1] of position s in a table of T
-    uniform nodes (clamped to the table)."""
-    if s < 0.0:
-        s = 0.0
-    if s > T - 1.0:
-        s = T - 1.0
-    k = int(s)
-    if k > T - 2:
-        k = T - 2
-    return k, s - k
-
-
-@njit(cache=True)
-def _herm(ytab, dtab, x0, hx, x):
-    k, t = _cell((x - x0) / hx, ytab.shape[0])
-    h00 = (1 + 2 * t) * (1 - t) ** 2
-    h10 = t * (1 - t) ** 2
-    h01 = t * t * (3 - 2 * t)
-    h11 = t * t * (t - 1)
-    return h00 * ytab[k] + h10 * hx * dtab[k] + h01 * ytab[k + 1] + h11 * hx * dtab[k + 1]
-
-
-@njit(cache=True)
-def _lin(tab, x):
-    """Linear interpolation in a uniform table on [0, 1]."""
-    k, t = _cell(x * (tab.shape[0] - 1), tab.shape[0])
-    return (1.0 - t) * tab[k] + t * tab[k + 1]
-
-
-@njit(cache=True)
-def _phi(k, z, ph, dph, hz):
-    return _herm(ph[k], dph[k], 0.0, hz, z)
-
-
-@njit(cache=True)
-def _psi(k, s, ps, dps, s0, hs):
-    return _herm(ps[k], dps[k], s0[k], hs[k], s)
+# the characteristic tables' interpolation (shared with the observer kernel (38))
+from .tables import cell as _cell, herm as _herm, lin as _lin, phi_at as _phi, psi_at as _psi  # noqa: E402
 
 
 @njit(cache=True, inline="always")
@@ -415,8 +379,33 @@ def _extrap(x, y, x0):
 
 
 def fine_tables(system, N, n_fine, what="kernel"):
-    """Checked grid size N and the uniform tables (z, lambda(z), A(z)) on ``n_fine``
-    points that the kernel solvers (2.10), (38) interpolate (contiguous arrays)."""
+    """Checked grid size N and the uniform tables that the kernel solvers (2.10), (38)
+    interpolate.
+
+    Parameters
+    ----------
+    system : HyperbolicSystem
+    N : int
+        Kernel grid size (>= 4).
+    n_fine : int
+        Number of table points on [0, 1].
+    what : str
+        Name of the kernel, for the message.
+
+    Returns
+    -------
+    N : int
+    z : (n_fine,) ndarray
+    lam : (n, n_fine) ndarray
+        lambda(z), contiguous.
+    A : (n, n, n_fine) ndarray
+        A(z), contiguous.
+
+    Raises
+    ------
+    SbcontrolError
+        N < 4.
+    """
     N = int(N)
     if N < 4:
         raise SbcontrolError(f"{what} grid N must be >= 4, got {N}")
@@ -426,7 +415,24 @@ def fine_tables(system, N, n_fine, what="kernel"):
 
 
 def check_kernel_iteration(what, N, it, diff, G):
-    """Raise :class:`KernelError` as soon as an iterate is not finite."""
+    """Raise :class:`KernelError` as soon as an iterate is not finite.
+
+    Parameters
+    ----------
+    what : str
+        The kernel equation, for the message.
+    N, it : int
+        Grid size and sweep number.
+    diff : float
+        Last change of the iteration.
+    G : ndarray
+        The iterate.
+
+    Raises
+    ------
+    KernelError
+        ``diff`` or ``G`` is not finite.
+    """
     if not (np.isfinite(diff) and np.all(np.isfinite(G))):
         raise KernelError(f"{what}: the iteration became non-finite at sweep {it} on the "
                           f"N = {N} grid (an A(z) too large for the grid, or two speeds "
@@ -434,7 +440,22 @@ def check_kernel_iteration(what, N, it, diff, G):
 
 
 def kernel_not_converged(what, N, max_iter, diff, tol):
-    """Raise :class:`KernelError` for an iteration that stopped short of ``tol``."""
+    """Raise :class:`KernelError` for an iteration that stopped short of ``tol``.
+
+    Parameters
+    ----------
+    what : str
+        The kernel equation, for the message.
+    N, max_iter : int
+        Grid size and the sweeps allowed.
+    diff, tol : float
+        Last change and the relative tolerance.
+
+    Raises
+    ------
+    KernelError
+        Always.
+    """
     raise KernelError(f"{what}: the Picard iteration did not converge in {max_iter} sweeps "
                       f"on the N = {N} grid (last change {diff:.3g}, relative tolerance "
                       f"{tol:g}); it contracts for bounded A(z): look for very large "
@@ -563,7 +584,29 @@ def load_or_solve_kernel(system, N, shipped=None, use_cache=True):
 
 def load_or_solve(key, prefix, load, solve, shipped=None, use_cache=True):
     """The first of ``shipped`` and ``cache_dir()/<prefix>-<key>.npz`` that loads (``load``)
-    with a matching ``key``; else ``solve()``, written to the cache atomically."""
+    with a matching ``key``; else ``solve()``, written to the cache atomically.
+
+    Parameters
+    ----------
+    key : str
+        Cache key of the system and grid (``HyperbolicSystem.key``).
+    prefix : str
+        File name prefix of the kind of object.
+    load : callable
+        path -> object with a ``key`` attribute (raises OSError, ValueError or KeyError
+        on a bad file).
+    solve : callable
+        () -> object, when nothing loads.
+    shipped : path-like, optional
+        A file bundled with the caller, tried first.
+    use_cache : bool
+        Read and write the disk cache.
+
+    Returns
+    -------
+    object
+        The loaded or solved object.
+    """
     path = os.path.join(cache_dir(), f"{prefix}-{key}.npz")
     for candidate in ([shipped] if shipped else []) + ([path] if use_cache else []):
         if os.path.exists(candidate):
