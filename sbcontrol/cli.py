@@ -32,7 +32,8 @@ from sbcontrol_core.examples import example_names, get_example, resolve_paramete
 from .results import FIGURE_STEMS, FORMATS
 
 __all__ = ["main", "progress_bar", "build_parser", "command", "M_MAX", "MAX_RECORDED_VALUES",
-           "EXIT_OK", "EXIT_USAGE", "EXIT_DIVERGED", "EXIT_INTERRUPTED", "FORMATS", "OUTPUTS"]
+           "EXIT_OK", "EXIT_USAGE", "EXIT_DIVERGED", "EXIT_INTERRUPTED", "FORMATS", "OUTPUTS",
+           "parse_set", "resolve_fmu_dir"]
 
 EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_DIVERGED, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 
@@ -265,7 +266,7 @@ def build_parser():
 
 
 # --------------------------------------------------------------------------- checks
-def _parse_set(items, example, option="--set"):
+def parse_set(items, example, option="--set"):
     """``--set NAME=VALUE`` items -> {name: float or list}; SbcontrolError on bad items."""
     params = {}
     for item in items or ():
@@ -383,7 +384,7 @@ def _publish(tmp, out):
     shutil.rmtree(tmp, ignore_errors=True)
 
 
-def _fmu_dir(example, M, fmu_dir, build_ok):
+def resolve_fmu_dir(example, M, fmu_dir, build_ok):
     """Folder of the FMUs and whether they must be (re)built there."""
     import json
     from fmus import build
@@ -543,10 +544,10 @@ def _checked_progress(flag, factory):
 # --------------------------------------------------------------------------- run
 def _run(args):
     example = get_example(args.example)
-    params = _parse_set(args.set, example)
+    params = parse_set(args.set, example)
     values = resolve_parameters(example, params)
     from sbcontrol_core.examples import plant_parameters
-    plant_params = _parse_set(args.plant_set, example, "--plant-set")
+    plant_params = parse_set(args.plant_set, example, "--plant-set")
     plant_parameters(example, values, plant_params)      # rejects a non-physical name
     M = args.M if args.M is not None else example.M
     t_end = example.t_end if args.t_end is None else args.t_end
@@ -557,7 +558,7 @@ def _run(args):
         raise SbcontrolError("--build needs --fmu-dir (the default folder is built anyway)")
     _check_sizes(example, values, M, t_end, dt)
     if args.fmu:
-        folder, build = _fmu_dir(example, M, args.fmu_dir, args.build)
+        folder, build = resolve_fmu_dir(example, M, args.fmu_dir, args.build)
     lock = _prepare_out(args.out)
     tmp = tempfile.mkdtemp(prefix=_TMP_PREFIX, dir=args.out)
     try:

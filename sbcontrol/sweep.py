@@ -611,12 +611,12 @@ def _rejected(example, task, table):
 def _build_fmus(example, tasks, fmu_dir):
     """Build (if missing or stale) the FMUs of every M of ``tasks`` once, before the runs,
     and point the tasks to them."""
-    from .cli import _fmu_dir
+    from .cli import resolve_fmu_dir
     from .cosim import ensure_fmus
     folders = {}
     for task in tasks:
         if task["M"] not in folders:
-            folders[task["M"]], _ = _fmu_dir(example, task["M"], fmu_dir, False)
+            folders[task["M"]], _ = resolve_fmu_dir(example, task["M"], fmu_dir, False)
             ensure_fmus(example, task["M"], folders[task["M"]])
         task["fmu_dir"] = str(folders[task["M"]])
 
@@ -734,7 +734,7 @@ def sweep_command(args):
     from sbcontrol_core.base import SbcontrolError
     from sbcontrol_core.examples import get_example
 
-    from .cli import _parse_set
+    from .cli import parse_set
     example = get_example(args.example)
     axes = ([parse_axis(i, "--grid", example) for i in args.grid or ()]
             + [parse_axis(i, "--plant-grid", example) for i in args.plant_grid or ()]
@@ -753,8 +753,8 @@ def sweep_command(args):
     engine = DaskEngine(args.scheduler) if args.scheduler else LocalEngine(args.workers)
     try:
         info = run_sweep(example, args.out, axes, samples=samples, seed=args.seed,
-                         params=_parse_set(args.set, example),
-                         plant_params=_parse_set(args.plant_set, example, "--plant-set"),
+                         params=parse_set(args.set, example),
+                         plant_params=parse_set(args.plant_set, example, "--plant-set"),
                          t_end=args.t_end, dt=args.dt, M=args.M, fmu=args.fmu,
                          fmu_dir=args.fmu_dir, engine=engine, keep_runs=args.keep_runs,
                          plot=not args.no_plot)
