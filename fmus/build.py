@@ -109,7 +109,9 @@ def _jit_cache(folder=_os.path.join(_HERE, "sbcontrol_core", "_numba_cache")):
                                                    _os.path.basename(rel)))
             if dest.startswith(_HERE + _os.sep) and not _os.path.exists(dest):
                 _os.makedirs(_os.path.dirname(dest), exist_ok=True)
-                shutil.copyfile(src, dest)
+                part = f"{{dest}}.{{_os.getpid()}}.{{id(manifest)}}.part"
+                shutil.copyfile(src, part)
+                _os.replace(part, dest)      # atomic: another instance reads all or nothing
     except (OSError, ValueError, KeyError, TypeError):
         pass
 
