@@ -100,6 +100,8 @@ def _jit_cache(folder=_os.path.join(_HERE, "sbcontrol_core", "_numba_cache")):
     numba to compile; another numba or CPU ignores the files and compiles."""
     import json
     import shutil
+    if _os.environ.get("SBCONTROL_JIT_CACHE", "1") == "0":    # benchmarks: compile as without
+        return
     try:
         with open(_os.path.join(folder, "manifest.json")) as f:
             manifest = json.load(f)
