@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import copy
 import itertools
+import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
@@ -448,9 +449,29 @@ def check_finite(name, value):
         An entry is NaN or inf.
     """
     arr = np.asarray(value, dtype=float)
-    if not np.all(np.isfinite(arr)):
+    if not all_finite(arr):
         raise SbcontrolError(f"{name} contains non-finite values (NaN or inf): {arr!r}")
     return arr
+
+
+def all_finite(arr):
+    """Whether every entry of the float array ``arr`` is finite.
+
+    The hot paths check a few values (u, w, eta) at every step: for up to 16 entries this
+    loops in Python (~0.4 us), which beats numpy's ufunc + reduction (~3 us); larger
+    arrays go through numpy.
+
+    Parameters
+    ----------
+    arr : float ndarray
+
+    Returns
+    -------
+    bool
+    """
+    if arr.size <= 16:
+        return all(map(math.isfinite, arr.ravel().tolist()))
+    return bool(np.isfinite(arr).all())
 
 
 def as_finite_vector(name, value, size=None):

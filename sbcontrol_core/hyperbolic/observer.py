@@ -15,7 +15,7 @@ import numpy as np
 from numba import njit
 from scipy.signal import place_poles
 
-from ..base import SbcontrolError, as_finite_vector, check_finite, check_positive
+from ..base import SbcontrolError, all_finite, as_finite_vector, check_finite, check_positive
 from .plant import HyperbolicPlant
 from .system import HyperbolicSystem
 
@@ -640,7 +640,7 @@ class RetardedObserver:
         w_hat, rhs, omega = self._core(self.omega, self._rhs, self._stepping, self.Bx, self.Bw,
                                        self.Be, self.lagD, self.dlag, self.Kp, self.K, self.rlast,
                                        self.dt, self.W1, self.W2, self.active)
-        if not (np.all(np.isfinite(omega)) and np.all(np.isfinite(w_hat))):
+        if not (all_finite(omega) and all_finite(w_hat)):
             raise SbcontrolError(f"retarded observer state became non-finite at t={t}")
         self.Bw[0] = w_hat
         self.omega = np.asarray(omega, float)

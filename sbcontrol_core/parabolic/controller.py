@@ -59,7 +59,8 @@ import math
 import numpy as np
 from numba import njit
 
-from ..base import DEFAULT_M, Controller, SbcontrolError, as_finite_vector, check_finite
+from ..base import (DEFAULT_M, Controller, SbcontrolError, all_finite, as_finite_vector,
+                    check_finite)
 from ..linalg import _matvec, matvec
 from .taylor import TaylorODE, taylor_recurrence
 from .flat import FlatCoordinateFit, SampleQuadrature, sample_grid
@@ -517,7 +518,7 @@ class ParabolicController(Controller):
         D_x, D_c = self._hold_data(dt)
         out = matvec(D_x, np.asarray(x, dtype=float).reshape(-1)) + D_c @ c
         out[0] += u
-        if not np.all(np.isfinite(out)):
+        if not all_finite(out):
             raise SbcontrolError(f"input polynomial is not finite at t={t}")
         return out
 

@@ -25,9 +25,9 @@ import numpy as np
 from scipy.interpolate import BarycentricInterpolator
 from scipy.linalg import expm
 
-from ..base import (ContinuousStatePlant, Plant, PlantOutputs, SbcontrolError, as_finite_vector,
-                    check_finite, check_positive, check_sample_count, check_substeps,
-                    flush_tiny)
+from ..base import (ContinuousStatePlant, Plant, PlantOutputs, SbcontrolError, all_finite,
+                    as_finite_vector, check_finite, check_positive, check_sample_count,
+                    check_substeps, flush_tiny)
 from .system import ParabolicSystem
 
 __all__ = ["ParabolicPlant", "chebyshev_grid", "chebyshev_weights"]
@@ -416,7 +416,7 @@ class ParabolicPlant(Plant, ContinuousStatePlant):
         return w
 
     def _commit(self, w, v, u_end, dt):
-        if not (np.all(np.isfinite(w)) and np.all(np.isfinite(v)) and math.isfinite(u_end)):
+        if not (all_finite(w) and all_finite(v) and math.isfinite(u_end)):
             raise SbcontrolError(f"state became non-finite in the step from t={self.t}; "
                                  "state left unchanged")
         self.w, self.v, self.u_last = flush_tiny(np.array(w, dtype=float)), flush_tiny(v), u_end
