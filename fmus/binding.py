@@ -116,7 +116,8 @@ class Binding(Variables):
         self.derivatives = np.zeros((MAX_DERIVATIVE_ORDER, n))
         self._derivatives_set = False       # input derivatives set since the last step
         self._request_cache = {}
-        self._checked_steps = set()         # master step sizes checked (check_master_step)
+        self._checked_step = None           # the last master step checked (check_master_step)
+        self._warned_steps = set()          # step parameters already reported
 
     # -- errors ----------------------------------------------------------------------
     def fail(self, where: str, exc: BaseException, sticky: bool | None = None,
@@ -183,27 +184,30 @@ class Binding(Variables):
         """Drop what a subclass remembers between calls (reset, restored state)."""
 
     def check_master_step(self, h: float) -> None:
-        """Log a warning, once per step size, when the master's communication step ``h``
-        breaks the rule of a step parameter of this FMU (``Parameter.step``
+        """Log a warning when the master's communication step ``h`` breaks the rule of a
+        step parameter of this FMU (once per parameter: a variable-step master neither
+        fills the log nor a set of every step size) (``Parameter.step``
         "multiple" or "equal", :class:`~sbcontrol_core.sampling.Sampling`): e.g. an
         observer step that is no multiple of the master's step samples the measurement
         at instants the master does not offer.  The FMU runs on with its parameters as
         set (sample and hold); the message says which to set.  An "equal" step (the span
         of an input polynomial) matters only to a controller with a polynomial
         (``Controller.hold_order`` > 0)."""
-        if h in self._checked_steps:
+        if h == self._checked_step:
             return
-        self._checked_steps.add(h)
+        self._checked_step = h
         from sbcontrol_core.sampling import Sampling
         polynomial = isinstance(self.core, Controller) and self.core.hold_order > 0
         kinds = ("multiple", "equal") if polynomial else ("multiple",)
         for p in self.parameters:
-            if p.step in kinds and p.name in self.params:
+            if p.step in kinds and p.name in self.params and p.name not in self._warned_steps:
                 try:
                     Sampling(h).step(p.name, p.step, float(self.params[p.name]))
                 except SbcontrolError as exc:
+                    self._warned_steps.add(p.name)
                     self.log(f"the master's communication step {h:g} s does not fit this "
-                             f"FMU: {exc}; the FMU runs on as set (docs/sampling.md)", WARNING)
+                             f"FMU: {exc}; the FMU runs on as set (docs/sampling.md; not "
+                             f"repeated for {p.name})", WARNING)
 
     def setup_experiment(self, start_time: float) -> int:
         self.t = float(start_time)

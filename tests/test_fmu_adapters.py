@@ -522,8 +522,8 @@ def test_a_master_step_that_does_not_fit_a_step_parameter_is_logged(name, hold_o
                                                                     misfit):
     """The controller FMU says when the master's communication step breaks the rule of
     one of its step parameters (observer_dt a multiple of it; hold_dt equal to it where an
-    input polynomial is given; Sampling), once per step size, and steps on; a fitting step
-    logs nothing (docs/sampling.md §1)."""
+    input polynomial is given; Sampling), once per parameter whatever the master's step
+    sizes do next, and steps on; a fitting step logs nothing (docs/sampling.md §1)."""
     from fmus.binding import OK, WARNING, make_binding
     from fmus.naming import layout_from_plant
     from sbcontrol_core.examples import resolve_parameters
@@ -541,6 +541,6 @@ def test_a_master_step_that_does_not_fit_a_step_parameter_is_logged(name, hold_o
         assert b.do_step(t, h) == OK
         t += h
     warned = [m for s, m in logs if s == WARNING and "master's communication step" in m]
-    assert len(warned) == len(misfit), logs
-    for h, m in zip(misfit, warned):
+    assert len(warned) == min(1, len(misfit)), logs
+    for h, m in zip(misfit, warned):                 # the first misfit is the one reported
         assert f"step {h:g} s does not fit" in m and ("observer_dt" in m or "hold_dt" in m), m

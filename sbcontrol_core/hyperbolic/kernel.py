@@ -48,7 +48,7 @@ _FINE = 16385   # uniform tables for lambda, a/lambda and the diagonal data
 
 # ---------------------------------------------------------------------------- numba helpers
 # the characteristic tables' interpolation (shared with the observer kernel (38))
-from .tables import cell as _cell, herm as _herm, lin as _lin, phi_at as _phi, psi_at as _psi  # noqa: E402
+from .tables import lin as _lin, phi_at as _phi, psi_at as _psi  # noqa: E402
 
 
 @njit(cache=True, inline="always")

@@ -29,7 +29,7 @@ from numba import njit
 
 
 from .kernel import check_kernel_iteration, fine_tables, kernel_not_converged, load_or_solve
-from .tables import herm as _herm, lin as _lin, phi_at as _phi_, psi_at as _psi_
+from .tables import lin as _lin, phi_at as _phi_, psi_at as _psi_
 
 __all__ = ["ObserverKernel", "solve_observer_kernel", "load_or_solve_observer_kernel"]
 
