@@ -221,7 +221,7 @@ def test_sample_clock_never_skips_a_sample(counting_regulator, dt):
     t_0 + m dt, not a running sum (8000 sums of 5e-4 drifted past the tolerance, skipped
     the sample at t = 3.992 s and broke the 0.5 ms loop; docs/sampling.md)."""
     c, calls = counting_regulator
-    c.t, c.t0, c.m, c.dt = None, None, 0, dt
+    c.t0, c.m, c.dt = None, 0, dt
     calls["advance"], calls["sample"] = 0, []
     eta, r = np.zeros(2), np.zeros(2)
     K = 40000
@@ -241,7 +241,7 @@ def test_sample_clock_holds_between_instants_and_tolerates_master_rounding(count
     instant; a time before the last instant is rejected."""
     c, calls = counting_regulator
     dt = 1e-3
-    c.t, c.t0, c.m, c.dt = None, None, 0, dt
+    c.t0, c.m, c.dt = None, 0, dt
     calls["advance"], calls["sample"] = 0, []
     eta, r = np.zeros(2), np.zeros(2)
     for k in range(3000):

@@ -76,9 +76,9 @@ def test_regulator_observer_shapes_are_checked_and_a_genuine_state_restores():
     crafted["own"]["evil"] = 1
     with pytest.raises(SbcontrolError, match="unknown keys"):
         ctrl.set_state(crafted)
-    for k in ("t",):                                          # None before the first sample,
+    for own, ode in (("t0", "t"),):                           # None before the first sample,
         ok = copy.deepcopy(state)                             # a number after it
-        ok["own"][k], ok["ode"][k] = 0.5, 0.5
+        ok["own"][own], ok["ode"][ode] = 0.5, 0.5
         check_object_state(ctrl, ok)
     ctrl.set_state(state)
     assert ctrl.get_state()["ode"]["omega"].shape == state["ode"]["omega"].shape

@@ -531,7 +531,7 @@ class RetardedObserver:
         numba disk-cache name.
     """
 
-    _state_attrs = ("t", "omega", "Bx", "Bw", "Be", "count", "_rhs", "_stepping")
+    _state_attrs = ("t", "omega", "Bx", "Bw", "Be", "count", "_rhs")
 
     def __init__(self, system, kernel, f_o, c_o, fbar_o, n_o, dt, tag=None):
         self.system = system
@@ -593,7 +593,6 @@ class RetardedObserver:
         self.Bw = np.zeros((self.Nb, self.n_o))
         self.Be = np.zeros((self.Nb, npl))
         self._rhs = np.zeros(self.n_o)
-        self._stepping = False      # (43) runs from the last sample on (it was active there)
 
     @property
     def active(self):
@@ -635,9 +634,10 @@ class RetardedObserver:
         # its row holds the linear extrapolation from t - dt, t - 2 dt meanwhile
         self.Bw[1:] = self.Bw[:-1].copy()
         self.Bw[0] = 2.0 * self.Bw[1] - self.Bw[2]
+        stepping = self.active          # active at the last sample: (43) runs from there
         self.t = t
         self.count += 1
-        w_hat, rhs, omega = self._core(self.omega, self._rhs, self._stepping, self.Bx, self.Bw,
+        w_hat, rhs, omega = self._core(self.omega, self._rhs, stepping, self.Bx, self.Bw,
                                        self.Be, self.lagD, self.dlag, self.Kp, self.K, self.rlast,
                                        self.dt, self.W1, self.W2, self.active)
         if not (all_finite(omega) and all_finite(w_hat)):
@@ -645,7 +645,6 @@ class RetardedObserver:
         self.Bw[0] = w_hat
         self.omega = np.asarray(omega, float)
         self._rhs = np.asarray(rhs, float)
-        self._stepping = self.active
         return np.asarray(w_hat, float).copy()
 
     def get_state(self):
@@ -654,7 +653,7 @@ class RetardedObserver:
         Returns
         -------
         dict
-            Deep copies of ``t, omega, Bx, Bw, Be, count, _rhs, _stepping``.
+            Deep copies of ``t, omega, Bx, Bw, Be, count, _rhs``.
         """
         import copy
         return {a: copy.deepcopy(getattr(self, a)) for a in self._state_attrs}

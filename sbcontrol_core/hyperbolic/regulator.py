@@ -465,7 +465,7 @@ class OutputFeedbackRegulator(Controller):
     samples of t_(k-1) held is first order (e_y 6e-3 at dt = 2 ms against 7e-5 now).
     """
 
-    _state_keys = ("t", "t0", "m", "u", "eta", "r", "c_hat", "c_hat_prev", "w_o_hat", "e_eta")
+    _state_keys = ("t0", "m", "u", "eta", "r", "c_hat", "c_hat_prev", "w_o_hat", "e_eta")
     # a call within this fraction of dt of a grid instant is at that instant (a master's
     # time may carry rounding of its own; the grid itself is never accumulated)
     GRID_TOLERANCE = 1e-6
@@ -486,7 +486,6 @@ class OutputFeedbackRegulator(Controller):
         self.pde.reset()
         self.ode.reset()
         self.ref.reset()
-        self.t = None               # last sample instant t0 + m dt
         self.t0, self.m = None, 0   # first call, index of the last sample instant
         self.u = np.zeros(self.n_u)
         self.eta = np.zeros(self.system.n_plus)
@@ -581,7 +580,7 @@ class OutputFeedbackRegulator(Controller):
                     self._advance(eta)
             self.m = m_new
             t = self._instant(m_new)
-        self.eta, self.r, self.t = eta, r, t
+        self.eta, self.r = eta, r
         self._sample(t)
         nvd = self.reg.signal.n_vd
         v_hat = np.concatenate([self.ref.v, self.w_o_hat[:nvd]])
@@ -589,6 +588,11 @@ class OutputFeedbackRegulator(Controller):
         self._x_hat = x_hat                    # estimates() reuses it until the next advance
         self.u = np.asarray(self.reg.control(t, self.w_o_hat[nvd:], x_hat, v_hat), float)
         return self.u.copy()
+
+    @property
+    def t(self):
+        """The last sample instant t_0 + m dt (s), None before the first call."""
+        return None if self.t0 is None else self._instant(self.m)
 
     def _instant(self, m):
         """Sample instant t_0 + m dt."""
@@ -631,7 +635,7 @@ class OutputFeedbackRegulator(Controller):
             self._advance(eta)
             self.m += 1
             t = self._instant(self.m)
-        self.eta, self.r, self.t = eta, r, t
+        self.eta, self.r = eta, r
         self._sample(t)
         self.u = u.copy()
         return self.estimates()
@@ -693,7 +697,6 @@ class OutputFeedbackRegulator(Controller):
                 if isinstance(state, dict) and isinstance(state.get(name), dict)
                 else getattr(self, name).get_state())
         template = self.get_state()
-        template["own"]["t"] = Optional(0.0)
         template["own"]["t0"] = Optional(0.0)
         template.update(pde=part("pde"), ode=part("ode"), ref=part("ref"))
         return template
