@@ -449,12 +449,12 @@ def check_finite(name, value):
         An entry is NaN or inf.
     """
     arr = np.asarray(value, dtype=float)
-    if not all_finite(arr):
+    if not is_finite_array(arr):
         raise SbcontrolError(f"{name} contains non-finite values (NaN or inf): {arr!r}")
     return arr
 
 
-def all_finite(arr):
+def is_finite_array(arr):
     """Whether every entry of the float array ``arr`` is finite.
 
     The hot paths check a few values (u, w, eta) at every step: for up to 16 entries this

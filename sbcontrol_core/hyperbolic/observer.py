@@ -15,7 +15,7 @@ import numpy as np
 from numba import njit
 from scipy.signal import place_poles
 
-from ..base import SbcontrolError, all_finite, as_finite_vector, check_finite, check_positive
+from ..base import SbcontrolError, is_finite_array, as_finite_vector, check_finite, check_positive
 from .plant import HyperbolicPlant
 from .system import HyperbolicSystem
 
@@ -506,7 +506,8 @@ def make_retarded(f_o, c_o, fbar_o, tag=None):
         The core, compiled by numba when all three functions are jitted.
     """
     from .specialise import compile_specialised
-    return compile_specialised(_retarded_core, "retarded", tag, {"_FO": f_o, "_CO": c_o, "_FB": fbar_o})
+    return compile_specialised(_retarded_core, "retarded", tag,
+                               {"_FO": f_o, "_CO": c_o, "_FB": fbar_o})
 
 
 class RetardedObserver:
@@ -640,7 +641,7 @@ class RetardedObserver:
         w_hat, rhs, omega = self._core(self.omega, self._rhs, stepping, self.Bx, self.Bw,
                                        self.Be, self.lagD, self.dlag, self.Kp, self.K, self.rlast,
                                        self.dt, self.W1, self.W2, self.active)
-        if not (all_finite(omega) and all_finite(w_hat)):
+        if not (is_finite_array(omega) and is_finite_array(w_hat)):
             raise SbcontrolError(f"retarded observer state became non-finite at t={t}")
         self.Bw[0] = w_hat
         self.omega = np.asarray(omega, float)

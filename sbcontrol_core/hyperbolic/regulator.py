@@ -281,7 +281,8 @@ def make_qtilde(p, q, g, kappa, tag=None):
         all functions are jitted.
     """
     g = _no_g if g is None else g
-    return compile_specialised(_qtilde_core, "qtilde", tag, {"_P": p, "_Q": q, "_G": g, "_KAP": kappa})
+    return compile_specialised(_qtilde_core, "qtilde", tag,
+                               {"_P": p, "_Q": q, "_G": g, "_KAP": kappa})
 
 
 class StateFeedbackRegulator(SolutionBasedController):

@@ -59,7 +59,7 @@ import math
 import numpy as np
 from numba import njit
 
-from ..base import (DEFAULT_M, Controller, SbcontrolError, all_finite, as_finite_vector,
+from ..base import (DEFAULT_M, Controller, SbcontrolError, is_finite_array, as_finite_vector,
                     check_finite)
 from ..linalg import _matvec, matvec
 from .taylor import TaylorODE, taylor_recurrence
@@ -518,7 +518,7 @@ class ParabolicController(Controller):
         D_x, D_c = self._hold_data(dt)
         out = matvec(D_x, np.asarray(x, dtype=float).reshape(-1)) + D_c @ c
         out[0] += u
-        if not all_finite(out):
+        if not is_finite_array(out):
             raise SbcontrolError(f"input polynomial is not finite at t={t}")
         return out
 

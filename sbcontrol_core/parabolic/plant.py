@@ -25,7 +25,7 @@ import numpy as np
 from scipy.interpolate import BarycentricInterpolator
 from scipy.linalg import expm
 
-from ..base import (ContinuousStatePlant, Plant, PlantOutputs, SbcontrolError, all_finite,
+from ..base import (ContinuousStatePlant, Plant, PlantOutputs, SbcontrolError, is_finite_array,
                     as_finite_vector, check_finite, check_positive, check_sample_count,
                     check_substeps, flush_tiny)
 from .system import ParabolicSystem
@@ -416,7 +416,7 @@ class ParabolicPlant(Plant, ContinuousStatePlant):
         return w
 
     def _commit(self, w, v, u_end, dt):
-        if not (all_finite(w) and all_finite(v) and math.isfinite(u_end)):
+        if not (is_finite_array(w) and is_finite_array(v) and math.isfinite(u_end)):
             raise SbcontrolError(f"state became non-finite in the step from t={self.t}; "
                                  "state left unchanged")
         self.w, self.v, self.u_last = flush_tiny(np.array(w, dtype=float)), flush_tiny(v), u_end
