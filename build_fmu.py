@@ -100,7 +100,7 @@ def _build(jobs, args, build):
     problems = 0
     folders = {}
     for M, name in sorted(jobs):
-        out_dir = Path(args.out) / f"M{M}" if args.out else build.default_build_dir(M)
+        out_dir = build.default_build_dir(M, args.out)
         paths = dict(build.build_example(name, M, out_dir))
         if args.fmi3:
             paths.update(build.build_example(name, M, out_dir / "fmi3", fmi=3))

@@ -140,10 +140,22 @@ class {cls}({alias}):
 '''
 
 
-def default_build_dir(M=DEFAULT_M):
-    """``fmus/build/M<M>/`` next to this package (override: SBCONTROL_FMU_DIR)."""
-    base = os.environ.get("SBCONTROL_FMU_DIR") or str(FMUS_DIR / "build")
-    return Path(base) / f"M{int(M)}"
+def default_build_dir(M=DEFAULT_M, root=None):
+    """The folder of the FMUs at sample count M: ``<root>/M<M>/``, the one place that
+    names it (build_fmu.py's ``--out`` and the CLI's ``--fmu-dir`` are such roots).
+
+    Parameters
+    ----------
+    M : int
+    root : str or Path, optional
+        Default ``$SBCONTROL_FMU_DIR`` or ``fmus/build`` next to this package.
+
+    Returns
+    -------
+    Path
+    """
+    root = root or os.environ.get("SBCONTROL_FMU_DIR") or str(FMUS_DIR / "build")
+    return Path(root) / f"M{int(M)}"
 
 
 def native_binary_wanted(fmi=2):

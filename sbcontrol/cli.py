@@ -401,10 +401,9 @@ def resolve_fmu_dir(example, M, fmu_dir, build_ok):
                                      f"'python build_fmu.py {example.name} --M {M} --out "
                                      f"{fmu_dir}'")
         folder = root
-        if not (root / "build_info.json").exists():
-            folder = root / f"M{M}"        # the --out root of build_fmu.py
-        elif (root / f"M{M}").is_dir():
-            folder = root / f"M{M}"
+        below = build.default_build_dir(M, root)      # the --out root of build_fmu.py
+        if not (root / "build_info.json").exists() or below.is_dir():
+            folder = below
     info_path = folder / "build_info.json"
     if info_path.exists():
         entry = json.loads(info_path.read_text()).get(example.name) or {}

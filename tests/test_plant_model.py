@@ -98,21 +98,41 @@ def test_plant_fmu_gets_its_own_values_and_the_controller_fmu_the_nominal_ones()
     assert plant["r"] == 25.0 and ctrl["r"] == 20.0
 
 
-def test_hyperbolic_plant_has_its_own_transport_speeds():
-    """automatica2023: lambda_factor scales the plant's speeds, so its travel times
+@pytest.mark.parametrize("module", ["automatica2023", "automatica2023_regulation"])
+def test_hyperbolic_plant_has_its_own_transport_speeds(module):
+    """lambda_factor scales the plant's speeds, so its travel times
     phi_k(1) = int_0^1 dz / lambda_k(z) (2.4) shrink by the factor; the controller and its
-    kernel keep the nominal system (it does not read lambda_factor)."""
+    kernel keep the nominal system (it does not read lambda_factor).  The regulation
+    example has it through the shared builder, and its plant keeps the disturbance."""
+    import importlib
+
     from sbcontrol_core.examples import automatica2023 as hyp
-    ex = hyp.EXAMPLE
+    mod = importlib.import_module(f"sbcontrol_core.examples.{module}")
+    ex = mod.EXAMPLE
     assert ex.parameter("lambda_factor").physical
     assert "lambda_factor" not in [n for n, _, _ in _assignments(ex, "controller")]
-    nominal = hyp.make_plant({}).system
-    assert nominal is hyp.system()
-    faster = hyp.make_plant({"lambda_factor": 1.25}).system
+    assert "lambda_factor" in [n for n, _, _ in _assignments(ex, "plant")]
+    nominal = mod.make_plant({}).system
+    assert nominal is mod.system()
+    faster = mod.make_plant({"lambda_factor": 1.25}).system
     np.testing.assert_allclose(faster.phi1, nominal.phi1 / 1.25, rtol=1e-12)
     np.testing.assert_allclose(faster.Delta_minus, np.array(hyp.DELTA_MINUS_PAPER) / 1.25,
                                rtol=2e-4)
-    assert hyp.make_plant({"lambda_factor": 1.25}).system is faster      # built once
+    assert (faster.n_d, faster.name) == (nominal.n_d, nominal.name)
+    assert mod.make_plant({"lambda_factor": 1.25}).system is faster      # built once
+
+
+def test_the_hyperbolic_examples_share_the_standard_parameters():
+    """One builder (examples/_hyperbolic.py): the regulation example's kernel, plant and
+    predictor parameters are automatica2023's, except the defaults it passes."""
+    from sbcontrol_core.examples import automatica2023, automatica2023_regulation
+    a, r = automatica2023.EXAMPLE, automatica2023_regulation.EXAMPLE
+    shared = [p.name for p in a.parameters if p.name != "tracking"]
+    assert shared == [p.name for p in r.parameters if p.name in shared]
+    for name in shared:
+        pa, pr = a.parameter(name), r.parameter(name)
+        differs = [f for f in pa.__dataclass_fields__ if getattr(pa, f) != getattr(pr, f)]
+        assert differs == (["default"] if name == "cascaded" else []), name
 
 
 def _assignments(ex, role):

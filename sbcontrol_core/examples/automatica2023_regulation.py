@@ -30,10 +30,9 @@ import os
 
 import numpy as np
 
-from ..base import KERNEL_N
 from . import Diagnostic, Example, FmuRole, Parameter, Port, register, resolve_parameters
 from . import automatica2023 as base
-from ._hyperbolic import W0_MAX, X0_MAX, kernel_path
+from ._hyperbolic import X0_MAX, HyperbolicParts, hyperbolic_parameters, kernel_path
 
 __all__ = ["EXAMPLE", "system", "signal_model", "signal_source", "gamma", "f", "c", "g", "p", "q",
            "S_SIGNAL", "make_plant", "make_controller", "diagnostics"]
@@ -82,6 +81,11 @@ def system():
                                             base.c, n_w=3, n_d=1, G=np.eye(2), g=j.g, c_depends_on_xm0=False,
                                             name="automatica2023-regulation")
     return _CACHE["system"]
+
+
+# kernel, plant (with model error lambda_factor) and controller options as in every
+# hyperbolic example; the kernel is automatica2023's (same Lambda, A, Q0, Q1)
+PARTS = HyperbolicParts(system, "automatica2023")
 
 
 def signal_model():
@@ -163,12 +167,9 @@ def make_plant(params=None):
     SbcontrolError
         A rejected parameter.
     """
-    from ..hyperbolic.plant import HyperbolicPlant
     p = _resolved(params)
-    return HyperbolicPlant(system(), x0=base.x0_profile(p["x0_amplitude"]), w0=p["w0"],
-                           h=p["plant_h"], d=signal_source(p).d,
-                           d_hold=True,                  # d sampled and held, as an FMU master
-                           sensor_average=bool(p["sensor_average"]))
+    return PARTS.plant(p, base.x0_profile(p["x0_amplitude"]), d=signal_source(p).d,
+                       d_hold=True)                  # d sampled and held, as an FMU master
 
 
 def observer_kernel_file(N=50, folder=None):
@@ -188,7 +189,7 @@ def bundle_data(core_dir, params=None):
     p = _resolved(params)
     folder = os.path.join(core_dir, "examples", "data")
     os.makedirs(folder, exist_ok=True)
-    base.EXAMPLE.bundle_data(core_dir, {"kernel_N": int(p["kernel_N"])})
+    PARTS.bundle_data(core_dir, p)
     N = int(p["observer_kernel_N"])
     path = observer_kernel_file(N, folder)
     make_observer_kernel(N).save(path)
@@ -219,11 +220,11 @@ def make_controller(params, M):
     from ..hyperbolic.observer import LinearReferenceObserver, PDEObserver, RetardedObserver
     from ..hyperbolic.regulator import OutputFeedbackRegulator, StateFeedbackRegulator
     p = _resolved(params)
-    ker = base.make_kernel(p["kernel_N"])
     src = signal_source(p)
-    reg = StateFeedbackRegulator(system(), ker, base.kappa, signal_model(), gamma(), M,
-                                 dtau=p["dtau"], cascaded=bool(p["cascaded"]), v_of_t=src.v,
-                                 tag="automatica2023_regulation")
+    options = PARTS.controller_options(p)
+    reg = StateFeedbackRegulator(system(), options.pop("kernel"), base.kappa, signal_model(),
+                                 gamma(), M, v_of_t=src.v, tag="automatica2023_regulation",
+                                 **options)
     if FEEDBACK[int(p["feedback"])] == "state":
         return reg
     dt = float(p["observer_dt"])
@@ -237,9 +238,9 @@ def make_controller(params, M):
 
 
 # ---------------------------------------------------------------- FMU roles
-PLANT_FMU_PARAMETERS = ("w0", "x0_amplitude", "plant_h", "sensor_average")
+PLANT_FMU_PARAMETERS = ("w0", "x0_amplitude", "lambda_factor", "plant_h", "sensor_average")
 CONTROLLER_FMU_PARAMETERS = ("sensor_average", "observer_kernel_N", "observer_dt", "kernel_N",
-                             "dtau", "cascaded")
+                             "dtau", "cascaded", "euler", "average")
 SIGNAL_FMU_PARAMETERS = ("v0", "d_step_time", "d_step_value")
 
 
@@ -363,38 +364,24 @@ EXAMPLE = register(Example(
     name="automatica2023-regulation",
     description="output regulation of the 4x4 hyperbolic PDE + nonlinear ODE with signal model "
                 "(Automatica 2023, Sec. 6): harmonic reference, constant disturbance",
-    parameters=(
-        Parameter("w0", (0.0, 0.1, -0.2), "initial ODE state w(0) (68b)", target="plant",
-                  lower=-W0_MAX, upper=W0_MAX),
-        Parameter("x0_amplitude", 0.4, "amplitude of the initial profile (68a)", target="plant",
-                  lower=-X0_MAX, upper=X0_MAX),
-        Parameter("v0", V0, "initial signal model state v(0) (68b)", target="both",
-                  lower=-X0_MAX, upper=X0_MAX),
-        Parameter("d_step_time", 0.0, "time of a disturbance step (s); 0: no step", unit="s",
-                  target="both", lower=0.0, upper=1e3),
-        Parameter("d_step_value", 0.0, "value of d = v3 after the step", target="both",
-                  lower=-X0_MAX, upper=X0_MAX),
-        Parameter("plant_h", 2e-3, "nominal plant sub-step (s), second order; unset: the sample "
-                  "time; any step >= plant_h/16 is accepted",
-                  unit="s", target="plant", lower=1e-5, upper=0.1, step="free"),
-        Parameter("sensor_average", 1, "1: cell-averaged PDE samples (anti-aliasing sensor)",
-                  target="plant", lower=0, upper=1, integer=True),
-        Parameter("feedback", 0, "regulator: 0 = output feedback (59) from eta and r, "
-                  "1 = state feedback (31) from w, x and v", target="both", lower=0, upper=1,
-                  integer=True, choices=FEEDBACK),
-        Parameter("observer_kernel_N", 50, "observer kernel (38) grid N", target="controller",
-                  lower=8, upper=400, integer=True),
-        Parameter("observer_dt", 2e-3, "observer sample time (s); unset: the sample time; an "
-                  "integer multiple n dt samples every n-th instant (u held between)", unit="s",
-                  target="controller", lower=1e-5, upper=0.05, step="multiple"),
-        Parameter("kernel_N", KERNEL_N, "backstepping kernel grid N (solve ~1.3 s at 100, "
-                  "~8 s at 200, growing ~N^3)", target="controller", lower=8, upper=400,
-                  integer=True),
-        Parameter("dtau", 2e-3, "predictor step (s), second order (Heun); unset: the sample "
-                  "time", unit="s", target="controller", lower=1e-5, upper=0.05, step="free"),
-        Parameter("cascaded", 1, "1: paper's cascaded decoupling (26a), 0: minimum-time variant",
-                  target="controller", lower=0, upper=1, integer=True),
-    ),
+    parameters=hyperbolic_parameters(
+        (0.0, 0.1, -0.2), x0_amplitude=0.4, cascaded=1,          # (68), (26a)
+        extra_parameters=(
+            Parameter("v0", V0, "initial signal model state v(0) (68b)", target="both",
+                      lower=-X0_MAX, upper=X0_MAX),
+            Parameter("d_step_time", 0.0, "time of a disturbance step (s); 0: no step",
+                      unit="s", target="both", lower=0.0, upper=1e3),
+            Parameter("d_step_value", 0.0, "value of d = v3 after the step", target="both",
+                      lower=-X0_MAX, upper=X0_MAX),
+            Parameter("feedback", 0, "regulator: 0 = output feedback (59) from eta and r, "
+                      "1 = state feedback (31) from w, x and v", target="both", lower=0,
+                      upper=1, integer=True, choices=FEEDBACK),
+            Parameter("observer_kernel_N", 50, "observer kernel (38) grid N",
+                      target="controller", lower=8, upper=400, integer=True),
+            Parameter("observer_dt", 2e-3, "observer sample time (s); unset: the sample "
+                      "time; an integer multiple n dt samples every n-th instant (u held "
+                      "between)", unit="s", target="controller", lower=1e-5, upper=0.05,
+                      step="multiple"))),
     make_plant=make_plant,
     make_controller=make_controller,
     diagnostics=diagnostics,
