@@ -321,18 +321,23 @@ class LocalEngine:
         running = {}
         try:
             while pending or running:
-                while pending and len(running) < self.workers:
-                    task = pending.pop()
-                    running[pool.submit(run_one, task)] = task
-                finished, _ = wait(running, return_when=FIRST_COMPLETED)
-                broken = []
-                for fut in finished:
-                    task = running.pop(fut)
-                    try:
-                        done(task, fut.result())
-                    except BrokenProcessPool:
-                        broken.append(task)
-                if broken:                   # the pool is gone: every running run with it
+                broken, lost = [], False
+                try:
+                    while pending and len(running) < self.workers:
+                        task = pending.pop()
+                        running[pool.submit(run_one, task)] = task
+                except BrokenProcessPool:    # a worker died after the last wait returned
+                    pending.append(task)     # (not submitted: it did not kill it)
+                    lost = True
+                if not lost:
+                    finished, _ = wait(running, return_when=FIRST_COMPLETED)
+                    for fut in finished:
+                        task = running.pop(fut)
+                        try:
+                            done(task, fut.result())
+                        except BrokenProcessPool:
+                            broken.append(task)
+                if broken or lost:           # the pool is gone: every running run with it
                     broken += list(running.values())
                     running.clear()
                     self._kill(pool)

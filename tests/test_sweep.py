@@ -147,6 +147,32 @@ def test_a_dying_worker_costs_only_its_run(tmp_path):
     assert [r["plant.r"] for r in info["rows"]] == [19.0, 20.0, 21.0, 22.0, 23.0]
 
 
+def test_a_pool_found_broken_at_submit_loses_no_run(tmp_path, monkeypatch):
+    """A worker can die after wait() returned a run that ended well: the next submit then
+    raises BrokenProcessPool.  That run is not lost and the table stays whole."""
+    from concurrent.futures.process import BrokenProcessPool
+    make_pool, calls = sweep.LocalEngine._pool, []
+
+    def pool(self, n, first):
+        real = make_pool(self, n, first)
+        submit = real.submit
+
+        def flaky(fn, task):
+            calls.append(task["run"])
+            if len(calls) == 3:                        # the third submit finds it broken
+                raise BrokenProcessPool("a child process terminated abruptly")
+            return submit(fn, task)
+        real.submit = flaky
+        return real
+    monkeypatch.setattr(sweep.LocalEngine, "_pool", pool)
+    axes = [sweep.parse_axis("r=19:23:5", "--plant-grid", get_example(EX))]
+    info = sweep.run_sweep(get_example(EX), tmp_path, axes=axes, t_end=0.02, progress=False,
+                           plot=False, engine=sweep.LocalEngine(2))
+    assert [r["status"] for r in info["rows"]] == ["ok"] * 5
+    assert [r["plant.r"] for r in info["rows"]] == [19.0, 20.0, 21.0, 22.0, 23.0]
+    assert len(calls) > 5                              # the lost submit was made again
+
+
 def test_figures_shade_the_unstable_runs(tmp_path):
     rows = [{"a": a, "b": b, "status": "ok" if a + b < 3 else "diverged",
              "final_error": 10.0 ** (a - b), "peak_error": 10.0 ** a}
