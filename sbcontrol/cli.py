@@ -419,7 +419,7 @@ def _show(example):
     lines = [f"{example.name}: {example.description}",
              f"run defaults: --t-end {example.t_end:g} s, --dt {example.dt:g} s, --M "
              f"{example.M} (controller samples at z = j/M)"]
-    info = getattr(example, "diagnostic_info", ()) or ()
+    info = example.diagnostic_info
     if info:
         lines.append("extra result columns (kind, unit): " + "; ".join(
             f"{d.name} ({d.kind}{', ' + d.unit if d.unit not in ('', '1') else ''})"
@@ -470,13 +470,12 @@ def _summary_line(info, out):
     changed = "".join(f", {c}" for c in info.get("changed_parameters", ()))
     head = (f"{info['example']} ({s['mode']}, dt = {dt * 1e3:g} ms, M = {s['M']}{changed}): "
             f"t = 0..{info['t_end']:g} s")
-    errors = [k for k in ("e_y", "e_exact") if f"final_{k}" in info]
-    if errors:                           # the example's own error diagnostic says most
-        state = f"|{errors[0]}(T)| = {info['final_' + errors[0]]:.3e}"
-    elif "final_tracking_error" in info:
+    if "final_tracking_error" in info:
         state = f"|w(T) - w_r(T)| = {info['final_tracking_error']:.3e}"
     else:
         state = f"|w(T)| = {info['final_w_norm']:.3e}"
+    if "final_error" in info:            # the example's own error diagnostic
+        state += f", |{info['error_diagnostic']}(T)| = {info['final_error']:.3e}"
     if s["mode"] == "fmu":
         timing = (f"controller FMU set inputs + get u "
                   f"{1e6 * info['controller_fmu_set_get_time_per_step_s']:.1f} us/step")

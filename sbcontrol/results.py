@@ -61,8 +61,25 @@ def column_info(example, names):
     """{name: Diagnostic} of the diagnostic columns ``names`` as ``example`` (or None)
     declares them, inferred (see :func:`diagnostic_info`) where it does not."""
     from sbcontrol_core.examples import Diagnostic
-    declared = {d.name: d for d in getattr(example, "diagnostic_info", ()) or ()}
+    declared = {d.name: d for d in (example.diagnostic_info if example is not None else ())}
     return {name: declared.get(name) or _inferred(name, Diagnostic) for name in names}
+
+
+def headline_error(example, names):
+    """(label, columns) of the run's own error among the diagnostic columns ``names``:
+    the example's :attr:`~sbcontrol_core.examples.Example.error_columns`; for an example
+    that declares none (or a result of no registered example), the first column inferred
+    as an error with its siblings (``inv[1..n]`` -> ``inv``); ("x_inf", ()) when there is
+    none.  The error of a sample is the largest |column|."""
+    names = tuple(names)
+    cols = tuple(n for n in (example.error_columns if example is not None else ()) if n in names)
+    if not cols:
+        info = column_info(example, names)
+        errors = [n for n in names if info[n].kind == "error"]
+        stem = errors[0].partition("[")[0] if errors else None
+        cols = tuple(n for n in errors if n.partition("[")[0] == stem)
+    return (cols[0].partition("[")[0] if len(cols) > 1 else cols[0], cols) if cols \
+        else ("x_inf", ())
 
 
 def _inferred(name, Diagnostic):
@@ -100,7 +117,7 @@ def w_reference(result):
     if n_w and all(names):
         return np.column_stack([result.diagnostics[n] for n in names])
     ex = _example(result)
-    make = getattr(ex, "w_reference", None)
+    make = ex.w_reference if ex is not None else None
     ref = make(result.settings.get("params", {})) if make is not None else None
     if ref is None:
         return None
@@ -162,9 +179,10 @@ def summary(result, stopped=None, status=None):
     if ref is not None:
         err = np.linalg.norm(result.w - ref, axis=1)
         out["final_tracking_error"] = float(err[-1])      # |w(T) - w_r(T)|
-    for name in ("e_y", "e_exact"):      # output tracking error / error to the exact solution
-        if name in result.diagnostics:
-            out[f"final_{name}"] = float(np.abs(result.diagnostics[name][-1]))
+    label, cols = headline_error(_example(result), result.diagnostics)
+    if cols:                             # the example's own error (a tracking error, ...)
+        out["error_diagnostic"] = label
+        out["final_error"] = float(max(abs(result.diagnostics[n][-1]) for n in cols))
     if mode == "fmu":
         # fmi2SetReal of the controller inputs + fmi2GetReal of u (which evaluates the law)
         out["controller_fmu_set_get_time_per_step_s"] = float(result.controller_time)

@@ -170,20 +170,11 @@ def _task_parameters(example, base_set, base_plant, cols):
 
 
 def error_diagnostic(example):
-    """(label, names) of the example's own error diagnostic: the per-sample error of a run
-    is the largest |column| of ``names`` (e.g. ``varpi``, ``e_y``, ``inv[1..n]``); names
-    () -> the PDE state's sup-norm x_inf."""
-    from .results import column_info
-    names = tuple(example.diagnostic_names)
-    for name in ("e_y", "e_exact", "e_w", "varpi"):
-        if name in names:
-            return name, (name,)
-    inv = tuple(n for n in names if n.startswith("inv["))
-    if inv:
-        return "inv", inv
-    info = column_info(example, names)
-    other = tuple(n for n in names if info[n].kind == "error")
-    return (other[0], other[:1]) if other else ("x_inf", ())
+    """(label, names) of the example's own error diagnostic (:func:`results.headline_error`):
+    the per-sample error of a run is the largest |column| of ``names`` (e.g. ``varpi``,
+    ``e_y``, ``inv[1..n]``); names () -> the PDE state's sup-norm x_inf."""
+    from .results import headline_error
+    return headline_error(example, example.diagnostic_names)
 
 
 def _error_series(result, names):

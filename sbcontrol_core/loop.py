@@ -193,8 +193,7 @@ class Recorder:
         self.u, self.w, self.x_inf, self.x = [], [], [], []
         self.diag = {name: [] for name in example.diagnostic_names}
         self.controller_time = 0.0
-        make_ref = getattr(example, "w_reference", None)
-        self._w_ref = make_ref(values) if make_ref is not None else None
+        self._w_ref = example.w_reference(values) if example.w_reference is not None else None
         self._size0 = None
         # progress: factory (total, label) -> object with update(n) and close(), e.g. tqdm
         self._bar = progress(K + 1, label or example.name) if progress else None

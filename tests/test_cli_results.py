@@ -199,6 +199,31 @@ def test_tracking_reports_the_tracking_error(tmp_path, capsys):
     assert "tracking=1" in line
 
 
+def test_the_headline_error_is_what_the_example_declares(tmp_path, capsys):
+    """Example.error_columns: the diagnostic marked headline, else the first declared error
+    with its siblings; summary.json, the CLI line and the sweeps report it (no name lists)."""
+    from sbcontrol.sweep import error_diagnostic
+    from sbcontrol_core.examples import Diagnostic
+    base = get_example("csl2024")
+    ex = dataclasses.replace(base, diagnostic_names=("a[1]", "a[2]", "b", "s"), diagnostic_info=(
+        Diagnostic("s", "s", kind="signal"), Diagnostic("a[1]", "a_1"),
+        Diagnostic("a[2]", "a_2"), Diagnostic("b", "b")))
+    assert ex.error_columns == ("a[1]", "a[2]") and error_diagnostic(ex) == ("a", ("a[1]", "a[2]"))
+    marked = dataclasses.replace(ex, diagnostic_info=ex.diagnostic_info[:3]
+                                 + (Diagnostic("b", "b", headline=True),))
+    assert marked.error_columns == ("b",) and error_diagnostic(marked) == ("b", ("b",))
+    assert dataclasses.replace(ex, diagnostic_info=ex.diagnostic_info[:1]).error_columns == ()
+    # csl2024-tracking marks its tracking error e_w, not the invariant varpi declared first
+    assert get_example("csl2024-tracking").error_columns == ("e_w",)
+    out = tmp_path / "o"
+    assert main(["run", "csl2024-tracking", "--t-end", "0.05", "--out", str(out),
+                 "--no-plot"]) == 0
+    info = json.loads((out / "summary.json").read_text())
+    e_w = read_csv(out / "result.csv")["e_w"]
+    assert info["error_diagnostic"] == "e_w" and info["final_error"] == abs(e_w[-1])
+    assert f"|e_w(T)| = {abs(e_w[-1]):.3e}" in capsys.readouterr().out
+
+
 def test_figure_without_ode_and_with_recorded_reference(tmp_path):
     """n_w = 0 with the flat output y, y_ref and the error e_y as diagnostics; and w_ref[i]
     columns, which are the reference (dashed), not errors on the log axis."""

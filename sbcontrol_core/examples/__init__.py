@@ -158,7 +158,9 @@ class Diagnostic:
     |value| on a log axis: tracking errors, invariants, the target-system residual),
     ``"estimate"`` (an estimation error, log axis too) or ``"signal"`` (linear axis: an
     output or a reference); ``reference_of`` names the column a reference signal belongs
-    to (``"w[1]"``, ``"y"``), drawn dashed in its colour on top of it.
+    to (``"w[1]"``, ``"y"``), drawn dashed in its colour on top of it.  ``headline``
+    marks the example's own error (:attr:`Example.error_columns`) when it is not the first
+    error declared.
 
     Parameters
     ----------
@@ -169,6 +171,7 @@ class Diagnostic:
     kind : {"error", "estimate", "signal"}
     reference_of : str
     description : str
+    headline : bool
 
     Raises
     ------
@@ -182,6 +185,7 @@ class Diagnostic:
     kind: str = "error"
     reference_of: str = ""
     description: str = ""
+    headline: bool = False
 
     def __post_init__(self):
         if self.kind not in ("error", "estimate", "signal"):
@@ -528,6 +532,24 @@ class Example:
             if r.name == name:
                 return r
         return None
+
+    @property
+    def error_columns(self) -> tuple:
+        """The columns of the example's own error, the headline of a run (the summary,
+        the sweeps): the diagnostics marked ``headline``, else the first declared
+        ``kind="error"`` one with its siblings of the same name (``inv[1]``, ``inv[2]``);
+        () when the example declares none.
+
+        Returns
+        -------
+        tuple of str
+        """
+        errors = [d.name for d in self.diagnostic_info if d.kind == "error"]
+        marked = tuple(d.name for d in self.diagnostic_info if d.headline)
+        if marked or not errors:
+            return marked
+        stem = errors[0].partition("[")[0]
+        return tuple(n for n in errors if n.partition("[")[0] == stem)
 
     @property
     def role_names(self) -> tuple:

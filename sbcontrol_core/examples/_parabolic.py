@@ -76,7 +76,8 @@ def parabolic_example(name, description, f, make_kappa, boundary0, actuation="di
         info += tuple(Diagnostic(f"w_ref[{i + 1}]", f"w_{{r,{i + 1}}}", kind="signal",
                                  reference_of=f"w[{i + 1}]", description="planned ODE state")
                       for i in range(n_w))
-        info += (Diagnostic("e_w", r"|w - w_r|", kind="error", description="tracking error"),)
+        info += (Diagnostic("e_w", r"|w - w_r|", kind="error", description="tracking error",
+                            headline=True),)
     names = tuple(d.name for d in info)
 
     def diagnostics(t, out, u, p):
