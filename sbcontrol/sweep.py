@@ -556,8 +556,11 @@ def plot_sweep(rows, columns, error_label, path, nominal=None, title="sweep"):
         ax.set_ylabel(f"|{error_label}|")
         ax.legend(fontsize=8)
         info = {"kind": f"error against {columns[0]}", "shaded": int((~o).sum())}
-    ax.set_title(f"{title}: {counts_text}", fontsize=10)
+    import textwrap                          # a long title wraps instead of leaving the page
+    text = ax.set_title(textwrap.fill(f"{title}: {counts_text}", 90), fontsize=10)
     fig.savefig(path, dpi=110)
+    box, page = text.get_window_extent(), fig.bbox
+    info["title_inside"] = bool(box.x0 >= page.x0 and box.x1 <= page.x1 and box.y1 <= page.y1)
     plt.close(fig)
     return dict(info, path=path)
 

@@ -183,6 +183,10 @@ def test_figures_shade_the_unstable_runs(tmp_path):
     assert one["kind"] == "error against a" and one["shaded"] == 0
     one = sweep.plot_sweep(rows[1::2], ["a"], "e", tmp_path / "one.png")
     assert one["shaded"] == 1 and (tmp_path / "one.png").stat().st_size > 0
+    long = ("automatica2023-regulation sweep (in-process, t_end = 8 s, dt = 0.002 s, M = 100, "
+            "feedback=state)")                        # a real title, longer than the page
+    for cols, part in ((["a"], rows[::2]), (["a", "b"], rows)):
+        assert sweep.plot_sweep(part, cols, "e", tmp_path / "t.png", title=long)["title_inside"]
 
 
 def test_dask_engine_equals_the_local_engine(tmp_path):
