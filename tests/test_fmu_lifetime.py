@@ -36,3 +36,23 @@ def test_adapter_frees_its_core_without_the_cycle_collector(base, role):
         assert core() is None
     finally:
         gc.enable()
+
+
+def test_a_process_leaves_no_temporary_folder_behind(tmp_path):
+    """The native binary compiled per process and the rope model module of an unwritable
+    cache live in temporary folders that go with the process (they had piled up in /tmp:
+    one sbcontrol_native_* per build, 169 on this machine)."""
+    import os
+    import subprocess
+    import sys
+    code = ("import fmus.native as n; p = n._binary(2); assert p is not None and p.exists(); "
+            "from sbcontrol_core.hyperbolic.ropes import RopeModel; RopeModel(k0=4.375)")
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    blocker = tmp_path / "not_a_dir"
+    blocker.write_text("x")
+    env = dict(os.environ, TMPDIR=str(tmp), SBCONTROL_CACHE=str(blocker))
+    proc = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                          timeout=600)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert sorted(p.name for p in tmp.iterdir()) == []

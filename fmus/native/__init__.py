@@ -22,6 +22,7 @@ protocol ``fmi2_get_real_into``/``fmi2_set_real_from``, FMI 3:
 """
 from __future__ import annotations
 
+import atexit
 import functools
 import hashlib
 import os
@@ -169,8 +170,10 @@ def compile_binary(out_path, cc=None, extra_flags=(), fmi=2):
 
 @functools.lru_cache(maxsize=None)
 def _cached_binary(key, fmi):
-    """One compiled binary per source/configuration and process."""
+    """One compiled binary per source/configuration and process (its folder is removed
+    when the process exits: the FMUs carry copies)."""
     folder = Path(tempfile.mkdtemp(prefix="sbcontrol_native_"))
+    atexit.register(shutil.rmtree, folder, True)
     path = folder / f"fmi{fmi}.so"
     return path if compile_binary(path, fmi=fmi) else None
 

@@ -300,9 +300,12 @@ def _load_generated(src):
         return sys.modules[name]
     path = None
     for folder in (os.path.join(cache_dir(), "ropes"), None):
-        if folder is None:                  # cache not writable: a private folder
+        if folder is None:                  # cache not writable: a private folder,
+            import atexit                   # removed when the process exits
+            import shutil
             import tempfile
             folder = tempfile.mkdtemp(prefix="sbcontrol_ropes_")
+            atexit.register(shutil.rmtree, folder, True)
         path = os.path.join(folder, name + ".py")
         try:
             if not os.path.exists(path) or _read(path) != src:   # never import other text
