@@ -165,6 +165,16 @@ class CoSimulation2(StateBytes, Fmi2Slave):
     def fmi2_set_real_from(self, vrs, values):
         return self.b.set(vrs.cast("I"), values.cast("d"), True, bytes(vrs))
 
+    # shared buffers (fmus/native/sbc_native.h SbcShared): the binary copies the per-step
+    # Real values and derivatives itself and calls _sbc_refresh before reading outputs
+    # whose inputs changed
+    def _sbc_shared_buffers(self):
+        return self.b.shared_buffers()
+
+    @fmi_call("reading the outputs", on_error=lambda self, status: ERROR)
+    def _sbc_refresh(self):
+        return self.b.refresh()
+
     # input / output derivatives (native binary only: pythonfmu's does not support them);
     # orders is a memoryview over the host's fmi2Integer (int32) array
     @fmi_call("fmi2SetRealInputDerivatives")

@@ -43,7 +43,8 @@ from sbcontrol_core.state import Optional, check_object_state, is_dict
 from sbcontrol_core.state import check_state as check_layout
 
 from .state import check_state
-from .variables import DISCARD, ERROR, FATAL, OK, WARNING, Group, Variables
+from .variables import (DERIVATIVES_SET, DISCARD, ERROR, FATAL, OK, READ_HOOK, WARNING, Group,
+                        Variables)
 
 __all__ = ["Binding", "SteppedBinding", "SampledBinding", "make_binding", "Group", "OK",
            "WARNING", "DISCARD", "ERROR", "FATAL", "weak_logger",
@@ -113,11 +114,38 @@ class Binding(Variables):
         self.derivative_order = (min(MAX_DERIVATIVE_ORDER, int(order(self.core)))
                                  if self.role.derivatives and order is not None else 0)
         n = self.group(self.role.derivatives).size if self.derivative_order else 0
-        self.derivatives = np.zeros((MAX_DERIVATIVE_ORDER, n))
-        self._derivatives_set = False       # input derivatives set since the last step
+        self.derivatives = np.zeros((MAX_DERIVATIVE_ORDER, n))   # in place only (shared)
+        self._derivatives_set = 0     # highest order of the input derivatives set since the
+        #                               last step (0: none; every higher row is zero)
         self._request_cache = {}
         self._checked_step = None           # the last master step checked (check_master_step)
         self._warned_steps = set()          # step parameters already reported
+
+    @property
+    def _derivatives_set(self) -> int:
+        return self._flag[DERIVATIVES_SET]
+
+    @_derivatives_set.setter
+    def _derivatives_set(self, order) -> None:
+        self._flag[DERIVATIVES_SET] = int(order)
+
+    def shared_buffers(self) -> tuple:
+        """What the native FMI 2 binary reads and writes directly (sbc_native.h
+        SbcShared): (the arrays, address and size of ``values``, address of the flags,
+        address of ``derivatives``, first index, size and highest order of the derivative
+        group; 0 for no derivatives).  The arrays are never rebound or resized."""
+        addr = lambda a: a.__array_interface__["data"][0]       # noqa: E731
+        d, g = self.derivatives, None
+        if self.derivative_order and d.size:
+            g = self.group(self.role.derivatives)
+        return ((self._values, self._flags, d), addr(self._values), self._values.size,
+                addr(self._flags), addr(d) if g else 0, g.start if g else 0,
+                g.size if g else 0, self.derivative_order if g else 0)
+
+    def refresh(self) -> bool:
+        """Evaluate stale outputs before a read (a sampled role); False: the evaluation
+        failed (logged, the outputs are NaN)."""
+        return True
 
     # -- errors ----------------------------------------------------------------------
     def fail(self, where: str, exc: BaseException, sticky: bool | None = None,
@@ -167,11 +195,11 @@ class Binding(Variables):
 
     def reset(self) -> int:
         """Back to the start values and a freshly built core (fmi2Reset / fmi3Reset)."""
-        self.values = self.start_values.copy()
+        self.values[:] = self.start_values
         self._vr_cache.clear()
         self.error, self.initialized, self.t, self.dirty = None, False, 0.0, True
         self.derivatives[:] = 0.0
-        self._derivatives_set = False
+        self._derivatives_set = 0
         self._built_key = None
         self._forget()
         try:
@@ -316,8 +344,8 @@ class Binding(Variables):
             check_state(state, self.model_key(), self.values.shape, self.derivatives.shape)
             self.check_layout(state)                 # layout and parameters, nothing touched
             values = np.asarray(state["values"], dtype=float)
-            saved = self.values
-            self.values = values.copy()
+            saved = self.values.copy()
+            self.values[:] = values
             try:
                 self.build_core()          # same parameters: no rebuild
                 for part, value in self._core_parts(state).items():   # against the new core
@@ -326,15 +354,15 @@ class Binding(Variables):
                 if state["core"] is not None:
                     self.core.set_state(state["core"])
             except Exception:
-                self.values = saved
+                self.values[:] = saved
                 raise
-            self.values = values.copy()
+            self.values[:] = values     # again: a stepped core's build_core wrote its outputs
             self.t = float(state["t"])
             self.initialized = bool(state["initialized"])
             self.error = state["error"]
             self.dirty = bool(state["dirty"])
-            self.derivatives = np.asarray(state["derivatives"], dtype=float).copy()
-            self._derivatives_set = bool(self.derivatives.any())
+            self.derivatives[:] = np.asarray(state["derivatives"], dtype=float)
+            self._derivatives_set = MAX_DERIVATIVE_ORDER if self.derivatives.any() else 0
             self._restore_extra(state.get("extra"))
             self._vr_cache.clear()
         except Exception as exc:
@@ -363,9 +391,14 @@ class SteppedBinding(Binding):
     def refresh_outputs(self) -> None:
         """Outputs from the core: the plant outputs and the role's evaluated ports."""
         if self.role.plant_outputs:
-            vec = self.core.outputs(self.M).vector()
-            start = self.out_slice.start
-            self.values[start:start + vec.size] = vec
+            out = self.core.outputs(self.M)
+            if out.extra or np.size(out.eta):
+                vec = out.vector()
+                start = self.out_slice.start
+                self.values[start:start + vec.size] = vec
+            else:                  # PlantOutputs.vector() written in place
+                np.concatenate((np.ravel(out.w), np.ravel(out.x), np.ravel(out.y),
+                                (float(out.x_inf),)), out=self.values[self._plant_block])
         if self.role.evaluate is not None:
             self._store_outputs(self.role.evaluate(self.core, self.t, self._inputs(),
                                                    self.params))
@@ -387,7 +420,7 @@ class SteppedBinding(Binding):
         self.t = t + h
         if p:                      # derivatives belong to one communication point
             self.derivatives[:] = 0.0
-            self._derivatives_set = False
+            self._derivatives_set = 0
         try:
             self.refresh_outputs()
         except Exception as exc:
@@ -396,10 +429,14 @@ class SteppedBinding(Binding):
 
     def _polynomial_degree(self) -> int:
         """Highest order with a non-zero input derivative set for the next step (0: hold)."""
-        if not self._derivatives_set:
+        m = self._derivatives_set
+        if not m:
             return 0
-        nz = np.flatnonzero(np.any(self.derivatives != 0.0, axis=1))
-        return int(nz[-1]) + 1 if nz.size else 0
+        rows = self.derivatives[:m].tolist()        # a few numbers: plain floats
+        for k in range(m - 1, -1, -1):
+            if any(v != 0.0 for v in rows[k]):
+                return k + 1
+        return 0
 
     def set_input_derivatives(self, vrs, orders, values) -> int:
         """u^(order) at the current communication point (fmi2SetRealInputDerivatives):
@@ -413,7 +450,8 @@ class SteppedBinding(Binding):
                      f"or not finite ({vals.tolist()}); nothing set", ERROR)
             return ERROR
         self.derivatives[req] = vals
-        self._derivatives_set = True
+        if vals.size:
+            self._derivatives_set = max(self._derivatives_set, int(req[0].max()) + 1)
         return OK
 
 
@@ -439,6 +477,7 @@ class SampledBinding(Binding):
     def __init__(self, *args, **kwargs):
         self._snap, self._snap_t = None, None     # core state before the evaluation at _snap_t
         super().__init__(*args, **kwargs)
+        self._flag[READ_HOOK] = 1                 # a read of stale outputs evaluates
         self._start_outputs()
 
     def _start_outputs(self) -> None:
@@ -463,8 +502,13 @@ class SampledBinding(Binding):
         self.evaluate(self.t)
 
     def _before_read(self, hit):
-        if self.dirty and self.initialized and self.error is None and hit[6]:
-            self.evaluate(self.t)
+        if hit[6]:
+            self.refresh()
+
+    def refresh(self) -> bool:
+        if self.dirty and self.initialized and self.error is None:
+            return self.evaluate(self.t)
+        return True
 
     def evaluate(self, t: float) -> bool:
         """Outputs (and output derivatives) at t from the current inputs (False: logged)."""

@@ -23,6 +23,10 @@ __all__ = ["Variables", "Group", "OK", "WARNING", "DISCARD", "ERROR", "FATAL"]
 
 OK, WARNING, DISCARD, ERROR, FATAL = range(5)    # fmi2Status / fmi3Status values
 
+# the flags shared with the native FMI 2 binary (fmus/native/sbc_native.h SbcShared:
+# SBC_SH_*), entries of Variables._flags
+DIRTY, READ_HOOK, DERIVATIVES_SET, N_FLAGS = range(4)
+
 
 def _block(mask):
     """A slice over the True entries of ``mask`` if they are consecutive, else indices."""
@@ -76,6 +80,10 @@ class Variables:
 
     def __init__(self, example, role, M, layout, log):
         self.example, self.role, self.M, self.layout = example, role, int(M), dict(layout)
+        # values (below) and these flags are shared with the native binary
+        # (:meth:`shared_buffers`): never rebound, only written in place
+        self._flags = np.zeros(N_FLAGS, dtype=np.int64)
+        self._flag = memoryview(self._flags)     # int access without numpy scalars
         self._log = log
         wanted = self.role.parameter_names(self.example)
         self.parameters = [p for p in self.example.parameters if p.name in wanted]
@@ -88,6 +96,7 @@ class Variables:
         first = len(self._starts)
         if self.role.plant_outputs:
             self._plant_output_groups()
+        self._plant_block = slice(first, len(self._starts))   # PlantOutputs.vector()
         for port in self.role.outputs:
             self._port_group(port, "output", self._layout_start(port))
         self.out_slice = slice(first, len(self._starts))   # every output
@@ -147,8 +156,24 @@ class Variables:
                         entry_descriptions(g.description, g.shape, g.samples, note),
                         g.values, units.get(g.name) or units.get(PlantOutputs.UNIT_OF.get(g.name)))
 
+    @property
+    def values(self) -> np.ndarray:
+        """Every variable's value by value reference (FMI 2) / entry (FMI 3); written in
+        place only (the native binary holds its memory)."""
+        return self._values
+
+    @property
+    def dirty(self) -> bool:
+        """Inputs changed since the outputs were last evaluated (the native binary sets
+        it when it sets inputs itself)."""
+        return self._flag[DIRTY] != 0
+
+    @dirty.setter
+    def dirty(self, value) -> None:
+        self._flag[DIRTY] = 1 if value else 0
+
     def _index_values(self):
-        self.values = np.array(self._starts, dtype=float)
+        self._values = np.array(self._starts, dtype=float)
         n = self.values.size
         self.is_input, self.is_param = np.zeros(n, bool), np.zeros(n, bool)
         self.is_integer, self.is_output = np.zeros(n, bool), np.zeros(n, bool)

@@ -196,15 +196,35 @@ class FmuInstance:
         return vr, n, buf, np.ctypeslib.as_array(buf), self.raw(fname)
 
     def fast_getter(self, names):
-        """Callable returning a numpy view of the values of ``names`` (one FMI call)."""
+        """Callable returning a numpy view of the values of ``names`` (one FMI call); its
+        ctypes buffer is ``getter.buffer`` (rewritten by every call)."""
         vr, n, buf, arr, get = self._marshal(names, "fmi2GetReal")
         comp = self.fmu.component
 
         def getter():
             get(comp, vr, n, buf)
             return arr
+        getter.buffer = buf
         self._buffers[id(getter)] = (vr, buf)
         return getter
+
+    def fast_setter_from(self, names, source, offset):
+        """Callable (no arguments) setting ``names`` from ``source`` (a ctypes fmi2Real
+        array, e.g. a fast getter's buffer) at entries ``offset``, ``offset + 1``, ...:
+        one FMI call, no copy."""
+        from fmpy.fmi2 import fmi2Real, fmi2ValueReference
+        n = len(names)
+        if offset < 0 or offset + n > len(source):
+            raise ValueError(f"{n} values from entry {offset} of a buffer of {len(source)}")
+        vr = (fmi2ValueReference * n)(*self.vrs(names))
+        at = ctypes.cast(ctypes.addressof(source) + offset * ctypes.sizeof(fmi2Real),
+                         ctypes.POINTER(fmi2Real))
+        set_, comp = self.raw("fmi2SetReal"), self.fmu.component
+
+        def setter():
+            set_(comp, vr, n, at)
+        self._buffers[id(setter)] = (vr, source, at)
+        return setter
 
     def fast_setter(self, names):
         """Callable setting the values of ``names`` from an array (one FMI call)."""
@@ -271,6 +291,20 @@ def _group_index(names):
     return [(g, np.array(idx, dtype=np.intp)) for g, idx in groups.items()]
 
 
+def _as_range(idx):
+    """``slice(a, b)`` if the indices are ``a, a + 1, .., b - 1`` (a copy of that slice
+    is what fancy indexing gives, for less), else ``idx``."""
+    idx = np.asarray(idx, dtype=np.intp)
+    if idx.size and (idx == np.arange(idx[0], idx[0] + idx.size)).all():
+        return slice(int(idx[0]), int(idx[0]) + idx.size)
+    return idx
+
+
+def _take(v, sel):
+    """``v[sel]`` as a new array (``sel`` from :func:`_as_range`)."""
+    return v[sel].copy() if isinstance(sel, slice) else v[sel]
+
+
 class FmuIO:
     """I/O strategy of :func:`sbcontrol_core.loop.run_master` through the FMUs of an
     example (one per role), wired by name (:func:`wiring`); see the module docstring.
@@ -306,21 +340,24 @@ class FmuIO:
         idx = dict(self._plant_groups)
         self._plain_plant = None                 # (w, x, y indices, x_inf index)
         if sorted(idx) in (["w", "x", "x_inf", "y"], ["x", "x_inf", "y"]):
-            self._plain_plant = (idx.get("w", np.zeros(0, dtype=np.intp)), idx["x"], idx["y"],
-                                 int(idx["x_inf"][0]))
+            self._plain_plant = (_as_range(idx.get("w", np.zeros(0, dtype=np.intp))),
+                                 _as_range(idx["x"]), _as_range(idx["y"]), int(idx["x_inf"][0]))
         self._controller_groups = _group_index(self.outs["controller"])
-        self.u_idx = np.array([k for k, n in enumerate(self.outs["controller"])
-                               if n.split("[")[0] == "u"])
+        self.u_idx = _as_range([k for k, n in enumerate(self.outs["controller"])
+                                if n.split("[")[0] == "u"])
         self.estimates_of = example.role("controller").estimates
         self.vals, self.estimates = {}, None
+        # _feed[r]: sets r's inputs from the values last read (no arguments)
         if fast:
             self._get = {r: i.fast_getter(self.outs[r]) for r, i in self.inst.items()}
             self._set = {r: i.fast_setter(self.ins[r]) for r, i in self.inst.items() if self.ins[r]}
+            self._feed = {r: self._fast_feed(r) for r in self._set}
             self._do = [(r, self.inst[r].raw("fmi2DoStep"), self.inst[r].fmu.component)
                         for r in self.first + self.later]
         else:
             self._get = {r: i.getter(self.outs[r]) for r, i in self.inst.items()}
             self._set = {r: i.setter(self.ins[r]) for r, i in self.inst.items() if self.ins[r]}
+            self._feed = {r: (lambda r=r: self._set[r](self._gather(r))) for r in self._set}
         self._pass = [self._derivative_passing(r, int(hold_order)) for r in self.stepped]
         self._pass = [f for f in self._pass if f is not None]
 
@@ -371,6 +408,18 @@ class FmuIO:
                                          f"failed ({st}): {target.messages[-2:]}")
         return pass_derivatives
 
+    def _fast_feed(self, r):
+        """r's inputs from the fast getter buffer of their one source when they are
+        consecutive outputs there, in order (one FMI call, no copy); else gathered."""
+        gathers = self._gathers[r]
+        if len(gathers) == 1:
+            src, idx, _ = gathers[0]
+            sel = _as_range(idx)
+            if isinstance(sel, slice):
+                return self.inst[r].fast_setter_from(self.ins[r], self._get[src].buffer,
+                                                     sel.start)
+        return lambda: self._set[r](self._gather(r))
+
     def _gather(self, r):
         gathers = self._gathers[r]
         if len(gathers) == 1:                       # one source (the usual case)
@@ -395,17 +444,17 @@ class FmuIO:
         plain = self._plain_plant
         if plain is not None:                    # w, x, y, x_inf only: built directly
             iw, ix, iy, k = plain
-            return PlantOutputs(w=v[iw], x=v[ix].reshape(-1, self.M + 1), y=v[iy],
-                                x_inf=float(v[k]))
+            return PlantOutputs(w=_take(v, iw), x=_take(v, ix).reshape(-1, self.M + 1),
+                                y=_take(v, iy), x_inf=float(v[k]))
         return PlantOutputs.from_groups({g: v[idx] for g, idx in self._plant_groups}, self.M)
 
     def control(self, t, out):
         copy = not self.fast
         for r in self.later:
-            self._set[r](self._gather(r))
+            self._feed[r]()
             self.vals[r] = np.array(self._get[r](), dtype=float) if copy else self._get[r]()
         c = self.vals["controller"]
-        u = c[self.u_idx]
+        u = _take(c, self.u_idx)
         if not all_finite(u):
             raise SbcontrolError(f"controller FMU returned u = {u.tolist()} at t = {t}: "
                                  f"{self.inst['controller'].messages[-1:]}")
@@ -416,7 +465,7 @@ class FmuIO:
 
     def step(self, t, u, dt):
         for r in self.stepped:
-            self._set[r](self._gather(r))
+            self._feed[r]()
         for f in self._pass:
             f()
         if self.fast:
@@ -497,6 +546,12 @@ def run_fmu_closed_loop(example, t_end=None, dt=None, M=DEFAULT_M, params=None, 
         rec = run_master(FmuIO(example, inst, M, fast, hold_order),
                          Recorder(example, values, K, dt, progress,
                                   label=f"{example.name} (FMU)"), dt)
+        # the result's wall and CPU times are the sample loop's, as in-process: taken
+        # before the instances are freed and their folders removed
+        return rec.result({"t_end": float(t_end), "dt": float(dt), "M": int(M),
+                           "params": values, "plant_params": plant_values, "mode": "fmu",
+                           "fmus": {r: str(p) for r, p in paths.items()},
+                           "marshalling": "fast" if fast else "fmpy"})
     except SbcontrolError:
         raise
     except Exception as exc:
@@ -504,9 +559,6 @@ def run_fmu_closed_loop(example, t_end=None, dt=None, M=DEFAULT_M, params=None, 
     finally:
         for i in inst.values():
             i.close()
-    return rec.result({"t_end": float(t_end), "dt": float(dt), "M": int(M), "params": values,
-                       "plant_params": plant_values, "mode": "fmu", "fmus": {r: str(p) for r, p in paths.items()},
-                       "marshalling": "fast" if fast else "fmpy"})
 
 
 # ---------------------------------------------------------------------------- SSP

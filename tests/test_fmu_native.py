@@ -592,11 +592,13 @@ def test_status_ints_returned_by_python_methods_are_the_fmi_status(plant, plant_
                                                                   monkeypatch):
     plant.init()
     cls = slave_class(plant_dir)
+    # a non-finite input reaches the slave (a finite one is copied by the binary itself,
+    # see test_fmu_shared_buffers.py)
     for code in (OK, WARNING, DISCARD):
         monkeypatch.setattr(cls, "fmi2_set_real_from", lambda self, v, x, code=code: code)
-        assert plant.set(["u"], [0.0]) == code
+        assert plant.set(["u"], [float("nan")]) == code
     monkeypatch.setattr(cls, "fmi2_set_real_from", lambda self, v, x: 7)
-    assert plant.set(["u"], [0.0]) == ERROR and plant.logged("not an fmi2Status")
+    assert plant.set(["u"], [float("nan")]) == ERROR and plant.logged("not an fmi2Status")
 
 
 def test_install_refuses_an_fmu_of_another_fmi_version(tmp_path):

@@ -526,6 +526,49 @@ static fmi2Status fast_call(Instance *I, const char *fn, int name, const fmi2Val
                                      nvr * width, writable);
 }
 
+/* ------------------------------------------- shared buffers (sbc_native.h SbcShared)
+ * The per-step Real get / set and the input / output derivatives without a call into
+ * Python when the slave would only copy: reads with nothing to evaluate, sets of finite
+ * inputs, derivatives of the slave's derivative group in its orders.  Everything else
+ * (a non-finite value, a parameter, a rejected request) goes to the slave, which says
+ * why.  The references are checked (check_refs) before. */
+static const SbcShared *shared_reals(const Instance *I) {
+    const SbcShared *sh = &I->s.sh;
+    return sh->keep && sh->n >= I->nvars[T_REAL] ? sh : NULL;
+}
+
+/* a read of outputs while the inputs changed: the slave evaluates first (Discard: the
+ * evaluation failed, logged, the outputs are NaN) */
+static fmi2Status refresh_for(Instance *I, const SbcShared *sh, const char *fn,
+                              const fmi2ValueReference vr[], size_t nvr) {
+    size_t i;
+    if (!sh->flags[SBC_SH_HOOK] || !sh->flags[SBC_SH_DIRTY]) return fmi2OK;
+    for (i = 0; i < nvr; i++)
+        if (I->vars[T_REAL][vr[i]].causality == C_OUTPUT)
+            return (fmi2Status)sbc_refresh(&I->s, fn);
+    return fmi2OK;
+}
+
+static fmi2Status direct_get(Instance *I, const SbcShared *sh, const char *fn,
+                             const fmi2ValueReference vr[], size_t nvr, fmi2Real value[]) {
+    size_t i;
+    fmi2Status s = refresh_for(I, sh, fn, vr, nvr);
+    if (s >= fmi2Error) return settle(I, s);
+    for (i = 0; i < nvr; i++) value[i] = sh->values[vr[i]];
+    return fmi2OK;   /* as the slave's getter: a failed evaluation reads NaN */
+}
+
+/* 1 if done (finite inputs only), 0: the slave's turn */
+static int direct_set(const Instance *I, const SbcShared *sh, const fmi2ValueReference vr[],
+                      size_t nvr, const fmi2Real value[]) {
+    size_t i;
+    for (i = 0; i < nvr; i++)
+        if (I->vars[T_REAL][vr[i]].causality != C_INPUT || !isfinite(value[i])) return 0;
+    for (i = 0; i < nvr; i++) sh->values[vr[i]] = value[i];
+    sh->flags[SBC_SH_DIRTY] = 1;
+    return 1;
+}
+
 static fmi2Status get_values(fmi2Component c, const char *fn, int type,
                              const fmi2ValueReference vr[], size_t nvr, void *value) {
     PyGILState_STATE g;
@@ -538,6 +581,8 @@ static fmi2Status get_values(fmi2Component c, const char *fn, int type,
     if (!I) return st_;
     if ((s = check_refs(I, fn, type, vr, nvr, value, 0)) != fmi2OK) return settle(I, s);
     if (nvr == 0) return fmi2OK;
+    if (type == T_REAL && shared_reals(I))
+        return direct_get(I, shared_reals(I), fn, vr, nvr, (fmi2Real *)value);
     g = py.PyGILState_Ensure();
     if ((f = fast_accessor(type, 0)) >= 0 && I->fast[f]) { /* T_REAL, T_INTEGER */
         s = fast_call(I, fn, FAST_NAME(f), vr, nvr, value,
@@ -613,6 +658,9 @@ static fmi2Status set_values(fmi2Component c, const char *fn, int type,
                 logf_(I, fmi2Error, "%s: value[%zu] is NULL", fn, i);
                 return settle(I, fmi2Error);
             }
+    if (type == T_REAL && shared_reals(I) &&
+        direct_set(I, shared_reals(I), vr, nvr, (const fmi2Real *)value))
+        return fmi2OK;
     g = py.PyGILState_Ensure();
     if ((f = fast_accessor(type, 1)) >= 0 && I->fast[f]) {
         s = fast_call(I, fn, FAST_NAME(f), vr, nvr, (void *)value,
@@ -722,6 +770,41 @@ EXPORT fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueR
  * fmi2_set_real_input_derivatives(vrs, orders, values) /
  * fmi2_get_real_output_derivatives(vrs, orders, values) (fast array protocol; orders is a
  * view over the host's fmi2Integer array).  A slave without them: fmi2Error. */
+/* The derivatives in the shared buffers: 1 if done (*st the status), 0: the slave's turn
+ * (references outside its derivative group, orders beyond its highest, a non-finite
+ * value).  Set: u^(order) for the next step; get: after evaluating changed inputs (a
+ * failed evaluation gives NaN and Error, as the slave). */
+static int direct_derivatives(Instance *I, const char *fn, int setting,
+                              const fmi2ValueReference vr[], size_t nvr,
+                              const fmi2Integer order[], fmi2Real *value, fmi2Status *st) {
+    const SbcShared *sh = shared_reals(I);
+    size_t i;
+    if (!sh || !sh->deriv) return 0;
+    for (i = 0; i < nvr; i++)
+        if (vr[i] < sh->dstart || vr[i] - sh->dstart >= sh->dn || order[i] > sh->dorder ||
+            (setting && !isfinite(value[i])))
+            return 0;
+    *st = fmi2OK;
+    if (setting) {
+        for (i = 0; i < nvr; i++) {
+            sh->deriv[(size_t)(order[i] - 1) * sh->dn + (vr[i] - sh->dstart)] = value[i];
+            if (order[i] > sh->flags[SBC_SH_DERIVATIVES_SET])
+                sh->flags[SBC_SH_DERIVATIVES_SET] = order[i];
+        }
+        return 1;
+    }
+    *st = refresh_for(I, sh, fn, vr, nvr);
+    if (*st >= fmi2Error) return 1;
+    if (*st == fmi2Discard) {          /* no derivatives of an invalid u */
+        for (i = 0; i < nvr; i++) value[i] = NAN;
+        *st = fmi2Error;
+        return 1;
+    }
+    for (i = 0; i < nvr; i++)
+        value[i] = sh->deriv[(size_t)(order[i] - 1) * sh->dn + (vr[i] - sh->dstart)];
+    return 1;
+}
+
 static fmi2Status derivative_call(fmi2Component c, const char *fn, int setting,
                                   const fmi2ValueReference vr[], size_t nvr,
                                   const fmi2Integer order[], fmi2Real *value) {
@@ -753,6 +836,7 @@ static fmi2Status derivative_call(fmi2Component c, const char *fn, int setting,
         }
     }
     if (nvr == 0) return fmi2OK;
+    if (direct_derivatives(I, fn, setting, vr, nvr, order, value, &s)) return settle(I, s);
     g = py.PyGILState_Ensure();
     s = (fmi2Status)sbc_fast_call_orders(&I->s, fn, names[FAST_NAME(derivatives)], vr,
                                          nvr * sizeof *vr, order, nvr * sizeof *order, value,

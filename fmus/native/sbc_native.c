@@ -46,7 +46,8 @@
 
 SBC_HIDDEN struct sbc_python py;
 SBC_HIDDEN PyObject *sbc_h_describe2, *sbc_h_describe3, *sbc_h_load, *sbc_h_format;
-static PyObject *n_release, *n_getq, *n_acquire, *n_allocate_lock, *n_setup_lock;
+static PyObject *n_release, *n_getq, *n_acquire, *n_allocate_lock, *n_setup_lock, *n_shared,
+    *n_refresh;
 
 static pthread_mutex_t g_lock = PTHREAD_MUTEX_INITIALIZER;
 static int g_ready; /* Python usable and helpers loaded */
@@ -665,8 +666,10 @@ static int intern_all(PyObject **out[], const char *const text[], int count) {
 int sbc_ensure_python(const char *const *method_names, int count, PyObject **names, char *err,
                       size_t n) {
     static const char *const own_text[] = {"release", "_get_log_queue", "acquire",
-                                           "allocate_lock", "_sbc_setup_lock"};
-    PyObject **own[] = {&n_release, &n_getq, &n_acquire, &n_allocate_lock, &n_setup_lock};
+                                           "allocate_lock", "_sbc_setup_lock",
+                                           "_sbc_shared_buffers", "_sbc_refresh"};
+    PyObject **own[] = {&n_release, &n_getq, &n_acquire, &n_allocate_lock, &n_setup_lock,
+                        &n_shared, &n_refresh};
     static int loaded; /* libpython resolved (and initialized if we had to) */
     PyGILState_STATE g;
     int rc = 0, i;
@@ -875,7 +878,8 @@ int sbc_do_step(const SbcSlave *s, SbcClock *k, const char *fn, PyObject *method
     a = py.PyFloat_FromDouble(t);
     b = py.PyFloat_FromDouble(h);
     if (a && b) res = py.PyObject_CallMethodObjArgs(s->obj, method, a, b, NULL);
-    if (res && py.PyObject_HasAttrString(res, "status")) { /* pythonfmu3's Fmi3StepResult */
+    /* pythonfmu3's Fmi3StepResult (a bool is none: no AttributeError raised and cleared) */
+    if (res && res != py.True && res != py.False && py.PyObject_HasAttrString(res, "status")) {
         PyObject *status = py.PyObject_GetAttrString(res, "status");
         if (py.PyObject_HasAttrString(res, "terminateSimulation")) {
             v = py.PyObject_GetAttrString(res, "terminateSimulation");
@@ -1190,14 +1194,58 @@ PyObject *sbc_make_slave(const SbcSlave *s, const char *fn) {
     return res;
 }
 
+/* the shared buffers of s->obj (sbc_native.h SbcShared), or none; GIL held */
+static void take_shared(SbcSlave *s) {
+    PyObject *r = NULL, *item;
+    unsigned long long v[7];
+    SbcShared sh;
+    int i;
+    memset(&sh, 0, sizeof sh);
+    if (!py.PyObject_HasAttrString(s->obj, "_sbc_shared_buffers")) return;
+    r = py.PyObject_CallMethodObjArgs(s->obj, n_shared, NULL);
+    if (!r || py.PySequence_Size(r) != 8) goto done;
+    for (i = 0; i < 7; i++) {
+        item = py.PySequence_GetItem(r, i + 1);
+        v[i] = item ? py.PyLong_AsUnsignedLongLong(item) : 0;
+        sbc_drop(item);
+        if (py.PyErr_Occurred()) goto done;
+    }
+    if (!v[0] || !v[1] || !v[2] || v[6] > 64) goto done;
+    sh.values = (double *)(uintptr_t)v[0];
+    sh.n = (size_t)v[1];
+    sh.flags = (int64_t *)(uintptr_t)v[2];
+    if (v[3] && v[5] && v[6]) {
+        sh.deriv = (double *)(uintptr_t)v[3];
+        sh.dstart = (size_t)v[4];
+        sh.dn = (size_t)v[5];
+        sh.dorder = (int)v[6];
+    }
+    sh.keep = py.PySequence_GetItem(r, 0);
+    if (sh.keep) s->sh = sh;
+done:
+    if (py.PyErr_Occurred()) py.PyErr_Clear();
+    sbc_drop(r);
+}
+
 void sbc_adopt(SbcSlave *s, PyObject *obj) {
-    PyObject *old = s->obj, *oldq = s->queue, *q;
+    PyObject *old = s->obj, *oldq = s->queue, *oldkeep = s->sh.keep, *q;
     s->obj = obj;
+    memset(&s->sh, 0, sizeof s->sh);
     q = py.PyObject_CallMethodObjArgs(obj, n_getq, NULL);
     if (!q) py.PyErr_Clear();
     s->queue = q;
+    take_shared(s);
+    sbc_drop(oldkeep);
     sbc_drop(oldq);
     sbc_drop(old);
+}
+
+int sbc_refresh(const SbcSlave *s, const char *fn) {
+    PyGILState_STATE g = py.PyGILState_Ensure();
+    PyObject *res = py.PyObject_CallMethodObjArgs(s->obj, n_refresh, NULL);
+    int st = sbc_finish(s, fn, res, SBC_R_DOSTEP); /* True: OK, False: Discard */
+    py.PyGILState_Release(g);
+    return st;
 }
 
 /* a list of str; GIL held */
@@ -1314,6 +1362,8 @@ void sbc_release(SbcSlave *s) {
     if (!sbc_python_alive()) return; /* host's interpreter is gone or going: leave it alone */
     g = py.PyGILState_Ensure();
     sbc_drain_log(s);
+    sbc_drop(s->sh.keep);
+    memset(&s->sh, 0, sizeof s->sh);
     sbc_drop(s->queue);
     sbc_drop(s->obj);
     sbc_drop(s->cls);

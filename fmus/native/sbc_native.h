@@ -135,6 +135,29 @@ static inline double sbc_getd(const char *p) { double v; __builtin_memcpy(&v, p,
 #define SBC_MAX_CATEGORIES 32
 
 typedef struct SbcSlave SbcSlave;
+
+/* The slave's own value buffers, shared with the binary (FMI 2 only: value reference =
+ * index into values).  A slave offering _sbc_shared_buffers() returns
+ *     (keep, values address, n values, flags address, derivatives address,
+ *      first value reference of the derivative group, its size, highest order)
+ * at every (re)construction: float64 values[n], int64 flags[SBC_SH_COUNT], float64
+ * derivatives[order][size] (address 0: none), the memory of the objects in keep (held
+ * until the slave is released), never reallocated.  The binary then reads and writes
+ * them directly on the per-step paths whose outcome the slave would give without running
+ * code (Real get with nothing to evaluate, Real set of finite inputs, input / output
+ * derivatives in range), and calls the slave everywhere else (its messages, its
+ * statuses).  flags: DIRTY (inputs changed since the last evaluation: the binary sets
+ * it on a set, the slave clears it), HOOK (a read of outputs while DIRTY needs
+ * _sbc_refresh() first: a sampled role), DERIVATIVES_SET (the highest order of the
+ * input derivatives set since the last step, 0: none). */
+enum { SBC_SH_DIRTY, SBC_SH_HOOK, SBC_SH_DERIVATIVES_SET, SBC_SH_COUNT };
+typedef struct {
+    PyObject *keep;              /* NULL: no shared buffers (every call goes to Python) */
+    double *values, *deriv;
+    int64_t *flags;
+    size_t n, dstart, dn;
+    int dorder;
+} SbcShared;
 /* hand one message to the host's logger (already filtered) */
 typedef void (*sbc_emit_fn)(const SbcSlave *s, int status, const char *category, const char *msg);
 
@@ -148,6 +171,7 @@ struct SbcSlave {
     int logging_on, ncats, cat_on[SBC_MAX_CATEGORIES], visible;
     char *cats[SBC_MAX_CATEGORIES];
     PyObject *cls, *obj, *queue;
+    SbcShared sh;                /* the slave's shared buffers (sbc_adopt), if it has them */
     char **strs;                 /* the last string getter's values (owned copies) */
     size_t nstrs;
     PyObject *name_getq;         /* interned "_get_log_queue" */
@@ -227,8 +251,13 @@ SBC_HIDDEN int sbc_take_identity(SbcSlave *s, PyObject *token, PyObject *cats, c
 
 /* a new slave object cls(instance_name=, resources=, visible=); GIL held; NULL logged */
 SBC_HIDDEN PyObject *sbc_make_slave(const SbcSlave *s, const char *fn);
-/* install obj (reference stolen) as the slave, release the previous one; GIL held */
+/* install obj (reference stolen) as the slave, release the previous one, take its
+ * shared buffers (s->sh); GIL held */
 SBC_HIDDEN void sbc_adopt(SbcSlave *s, PyObject *obj);
+/* obj._sbc_refresh(): evaluate the outputs of changed inputs (a sampled role) before a
+ * direct read.  OK, Discard (the evaluation failed: logged, the outputs are NaN) or Error
+ * (an exception, logged).  Takes the GIL. */
+SBC_HIDDEN int sbc_refresh(const SbcSlave *s, const char *fn);
 /* describe + identity + class + first slave object.  describe: the helper to call
  * (with the binary's type tags),
  * take: the binary's reading of describe()'s result.  0 or -1 (logged); GIL held */
