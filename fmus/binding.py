@@ -43,8 +43,8 @@ from sbcontrol_core.state import Optional, check_object_state, is_dict
 from sbcontrol_core.state import check_state as check_layout
 
 from .state import check_state
-from .variables import (DERIVATIVES_SET, DISCARD, ERROR, FATAL, OK, READ_HOOK, WARNING, Group,
-                        Variables)
+from .variables import (DEGREE, DISCARD, ERROR, FATAL, OK, READ_HOOK, RESAMPLE, STEP_READY,
+                        WARNING, Group, Variables)
 
 __all__ = ["Binding", "SteppedBinding", "SampledBinding", "make_binding", "Group", "OK",
            "WARNING", "DISCARD", "ERROR", "FATAL", "weak_logger",
@@ -115,19 +115,44 @@ class Binding(Variables):
                                  if self.role.derivatives and order is not None else 0)
         n = self.group(self.role.derivatives).size if self.derivative_order else 0
         self.derivatives = np.zeros((MAX_DERIVATIVE_ORDER, n))   # in place only (shared)
-        self._derivatives_set = 0     # highest order of the input derivatives set since the
-        #                               last step (0: none; every higher row is zero)
+        self._degree = 0        # of the input polynomial set for the next step (0: hold)
         self._request_cache = {}
-        self._checked_step = None           # the last master step checked (check_master_step)
         self._warned_steps = set()          # step parameters already reported
 
     @property
-    def _derivatives_set(self) -> int:
-        return self._flag[DERIVATIVES_SET]
+    def error(self):
+        """None, or the message of the bug that put the instance in error."""
+        return self._error
 
-    @_derivatives_set.setter
-    def _derivatives_set(self, order) -> None:
-        self._flag[DERIVATIVES_SET] = int(order)
+    @error.setter
+    def error(self, message) -> None:
+        self._error = message
+        if message is not None:
+            self._flag[STEP_READY] = 0
+
+    @property
+    def _checked_step(self) -> float:
+        """The master step size last checked (:meth:`check_master_step`; NaN: none)."""
+        return self._clock[1]
+
+    @_checked_step.setter
+    def _checked_step(self, h) -> None:
+        self._clock[1] = h
+
+    @property
+    def _degree(self) -> int:
+        """Degree of the input polynomial of the next step: the highest order with a
+        non-zero input derivative (0: the inputs are held).  Kept with every change of
+        ``derivatives`` (the native binary sets it when it sets derivatives itself)."""
+        return self._flag[DEGREE]
+
+    @_degree.setter
+    def _degree(self, p) -> None:
+        self._flag[DEGREE] = int(p)
+
+    def _find_degree(self) -> int:
+        nz = np.flatnonzero(np.any(self.derivatives != 0.0, axis=1))
+        return int(nz[-1]) + 1 if nz.size else 0
 
     def shared_buffers(self) -> tuple:
         """What the native FMI 2 binary reads and writes directly (sbc_native.h
@@ -138,9 +163,9 @@ class Binding(Variables):
         d, g = self.derivatives, None
         if self.derivative_order and d.size:
             g = self.group(self.role.derivatives)
-        return ((self._values, self._flags, d), addr(self._values), self._values.size,
-                addr(self._flags), addr(d) if g else 0, g.start if g else 0,
-                g.size if g else 0, self.derivative_order if g else 0)
+        return ((self._values, self._flags, self._clocks, d), addr(self._values),
+                self._values.size, addr(self._flags), addr(self._clocks), addr(d) if g else 0,
+                g.start if g else 0, g.size if g else 0, self.derivative_order if g else 0)
 
     def refresh(self) -> bool:
         """Evaluate stale outputs before a read (a sampled role); False: the evaluation
@@ -199,7 +224,8 @@ class Binding(Variables):
         self._vr_cache.clear()
         self.error, self.initialized, self.t, self.dirty = None, False, 0.0, True
         self.derivatives[:] = 0.0
-        self._derivatives_set = 0
+        self._degree = 0
+        self._flag[STEP_READY] = 0
         self._built_key = None
         self._forget()
         try:
@@ -357,12 +383,13 @@ class Binding(Variables):
                 self.values[:] = saved
                 raise
             self.values[:] = values     # again: a stepped core's build_core wrote its outputs
+            self._flag[STEP_READY] = 0  # the next doStep checks the restored outputs
             self.t = float(state["t"])
             self.initialized = bool(state["initialized"])
             self.error = state["error"]
             self.dirty = bool(state["dirty"])
             self.derivatives[:] = np.asarray(state["derivatives"], dtype=float)
-            self._derivatives_set = MAX_DERIVATIVE_ORDER if self.derivatives.any() else 0
+            self._degree = self._find_degree()
             self._restore_extra(state.get("extra"))
             self._vr_cache.clear()
         except Exception as exc:
@@ -392,51 +419,40 @@ class SteppedBinding(Binding):
         """Outputs from the core: the plant outputs and the role's evaluated ports."""
         if self.role.plant_outputs:
             out = self.core.outputs(self.M)
-            if out.extra or np.size(out.eta):
+            if not self._write_plain_outputs(out):
                 vec = out.vector()
                 start = self.out_slice.start
                 self.values[start:start + vec.size] = vec
-            else:                  # PlantOutputs.vector() written in place
-                np.concatenate((np.ravel(out.w), np.ravel(out.x), np.ravel(out.y),
-                                (float(out.x_inf),)), out=self.values[self._plant_block])
         if self.role.evaluate is not None:
             self._store_outputs(self.role.evaluate(self.core, self.t, self._inputs(),
                                                    self.params))
 
     def do_step(self, current_time: float, step_size: float) -> int:
         t, h = current_time, step_size
-        if self._in_error("doStep"):
+        if self.error is not None and self._in_error("doStep"):
             return DISCARD
-        self.check_master_step(h)
-        if self._bad_inputs(t, DISCARD):
+        if h != self._checked_step:
+            self.check_master_step(h)
+        if not self._inputs_finite() and self._bad_inputs(t, DISCARD):
             return DISCARD
         inputs = self._inputs()
-        p = self._polynomial_degree()
-        extra = {"derivatives": self.derivatives[:p].copy()} if p else {}
+        p = self._degree
         try:
-            self.role.step(self.core, t, h, inputs, **extra)
+            if p:
+                self.role.step(self.core, t, h, inputs, derivatives=self.derivatives[:p].copy())
+            else:
+                self.role.step(self.core, t, h, inputs)
         except Exception as exc:
             return self.fail(f"doStep at t = {t}", exc, step=True)
         self.t = t + h
         if p:                      # derivatives belong to one communication point
-            self.derivatives[:] = 0.0
-            self._derivatives_set = 0
+            self.derivatives[:p] = 0.0          # (the rows beyond p are zero)
+            self._degree = 0
         try:
             self.refresh_outputs()
         except Exception as exc:
             return self.fail(f"outputs at t = {self.t}", exc, step=True)
         return OK
-
-    def _polynomial_degree(self) -> int:
-        """Highest order with a non-zero input derivative set for the next step (0: hold)."""
-        m = self._derivatives_set
-        if not m:
-            return 0
-        rows = self.derivatives[:m].tolist()        # a few numbers: plain floats
-        for k in range(m - 1, -1, -1):
-            if any(v != 0.0 for v in rows[k]):
-                return k + 1
-        return 0
 
     def set_input_derivatives(self, vrs, orders, values) -> int:
         """u^(order) at the current communication point (fmi2SetRealInputDerivatives):
@@ -450,8 +466,7 @@ class SteppedBinding(Binding):
                      f"or not finite ({vals.tolist()}); nothing set", ERROR)
             return ERROR
         self.derivatives[req] = vals
-        if vals.size:
-            self._derivatives_set = max(self._derivatives_set, int(req[0].max()) + 1)
+        self._degree = self._find_degree()
         return OK
 
 
@@ -478,6 +493,7 @@ class SampledBinding(Binding):
         self._snap, self._snap_t = None, None     # core state before the evaluation at _snap_t
         super().__init__(*args, **kwargs)
         self._flag[READ_HOOK] = 1                 # a read of stale outputs evaluates
+        self._flag[RESAMPLE] = 1 if self.role.resample else 0
         self._start_outputs()
 
     def _start_outputs(self) -> None:
@@ -513,6 +529,7 @@ class SampledBinding(Binding):
     def evaluate(self, t: float) -> bool:
         """Outputs (and output derivatives) at t from the current inputs (False: logged)."""
         outs = self._out_block
+        self._flag[STEP_READY] = 0                # until the outputs are valid again
         if not self._inputs_finite():
             bad = [k for k, v in self._inputs().items() if not np.isfinite(v).all()]
             self.values[outs] = np.nan
@@ -531,12 +548,15 @@ class SampledBinding(Binding):
             if not self._outputs_finite():
                 raise SbcontrolError(f"{self.role.name} returned non-finite outputs "
                                      f"{self.values[outs].tolist()[:8]} at t = {t}")
-            d = out.get("derivatives")
-            self.derivatives[:] = 0.0
-            if d is not None:
-                d = np.asarray(d, dtype=float)
-                if d.size:
-                    self.derivatives[:len(d)] = d.reshape(len(d), -1)
+            d, D = out.get("derivatives"), self.derivatives
+            if D.size:
+                n = 0
+                if d is not None:
+                    d = np.asarray(d, dtype=float)
+                    if d.size:
+                        n = len(d)
+                        D[:n] = d.reshape(n, -1)
+                D[n:] = 0.0
         except Exception as exc:
             self.values[outs] = np.nan
             self.derivatives[:] = np.nan
@@ -548,6 +568,8 @@ class SampledBinding(Binding):
             self.fail(f"{self.role.name} at t = {t}", exc, sticky=False)
             return False
         self.dirty = False
+        # finite outputs, no error: a doStep of the checked size only advances the time
+        self._flag[STEP_READY] = 1 if self._error is None else 0
         return True
 
     def do_step(self, current_time: float, step_size: float) -> int:

@@ -25,7 +25,7 @@ OK, WARNING, DISCARD, ERROR, FATAL = range(5)    # fmi2Status / fmi3Status value
 
 # the flags shared with the native FMI 2 binary (fmus/native/sbc_native.h SbcShared:
 # SBC_SH_*), entries of Variables._flags
-DIRTY, READ_HOOK, DERIVATIVES_SET, N_FLAGS = range(4)
+DIRTY, READ_HOOK, DEGREE, STEP_READY, RESAMPLE, N_FLAGS = range(6)
 
 
 def _block(mask):
@@ -84,6 +84,8 @@ class Variables:
         # (:meth:`shared_buffers`): never rebound, only written in place
         self._flags = np.zeros(N_FLAGS, dtype=np.int64)
         self._flag = memoryview(self._flags)     # int access without numpy scalars
+        self._clocks = np.array([0.0, np.nan])   # the time t, the step size last checked
+        self._clock = memoryview(self._clocks)
         self._log = log
         wanted = self.role.parameter_names(self.example)
         self.parameters = [p for p in self.example.parameters if p.name in wanted]
@@ -93,10 +95,18 @@ class Variables:
             self._parameter_group(p)
         for port in self.role.inputs:
             self._port_group(port, "input", self._layout_start(port))
-        first = len(self._starts)
+        first, n_groups = len(self._starts), len(self.groups)
         if self.role.plant_outputs:
             self._plant_output_groups()
-        self._plant_block = slice(first, len(self._starts))   # PlantOutputs.vector()
+        # PlantOutputs of the groups w, x, y, x_inf only: written group by group
+        plant = {g.name: g for g in self.groups[n_groups:]}
+        self._plain_plant = None        # (slices of w, x, y, index of x_inf, their sizes)
+        if sorted(plant) in (["w", "x", "x_inf", "y"], ["x", "x_inf", "y"]):
+            w = plant.get("w") or Group("w", first, (0,), "output", (), ())
+            self._plain_plant = (w.slice, plant["x"].slice, plant["y"].slice,
+                                 plant["x_inf"].start,
+                                 (w.size, plant["x"].size, plant["y"].size))
+
         for port in self.role.outputs:
             self._port_group(port, "output", self._layout_start(port))
         self.out_slice = slice(first, len(self._starts))   # every output
@@ -109,6 +119,12 @@ class Variables:
         self._out_ports = [(p.name, self.group(p.name).slice, self.group(p.name).size)
                            for p in self.role.outputs]
         self._in_block = _block(self.is_input)
+        # consecutive inputs: one copy of the block, the ports views into it
+        self._in_views = None
+        if isinstance(self._in_block, slice):
+            a = self._in_block.start
+            self._in_views = [(name, slice(sl.start - a, sl.stop - a), dims)
+                              for name, sl, dims in self._in_ports]
         self._out_block = _block(self.is_output)
 
     def _group(self, name, shape, causality, names, descriptions, starts, unit=None,
@@ -163,6 +179,16 @@ class Variables:
         return self._values
 
     @property
+    def t(self) -> float:
+        """The instance's time (start time plus the accepted steps; shared with the native
+        binary, which advances a sampled role with nothing to evaluate itself)."""
+        return self._clock[0]
+
+    @t.setter
+    def t(self, value) -> None:
+        self._clock[0] = value
+
+    @property
     def dirty(self) -> bool:
         """Inputs changed since the outputs were last evaluated (the native binary sets
         it when it sets inputs itself)."""
@@ -203,14 +229,17 @@ class Variables:
 
     def _inputs(self) -> dict:
         """{input port name: a copy of its values, shaped as the port}."""
-        v = self.values
+        if self._in_views is not None:
+            block = self._values[self._in_block].copy()
+            return {name: block[sl].reshape(dims) for name, sl, dims in self._in_views}
+        v = self._values
         return {name: v[sl].reshape(dims).copy() for name, sl, dims in self._in_ports}
 
     def _inputs_finite(self) -> bool:
-        return all_finite(self.values[self._in_block])
+        return all_finite(self._values[self._in_block])
 
     def _outputs_finite(self) -> bool:
-        return all_finite(self.values[self._out_block])
+        return all_finite(self._values[self._out_block])
 
     def _store_outputs(self, out) -> None:
         for name, sl, size in self._out_ports:
@@ -218,6 +247,23 @@ class Variables:
             if vals.size != size:
                 raise SbcontrolBug(f"output {name} has {vals.size} values, expected {size}")
             self.values[sl] = vals
+
+    def _write_plain_outputs(self, out) -> bool:
+        """Write the plant outputs ``out`` (PlantOutputs) into the values as
+        ``out.vector()`` would, group by group; False (nothing written) unless they are
+        arrays w, x, y of the declared sizes and x_inf, without eta or extra outputs."""
+        plain, w, x, y, eta = self._plain_plant, out.w, out.x, out.y, out.eta
+        if (plain is None or out.extra or type(w) is not np.ndarray
+                or type(x) is not np.ndarray or type(y) is not np.ndarray
+                or (w.size, x.size, y.size) != plain[4] or np.size(eta)):
+            return False
+        sw, sx, sy, k, _ = plain
+        v = self._values
+        v[sw] = w.ravel()
+        v[sx] = x.ravel()
+        v[sy] = y.ravel()
+        v[k] = out.x_inf
+        return True
 
     def _bad_inputs(self, t, status) -> bool:
         """Log the non-finite inputs (with ``status``); True if there are any."""

@@ -187,19 +187,32 @@ class FmuInstance:
         """The ctypes function (argtypes set by fmpy): no status check, no call logging."""
         return self.fmu._functions[fname]
 
+    def bare(self, fname):
+        """The C function without argument conversion (no argtypes; returns the status
+        int): call it with ctypes objects only (:meth:`handle`, ``c_size_t``, arrays),
+        which saves the conversions of every argument on every call."""
+        f = type(self.raw(fname))((fname, self.fmu.dll))
+        f.restype = ctypes.c_int
+        return f
+
+    def handle(self):
+        """The instance pointer as a ctypes object (for :meth:`bare` functions)."""
+        return ctypes.c_void_p(self.fmu.component)
+
     def _marshal(self, names, fname):
-        """(value references, count, ctypes buffer, numpy view of it, raw function)."""
+        """(value references, count, ctypes buffer, numpy view of it, bare function):
+        ctypes objects throughout (see :meth:`bare`)."""
         from fmpy.fmi2 import fmi2Real, fmi2ValueReference
         n = len(names)
         vr = (fmi2ValueReference * n)(*self.vrs(names))
         buf = (fmi2Real * n)()
-        return vr, n, buf, np.ctypeslib.as_array(buf), self.raw(fname)
+        return vr, ctypes.c_size_t(n), buf, np.ctypeslib.as_array(buf), self.bare(fname)
 
     def fast_getter(self, names):
         """Callable returning a numpy view of the values of ``names`` (one FMI call); its
         ctypes buffer is ``getter.buffer`` (rewritten by every call)."""
         vr, n, buf, arr, get = self._marshal(names, "fmi2GetReal")
-        comp = self.fmu.component
+        comp = self.handle()
 
         def getter():
             get(comp, vr, n, buf)
@@ -219,7 +232,7 @@ class FmuInstance:
         vr = (fmi2ValueReference * n)(*self.vrs(names))
         at = ctypes.cast(ctypes.addressof(source) + offset * ctypes.sizeof(fmi2Real),
                          ctypes.POINTER(fmi2Real))
-        set_, comp = self.raw("fmi2SetReal"), self.fmu.component
+        set_, comp, n = self.bare("fmi2SetReal"), self.handle(), ctypes.c_size_t(n)
 
         def setter():
             set_(comp, vr, n, at)
@@ -229,7 +242,7 @@ class FmuInstance:
     def fast_setter(self, names):
         """Callable setting the values of ``names`` from an array (one FMI call)."""
         vr, n, buf, arr, set_ = self._marshal(names, "fmi2SetReal")
-        comp = self.fmu.component
+        comp = self.handle()
 
         def setter(values):
             arr[:] = values
@@ -391,10 +404,10 @@ class FmuIO:
         raw = []
         for source, vr_s, vr_t, orders in calls:
             n = len(orders)
-            raw.append((source, source.raw("fmi2GetRealOutputDerivatives"), source.fmu.component,
-                        target.raw("fmi2SetRealInputDerivatives"), target.fmu.component,
+            raw.append((source, source.bare("fmi2GetRealOutputDerivatives"), source.handle(),
+                        target.bare("fmi2SetRealInputDerivatives"), target.handle(),
                         (fmi2ValueReference * n)(*vr_s), (fmi2ValueReference * n)(*vr_t),
-                        (fmi2Integer * n)(*orders), (fmi2Real * n)(), n))
+                        (fmi2Integer * n)(*orders), (fmi2Real * n)(), ctypes.c_size_t(n)))
 
         def pass_derivatives():
             for source, get, sc, set_, tc, vr_s, vr_t, orders, buf, n in raw:

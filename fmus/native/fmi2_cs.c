@@ -786,10 +786,16 @@ static int direct_derivatives(Instance *I, const char *fn, int setting,
             return 0;
     *st = fmi2OK;
     if (setting) {
-        for (i = 0; i < nvr; i++) {
+        for (i = 0; i < nvr; i++)
             sh->deriv[(size_t)(order[i] - 1) * sh->dn + (vr[i] - sh->dstart)] = value[i];
-            if (order[i] > sh->flags[SBC_SH_DERIVATIVES_SET])
-                sh->flags[SBC_SH_DERIVATIVES_SET] = order[i];
+        if (sh->flags[SBC_SH_DEGREE] <= sh->dorder) { /* else a higher row stays non-zero */
+            int64_t p = sh->dorder;
+            for (; p > 0; p--) {               /* the highest row with a non-zero entry */
+                const double *row = sh->deriv + (size_t)(p - 1) * sh->dn;
+                for (i = 0; i < sh->dn && row[i] == 0.0; i++) {}
+                if (i < sh->dn) break;
+            }
+            sh->flags[SBC_SH_DEGREE] = p;
         }
         return 1;
     }

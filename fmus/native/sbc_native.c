@@ -874,6 +874,14 @@ int sbc_do_step(const SbcSlave *s, SbcClock *k, const char *fn, PyObject *method
                 "%.17g (start time plus the accepted steps)", fn, t, k->time);
         return SBC_ERROR;
     }
+    if (s->sh.keep && s->sh.flags[SBC_SH_STEP_READY] && !s->sh.flags[SBC_SH_DIRTY] &&
+        s->sh.clock[1] == h) {
+        /* a sampled role with nothing to evaluate: its do_step would only advance */
+        s->sh.clock[0] = t + h;
+        if (s->sh.flags[SBC_SH_RESAMPLE]) s->sh.flags[SBC_SH_DIRTY] = 1;
+        st = SBC_OK;
+        goto clock;
+    }
     g = py.PyGILState_Ensure();
     a = py.PyFloat_FromDouble(t);
     b = py.PyFloat_FromDouble(h);
@@ -896,6 +904,7 @@ int sbc_do_step(const SbcSlave *s, SbcClock *k, const char *fn, PyObject *method
     sbc_drop(a);
     sbc_drop(b);
     py.PyGILState_Release(g);
+clock:
     if (st <= SBC_WARNING) {
         k->time = k->last_ok = t + h;
         k->gave_up = 0;
@@ -1197,28 +1206,29 @@ PyObject *sbc_make_slave(const SbcSlave *s, const char *fn) {
 /* the shared buffers of s->obj (sbc_native.h SbcShared), or none; GIL held */
 static void take_shared(SbcSlave *s) {
     PyObject *r = NULL, *item;
-    unsigned long long v[7];
+    unsigned long long v[8];
     SbcShared sh;
     int i;
     memset(&sh, 0, sizeof sh);
     if (!py.PyObject_HasAttrString(s->obj, "_sbc_shared_buffers")) return;
     r = py.PyObject_CallMethodObjArgs(s->obj, n_shared, NULL);
-    if (!r || py.PySequence_Size(r) != 8) goto done;
-    for (i = 0; i < 7; i++) {
+    if (!r || py.PySequence_Size(r) != 9) goto done;
+    for (i = 0; i < 8; i++) {
         item = py.PySequence_GetItem(r, i + 1);
         v[i] = item ? py.PyLong_AsUnsignedLongLong(item) : 0;
         sbc_drop(item);
         if (py.PyErr_Occurred()) goto done;
     }
-    if (!v[0] || !v[1] || !v[2] || v[6] > 64) goto done;
+    if (!v[0] || !v[1] || !v[2] || !v[3] || v[7] > 64) goto done;
     sh.values = (double *)(uintptr_t)v[0];
     sh.n = (size_t)v[1];
     sh.flags = (int64_t *)(uintptr_t)v[2];
-    if (v[3] && v[5] && v[6]) {
-        sh.deriv = (double *)(uintptr_t)v[3];
-        sh.dstart = (size_t)v[4];
-        sh.dn = (size_t)v[5];
-        sh.dorder = (int)v[6];
+    sh.clock = (double *)(uintptr_t)v[3];
+    if (v[4] && v[6] && v[7]) {
+        sh.deriv = (double *)(uintptr_t)v[4];
+        sh.dstart = (size_t)v[5];
+        sh.dn = (size_t)v[6];
+        sh.dorder = (int)v[7];
     }
     sh.keep = py.PySequence_GetItem(r, 0);
     if (sh.keep) s->sh = sh;

@@ -138,22 +138,27 @@ typedef struct SbcSlave SbcSlave;
 
 /* The slave's own value buffers, shared with the binary (FMI 2 only: value reference =
  * index into values).  A slave offering _sbc_shared_buffers() returns
- *     (keep, values address, n values, flags address, derivatives address,
- *      first value reference of the derivative group, its size, highest order)
+ *     (keep, values address, n values, flags address, clock address, derivatives
+ *      address, first value reference of the derivative group, its size, highest order)
  * at every (re)construction: float64 values[n], int64 flags[SBC_SH_COUNT], float64
+ * clock[2] (the slave's time, the step size it last checked), float64
  * derivatives[order][size] (address 0: none), the memory of the objects in keep (held
  * until the slave is released), never reallocated.  The binary then reads and writes
  * them directly on the per-step paths whose outcome the slave would give without running
  * code (Real get with nothing to evaluate, Real set of finite inputs, input / output
- * derivatives in range), and calls the slave everywhere else (its messages, its
- * statuses).  flags: DIRTY (inputs changed since the last evaluation: the binary sets
+ * derivatives in range, the doStep of a sampled role with nothing to evaluate), and
+ * calls the slave everywhere else (its messages, its statuses).  flags: DIRTY (inputs changed since the last evaluation: the binary sets
  * it on a set, the slave clears it), HOOK (a read of outputs while DIRTY needs
- * _sbc_refresh() first: a sampled role), DERIVATIVES_SET (the highest order of the
- * input derivatives set since the last step, 0: none). */
-enum { SBC_SH_DIRTY, SBC_SH_HOOK, SBC_SH_DERIVATIVES_SET, SBC_SH_COUNT };
+ * _sbc_refresh() first: a sampled role), DEGREE (of the input polynomial of the next
+ * step: the highest order with a non-zero input derivative, 0: held inputs; whoever
+ * changes the derivatives updates it), STEP_READY (a sampled role whose doStep with the
+ * step size clock[1] would only advance its time while not DIRTY: evaluated outputs,
+ * finite, no error), RESAMPLE (after such a step the outputs are due again: DIRTY). */
+enum { SBC_SH_DIRTY, SBC_SH_HOOK, SBC_SH_DEGREE, SBC_SH_STEP_READY, SBC_SH_RESAMPLE,
+       SBC_SH_COUNT };
 typedef struct {
     PyObject *keep;              /* NULL: no shared buffers (every call goes to Python) */
-    double *values, *deriv;
+    double *values, *deriv, *clock;
     int64_t *flags;
     size_t n, dstart, dn;
     int dorder;
