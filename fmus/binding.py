@@ -39,12 +39,13 @@ import numpy as np
 
 from sbcontrol_core.base import Controller, SbcontrolError
 from sbcontrol_core.examples import get_example
+from sbcontrol_core.linalg import all_finite
 from sbcontrol_core.state import Optional, check_object_state, is_dict
 from sbcontrol_core.state import check_state as check_layout
 
 from .state import check_state
-from .variables import (DEGREE, DISCARD, ERROR, FATAL, OK, READ_HOOK, RESAMPLE, STEP_READY,
-                        WARNING, Group, Variables)
+from .variables import (DEGREE, DIRTY, DISCARD, ERROR, FATAL, OK, READ_HOOK, RESAMPLE,
+                        STEP_READY, WARNING, Group, Variables)
 
 __all__ = ["Binding", "SteppedBinding", "SampledBinding", "make_binding", "Group", "OK",
            "WARNING", "DISCARD", "ERROR", "FATAL", "weak_logger",
@@ -429,14 +430,14 @@ class SteppedBinding(Binding):
 
     def do_step(self, current_time: float, step_size: float) -> int:
         t, h = current_time, step_size
-        if self.error is not None and self._in_error("doStep"):
+        if self._error is not None and self._in_error("doStep"):
             return DISCARD
-        if h != self._checked_step:
+        if h != self._clock[1]:
             self.check_master_step(h)
-        if not self._inputs_finite() and self._bad_inputs(t, DISCARD):
+        if not all_finite(self._values[self._in_block]) and self._bad_inputs(t, DISCARD):
             return DISCARD
         inputs = self._inputs()
-        p = self._degree
+        p = self._flag[DEGREE]
         try:
             if p:
                 self.role.step(self.core, t, h, inputs, derivatives=self.derivatives[:p].copy())
@@ -444,10 +445,10 @@ class SteppedBinding(Binding):
                 self.role.step(self.core, t, h, inputs)
         except Exception as exc:
             return self.fail(f"doStep at t = {t}", exc, step=True)
-        self.t = t + h
+        self._clock[0] = t + h
         if p:                      # derivatives belong to one communication point
             self.derivatives[:p] = 0.0          # (the rows beyond p are zero)
-            self._degree = 0
+            self._flag[DEGREE] = 0
         try:
             self.refresh_outputs()
         except Exception as exc:
@@ -522,15 +523,15 @@ class SampledBinding(Binding):
             self.refresh()
 
     def refresh(self) -> bool:
-        if self.dirty and self.initialized and self.error is None:
-            return self.evaluate(self.t)
+        if self._flag[DIRTY] and self.initialized and self._error is None:
+            return self.evaluate(self._clock[0])
         return True
 
     def evaluate(self, t: float) -> bool:
         """Outputs (and output derivatives) at t from the current inputs (False: logged)."""
-        outs = self._out_block
-        self._flag[STEP_READY] = 0                # until the outputs are valid again
-        if not self._inputs_finite():
+        outs, flag, v = self._out_block, self._flag, self._values
+        flag[STEP_READY] = 0                      # until the outputs are valid again
+        if not all_finite(v[self._in_block]):
             bad = [k for k, v in self._inputs().items() if not np.isfinite(v).all()]
             self.values[outs] = np.nan
             self.derivatives[:] = np.nan
@@ -545,7 +546,7 @@ class SampledBinding(Binding):
                 self._snap, self._snap_t = self._core_state(), t
             out = self.role.evaluate(self.core, t, self._inputs(), self.params)
             self._store_outputs(out)
-            if not self._outputs_finite():
+            if not all_finite(v[outs]):
                 raise SbcontrolError(f"{self.role.name} returned non-finite outputs "
                                      f"{self.values[outs].tolist()[:8]} at t = {t}")
             d, D = out.get("derivatives"), self.derivatives
@@ -567,9 +568,9 @@ class SampledBinding(Binding):
                     pass
             self.fail(f"{self.role.name} at t = {t}", exc, sticky=False)
             return False
-        self.dirty = False
+        flag[DIRTY] = 0
         # finite outputs, no error: a doStep of the checked size only advances the time
-        self._flag[STEP_READY] = 1 if self._error is None else 0
+        flag[STEP_READY] = 1 if self._error is None else 0
         return True
 
     def do_step(self, current_time: float, step_size: float) -> int:

@@ -114,17 +114,13 @@ class Variables:
         self.initialized, self.dirty = False, True
         self._vr_cache: dict = {}
         # per-step work reads these (no group search by name, no boolean-mask indexing)
-        self._in_ports = [(p.name, self.group(p.name).slice, p.dims(self.M))
-                          for p in self.role.inputs]
+        # (name, slice, shape; None: the slice's own 1-D shape, no reshape)
+        self._in_ports = [(p.name, self.group(p.name).slice,
+                           None if tuple(p.dims(self.M)) == (self.group(p.name).size,)
+                           else p.dims(self.M)) for p in self.role.inputs]
         self._out_ports = [(p.name, self.group(p.name).slice, self.group(p.name).size)
                            for p in self.role.outputs]
         self._in_block = _block(self.is_input)
-        # consecutive inputs: one copy of the block, the ports views into it
-        self._in_views = None
-        if isinstance(self._in_block, slice):
-            a = self._in_block.start
-            self._in_views = [(name, slice(sl.start - a, sl.stop - a), dims)
-                              for name, sl, dims in self._in_ports]
         self._out_block = _block(self.is_output)
 
     def _group(self, name, shape, causality, names, descriptions, starts, unit=None,
@@ -229,11 +225,10 @@ class Variables:
 
     def _inputs(self) -> dict:
         """{input port name: a copy of its values, shaped as the port}."""
-        if self._in_views is not None:
-            block = self._values[self._in_block].copy()
-            return {name: block[sl].reshape(dims) for name, sl, dims in self._in_views}
-        v = self._values
-        return {name: v[sl].reshape(dims).copy() for name, sl, dims in self._in_ports}
+        v, out = self._values, {}
+        for name, sl, dims in self._in_ports:
+            out[name] = v[sl].copy() if dims is None else v[sl].reshape(dims).copy()
+        return out
 
     def _inputs_finite(self) -> bool:
         return all_finite(self._values[self._in_block])
@@ -242,11 +237,12 @@ class Variables:
         return all_finite(self._values[self._out_block])
 
     def _store_outputs(self, out) -> None:
+        v = self._values
         for name, sl, size in self._out_ports:
             vals = np.asarray(out[name], dtype=float).ravel()
             if vals.size != size:
                 raise SbcontrolBug(f"output {name} has {vals.size} values, expected {size}")
-            self.values[sl] = vals
+            v[sl] = vals
 
     def _write_plain_outputs(self, out) -> bool:
         """Write the plant outputs ``out`` (PlantOutputs) into the values as

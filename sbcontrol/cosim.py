@@ -365,8 +365,9 @@ class FmuIO:
             self._get = {r: i.fast_getter(self.outs[r]) for r, i in self.inst.items()}
             self._set = {r: i.fast_setter(self.ins[r]) for r, i in self.inst.items() if self.ins[r]}
             self._feed = {r: self._fast_feed(r) for r in self._set}
-            self._do = [(r, self.inst[r].raw("fmi2DoStep"), self.inst[r].fmu.component)
+            self._do = [(r, self.inst[r].bare("fmi2DoStep"), self.inst[r].handle())
                         for r in self.first + self.later]
+            self._h = (None, None)                  # (dt, ctypes.c_double(dt))
         else:
             self._get = {r: i.getter(self.outs[r]) for r, i in self.inst.items()}
             self._set = {r: i.setter(self.ins[r]) for r, i in self.inst.items() if self.ins[r]}
@@ -482,14 +483,20 @@ class FmuIO:
         for f in self._pass:
             f()
         if self.fast:
+            if self._h[0] != dt:
+                self._h = (dt, ctypes.c_double(dt))
+            at, h, yes = ctypes.c_double(t), self._h[1], _TRUE
             for r, fn, comp in self._do:
-                st = fn(comp, t, dt, 1)
+                st = fn(comp, at, h, yes)
                 if st:
                     raise SbcontrolError(f"{r}: doStep at t = {t} failed ({st}): "
                                          f"{self.inst[r].messages[-2:]}")
             return
         for r in self.first + self.later:
             self.inst[r].call("doStep", currentCommunicationPoint=t, communicationStepSize=dt)
+
+
+_TRUE = ctypes.c_int(1)       # fmi2True (noSetFMUStatePriorToCurrentPoint)
 
 
 def _check_fmu_parameters(example, values):
