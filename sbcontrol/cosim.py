@@ -355,6 +355,8 @@ class FmuIO:
         if sorted(idx) in (["w", "x", "x_inf", "y"], ["x", "x_inf", "y"]):
             self._plain_plant = (_as_range(idx.get("w", np.zeros(0, dtype=np.intp))),
                                  _as_range(idx["x"]), _as_range(idx["y"]), int(idx["x_inf"][0]))
+        self._plain_slices = self._plain_plant is not None and all(
+            isinstance(s, slice) for s in self._plain_plant[:3])
         self._controller_groups = _group_index(self.outs["controller"])
         self.u_idx = _as_range([k for k, n in enumerate(self.outs["controller"])
                                 if n.split("[")[0] == "u"])
@@ -454,10 +456,15 @@ class FmuIO:
 
     def _decode_plant(self, v):
         """:meth:`PlantOutputs.from_groups` of the plant's output vector, by the index
-        arrays of its groups (fancy indexing copies: nothing aliases ``v``)."""
+        arrays of its groups (nothing aliases ``v``: a copy of it per call, or fancy
+        indexing)."""
         plain = self._plain_plant
         if plain is not None:                    # w, x, y, x_inf only: built directly
             iw, ix, iy, k = plain
+            if self._plain_slices:               # views into this call's copy
+                c = v.copy()
+                return PlantOutputs(w=c[iw], x=c[ix].reshape(-1, self.M + 1), y=c[iy],
+                                    x_inf=float(c[k]))
             return PlantOutputs(w=_take(v, iw), x=_take(v, ix).reshape(-1, self.M + 1),
                                 y=_take(v, iy), x_inf=float(v[k]))
         return PlantOutputs.from_groups({g: v[idx] for g, idx in self._plant_groups}, self.M)
