@@ -248,14 +248,15 @@ class Variables:
         """Write the plant outputs ``out`` (PlantOutputs) into the values as
         ``out.vector()`` would, group by group; False (nothing written) unless they are
         arrays w, x, y of the declared sizes and x_inf, without eta or extra outputs."""
-        plain, w, x, y, eta = self._plain_plant, out.w, out.x, out.y, out.eta
-        if (plain is None or out.extra or type(w) is not np.ndarray
-                or type(x) is not np.ndarray or type(y) is not np.ndarray
-                or (w.size, x.size, y.size) != plain[4] or np.size(eta)):
+        plain, w, x, y, eta, nd = self._plain_plant, out.w, out.x, out.y, out.eta, np.ndarray
+        if (plain is None or out.extra or type(w) is not nd or type(x) is not nd
+                or type(y) is not nd or type(eta) is not nd or eta.size
+                or (w.size, x.size, y.size) != plain[4]):
             return False
         sw, sx, sy, k, _ = plain
         v = self._values
-        v[sw] = w.ravel()
+        if w.size:
+            v[sw] = w.ravel()
         v[sx] = x.ravel()
         v[sy] = y.ravel()
         v[k] = out.x_inf
