@@ -26,6 +26,13 @@ cores, CPU us per step): in-process 355, native fmpy 1470 (4.14x), native fast 1
 (4.26x); rd-dirichlet best row 4.62x (issue 20, wall time on a quieter machine: 2.0x and
 3.3x).  After (the same load): in-process 365, native fast 652 (1.78x), stock fast 632
 (1.73x); rd-dirichlet 2.89x.
+
+Baseline of the per-step work (975c360, before the shared buffers of the native binary;
+``--M 30 --no-stock --repeat 5``, 2026-12-25, load 1.2-1.5, two runs alternating with the
+code after them): csl2024 in-process 53.3 / 53.8, native fast 97.6 / 96.4 (1.83x /
+1.79x); rd-dirichlet best row 3.29x / 3.20x.  After (wt-fmuloop, same runs): in-process
+55.1 / 52.6, native fast 77.9 / 72.2 (1.41x / 1.37x); rd-dirichlet 1.66x / 1.70x.
+Targets (issue 20): <= 1.3 and <= 1.5; each run prints its ratios next to them.
 """
 from __future__ import annotations
 
@@ -292,10 +299,24 @@ def closed_loop_table(example, Ms, steps, repeat, with_stock=True):
         for binary, parts in split.items():
             print(f"  M={M} {binary} binary, fast-path split (us/step): "
                   + ", ".join(f"{k} {v:.1f}" for k, v in parts.items()))
+    for M, us, _ in rows:
+        if M == 30 and example.name in TARGET:
+            print("  " + _against_target(example.name, us["native fast"] / us["in-process"]))
     return rows
 
 
 RD_ROW = {"N_plant": 24, "hold_order": 3, "n_fit": 12}    # the README's best row
+
+# issue 20: FMU loop / in-process targets, and the ratios of the baseline commit 975c360
+# (docstring: before the native binary's shared buffers)
+TARGET = {"csl2024": 1.3, "rd-dirichlet": 1.5}
+BASELINE = {"csl2024": 1.80, "rd-dirichlet": 3.23}   # quiet machine (issue 20 brief)
+
+
+def _against_target(name, ratio):
+    return (f"{name}: native fast / in-process {ratio:.2f}, target <= {TARGET[name]:g} "
+            f"({'met' if ratio <= TARGET[name] else 'not met'}); baseline 975c360 "
+            f"{BASELINE[name]:.2f}")
 
 
 def rd_best_row(repeat, dt=2e-2, M=30, t_end=5.0):
@@ -321,6 +342,7 @@ def rd_best_row(repeat, dt=2e-2, M=30, t_end=5.0):
     print(f"rd-dirichlet best row (N = 24, M = 30, dt = {dt:g} s, p = 3), {t_end:g} s, best of "
           f"{repeat} interleaved: in-process {a:.4f} CPU s / sim s, FMUs (native, fast) "
           f"{b:.4f}, ratio {b / a:.2f}; max |u_fmu - u_in| = {diff:.1e}; {load()}")
+    print("  " + _against_target("rd-dirichlet", b / a))
     return a, b
 
 
