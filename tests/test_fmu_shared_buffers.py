@@ -69,7 +69,7 @@ def _slave(inst, but=None):
     """The Python slave object behind an FmuInstance (same interpreter: fmpy host), other
     than ``but``."""
     from fmus.adapter import CoSimulation2
-    found = [o for o in gc.get_objects() if isinstance(o, CoSimulation2)
+    found = [o for o in gc.get_objects() if issubclass(type(o), CoSimulation2)  # no proxies
              and o.instance_name == inst._instance_name and o is not but]
     assert len(found) == 1
     return found[0]
