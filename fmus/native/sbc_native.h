@@ -147,8 +147,9 @@ typedef struct SbcSlave SbcSlave;
  * them directly on the per-step paths whose outcome the slave would give without running
  * code (Real get with nothing to evaluate, Real set of finite inputs, input / output
  * derivatives in range, the doStep of a sampled role with nothing to evaluate), and
- * calls the slave everywhere else (its messages, its statuses).  flags: DIRTY (inputs changed since the last evaluation: the binary sets
- * it on a set, the slave clears it), HOOK (a read of outputs while DIRTY needs
+ * calls the slave everywhere else (its messages, its statuses).  flags: DIRTY (inputs
+ * changed since the last evaluation: the binary sets it on a set, the slave clears
+ * it), HOOK (a read of outputs while DIRTY needs
  * _sbc_refresh() first: a sampled role), DEGREE (of the input polynomial of the next
  * step: the highest order with a non-zero input derivative, 0: held inputs; whoever
  * changes the derivatives updates it), STEP_READY (a sampled role whose doStep with the
