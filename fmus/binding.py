@@ -39,11 +39,13 @@ import numpy as np
 
 from sbcontrol_core.base import Controller, SbcontrolError
 from sbcontrol_core.examples import get_example
+from sbcontrol_core.linalg import all_finite
 from sbcontrol_core.state import Optional, check_object_state, is_dict
 from sbcontrol_core.state import check_state as check_layout
 
 from .state import check_state
-from .variables import DISCARD, ERROR, FATAL, OK, WARNING, Group, Variables
+from .variables import (DEGREE, DIRTY, DISCARD, ERROR, FATAL, OK, READ_HOOK, RESAMPLE,
+                        STEP_READY, WARNING, Group, Variables)
 
 __all__ = ["Binding", "SteppedBinding", "SampledBinding", "make_binding", "Group", "OK",
            "WARNING", "DISCARD", "ERROR", "FATAL", "weak_logger",
@@ -113,11 +115,63 @@ class Binding(Variables):
         self.derivative_order = (min(MAX_DERIVATIVE_ORDER, int(order(self.core)))
                                  if self.role.derivatives and order is not None else 0)
         n = self.group(self.role.derivatives).size if self.derivative_order else 0
-        self.derivatives = np.zeros((MAX_DERIVATIVE_ORDER, n))
-        self._derivatives_set = False       # input derivatives set since the last step
+        self.derivatives = np.zeros((MAX_DERIVATIVE_ORDER, n))   # in place only (shared)
+        self._degree = 0        # of the input polynomial set for the next step (0: hold)
         self._request_cache = {}
-        self._checked_step = None           # the last master step checked (check_master_step)
         self._warned_steps = set()          # step parameters already reported
+
+    @property
+    def error(self):
+        """None, or the message of the bug that put the instance in error."""
+        return self._error
+
+    @error.setter
+    def error(self, message) -> None:
+        self._error = message
+        if message is not None:
+            self._flag[STEP_READY] = 0
+
+    @property
+    def _checked_step(self) -> float:
+        """The master step size last checked (:meth:`check_master_step`; NaN: none)."""
+        return self._clock[1]
+
+    @_checked_step.setter
+    def _checked_step(self, h) -> None:
+        self._clock[1] = h
+
+    @property
+    def _degree(self) -> int:
+        """Degree of the input polynomial of the next step: the highest order with a
+        non-zero input derivative (0: the inputs are held).  Kept with every change of
+        ``derivatives`` (the native binary sets it when it sets derivatives itself)."""
+        return self._flag[DEGREE]
+
+    @_degree.setter
+    def _degree(self, p) -> None:
+        self._flag[DEGREE] = int(p)
+
+    def _find_degree(self) -> int:
+        nz = np.flatnonzero(np.any(self.derivatives != 0.0, axis=1))
+        return int(nz[-1]) + 1 if nz.size else 0
+
+    def shared_buffers(self) -> tuple:
+        """What the native FMI 2 binary reads and writes directly (sbc_native.h
+        SbcShared): (the arrays, address and size of ``values``, address of the flags,
+        address of ``derivatives``, first index, size and highest order of the derivative
+        group; 0 for no derivatives).  The arrays are never rebound or resized."""
+        addr = lambda a: a.__array_interface__["data"][0]       # noqa: E731
+        d, g = self.derivatives, None
+        if self.derivative_order and d.size:
+            g = self.group(self.role.derivatives)
+        return ((self._values, self._flags, self._clocks, d), addr(self._values),
+                self._values.size, addr(self._flags), addr(self._clocks), addr(d) if g else 0,
+                g.start if g else 0, g.size if g else 0, self.derivative_order if g else 0)
+
+    def refresh(self) -> bool:
+        """Evaluate stale outputs before a read (a sampled role); False: the evaluation
+        failed (logged, the outputs are NaN)."""
+        return True
 
     # -- errors ----------------------------------------------------------------------
     def fail(self, where: str, exc: BaseException, sticky: bool | None = None,
@@ -167,11 +221,12 @@ class Binding(Variables):
 
     def reset(self) -> int:
         """Back to the start values and a freshly built core (fmi2Reset / fmi3Reset)."""
-        self.values = self.start_values.copy()
+        self.values[:] = self.start_values
         self._vr_cache.clear()
         self.error, self.initialized, self.t, self.dirty = None, False, 0.0, True
         self.derivatives[:] = 0.0
-        self._derivatives_set = False
+        self._degree = 0
+        self._flag[STEP_READY] = 0
         self._built_key = None
         self._forget()
         try:
@@ -316,8 +371,8 @@ class Binding(Variables):
             check_state(state, self.model_key(), self.values.shape, self.derivatives.shape)
             self.check_layout(state)                 # layout and parameters, nothing touched
             values = np.asarray(state["values"], dtype=float)
-            saved = self.values
-            self.values = values.copy()
+            saved = self.values.copy()
+            self.values[:] = values
             try:
                 self.build_core()          # same parameters: no rebuild
                 for part, value in self._core_parts(state).items():   # against the new core
@@ -326,15 +381,16 @@ class Binding(Variables):
                 if state["core"] is not None:
                     self.core.set_state(state["core"])
             except Exception:
-                self.values = saved
+                self.values[:] = saved
                 raise
-            self.values = values.copy()
+            self.values[:] = values     # again: a stepped core's build_core wrote its outputs
+            self._flag[STEP_READY] = 0  # the next doStep checks the restored outputs
             self.t = float(state["t"])
             self.initialized = bool(state["initialized"])
             self.error = state["error"]
             self.dirty = bool(state["dirty"])
-            self.derivatives = np.asarray(state["derivatives"], dtype=float).copy()
-            self._derivatives_set = bool(self.derivatives.any())
+            self.derivatives[:] = np.asarray(state["derivatives"], dtype=float)
+            self._degree = self._find_degree()
             self._restore_extra(state.get("extra"))
             self._vr_cache.clear()
         except Exception as exc:
@@ -363,43 +419,41 @@ class SteppedBinding(Binding):
     def refresh_outputs(self) -> None:
         """Outputs from the core: the plant outputs and the role's evaluated ports."""
         if self.role.plant_outputs:
-            vec = self.core.outputs(self.M).vector()
-            start = self.out_slice.start
-            self.values[start:start + vec.size] = vec
+            out = self.core.outputs(self.M)
+            if not self._write_plain_outputs(out):
+                vec = out.vector()
+                start = self.out_slice.start
+                self.values[start:start + vec.size] = vec
         if self.role.evaluate is not None:
             self._store_outputs(self.role.evaluate(self.core, self.t, self._inputs(),
                                                    self.params))
 
     def do_step(self, current_time: float, step_size: float) -> int:
         t, h = current_time, step_size
-        if self._in_error("doStep"):
+        if self._error is not None and self._in_error("doStep"):
             return DISCARD
-        self.check_master_step(h)
-        if self._bad_inputs(t, DISCARD):
+        if h != self._clock[1]:
+            self.check_master_step(h)
+        if not all_finite(self._values[self._in_block]) and self._bad_inputs(t, DISCARD):
             return DISCARD
         inputs = self._inputs()
-        p = self._polynomial_degree()
-        extra = {"derivatives": self.derivatives[:p].copy()} if p else {}
+        p = self._flag[DEGREE]
         try:
-            self.role.step(self.core, t, h, inputs, **extra)
+            if p:
+                self.role.step(self.core, t, h, inputs, derivatives=self.derivatives[:p].copy())
+            else:
+                self.role.step(self.core, t, h, inputs)
         except Exception as exc:
             return self.fail(f"doStep at t = {t}", exc, step=True)
-        self.t = t + h
+        self._clock[0] = t + h
         if p:                      # derivatives belong to one communication point
-            self.derivatives[:] = 0.0
-            self._derivatives_set = False
+            self.derivatives[:p] = 0.0          # (the rows beyond p are zero)
+            self._flag[DEGREE] = 0
         try:
             self.refresh_outputs()
         except Exception as exc:
             return self.fail(f"outputs at t = {self.t}", exc, step=True)
         return OK
-
-    def _polynomial_degree(self) -> int:
-        """Highest order with a non-zero input derivative set for the next step (0: hold)."""
-        if not self._derivatives_set:
-            return 0
-        nz = np.flatnonzero(np.any(self.derivatives != 0.0, axis=1))
-        return int(nz[-1]) + 1 if nz.size else 0
 
     def set_input_derivatives(self, vrs, orders, values) -> int:
         """u^(order) at the current communication point (fmi2SetRealInputDerivatives):
@@ -413,7 +467,7 @@ class SteppedBinding(Binding):
                      f"or not finite ({vals.tolist()}); nothing set", ERROR)
             return ERROR
         self.derivatives[req] = vals
-        self._derivatives_set = True
+        self._degree = self._find_degree()
         return OK
 
 
@@ -439,6 +493,8 @@ class SampledBinding(Binding):
     def __init__(self, *args, **kwargs):
         self._snap, self._snap_t = None, None     # core state before the evaluation at _snap_t
         super().__init__(*args, **kwargs)
+        self._flag[READ_HOOK] = 1                 # a read of stale outputs evaluates
+        self._flag[RESAMPLE] = 1 if self.role.resample else 0
         self._start_outputs()
 
     def _start_outputs(self) -> None:
@@ -463,13 +519,19 @@ class SampledBinding(Binding):
         self.evaluate(self.t)
 
     def _before_read(self, hit):
-        if self.dirty and self.initialized and self.error is None and hit[6]:
-            self.evaluate(self.t)
+        if hit[6]:
+            self.refresh()
+
+    def refresh(self) -> bool:
+        if self._flag[DIRTY] and self.initialized and self._error is None:
+            return self.evaluate(self._clock[0])
+        return True
 
     def evaluate(self, t: float) -> bool:
         """Outputs (and output derivatives) at t from the current inputs (False: logged)."""
-        outs = self._out_block
-        if not self._inputs_finite():
+        outs, flag, v = self._out_block, self._flag, self._values
+        flag[STEP_READY] = 0                      # until the outputs are valid again
+        if not all_finite(v[self._in_block]):
             bad = [k for k, v in self._inputs().items() if not np.isfinite(v).all()]
             self.values[outs] = np.nan
             self.derivatives[:] = np.nan
@@ -484,15 +546,18 @@ class SampledBinding(Binding):
                 self._snap, self._snap_t = self._core_state(), t
             out = self.role.evaluate(self.core, t, self._inputs(), self.params)
             self._store_outputs(out)
-            if not self._outputs_finite():
+            if not all_finite(v[outs]):
                 raise SbcontrolError(f"{self.role.name} returned non-finite outputs "
                                      f"{self.values[outs].tolist()[:8]} at t = {t}")
-            d = out.get("derivatives")
-            self.derivatives[:] = 0.0
-            if d is not None:
-                d = np.asarray(d, dtype=float)
-                if d.size:
-                    self.derivatives[:len(d)] = d.reshape(len(d), -1)
+            d, D = out.get("derivatives"), self.derivatives
+            if D.size:
+                n = 0
+                if d is not None:
+                    d = np.asarray(d, dtype=float)
+                    if d.size:
+                        n = len(d)
+                        D[:n] = d.reshape(n, -1)
+                D[n:] = 0.0
         except Exception as exc:
             self.values[outs] = np.nan
             self.derivatives[:] = np.nan
@@ -503,7 +568,9 @@ class SampledBinding(Binding):
                     pass
             self.fail(f"{self.role.name} at t = {t}", exc, sticky=False)
             return False
-        self.dirty = False
+        flag[DIRTY] = 0
+        # finite outputs, no error: a doStep of the checked size only advances the time
+        flag[STEP_READY] = 1 if self._error is None else 0
         return True
 
     def do_step(self, current_time: float, step_size: float) -> int:

@@ -23,6 +23,10 @@ __all__ = ["Variables", "Group", "OK", "WARNING", "DISCARD", "ERROR", "FATAL"]
 
 OK, WARNING, DISCARD, ERROR, FATAL = range(5)    # fmi2Status / fmi3Status values
 
+# the flags shared with the native FMI 2 binary (fmus/native/sbc_native.h SbcShared:
+# SBC_SH_*), entries of Variables._flags
+DIRTY, READ_HOOK, DEGREE, STEP_READY, RESAMPLE, N_FLAGS = range(6)
+
 
 def _block(mask):
     """A slice over the True entries of ``mask`` if they are consecutive, else indices."""
@@ -76,6 +80,12 @@ class Variables:
 
     def __init__(self, example, role, M, layout, log):
         self.example, self.role, self.M, self.layout = example, role, int(M), dict(layout)
+        # values (below) and these flags are shared with the native binary
+        # (:meth:`shared_buffers`): never rebound, only written in place
+        self._flags = np.zeros(N_FLAGS, dtype=np.int64)
+        self._flag = memoryview(self._flags)     # int access without numpy scalars
+        self._clocks = np.array([0.0, np.nan])   # the time t, the step size last checked
+        self._clock = memoryview(self._clocks)
         self._log = log
         wanted = self.role.parameter_names(self.example)
         self.parameters = [p for p in self.example.parameters if p.name in wanted]
@@ -85,9 +95,18 @@ class Variables:
             self._parameter_group(p)
         for port in self.role.inputs:
             self._port_group(port, "input", self._layout_start(port))
-        first = len(self._starts)
+        first, n_groups = len(self._starts), len(self.groups)
         if self.role.plant_outputs:
             self._plant_output_groups()
+        # PlantOutputs of the groups w, x, y, x_inf only: written group by group
+        plant = {g.name: g for g in self.groups[n_groups:]}
+        self._plain_plant = None        # (slices of w, x, y, index of x_inf, their sizes)
+        if sorted(plant) in (["w", "x", "x_inf", "y"], ["x", "x_inf", "y"]):
+            w = plant.get("w") or Group("w", first, (0,), "output", (), ())
+            self._plain_plant = (w.slice, plant["x"].slice, plant["y"].slice,
+                                 plant["x_inf"].start,
+                                 (w.size, plant["x"].size, plant["y"].size))
+
         for port in self.role.outputs:
             self._port_group(port, "output", self._layout_start(port))
         self.out_slice = slice(first, len(self._starts))   # every output
@@ -95,8 +114,10 @@ class Variables:
         self.initialized, self.dirty = False, True
         self._vr_cache: dict = {}
         # per-step work reads these (no group search by name, no boolean-mask indexing)
-        self._in_ports = [(p.name, self.group(p.name).slice, p.dims(self.M))
-                          for p in self.role.inputs]
+        # (name, slice, shape; None: the slice's own 1-D shape, no reshape)
+        self._in_ports = [(p.name, self.group(p.name).slice,
+                           None if tuple(p.dims(self.M)) == (self.group(p.name).size,)
+                           else p.dims(self.M)) for p in self.role.inputs]
         self._out_ports = [(p.name, self.group(p.name).slice, self.group(p.name).size)
                            for p in self.role.outputs]
         self._in_block = _block(self.is_input)
@@ -147,8 +168,34 @@ class Variables:
                         entry_descriptions(g.description, g.shape, g.samples, note),
                         g.values, units.get(g.name) or units.get(PlantOutputs.UNIT_OF.get(g.name)))
 
+    @property
+    def values(self) -> np.ndarray:
+        """Every variable's value by value reference (FMI 2) / entry (FMI 3); written in
+        place only (the native binary holds its memory)."""
+        return self._values
+
+    @property
+    def t(self) -> float:
+        """The instance's time (start time plus the accepted steps; shared with the native
+        binary, which advances a sampled role with nothing to evaluate itself)."""
+        return self._clock[0]
+
+    @t.setter
+    def t(self, value) -> None:
+        self._clock[0] = value
+
+    @property
+    def dirty(self) -> bool:
+        """Inputs changed since the outputs were last evaluated (the native binary sets
+        it when it sets inputs itself)."""
+        return self._flag[DIRTY] != 0
+
+    @dirty.setter
+    def dirty(self, value) -> None:
+        self._flag[DIRTY] = 1 if value else 0
+
     def _index_values(self):
-        self.values = np.array(self._starts, dtype=float)
+        self._values = np.array(self._starts, dtype=float)
         n = self.values.size
         self.is_input, self.is_param = np.zeros(n, bool), np.zeros(n, bool)
         self.is_integer, self.is_output = np.zeros(n, bool), np.zeros(n, bool)
@@ -178,21 +225,42 @@ class Variables:
 
     def _inputs(self) -> dict:
         """{input port name: a copy of its values, shaped as the port}."""
-        v = self.values
-        return {name: v[sl].reshape(dims).copy() for name, sl, dims in self._in_ports}
+        v, out = self._values, {}
+        for name, sl, dims in self._in_ports:
+            out[name] = v[sl].copy() if dims is None else v[sl].reshape(dims).copy()
+        return out
 
     def _inputs_finite(self) -> bool:
-        return all_finite(self.values[self._in_block])
+        return all_finite(self._values[self._in_block])
 
     def _outputs_finite(self) -> bool:
-        return all_finite(self.values[self._out_block])
+        return all_finite(self._values[self._out_block])
 
     def _store_outputs(self, out) -> None:
+        v = self._values
         for name, sl, size in self._out_ports:
             vals = np.asarray(out[name], dtype=float).ravel()
             if vals.size != size:
                 raise SbcontrolBug(f"output {name} has {vals.size} values, expected {size}")
-            self.values[sl] = vals
+            v[sl] = vals
+
+    def _write_plain_outputs(self, out) -> bool:
+        """Write the plant outputs ``out`` (PlantOutputs) into the values as
+        ``out.vector()`` would, group by group; False (nothing written) unless they are
+        arrays w, x, y of the declared sizes and x_inf, without eta or extra outputs."""
+        plain, w, x, y, eta, nd = self._plain_plant, out.w, out.x, out.y, out.eta, np.ndarray
+        if (plain is None or out.extra or type(w) is not nd or type(x) is not nd
+                or type(y) is not nd or type(eta) is not nd or eta.size
+                or (w.size, x.size, y.size) != plain[4]):
+            return False
+        sw, sx, sy, k, _ = plain
+        v = self._values
+        if w.size:
+            v[sw] = w.ravel()
+        v[sx] = x.ravel()
+        v[sy] = y.ravel()
+        v[k] = out.x_inf
+        return True
 
     def _bad_inputs(self, t, status) -> bool:
         """Log the non-finite inputs (with ``status``); True if there are any."""

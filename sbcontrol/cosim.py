@@ -187,29 +187,62 @@ class FmuInstance:
         """The ctypes function (argtypes set by fmpy): no status check, no call logging."""
         return self.fmu._functions[fname]
 
+    def bare(self, fname):
+        """The C function without argument conversion (no argtypes; returns the status
+        int): call it with ctypes objects only (:meth:`handle`, ``c_size_t``, arrays),
+        which saves the conversions of every argument on every call."""
+        f = type(self.raw(fname))((fname, self.fmu.dll))
+        f.restype = ctypes.c_int
+        return f
+
+    def handle(self):
+        """The instance pointer as a ctypes object (for :meth:`bare` functions)."""
+        return ctypes.c_void_p(self.fmu.component)
+
     def _marshal(self, names, fname):
-        """(value references, count, ctypes buffer, numpy view of it, raw function)."""
+        """(value references, count, ctypes buffer, numpy view of it, bare function):
+        ctypes objects throughout (see :meth:`bare`)."""
         from fmpy.fmi2 import fmi2Real, fmi2ValueReference
         n = len(names)
         vr = (fmi2ValueReference * n)(*self.vrs(names))
         buf = (fmi2Real * n)()
-        return vr, n, buf, np.ctypeslib.as_array(buf), self.raw(fname)
+        return vr, ctypes.c_size_t(n), buf, np.ctypeslib.as_array(buf), self.bare(fname)
 
     def fast_getter(self, names):
-        """Callable returning a numpy view of the values of ``names`` (one FMI call)."""
+        """Callable returning a numpy view of the values of ``names`` (one FMI call); its
+        ctypes buffer is ``getter.buffer`` (rewritten by every call)."""
         vr, n, buf, arr, get = self._marshal(names, "fmi2GetReal")
-        comp = self.fmu.component
+        comp = self.handle()
 
         def getter():
             get(comp, vr, n, buf)
             return arr
+        getter.buffer = buf
         self._buffers[id(getter)] = (vr, buf)
         return getter
+
+    def fast_setter_from(self, names, source, offset):
+        """Callable (no arguments) setting ``names`` from ``source`` (a ctypes fmi2Real
+        array, e.g. a fast getter's buffer) at entries ``offset``, ``offset + 1``, ...:
+        one FMI call, no copy."""
+        from fmpy.fmi2 import fmi2Real, fmi2ValueReference
+        n = len(names)
+        if offset < 0 or offset + n > len(source):
+            raise ValueError(f"{n} values from entry {offset} of a buffer of {len(source)}")
+        vr = (fmi2ValueReference * n)(*self.vrs(names))
+        at = ctypes.cast(ctypes.addressof(source) + offset * ctypes.sizeof(fmi2Real),
+                         ctypes.POINTER(fmi2Real))
+        set_, comp, n = self.bare("fmi2SetReal"), self.handle(), ctypes.c_size_t(n)
+
+        def setter():
+            set_(comp, vr, n, at)
+        self._buffers[id(setter)] = (vr, source, at)
+        return setter
 
     def fast_setter(self, names):
         """Callable setting the values of ``names`` from an array (one FMI call)."""
         vr, n, buf, arr, set_ = self._marshal(names, "fmi2SetReal")
-        comp = self.fmu.component
+        comp = self.handle()
 
         def setter(values):
             arr[:] = values
@@ -271,6 +304,20 @@ def _group_index(names):
     return [(g, np.array(idx, dtype=np.intp)) for g, idx in groups.items()]
 
 
+def _as_range(idx):
+    """``slice(a, b)`` if the indices are ``a, a + 1, .., b - 1`` (a copy of that slice
+    is what fancy indexing gives, for less), else ``idx``."""
+    idx = np.asarray(idx, dtype=np.intp)
+    if idx.size and (idx == np.arange(idx[0], idx[0] + idx.size)).all():
+        return slice(int(idx[0]), int(idx[0]) + idx.size)
+    return idx
+
+
+def _take(v, sel):
+    """``v[sel]`` as a new array (``sel`` from :func:`_as_range`)."""
+    return v[sel].copy() if isinstance(sel, slice) else v[sel]
+
+
 class FmuIO:
     """I/O strategy of :func:`sbcontrol_core.loop.run_master` through the FMUs of an
     example (one per role), wired by name (:func:`wiring`); see the module docstring.
@@ -306,21 +353,27 @@ class FmuIO:
         idx = dict(self._plant_groups)
         self._plain_plant = None                 # (w, x, y indices, x_inf index)
         if sorted(idx) in (["w", "x", "x_inf", "y"], ["x", "x_inf", "y"]):
-            self._plain_plant = (idx.get("w", np.zeros(0, dtype=np.intp)), idx["x"], idx["y"],
-                                 int(idx["x_inf"][0]))
+            self._plain_plant = (_as_range(idx.get("w", np.zeros(0, dtype=np.intp))),
+                                 _as_range(idx["x"]), _as_range(idx["y"]), int(idx["x_inf"][0]))
+        self._plain_slices = self._plain_plant is not None and all(
+            isinstance(s, slice) for s in self._plain_plant[:3])
         self._controller_groups = _group_index(self.outs["controller"])
-        self.u_idx = np.array([k for k, n in enumerate(self.outs["controller"])
-                               if n.split("[")[0] == "u"])
+        self.u_idx = _as_range([k for k, n in enumerate(self.outs["controller"])
+                                if n.split("[")[0] == "u"])
         self.estimates_of = example.role("controller").estimates
         self.vals, self.estimates = {}, None
+        # _feed[r]: sets r's inputs from the values last read (no arguments)
         if fast:
             self._get = {r: i.fast_getter(self.outs[r]) for r, i in self.inst.items()}
             self._set = {r: i.fast_setter(self.ins[r]) for r, i in self.inst.items() if self.ins[r]}
-            self._do = [(r, self.inst[r].raw("fmi2DoStep"), self.inst[r].fmu.component)
+            self._feed = {r: self._fast_feed(r) for r in self._set}
+            self._do = [(r, self.inst[r].bare("fmi2DoStep"), self.inst[r].handle())
                         for r in self.first + self.later]
+            self._h = (None, None)                  # (dt, ctypes.c_double(dt))
         else:
             self._get = {r: i.getter(self.outs[r]) for r, i in self.inst.items()}
             self._set = {r: i.setter(self.ins[r]) for r, i in self.inst.items() if self.ins[r]}
+            self._feed = {r: (lambda r=r: self._set[r](self._gather(r))) for r in self._set}
         self._pass = [self._derivative_passing(r, int(hold_order)) for r in self.stepped]
         self._pass = [f for f in self._pass if f is not None]
 
@@ -354,10 +407,10 @@ class FmuIO:
         raw = []
         for source, vr_s, vr_t, orders in calls:
             n = len(orders)
-            raw.append((source, source.raw("fmi2GetRealOutputDerivatives"), source.fmu.component,
-                        target.raw("fmi2SetRealInputDerivatives"), target.fmu.component,
+            raw.append((source, source.bare("fmi2GetRealOutputDerivatives"), source.handle(),
+                        target.bare("fmi2SetRealInputDerivatives"), target.handle(),
                         (fmi2ValueReference * n)(*vr_s), (fmi2ValueReference * n)(*vr_t),
-                        (fmi2Integer * n)(*orders), (fmi2Real * n)(), n))
+                        (fmi2Integer * n)(*orders), (fmi2Real * n)(), ctypes.c_size_t(n)))
 
         def pass_derivatives():
             for source, get, sc, set_, tc, vr_s, vr_t, orders, buf, n in raw:
@@ -370,6 +423,18 @@ class FmuIO:
                     raise SbcontrolError(f"{target.md.modelName}.setRealInputDerivatives "
                                          f"failed ({st}): {target.messages[-2:]}")
         return pass_derivatives
+
+    def _fast_feed(self, r):
+        """r's inputs from the fast getter buffer of their one source when they are
+        consecutive outputs there, in order (one FMI call, no copy); else gathered."""
+        gathers = self._gathers[r]
+        if len(gathers) == 1:
+            src, idx, _ = gathers[0]
+            sel = _as_range(idx)
+            if isinstance(sel, slice):
+                return self.inst[r].fast_setter_from(self.ins[r], self._get[src].buffer,
+                                                     sel.start)
+        return lambda: self._set[r](self._gather(r))
 
     def _gather(self, r):
         gathers = self._gathers[r]
@@ -391,21 +456,26 @@ class FmuIO:
 
     def _decode_plant(self, v):
         """:meth:`PlantOutputs.from_groups` of the plant's output vector, by the index
-        arrays of its groups (fancy indexing copies: nothing aliases ``v``)."""
+        arrays of its groups (nothing aliases ``v``: a copy of it per call, or fancy
+        indexing)."""
         plain = self._plain_plant
         if plain is not None:                    # w, x, y, x_inf only: built directly
             iw, ix, iy, k = plain
-            return PlantOutputs(w=v[iw], x=v[ix].reshape(-1, self.M + 1), y=v[iy],
-                                x_inf=float(v[k]))
+            if self._plain_slices:               # views into this call's copy
+                c = v.copy()
+                return PlantOutputs(w=c[iw], x=c[ix].reshape(-1, self.M + 1), y=c[iy],
+                                    x_inf=float(c[k]))
+            return PlantOutputs(w=_take(v, iw), x=_take(v, ix).reshape(-1, self.M + 1),
+                                y=_take(v, iy), x_inf=float(v[k]))
         return PlantOutputs.from_groups({g: v[idx] for g, idx in self._plant_groups}, self.M)
 
     def control(self, t, out):
         copy = not self.fast
         for r in self.later:
-            self._set[r](self._gather(r))
+            self._feed[r]()
             self.vals[r] = np.array(self._get[r](), dtype=float) if copy else self._get[r]()
         c = self.vals["controller"]
-        u = c[self.u_idx]
+        u = _take(c, self.u_idx)
         if not all_finite(u):
             raise SbcontrolError(f"controller FMU returned u = {u.tolist()} at t = {t}: "
                                  f"{self.inst['controller'].messages[-1:]}")
@@ -416,18 +486,24 @@ class FmuIO:
 
     def step(self, t, u, dt):
         for r in self.stepped:
-            self._set[r](self._gather(r))
+            self._feed[r]()
         for f in self._pass:
             f()
         if self.fast:
+            if self._h[0] != dt:
+                self._h = (dt, ctypes.c_double(dt))
+            at, h, yes = ctypes.c_double(t), self._h[1], _TRUE
             for r, fn, comp in self._do:
-                st = fn(comp, t, dt, 1)
+                st = fn(comp, at, h, yes)
                 if st:
                     raise SbcontrolError(f"{r}: doStep at t = {t} failed ({st}): "
                                          f"{self.inst[r].messages[-2:]}")
             return
         for r in self.first + self.later:
             self.inst[r].call("doStep", currentCommunicationPoint=t, communicationStepSize=dt)
+
+
+_TRUE = ctypes.c_int(1)       # fmi2True (noSetFMUStatePriorToCurrentPoint)
 
 
 def _check_fmu_parameters(example, values):
@@ -497,6 +573,12 @@ def run_fmu_closed_loop(example, t_end=None, dt=None, M=DEFAULT_M, params=None, 
         rec = run_master(FmuIO(example, inst, M, fast, hold_order),
                          Recorder(example, values, K, dt, progress,
                                   label=f"{example.name} (FMU)"), dt)
+        # the result's wall and CPU times are the sample loop's, as in-process: taken
+        # before the instances are freed and their folders removed
+        return rec.result({"t_end": float(t_end), "dt": float(dt), "M": int(M),
+                           "params": values, "plant_params": plant_values, "mode": "fmu",
+                           "fmus": {r: str(p) for r, p in paths.items()},
+                           "marshalling": "fast" if fast else "fmpy"})
     except SbcontrolError:
         raise
     except Exception as exc:
@@ -504,9 +586,6 @@ def run_fmu_closed_loop(example, t_end=None, dt=None, M=DEFAULT_M, params=None, 
     finally:
         for i in inst.values():
             i.close()
-    return rec.result({"t_end": float(t_end), "dt": float(dt), "M": int(M), "params": values,
-                       "plant_params": plant_values, "mode": "fmu", "fmus": {r: str(p) for r, p in paths.items()},
-                       "marshalling": "fast" if fast else "fmpy"})
 
 
 # ---------------------------------------------------------------------------- SSP
