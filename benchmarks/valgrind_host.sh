@@ -10,6 +10,9 @@
 # extension modules), 0 through the native binary; uninitialised-value uses: 96 contexts,
 # 18 through the native binary (take_description reading ints that PyLong_FromString made:
 # origin _PyLong_New, the same class as the 78 in pure-Python frames).
+# Again 2026-12-25 with the shared buffers (the binary's own per-step get/set/doStep paths):
+# exit 0; invalid read/write/free 4 contexts (ld.so), 0 through the native binary;
+# uninitialised-value uses 89 contexts, 10 through the binary (the same description ints).
 #   sh benchmarks/valgrind_host.sh [FMU_DIR] [SUPP]
 # FMU_DIR holds csl2024_plant.fmu and csl2024_controller.fmu (default: built into a temp
 # folder); SUPP is an optional suppression file, e.g. CPython's Misc/valgrind-python.supp.
