@@ -18,6 +18,8 @@ fixed-point sweeps.  The control uses (2.25) at z = 1:
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -182,7 +184,10 @@ def _core(t, w0, xin, taus, kI, A0P, HP, D, QT, cascaded, euler):
                 else:
                     XR[k1, i] = kq[i]
         CL[k1] = _C(W[k1], XL[k1], D[k1])
-        CR[k1] = _C(W[k1], XR[k1], D[k1])
+        if _same_bits(XL[k1], XR[k1]):        # no branch switch at tau_k1: same c
+            CR[k1] = CL[k1]
+        else:
+            CR[k1] = _C(W[k1], XR[k1], D[k1])
     chi1 = np.zeros(nm)
     for i in range(nm):
         kk = kI[i]
@@ -207,6 +212,16 @@ def _core(t, w0, xin, taus, kI, A0P, HP, D, QT, cascaded, euler):
             integral = s
         chi1[i] = KP[kk, i] - integral
     return chi1, W, XL
+
+
+@njit(cache=True)
+def _same_bits(a, b):
+    """Whether the float arrays a and b hold the same values bit for bit (0.0 and -0.0
+    differ, NaN never matches): then a pure function gives the same result for both."""
+    for i in range(a.shape[0]):
+        if a[i] != b[i] or math.copysign(1.0, a[i]) != math.copysign(1.0, b[i]):
+            return False
+    return True
 
 
 @njit(cache=True)
