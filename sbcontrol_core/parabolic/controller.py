@@ -62,6 +62,7 @@ from numba import njit
 from ..base import (DEFAULT_M, Controller, SbcontrolError, is_finite_array, as_finite_vector,
                     check_finite)
 from ..linalg import _matvec, matvec
+from . import taylor_code
 from .taylor import TaylorODE, taylor_recurrence
 from .flat import FlatCoordinateFit, SampleQuadrature, sample_grid
 from .kernel import ParabolicKernel, volterra_integral
@@ -72,8 +73,9 @@ __all__ = ["ParabolicController", "SolutionBasedController", "SampledTransformat
 
 _F64 = np.dtype(np.float64)
 # ints of the compiled call: n_w, N (highest Taylor coefficient), kappa slot, n_fit,
-# Neumann actuation (0/1), Taylor arithmetic (0: no κ, c = 0)
-_NW, _N, _KAPPA, _NFIT, _NEUMANN, _TAYLOR = range(6)
+# Neumann actuation (0/1), Taylor arithmetic (0: no κ, c = 0), two unused, the row length
+# of the generated recurrence's workspace (``taylor_code``, which reads 1, 3, 4 and 8)
+_NW, _N, _KAPPA, _NFIT, _NEUMANN, _TAYLOR, _P = 0, 1, 2, 3, 4, 5, 8
 
 
 @njit(cache=True, error_model="numpy", fastmath={"reassoc", "contract"})
@@ -337,16 +339,27 @@ class ParabolicController(Controller):
             f_slots, S, sig = np.zeros(0, dtype=np.int64), np.zeros((1, 1)), np.zeros((0, 1))
             kappa_slot = 0
         ints = np.array([self.system.n_w, N, kappa_slot, self.n_fit,
-                         int(self.system.actuation == "neumann"), int(tay is not None)],
-                        dtype=np.int64)
+                         int(self.system.actuation == "neumann"), int(tay is not None), 0, 0,
+                         taylor_code.row_length(N)], dtype=np.int64)
         omega = np.ascontiguousarray(np.vstack([self._omega, self._omega_dz]))
         self._lin, self._c = np.empty(self._L.shape[0]), np.zeros(N + 1)
-        self._kernel_args = (code, cs, f_slots, S, sig, omega, ints)
         self._signals = () if tay is None else tay.signals
+        self._sig = sig
         self._n_w = self.system.n_w
+        self._kernel, self._kernel_args = _control_kernel, (code, cs, f_slots, S, sig, omega, ints)
+        self.generated = False
+        if tay is not None:
+            try:
+                src, n_rows = taylor_code.generate(code, cs, self._n_w, f_slots, kappa_slot)
+                W = np.zeros(n_rows * ints[_P])
+                self._kernel, self._kernel_args = taylor_code.load(src).control, \
+                    (W, sig, omega, ints)
+                self.generated = True
+            except ValueError:          # an entry the generator does not write out
+                pass
         # compile / load now, not inside the first control step
-        _control_kernel(self._L, np.zeros(self.M + 1), np.zeros(self._n_w), *self._kernel_args,
-                        0.0, self.gamma, self._lin, self._c)
+        self._kernel(self._L, np.zeros(self.M + 1), np.zeros(self._n_w), *self._kernel_args,
+                     0.0, self.gamma, self._lin, self._c)
 
     def _inputs(self, w, x):
         w = as_finite_vector("w", w, self.system.n_w)
@@ -367,11 +380,11 @@ class ParabolicController(Controller):
             w, x = self._inputs(w, x)
         t = float(t)
         if self._signals:
-            sig = self._kernel_args[4]
+            sig = self._sig
             for i, signal in enumerate(self._signals):
                 sig[i] = signal.taylor(t, sig.shape[1] - 1)
-        u = _control_kernel(self._L, x.reshape(-1), w, *self._kernel_args, t, self.gamma,
-                            self._lin, self._c)
+        u = self._kernel(self._L, x.reshape(-1), w, *self._kernel_args, t, self.gamma,
+                         self._lin, self._c)
         if not math.isfinite(u):
             self._inputs(w, x)              # names a non-finite sample
             raise SbcontrolError(
