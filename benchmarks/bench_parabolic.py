@@ -2,10 +2,13 @@
 
 Side by side in one run, interleaved (benchmarks/_common.py), with the machine's load:
 * one controller evaluation for csl2024 at the default orders (n_fit = 12,
-  n_series = 60, M = 30): ``control`` (the one compiled call, issue 20) against
-  ``control_reference`` (the step-by-step path it replaced: input checks in Python,
-  matvec, the Taylor kernel with its sums in program order, the series by numpy);
-  the Taylor kernel alone, compiled and interpreted by Python (the naive baseline);
+  n_series = 60, M = 30): ``control`` (the one compiled call with the Taylor recurrence
+  generated for the tape, ``parabolic.taylor_code``) against the same call with the
+  interpreted recurrence (``generate=False``: the compiled call before the generated one,
+  and the fallback) and ``control_reference`` (the step-by-step path: input checks in
+  Python, matvec, the Taylor kernel with its sums in program order, the series by numpy);
+  the Taylor recurrence alone: generated, interpreted in program order, and run by
+  Python (the naive baseline);
 * the same for csl2024-tracking (a Gevrey reference: its Taylor coefficients come
   from Python at every call) and thesis-neumann (Robin law);
 * the plant step (dt = 1 ms) and the 5 s closed loop in-process.
@@ -17,6 +20,12 @@ csl2024 evaluation 149 us at load 0.8-2 on the 2 cores, 202 us at load 8 (issue 
 us on a quieter machine), Taylor kernel 77 us (21 us quieter), 5 s loop 2.7 s.  After
 (load 8, interleaved with the reference): csl2024 75.6 us (2.7x), csl2024-tracking 123 us
 (2.0x), thesis-neumann 105 us (2.1x).
+
+Generated recurrence (wt-ctrlspeed, against the interpreted call of 975c360 in the same
+run, load 1.0-1.6): csl2024 4.97 us vs 11.13 (2.2x), csl2024-tracking 8.5 vs 15.1 (1.8x:
+its three Gevrey signals are evaluated in Python at every call), thesis-neumann 4.8 vs
+10.8 (2.3x); the interpreted cost was linear in N (~140 ns per Taylor order), i.e. the
+interpretation and its chain of dependent sums, not the O(N^2) arithmetic.
 
 Run:  python benchmarks/bench_parabolic.py
 """
@@ -33,7 +42,7 @@ from _common import load, machine, per_call  # noqa: E402
 
 from sbcontrol_core.examples import get_example, resolve_parameters  # noqa: E402
 from sbcontrol_core.loop import run_closed_loop  # noqa: E402
-from sbcontrol_core.parabolic import taylor  # noqa: E402
+from sbcontrol_core.parabolic import ParabolicController, taylor, taylor_code  # noqa: E402
 
 
 def _setup(name):
@@ -49,26 +58,42 @@ def _setup(name):
 def main():
     print(machine())
     print("one controller evaluation (us, best of 5 interleaved blocks):")
-    print(f"{'example':>18} {'compiled call':>14} {'reference':>10} {'ratio':>6}")
+    print(f"{'example':>18} {'compiled call':>14} {'interpreted':>12} {'reference':>10} "
+          f"{'speed-up':>9}")
     for name in ("csl2024", "csl2024-tracking", "thesis-neumann"):
         ex, plant, ctrl, w, x = _setup(name)
+        interp = ParabolicController(ctrl.system, ctrl.kappa, M=ctrl.M, n_fit=ctrl.n_fit,
+                                     n_series=ctrl.n_series, gamma=ctrl.gamma, generate=False)
+        assert ctrl.generated and not interp.generated
         t = per_call({"fast": lambda: ctrl.control(0.0, w, x),
+                      "interp": lambda: interp.control(0.0, w, x),
                       "ref": lambda: ctrl.control_reference(0.0, w, x)}, 2000)
-        print(f"{name:>18} {1e6 * t['fast']:14.1f} {1e6 * t['ref']:10.1f} "
-              f"{t['ref'] / t['fast']:6.1f}x   (target <= 15 us for csl2024)")
+        print(f"{name:>18} {1e6 * t['fast']:14.1f} {1e6 * t['interp']:12.1f} "
+              f"{1e6 * t['ref']:10.1f} {t['interp'] / t['fast']:8.1f}x   "
+              f"(target <= 15 us for csl2024)")
         if name == "csl2024":
             csl = (ex, plant, ctrl, w, x)
     ex, plant, ctrl, w, x = csl
     c, lin = ctrl.kappa_taylor_reference(0.0, w, x)
     code, cs = ctrl.taylor._arrays
-    args = (code, cs, ctrl.taylor.n_w, w, lin[:ctrl.n_fit], ctrl.n_series,
+    y = lin[:ctrl.n_fit].copy()
+    args = (code, cs, ctrl.taylor.n_w, w, y, ctrl.n_series,
             ctrl.taylor.f_slots, ctrl.taylor.kappa_slot, ctrl.taylor._work, 0.0,
             ctrl.taylor._sig)
-    k = per_call({"kernel": lambda: taylor.taylor_kernel(*args)}, 2000)["kernel"]
+    src, n_rows = taylor_code.generate(code, cs, ctrl.taylor.n_w, ctrl.taylor.f_slots,
+                                       ctrl.taylor.kappa_slot)
+    gen = taylor_code.load(src).taylor
+    P = taylor_code.row_length(ctrl.n_series)
+    gargs = (np.zeros(n_rows * P), P, ctrl.n_series, w, y, 0.0, ctrl.taylor._sig,
+             np.empty(ctrl.n_series + 1))
+    t = per_call({"gen": lambda: gen(*gargs), "kernel": lambda: taylor.taylor_kernel(*args)},
+                 2000)
+    k = t["kernel"]
     naive = per_call({"py": lambda: taylor._taylor_recurrence(*args, np.empty(ctrl.n_series + 1))},
                      3, repeat=2)["py"]
-    print(f"csl2024 Taylor kernel (program order, tape {len(ctrl.taylor.tape.ops)} ops): "
-          f"{1e6 * k:.1f} us compiled, {1e6 * naive:.0f} us in pure Python (x{naive / k:.0f})")
+    print(f"csl2024 Taylor recurrence (tape {len(ctrl.taylor.tape.ops)} ops, N = "
+          f"{ctrl.n_series}): {1e6 * t['gen']:.1f} us generated, {1e6 * k:.1f} us interpreted "
+          f"(program order), {1e6 * naive:.0f} us in pure Python (x{naive / k:.0f})")
     t_step = per_call({"step": lambda: plant.step(0.0, 1e-3)}, 1000)["step"]
     t_out = per_call({"out": lambda: plant.outputs(30)}, 1000)["out"]
     print(f"plant step (1 ms, N = 40) {1e6 * t_step:.1f} us; outputs(30) {1e6 * t_out:.1f} us")

@@ -22,7 +22,9 @@ from sbcontrol_core.examples import get_example, resolve_parameters
 
 CASES = [("csl2024", {}), ("csl2024-tracking", {}), ("thesis-neumann", {}),
          ("parabolic-linear-neumann", {}), ("thesis-rd", {}), ("rd-dirichlet", {}),
-         ("rd-dirichlet", {"hold_order": 3, "hold_dt": 0.02})]
+         ("rd-dirichlet", {"hold_order": 3, "hold_dt": 0.02}),
+         # the generated recurrence (parabolic.taylor_code) to N = n_series + hold_order
+         ("thesis-rd", {"hold_order": 3, "hold_dt": 0.02}), ("rd-dirichlet-tracking", {})]
 
 
 EPS = np.finfo(float).eps

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from sbcontrol_core.examples import get_example, resolve_parameters
-from sbcontrol_core.parabolic import taylor, taylor_code
+from sbcontrol_core.parabolic import ParabolicController, taylor, taylor_code
 from sbcontrol_core.parabolic.reference import GevreyStep
 from sbcontrol_core.parabolic.taylor import TaylorODE
 
@@ -74,6 +74,11 @@ def test_examples_use_the_generated_recurrence(name):
     assert ctrl.generated == (ctrl.taylor is not None)
 
 
+def _interpreted(ctrl):
+    return ParabolicController(ctrl.system, ctrl.kappa, M=ctrl.M, n_fit=ctrl.n_fit,
+                               n_series=ctrl.n_series, gamma=ctrl.gamma, generate=False)
+
+
 def test_controller_falls_back_to_the_interpreter(monkeypatch):
     ex = get_example("csl2024")
     p = resolve_parameters(ex)
@@ -83,7 +88,7 @@ def test_controller_falls_back_to_the_interpreter(monkeypatch):
         raise ValueError("not generated")
     monkeypatch.setattr(taylor_code, "generate", refuse)
     slow = ex.make_controller(p, 30)
-    assert fast.generated and not slow.generated
+    assert fast.generated and not slow.generated and not _interpreted(fast).generated
     w, x = np.array([0.4, -0.3]), np.sin(np.linspace(0.0, 3.0, 31))
     u_fast, u_slow = fast.control(0.2, w, x)[0], slow.control(0.2, w, x)[0]
     u_ref = slow.control_reference(0.2, w, x)[0]
@@ -95,15 +100,14 @@ EPS = np.finfo(float).eps
 
 
 @pytest.mark.parametrize("name", ["csl2024", "csl2024-tracking", "thesis-neumann"])
-def test_generated_call_equals_the_interpreted_call_along_the_loop(name, monkeypatch):
+def test_generated_call_equals_the_interpreted_call_along_the_loop(name):
     """u of the generated call against the interpreted compiled call it replaced, along a
     closed loop from t = 0 (the ill-conditioned series): 1e-12 relative to max(1, |u|)
     beyond the rounding of the series sum (as tests/test_par_controller_compiled.py)."""
     ex = get_example(name)
     p = resolve_parameters(ex)
     plant, fast = ex.make_plant(p), ex.make_controller(p, 30)
-    monkeypatch.setattr(taylor_code, "generate", lambda *a: (_ for _ in ()).throw(ValueError))
-    slow = ex.make_controller(p, 30)
+    slow = _interpreted(fast)
     assert fast.generated and not slow.generated
     worst = 0.0
     for k in range(300):

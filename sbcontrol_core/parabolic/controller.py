@@ -209,6 +209,15 @@ class ParabolicController(Controller):
     hold_order : int
         Degree p of the input polynomial of :meth:`control_hold` (n_w = 0 and
         Dirichlet actuation only; default 0: zero-order hold).
+    generate : bool
+        Write the Taylor recurrence of κ out as straight-line code for its tape
+        (:mod:`~sbcontrol_core.parabolic.taylor_code`, default); False: the interpreted
+        recurrence (what a tape the generator cannot write falls back to).
+
+    Attributes
+    ----------
+    generated : bool
+        Whether :meth:`control` runs the generated recurrence.
 
     Raises
     ------
@@ -221,7 +230,8 @@ class ParabolicController(Controller):
 
     max_hold_order = 8      # the plant's max_input_derivative_order
 
-    def __init__(self, system, kappa, M=DEFAULT_M, n_fit=12, n_series=60, gamma=1.0, hold_order=0):
+    def __init__(self, system, kappa, M=DEFAULT_M, n_fit=12, n_series=60, gamma=1.0, hold_order=0,
+                 generate=True):
         if not isinstance(system, ParabolicSystem):
             raise SbcontrolError("system must be a ParabolicSystem")
         if kappa is None and system.n_w:
@@ -259,7 +269,7 @@ class ParabolicController(Controller):
             self._check_kappa()
         self._hold_cache = {}
         self._modal = self._modal_data() if self.hold_order else None
-        self._compiled_call()
+        self._compiled_call(bool(generate))
 
     def _check_kappa(self):
         w = np.zeros(self.system.n_w)
@@ -326,7 +336,7 @@ class ParabolicController(Controller):
         return data
 
     # ------------------------------------------------------------------
-    def _compiled_call(self):
+    def _compiled_call(self, generate):
         """Arguments of :func:`_control_kernel` (buffers reused by every call)."""
         N = self.n_series + self.hold_order
         tay = self.taylor
@@ -348,7 +358,7 @@ class ParabolicController(Controller):
         self._n_w = self.system.n_w
         self._kernel, self._kernel_args = _control_kernel, (code, cs, f_slots, S, sig, omega, ints)
         self.generated = False
-        if tay is not None:
+        if tay is not None and generate:
             try:
                 src, n_rows = taylor_code.generate(code, cs, self._n_w, f_slots, kappa_slot)
                 W = np.zeros(n_rows * ints[_P])

@@ -259,12 +259,15 @@ def generate(code, cs, n_w, f_slots, kappa_slot):
 
 
 def _cache_folder():
-    from ..hyperbolic.kernel import cache_dir
-    return os.path.join(cache_dir(), "parabolic")
+    # hyperbolic.kernel.cache_dir(), without importing the hyperbolic package (scipy.signal)
+    root = os.environ.get("SBCONTROL_CACHE") or os.path.join(os.path.expanduser("~"), ".cache",
+                                                              "sbcontrol")
+    return os.path.join(root, "parabolic")
 
 
 def load(src):
-    """Import the generated module ``src`` (written once to ``cache_dir()/parabolic``, or
+    """Import the generated module ``src`` (written once to ``$SBCONTROL_CACHE/parabolic``
+    (default ``~/.cache/sbcontrol/parabolic``, as ``hyperbolic.kernel.cache_dir``), or
     to a private temporary folder if that is not writable; numba's disk cache keys on the
     file).
 
