@@ -1,9 +1,11 @@
-"""The predictor evaluates c once per tau node where the left and right limits agree.
+"""The predictor evaluates c only where its arguments change.
 
-``predictor._core`` used to call c(w, x_-(0), d) for both limits at every node; they
-differ only at the branch switches tau = Delta_i^-.  Reusing the left value elsewhere is
-exact for a pure c: the prediction must equal, bit for bit, the core that always calls c
-(the same core with ``_same_bits`` bound to "never equal")."""
+``predictor._core`` used to call c(w, x_-(0), d) at every fixed-point sweep and for both
+limits at every node.  The limits differ only at the branch switches tau = Delta_i^-, and
+for c = c(w, d) (the paper's class, ``c_depends_on_xm0=False``) the sweeps and the left
+limit share the stage's w.  Reusing the values is exact for a pure c: the prediction must
+equal, bit for bit, the core that always calls c (the same core with ``_C_XM0`` True and
+``_same_bits`` bound to "never equal")."""
 import math
 
 import numpy as np
@@ -11,6 +13,7 @@ from numba import njit
 
 from sbcontrol_core.examples import get_example, resolve_parameters
 from sbcontrol_core.hyperbolic import predictor
+from sbcontrol_core.hyperbolic.controller import _c_reads_xm0
 from sbcontrol_core.hyperbolic.specialise import specialise
 
 
@@ -50,12 +53,28 @@ def test_prediction_equals_the_core_that_always_calls_c():
         reg, args = _regulator_call(feedback)
         f, c, kappa = reg.system.f, reg.system.c, reg.kappa
         always = njit(specialise(predictor._core, "predict_always_c", None,
-                                 {"_F": f, "_C": c, "_KAP": kappa, "_same_bits": _never}))
+                                 {"_F": f, "_C": c, "_KAP": kappa, "_C_XM0": True,
+                                  "_same_bits": _never}))
         fast = reg._predict(*args)
         slow = always(*args)
         assert len(fast) == len(slow) == 3
         for a, b in zip(fast, slow):
             assert a.shape == b.shape and np.array_equal(a, b)
-        # the regulator's grid has branch switches: there the two limits differ
-        XL = fast[2]
-        assert np.isfinite(XL).all() and XL.shape[0] == args[3].shape[0]
+        assert np.isfinite(fast[2]).all() and fast[2].shape[0] == args[3].shape[0]
+    # the example's c reads w only: its predictor takes the c(w) path
+    assert not _c_reads_xm0(reg.system)
+
+
+def test_c_that_reads_xm0_keeps_the_general_path():
+    """A system that says c is independent of x_-(0) but whose c reads it is probed."""
+    class Liar:
+        c_depends_on_xm0, n_w, n_d, n_minus = False, 1, 0, 1
+
+        @staticmethod
+        def c(w, xm0, d):
+            return np.array([w[0] + xm0[0]])
+    assert _c_reads_xm0(Liar)
+    Liar.c = staticmethod(lambda w, xm0, d: np.array([2.0 * w[0]]))
+    assert not _c_reads_xm0(Liar)
+    Liar.c_depends_on_xm0 = True
+    assert _c_reads_xm0(Liar)

@@ -83,6 +83,21 @@ def _hat_matrix(z, M):
     return H
 
 
+def _c_reads_xm0(system):
+    """Whether the predictor must treat c as a function of x_-(0): the system says so, or
+    c(w, x_-(0), d) changes with x_-(0) at a probe point although it says not."""
+    if system.c_depends_on_xm0:
+        return True
+    w = np.full(system.n_w, 0.1)
+    d = np.zeros(system.n_d)
+    try:
+        a = np.asarray(system.c(w, np.zeros(system.n_minus), d), dtype=float)
+        b = np.asarray(system.c(w, np.full(system.n_minus, 0.37), d), dtype=float)
+    except Exception:  # noqa: BLE001 - the general path then reports nothing new
+        return True
+    return not np.array_equal(a, b)
+
+
 class HyperbolicController(Controller):
     """Minimum-time (thesis) or cascaded (paper) solution-based controller.
 
@@ -156,7 +171,8 @@ class HyperbolicController(Controller):
         # the held disturbance and a zero kappa offset on the tau nodes (predictor arguments)
         self._D = np.ascontiguousarray(np.tile(self.d, (self.taus.size, 1)))
         self._QT = np.zeros((self.taus.size, system.n_minus))
-        self._predict = make_predictor(system.f, system.c, kappa, tag)
+        self._predict = make_predictor(system.f, system.c, kappa, tag,
+                                       c_uses_xm0=_c_reads_xm0(system))
         self._build_linear_maps(n_gauss)
         self._build_coupling()
         # compile / load the numba predictor now, not inside the first control step

@@ -73,7 +73,9 @@ def _core(t, w0, xin, taus, kI, A0P, HP, D, QT, cascaded, euler):
     """Solve the prediction problem (2.33) and return the control part chi~_-(1, t).
 
     ``_F, _C, _KAP`` (globals bound by :func:`make_predictor`) are f(w, xm0, d),
-    c(w, xm0, d) and kappa(t, w).
+    c(w, xm0, d) and kappa(t, w); ``_C_XM0`` (bound constant) False when c depends on w and
+    d only: it is then evaluated once per stage and node (its value at the stage's w) instead
+    of at every fixed-point sweep and limit, which gives the same numbers.
 
     Parameters
     ----------
@@ -104,25 +106,27 @@ def _core(t, w0, xin, taus, kI, A0P, HP, D, QT, cascaded, euler):
     T = taus.shape[0] - 1
     nm = xin.shape[0]
     nw = w0.shape[0]
-    c0 = _C(w0, xin[:, 0], D[0])
-    npl = c0.shape[0]
     W = np.zeros((T + 1, nw))
     XL = np.zeros((T + 1, nm))
     XR = np.zeros((T + 1, nm))
-    CL = np.zeros((T + 1, npl))
-    CR = np.zeros((T + 1, npl))
     KP = np.zeros((T + 1, nm))       # kappa(t + tau_k, w_p(tau_k))
     W[0] = w0
     for i in range(nm):
         XL[0, i] = xin[i, 0]
         XR[0, i] = xin[i, 0]
     c0 = _C(w0, XL[0], D[0])
+    npl = c0.shape[0]
+    CL = np.zeros((T + 1, npl))
+    CR = np.zeros((T + 1, npl))
     CL[0] = c0
     CR[0] = c0
-    KP[0] = _KAP(t, w0) + QT[0]
+    _add(_KAP(t, w0), QT[0], KP[0])
     # right limits at tau = 0 for components with Delta_i = 0 cannot occur (Delta_i > 0)
     hist = np.zeros(nm)              # known part of the Volterra sums at the new node
     xi_new = np.zeros(nm)
+    wst = np.zeros(nw)
+    kq = np.zeros(nm)
+    cq = c0
     for k in range(T):
         k1 = k + 1
         dtk = taus[k1] - taus[k]
@@ -147,17 +151,19 @@ def _core(t, w0, xin, taus, kI, A0P, HP, D, QT, cascaded, euler):
                     else:
                         s += dr * fr + dl * fl
             hist[i] = s
-        wst = W[k] + dtk * fk
+        for i in range(nw):
+            wst[i] = W[k, i] + dtk * fk[i]
         if euler:
             W[k1] = wst
         for stage in range(1 if euler else 2):
             wq = wst if stage == 0 else W[k1]
-            kq = _KAP(t + taus[k1], wq) + QT[k1]
+            _add(_KAP(t + taus[k1], wq), QT[k1], kq)
             # fixed-point sweeps for the implicit end-point term (tau_m = tau_k1)
             for i in range(nm):
                 xi_new[i] = XR[k, i]
             for _sweep in range(2):
-                cq = _C(wq, xi_new, D[k1])
+                if _C_XM0 or _sweep == 0:  # c(w) alone (_C_XM0 False): once per stage
+                    cq = _C(wq, xi_new, D[k1])
                 for i in range(nm):
                     if k1 <= kI[i]:
                         e = 0.0
@@ -172,7 +178,9 @@ def _core(t, w0, xin, taus, kI, A0P, HP, D, QT, cascaded, euler):
                         xi_new[i] = kq[i]          # branch (2.30)
             if stage == 0 and not euler:
                 fst = _F(wst, xi_new, D[k1])
-                W[k1] = W[k] + 0.5 * dtk * (fk + fst)
+                h = 0.5 * dtk
+                for i in range(nw):
+                    W[k1, i] = W[k, i] + h * (fk[i] + fst[i])
         KP[k1] = kq
         for i in range(nm):
             XL[k1, i] = xi_new[i]
@@ -183,11 +191,16 @@ def _core(t, w0, xin, taus, kI, A0P, HP, D, QT, cascaded, euler):
                     XR[k1, i] = kq[i] + _eps_cascade(i, k1, taus, kI, A0P, XR, KP, xi_new, kq)
                 else:
                     XR[k1, i] = kq[i]
-        CL[k1] = _C(W[k1], XL[k1], D[k1])
-        if _same_bits(XL[k1], XR[k1]):        # no branch switch at tau_k1: same c
-            CR[k1] = CL[k1]
+        if not _C_XM0:
+            # c(w) alone: the last stage's c(W[k1]) (its wq is W[k1], bit for bit)
+            CL[k1] = cq
+            CR[k1] = cq
         else:
-            CR[k1] = _C(W[k1], XR[k1], D[k1])
+            CL[k1] = _C(W[k1], XL[k1], D[k1])
+            if _same_bits(XL[k1], XR[k1]):    # no branch switch at tau_k1: same c
+                CR[k1] = CL[k1]
+            else:
+                CR[k1] = _C(W[k1], XR[k1], D[k1])
     chi1 = np.zeros(nm)
     for i in range(nm):
         kk = kI[i]
@@ -212,6 +225,13 @@ def _core(t, w0, xin, taus, kI, A0P, HP, D, QT, cascaded, euler):
             integral = s
         chi1[i] = KP[kk, i] - integral
     return chi1, W, XL
+
+
+@njit(cache=True)
+def _add(a, b, out):
+    """out = a + b elementwise (into a buffer of the core, not a new array)."""
+    for i in range(out.shape[0]):
+        out[i] = a[i] + b[i]
 
 
 @njit(cache=True)
@@ -296,7 +316,7 @@ class _FallbackPredictor:
         return out
 
 
-def make_predictor(f, c, kappa, tag=None):
+def make_predictor(f, c, kappa, tag=None, c_uses_xm0=True):
     """Bind f, c, kappa into the predictor and compile it with numba.
 
     Plain Python functions are compiled by numba too (falling back to the pure-Python
@@ -312,19 +332,24 @@ def make_predictor(f, c, kappa, tag=None):
         Unique name (e.g. the example name) enabling numba's on-disk cache for this
         specialisation; as with any numba cache, edits of f, c, kappa are not detected
         unless the example module changes name or the cache is cleared.
+    c_uses_xm0 : bool
+        False if c(w, xm0, d) does not read xm0 (the paper's class): fewer evaluations of c,
+        the same numbers.
 
     Returns
     -------
     callable ``predict(t, w0, xin, taus, kI, A0P, HP, D, QT, cascaded, euler) -> (chi1, W, XL)``
     """
-    key = (tag, id(f), id(c), id(kappa))
+    c_uses_xm0 = bool(c_uses_xm0)
+    key = (tag, id(f), id(c), id(kappa), c_uses_xm0)
     hit = _PREDICTORS.get(key)
     if hit is not None and hit[1] is f and hit[2] is c and hit[3] is kappa:
         return hit[0]
     all_jitted = _is_jitted(f) and _is_jitted(c) and _is_jitted(kappa)
 
     def bind(ff, cc, kk):               # named after the user's f, c, kappa (specialise.py)
-        return specialise(_core, "predict", tag, {"_F": ff, "_C": cc, "_KAP": kk},
+        return specialise(_core, "predict" if c_uses_xm0 else "predict_cw", tag,
+                          {"_F": ff, "_C": cc, "_KAP": kk, "_C_XM0": c_uses_xm0},
                           hashed=(f, c, kappa))
 
     compiled = njit(cache=tag is not None and all_jitted)(
