@@ -5,7 +5,7 @@ limits at every node.  The limits differ only at the branch switches tau = Delta
 for c = c(w, d) (the paper's class, ``c_depends_on_xm0=False``) the sweeps and the left
 limit share the stage's w.  Reusing the values is exact for a pure c: the prediction must
 equal, bit for bit, the core that always calls c (the same core with ``_C_XM0`` True and
-``_same_bits`` bound to "never equal")."""
+``_rows_same`` bound to "never equal")."""
 import math
 
 import numpy as np
@@ -18,12 +18,12 @@ from sbcontrol_core.hyperbolic.specialise import specialise
 
 
 @njit
-def _never(a, b):
+def _never(A, B, k):
     return False
 
 
-def test_same_bits_tells_signed_zeros_and_nan_apart():
-    same = predictor._same_bits
+def test_rows_same_tells_signed_zeros_and_nan_apart():
+    same = lambda a, b: predictor._rows_same(a[None], b[None], 0)
     assert same(np.array([1.0, 0.0]), np.array([1.0, 0.0]))
     assert not same(np.array([1.0, 0.0]), np.array([1.0, -0.0]))
     assert not same(np.array([math.nan]), np.array([math.nan]))
@@ -54,7 +54,7 @@ def test_prediction_equals_the_core_that_always_calls_c():
         f, c, kappa = reg.system.f, reg.system.c, reg.kappa
         always = njit(specialise(predictor._core, "predict_always_c", None,
                                  {"_F": f, "_C": c, "_KAP": kappa, "_C_XM0": True,
-                                  "_same_bits": _never}))
+                                  "_rows_same": _never}))
         fast = reg._predict(*args)
         slow = always(*args)
         assert len(fast) == len(slow) == 3

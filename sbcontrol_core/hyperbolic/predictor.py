@@ -114,56 +114,84 @@ def _core(t, w0, xin, taus, kI, A0P, HP, D, QT, cascaded, euler):
     for i in range(nm):
         XL[0, i] = xin[i, 0]
         XR[0, i] = xin[i, 0]
-    c0 = _C(w0, XL[0], D[0])
+    # rows passed to f, c, kappa are copied into these buffers (a view of a row costs two
+    # atomic reference-count updates)
+    wk = np.zeros(nw)
+    xk = np.zeros(nm)
+    dk = np.zeros(D.shape[1])
+    dk1 = np.zeros(D.shape[1])
+    w1 = np.zeros(nw)
+    kq = np.zeros(nm)
+    _row(D, 0, dk1)
+    c0 = _C(w0, _col0(xk, xin), dk1)
     npl = c0.shape[0]
     CL = np.zeros((T + 1, npl))
     CR = np.zeros((T + 1, npl))
     CL[0] = c0
     CR[0] = c0
-    _add(_KAP(t, w0), QT[0], KP[0])
+    _add_row(_KAP(t, w0), QT, 0, kq)
+    for i in range(nm):
+        KP[0, i] = kq[i]
     # right limits at tau = 0 for components with Delta_i = 0 cannot occur (Delta_i > 0)
     hist = np.zeros(nm)              # known part of the Volterra sums at the new node
     xi_new = np.zeros(nm)
     wst = np.zeros(nw)
-    kq = np.zeros(nm)
     cq = c0
+    # trapezoid half-steps right and left of every node
+    DR = np.zeros(T + 1)
+    DL = np.zeros(T + 1)
+    for m in range(T):
+        DR[m] = 0.5 * (taus[m + 1] - taus[m])
+        DL[m + 1] = 0.5 * (taus[m + 1] - taus[m])
+    # SAME[m]: node m has equal left and right limits (x and c, bit for bit), so that the
+    # left-limit integrand equals the right one: computed once (all but the switches)
+    SAME = np.zeros(T + 1, dtype=np.bool_)
+    SAME[0] = True
     for k in range(T):
         k1 = k + 1
         dtk = taus[k1] - taus[k]
-        fk = _F(W[k], XR[k], D[k])
+        _row(W, k, wk)
+        _row(XR, k, xk)
+        _row(D, k, dk)
+        _row(D, k1, dk1)
+        fk = _F(wk, xk, dk)
         # known part of the trapezoid sums at node k1 (m = 0..k), for branch-I components
         for i in range(nm):
             s = 0.0
             if k1 <= kI[i]:
                 for m in range(k1):
-                    dr = 0.5 * (taus[m + 1] - taus[m])
-                    dl = 0.5 * (taus[m] - taus[m - 1]) if m > 0 else 0.0
                     fr = 0.0
-                    fl = 0.0
                     for j in range(nm):
                         fr += A0P[i, k1, m, j] * XR[m, j]
-                        fl += A0P[i, k1, m, j] * XL[m, j]
                     for j in range(npl):
                         fr += HP[i, k1, m, j] * CR[m, j]
-                        fl += HP[i, k1, m, j] * CL[m, j]
                     if euler:
-                        s += 2.0 * dr * fr
+                        s += 2.0 * DR[m] * fr
                     else:
-                        s += dr * fr + dl * fl
+                        fl = fr
+                        if not SAME[m]:
+                            fl = 0.0
+                            for j in range(nm):
+                                fl += A0P[i, k1, m, j] * XL[m, j]
+                            for j in range(npl):
+                                fl += HP[i, k1, m, j] * CL[m, j]
+                        s += DR[m] * fr + DL[m] * fl
             hist[i] = s
         for i in range(nw):
             wst[i] = W[k, i] + dtk * fk[i]
         if euler:
             W[k1] = wst
         for stage in range(1 if euler else 2):
-            wq = wst if stage == 0 else W[k1]
-            _add(_KAP(t + taus[k1], wq), QT[k1], kq)
+            if stage == 1:
+                _row(W, k1, w1)
+            wq = wst if stage == 0 else w1
+            _add_row(_KAP(t + taus[k1], wq), QT, k1, kq)
             # fixed-point sweeps for the implicit end-point term (tau_m = tau_k1)
             for i in range(nm):
                 xi_new[i] = XR[k, i]
             for _sweep in range(2):
                 if _C_XM0 or _sweep == 0:  # c(w) alone (_C_XM0 False): once per stage
-                    cq = _C(wq, xi_new, D[k1])
+                    cq = _C(wq, xi_new, dk1)
                 for i in range(nm):
                     if k1 <= kI[i]:
                         e = 0.0
@@ -177,11 +205,12 @@ def _core(t, w0, xin, taus, kI, A0P, HP, D, QT, cascaded, euler):
                     else:
                         xi_new[i] = kq[i]          # branch (2.30)
             if stage == 0 and not euler:
-                fst = _F(wst, xi_new, D[k1])
+                fst = _F(wst, xi_new, dk1)
                 h = 0.5 * dtk
                 for i in range(nw):
                     W[k1, i] = W[k, i] + h * (fk[i] + fst[i])
-        KP[k1] = kq
+        for i in range(nm):
+            KP[k1, i] = kq[i]
         for i in range(nm):
             XL[k1, i] = xi_new[i]
             XR[k1, i] = xi_new[i]
@@ -191,16 +220,25 @@ def _core(t, w0, xin, taus, kI, A0P, HP, D, QT, cascaded, euler):
                     XR[k1, i] = kq[i] + _eps_cascade(i, k1, taus, kI, A0P, XR, KP, xi_new, kq)
                 else:
                     XR[k1, i] = kq[i]
+        same_x = _rows_same(XL, XR, k1)
         if not _C_XM0:
             # c(w) alone: the last stage's c(W[k1]) (its wq is W[k1], bit for bit)
-            CL[k1] = cq
-            CR[k1] = cq
+            for i in range(npl):
+                CL[k1, i] = cq[i]
+                CR[k1, i] = cq[i]
         else:
-            CL[k1] = _C(W[k1], XL[k1], D[k1])
-            if _same_bits(XL[k1], XR[k1]):    # no branch switch at tau_k1: same c
-                CR[k1] = CL[k1]
-            else:
-                CR[k1] = _C(W[k1], XR[k1], D[k1])
+            _row(W, k1, w1)
+            _row(XL, k1, xk)
+            cl = _C(w1, xk, dk1)
+            for i in range(npl):
+                CL[k1, i] = cl[i]
+                CR[k1, i] = cl[i]
+            if not same_x:                     # a branch switch at tau_k1: c of the right limit
+                _row(XR, k1, xk)
+                cr = _C(w1, xk, dk1)
+                for i in range(npl):
+                    CR[k1, i] = cr[i]
+        SAME[k1] = same_x and _rows_same(CL, CR, k1)
     chi1 = np.zeros(nm)
     for i in range(nm):
         kk = kI[i]
@@ -228,18 +266,34 @@ def _core(t, w0, xin, taus, kI, A0P, HP, D, QT, cascaded, euler):
 
 
 @njit(cache=True)
-def _add(a, b, out):
-    """out = a + b elementwise (into a buffer of the core, not a new array)."""
+def _row(A, k, out):
+    """out[:] = A[k] (without a view)."""
     for i in range(out.shape[0]):
-        out[i] = a[i] + b[i]
+        out[i] = A[k, i]
 
 
 @njit(cache=True)
-def _same_bits(a, b):
-    """Whether the float arrays a and b hold the same values bit for bit (0.0 and -0.0
-    differ, NaN never matches): then a pure function gives the same result for both."""
-    for i in range(a.shape[0]):
-        if a[i] != b[i] or math.copysign(1.0, a[i]) != math.copysign(1.0, b[i]):
+def _col0(out, xin):
+    """out[:] = xin[:, 0]."""
+    for i in range(out.shape[0]):
+        out[i] = xin[i, 0]
+    return out
+
+
+@njit(cache=True)
+def _add_row(a, B, k, out):
+    """out[:] = a + B[k] (into a buffer of the core: no new array, no view)."""
+    for i in range(out.shape[0]):
+        out[i] = a[i] + B[k, i]
+
+
+@njit(cache=True)
+def _rows_same(A, B, k):
+    """Whether rows A[k] and B[k] hold the same values bit for bit (0.0 and -0.0 differ,
+    NaN never matches)."""
+    for i in range(A.shape[1]):
+        a, b = A[k, i], B[k, i]
+        if a != b or math.copysign(1.0, a) != math.copysign(1.0, b):
             return False
     return True
 
