@@ -22,6 +22,8 @@ import math
 
 import numpy as np
 from numba import njit
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 from .specialise import is_jitted as _is_jitted
 from .specialise import specialise
@@ -123,7 +125,7 @@ def _core(t, w0, xin, taus, kI, A0P, HP, D, QT, cascaded, euler):
     w1 = np.zeros(nw)
     kq = np.zeros(nm)
     _row(D, 0, dk1)
-    c0 = _C(w0, _col0(xk, xin), dk1)
+    c0 = _C(w0, _col0(xk, xin), dk1)            # once: plain arguments
     npl = c0.shape[0]
     CL = np.zeros((T + 1, npl))
     CR = np.zeros((T + 1, npl))
@@ -154,7 +156,7 @@ def _core(t, w0, xin, taus, kI, A0P, HP, D, QT, cascaded, euler):
         _row(XR, k, xk)
         _row(D, k, dk)
         _row(D, k1, dk1)
-        fk = _F(wk, xk, dk)
+        fk = _F(_borrow(wk), _borrow(xk), _borrow(dk))
         # known part of the trapezoid sums at node k1 (m = 0..k), for branch-I components
         for i in range(nm):
             s = 0.0
@@ -185,13 +187,13 @@ def _core(t, w0, xin, taus, kI, A0P, HP, D, QT, cascaded, euler):
             if stage == 1:
                 _row(W, k1, w1)
             wq = wst if stage == 0 else w1
-            _add_row(_KAP(t + taus[k1], wq), QT, k1, kq)
+            _add_row(_KAP(t + taus[k1], _borrow(wq)), QT, k1, kq)
             # fixed-point sweeps for the implicit end-point term (tau_m = tau_k1)
             for i in range(nm):
                 xi_new[i] = XR[k, i]
             for _sweep in range(2):
                 if _C_XM0 or _sweep == 0:  # c(w) alone (_C_XM0 False): once per stage
-                    cq = _C(wq, xi_new, dk1)
+                    cq = _C(_borrow(wq), _borrow(xi_new), _borrow(dk1))
                 for i in range(nm):
                     if k1 <= kI[i]:
                         e = 0.0
@@ -205,7 +207,7 @@ def _core(t, w0, xin, taus, kI, A0P, HP, D, QT, cascaded, euler):
                     else:
                         xi_new[i] = kq[i]          # branch (2.30)
             if stage == 0 and not euler:
-                fst = _F(wst, xi_new, dk1)
+                fst = _F(_borrow(wst), _borrow(xi_new), _borrow(dk1))
                 h = 0.5 * dtk
                 for i in range(nw):
                     W[k1, i] = W[k, i] + h * (fk[i] + fst[i])
@@ -229,13 +231,13 @@ def _core(t, w0, xin, taus, kI, A0P, HP, D, QT, cascaded, euler):
         else:
             _row(W, k1, w1)
             _row(XL, k1, xk)
-            cl = _C(w1, xk, dk1)
+            cl = _C(_borrow(w1), _borrow(xk), _borrow(dk1))
             for i in range(npl):
                 CL[k1, i] = cl[i]
                 CR[k1, i] = cl[i]
             if not same_x:                     # a branch switch at tau_k1: c of the right limit
                 _row(XR, k1, xk)
-                cr = _C(w1, xk, dk1)
+                cr = _C(_borrow(w1), _borrow(xk), _borrow(dk1))
                 for i in range(npl):
                     CR[k1, i] = cr[i]
         SAME[k1] = same_x and _rows_same(CL, CR, k1)
@@ -263,6 +265,22 @@ def _core(t, w0, xin, taus, kI, A0P, HP, D, QT, cascaded, euler):
             integral = s
         chi1[i] = KP[kk, i] - integral
     return chi1, W, XL
+
+
+@intrinsic
+def _borrow(typingctx, arr):
+    """``arr`` without its owner (a NULL meminfo): passing it to f, c, kappa skips the two
+    atomic reference-count updates of every array argument.  The caller keeps ``arr``
+    itself alive (it writes the buffer again at the next node)."""
+    def codegen(context, builder, sig, args):
+        src = context.make_array(sig.args[0])(context, builder, args[0])
+        out = context.make_array(sig.return_type)(context, builder)
+        for name in ("nitems", "itemsize", "data", "shape", "strides"):
+            setattr(out, name, getattr(src, name))
+        out.meminfo = cgutils.get_null_value(out.meminfo.type)
+        out.parent = cgutils.get_null_value(out.parent.type)
+        return out._getvalue()
+    return arr(arr), codegen
 
 
 @njit(cache=True)
@@ -337,6 +355,11 @@ def _eps_cascade(i, k1, taus, kI, A0P, XR, KP, xi_new, kq):
     return acc
 
 
+def _identity(arr):
+    """:func:`_borrow` of the pure-Python predictor (an intrinsic runs only compiled)."""
+    return arr
+
+
 _PREDICTORS: dict = {}      # (tag, ids of f, c, kappa) -> (predictor, f, c, kappa)
 
 
@@ -401,15 +424,15 @@ def make_predictor(f, c, kappa, tag=None, c_uses_xm0=True):
         return hit[0]
     all_jitted = _is_jitted(f) and _is_jitted(c) and _is_jitted(kappa)
 
-    def bind(ff, cc, kk):               # named after the user's f, c, kappa (specialise.py)
+    def bind(ff, cc, kk, **python):     # named after the user's f, c, kappa (specialise.py)
         return specialise(_core, "predict" if c_uses_xm0 else "predict_cw", tag,
-                          {"_F": ff, "_C": cc, "_KAP": kk, "_C_XM0": c_uses_xm0},
+                          {"_F": ff, "_C": cc, "_KAP": kk, "_C_XM0": c_uses_xm0, **python},
                           hashed=(f, c, kappa))
 
     compiled = njit(cache=tag is not None and all_jitted)(
         bind(_auto_jit(f), _auto_jit(c), _auto_jit(kappa)))
     predictor = compiled if all_jitted else _FallbackPredictor(
-        compiled, bind(f, c, kappa), "f, c, kappa")
+        compiled, bind(f, c, kappa, _borrow=_identity), "f, c, kappa")
     if len(_PREDICTORS) > 64:
         _PREDICTORS.clear()
     _PREDICTORS[key] = (predictor, f, c, kappa)
