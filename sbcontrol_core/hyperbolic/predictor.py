@@ -22,9 +22,9 @@ import math
 
 import numpy as np
 from numba import njit
-from numba.core import cgutils
-from numba.extending import intrinsic
 
+from .specialise import borrow as _borrow
+from .specialise import borrow_python as _identity
 from .specialise import is_jitted as _is_jitted
 from .specialise import specialise
 
@@ -267,22 +267,6 @@ def _core(t, w0, xin, taus, kI, A0P, HP, D, QT, cascaded, euler):
     return chi1, W, XL
 
 
-@intrinsic
-def _borrow(typingctx, arr):
-    """``arr`` without its owner (a NULL meminfo): passing it to f, c, kappa skips the two
-    atomic reference-count updates of every array argument.  The caller keeps ``arr``
-    itself alive (it writes the buffer again at the next node)."""
-    def codegen(context, builder, sig, args):
-        src = context.make_array(sig.args[0])(context, builder, args[0])
-        out = context.make_array(sig.return_type)(context, builder)
-        for name in ("nitems", "itemsize", "data", "shape", "strides"):
-            setattr(out, name, getattr(src, name))
-        out.meminfo = cgutils.get_null_value(out.meminfo.type)
-        out.parent = cgutils.get_null_value(out.parent.type)
-        return out._getvalue()
-    return arr(arr), codegen
-
-
 @njit(cache=True)
 def _row(A, k, out):
     """out[:] = A[k] (without a view)."""
@@ -353,11 +337,6 @@ def _eps_cascade(i, k1, taus, kI, A0P, XR, KP, xi_new, kq):
         vlo = prev_val + th * (val - prev_val)
         acc += 0.5 * (taus[m] - lo) * (prev_val + vlo)
     return acc
-
-
-def _identity(arr):
-    """:func:`_borrow` of the pure-Python predictor (an intrinsic runs only compiled)."""
-    return arr
 
 
 _PREDICTORS: dict = {}      # (tag, ids of f, c, kappa) -> (predictor, f, c, kappa)

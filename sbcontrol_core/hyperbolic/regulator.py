@@ -41,6 +41,8 @@ from scipy.optimize import least_squares
 from ..base import Controller, SbcontrolError, as_finite_vector, check_finite, check_positive
 from ..linalg import matvec
 from .controller import SolutionBasedController
+from .specialise import borrow as _borrow
+from .specialise import borrow_python as _identity
 from .specialise import compile_specialised
 
 __all__ = ["PolynomialMap", "solve_centre_manifold", "make_qtilde", "StateFeedbackRegulator",
@@ -230,6 +232,7 @@ def _qtilde_core(t, taus, VP, EXPO, COEF, GINV, has_g):
     D = np.zeros((T1, d0.shape[0]))
     QT = np.zeros((T1, nm))
     gam = np.zeros(nw)
+    vk = np.zeros(nv)                 # VP[k] as a buffer, passed borrowed (specialise.borrow)
     for k in range(T1):
         for j in range(nw):
             gam[j] = 0.0
@@ -240,11 +243,13 @@ def _qtilde_core(t, taus, VP, EXPO, COEF, GINV, has_g):
                     mon *= VP[k, l]
             for j in range(nw):
                 gam[j] += COEF[m, j] * mon
-        d = _P(VP[k])
-        r = _Q(VP[k])
+        for l in range(nv):
+            vk[l] = VP[k, l]
+        d = _P(_borrow(vk))
+        r = _Q(_borrow(vk))
         if has_g:
-            r = r - _G(gam, d)
-        kg = _KAP(t + taus[k], gam)
+            r = r - _G(_borrow(gam), _borrow(d))
+        kg = _KAP(t + taus[k], _borrow(gam))
         for i in range(nm):
             s = 0.0
             for j in range(nm):
@@ -282,7 +287,8 @@ def make_qtilde(p, q, g, kappa, tag=None):
     """
     g = _no_g if g is None else g
     return compile_specialised(_qtilde_core, "qtilde", tag,
-                               {"_P": p, "_Q": q, "_G": g, "_KAP": kappa})
+                               {"_P": p, "_Q": q, "_G": g, "_KAP": kappa},
+                               python_bound={"_borrow": _identity})
 
 
 class StateFeedbackRegulator(SolutionBasedController):

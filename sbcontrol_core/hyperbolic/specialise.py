@@ -13,8 +13,55 @@ import hashlib
 import types
 
 from numba import njit
+from numba.core import cgutils
+from numba.extending import intrinsic
 
-__all__ = ["is_jitted", "code_hash", "specialise", "compile_specialised"]
+__all__ = ["is_jitted", "code_hash", "specialise", "compile_specialised", "borrow",
+           "borrow_python"]
+
+
+@intrinsic
+def borrow(typingctx, arr):
+    """``arr`` without its owner (a NULL meminfo), for passing a core's buffer to a user
+    function: numba then skips the two atomic reference-count updates per array argument
+    (measured: a third of the predictor's time at M = 400).  Compiled code only; the
+    caller must keep ``arr`` itself alive while the result is used (the cores write the
+    buffer again at the next node).
+
+    Parameters
+    ----------
+    arr : array
+        In compiled code.
+
+    Returns
+    -------
+    array
+        The same data, shape and strides.
+    """
+    def codegen(context, builder, sig, args):
+        src = context.make_array(sig.args[0])(context, builder, args[0])
+        out = context.make_array(sig.return_type)(context, builder)
+        for name in ("nitems", "itemsize", "data", "shape", "strides"):
+            setattr(out, name, getattr(src, name))
+        out.meminfo = cgutils.get_null_value(out.meminfo.type)
+        out.parent = cgutils.get_null_value(out.parent.type)
+        return out._getvalue()
+    return arr(arr), codegen
+
+
+def borrow_python(arr):
+    """:func:`borrow` of a plain-Python copy of a core (an intrinsic runs only compiled).
+
+    Parameters
+    ----------
+    arr : ndarray
+
+    Returns
+    -------
+    ndarray
+        ``arr`` itself.
+    """
+    return arr
 
 
 def is_jitted(fn):
@@ -98,13 +145,16 @@ def specialise(core, prefix, tag, bound, hashed=None):
     return types.FunctionType(code, g, name)
 
 
-def compile_specialised(core, prefix, tag, bound):
+def compile_specialised(core, prefix, tag, bound, python_bound=None):
     """:func:`specialise`, compiled by numba when every bound function is jitted.
 
     Parameters
     ----------
     core, prefix, tag, bound
         As :func:`specialise`.
+    python_bound : dict, optional
+        More globals of the plain-Python copy only (e.g. a Python stand-in for a numba
+        intrinsic the core calls).
 
     Returns
     -------
@@ -112,7 +162,7 @@ def compile_specialised(core, prefix, tag, bound):
         The numba dispatcher (disk-cached when ``tag`` is given), or the plain-Python copy
         when a bound function is not jitted.
     """
-    fn = specialise(core, prefix, tag, bound)
     if all(is_jitted(h) for h in bound.values()):
-        return njit(cache=tag is not None)(fn)
-    return fn
+        return njit(cache=tag is not None)(specialise(core, prefix, tag, bound))
+    return specialise(core, prefix, tag, {**bound, **(python_bound or {})},
+                      hashed=tuple(bound.values()))
