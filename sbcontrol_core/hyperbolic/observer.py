@@ -17,6 +17,7 @@ from scipy.signal import place_poles
 
 from ..base import SbcontrolError, is_finite_array, as_finite_vector, check_finite, check_positive
 from .plant import HyperbolicPlant
+from .specialise import borrow as _borrow
 from .system import HyperbolicSystem
 
 __all__ = ["PDEObserver", "LinearReferenceObserver", "RetardedObserver", "observer_gain", "make_retarded"]
@@ -449,7 +450,7 @@ def _retarded_core(omega, rhs_prev, step43, Bx, Bw, Be, lagD, dlag, Kp, K, rlast
         if new_node:
             for l in range(no):
                 wd[l] = _buf_interp(Bw, lagD - k, l)
-            cd = _CO(wd)
+            cd = _CO(_borrow(wd))          # buffers passed borrowed (specialise.borrow)
             for i in range(npl):
                 for j in range(i):
                     R1[i, j] = _conv_past(W1, i, j, E, o + k)
@@ -458,7 +459,7 @@ def _retarded_core(omega, rhs_prev, step43, Bx, Bw, Be, lagD, dlag, Kp, K, rlast
                 for j in range(npl):
                     R2[i, j] = _conv_past(W2, i, j, E, o + k)
             new_node = False
-        cp = _CO(X)
+        cp = _CO(_borrow(X))
         for i in range(npl):
             if k > dlag[i] + 1e-12:
                 s = cp[i] - cd[i]
@@ -470,7 +471,7 @@ def _retarded_core(omega, rhs_prev, step43, Bx, Bw, Be, lagD, dlag, Kp, K, rlast
             for j in range(npl):
                 s += R2[i, j] + W2[i, j, 0] * E[j, o + k]
             So[i] = bx[i] - s
-        fX = _FO(X, So)
+        fX = _FO(_borrow(X), _borrow(So))
         if stage == 1:                         # corrector of the step k-1 -> k
             for l in range(no):
                 X[l] = Wk[l] + 0.5 * dt * (fk[l] + fX[l])
@@ -505,9 +506,10 @@ def make_retarded(f_o, c_o, fbar_o, tag=None):
     callable
         The core, compiled by numba when all three functions are jitted.
     """
-    from .specialise import compile_specialised
+    from .specialise import borrow_python, compile_specialised
     return compile_specialised(_retarded_core, "retarded", tag,
-                               {"_FO": f_o, "_CO": c_o, "_FB": fbar_o})
+                               {"_FO": f_o, "_CO": c_o, "_FB": fbar_o},
+                               python_bound={"_borrow": borrow_python})
 
 
 class RetardedObserver:
