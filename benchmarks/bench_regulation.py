@@ -12,6 +12,25 @@ output-feedback regulator (59), in the order of one sample (Fig. 5):
     pde_samples    estimate samples xh(z_j), j = 0..M (sensor model)
     regulator      state-feedback regulator (31) on the estimates: v_p, q~, GNVIDE (60)
     total          OutputFeedbackRegulator.control (all of the above + bookkeeping)
+
+Issue 20 targets at M = 400: state feedback <= 0.2 ms, output feedback <= 0.4 ms.  Baseline
+975c360 against wt-ctrlspeed, this script run 3 times per tree alternately (A B A B A B,
+2026-12-25, load 1.3-1.4 of 2 cores; min over the runs of the min per call, ms):
+
+    part            975c360   after
+    pde_update        0.078   0.077
+    ref_step          0.011   0.008
+    retarded          0.159   0.125   (f_o, c_o get their buffers borrowed)
+    pde_samples       0.015   0.011
+    regulator         0.374   0.247   (predictor 1.9x: see hyperbolic/predictor.py)
+    total             0.687   0.584
+    state feedback    0.383   0.265
+
+Same u bit for bit (tests/test_hyp_predictor_reuse.py; closed loops of automatica2023 and
+both regulation feedbacks compared with 975c360).  What is left in the state feedback
+(0.26 ms): the predictor 0.13 (about 1200 arrays returned by f, c, kappa per evaluation,
+each an allocation), the dense Sin product 0.06 (386 x 1604, 45 % non-zero: the
+backstepping Volterra term), the q~ nodes 0.04 (580 more returned arrays), checks 0.01.
 """
 from __future__ import annotations
 
