@@ -21,10 +21,10 @@ us on a quieter machine), Taylor kernel 77 us (21 us quieter), 5 s loop 2.7 s.  
 (load 8, interleaved with the reference): csl2024 75.6 us (2.7x), csl2024-tracking 123 us
 (2.0x), thesis-neumann 105 us (2.1x).
 
-Generated recurrence (wt-ctrlspeed, against the interpreted call of 975c360 in the same
-run, load 1.0-1.6): csl2024 4.97 us vs 11.13 (2.2x), csl2024-tracking 8.5 vs 15.1 (1.8x:
-its three Gevrey signals are evaluated in Python at every call), thesis-neumann 4.8 vs
-10.8 (2.3x); the interpreted cost was linear in N (~140 ns per Taylor order), i.e. the
+Generated recurrence (wt-ctrlspeed, the interpreted call = 975c360's in the same run, load
+1.5): csl2024 5.3 us vs 11.6 (2.2x), csl2024-tracking 9.1 vs 16.0 (1.8x: its three Gevrey
+signals are evaluated in Python at every call), thesis-neumann 5.1 vs 11.5 (2.2x); the
+interpreted cost was linear in N (~140 ns per Taylor order), i.e. the
 interpretation and its chain of dependent sums, not the O(N^2) arithmetic.
 
 Run:  python benchmarks/bench_parabolic.py
