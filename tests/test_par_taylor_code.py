@@ -64,6 +64,10 @@ def test_generate_rejects_what_it_cannot_write():
     code = np.array([[taylor.OP_MULC, 0, 0, 3, 0]], dtype=np.int64)
     with pytest.raises(ValueError, match="constant"):
         taylor_code.generate(code, np.array([np.inf]), 1, np.array([0]), 3)
+    n = taylor_code.MAX_OPS + 1                          # too long to compile quickly
+    code = np.array([[taylor.OP_MULC, 0, 0, 3 + i, 0] for i in range(n)], dtype=np.int64)
+    with pytest.raises(ValueError, match="tape entries"):
+        taylor_code.generate(code, np.ones(n), 1, np.array([0]), 3)
 
 
 @pytest.mark.parametrize("name", ["csl2024", "csl2024-tracking", "thesis-neumann",
