@@ -18,9 +18,13 @@ fixed-point sweeps.  The control uses (2.25) at z = 1:
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
+from .specialise import borrow as _borrow
+from .specialise import borrow_python as _identity
 from .specialise import is_jitted as _is_jitted
 from .specialise import specialise
 
@@ -71,7 +75,9 @@ def _core(t, w0, xin, taus, kI, A0P, HP, D, QT, cascaded, euler):
     """Solve the prediction problem (2.33) and return the control part chi~_-(1, t).
 
     ``_F, _C, _KAP`` (globals bound by :func:`make_predictor`) are f(w, xm0, d),
-    c(w, xm0, d) and kappa(t, w).
+    c(w, xm0, d) and kappa(t, w); ``_C_XM0`` (bound constant) False when c depends on w and
+    d only: it is then evaluated once per stage and node (its value at the stage's w) instead
+    of at every fixed-point sweep and limit, which gives the same numbers.
 
     Parameters
     ----------
@@ -102,60 +108,92 @@ def _core(t, w0, xin, taus, kI, A0P, HP, D, QT, cascaded, euler):
     T = taus.shape[0] - 1
     nm = xin.shape[0]
     nw = w0.shape[0]
-    c0 = _C(w0, xin[:, 0], D[0])
-    npl = c0.shape[0]
     W = np.zeros((T + 1, nw))
     XL = np.zeros((T + 1, nm))
     XR = np.zeros((T + 1, nm))
-    CL = np.zeros((T + 1, npl))
-    CR = np.zeros((T + 1, npl))
     KP = np.zeros((T + 1, nm))       # kappa(t + tau_k, w_p(tau_k))
     W[0] = w0
     for i in range(nm):
         XL[0, i] = xin[i, 0]
         XR[0, i] = xin[i, 0]
-    c0 = _C(w0, XL[0], D[0])
+    # rows passed to f, c, kappa are copied into these buffers (a view of a row costs two
+    # atomic reference-count updates)
+    wk = np.zeros(nw)
+    xk = np.zeros(nm)
+    dk = np.zeros(D.shape[1])
+    dk1 = np.zeros(D.shape[1])
+    w1 = np.zeros(nw)
+    kq = np.zeros(nm)
+    _row(D, 0, dk1)
+    c0 = _C(w0, _col0(xk, xin), dk1)            # once: plain arguments
+    npl = c0.shape[0]
+    CL = np.zeros((T + 1, npl))
+    CR = np.zeros((T + 1, npl))
     CL[0] = c0
     CR[0] = c0
-    KP[0] = _KAP(t, w0) + QT[0]
+    _add_row(_KAP(t, w0), QT, 0, kq)
+    for i in range(nm):
+        KP[0, i] = kq[i]
     # right limits at tau = 0 for components with Delta_i = 0 cannot occur (Delta_i > 0)
     hist = np.zeros(nm)              # known part of the Volterra sums at the new node
     xi_new = np.zeros(nm)
+    wst = np.zeros(nw)
+    cq = c0
+    # trapezoid half-steps right and left of every node
+    DR = np.zeros(T + 1)
+    DL = np.zeros(T + 1)
+    for m in range(T):
+        DR[m] = 0.5 * (taus[m + 1] - taus[m])
+        DL[m + 1] = 0.5 * (taus[m + 1] - taus[m])
+    # SAME[m]: node m has equal left and right limits (x and c, bit for bit), so that the
+    # left-limit integrand equals the right one: computed once (all but the switches)
+    SAME = np.zeros(T + 1, dtype=np.bool_)
+    SAME[0] = True
     for k in range(T):
         k1 = k + 1
         dtk = taus[k1] - taus[k]
-        fk = _F(W[k], XR[k], D[k])
+        _row(W, k, wk)
+        _row(XR, k, xk)
+        _row(D, k, dk)
+        _row(D, k1, dk1)
+        fk = _F(_borrow(wk), _borrow(xk), _borrow(dk))
         # known part of the trapezoid sums at node k1 (m = 0..k), for branch-I components
         for i in range(nm):
             s = 0.0
             if k1 <= kI[i]:
                 for m in range(k1):
-                    dr = 0.5 * (taus[m + 1] - taus[m])
-                    dl = 0.5 * (taus[m] - taus[m - 1]) if m > 0 else 0.0
                     fr = 0.0
-                    fl = 0.0
                     for j in range(nm):
                         fr += A0P[i, k1, m, j] * XR[m, j]
-                        fl += A0P[i, k1, m, j] * XL[m, j]
                     for j in range(npl):
                         fr += HP[i, k1, m, j] * CR[m, j]
-                        fl += HP[i, k1, m, j] * CL[m, j]
                     if euler:
-                        s += 2.0 * dr * fr
+                        s += 2.0 * DR[m] * fr
                     else:
-                        s += dr * fr + dl * fl
+                        fl = fr
+                        if not SAME[m]:
+                            fl = 0.0
+                            for j in range(nm):
+                                fl += A0P[i, k1, m, j] * XL[m, j]
+                            for j in range(npl):
+                                fl += HP[i, k1, m, j] * CL[m, j]
+                        s += DR[m] * fr + DL[m] * fl
             hist[i] = s
-        wst = W[k] + dtk * fk
+        for i in range(nw):
+            wst[i] = W[k, i] + dtk * fk[i]
         if euler:
             W[k1] = wst
         for stage in range(1 if euler else 2):
-            wq = wst if stage == 0 else W[k1]
-            kq = _KAP(t + taus[k1], wq) + QT[k1]
+            if stage == 1:
+                _row(W, k1, w1)
+            wq = wst if stage == 0 else w1
+            _add_row(_KAP(t + taus[k1], _borrow(wq)), QT, k1, kq)
             # fixed-point sweeps for the implicit end-point term (tau_m = tau_k1)
             for i in range(nm):
                 xi_new[i] = XR[k, i]
             for _sweep in range(2):
-                cq = _C(wq, xi_new, D[k1])
+                if _C_XM0 or _sweep == 0:  # c(w) alone (_C_XM0 False): once per stage
+                    cq = _C(_borrow(wq), _borrow(xi_new), _borrow(dk1))
                 for i in range(nm):
                     if k1 <= kI[i]:
                         e = 0.0
@@ -169,9 +207,12 @@ def _core(t, w0, xin, taus, kI, A0P, HP, D, QT, cascaded, euler):
                     else:
                         xi_new[i] = kq[i]          # branch (2.30)
             if stage == 0 and not euler:
-                fst = _F(wst, xi_new, D[k1])
-                W[k1] = W[k] + 0.5 * dtk * (fk + fst)
-        KP[k1] = kq
+                fst = _F(_borrow(wst), _borrow(xi_new), _borrow(dk1))
+                h = 0.5 * dtk
+                for i in range(nw):
+                    W[k1, i] = W[k, i] + h * (fk[i] + fst[i])
+        for i in range(nm):
+            KP[k1, i] = kq[i]
         for i in range(nm):
             XL[k1, i] = xi_new[i]
             XR[k1, i] = xi_new[i]
@@ -181,8 +222,25 @@ def _core(t, w0, xin, taus, kI, A0P, HP, D, QT, cascaded, euler):
                     XR[k1, i] = kq[i] + _eps_cascade(i, k1, taus, kI, A0P, XR, KP, xi_new, kq)
                 else:
                     XR[k1, i] = kq[i]
-        CL[k1] = _C(W[k1], XL[k1], D[k1])
-        CR[k1] = _C(W[k1], XR[k1], D[k1])
+        same_x = _rows_same(XL, XR, k1)
+        if not _C_XM0:
+            # c(w) alone: the last stage's c(W[k1]) (its wq is W[k1], bit for bit)
+            for i in range(npl):
+                CL[k1, i] = cq[i]
+                CR[k1, i] = cq[i]
+        else:
+            _row(W, k1, w1)
+            _row(XL, k1, xk)
+            cl = _C(_borrow(w1), _borrow(xk), _borrow(dk1))
+            for i in range(npl):
+                CL[k1, i] = cl[i]
+                CR[k1, i] = cl[i]
+            if not same_x:                     # a branch switch at tau_k1: c of the right limit
+                _row(XR, k1, xk)
+                cr = _C(_borrow(w1), _borrow(xk), _borrow(dk1))
+                for i in range(npl):
+                    CR[k1, i] = cr[i]
+        SAME[k1] = same_x and _rows_same(CL, CR, k1)
     chi1 = np.zeros(nm)
     for i in range(nm):
         kk = kI[i]
@@ -207,6 +265,39 @@ def _core(t, w0, xin, taus, kI, A0P, HP, D, QT, cascaded, euler):
             integral = s
         chi1[i] = KP[kk, i] - integral
     return chi1, W, XL
+
+
+@njit(cache=True)
+def _row(A, k, out):
+    """out[:] = A[k] (without a view)."""
+    for i in range(out.shape[0]):
+        out[i] = A[k, i]
+
+
+@njit(cache=True)
+def _col0(out, xin):
+    """out[:] = xin[:, 0]."""
+    for i in range(out.shape[0]):
+        out[i] = xin[i, 0]
+    return out
+
+
+@njit(cache=True)
+def _add_row(a, B, k, out):
+    """out[:] = a + B[k] (into a buffer of the core: no new array, no view)."""
+    for i in range(out.shape[0]):
+        out[i] = a[i] + B[k, i]
+
+
+@njit(cache=True)
+def _rows_same(A, B, k):
+    """Whether rows A[k] and B[k] hold the same values bit for bit (0.0 and -0.0 differ,
+    NaN never matches)."""
+    for i in range(A.shape[1]):
+        a, b = A[k, i], B[k, i]
+        if a != b or math.copysign(1.0, a) != math.copysign(1.0, b):
+            return False
+    return True
 
 
 @njit(cache=True)
@@ -281,7 +372,7 @@ class _FallbackPredictor:
         return out
 
 
-def make_predictor(f, c, kappa, tag=None):
+def make_predictor(f, c, kappa, tag=None, c_uses_xm0=True):
     """Bind f, c, kappa into the predictor and compile it with numba.
 
     Plain Python functions are compiled by numba too (falling back to the pure-Python
@@ -297,25 +388,30 @@ def make_predictor(f, c, kappa, tag=None):
         Unique name (e.g. the example name) enabling numba's on-disk cache for this
         specialisation; as with any numba cache, edits of f, c, kappa are not detected
         unless the example module changes name or the cache is cleared.
+    c_uses_xm0 : bool
+        False if c(w, xm0, d) does not read xm0 (the paper's class): fewer evaluations of c,
+        the same numbers.
 
     Returns
     -------
     callable ``predict(t, w0, xin, taus, kI, A0P, HP, D, QT, cascaded, euler) -> (chi1, W, XL)``
     """
-    key = (tag, id(f), id(c), id(kappa))
+    c_uses_xm0 = bool(c_uses_xm0)
+    key = (tag, id(f), id(c), id(kappa), c_uses_xm0)
     hit = _PREDICTORS.get(key)
     if hit is not None and hit[1] is f and hit[2] is c and hit[3] is kappa:
         return hit[0]
     all_jitted = _is_jitted(f) and _is_jitted(c) and _is_jitted(kappa)
 
-    def bind(ff, cc, kk):               # named after the user's f, c, kappa (specialise.py)
-        return specialise(_core, "predict", tag, {"_F": ff, "_C": cc, "_KAP": kk},
+    def bind(ff, cc, kk, **python):     # named after the user's f, c, kappa (specialise.py)
+        return specialise(_core, "predict" if c_uses_xm0 else "predict_cw", tag,
+                          {"_F": ff, "_C": cc, "_KAP": kk, "_C_XM0": c_uses_xm0, **python},
                           hashed=(f, c, kappa))
 
     compiled = njit(cache=tag is not None and all_jitted)(
         bind(_auto_jit(f), _auto_jit(c), _auto_jit(kappa)))
     predictor = compiled if all_jitted else _FallbackPredictor(
-        compiled, bind(f, c, kappa), "f, c, kappa")
+        compiled, bind(f, c, kappa, _borrow=_identity), "f, c, kappa")
     if len(_PREDICTORS) > 64:
         _PREDICTORS.clear()
     _PREDICTORS[key] = (predictor, f, c, kappa)
