@@ -151,12 +151,12 @@ def test_generated_module_with_other_text_is_rewritten(tmp_path, monkeypatch):
     """A generated file whose text differs from the template's (tampered, truncated) is
     rewritten before the import: only our own source is ever executed."""
     import hashlib
-    from sbcontrol_core.hyperbolic.ropes import _load_generated
+    from sbcontrol_core.generated import load_generated
     monkeypatch.setenv("SBCONTROL_CACHE", str(tmp_path))
     src = f"VALUE = {float(tmp_path.stat().st_ino)!r}\n"
     name = "sbcontrol_rope_" + hashlib.sha256(src.encode()).hexdigest()[:16]
     (tmp_path / "ropes").mkdir()
     (tmp_path / "ropes" / f"{name}.py").write_text("raise SystemExit('tampered')\n")
-    mod = _load_generated(src)
+    mod = load_generated(src, "sbcontrol_rope_", "ropes")
     assert mod.VALUE == float(tmp_path.stat().st_ino)
     assert (tmp_path / "ropes" / f"{name}.py").read_text() == src

@@ -549,8 +549,8 @@ def cache_dir():
     str
         Not created here.
     """
-    d = os.environ.get("SBCONTROL_CACHE") or os.path.join(os.path.expanduser("~"), ".cache", "sbcontrol")
-    return d
+    from ..generated import cache_dir as root          # one root for every cache
+    return root()
 
 
 def load_or_solve_kernel(system, N, shipped=None, use_cache=True):

@@ -21,6 +21,7 @@ import numpy as np
 from numba import njit
 
 from ..base import Controller, SbcontrolError, as_finite_vector, check_positive
+from ..generated import load_generated
 from .plant import HyperbolicPlant
 from .system import HyperbolicSystem
 
@@ -286,49 +287,6 @@ def kappa(t, w):
 '''
 
 
-def _load_generated(src):
-    """Import the generated model module ``src`` (written once to the cache directory,
-    named by the hash of its text; numba's disk cache then keys on that file)."""
-    import hashlib
-    import importlib.util
-    import os
-    import sys
-
-    from .kernel import cache_dir
-    name = "sbcontrol_rope_" + hashlib.sha256(src.encode()).hexdigest()[:16]
-    if name in sys.modules:
-        return sys.modules[name]
-    path = None
-    for folder in (os.path.join(cache_dir(), "ropes"), None):
-        if folder is None:                  # cache not writable: a private folder,
-            import atexit                   # removed when the process exits
-            import shutil
-            import tempfile
-            folder = tempfile.mkdtemp(prefix="sbcontrol_ropes_")
-            atexit.register(shutil.rmtree, folder, True)
-        path = os.path.join(folder, name + ".py")
-        try:
-            if not os.path.exists(path) or _read(path) != src:   # never import other text
-                os.makedirs(folder, exist_ok=True)
-                tmp = f"{path}.{os.getpid()}.tmp"
-                with open(tmp, "w") as fh:
-                    fh.write(src)
-                os.replace(tmp, path)
-            break
-        except OSError:
-            continue
-    spec = importlib.util.spec_from_file_location(name, path)
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[name] = mod
-    spec.loader.exec_module(mod)
-    return mod
-
-
-def _read(path):
-    with open(path) as fh:
-        return fh.read()
-
-
 class RopeModel:
     """Rod + two heavy ropes: the stacked system (2.1), kappa (Assumption 2.2), reference.
 
@@ -378,7 +336,7 @@ class RopeModel:
                       pb0=self.pose_b[0], pb1=self.pose_b[1], pb2=self.pose_b[2],
                       t0=self.t0, T=self.t1 - self.t0, k0=self.k0, k1=self.k1)
         src = _MODEL_SOURCE.format(**{k: repr(float(v)) for k, v in consts.items()})
-        mod = _load_generated(src)
+        mod = load_generated(src, "sbcontrol_rope_", "ropes")
         self.tag = mod.__name__
         self.pdot, self.f, self.c = mod.pdot, mod.f, mod.c
         self.pose_reference, self.kappa = mod.pose_reference, mod.kappa

@@ -28,8 +28,6 @@ from __future__ import annotations
 
 import hashlib
 import math
-import os
-import sys
 
 from .taylor import (OP_ADD, OP_ADDC, OP_ARCTAN, OP_COS, OP_COSH, OP_DIV, OP_EXP, OP_LOG,
                      OP_LOG1P, OP_MUL, OP_MULC, OP_NEG, OP_POWC, OP_RDIVC, OP_RSUBC, OP_SIGNAL,
@@ -265,18 +263,9 @@ def generate(code, cs, n_w, f_slots, kappa_slot):
     return _HEADER.format(digest=digest) + text + _CONTROL, len(em.rows)
 
 
-def _cache_folder():
-    # hyperbolic.kernel.cache_dir(), without importing the hyperbolic package (scipy.signal)
-    root = os.environ.get("SBCONTROL_CACHE") or os.path.join(os.path.expanduser("~"), ".cache",
-                                                              "sbcontrol")
-    return os.path.join(root, "parabolic")
-
-
 def load(src):
-    """Import the generated module ``src`` (written once to ``$SBCONTROL_CACHE/parabolic``
-    (default ``~/.cache/sbcontrol/parabolic``, as ``hyperbolic.kernel.cache_dir``), or
-    to a private temporary folder if that is not writable; numba's disk cache keys on the
-    file).
+    """Import the generated module ``src`` (:func:`sbcontrol_core.generated.load_generated`:
+    cached in ``$SBCONTROL_CACHE/parabolic``, executed from the text).
 
     Parameters
     ----------
@@ -288,33 +277,5 @@ def load(src):
     module
         With the numba functions ``taylor`` and ``control``.
     """
-    import importlib.util
-    import tempfile
-    name = "sbcontrol_taylor_" + hashlib.sha256(src.encode()).hexdigest()[:16]
-    mod = sys.modules.get(name)
-    if mod is not None:
-        return mod
-    path = None
-    for folder in (_cache_folder(), None):
-        folder = folder or tempfile.mkdtemp(prefix="sbcontrol_taylor_")
-        path = os.path.join(folder, name + ".py")
-        try:
-            with open(path) as fh:
-                if fh.read() == src:
-                    break
-        except OSError:
-            pass
-        try:
-            os.makedirs(folder, exist_ok=True)
-            tmp = f"{path}.{os.getpid()}.tmp"
-            with open(tmp, "w") as fh:
-                fh.write(src)
-            os.replace(tmp, path)
-            break
-        except OSError:
-            continue
-    spec = importlib.util.spec_from_file_location(name, path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    sys.modules[name] = mod
-    return mod
+    from ..generated import load_generated
+    return load_generated(src, "sbcontrol_taylor_", "parabolic")
