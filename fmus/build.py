@@ -96,8 +96,11 @@ _graft()
 def _jit_cache(folder=_os.path.join(_HERE, "sbcontrol_core", "_numba_cache")):
     """Put the numba cache compiled when the FMU was built where numba looks for it, the
     __pycache__ beside each source (numba keys it by the source's content), so that the
-    first doStep does not compile for seconds.  Any failure (a read-only folder) leaves
-    numba to compile; another numba or CPU ignores the files and compiles."""
+    first doStep does not compile for seconds: the package's own functions into this
+    folder, those of generated modules (sbcontrol_core.generated: the parabolic Taylor
+    recurrence, rope models) into the user's cache folder, where the core writes their
+    source.  Any failure (a read-only folder) leaves numba to compile; another numba or CPU
+    ignores the files and compiles."""
     import json
     import shutil
     if _os.environ.get("SBCONTROL_JIT_CACHE", "1") == "0":    # benchmarks: compile as without
@@ -105,16 +108,21 @@ def _jit_cache(folder=_os.path.join(_HERE, "sbcontrol_core", "_numba_cache")):
     try:
         with open(_os.path.join(folder, "manifest.json")) as f:
             manifest = json.load(f)
-        for rel in manifest["files"]:
-            src = _os.path.normpath(_os.path.join(folder, rel))
-            dest = _os.path.normpath(_os.path.join(_HERE, _os.path.dirname(rel), "__pycache__",
-                                                   _os.path.basename(rel)))
-            if dest.startswith(_HERE + _os.sep) and not _os.path.exists(dest):
-                _os.makedirs(_os.path.dirname(dest), exist_ok=True)
-                part = f"{{dest}}.{{_os.getpid()}}.{{id(manifest)}}.part"
-                shutil.copyfile(src, part)
-                _os.replace(part, dest)      # atomic: another instance reads all or nothing
-    except (OSError, ValueError, KeyError, TypeError):
+        from sbcontrol_core.generated import cache_dir
+        for root, entries, prefix in ((_HERE, manifest["files"], ""),
+                                      (cache_dir(), manifest.get("generated", []),
+                                       "generated")):
+            root = _os.path.abspath(root)
+            for rel in entries:
+                src = _os.path.normpath(_os.path.join(folder, prefix, rel))
+                dest = _os.path.normpath(_os.path.join(root, _os.path.dirname(rel),
+                                                       "__pycache__", _os.path.basename(rel)))
+                if dest.startswith(root + _os.sep) and not _os.path.exists(dest):
+                    _os.makedirs(_os.path.dirname(dest), exist_ok=True)
+                    part = f"{{dest}}.{{_os.getpid()}}.{{id(manifest)}}.part"
+                    shutil.copyfile(src, part)
+                    _os.replace(part, dest)  # atomic: another instance reads all or nothing
+    except (OSError, ValueError, KeyError, TypeError, ImportError):
         pass
 
 
@@ -301,8 +309,18 @@ def bundle_jit_cache(stage, name, module, M, extra_files=(), fmi=2):
         (cache / rel.parent).mkdir(parents=True, exist_ok=True)
         shutil.move(str(f), cache / rel)
         files.append(rel.as_posix())
+    # generated modules (sbcontrol_core.generated) live in the user's cache folder: their
+    # numba files are copied (they stay valid there), their source is written at run time
+    from sbcontrol_core.generated import cache_dir
+    generated, root = [], Path(cache_dir()).resolve()
+    pycaches = {p.parent for p in used if root in p.parents}
+    for f in sorted(f for d in pycaches for f in _fresh_numba_files(d, used)):
+        rel = f.parent.parent.relative_to(root) / f.name
+        (cache / "generated" / rel.parent).mkdir(parents=True, exist_ok=True)
+        shutil.copy2(f, cache / "generated" / rel)
+        generated.append(rel.as_posix())
     cache.mkdir(parents=True, exist_ok=True)
-    (cache / "manifest.json").write_text(json.dumps({"files": files}))
+    (cache / "manifest.json").write_text(json.dumps({"files": files, "generated": generated}))
     return True
 
 

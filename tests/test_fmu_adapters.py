@@ -423,7 +423,8 @@ def test_plant_and_controller_fmus_share_a_process():
             c.close()
 
 
-def test_fmu_runs_its_bundled_code_in_a_fresh_process(tmp_path):
+@pytest.mark.parametrize("name, M", [c for c in CASES if c[0] != "fmu-dummy"], ids=IDS[1:])
+def test_fmu_runs_its_bundled_code_in_a_fresh_process(tmp_path, name, M):
     """In a process without sbcontrol imported, the FMU imports its own bundled
     copy of the core (resources/), runs, and removing the first FMU's folder does
     not break a second FMU loaded afterwards.  The hyperbolic controller never waits
@@ -431,10 +432,10 @@ def test_fmu_runs_its_bundled_code_in_a_fresh_process(tmp_path):
     empty kernel cache it instantiates and writes nothing to the cache; nor for numba:
     the cache compiled at build time is bundled (resources/sbcontrol_core/_numba_cache),
     so the fresh process loads every compiled function and compiles none (numba's cache
-    log, NUMBA_DEBUG_CACHE=1: loads, no save)."""
+    log, NUMBA_DEBUG_CACHE=1: loads, no save), also those of the parabolic controller's
+    generated Taylor recurrence, whose module the core writes into the (empty) user cache."""
     import os
     import zipfile
-    name, M = CASES[-1]
     paths = built(name, M)
     dummy = built("fmu-dummy", 10)
     if name == "automatica2023":
@@ -463,7 +464,10 @@ os._exit(0)   # skip pythonfmu 0.7.0's rare teardown abort (README, known limits
                          env={**os.environ, "SBCONTROL_CACHE": str(cache),
                               "NUMBA_DEBUG_CACHE": "1"})
     assert out.returncode == 0 and "OK" in out.stdout, out.stdout[-2000:] + out.stderr[-2000:]
-    assert list(cache.iterdir()) == [], "an FMU solved a kernel instead of loading the bundled one"
+    kept = sorted(p.relative_to(cache).as_posix() for p in cache.rglob("*") if p.is_file())
+    assert not any(k.endswith(".npz") for k in kept), "an FMU solved a kernel: " + str(kept)
+    generated = [k for k in kept if k.startswith("parabolic/sbcontrol_taylor_")]
+    assert len(generated) == (1 if name == REAL else 0), kept      # csl2024: one tape
     log = out.stdout + out.stderr
     assert "[cache] index loaded from" in log and "/_numba_cache/" not in log, log[-2000:]
     assert "[cache] data saved" not in log, [ln for ln in log.splitlines() if "saved" in ln]
