@@ -78,3 +78,48 @@ def test_c_that_reads_xm0_keeps_the_general_path():
     assert not _c_reads_xm0(Liar)
     Liar.c_depends_on_xm0 = True
     assert _c_reads_xm0(Liar)
+
+
+@njit
+def _c_view(w, xm0, d):
+    return w[1:3]                                  # a view of its argument
+
+
+@njit
+def _c_copy(w, xm0, d):
+    return w[1:3].copy()
+
+
+@njit
+def _kappa_view(t, w):
+    return w[0:2]
+
+
+@njit
+def _kappa_copy(t, w):
+    return w[0:2].copy()
+
+
+def test_user_functions_returning_views_of_their_arguments():
+    """The cores hand f, c, kappa borrowed buffers (specialise.borrow) and write them again
+    at the next node: a function returning a view of its argument (w[1:3]) must give the
+    numbers of one returning a copy, bit for bit (each result is used before the buffer
+    is written again)."""
+    from sbcontrol_core.examples import automatica2023 as a
+    from sbcontrol_core.hyperbolic.controller import HyperbolicController
+    from sbcontrol_core.hyperbolic.plant import HyperbolicPlant
+    from sbcontrol_core.hyperbolic.system import HyperbolicSystem
+    s, u = a.system(), {}
+    for name, c, kappa in (("view", _c_view, _kappa_view), ("copy", _c_copy, _kappa_copy)):
+        sys_ = HyperbolicSystem(s.n_minus, s.n_plus, s.lam, s.A, s.Q0, s.Q1, s.f, c, s.n_w,
+                                s.n_d, s.G, s.g, False, f"views-{name}")
+        ctrl = HyperbolicController(sys_, kappa, 20, kernel=a.make_kernel(), tag=None)
+        plant = HyperbolicPlant(sys_, (0.0, 0.1, -0.2), a.x0_profile(0.4), h=2e-3)
+        rows = []
+        for _ in range(60):
+            out = plant.outputs(20)
+            rows.append(ctrl.control(plant.t, np.asarray(out["w"]), np.asarray(out["x"])))
+            plant.step(rows[-1], 2e-3)
+        u[name] = np.array(rows)
+    assert np.all(np.isfinite(u["view"])) and np.max(np.abs(u["view"])) > 0.1
+    assert np.array_equal(u["view"], u["copy"])
