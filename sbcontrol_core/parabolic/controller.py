@@ -61,7 +61,7 @@ from numba import njit
 
 from ..base import (DEFAULT_M, Controller, SbcontrolError, is_finite_array, as_finite_vector,
                     check_finite)
-from ..linalg import _matvec, matvec
+from ..linalg import _matvec, all_finite, matvec
 from . import taylor_code
 from .taylor import TaylorODE, taylor_recurrence
 from .flat import FlatCoordinateFit, SampleQuadrature, sample_grid
@@ -89,12 +89,7 @@ def _control_kernel(L, x, w, code, cs, f_slots, S, sig, omega, ints, t0, gamma, 
     χ_z(1).  Sums reassociated (vectorised): equal to the program-order reference
     :meth:`ParabolicController.control_reference` to round-off.
     """
-    ok = True
-    for v in x:
-        ok &= math.isfinite(v)
-    for v in w:
-        ok &= math.isfinite(v)
-    if not ok:
+    if not (all_finite(x) and all_finite(w)):
         return math.nan
     _matvec(L, x, lin)                          # the reference's own product: same bits
     n_fit = ints[_NFIT]

@@ -46,7 +46,7 @@ import math
 
 from numba import njit
 
-from sbcontrol_core.linalg import _matvec
+from sbcontrol_core.linalg import _matvec, all_finite
 
 _FM = {{"reassoc", "contract"}}
 
@@ -70,12 +70,7 @@ _CONTROL = '''
 
 @njit(cache=True, error_model="numpy", fastmath=_FM)
 def control(L, x, w, W, sig, omega, ints, t0, gamma, lin, c):
-    ok = True
-    for v in x:
-        ok &= math.isfinite(v)
-    for v in w:
-        ok &= math.isfinite(v)
-    if not ok:
+    if not (all_finite(x) and all_finite(w)):
         return math.nan
     _matvec(L, x, lin)
     n_fit = ints[3]
