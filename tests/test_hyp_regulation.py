@@ -250,3 +250,26 @@ def test_sample_clock_holds_between_instants_and_tolerates_master_rounding(count
     assert len(calls["sample"]) == 1000
     with pytest.raises(SbcontrolError, match="before the last sample"):
         c.control_measured(c.t - 0.5 * dt, eta, r)
+
+
+def test_output_feedback_tolerates_only_a_tiny_speed_error():
+    """docs/sweeps.md: the output-feedback regulator tolerates < 0.4 % error in the plant's
+    transport speeds (lambda_factor), its error growing like ~12 |lambda_factor - 1|; the
+    state feedback stays bounded at 10 %.  Measured: |e_y| on [7, 8] s 2.4e-2 at 1.002; at
+    1.004 |w|, x_inf grow past 10x their start at t = 8 s, at 1.005 the loop reaches its
+    bound (x_inf > 100x) at 7.5 s; state feedback at 1.1: |e_y(6)| = 4.7e-2."""
+    from sbcontrol.results import assess
+    from sbcontrol_core.loop import ClosedLoopDiverged
+    example = get_example("automatica2023-regulation")
+    r = run_closed_loop(example, t_end=8.0, plant_params={"lambda_factor": 1.002})
+    late = np.abs(r.diagnostics["e_y"][r.time >= 7.0])
+    assert assess(r) == ("ok", "") and 1e-2 < late.max() < 5e-2, late.max()
+    try:                             # stopped at the loop's bound, or grown past the check's
+        status = assess(run_closed_loop(example, t_end=8.0,
+                                        plant_params={"lambda_factor": 1.005}))[0]
+    except ClosedLoopDiverged:
+        status = "diverged"
+    assert status == "diverged"
+    r = run_closed_loop(example, t_end=6.0, params={"feedback": "state"},
+                        plant_params={"lambda_factor": 1.1})
+    assert assess(r) == ("ok", "") and np.abs(r.diagnostics["e_y"][-1]) < 0.1
