@@ -131,26 +131,6 @@ class Binding(Variables):
         if message is not None:
             self._flag[STEP_READY] = 0
 
-    @property
-    def _checked_step(self) -> float:
-        """The master step size last checked (:meth:`check_master_step`; NaN: none)."""
-        return self._clock[1]
-
-    @_checked_step.setter
-    def _checked_step(self, h) -> None:
-        self._clock[1] = h
-
-    @property
-    def _degree(self) -> int:
-        """Degree of the input polynomial of the next step: the highest order with a
-        non-zero input derivative (0: the inputs are held).  Kept with every change of
-        ``derivatives`` (the native binary sets it when it sets derivatives itself)."""
-        return self._flag[DEGREE]
-
-    @_degree.setter
-    def _degree(self, p) -> None:
-        self._flag[DEGREE] = int(p)
-
     def _find_degree(self) -> int:
         nz = np.flatnonzero(np.any(self.derivatives != 0.0, axis=1))
         return int(nz[-1]) + 1 if nz.size else 0

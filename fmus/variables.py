@@ -194,6 +194,26 @@ class Variables:
     def dirty(self, value) -> None:
         self._flag[DIRTY] = 1 if value else 0
 
+    @property
+    def _checked_step(self) -> float:
+        """The master step size last checked (:meth:`Binding.check_master_step`; NaN: none)."""
+        return self._clock[1]
+
+    @_checked_step.setter
+    def _checked_step(self, h) -> None:
+        self._clock[1] = h
+
+    @property
+    def _degree(self) -> int:
+        """Degree of the input polynomial of the next step: the highest order with a
+        non-zero input derivative (0: the inputs are held).  Kept with every change of
+        ``derivatives`` (the native binary sets it when it sets derivatives itself)."""
+        return self._flag[DEGREE]
+
+    @_degree.setter
+    def _degree(self, p) -> None:
+        self._flag[DEGREE] = int(p)
+
     def _index_values(self):
         self._values = np.array(self._starts, dtype=float)
         n = self.values.size
