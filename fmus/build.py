@@ -367,8 +367,7 @@ def build_example(name, M=DEFAULT_M, out_dir=None, fmi=2, module=None, extra_fil
     layout = layout_from_plant(plant, M, controller).to_dict()
     kinds = _kinds(example, fmi, kinds)
     for kind, (role, interface) in list(kinds.items()):
-        core = plant if role == "plant" else None
-        if interface == "me" and not isinstance(core or example.role(role).make(params, M),
+        if interface == "me" and not isinstance(example.role(role).make(params, M),
                                                 ContinuousStatePlant):
             del kinds[kind]             # e.g. the hyperbolic plant: no ME variant
             print(f"note: {name}: no model-exchange FMU of the {role} (no continuous-state "
