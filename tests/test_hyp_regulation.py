@@ -38,6 +38,18 @@ def test_gamma_closed_form_and_invariance():
     assert np.abs(sol.y.T - ref).max() < 1e-9
 
 
+def test_q_tilde_solves_the_output_equation():
+    """StateFeedbackRegulator.q_tilde is q~(v) of (22): 0 = G (q~(v) + k(gamma(v))) +
+    g(gamma(v), p(v)) - q(v); here G = I and g = 0, so q~ = q(v) - k(gamma(v))."""
+    reg = ex.make_controller({"feedback": "state"}, 20)
+    gam, rng = ex.gamma(), np.random.default_rng(7)
+    for v in rng.normal(size=(5, 3)) * 0.4:
+        w = gam(v[None])[0]
+        q = np.asarray(ex.q(v.copy()), float)
+        k = np.asarray(base.kappa(0.0, w), float)
+        np.testing.assert_allclose(reg.q_tilde(0.0, v), q - k, rtol=0, atol=1e-13)
+
+
 def test_signal_source_step():
     src = SignalSource(ex.signal_model(), (0.4, 0.0, 0.25), steps=((1.0, (-0.1,)),))
     assert np.allclose(src.v(0.5), [0.4 * np.cos(2.5), -0.4 * np.sin(2.5), 0.25], atol=1e-14)
